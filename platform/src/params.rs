@@ -1,0 +1,100 @@
+//! Table 1 of the paper as typed, serde-loadable parameter sets whose defaults are Table 1.
+
+use serde::{Deserialize, Serialize};
+
+/// Rigid-body and hull parameters (Table 1). Lengths in m, mass in kg, densities in kg/m³.
+///
+/// The CM position is given by `d_ae_m` (distance from vertex A along the symmetry axis) and
+/// `d_bf_m` (distance from vertex B to F, the foot of the perpendicular from G on BC, Fig. 2); either left
+/// out means "at the triangle's centroid" (9), which is what the paper assumes from §2 on.
+/// Table 1 prints d_AE = 27.64 m, the rounded centroid value 27.6385 m.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlatformParams {
+    pub mass_kg: f64,
+    pub l_ab_m: f64,
+    pub l_bc_m: f64,
+    pub d_ae_m: Option<f64>,
+    pub d_bf_m: Option<f64>,
+    pub r_uc_m: f64,
+    pub r_lc_m: f64,
+    pub h_uc_m: f64,
+    pub h_lc_m: f64,
+    pub added_mass_coefficient: f64,
+    pub drag_coefficient: f64,
+    pub air_density_kgm3: f64,
+    pub water_density_kgm3: f64,
+    /// Yaw moment of inertia about z_b through G. Not in Table 1: when left out it is derived
+    /// by [`crate::Geometry::new`] with the platform's mass lumped in equal thirds on the three
+    /// double cylinders' axes (the buoyancy cylinders, engines and jets dominate the mass; the
+    /// deck truss is light), I_zz = (m/3) Σ |s_i/G|², 2.491e8 kg m² at the centroid.
+    pub izz_kgm2: Option<f64>,
+}
+
+impl Default for PlatformParams {
+    fn default() -> Self {
+        Self {
+            mass_kg: 425_000.0,
+            l_ab_m: 45.0,
+            l_bc_m: 35.0,
+            d_ae_m: None,
+            d_bf_m: None,
+            r_uc_m: 2.2,
+            r_lc_m: 3.5,
+            h_uc_m: 6.5,
+            h_lc_m: 3.0,
+            added_mass_coefficient: 0.8,
+            drag_coefficient: 0.8,
+            air_density_kgm3: 1.22,
+            water_density_kgm3: 1024.0,
+            izz_kgm2: None,
+        }
+    }
+}
+
+/// Actuator parameters: Table 1's jet and diesel data, plus the pump-jet curve parameters that
+/// the paper takes from data sheets it does not reproduce (see [`crate::pump_jet`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct JetParams {
+    /// Table 1: jet maximum rotation speed, rad/s.
+    pub max_azimuth_rate_radps: f64,
+    /// Table 1: τ_φ of (10), s.
+    pub azimuth_time_constant_s: f64,
+    /// Table 1: τ_d, the diesel torque lag, s.
+    pub engine_time_constant_s: f64,
+    /// Table 1: T_eng,max, N m.
+    pub max_engine_torque_nm: f64,
+    /// Table 1: n_sh,max, rpm.
+    pub max_shaft_speed_rpm: f64,
+    /// Table 1: n_sh,min (idle), rpm.
+    pub min_shaft_speed_rpm: f64,
+    /// Table 1: I_r, inertia of the pump-jet's rotating parts, kg m².
+    pub rotor_inertia_kgm2: f64,
+    /// Bollard (zero inflow) thrust at n_sh,max, N. See [`crate::pump_jet`] for its source.
+    pub bollard_thrust_at_max_speed_n: f64,
+    /// Jet (nozzle) velocity at n_sh,max, m/s; sets how thrust falls with inflow speed.
+    pub jet_velocity_at_max_speed_mps: f64,
+    /// Load (friction) torque at n_sh,max, N m; the load torque is proportional to shaft speed.
+    pub load_torque_at_max_speed_nm: f64,
+    /// Proportional gain K_m of the engine governor (Fig. 4), N m per rad/s of speed error.
+    pub governor_gain_nm_per_radps: f64,
+}
+
+impl Default for JetParams {
+    fn default() -> Self {
+        Self {
+            max_azimuth_rate_radps: 0.84,
+            azimuth_time_constant_s: 1.0,
+            engine_time_constant_s: 0.25,
+            max_engine_torque_nm: 1323.0,
+            max_shaft_speed_rpm: 1600.0,
+            min_shaft_speed_rpm: 400.0,
+            rotor_inertia_kgm2: 150.0,
+            bollard_thrust_at_max_speed_n: 20_000.0,
+            jet_velocity_at_max_speed_mps: 12.8,
+            load_torque_at_max_speed_nm: 1200.0,
+            governor_gain_nm_per_radps: 50.0,
+        }
+    }
+}
