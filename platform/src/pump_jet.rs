@@ -67,9 +67,10 @@ impl PumpJet {
     }
 
     /// "From f_des to n_des" of Fig. 4: the shaft speed whose bollard thrust is `thrust_n`,
-    /// held within n_sh,min..n_sh,max. Non-finite demands give idle.
+    /// held within n_sh,min..n_sh,max. Non-finite demands (and a jet with no thrust at all)
+    /// give idle.
     pub fn shaft_speed_for_thrust(&self, thrust_n: f64) -> f64 {
-        if !thrust_n.is_finite() {
+        if !thrust_n.is_finite() || self.max_thrust_n <= 0.0 {
             return self.min_shaft_speed_radps;
         }
         let x = (thrust_n.max(0.0) / self.max_thrust_n).sqrt();

@@ -1,0 +1,122 @@
+//! The jets of §1.4: azimuth as the rate-limited first-order lag (10), and the thrust chain of
+//! Fig. 4 (desired thrust → desired shaft speed → governor → diesel torque lag with its limit
+//! → shaft inertia against the load torque → pump-jet thrust, reduced by inflow speed).
+
+use serde::{Deserialize, Serialize};
+
+use platform::{JetParams, PumpJet, wrap_pi};
+
+/// What the controller asks of the three jets A, B, C: thrust (N) and azimuth (rad, the
+/// paper's φ of (7c)).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct JetCommand {
+    pub thrust_n: [f64; 3],
+    pub azimuth_rad: [f64; 3],
+}
+
+impl JetCommand {
+    /// Every jet at idle, pointing at φ = 0.
+    pub fn idle() -> Self {
+        Self {
+            thrust_n: [0.0; 3],
+            azimuth_rad: [0.0; 3],
+        }
+    }
+}
+
+/// One jet's dynamic state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JetState {
+    /// φ, rad (kept continuous; wrap for display).
+    pub azimuth_rad: f64,
+    /// T_eng, N m.
+    pub engine_torque_nm: f64,
+    /// ω_sh, rad/s.
+    pub shaft_speed_radps: f64,
+}
+
+/// Limits and lags of one jet, precomputed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JetModel {
+    pub pump: PumpJet,
+    pub max_azimuth_rate: f64,
+    pub azimuth_time_constant: f64,
+    pub engine_time_constant: f64,
+    pub max_engine_torque: f64,
+    pub rotor_inertia: f64,
+    pub governor_gain: f64,
+}
+
+impl JetModel {
+    pub fn new(p: &JetParams) -> Self {
+        Self {
+            pump: PumpJet::new(p),
+            max_azimuth_rate: p.max_azimuth_rate_radps,
+            azimuth_time_constant: p.azimuth_time_constant_s,
+            engine_time_constant: p.engine_time_constant_s,
+            max_engine_torque: p.max_engine_torque_nm,
+            rotor_inertia: p.rotor_inertia_kgm2,
+            governor_gain: p.governor_gain_nm_per_radps,
+        }
+    }
+
+    /// An idling jet at azimuth φ: shaft at n_sh,min, engine torque balancing the load.
+    pub fn idle_state(&self, azimuth_rad: f64) -> JetState {
+        let w = self.pump.min_shaft_speed_radps;
+        JetState {
+            azimuth_rad,
+            engine_torque_nm: self.pump.load_torque(w),
+            shaft_speed_radps: w,
+        }
+    }
+
+    /// Time derivative of (φ, T_eng, ω) for the commanded thrust and azimuth.
+    ///
+    /// Azimuth (10): φ̇ = (φ_des − φ)/τ_φ with φ_des − φ taken the short way round (wrapped to
+    /// ±π), then limited to ±φ̇_max. Engine: the governor asks
+    /// T = T_f(ω_des) + K_m (ω_des − ω), held within 0..T_eng,max, and the engine torque
+    /// follows it with lag τ_d. Shaft: I_r ω̇ = T_eng − T_f(ω), with ω held within
+    /// n_sh,min..n_sh,max (at a limit, a derivative pushing outward is dropped).
+    pub fn derivative(
+        &self,
+        s: &JetState,
+        thrust_command_n: f64,
+        azimuth_command_rad: f64,
+    ) -> [f64; 3] {
+        let az_err = if azimuth_command_rad.is_finite() {
+            wrap_pi(azimuth_command_rad - s.azimuth_rad)
+        } else {
+            0.0
+        };
+        let az_rate = (az_err / self.azimuth_time_constant)
+            .clamp(-self.max_azimuth_rate, self.max_azimuth_rate);
+        let w_des = self.pump.shaft_speed_for_thrust(thrust_command_n);
+        let torque_demand = (self.pump.load_torque(w_des)
+            + self.governor_gain * (w_des - s.shaft_speed_radps))
+            .clamp(0.0, self.max_engine_torque);
+        let torque_rate = (torque_demand - s.engine_torque_nm) / self.engine_time_constant;
+        let mut w_rate =
+            (s.engine_torque_nm - self.pump.load_torque(s.shaft_speed_radps)) / self.rotor_inertia;
+        if (s.shaft_speed_radps >= self.pump.max_shaft_speed_radps && w_rate > 0.0)
+            || (s.shaft_speed_radps <= self.pump.min_shaft_speed_radps && w_rate < 0.0)
+        {
+            w_rate = 0.0;
+        }
+        [az_rate, torque_rate, w_rate]
+    }
+
+    /// Holds a state inside its limits after an integration step (RK4's intermediate stages
+    /// can overshoot a limit by a rounding error's worth or, with a large step, more).
+    pub fn enforce_limits(&self, s: &mut JetState) {
+        s.engine_torque_nm = s.engine_torque_nm.clamp(0.0, self.max_engine_torque);
+        s.shaft_speed_radps = s.shaft_speed_radps.clamp(
+            self.pump.min_shaft_speed_radps,
+            self.pump.max_shaft_speed_radps,
+        );
+    }
+
+    /// Input power p_i = T_eng ω, W.
+    pub fn power(&self, s: &JetState) -> f64 {
+        s.engine_torque_nm * s.shaft_speed_radps
+    }
+}

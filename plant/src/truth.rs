@@ -1,0 +1,169 @@
+//! The truth record: one row per integration step, optionally written as CSV, always hashed so
+//! runs can be compared for bit-identity. The hash is SHA-256 over the header line and then
+//! every value of every row as its IEEE-754 bits, little-endian (formatting floats as text
+//! for the hash cost more than the physics). The CSV writes floats in Rust's shortest
+//! round-trip form, so the CSV holds the same bits.
+
+use sha2::{Digest, Sha256};
+use std::fmt::Write as _;
+use std::io::{self, Write};
+
+/// One jet's columns.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct JetRow {
+    pub thrust_cmd_n: f64,
+    pub thrust_n: f64,
+    pub azimuth_cmd_rad: f64,
+    pub azimuth_rad: f64,
+    pub shaft_speed_rpm: f64,
+    pub engine_torque_nm: f64,
+    pub power_kw: f64,
+    pub energy_kj: f64,
+}
+
+/// One row of the truth record. Pose in {I}, velocities in {B}, loads in {B}.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TruthRow {
+    pub t_s: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    /// ψ wrapped to (−π, π].
+    pub psi_rad: f64,
+    pub u_mps: f64,
+    pub v_mps: f64,
+    pub r_radps: f64,
+    pub jets: [JetRow; 3],
+    pub wind_load: [f64; 3],
+    pub water_load: [f64; 3],
+    pub wind_speed_mps: f64,
+    pub wind_direction_rad: f64,
+    pub current_speed_mps: f64,
+    pub current_direction_rad: f64,
+    pub wave_elevation_m: f64,
+}
+
+pub fn csv_header() -> String {
+    let mut h = String::from("t_s,x_m,y_m,psi_rad,u_mps,v_mps,r_radps");
+    for j in platform::JETS {
+        for c in [
+            "thrust_cmd_n",
+            "thrust_n",
+            "azimuth_cmd_rad",
+            "azimuth_rad",
+            "shaft_speed_rpm",
+            "engine_torque_nm",
+            "power_kw",
+            "energy_kj",
+        ] {
+            let _ = write!(h, ",{j}_{c}");
+        }
+    }
+    h.push_str(",wind_fx_n,wind_fy_n,wind_nz_nm,water_fx_n,water_fy_n,water_nz_nm");
+    h.push_str(",wind_speed_mps,wind_direction_rad,current_speed_mps,current_direction_rad,wave_elevation_m\n");
+    h
+}
+
+/// Number of columns of a row.
+pub const COLUMNS: usize = 7 + 3 * 8 + 6 + 5;
+
+impl TruthRow {
+    /// The row's values in column order (see [`csv_header`]).
+    pub fn values(&self) -> [f64; COLUMNS] {
+        let mut v = [0.0; COLUMNS];
+        v[..7].copy_from_slice(&[
+            self.t_s,
+            self.x_m,
+            self.y_m,
+            self.psi_rad,
+            self.u_mps,
+            self.v_mps,
+            self.r_radps,
+        ]);
+        for (i, j) in self.jets.iter().enumerate() {
+            v[7 + 8 * i..15 + 8 * i].copy_from_slice(&[
+                j.thrust_cmd_n,
+                j.thrust_n,
+                j.azimuth_cmd_rad,
+                j.azimuth_rad,
+                j.shaft_speed_rpm,
+                j.engine_torque_nm,
+                j.power_kw,
+                j.energy_kj,
+            ]);
+        }
+        v[31..34].copy_from_slice(&self.wind_load);
+        v[34..37].copy_from_slice(&self.water_load);
+        v[37..].copy_from_slice(&[
+            self.wind_speed_mps,
+            self.wind_direction_rad,
+            self.current_speed_mps,
+            self.current_direction_rad,
+            self.wave_elevation_m,
+        ]);
+        v
+    }
+
+    pub fn write_csv(&self, out: &mut String) {
+        for (i, v) in self.values().iter().enumerate() {
+            let _ = write!(out, "{}{v}", if i == 0 { "" } else { "," });
+        }
+        out.push('\n');
+    }
+}
+
+/// Hashes every row and, optionally, writes it.
+pub struct TruthRecorder {
+    hasher: Sha256,
+    sink: Option<Box<dyn Write + Send>>,
+    line: String,
+    rows: u64,
+}
+
+impl TruthRecorder {
+    pub fn new(sink: Option<Box<dyn Write + Send>>) -> io::Result<Self> {
+        let mut r = Self {
+            hasher: Sha256::new(),
+            sink,
+            line: String::with_capacity(1024),
+            rows: 0,
+        };
+        let header = csv_header();
+        r.hasher.update(header.as_bytes());
+        if let Some(s) = r.sink.as_mut() {
+            s.write_all(header.as_bytes())?;
+        }
+        Ok(r)
+    }
+
+    pub fn record(&mut self, row: &TruthRow) -> io::Result<()> {
+        let mut bytes = [0u8; COLUMNS * 8];
+        for (chunk, v) in bytes.chunks_exact_mut(8).zip(row.values()) {
+            chunk.copy_from_slice(&v.to_bits().to_le_bytes());
+        }
+        self.hasher.update(bytes);
+        self.rows += 1;
+        if let Some(s) = self.sink.as_mut() {
+            self.line.clear();
+            row.write_csv(&mut self.line);
+            s.write_all(self.line.as_bytes())?;
+        }
+        Ok(())
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// Flushes the sink and returns the hex SHA-256 of everything recorded.
+    pub fn finish(mut self) -> io::Result<String> {
+        if let Some(s) = self.sink.as_mut() {
+            s.flush()?;
+        }
+        Ok(self
+            .hasher
+            .finalize()
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect())
+    }
+}

@@ -1,0 +1,406 @@
+//! Long-crested irregular waves: the modified two-parameter Pierson–Moskowitz spectrum, its
+//! discretisation into N components with seeded random phases, the elevation (14), and the
+//! linear-theory (deep-water) horizontal particle velocity and acceleration used by (5a).
+
+use nalgebra::Vector2;
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{PI, TAU};
+
+use platform::GRAVITY;
+
+/// A sea state: significant wave height, mean zero-crossing period, and the direction the
+/// waves travel toward (angle in {I} from east, counter-clockwise).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SeaState {
+    pub significant_height_m: f64,
+    pub zero_crossing_period_s: f64,
+    pub direction_rad: f64,
+}
+
+impl SeaState {
+    /// The fully developed sea for a wind of `wind_speed_10m_mps` at 10 m, travelling with it.
+    ///
+    /// Pierson–Moskowitz (1964), as given by Fossen (1994, §3.2) and Perez & Blanke (2002):
+    /// H_s = 0.21 U²/g and ω_p = 0.877 g/U with U the wind at 19.5 m, taken from the 10 m wind
+    /// by the 1/7 power law (U₁₉.₅ = 1.10 U₁₀). For the PM shape T_z = T_p / 1.408. At the
+    /// paper's 15 kn this gives H_s = 1.54 m and T_z = 4.4 s (sea state 3–4, "moderate", which
+    /// is what the paper's 4 Beaufort means).
+    pub fn fully_developed(wind_speed_10m_mps: f64, direction_rad: f64) -> Self {
+        let u195 = wind_speed_10m_mps.max(0.0) * (19.5f64 / 10.0).powf(1.0 / 7.0);
+        let hs = 0.21 * u195 * u195 / GRAVITY;
+        let tz = if u195 > 0.0 {
+            TAU / (0.877 * GRAVITY / u195) / 1.408
+        } else {
+            0.0
+        };
+        Self {
+            significant_height_m: hs,
+            zero_crossing_period_s: tz,
+            direction_rad,
+        }
+    }
+
+    /// Peak frequency of the modified PM spectrum, rad/s: ω_p = (4B/5)^¼.
+    pub fn peak_frequency(&self) -> f64 {
+        let b = 16.0 * PI.powi(3) / self.zero_crossing_period_s.powi(4);
+        (0.8 * b).powf(0.25)
+    }
+}
+
+/// Modified two-parameter Pierson–Moskowitz spectrum (ITTC), m² s:
+/// S(ω) = A ω⁻⁵ exp(−B ω⁻⁴), A = 4π³H_s²/T_z⁴, B = 16π³/T_z⁴. Its zeroth moment is H_s²/16.
+pub fn modified_pm_spectrum(omega: f64, sea: &SeaState) -> f64 {
+    if omega <= 0.0 || sea.zero_crossing_period_s <= 0.0 {
+        return 0.0;
+    }
+    let tz4 = sea.zero_crossing_period_s.powi(4);
+    let a = 4.0 * PI.powi(3) * sea.significant_height_m.powi(2) / tz4;
+    let b = 16.0 * PI.powi(3) / tz4;
+    a / omega.powi(5) * (-b / omega.powi(4)).exp()
+}
+
+/// The wet column of a double cylinder, for depth-averaging the particle kinematics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WetColumn {
+    pub upper_radius_m: f64,
+    pub upper_wet_length_m: f64,
+    pub lower_radius_m: f64,
+    pub lower_length_m: f64,
+}
+
+impl WetColumn {
+    /// Volume-weighted mean of e^{kz} over the column (z ≤ 0 below the still surface): the
+    /// linear-theory attenuation of the horizontal kinematics, averaged the way the inertia
+    /// terms of (5a) integrate them. The drag term uses the same average (documented
+    /// simplification: its own weighting is by diameter, and it is quadratic).
+    fn attenuation(&self, k: f64) -> f64 {
+        let seg = |top: f64, bottom: f64| ((k * top).exp() - (k * bottom).exp()) / k;
+        let (w, h) = (self.upper_wet_length_m, self.lower_length_m);
+        let (ru2, rl2) = (self.upper_radius_m.powi(2), self.lower_radius_m.powi(2));
+        (ru2 * seg(0.0, -w) + rl2 * seg(-w, -w - h)) / (ru2 * w + rl2 * h)
+    }
+}
+
+/// Horizontal water kinematics at one cylinder in {I}, m/s and m/s².
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WaterKinematics {
+    pub velocity: Vector2<f64>,
+    pub acceleration: Vector2<f64>,
+}
+
+/// A realisation of the sea: N components at wavenumbers evenly spaced in k (so the spatial
+/// phase of every component at one point follows from two complex exponentials by
+/// recurrence), ω_n = √(g k_n), amplitudes ζ_n = √(2 S(ω_n) Δω_n), seeded phases.
+#[derive(Debug, Clone)]
+pub struct WaveField {
+    sea: SeaState,
+    direction: Vector2<f64>,
+    k0: f64,
+    dk: f64,
+    omega: Vec<f64>,
+    amplitude: Vec<f64>,
+    phase: Vec<f64>,
+    /// ω ζ A(k): velocity amplitude at the column.
+    vel_amp: Vec<f64>,
+    /// ω² ζ A(k): acceleration amplitude at the column.
+    acc_amp: Vec<f64>,
+}
+
+impl WaveField {
+    /// No waves.
+    pub fn calm() -> Self {
+        let sea = SeaState {
+            significant_height_m: 0.0,
+            zero_crossing_period_s: 0.0,
+            direction_rad: 0.0,
+        };
+        Self {
+            sea,
+            direction: Vector2::new(1.0, 0.0),
+            k0: 0.0,
+            dk: 0.0,
+            omega: vec![],
+            amplitude: vec![],
+            phase: vec![],
+            vel_amp: vec![],
+            acc_amp: vec![],
+        }
+    }
+
+    /// Discretises `sea` into `components` over ω ∈ [0.5 ω_p, 3 ω_p] (99 % of the PM energy),
+    /// drawing the phases from `rng`.
+    pub fn new(sea: SeaState, components: usize, column: &WetColumn, rng: &mut impl Rng) -> Self {
+        if components == 0 || sea.significant_height_m <= 0.0 || sea.zero_crossing_period_s <= 0.0 {
+            return Self::calm();
+        }
+        let wp = sea.peak_frequency();
+        let (k_lo, k_hi) = ((0.5 * wp).powi(2) / GRAVITY, (3.0 * wp).powi(2) / GRAVITY);
+        let dk = (k_hi - k_lo) / components as f64;
+        let k0 = k_lo + 0.5 * dk;
+        let mut f = Self::calm();
+        f.sea = sea;
+        f.direction = Vector2::new(sea.direction_rad.cos(), sea.direction_rad.sin());
+        f.k0 = k0;
+        f.dk = dk;
+        for n in 0..components {
+            let k = k0 + n as f64 * dk;
+            let w = (GRAVITY * k).sqrt();
+            let dw = GRAVITY * dk / (2.0 * w);
+            let amp = (2.0 * modified_pm_spectrum(w, &sea) * dw).sqrt();
+            let att = column.attenuation(k);
+            f.omega.push(w);
+            f.amplitude.push(amp);
+            f.phase.push(rng.random::<f64>() * TAU);
+            f.vel_amp.push(w * amp * att);
+            f.acc_amp.push(w * w * amp * att);
+        }
+        f
+    }
+
+    pub fn sea_state(&self) -> &SeaState {
+        &self.sea
+    }
+
+    pub fn components(&self) -> usize {
+        self.omega.len()
+    }
+
+    /// Zeroth spectral moment of the discretised record, Σ ζ_n²/2 (m²).
+    pub fn discrete_m0(&self) -> f64 {
+        self.amplitude.iter().map(|a| a * a / 2.0).sum()
+    }
+
+    /// The temporal phasors e^{i(ε_n − ω_n t)} at time t, into `out`.
+    pub fn phasors_at(&self, t: f64, out: &mut WavePhasors) {
+        out.re.clear();
+        out.im.clear();
+        for n in 0..self.omega.len() {
+            let (s, c) = (self.phase[n] - self.omega[n] * t).sin_cos();
+            out.re.push(c);
+            out.im.push(s);
+        }
+    }
+
+    /// The rotation e^{−i ω_n dt} that advances phasors by dt (see [`WavePhasors::advanced`]).
+    pub fn rotation(&self, dt: f64) -> WavePhasors {
+        let mut r = WavePhasors::default();
+        for w in &self.omega {
+            let (s, c) = (-w * dt).sin_cos();
+            r.re.push(c);
+            r.im.push(s);
+        }
+        r
+    }
+
+    /// Calls `each(n, cos θ_n, sin θ_n)` with θ_n = k_n d − ω_n t + ε_n at point `p`, the
+    /// temporal part given by `phasors` (for time t).
+    ///
+    /// The spatial factors e^{i k_n d} follow by recurrence from e^{i k_0 d} and e^{i Δk d}.
+    /// One chain of complex products is latency-bound, so the components are walked as
+    /// `LANES` interleaved chains (n = LANES·j + l), each stepping by e^{i LANES Δk d}.
+    #[inline]
+    fn for_each_phase(
+        &self,
+        phasors: &WavePhasors,
+        p: &Vector2<f64>,
+        mut each: impl FnMut(usize, f64, f64),
+    ) {
+        const LANES: usize = 4;
+        let d = p.dot(&self.direction);
+        let (s0, c0) = (self.k0 * d).sin_cos();
+        let (s1, c1) = (self.dk * d).sin_cos();
+        let mul = |a: (f64, f64), b: (f64, f64)| (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0);
+        let mut lane = [(c0, s0); LANES];
+        for l in 1..LANES {
+            lane[l] = mul(lane[l - 1], (c1, s1));
+        }
+        let step2 = mul((c1, s1), (c1, s1));
+        let step = mul(step2, step2);
+        let n_comp = self.omega.len();
+        let mut base = 0;
+        while base < n_comp {
+            for l in 0..LANES.min(n_comp - base) {
+                let n = base + l;
+                let (sr, si) = lane[l];
+                let (tr, ti) = (phasors.re[n], phasors.im[n]);
+                each(n, sr * tr - si * ti, sr * ti + si * tr);
+                lane[l] = mul(lane[l], step);
+            }
+            base += LANES;
+        }
+    }
+
+    /// Surface elevation ζ at point `p` of {I}, (14), at the time of `phasors`.
+    pub fn elevation_with(&self, phasors: &WavePhasors, p: &Vector2<f64>) -> f64 {
+        let mut z = 0.0;
+        self.for_each_phase(phasors, p, |n, c, _| z += self.amplitude[n] * c);
+        z
+    }
+
+    /// Column-averaged horizontal water velocity and acceleration at `p`, in {I}, at the time
+    /// of `phasors`.
+    pub fn kinematics_with(&self, phasors: &WavePhasors, p: &Vector2<f64>) -> WaterKinematics {
+        let (mut u, mut a) = (0.0, 0.0);
+        self.for_each_phase(phasors, p, |n, c, s| {
+            u += self.vel_amp[n] * c;
+            a += self.acc_amp[n] * s;
+        });
+        WaterKinematics {
+            velocity: self.direction * u,
+            acceleration: self.direction * a,
+        }
+    }
+
+    /// Elevation at time t (computes the phasors; for one-off use).
+    pub fn elevation(&self, t: f64, p: &Vector2<f64>) -> f64 {
+        let mut ph = WavePhasors::default();
+        self.phasors_at(t, &mut ph);
+        self.elevation_with(&ph, p)
+    }
+
+    /// Kinematics at time t (computes the phasors; for one-off use).
+    pub fn kinematics(&self, t: f64, p: &Vector2<f64>) -> WaterKinematics {
+        let mut ph = WavePhasors::default();
+        self.phasors_at(t, &mut ph);
+        self.kinematics_with(&ph, p)
+    }
+}
+
+/// The time-dependent half of every component's phase, e^{i(ε_n − ω_n t)}, computed once per
+/// instant and shared by the three cylinders (the integrator needs three instants a step).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WavePhasors {
+    re: Vec<f64>,
+    im: Vec<f64>,
+}
+
+impl WavePhasors {
+    /// These phasors advanced by the rotation `by` (from [`WaveField::rotation`]), into `out`.
+    pub fn advanced(&self, by: &WavePhasors, out: &mut WavePhasors) {
+        out.re.clear();
+        out.im.clear();
+        for n in 0..self.re.len() {
+            let (a, b, c, d) = (self.re[n], self.im[n], by.re[n], by.im[n]);
+            out.re.push(a * c - b * d);
+            out.im.push(a * d + b * c);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand::rngs::ChaCha8Rng;
+
+    fn column() -> WetColumn {
+        WetColumn {
+            upper_radius_m: 2.2,
+            upper_wet_length_m: 1.5056,
+            lower_radius_m: 3.5,
+            lower_length_m: 3.0,
+        }
+    }
+
+    #[test]
+    fn analytic_pm_zeroth_moment_is_hs_squared_over_16() {
+        let sea = SeaState::fully_developed(15.0 * platform::KNOT_MPS, 0.0);
+        let (mut m0, dw) = (0.0, 1e-4);
+        let mut w = dw / 2.0;
+        while w < 20.0 {
+            m0 += modified_pm_spectrum(w, &sea) * dw;
+            w += dw;
+        }
+        assert!((m0 - sea.significant_height_m.powi(2) / 16.0).abs() < 1e-4 * m0);
+        assert!(
+            (sea.significant_height_m - 1.544).abs() < 0.001,
+            "Hs {}",
+            sea.significant_height_m
+        );
+    }
+
+    #[test]
+    fn simulated_record_has_the_spectrums_significant_height() {
+        // A 3-hour elevation record at one point, sampled at 0.5 s: 4 σ_ζ against H_s, and the
+        // mean zero-up-crossing period against T_z.
+        let sea = SeaState::fully_developed(15.0 * platform::KNOT_MPS, 0.4);
+        let field = WaveField::new(sea, 40, &column(), &mut ChaCha8Rng::seed_from_u64(7));
+        let p = Vector2::new(3.0, -2.0);
+        let n = 21_600;
+        let z: Vec<f64> = (0..n)
+            .map(|i| field.elevation(i as f64 * 0.5, &p))
+            .collect();
+        let mean = z.iter().sum::<f64>() / n as f64;
+        let var = z.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64;
+        let hs = 4.0 * var.sqrt();
+        let rel = (hs - sea.significant_height_m).abs() / sea.significant_height_m;
+        assert!(
+            rel < 0.10,
+            "Hs simulated {hs:.3} vs spectrum {:.3}",
+            sea.significant_height_m
+        );
+        let up = z.windows(2).filter(|w| w[0] < mean && w[1] >= mean).count();
+        let tz = n as f64 * 0.5 / up as f64;
+        let rel_t = (tz - sea.zero_crossing_period_s).abs() / sea.zero_crossing_period_s;
+        assert!(
+            rel_t < 0.10,
+            "Tz simulated {tz:.2} vs {:.2}",
+            sea.zero_crossing_period_s
+        );
+    }
+
+    #[test]
+    fn recurrence_equals_direct_evaluation() {
+        let sea = SeaState::fully_developed(7.0, 1.0);
+        let field = WaveField::new(sea, 30, &column(), &mut ChaCha8Rng::seed_from_u64(1));
+        let (t, p) = (123.4, Vector2::new(-40.0, 25.0));
+        let d = p.dot(&field.direction);
+        let direct: f64 = (0..30)
+            .map(|n| {
+                field.amplitude[n]
+                    * ((field.k0 + n as f64 * field.dk) * d - field.omega[n] * t + field.phase[n])
+                        .cos()
+            })
+            .sum();
+        assert!((field.elevation(t, &p) - direct).abs() < 1e-12);
+    }
+
+    #[test]
+    fn deep_water_velocity_and_acceleration_are_consistent() {
+        // ∂u/∂t from the field equals the finite difference of its velocity.
+        let sea = SeaState::fully_developed(7.0, 0.0);
+        let field = WaveField::new(sea, 30, &column(), &mut ChaCha8Rng::seed_from_u64(2));
+        let p = Vector2::new(1.0, 2.0);
+        let (t, h) = (50.0, 1e-4);
+        let fd = (field.kinematics(t + h, &p).velocity - field.kinematics(t - h, &p).velocity)
+            / (2.0 * h);
+        assert!((fd - field.kinematics(t, &p).acceleration).norm() < 1e-6);
+    }
+
+    #[test]
+    fn advanced_phasors_equal_phasors_at_the_later_time() {
+        let sea = SeaState::fully_developed(7.0, 0.0);
+        let field = WaveField::new(sea, 30, &column(), &mut ChaCha8Rng::seed_from_u64(4));
+        let (mut a, mut b, mut c) = (
+            WavePhasors::default(),
+            WavePhasors::default(),
+            WavePhasors::default(),
+        );
+        field.phasors_at(1000.0, &mut a);
+        a.advanced(&field.rotation(0.025), &mut b);
+        field.phasors_at(1000.025, &mut c);
+        for n in 0..30 {
+            assert!((b.re[n] - c.re[n]).abs() < 1e-12 && (b.im[n] - c.im[n]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn different_seeds_give_different_seas() {
+        let sea = SeaState::fully_developed(7.0, 0.0);
+        let a = WaveField::new(sea, 20, &column(), &mut ChaCha8Rng::seed_from_u64(1));
+        let b = WaveField::new(sea, 20, &column(), &mut ChaCha8Rng::seed_from_u64(2));
+        let p = Vector2::zeros();
+        assert_ne!(a.elevation(10.0, &p), b.elevation(10.0, &p));
+    }
+}
