@@ -1,0 +1,201 @@
+//! The jet-command frame: thrust (N) and azimuth (rad) for jets A, B, C, the fix it answers,
+//! and flags. Wire format: postcard(frame) ‖ CRC-32 (ISO-HDLC, little-endian) of those bytes,
+//! COBS-encoded and terminated by 0x00 — so one frame is one UDP datagram or a run of serial
+//! bytes alike, and a decoder resynchronises on the next 0x00 after garbage. COBS alone does
+//! not catch a flipped byte; the CRC does. The first field is a layout version.
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Layout version written in every frame.
+pub const FRAME_VERSION: u8 = 1;
+/// Largest encoded frame, delimiter included (a frame is ~70 bytes).
+pub const MAX_FRAME_BYTES: usize = 128;
+
+const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// Flag bit: the controller is in its safe state (no valid fix), the thrusts are idle.
+pub const FLAG_SAFE_STATE: u8 = 1;
+/// Flag bit: the demand exceeded the jets and was scaled down.
+pub const FLAG_SATURATED: u8 = 2;
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct JetCommandFrame {
+    pub version: u8,
+    /// The controller's frame counter.
+    pub seq: u32,
+    /// UTC time of day of the position fix this frame answers, ms since midnight.
+    pub fix_time_ms: u32,
+    pub flags: u8,
+    pub thrust_n: [f64; 3],
+    pub azimuth_rad: [f64; 3],
+}
+
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum FrameError {
+    #[error("frame longer than {MAX_FRAME_BYTES} bytes")]
+    TooLong,
+    #[error("COBS decoding failed")]
+    Cobs,
+    #[error("frame too short for its CRC ({0} bytes)")]
+    TooShort(usize),
+    #[error("CRC mismatch: computed {computed:08x}, found {found:08x}")]
+    Crc { computed: u32, found: u32 },
+    #[error("unknown frame layout: {0}")]
+    Layout(String),
+    #[error("unknown frame version {0} (this build reads {FRAME_VERSION})")]
+    Version(u8),
+    #[error("non-finite value in a command frame")]
+    NonFinite,
+}
+
+impl JetCommandFrame {
+    /// Appends the encoded frame (with its 0x00 delimiter) to `out`.
+    pub fn encode_into(&self, out: &mut Vec<u8>) {
+        let mut raw = [0u8; MAX_FRAME_BYTES];
+        // A frame of fixed-size fields always fits; postcard errors only on a full buffer.
+        let used = postcard::to_slice(self, &mut raw).map(|s| s.len()).unwrap_or(0);
+        let crc = CRC.checksum(&raw[..used]).to_le_bytes();
+        raw[used..used + 4].copy_from_slice(&crc);
+        let start = out.len();
+        out.resize(start + cobs::max_encoding_length(used + 4), 0);
+        let n = cobs::encode(&raw[..used + 4], &mut out[start..]);
+        out.truncate(start + n);
+        out.push(0);
+    }
+
+    pub fn encode(&self) -> Vec<u8> {
+        let mut v = Vec::with_capacity(80);
+        self.encode_into(&mut v);
+        v
+    }
+
+    /// Decodes one COBS block (without its 0x00 delimiter).
+    pub fn decode_block(block: &[u8]) -> Result<Self, FrameError> {
+        if block.len() > MAX_FRAME_BYTES {
+            return Err(FrameError::TooLong);
+        }
+        let mut raw = [0u8; MAX_FRAME_BYTES];
+        let n = cobs::decode(block, &mut raw).map_err(|_| FrameError::Cobs)?.frame_size();
+        if n < 5 {
+            return Err(FrameError::TooShort(n));
+        }
+        let (payload, crc) = raw[..n].split_at(n - 4);
+        let found = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
+        let computed = CRC.checksum(payload);
+        if computed != found {
+            return Err(FrameError::Crc { computed, found });
+        }
+        if payload[0] != FRAME_VERSION {
+            return Err(FrameError::Version(payload[0]));
+        }
+        let (frame, rest): (Self, &[u8]) = postcard::take_from_bytes(payload).map_err(|e| FrameError::Layout(e.to_string()))?;
+        if !rest.is_empty() {
+            return Err(FrameError::Layout(format!("{} trailing bytes", rest.len())));
+        }
+        if frame.thrust_n.iter().chain(&frame.azimuth_rad).any(|v| !v.is_finite()) {
+            return Err(FrameError::NonFinite);
+        }
+        Ok(frame)
+    }
+}
+
+/// Accumulates bytes and yields a result per 0x00-delimited block; bounded memory.
+#[derive(Debug, Default)]
+pub struct FrameDecoder {
+    buf: Vec<u8>,
+    overflow: bool,
+}
+
+impl FrameDecoder {
+    pub fn new() -> Self {
+        Self { buf: Vec::with_capacity(MAX_FRAME_BYTES), overflow: false }
+    }
+
+    pub fn push(&mut self, bytes: &[u8], mut on_frame: impl FnMut(Result<JetCommandFrame, FrameError>)) {
+        for &b in bytes {
+            if b == 0 {
+                if self.overflow {
+                    on_frame(Err(FrameError::TooLong));
+                } else if !self.buf.is_empty() {
+                    on_frame(JetCommandFrame::decode_block(&self.buf));
+                }
+                self.buf.clear();
+                self.overflow = false;
+            } else if self.buf.len() < MAX_FRAME_BYTES {
+                self.buf.push(b);
+            } else {
+                self.overflow = true;
+            }
+        }
+    }
+
+    pub fn pending(&self) -> usize {
+        self.buf.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame() -> JetCommandFrame {
+        JetCommandFrame {
+            version: FRAME_VERSION,
+            seq: 7,
+            fix_time_ms: 45_296_200,
+            flags: FLAG_SATURATED,
+            thrust_n: [1250.0, 20_000.0, 3456.5],
+            azimuth_rad: [0.0, -3.1, 1.2],
+        }
+    }
+
+    #[test]
+    fn round_trip_and_one_zero_at_the_end() {
+        let f = frame();
+        let bytes = f.encode();
+        assert_eq!(bytes.iter().filter(|&&b| b == 0).count(), 1);
+        assert_eq!(*bytes.last().unwrap(), 0);
+        assert!(bytes.len() <= MAX_FRAME_BYTES);
+        assert_eq!(JetCommandFrame::decode_block(&bytes[..bytes.len() - 1]), Ok(f));
+    }
+
+    #[test]
+    fn every_single_byte_flip_is_refused() {
+        let bytes = frame().encode();
+        for i in 0..bytes.len() - 1 {
+            for bit in 0..8 {
+                let mut b = bytes.clone();
+                b[i] ^= 1 << bit;
+                let mut got = vec![];
+                FrameDecoder::new().push(&b, |r| got.push(r));
+                assert!(got.iter().all(|r| r.is_err()), "flip of bit {bit} in byte {i} accepted: {got:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn nan_and_wrong_version_are_refused() {
+        let mut f = frame();
+        f.thrust_n[1] = f64::NAN;
+        let b = f.encode();
+        assert_eq!(JetCommandFrame::decode_block(&b[..b.len() - 1]), Err(FrameError::NonFinite));
+        let mut f = frame();
+        f.version = 9;
+        let b = f.encode();
+        assert_eq!(JetCommandFrame::decode_block(&b[..b.len() - 1]), Err(FrameError::Version(9)));
+    }
+
+    #[test]
+    fn decoder_resyncs_after_garbage_and_stays_bounded() {
+        let mut d = FrameDecoder::new();
+        let mut got = vec![];
+        d.push(&[0x55; 1000], |r| got.push(r));
+        assert!(d.pending() <= MAX_FRAME_BYTES);
+        d.push(&[0], |r| got.push(r));
+        d.push(&frame().encode(), |r| got.push(r));
+        assert_eq!(got.len(), 2);
+        assert_eq!(got[0], Err(FrameError::TooLong));
+        assert_eq!(got[1], Ok(frame()));
+    }
+}

@@ -1,0 +1,87 @@
+//! WGS84 geodetic coordinates ⇄ a local east-north-up tangent plane at a site origin.
+//!
+//! Exact formulas, not a flat-earth approximation: geodetic → ECEF (the ellipsoid's prime
+//! vertical radius N), ECEF → ENU by the origin's rotation, and back; ECEF → geodetic by
+//! Bowring's iteration, which converges to well below a micrometre in three rounds near the
+//! surface. The rig's {I} frame is this ENU plane: x east, y north.
+
+const A: f64 = 6_378_137.0;
+const F: f64 = 1.0 / 298.257_223_563;
+const E2: f64 = F * (2.0 - F);
+
+fn to_ecef(lat_deg: f64, lon_deg: f64, h: f64) -> [f64; 3] {
+    let (sl, cl) = lat_deg.to_radians().sin_cos();
+    let (so, co) = lon_deg.to_radians().sin_cos();
+    let n = A / (1.0 - E2 * sl * sl).sqrt();
+    [(n + h) * cl * co, (n + h) * cl * so, (n * (1.0 - E2) + h) * sl]
+}
+
+fn from_ecef(p: [f64; 3]) -> (f64, f64, f64) {
+    let [x, y, z] = p;
+    let lon = y.atan2(x);
+    let r = x.hypot(y);
+    let mut lat = z.atan2(r * (1.0 - E2));
+    let mut h = 0.0;
+    for _ in 0..5 {
+        let s = lat.sin();
+        let n = A / (1.0 - E2 * s * s).sqrt();
+        h = if lat.cos().abs() > 1e-9 { r / lat.cos() - n } else { z.abs() - n * (1.0 - E2) };
+        lat = z.atan2(r * (1.0 - E2 * n / (n + h)));
+    }
+    (lat.to_degrees(), lon.to_degrees(), h)
+}
+
+/// A local ENU frame anchored at a geodetic origin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalFrame {
+    origin_ecef: [f64; 3],
+    /// Rows: east, north, up unit vectors in ECEF.
+    rot: [[f64; 3]; 3],
+}
+
+impl LocalFrame {
+    pub fn new(lat_deg: f64, lon_deg: f64, height_m: f64) -> Self {
+        let (sl, cl) = lat_deg.to_radians().sin_cos();
+        let (so, co) = lon_deg.to_radians().sin_cos();
+        Self {
+            origin_ecef: to_ecef(lat_deg, lon_deg, height_m),
+            rot: [[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]],
+        }
+    }
+
+    /// (east, north, up) in metres of a geodetic point.
+    pub fn to_local(&self, lat_deg: f64, lon_deg: f64, height_m: f64) -> [f64; 3] {
+        let p = to_ecef(lat_deg, lon_deg, height_m);
+        let d = [p[0] - self.origin_ecef[0], p[1] - self.origin_ecef[1], p[2] - self.origin_ecef[2]];
+        self.rot.map(|r| r[0] * d[0] + r[1] * d[1] + r[2] * d[2])
+    }
+
+    /// (lat°, lon°, height m) of a local point.
+    pub fn to_geodetic(&self, east: f64, north: f64, up: f64) -> (f64, f64, f64) {
+        let l = [east, north, up];
+        let r = &self.rot;
+        let d: [f64; 3] = std::array::from_fn(|i| r[0][i] * l[0] + r[1][i] * l[1] + r[2][i] * l[2]);
+        from_ecef([self.origin_ecef[0] + d[0], self.origin_ecef[1] + d[1], self.origin_ecef[2] + d[2]])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_is_sub_millimetre_and_scale_is_right() {
+        let f = LocalFrame::new(36.62, 21.58, 0.0);
+        for (e, n, u) in [(0.0, 0.0, 0.0), (5.0, 5.0, 0.0), (-1234.5, 987.6, 3.0), (40_000.0, -20_000.0, 0.0)] {
+            let (lat, lon, h) = f.to_geodetic(e, n, u);
+            let back = f.to_local(lat, lon, h);
+            assert!((back[0] - e).abs() < 1e-6 && (back[1] - n).abs() < 1e-6 && (back[2] - u).abs() < 1e-6);
+        }
+        // One arc-minute of latitude at 36.6° N is 1849.6 m on WGS84 (meridian radius of
+        // curvature M = a(1−e²)/(1−e² sin²φ)^1.5).
+        let north = f.to_local(36.62 + 1.0 / 60.0, 21.58, 0.0)[1];
+        let s = 36.62f64.to_radians().sin();
+        let m = A * (1.0 - E2) / (1.0 - E2 * s * s).powf(1.5);
+        assert!((north - m * (1.0 / 60.0f64).to_radians()).abs() < 0.01, "{north}");
+    }
+}

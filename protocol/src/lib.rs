@@ -1,0 +1,14 @@
+//! What crosses the rig's wires, and nothing of physics: NMEA 0183 sentences (parsing with
+//! checksums and limits, writing, line framing), WGS84 lat/lon ⇄ local metres, the jet-command
+//! frame, and link addresses (`udp://…`, `serial:///dev/…?baud=…`) with their async opening.
+//!
+//! Everything but [`link`] is sans-IO: functions and state machines fed bytes.
+
+pub mod frame;
+pub mod geodesy;
+pub mod link;
+pub mod nmea;
+
+pub use frame::{FrameDecoder, FrameError, JetCommandFrame};
+pub use geodesy::LocalFrame;
+pub use link::{Link, LinkAddress, LinkError};

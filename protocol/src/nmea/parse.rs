@@ -1,0 +1,357 @@
+//! Sentence parsing: checksum and length first, then the fields of GGA, RMC, HDT and THS.
+//!
+//! ```text
+//! $--GGA,hhmmss.ss,llll.ll,a,yyyyy.yy,a,q,nn,h.h,a.a,M,g.g,M,age,stn*hh
+//! $--RMC,hhmmss.ss,A,llll.ll,a,yyyyy.yy,a,sog,cog,ddmmyy,mv,e[,mode[,nav]]*hh
+//! $--HDT,h.h,T*hh
+//! $--THS,h.h,m*hh          (m: A autonomous, E estimated, M manual, S simulator, V invalid)
+//! ```
+
+use thiserror::Error;
+
+use super::{MAX_SENTENCE_CHARS, checksum};
+
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum NmeaError {
+    #[error("sentence of {len} characters (with CRLF) exceeds the limit")]
+    TooLong { len: usize },
+    #[error("not a sentence: it does not start with '$' or '!'")]
+    NoStart,
+    #[error("non-ASCII or control byte in sentence")]
+    NotAscii,
+    #[error("no checksum")]
+    MissingChecksum,
+    #[error("checksum mismatch: computed {computed:02X}, found {found}")]
+    ChecksumMismatch { computed: u8, found: String },
+    #[error("address field {0:?} is not a talker and sentence type")]
+    BadAddress(String),
+    #[error("{sentence}: field {field} ({name}) = {value:?} is malformed")]
+    BadField { sentence: &'static str, field: usize, name: &'static str, value: String },
+    #[error("{sentence}: {found} fields, at least {needed} needed")]
+    TooFewFields { sentence: &'static str, found: usize, needed: usize },
+}
+
+/// UTC time of day, seconds since midnight (hhmmss.ss with its decimals).
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+pub struct TimeOfDay(pub f64);
+
+impl TimeOfDay {
+    /// Milliseconds since midnight, rounded (NMEA gives at most millisecond decimals).
+    pub fn millis(&self) -> u32 {
+        (self.0 * 1000.0).round() as u32
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Date {
+    pub year: u16,
+    pub month: u8,
+    pub day: u8,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gga {
+    pub time: Option<TimeOfDay>,
+    pub lat_deg: Option<f64>,
+    pub lon_deg: Option<f64>,
+    /// 0 = no fix.
+    pub quality: u8,
+    pub satellites: Option<u8>,
+    pub hdop: Option<f64>,
+    pub altitude_m: Option<f64>,
+}
+
+impl Gga {
+    /// A usable position: a fix quality other than 0 and both coordinates.
+    pub fn has_fix(&self) -> bool {
+        self.quality != 0 && self.lat_deg.is_some() && self.lon_deg.is_some() && self.time.is_some()
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rmc {
+    pub time: Option<TimeOfDay>,
+    /// Status A (valid); V is a warning (no fix).
+    pub valid: bool,
+    pub lat_deg: Option<f64>,
+    pub lon_deg: Option<f64>,
+    pub sog_kn: Option<f64>,
+    pub cog_deg: Option<f64>,
+    pub date: Option<Date>,
+}
+
+/// True heading from HDT, or THS with its mode indicator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Heading {
+    pub heading_deg: Option<f64>,
+    /// THS's mode; HDT has none ('A' is assumed).
+    pub mode: u8,
+}
+
+impl Heading {
+    pub fn is_valid(&self) -> bool {
+        self.heading_deg.is_some() && matches!(self.mode, b'A' | b'E' | b'M' | b'S')
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Sentence<'a> {
+    Gga { talker: &'a str, gga: Gga },
+    Rmc { talker: &'a str, rmc: Rmc },
+    Hdt { talker: &'a str, heading: Heading },
+    Ths { talker: &'a str, heading: Heading },
+    /// A well-formed sentence of another type (or proprietary), passed over.
+    Other { address: &'a str },
+}
+
+/// Checks and parses one line (without CR/LF), refusing lines over the standard's 82
+/// characters.
+pub fn parse_sentence(line: &[u8]) -> Result<Sentence<'_>, NmeaError> {
+    parse_sentence_with_limit(line, MAX_SENTENCE_CHARS + 2)
+}
+
+/// As [`parse_sentence`] with another length limit (characters including CRLF). Real
+/// high-precision receivers exceed 82: the Septentrio and u-blox F9P recordings in
+/// `fixtures/gps-noise` write 86–94 character GGAs. The controller's limit is configurable
+/// for them; the recording reader takes up to [`super::MAX_LINE_BYTES`].
+pub fn parse_sentence_with_limit(line: &[u8], max_chars: usize) -> Result<Sentence<'_>, NmeaError> {
+    if line.len() + 2 > max_chars {
+        return Err(NmeaError::TooLong { len: line.len() + 2 });
+    }
+    let (&start, rest) = line.split_first().ok_or(NmeaError::NoStart)?;
+    if start != b'$' && start != b'!' {
+        return Err(NmeaError::NoStart);
+    }
+    if rest.iter().any(|&b| !(0x20..0x7f).contains(&b)) {
+        return Err(NmeaError::NotAscii);
+    }
+    // ASCII checked above, so this cannot fail; map it anyway rather than unwrap.
+    let text = std::str::from_utf8(rest).map_err(|_| NmeaError::NotAscii)?;
+    let star = text.rfind('*').ok_or(NmeaError::MissingChecksum)?;
+    let (body, found) = (&text[..star], &text[star + 1..]);
+    let computed = checksum(body.as_bytes());
+    match u8::from_str_radix(found, 16) {
+        Ok(v) if found.len() == 2 && v == computed => {}
+        _ => return Err(NmeaError::ChecksumMismatch { computed, found: found.to_string() }),
+    }
+    let mut fields = body.split(',');
+    let address = fields.next().unwrap_or_default();
+    if address.len() < 3 || !address.bytes().all(|b| b.is_ascii_alphanumeric()) {
+        return Err(NmeaError::BadAddress(address.to_string()));
+    }
+    if address.starts_with('P') || address.len() != 5 {
+        return Ok(Sentence::Other { address });
+    }
+    let (talker, kind) = address.split_at(2);
+    let f: Fields = Fields::collect(fields);
+    match kind {
+        "GGA" => Ok(Sentence::Gga { talker, gga: parse_gga(&f)? }),
+        "RMC" => Ok(Sentence::Rmc { talker, rmc: parse_rmc(&f)? }),
+        "HDT" => Ok(Sentence::Hdt { talker, heading: parse_hdt(&f)? }),
+        "THS" => Ok(Sentence::Ths { talker, heading: parse_ths(&f)? }),
+        _ => Ok(Sentence::Other { address }),
+    }
+}
+
+/// Up to 24 fields, borrowed; no allocation.
+struct Fields<'a> {
+    items: [&'a str; 24],
+    len: usize,
+}
+
+impl<'a> Fields<'a> {
+    fn collect(it: impl Iterator<Item = &'a str>) -> Self {
+        let mut f = Fields { items: [""; 24], len: 0 };
+        for s in it.take(24) {
+            f.items[f.len] = s;
+            f.len += 1;
+        }
+        f
+    }
+    fn get(&self, i: usize) -> &'a str {
+        if i < self.len { self.items[i] } else { "" }
+    }
+    fn need(&self, sentence: &'static str, needed: usize) -> Result<(), NmeaError> {
+        if self.len < needed { Err(NmeaError::TooFewFields { sentence, found: self.len, needed }) } else { Ok(()) }
+    }
+}
+
+fn bad(sentence: &'static str, field: usize, name: &'static str, value: &str) -> NmeaError {
+    NmeaError::BadField { sentence, field, name, value: value.to_string() }
+}
+
+fn opt_f64(s: &'static str, f: &Fields, i: usize, name: &'static str) -> Result<Option<f64>, NmeaError> {
+    let v = f.get(i);
+    if v.is_empty() {
+        return Ok(None);
+    }
+    match v.parse::<f64>() {
+        Ok(x) if x.is_finite() => Ok(Some(x)),
+        _ => Err(bad(s, i, name, v)),
+    }
+}
+
+fn digits(v: &str, range: std::ops::Range<usize>) -> Option<u32> {
+    let d = v.get(range)?;
+    if d.bytes().all(|b| b.is_ascii_digit()) { d.parse().ok() } else { None }
+}
+
+fn time_of_day(s: &'static str, f: &Fields, i: usize) -> Result<Option<TimeOfDay>, NmeaError> {
+    let v = f.get(i);
+    if v.is_empty() {
+        return Ok(None);
+    }
+    let err = || bad(s, i, "time", v);
+    let (hh, mm) = (digits(v, 0..2).ok_or_else(err)?, digits(v, 2..4).ok_or_else(err)?);
+    let secs: f64 = v.get(4..).filter(|r| !r.is_empty() && !r.starts_with(['+', '-'])).ok_or_else(err)?.parse().map_err(|_| err())?;
+    if hh > 23 || mm > 59 || !(0.0..61.0).contains(&secs) || v.as_bytes().get(6).is_some_and(|&b| b != b'.') {
+        return Err(err());
+    }
+    Ok(Some(TimeOfDay(f64::from(hh * 3600 + mm * 60) + secs)))
+}
+
+/// ddmm.mmmm (lat, `deg_digits` = 2) or dddmm.mmmm (lon, 3) with its hemisphere.
+fn coordinate(s: &'static str, f: &Fields, i: usize, deg_digits: usize, name: &'static str) -> Result<Option<f64>, NmeaError> {
+    let (v, h) = (f.get(i), f.get(i + 1));
+    if v.is_empty() && h.is_empty() {
+        return Ok(None);
+    }
+    let err = || bad(s, i, name, v);
+    let deg = digits(v, 0..deg_digits).ok_or_else(err)?;
+    let min_text = v.get(deg_digits..).filter(|m| m.len() >= 2 && m.as_bytes()[0].is_ascii_digit()).ok_or_else(err)?;
+    let minutes: f64 = min_text.parse().map_err(|_| err())?;
+    if !(0.0..60.0).contains(&minutes) {
+        return Err(err());
+    }
+    let value = f64::from(deg) + minutes / 60.0;
+    let (limit, pos, neg) = if deg_digits == 2 { (90.0, "N", "S") } else { (180.0, "E", "W") };
+    if value > limit {
+        return Err(err());
+    }
+    match h {
+        _ if h == pos => Ok(Some(value)),
+        _ if h == neg => Ok(Some(-value)),
+        _ => Err(bad(s, i + 1, "hemisphere", h)),
+    }
+}
+
+fn parse_gga(f: &Fields) -> Result<Gga, NmeaError> {
+    const S: &str = "GGA";
+    f.need(S, 9)?;
+    let q = f.get(5);
+    let quality = if q.is_empty() { 0 } else { q.parse::<u8>().map_err(|_| bad(S, 5, "quality", q))? };
+    let sats = f.get(6);
+    let satellites = if sats.is_empty() { None } else { Some(sats.parse::<u8>().map_err(|_| bad(S, 6, "satellites", sats))?) };
+    Ok(Gga {
+        time: time_of_day(S, f, 0)?,
+        lat_deg: coordinate(S, f, 1, 2, "latitude")?,
+        lon_deg: coordinate(S, f, 3, 3, "longitude")?,
+        quality,
+        satellites,
+        hdop: opt_f64(S, f, 7, "hdop")?,
+        altitude_m: opt_f64(S, f, 8, "altitude")?,
+    })
+}
+
+fn parse_rmc(f: &Fields) -> Result<Rmc, NmeaError> {
+    const S: &str = "RMC";
+    f.need(S, 9)?;
+    let status = f.get(1);
+    let valid = match status {
+        "A" => true,
+        "V" | "" => false,
+        _ => return Err(bad(S, 1, "status", status)),
+    };
+    let d = f.get(8);
+    let date = if d.is_empty() {
+        None
+    } else {
+        let err = || bad(S, 8, "date", d);
+        if d.len() != 6 {
+            return Err(err());
+        }
+        let (dd, mm, yy) = (digits(d, 0..2).ok_or_else(err)?, digits(d, 2..4).ok_or_else(err)?, digits(d, 4..6).ok_or_else(err)?);
+        if !(1..=31).contains(&dd) || !(1..=12).contains(&mm) {
+            return Err(err());
+        }
+        // Two-digit years: 80–99 are 1980–1999 (GPS began in 1980), the rest 2000–2079.
+        let year = if yy >= 80 { 1900 + yy } else { 2000 + yy };
+        Some(Date { year: year as u16, month: mm as u8, day: dd as u8 })
+    };
+    Ok(Rmc {
+        time: time_of_day(S, f, 0)?,
+        valid,
+        lat_deg: coordinate(S, f, 2, 2, "latitude")?,
+        lon_deg: coordinate(S, f, 4, 3, "longitude")?,
+        sog_kn: opt_f64(S, f, 6, "speed over ground")?,
+        cog_deg: opt_f64(S, f, 7, "course over ground")?,
+        date,
+    })
+}
+
+fn heading_value(s: &'static str, f: &Fields) -> Result<Option<f64>, NmeaError> {
+    let h = opt_f64(s, f, 0, "heading")?;
+    match h {
+        Some(v) if !(0.0..=360.0).contains(&v) => Err(bad(s, 0, "heading", f.get(0))),
+        other => Ok(other),
+    }
+}
+
+fn parse_hdt(f: &Fields) -> Result<Heading, NmeaError> {
+    f.need("HDT", 1)?;
+    let t = f.get(1);
+    if !(t.is_empty() || t == "T") {
+        return Err(bad("HDT", 1, "true indicator", t));
+    }
+    Ok(Heading { heading_deg: heading_value("HDT", f)?, mode: b'A' })
+}
+
+fn parse_ths(f: &Fields) -> Result<Heading, NmeaError> {
+    f.need("THS", 2)?;
+    let m = f.get(1);
+    let mode = match m.as_bytes() {
+        [c @ (b'A' | b'E' | b'M' | b'S' | b'V')] => *c,
+        [] => b'V',
+        _ => return Err(bad("THS", 1, "mode", m)),
+    };
+    Ok(Heading { heading_deg: heading_value("THS", f)?, mode })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn real_gga_rmc_hdt_ths_parse() {
+        // From gpsd's skytraq-PX1172RH_DS.log in ../shared/gps-noise.
+        let gga = b"$GPGGA,003832.000,4404.1271062,N,12118.8438377,W,5,14,0.8,1127.630,M,-20.300,M,1.000,0000*74";
+        assert!(matches!(parse_sentence(gga), Err(NmeaError::TooLong { len: 94 })), "92 + CRLF is over 82");
+        match parse_sentence_with_limit(gga, 128).unwrap() {
+            Sentence::Gga { talker, gga } => {
+                assert_eq!(talker, "GP");
+                assert!((gga.lat_deg.unwrap() - (44.0 + 4.1271062 / 60.0)).abs() < 1e-12);
+                assert!((gga.lon_deg.unwrap() + (121.0 + 18.8438377 / 60.0)).abs() < 1e-12);
+                assert_eq!((gga.quality, gga.satellites), (5, Some(14)));
+                assert!((gga.time.unwrap().0 - (38.0 * 60.0 + 32.0)).abs() < 1e-9);
+            }
+            other => panic!("{other:?}"),
+        }
+        let Ok(Sentence::Ths { talker: "GN", heading }) = parse_sentence(b"$GNTHS,244.28,A*11") else { panic!() };
+        assert_eq!(heading.heading_deg, Some(244.28));
+        let Ok(Sentence::Hdt { heading, .. }) = parse_sentence(b"$GNHDT,244.28,T*13") else { panic!() };
+        assert!(heading.is_valid());
+        let ths = crate::nmea::write_ths("GN", 77.52, 'V');
+        let Ok(Sentence::Ths { heading, .. }) = parse_sentence(ths.trim_end().as_bytes()) else { panic!() };
+        assert!(!heading.is_valid(), "THS mode V is no heading");
+    }
+
+    #[test]
+    fn refusals_say_why() {
+        assert!(matches!(parse_sentence(b"$GPHDT,12.0,T*FF"), Err(NmeaError::ChecksumMismatch { .. })));
+        assert!(matches!(parse_sentence(b"$GPHDT,12.0,T"), Err(NmeaError::MissingChecksum)));
+        assert!(matches!(parse_sentence(b"GPHDT,12.0,T*00"), Err(NmeaError::NoStart)));
+        let long = format!("$GPGGA,{}*00", "1".repeat(80));
+        assert!(matches!(parse_sentence(long.as_bytes()), Err(NmeaError::TooLong { .. })));
+        assert!(matches!(parse_sentence(b"$GP\xffDT*00"), Err(NmeaError::NotAscii)));
+    }
+}
