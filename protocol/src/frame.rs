@@ -54,7 +54,9 @@ impl JetCommandFrame {
     pub fn encode_into(&self, out: &mut Vec<u8>) {
         let mut raw = [0u8; MAX_FRAME_BYTES];
         // A frame of fixed-size fields always fits; postcard errors only on a full buffer.
-        let used = postcard::to_slice(self, &mut raw).map(|s| s.len()).unwrap_or(0);
+        let used = postcard::to_slice(self, &mut raw)
+            .map(|s| s.len())
+            .unwrap_or(0);
         let crc = CRC.checksum(&raw[..used]).to_le_bytes();
         raw[used..used + 4].copy_from_slice(&crc);
         let start = out.len();
@@ -76,7 +78,9 @@ impl JetCommandFrame {
             return Err(FrameError::TooLong);
         }
         let mut raw = [0u8; MAX_FRAME_BYTES];
-        let n = cobs::decode(block, &mut raw).map_err(|_| FrameError::Cobs)?.frame_size();
+        let n = cobs::decode(block, &mut raw)
+            .map_err(|_| FrameError::Cobs)?
+            .frame_size();
         if n < 5 {
             return Err(FrameError::TooShort(n));
         }
@@ -89,11 +93,17 @@ impl JetCommandFrame {
         if payload[0] != FRAME_VERSION {
             return Err(FrameError::Version(payload[0]));
         }
-        let (frame, rest): (Self, &[u8]) = postcard::take_from_bytes(payload).map_err(|e| FrameError::Layout(e.to_string()))?;
+        let (frame, rest): (Self, &[u8]) =
+            postcard::take_from_bytes(payload).map_err(|e| FrameError::Layout(e.to_string()))?;
         if !rest.is_empty() {
             return Err(FrameError::Layout(format!("{} trailing bytes", rest.len())));
         }
-        if frame.thrust_n.iter().chain(&frame.azimuth_rad).any(|v| !v.is_finite()) {
+        if frame
+            .thrust_n
+            .iter()
+            .chain(&frame.azimuth_rad)
+            .any(|v| !v.is_finite())
+        {
             return Err(FrameError::NonFinite);
         }
         Ok(frame)
@@ -109,10 +119,17 @@ pub struct FrameDecoder {
 
 impl FrameDecoder {
     pub fn new() -> Self {
-        Self { buf: Vec::with_capacity(MAX_FRAME_BYTES), overflow: false }
+        Self {
+            buf: Vec::with_capacity(MAX_FRAME_BYTES),
+            overflow: false,
+        }
     }
 
-    pub fn push(&mut self, bytes: &[u8], mut on_frame: impl FnMut(Result<JetCommandFrame, FrameError>)) {
+    pub fn push(
+        &mut self,
+        bytes: &[u8],
+        mut on_frame: impl FnMut(Result<JetCommandFrame, FrameError>),
+    ) {
         for &b in bytes {
             if b == 0 {
                 if self.overflow {
@@ -157,7 +174,10 @@ mod tests {
         assert_eq!(bytes.iter().filter(|&&b| b == 0).count(), 1);
         assert_eq!(*bytes.last().unwrap(), 0);
         assert!(bytes.len() <= MAX_FRAME_BYTES);
-        assert_eq!(JetCommandFrame::decode_block(&bytes[..bytes.len() - 1]), Ok(f));
+        assert_eq!(
+            JetCommandFrame::decode_block(&bytes[..bytes.len() - 1]),
+            Ok(f)
+        );
     }
 
     #[test]
@@ -169,7 +189,10 @@ mod tests {
                 b[i] ^= 1 << bit;
                 let mut got = vec![];
                 FrameDecoder::new().push(&b, |r| got.push(r));
-                assert!(got.iter().all(|r| r.is_err()), "flip of bit {bit} in byte {i} accepted: {got:?}");
+                assert!(
+                    got.iter().all(|r| r.is_err()),
+                    "flip of bit {bit} in byte {i} accepted: {got:?}"
+                );
             }
         }
     }
@@ -179,11 +202,17 @@ mod tests {
         let mut f = frame();
         f.thrust_n[1] = f64::NAN;
         let b = f.encode();
-        assert_eq!(JetCommandFrame::decode_block(&b[..b.len() - 1]), Err(FrameError::NonFinite));
+        assert_eq!(
+            JetCommandFrame::decode_block(&b[..b.len() - 1]),
+            Err(FrameError::NonFinite)
+        );
         let mut f = frame();
         f.version = 9;
         let b = f.encode();
-        assert_eq!(JetCommandFrame::decode_block(&b[..b.len() - 1]), Err(FrameError::Version(9)));
+        assert_eq!(
+            JetCommandFrame::decode_block(&b[..b.len() - 1]),
+            Err(FrameError::Version(9))
+        );
     }
 
     #[test]

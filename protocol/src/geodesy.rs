@@ -13,7 +13,11 @@ fn to_ecef(lat_deg: f64, lon_deg: f64, h: f64) -> [f64; 3] {
     let (sl, cl) = lat_deg.to_radians().sin_cos();
     let (so, co) = lon_deg.to_radians().sin_cos();
     let n = A / (1.0 - E2 * sl * sl).sqrt();
-    [(n + h) * cl * co, (n + h) * cl * so, (n * (1.0 - E2) + h) * sl]
+    [
+        (n + h) * cl * co,
+        (n + h) * cl * so,
+        (n * (1.0 - E2) + h) * sl,
+    ]
 }
 
 fn from_ecef(p: [f64; 3]) -> (f64, f64, f64) {
@@ -25,7 +29,11 @@ fn from_ecef(p: [f64; 3]) -> (f64, f64, f64) {
     for _ in 0..5 {
         let s = lat.sin();
         let n = A / (1.0 - E2 * s * s).sqrt();
-        h = if lat.cos().abs() > 1e-9 { r / lat.cos() - n } else { z.abs() - n * (1.0 - E2) };
+        h = if lat.cos().abs() > 1e-9 {
+            r / lat.cos() - n
+        } else {
+            z.abs() - n * (1.0 - E2)
+        };
         lat = z.atan2(r * (1.0 - E2 * n / (n + h)));
     }
     (lat.to_degrees(), lon.to_degrees(), h)
@@ -45,14 +53,22 @@ impl LocalFrame {
         let (so, co) = lon_deg.to_radians().sin_cos();
         Self {
             origin_ecef: to_ecef(lat_deg, lon_deg, height_m),
-            rot: [[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]],
+            rot: [
+                [-so, co, 0.0],
+                [-sl * co, -sl * so, cl],
+                [cl * co, cl * so, sl],
+            ],
         }
     }
 
     /// (east, north, up) in metres of a geodetic point.
     pub fn to_local(&self, lat_deg: f64, lon_deg: f64, height_m: f64) -> [f64; 3] {
         let p = to_ecef(lat_deg, lon_deg, height_m);
-        let d = [p[0] - self.origin_ecef[0], p[1] - self.origin_ecef[1], p[2] - self.origin_ecef[2]];
+        let d = [
+            p[0] - self.origin_ecef[0],
+            p[1] - self.origin_ecef[1],
+            p[2] - self.origin_ecef[2],
+        ];
         self.rot.map(|r| r[0] * d[0] + r[1] * d[1] + r[2] * d[2])
     }
 
@@ -61,7 +77,11 @@ impl LocalFrame {
         let l = [east, north, up];
         let r = &self.rot;
         let d: [f64; 3] = std::array::from_fn(|i| r[0][i] * l[0] + r[1][i] * l[1] + r[2][i] * l[2]);
-        from_ecef([self.origin_ecef[0] + d[0], self.origin_ecef[1] + d[1], self.origin_ecef[2] + d[2]])
+        from_ecef([
+            self.origin_ecef[0] + d[0],
+            self.origin_ecef[1] + d[1],
+            self.origin_ecef[2] + d[2],
+        ])
     }
 }
 
@@ -72,16 +92,28 @@ mod tests {
     #[test]
     fn round_trip_is_sub_millimetre_and_scale_is_right() {
         let f = LocalFrame::new(36.62, 21.58, 0.0);
-        for (e, n, u) in [(0.0, 0.0, 0.0), (5.0, 5.0, 0.0), (-1234.5, 987.6, 3.0), (40_000.0, -20_000.0, 0.0)] {
+        for (e, n, u) in [
+            (0.0, 0.0, 0.0),
+            (5.0, 5.0, 0.0),
+            (-1234.5, 987.6, 3.0),
+            (40_000.0, -20_000.0, 0.0),
+        ] {
             let (lat, lon, h) = f.to_geodetic(e, n, u);
             let back = f.to_local(lat, lon, h);
-            assert!((back[0] - e).abs() < 1e-6 && (back[1] - n).abs() < 1e-6 && (back[2] - u).abs() < 1e-6);
+            assert!(
+                (back[0] - e).abs() < 1e-6
+                    && (back[1] - n).abs() < 1e-6
+                    && (back[2] - u).abs() < 1e-6
+            );
         }
         // One arc-minute of latitude at 36.6° N is 1849.6 m on WGS84 (meridian radius of
         // curvature M = a(1−e²)/(1−e² sin²φ)^1.5).
         let north = f.to_local(36.62 + 1.0 / 60.0, 21.58, 0.0)[1];
         let s = 36.62f64.to_radians().sin();
         let m = A * (1.0 - E2) / (1.0 - E2 * s * s).powf(1.5);
-        assert!((north - m * (1.0 / 60.0f64).to_radians()).abs() < 0.01, "{north}");
+        assert!(
+            (north - m * (1.0 / 60.0f64).to_radians()).abs() < 0.01,
+            "{north}"
+        );
     }
 }

@@ -19,14 +19,22 @@ pub const DEFAULT_BAUD: u32 = 9600;
 
 #[derive(Debug, Error)]
 pub enum LinkError {
-    #[error("link address {addr:?}: unknown scheme (use udp://HOST:PORT or serial:///dev/PATH?baud=N)")]
+    #[error(
+        "link address {addr:?}: unknown scheme (use udp://HOST:PORT or serial:///dev/PATH?baud=N)"
+    )]
     UnknownScheme { addr: String },
     #[error("link address {addr:?}: {what}")]
     Malformed { addr: String, what: String },
     #[error("link {addr}: cannot resolve or bind: {source}")]
-    Udp { addr: String, source: std::io::Error },
+    Udp {
+        addr: String,
+        source: std::io::Error,
+    },
     #[error("link {addr}: cannot open the serial device: {source}")]
-    Serial { addr: String, source: tokio_serial::Error },
+    Serial {
+        addr: String,
+        source: tokio_serial::Error,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -38,9 +46,13 @@ pub enum LinkAddress {
 impl fmt::Display for LinkAddress {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            LinkAddress::Udp { host, port } if host.contains(':') => write!(f, "udp://[{host}]:{port}"),
+            LinkAddress::Udp { host, port } if host.contains(':') => {
+                write!(f, "udp://[{host}]:{port}")
+            }
             LinkAddress::Udp { host, port } => write!(f, "udp://{host}:{port}"),
-            LinkAddress::Serial { path, baud } => write!(f, "serial://{}?baud={baud}", path.display()),
+            LinkAddress::Serial { path, baud } => {
+                write!(f, "serial://{}?baud={baud}", path.display())
+            }
         }
     }
 }
@@ -49,36 +61,62 @@ impl FromStr for LinkAddress {
     type Err = LinkError;
 
     fn from_str(addr: &str) -> Result<Self, LinkError> {
-        let malformed = |what: &str| LinkError::Malformed { addr: addr.to_string(), what: what.to_string() };
+        let malformed = |what: &str| LinkError::Malformed {
+            addr: addr.to_string(),
+            what: what.to_string(),
+        };
         if let Some(rest) = addr.strip_prefix("udp://") {
             let (host, port) = if let Some(v6) = rest.strip_prefix('[') {
-                let (h, p) = v6.split_once(']').ok_or_else(|| malformed("unclosed [ in IPv6 host"))?;
-                (h, p.strip_prefix(':').ok_or_else(|| malformed("missing :PORT"))?)
+                let (h, p) = v6
+                    .split_once(']')
+                    .ok_or_else(|| malformed("unclosed [ in IPv6 host"))?;
+                (
+                    h,
+                    p.strip_prefix(':')
+                        .ok_or_else(|| malformed("missing :PORT"))?,
+                )
             } else {
-                rest.rsplit_once(':').ok_or_else(|| malformed("missing :PORT"))?
+                rest.rsplit_once(':')
+                    .ok_or_else(|| malformed("missing :PORT"))?
             };
             if host.is_empty() {
                 return Err(malformed("missing HOST"));
             }
-            let port: u16 = port.parse().map_err(|_| malformed("PORT is not a number from 0 to 65535"))?;
-            Ok(LinkAddress::Udp { host: host.to_string(), port })
+            let port: u16 = port
+                .parse()
+                .map_err(|_| malformed("PORT is not a number from 0 to 65535"))?;
+            Ok(LinkAddress::Udp {
+                host: host.to_string(),
+                port,
+            })
         } else if let Some(rest) = addr.strip_prefix("serial://") {
             let (path, query) = rest.split_once('?').unwrap_or((rest, ""));
             if !path.starts_with('/') {
-                return Err(malformed("the device must be an absolute path, as in serial:///dev/ttyUSB0"));
+                return Err(malformed(
+                    "the device must be an absolute path, as in serial:///dev/ttyUSB0",
+                ));
             }
             let mut baud = DEFAULT_BAUD;
             for kv in query.split('&').filter(|s| !s.is_empty()) {
                 match kv.split_once('=') {
                     Some(("baud", v)) => {
-                        baud = v.parse().ok().filter(|&b| b > 0).ok_or_else(|| malformed("baud must be a positive integer"))?;
+                        baud = v
+                            .parse()
+                            .ok()
+                            .filter(|&b| b > 0)
+                            .ok_or_else(|| malformed("baud must be a positive integer"))?;
                     }
                     _ => return Err(malformed(&format!("unknown option {kv:?} (only baud=N)"))),
                 }
             }
-            Ok(LinkAddress::Serial { path: PathBuf::from(path), baud })
+            Ok(LinkAddress::Serial {
+                path: PathBuf::from(path),
+                baud,
+            })
         } else {
-            Err(LinkError::UnknownScheme { addr: addr.to_string() })
+            Err(LinkError::UnknownScheme {
+                addr: addr.to_string(),
+            })
         }
     }
 }
@@ -92,8 +130,15 @@ pub enum Role {
 
 /// An open link.
 pub enum Link {
-    Udp { socket: UdpSocket, peer: Option<SocketAddr>, name: String },
-    Serial { port: SerialStream, name: String },
+    Udp {
+        socket: UdpSocket,
+        peer: Option<SocketAddr>,
+        name: String,
+    },
+    Serial {
+        port: SerialStream,
+        name: String,
+    },
 }
 
 impl Link {
@@ -103,21 +148,37 @@ impl Link {
             LinkAddress::Udp { host, port } => {
                 let target = tokio::net::lookup_host((host.as_str(), *port))
                     .await
-                    .map_err(|source| LinkError::Udp { addr: name.clone(), source })?
+                    .map_err(|source| LinkError::Udp {
+                        addr: name.clone(),
+                        source,
+                    })?
                     .next()
-                    .ok_or_else(|| LinkError::Udp { addr: name.clone(), source: std::io::Error::other("no address") })?;
+                    .ok_or_else(|| LinkError::Udp {
+                        addr: name.clone(),
+                        source: std::io::Error::other("no address"),
+                    })?;
                 let (bind, peer) = match role {
                     Role::Receive => (target, None),
-                    Role::Send if target.is_ipv4() => ("0.0.0.0:0".parse().expect("literal"), Some(target)),
+                    Role::Send if target.is_ipv4() => {
+                        ("0.0.0.0:0".parse().expect("literal"), Some(target))
+                    }
                     Role::Send => ("[::]:0".parse().expect("literal"), Some(target)),
                 };
-                let socket = UdpSocket::bind(bind).await.map_err(|source| LinkError::Udp { addr: name.clone(), source })?;
+                let socket = UdpSocket::bind(bind)
+                    .await
+                    .map_err(|source| LinkError::Udp {
+                        addr: name.clone(),
+                        source,
+                    })?;
                 Ok(Link::Udp { socket, peer, name })
             }
             LinkAddress::Serial { path, baud } => {
                 let port = tokio_serial::new(path.to_string_lossy(), *baud)
                     .open_native_async()
-                    .map_err(|source| LinkError::Serial { addr: name.clone(), source })?;
+                    .map_err(|source| LinkError::Serial {
+                        addr: name.clone(),
+                        source,
+                    })?;
                 Ok(Link::Serial { port, name })
             }
         }
@@ -125,7 +186,10 @@ impl Link {
 
     /// Wraps an already open serial stream (e.g. one end of a pty pair).
     pub fn from_serial(port: SerialStream, name: impl Into<String>) -> Link {
-        Link::Serial { port, name: name.into() }
+        Link::Serial {
+            port,
+            name: name.into(),
+        }
     }
 
     pub fn name(&self) -> &str {
@@ -154,10 +218,16 @@ impl Link {
     /// Sends bytes: one datagram to the peer, or written whole to the serial port.
     pub async fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
         match self {
-            Link::Udp { socket, peer: Some(p), .. } => socket.send_to(bytes, *p).await.map(|_| ()),
-            Link::Udp { peer: None, name, .. } => {
-                Err(std::io::Error::other(format!("link {name} was opened for receiving")))
-            }
+            Link::Udp {
+                socket,
+                peer: Some(p),
+                ..
+            } => socket.send_to(bytes, *p).await.map(|_| ()),
+            Link::Udp {
+                peer: None, name, ..
+            } => Err(std::io::Error::other(format!(
+                "link {name} was opened for receiving"
+            ))),
             Link::Serial { port, .. } => port.write_all(bytes).await,
         }
     }
@@ -171,14 +241,33 @@ mod tests {
     fn addresses_parse_and_errors_name_the_address() {
         assert_eq!(
             "udp://127.0.0.1:10110".parse::<LinkAddress>().unwrap(),
-            LinkAddress::Udp { host: "127.0.0.1".into(), port: 10110 }
+            LinkAddress::Udp {
+                host: "127.0.0.1".into(),
+                port: 10110
+            }
         );
         assert_eq!(
-            "serial:///dev/ttyUSB0?baud=115200".parse::<LinkAddress>().unwrap(),
-            LinkAddress::Serial { path: "/dev/ttyUSB0".into(), baud: 115_200 }
+            "serial:///dev/ttyUSB0?baud=115200"
+                .parse::<LinkAddress>()
+                .unwrap(),
+            LinkAddress::Serial {
+                path: "/dev/ttyUSB0".into(),
+                baud: 115_200
+            }
         );
-        assert_eq!("udp://[::1]:5".parse::<LinkAddress>().unwrap().to_string(), "udp://[::1]:5");
-        for bad in ["tcp://x:1", "udp://host", "udp://:4", "udp://h:99999", "serial://dev/tty", "serial:///dev/t?baud=x", "serial:///dev/t?parity=n"] {
+        assert_eq!(
+            "udp://[::1]:5".parse::<LinkAddress>().unwrap().to_string(),
+            "udp://[::1]:5"
+        );
+        for bad in [
+            "tcp://x:1",
+            "udp://host",
+            "udp://:4",
+            "udp://h:99999",
+            "serial://dev/tty",
+            "serial:///dev/t?baud=x",
+            "serial:///dev/t?parity=n",
+        ] {
             let e = bad.parse::<LinkAddress>().unwrap_err().to_string();
             assert!(e.contains(bad), "{bad}: {e}");
         }
@@ -187,7 +276,11 @@ mod tests {
     #[tokio::test]
     async fn missing_device_is_a_clear_error() {
         let addr: LinkAddress = "serial:///dev/does-not-exist?baud=9600".parse().unwrap();
-        let e = Link::open(&addr, Role::Receive).await.err().unwrap().to_string();
+        let e = Link::open(&addr, Role::Receive)
+            .await
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("/dev/does-not-exist"), "{e}");
     }
 }

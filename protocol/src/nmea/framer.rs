@@ -27,7 +27,10 @@ pub struct LineFramer {
 
 impl LineFramer {
     pub fn new() -> Self {
-        Self { buf: Vec::with_capacity(MAX_LINE_BYTES), ..Default::default() }
+        Self {
+            buf: Vec::with_capacity(MAX_LINE_BYTES),
+            ..Default::default()
+        }
     }
 
     /// Feeds bytes; calls `on_line` with each complete line (without CR/LF). Memory stays

@@ -11,8 +11,14 @@ mod parse;
 mod write;
 
 pub use framer::{LineFramer, MAX_LINE_BYTES};
-pub use parse::{Date, Gga, Heading, NmeaError, Rmc, Sentence, TimeOfDay, parse_sentence, parse_sentence_with_limit};
-pub use write::{GgaFields, RmcFields, format_lat, format_lon, sentence, write_gga, write_hdt, write_rmc, write_ths};
+pub use parse::{
+    Date, Gga, Heading, NmeaError, Rmc, Sentence, TimeOfDay, parse_sentence,
+    parse_sentence_with_limit,
+};
+pub use write::{
+    GgaFields, RmcFields, format_lat, format_lon, sentence, write_gga, write_hdt, write_rmc,
+    write_ths,
+};
 
 /// The standard's limit: 82 characters from `$` to the line feed, so 80 before CRLF.
 pub const MAX_SENTENCE_CHARS: usize = 80;

@@ -26,9 +26,18 @@ pub enum NmeaError {
     #[error("address field {0:?} is not a talker and sentence type")]
     BadAddress(String),
     #[error("{sentence}: field {field} ({name}) = {value:?} is malformed")]
-    BadField { sentence: &'static str, field: usize, name: &'static str, value: String },
+    BadField {
+        sentence: &'static str,
+        field: usize,
+        name: &'static str,
+        value: String,
+    },
     #[error("{sentence}: {found} fields, at least {needed} needed")]
-    TooFewFields { sentence: &'static str, found: usize, needed: usize },
+    TooFewFields {
+        sentence: &'static str,
+        found: usize,
+        needed: usize,
+    },
 }
 
 /// UTC time of day, seconds since midnight (hhmmss.ss with its decimals).
@@ -96,12 +105,26 @@ impl Heading {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Sentence<'a> {
-    Gga { talker: &'a str, gga: Gga },
-    Rmc { talker: &'a str, rmc: Rmc },
-    Hdt { talker: &'a str, heading: Heading },
-    Ths { talker: &'a str, heading: Heading },
+    Gga {
+        talker: &'a str,
+        gga: Gga,
+    },
+    Rmc {
+        talker: &'a str,
+        rmc: Rmc,
+    },
+    Hdt {
+        talker: &'a str,
+        heading: Heading,
+    },
+    Ths {
+        talker: &'a str,
+        heading: Heading,
+    },
     /// A well-formed sentence of another type (or proprietary), passed over.
-    Other { address: &'a str },
+    Other {
+        address: &'a str,
+    },
 }
 
 /// Checks and parses one line (without CR/LF), refusing lines over the standard's 82
@@ -116,7 +139,9 @@ pub fn parse_sentence(line: &[u8]) -> Result<Sentence<'_>, NmeaError> {
 /// for them; the recording reader takes up to [`super::MAX_LINE_BYTES`].
 pub fn parse_sentence_with_limit(line: &[u8], max_chars: usize) -> Result<Sentence<'_>, NmeaError> {
     if line.len() + 2 > max_chars {
-        return Err(NmeaError::TooLong { len: line.len() + 2 });
+        return Err(NmeaError::TooLong {
+            len: line.len() + 2,
+        });
     }
     let (&start, rest) = line.split_first().ok_or(NmeaError::NoStart)?;
     if start != b'$' && start != b'!' {
@@ -132,7 +157,12 @@ pub fn parse_sentence_with_limit(line: &[u8], max_chars: usize) -> Result<Senten
     let computed = checksum(body.as_bytes());
     match u8::from_str_radix(found, 16) {
         Ok(v) if found.len() == 2 && v == computed => {}
-        _ => return Err(NmeaError::ChecksumMismatch { computed, found: found.to_string() }),
+        _ => {
+            return Err(NmeaError::ChecksumMismatch {
+                computed,
+                found: found.to_string(),
+            });
+        }
     }
     let mut fields = body.split(',');
     let address = fields.next().unwrap_or_default();
@@ -145,10 +175,22 @@ pub fn parse_sentence_with_limit(line: &[u8], max_chars: usize) -> Result<Senten
     let (talker, kind) = address.split_at(2);
     let f: Fields = Fields::collect(fields);
     match kind {
-        "GGA" => Ok(Sentence::Gga { talker, gga: parse_gga(&f)? }),
-        "RMC" => Ok(Sentence::Rmc { talker, rmc: parse_rmc(&f)? }),
-        "HDT" => Ok(Sentence::Hdt { talker, heading: parse_hdt(&f)? }),
-        "THS" => Ok(Sentence::Ths { talker, heading: parse_ths(&f)? }),
+        "GGA" => Ok(Sentence::Gga {
+            talker,
+            gga: parse_gga(&f)?,
+        }),
+        "RMC" => Ok(Sentence::Rmc {
+            talker,
+            rmc: parse_rmc(&f)?,
+        }),
+        "HDT" => Ok(Sentence::Hdt {
+            talker,
+            heading: parse_hdt(&f)?,
+        }),
+        "THS" => Ok(Sentence::Ths {
+            talker,
+            heading: parse_ths(&f)?,
+        }),
         _ => Ok(Sentence::Other { address }),
     }
 }
@@ -161,7 +203,10 @@ struct Fields<'a> {
 
 impl<'a> Fields<'a> {
     fn collect(it: impl Iterator<Item = &'a str>) -> Self {
-        let mut f = Fields { items: [""; 24], len: 0 };
+        let mut f = Fields {
+            items: [""; 24],
+            len: 0,
+        };
         for s in it.take(24) {
             f.items[f.len] = s;
             f.len += 1;
@@ -172,15 +217,33 @@ impl<'a> Fields<'a> {
         if i < self.len { self.items[i] } else { "" }
     }
     fn need(&self, sentence: &'static str, needed: usize) -> Result<(), NmeaError> {
-        if self.len < needed { Err(NmeaError::TooFewFields { sentence, found: self.len, needed }) } else { Ok(()) }
+        if self.len < needed {
+            Err(NmeaError::TooFewFields {
+                sentence,
+                found: self.len,
+                needed,
+            })
+        } else {
+            Ok(())
+        }
     }
 }
 
 fn bad(sentence: &'static str, field: usize, name: &'static str, value: &str) -> NmeaError {
-    NmeaError::BadField { sentence, field, name, value: value.to_string() }
+    NmeaError::BadField {
+        sentence,
+        field,
+        name,
+        value: value.to_string(),
+    }
 }
 
-fn opt_f64(s: &'static str, f: &Fields, i: usize, name: &'static str) -> Result<Option<f64>, NmeaError> {
+fn opt_f64(
+    s: &'static str,
+    f: &Fields,
+    i: usize,
+    name: &'static str,
+) -> Result<Option<f64>, NmeaError> {
     let v = f.get(i);
     if v.is_empty() {
         return Ok(None);
@@ -193,7 +256,11 @@ fn opt_f64(s: &'static str, f: &Fields, i: usize, name: &'static str) -> Result<
 
 fn digits(v: &str, range: std::ops::Range<usize>) -> Option<u32> {
     let d = v.get(range)?;
-    if d.bytes().all(|b| b.is_ascii_digit()) { d.parse().ok() } else { None }
+    if d.bytes().all(|b| b.is_ascii_digit()) {
+        d.parse().ok()
+    } else {
+        None
+    }
 }
 
 fn time_of_day(s: &'static str, f: &Fields, i: usize) -> Result<Option<TimeOfDay>, NmeaError> {
@@ -202,29 +269,54 @@ fn time_of_day(s: &'static str, f: &Fields, i: usize) -> Result<Option<TimeOfDay
         return Ok(None);
     }
     let err = || bad(s, i, "time", v);
-    let (hh, mm) = (digits(v, 0..2).ok_or_else(err)?, digits(v, 2..4).ok_or_else(err)?);
-    let secs: f64 = v.get(4..).filter(|r| !r.is_empty() && !r.starts_with(['+', '-'])).ok_or_else(err)?.parse().map_err(|_| err())?;
-    if hh > 23 || mm > 59 || !(0.0..61.0).contains(&secs) || v.as_bytes().get(6).is_some_and(|&b| b != b'.') {
+    let (hh, mm) = (
+        digits(v, 0..2).ok_or_else(err)?,
+        digits(v, 2..4).ok_or_else(err)?,
+    );
+    let secs: f64 = v
+        .get(4..)
+        .filter(|r| !r.is_empty() && !r.starts_with(['+', '-']))
+        .ok_or_else(err)?
+        .parse()
+        .map_err(|_| err())?;
+    if hh > 23
+        || mm > 59
+        || !(0.0..61.0).contains(&secs)
+        || v.as_bytes().get(6).is_some_and(|&b| b != b'.')
+    {
         return Err(err());
     }
     Ok(Some(TimeOfDay(f64::from(hh * 3600 + mm * 60) + secs)))
 }
 
 /// ddmm.mmmm (lat, `deg_digits` = 2) or dddmm.mmmm (lon, 3) with its hemisphere.
-fn coordinate(s: &'static str, f: &Fields, i: usize, deg_digits: usize, name: &'static str) -> Result<Option<f64>, NmeaError> {
+fn coordinate(
+    s: &'static str,
+    f: &Fields,
+    i: usize,
+    deg_digits: usize,
+    name: &'static str,
+) -> Result<Option<f64>, NmeaError> {
     let (v, h) = (f.get(i), f.get(i + 1));
     if v.is_empty() && h.is_empty() {
         return Ok(None);
     }
     let err = || bad(s, i, name, v);
     let deg = digits(v, 0..deg_digits).ok_or_else(err)?;
-    let min_text = v.get(deg_digits..).filter(|m| m.len() >= 2 && m.as_bytes()[0].is_ascii_digit()).ok_or_else(err)?;
+    let min_text = v
+        .get(deg_digits..)
+        .filter(|m| m.len() >= 2 && m.as_bytes()[0].is_ascii_digit())
+        .ok_or_else(err)?;
     let minutes: f64 = min_text.parse().map_err(|_| err())?;
     if !(0.0..60.0).contains(&minutes) {
         return Err(err());
     }
     let value = f64::from(deg) + minutes / 60.0;
-    let (limit, pos, neg) = if deg_digits == 2 { (90.0, "N", "S") } else { (180.0, "E", "W") };
+    let (limit, pos, neg) = if deg_digits == 2 {
+        (90.0, "N", "S")
+    } else {
+        (180.0, "E", "W")
+    };
     if value > limit {
         return Err(err());
     }
@@ -239,9 +331,20 @@ fn parse_gga(f: &Fields) -> Result<Gga, NmeaError> {
     const S: &str = "GGA";
     f.need(S, 9)?;
     let q = f.get(5);
-    let quality = if q.is_empty() { 0 } else { q.parse::<u8>().map_err(|_| bad(S, 5, "quality", q))? };
+    let quality = if q.is_empty() {
+        0
+    } else {
+        q.parse::<u8>().map_err(|_| bad(S, 5, "quality", q))?
+    };
     let sats = f.get(6);
-    let satellites = if sats.is_empty() { None } else { Some(sats.parse::<u8>().map_err(|_| bad(S, 6, "satellites", sats))?) };
+    let satellites = if sats.is_empty() {
+        None
+    } else {
+        Some(
+            sats.parse::<u8>()
+                .map_err(|_| bad(S, 6, "satellites", sats))?,
+        )
+    };
     Ok(Gga {
         time: time_of_day(S, f, 0)?,
         lat_deg: coordinate(S, f, 1, 2, "latitude")?,
@@ -270,13 +373,21 @@ fn parse_rmc(f: &Fields) -> Result<Rmc, NmeaError> {
         if d.len() != 6 {
             return Err(err());
         }
-        let (dd, mm, yy) = (digits(d, 0..2).ok_or_else(err)?, digits(d, 2..4).ok_or_else(err)?, digits(d, 4..6).ok_or_else(err)?);
+        let (dd, mm, yy) = (
+            digits(d, 0..2).ok_or_else(err)?,
+            digits(d, 2..4).ok_or_else(err)?,
+            digits(d, 4..6).ok_or_else(err)?,
+        );
         if !(1..=31).contains(&dd) || !(1..=12).contains(&mm) {
             return Err(err());
         }
         // Two-digit years: 80–99 are 1980–1999 (GPS began in 1980), the rest 2000–2079.
         let year = if yy >= 80 { 1900 + yy } else { 2000 + yy };
-        Some(Date { year: year as u16, month: mm as u8, day: dd as u8 })
+        Some(Date {
+            year: year as u16,
+            month: mm as u8,
+            day: dd as u8,
+        })
     };
     Ok(Rmc {
         time: time_of_day(S, f, 0)?,
@@ -303,7 +414,10 @@ fn parse_hdt(f: &Fields) -> Result<Heading, NmeaError> {
     if !(t.is_empty() || t == "T") {
         return Err(bad("HDT", 1, "true indicator", t));
     }
-    Ok(Heading { heading_deg: heading_value("HDT", f)?, mode: b'A' })
+    Ok(Heading {
+        heading_deg: heading_value("HDT", f)?,
+        mode: b'A',
+    })
 }
 
 fn parse_ths(f: &Fields) -> Result<Heading, NmeaError> {
@@ -314,7 +428,10 @@ fn parse_ths(f: &Fields) -> Result<Heading, NmeaError> {
         [] => b'V',
         _ => return Err(bad("THS", 1, "mode", m)),
     };
-    Ok(Heading { heading_deg: heading_value("THS", f)?, mode })
+    Ok(Heading {
+        heading_deg: heading_value("THS", f)?,
+        mode,
+    })
 }
 
 #[cfg(test)]
@@ -325,7 +442,10 @@ mod tests {
     fn real_gga_rmc_hdt_ths_parse() {
         // From gpsd's skytraq-PX1172RH_DS.log in ../shared/gps-noise.
         let gga = b"$GPGGA,003832.000,4404.1271062,N,12118.8438377,W,5,14,0.8,1127.630,M,-20.300,M,1.000,0000*74";
-        assert!(matches!(parse_sentence(gga), Err(NmeaError::TooLong { len: 94 })), "92 + CRLF is over 82");
+        assert!(
+            matches!(parse_sentence(gga), Err(NmeaError::TooLong { len: 94 })),
+            "92 + CRLF is over 82"
+        );
         match parse_sentence_with_limit(gga, 128).unwrap() {
             Sentence::Gga { talker, gga } => {
                 assert_eq!(talker, "GP");
@@ -336,22 +456,47 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        let Ok(Sentence::Ths { talker: "GN", heading }) = parse_sentence(b"$GNTHS,244.28,A*11") else { panic!() };
+        let Ok(Sentence::Ths {
+            talker: "GN",
+            heading,
+        }) = parse_sentence(b"$GNTHS,244.28,A*11")
+        else {
+            panic!()
+        };
         assert_eq!(heading.heading_deg, Some(244.28));
-        let Ok(Sentence::Hdt { heading, .. }) = parse_sentence(b"$GNHDT,244.28,T*13") else { panic!() };
+        let Ok(Sentence::Hdt { heading, .. }) = parse_sentence(b"$GNHDT,244.28,T*13") else {
+            panic!()
+        };
         assert!(heading.is_valid());
         let ths = crate::nmea::write_ths("GN", 77.52, 'V');
-        let Ok(Sentence::Ths { heading, .. }) = parse_sentence(ths.trim_end().as_bytes()) else { panic!() };
+        let Ok(Sentence::Ths { heading, .. }) = parse_sentence(ths.trim_end().as_bytes()) else {
+            panic!()
+        };
         assert!(!heading.is_valid(), "THS mode V is no heading");
     }
 
     #[test]
     fn refusals_say_why() {
-        assert!(matches!(parse_sentence(b"$GPHDT,12.0,T*FF"), Err(NmeaError::ChecksumMismatch { .. })));
-        assert!(matches!(parse_sentence(b"$GPHDT,12.0,T"), Err(NmeaError::MissingChecksum)));
-        assert!(matches!(parse_sentence(b"GPHDT,12.0,T*00"), Err(NmeaError::NoStart)));
+        assert!(matches!(
+            parse_sentence(b"$GPHDT,12.0,T*FF"),
+            Err(NmeaError::ChecksumMismatch { .. })
+        ));
+        assert!(matches!(
+            parse_sentence(b"$GPHDT,12.0,T"),
+            Err(NmeaError::MissingChecksum)
+        ));
+        assert!(matches!(
+            parse_sentence(b"GPHDT,12.0,T*00"),
+            Err(NmeaError::NoStart)
+        ));
         let long = format!("$GPGGA,{}*00", "1".repeat(80));
-        assert!(matches!(parse_sentence(long.as_bytes()), Err(NmeaError::TooLong { .. })));
-        assert!(matches!(parse_sentence(b"$GP\xffDT*00"), Err(NmeaError::NotAscii)));
+        assert!(matches!(
+            parse_sentence(long.as_bytes()),
+            Err(NmeaError::TooLong { .. })
+        ));
+        assert!(matches!(
+            parse_sentence(b"$GP\xffDT*00"),
+            Err(NmeaError::NotAscii)
+        ));
     }
 }

@@ -27,7 +27,12 @@ fn angle_field(out: &mut String, value_deg: f64, deg_digits: usize, pos: char, n
     // Work in integer micro-minutes so rounding can carry into the degrees.
     let micro_min = (value_deg.abs() * 60.0e6).round() as u64;
     let (deg, rem) = (micro_min / 60_000_000, micro_min % 60_000_000);
-    let _ = write!(out, "{deg:0deg_digits$}{:02}.{:06},{hemi}", rem / 1_000_000, rem % 1_000_000);
+    let _ = write!(
+        out,
+        "{deg:0deg_digits$}{:02}.{:06},{hemi}",
+        rem / 1_000_000,
+        rem % 1_000_000
+    );
 }
 
 /// `ddmm.mmmmmm,N` for a latitude in degrees.
@@ -143,11 +148,21 @@ mod tests {
             geoid_separation_m: 35.2,
         };
         let s = write_gga("GN", &g);
-        assert!(s.len() <= 82 && s.ends_with("\r\n"), "{} chars: {s}", s.len());
-        let Sentence::Gga { gga, .. } = parse(&s) else { panic!() };
+        assert!(
+            s.len() <= 82 && s.ends_with("\r\n"),
+            "{} chars: {s}",
+            s.len()
+        );
+        let Sentence::Gga { gga, .. } = parse(&s) else {
+            panic!()
+        };
         assert!((gga.lat_deg.unwrap() - g.lat_deg).abs() * 111_000.0 < 2e-3);
         assert!((gga.lon_deg.unwrap() - g.lon_deg).abs() * 111_000.0 < 2e-3);
-        assert_eq!(gga.time.unwrap().0, 0.0, "86399.996 s rounds to the next midnight, not 24:00:00");
+        assert_eq!(
+            gga.time.unwrap().0,
+            0.0,
+            "86399.996 s rounds to the next midnight, not 24:00:00"
+        );
     }
 
     #[test]
@@ -159,16 +174,26 @@ mod tests {
             lon_deg: 21.58,
             sog_kn: 0.4,
             cog_deg: 359.999,
-            date: Date { year: 2026, month: 12, day: 14 },
+            date: Date {
+                year: 2026,
+                month: 12,
+                day: 14,
+            },
         };
         let s = write_rmc("GP", &r);
         assert!(s.len() <= 82);
-        let Sentence::Rmc { rmc, .. } = parse(&s) else { panic!() };
+        let Sentence::Rmc { rmc, .. } = parse(&s) else {
+            panic!()
+        };
         assert_eq!(rmc.date, Some(r.date));
         assert!(rmc.valid && rmc.cog_deg == Some(0.0));
-        let Sentence::Hdt { heading, .. } = parse(&write_hdt("GP", 359.9999)) else { panic!() };
+        let Sentence::Hdt { heading, .. } = parse(&write_hdt("GP", 359.9999)) else {
+            panic!()
+        };
         assert_eq!(heading.heading_deg, Some(0.0));
-        let Sentence::Ths { heading, .. } = parse(&write_ths("GN", 77.52, 'A')) else { panic!() };
+        let Sentence::Ths { heading, .. } = parse(&write_ths("GN", 77.52, 'A')) else {
+            panic!()
+        };
         assert_eq!((heading.heading_deg, heading.mode), (Some(77.52), b'A'));
     }
 }

@@ -1,0 +1,226 @@
+//! Thrust allocation, §4.2: the minimum-norm solution of (7a) by the pseudo-inverse (23),
+//! each jet's thrust and azimuth (24), the saturation policy, and the idle floor.
+//!
+//! Saturation policy: when the minimum-norm solution asks a jet for more than its maximum,
+//! the whole demand q_c is scaled by the largest factor s ≤ 1 that brings every jet within its
+//! maximum. The solution is linear in q_c, so the achieved force/torque is s·q_c: the direction
+//! of the demand in (f_x, f_y, n_z) is kept, only its size is lost.
+//!
+//! Idle floor: a diesel-driven jet never pushes less than its idle thrust (400 rpm). Where
+//! the minimum-norm solution asks a jet for less, the null-space term of (23),
+//! (I − J⁺J) f₀, adds a set of jet forces that sum to no force and no torque: each jet pushes
+//! along the line from G through its own cylinder, with magnitudes a_i such that Σ a_i ê_i = 0
+//! (possible because G is inside the triangle; forces through G have no moment about it).
+//! The smallest such λ (outward or inward, whichever is smaller in size) that lifts every jet
+//! to its idle thrust is taken, so J·f still equals the demand exactly and the extra thrust is
+//! the least this one-parameter family can do.
+
+use nalgebra::{SMatrix, SVector, Vector2, Vector3};
+
+use platform::{AllocationMatrix, Geometry, allocation_matrix};
+
+#[derive(Debug, Clone)]
+pub struct Allocator {
+    pub j: AllocationMatrix,
+    pub j_pinv: SMatrix<f64, 6, 3>,
+    /// The radial null-space pattern, one 2-vector (f sin φ, f cos φ) per jet.
+    radial: [Vector2<f64>; 3],
+    pub idle_thrust_n: f64,
+    pub max_thrust_n: f64,
+    pub idle_null_space: bool,
+}
+
+/// The allocation of one demand.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Allocation {
+    pub thrust_n: [f64; 3],
+    pub azimuth_rad: [f64; 3],
+    pub demanded: Vector3<f64>,
+    /// J·f of the thrusts and azimuths returned, with every thrust at least idle.
+    pub achieved: Vector3<f64>,
+    /// The saturation scale s (1 when within limits).
+    pub scale: f64,
+}
+
+impl Allocation {
+    pub fn saturated(&self) -> bool {
+        self.scale < 1.0
+    }
+}
+
+/// (f sin φ, f cos φ) of (7c) for a body-frame jet force (F_x, F_y) = (f sin φ, −f cos φ).
+fn fc_of_force(force: Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(force.x, -force.y)
+}
+
+impl Allocator {
+    pub fn new(
+        geometry: &Geometry,
+        idle_thrust_n: f64,
+        max_thrust_n: f64,
+        idle_null_space: bool,
+    ) -> Self {
+        let j = allocation_matrix(geometry);
+        let jjt = j * j.transpose();
+        let j_pinv = j.transpose()
+            * jjt
+                .try_inverse()
+                .expect("J has full row rank for any CM inside the triangle");
+        // Σ a_i ê_i = 0: solve [ê_B ê_C] [a_B a_C]ᵀ = −ê_A with a_A = 1.
+        let e: [Vector2<f64>; 3] = geometry.cylinder_positions.map(|s| s.normalize());
+        let m = nalgebra::Matrix2::from_columns(&[e[1], e[2]]);
+        let bc = m
+            .try_inverse()
+            .map(|mi| mi * -e[0])
+            .unwrap_or(Vector2::new(1.0, 1.0));
+        let a = [1.0, bc.x, bc.y];
+        let norm = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let radial = std::array::from_fn(|i| fc_of_force(e[i] * (a[i] / norm)));
+        Self {
+            j,
+            j_pinv,
+            radial,
+            idle_thrust_n,
+            max_thrust_n,
+            idle_null_space,
+        }
+    }
+
+    /// The radial null-space vector as a 6-vector (for tests: J times it is zero).
+    pub fn null_pattern(&self) -> SVector<f64, 6> {
+        SVector::<f64, 6>::from_iterator(self.radial.iter().flat_map(|v| [v.x, v.y]))
+    }
+
+    /// Allocates `demand` = q_c. Non-finite demands allocate as zero demand.
+    pub fn allocate(&self, demand: &Vector3<f64>) -> Allocation {
+        let demanded = if demand.iter().all(|v| v.is_finite()) {
+            *demand
+        } else {
+            Vector3::zeros()
+        };
+        let f = self.j_pinv * demanded;
+        let mut pairs: [Vector2<f64>; 3] =
+            std::array::from_fn(|i| Vector2::new(f[2 * i], f[2 * i + 1]));
+        let biggest = pairs.iter().fold(0.0f64, |m, p| m.max(p.norm()));
+        let scale = if biggest > self.max_thrust_n {
+            self.max_thrust_n / biggest
+        } else {
+            1.0
+        };
+        for p in &mut pairs {
+            *p *= scale;
+        }
+        if self.idle_null_space {
+            let lambda = self.idle_lambda(&pairs);
+            for (p, r) in pairs.iter_mut().zip(&self.radial) {
+                *p += r * lambda;
+            }
+        }
+        let mut thrust_n = [0.0; 3];
+        let mut azimuth_rad = [0.0; 3];
+        let mut fc = SVector::<f64, 6>::zeros();
+        for (i, p) in pairs.iter().enumerate() {
+            // (24); a jet asked for less than idle (possible only without the null-space
+            // floor) still gives idle thrust along its azimuth, which `achieved` reports.
+            let t = p.norm().clamp(self.idle_thrust_n, self.max_thrust_n);
+            let phi = if p.norm() > 0.0 { p.x.atan2(p.y) } else { 0.0 };
+            thrust_n[i] = t;
+            azimuth_rad[i] = phi;
+            fc[2 * i] = t * phi.sin();
+            fc[2 * i + 1] = t * phi.cos();
+        }
+        Allocation {
+            thrust_n,
+            azimuth_rad,
+            demanded,
+            achieved: self.j * fc,
+            scale,
+        }
+    }
+
+    /// A λ with ‖p_i + λ r_i‖ ≥ idle for every jet, the smaller in size of the best outward
+    /// and inward ones.
+    ///
+    /// For one sign σ and jet i, ‖p_i + σλ r_i‖² − idle² is a parabola in λ opening upward, so
+    /// it is non-negative beyond its larger root (everywhere, if it has none). The largest of
+    /// those roots over the jets is therefore feasible for all of them at once. Where a jet is
+    /// above idle at λ = 0 and the others need only a little, this can overshoot the true
+    /// minimum by the width of that jet's dip; it never undershoots.
+    fn idle_lambda(&self, pairs: &[Vector2<f64>; 3]) -> f64 {
+        let idle = self.idle_thrust_n;
+        if pairs.iter().all(|p| p.norm() >= idle) {
+            return 0.0;
+        }
+        let need = |sigma: f64| -> f64 {
+            pairs
+                .iter()
+                .zip(&self.radial)
+                .map(|(p, r)| {
+                    let (a, b, c) = (
+                        r.norm_squared(),
+                        2.0 * sigma * p.dot(r),
+                        p.norm_squared() - idle * idle,
+                    );
+                    let disc = b * b - 4.0 * a * c;
+                    if disc < 0.0 {
+                        0.0
+                    } else {
+                        ((-b + disc.sqrt()) / (2.0 * a)).max(0.0)
+                    }
+                })
+                .fold(0.0, f64::max)
+        };
+        let (out, inward) = (need(1.0), need(-1.0));
+        // A hair beyond the root, so rounding never leaves a jet a micronewton under idle.
+        let margin = 1.0 + 1e-9;
+        if out <= inward {
+            out * margin
+        } else {
+            -inward * margin
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use platform::{JetParams, PumpJet};
+
+    fn allocator(null_space: bool) -> Allocator {
+        let pump = PumpJet::new(&JetParams::default());
+        Allocator::new(
+            &Geometry::paper(),
+            pump.idle_thrust(),
+            pump.max_thrust_n,
+            null_space,
+        )
+    }
+
+    #[test]
+    fn radial_pattern_is_in_the_null_space_of_j() {
+        let a = allocator(true);
+        let n = a.null_pattern();
+        assert!((a.j * n).norm() < 1e-12 * n.norm());
+        assert!(n.norm() > 0.5);
+    }
+
+    #[test]
+    fn a_small_demand_is_met_exactly_with_every_jet_at_or_above_idle() {
+        let a = allocator(true);
+        let d = Vector3::new(300.0, -200.0, 1000.0);
+        let r = a.allocate(&d);
+        assert!(
+            r.thrust_n.iter().all(|&t| t >= a.idle_thrust_n - 1e-9),
+            "{:?}",
+            r.thrust_n
+        );
+        assert!(
+            (r.achieved - d).norm() < 1e-6,
+            "achieved {} vs {d}",
+            r.achieved
+        );
+        // Without the floor the plant's idle thrust would spoil it.
+        let plain = allocator(false).allocate(&d);
+        assert!((plain.achieved - d).norm() > 100.0);
+    }
+}

@@ -1,0 +1,86 @@
+//! `controller`: the DP controller process. Wiring only; the program is the library.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use controller::ControllerConfig;
+use controller::process::{Links, run};
+use protocol::LinkAddress;
+
+/// The platform's dynamic-positioning controller (Vlachos & Papadopoulos 2015, §4 and §6.1).
+///
+/// Reads GPS position (GGA, or RMC) and true heading (HDT or THS) as NMEA 0183 from one or two
+/// links, filters and differentiates them, runs the model-based law and the thrust allocation,
+/// and sends one jet-command frame (thrust and azimuth of jets A, B, C) per position fix.
+/// It takes its time from the GPS sentences only, so it runs the same against the simulated
+/// plant, recorded data, or real receivers.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about)]
+struct Cli {
+    /// Position input: udp://HOST:PORT (bound and listened on) or serial:///dev/PATH?baud=N.
+    #[arg(long)]
+    position: LinkAddress,
+    /// Heading input, when a second receiver sends it on its own port; default: the position
+    /// link carries HDT/THS too.
+    #[arg(long)]
+    heading: Option<LinkAddress>,
+    /// Jet-command output: udp://HOST:PORT (sent to) or a serial device.
+    #[arg(long)]
+    jets: LinkAddress,
+    /// Controller configuration (TOML): model, target, site, filter, antenna lever arm,
+    /// timeouts. Defaults: the paper's platform and target, the NESTOR site.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Closed-loop natural frequency ω_n of (22), rad/s; overrides the config.
+    #[arg(long)]
+    omega_n: Option<f64>,
+    /// Write a CSV line per fix (measured, filtered, demanded and achieved force, commands).
+    #[arg(long)]
+    log: Option<PathBuf>,
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(t) => t,
+                Err(_) => return ctrl_c.await.unwrap_or(()),
+            };
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    ctrl_c.await.unwrap_or(());
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let mut cfg = match &cli.config {
+        Some(p) => ControllerConfig::load(p)?,
+        None => ControllerConfig::default(),
+    };
+    if let Some(w) = cli.omega_n {
+        cfg.omega_n = w;
+    }
+    cfg.validate()?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    rt.block_on(async {
+        let links = Links::open(&cli.position, cli.heading.as_ref(), &cli.jets).await?;
+        run(cfg, links, cli.log, shutdown_signal()).await?;
+        Ok(())
+    })
+}

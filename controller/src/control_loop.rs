@@ -1,0 +1,361 @@
+//! The controller as a sans-IO state machine: bytes from the position and heading links in,
+//! encoded jet-command frames out. Control time comes only from the fixes' UTC time; the
+//! shell's monotonic clock (`now_s`) is used for one thing, the fix watchdog that starts the
+//! safe state when fixes stop arriving at all.
+
+use nalgebra::{Vector2, Vector3};
+
+use platform::{Geometry, PumpJet, wrap_pi};
+use protocol::frame::{FLAG_SAFE_STATE, FLAG_SATURATED, FRAME_VERSION};
+use protocol::nmea::{LineFramer, NmeaError, Sentence, parse_sentence_with_limit};
+use protocol::{JetCommandFrame, LocalFrame};
+
+use crate::allocation::{Allocation, Allocator};
+use crate::config::{ConfigError, ControllerConfig, PositionSentence};
+use crate::law::{Gains, LawInput, LawState, NominalModel, control_law};
+use crate::position_filter::{Butterworth, Channel};
+
+/// Which input a chunk of bytes came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Input {
+    Position,
+    Heading,
+}
+
+/// Why sentences and fixes were refused; every refusal is counted, none is fatal.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Counters {
+    pub sentences: u64,
+    pub bad_checksum: u64,
+    pub too_long: u64,
+    pub malformed: u64,
+    pub other_sentences: u64,
+    pub no_fix: u64,
+    pub duplicate_or_old_fix: u64,
+    pub gaps: u64,
+    pub fixes: u64,
+    pub headings: u64,
+    pub frames: u64,
+    pub safe_state_entries: u64,
+    pub saturated: u64,
+    pub bytes_skipped: u64,
+}
+
+/// One fix's worth of controller internals, for the log.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FixRecord {
+    pub fix_time_s: f64,
+    pub measured: Vector3<f64>,
+    pub filtered: Vector3<f64>,
+    pub rate: Vector3<f64>,
+    pub allocation: Allocation,
+}
+
+/// Safe-state reasons.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SafeReason {
+    NoFix,
+    NoHeading,
+}
+
+pub struct ControlLoop {
+    cfg: ControllerConfig,
+    model: NominalModel,
+    gains: Gains,
+    allocator: Allocator,
+    local: LocalFrame,
+    target: Vector3<f64>,
+    lever_arm: Vector2<f64>,
+    framers: [LineFramer; 2],
+    channels: [Channel; 3],
+    law: LawState,
+    /// Last measured ψ, unwrapped, and when (monotonic) it arrived.
+    heading: Option<(f64, f64)>,
+    /// Time of the last accepted fix: unwrapped UTC seconds, and UTC ms of day.
+    last_fix: Option<(f64, u32)>,
+    last_fix_mono_s: Option<f64>,
+    day_offset_s: f64,
+    last_azimuth: [f64; 3],
+    last_saturated: bool,
+    safe: Option<SafeReason>,
+    seq: u32,
+    out: Vec<u8>,
+    pub counters: Counters,
+    pub last_record: Option<FixRecord>,
+}
+
+impl ControlLoop {
+    pub fn new(cfg: ControllerConfig) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let geometry =
+            Geometry::new(&cfg.model).map_err(|e| ConfigError::Invalid(format!("model: {e}")))?;
+        let pump = PumpJet::new(&cfg.jets);
+        let allocator = Allocator::new(
+            &geometry,
+            pump.idle_thrust(),
+            pump.max_thrust_n,
+            cfg.idle_null_space,
+        );
+        let f = cfg.filter;
+        let channel = || Channel::new(Butterworth::new(f.order, f.cutoff_hz, f.sample_rate_hz));
+        Ok(Self {
+            model: NominalModel::new(geometry),
+            gains: Gains::from_omega_n(cfg.omega_n),
+            allocator,
+            local: LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, cfg.site.height_m),
+            target: Vector3::new(
+                cfg.target.x_m,
+                cfg.target.y_m,
+                cfg.target.psi_deg.to_radians(),
+            ),
+            lever_arm: Vector2::new(cfg.antenna.x_m, cfg.antenna.y_m),
+            framers: [LineFramer::new(), LineFramer::new()],
+            channels: [channel(), channel(), channel()],
+            law: LawState::default(),
+            heading: None,
+            last_fix: None,
+            last_fix_mono_s: None,
+            day_offset_s: 0.0,
+            last_azimuth: [0.0; 3],
+            last_saturated: false,
+            safe: None,
+            seq: 0,
+            out: Vec::with_capacity(256),
+            counters: Counters::default(),
+            last_record: None,
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    pub fn allocator(&self) -> &Allocator {
+        &self.allocator
+    }
+
+    pub fn safe_state(&self) -> Option<SafeReason> {
+        self.safe
+    }
+
+    /// Encoded frames produced so far and not yet taken (each ends with 0x00).
+    pub fn take_output(&mut self) -> Vec<u8> {
+        std::mem::take(&mut self.out)
+    }
+
+    /// Appends the pending output to `buf` and clears it (no allocation on the hot path).
+    pub fn drain_output_into(&mut self, buf: &mut Vec<u8>) {
+        buf.extend_from_slice(&self.out);
+        self.out.clear();
+    }
+
+    /// Feeds bytes from one input, received at monotonic time `now_s`.
+    pub fn on_bytes(&mut self, input: Input, bytes: &[u8], now_s: f64) {
+        let idx = input as usize;
+        let mut framer = std::mem::take(&mut self.framers[idx]);
+        let before = framer.stats.bytes_skipped;
+        framer.push(bytes, |line| self.on_line(input, line, now_s));
+        self.counters.bytes_skipped += framer.stats.bytes_skipped - before;
+        self.framers[idx] = framer;
+    }
+
+    fn on_line(&mut self, input: Input, line: &[u8], now_s: f64) {
+        self.counters.sentences += 1;
+        let parsed = parse_sentence_with_limit(line, self.cfg.max_sentence_chars);
+        match parsed {
+            Err(NmeaError::ChecksumMismatch { .. } | NmeaError::MissingChecksum) => {
+                self.counters.bad_checksum += 1
+            }
+            Err(NmeaError::TooLong { .. }) => self.counters.too_long += 1,
+            Err(e) => {
+                tracing::debug!("refused sentence: {e}");
+                self.counters.malformed += 1;
+            }
+            Ok(Sentence::Hdt { heading, .. } | Sentence::Ths { heading, .. }) => {
+                match heading.heading_deg {
+                    Some(h) if heading.is_valid() => self.on_heading(h, now_s),
+                    _ => self.counters.no_fix += 1,
+                }
+            }
+            Ok(Sentence::Gga { gga, .. })
+                if input == Input::Position
+                    && self.cfg.position_sentence == PositionSentence::Gga =>
+            {
+                match (gga.has_fix(), gga.time, gga.lat_deg, gga.lon_deg) {
+                    (true, Some(t), Some(lat), Some(lon)) => {
+                        self.on_fix(t.0, t.millis(), lat, lon, now_s)
+                    }
+                    _ => self.counters.no_fix += 1,
+                }
+            }
+            Ok(Sentence::Rmc { rmc, .. })
+                if input == Input::Position
+                    && self.cfg.position_sentence == PositionSentence::Rmc =>
+            {
+                match (rmc.valid, rmc.time, rmc.lat_deg, rmc.lon_deg) {
+                    (true, Some(t), Some(lat), Some(lon)) => {
+                        self.on_fix(t.0, t.millis(), lat, lon, now_s)
+                    }
+                    _ => self.counters.no_fix += 1,
+                }
+            }
+            Ok(_) => self.counters.other_sentences += 1,
+        }
+    }
+
+    fn on_heading(&mut self, heading_deg: f64, now_s: f64) {
+        // NMEA true heading is clockwise from north; ψ is counter-clockwise from east.
+        let psi = wrap_pi(std::f64::consts::FRAC_PI_2 - heading_deg.to_radians());
+        let unwrapped = match self.heading {
+            Some((prev, _)) => prev + wrap_pi(psi - prev),
+            None => psi,
+        };
+        self.heading = Some((unwrapped, now_s));
+        self.counters.headings += 1;
+    }
+
+    /// Monotonic watchdog: call periodically (the shell does, at 10 Hz). Enters the safe state
+    /// after `fix_timeout_s` without a valid fix or heading, and sends one idle frame each call
+    /// while in it.
+    pub fn on_tick(&mut self, now_s: f64) {
+        let timeout = self.cfg.fix_timeout_s;
+        let stale = |t: Option<f64>| t.is_none_or(|t| now_s - t > timeout);
+        let reason = if stale(self.last_fix_mono_s) {
+            Some(SafeReason::NoFix)
+        } else if stale(self.heading.map(|h| h.1)) {
+            Some(SafeReason::NoHeading)
+        } else {
+            None
+        };
+        match (reason, self.safe) {
+            (Some(r), None) => {
+                tracing::error!(
+                    "safe state: {r:?} for more than {timeout} s; jets to idle, azimuths held"
+                );
+                self.safe = Some(r);
+                self.counters.safe_state_entries += 1;
+                self.emit_safe();
+            }
+            (Some(_), Some(_)) => self.emit_safe(),
+            _ => {}
+        }
+    }
+
+    fn emit_safe(&mut self) {
+        let frame = JetCommandFrame {
+            version: FRAME_VERSION,
+            seq: self.seq,
+            fix_time_ms: self.last_fix.map_or(0, |f| f.1),
+            flags: FLAG_SAFE_STATE,
+            thrust_n: [self.allocator.idle_thrust_n; 3],
+            azimuth_rad: self.last_azimuth,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        frame.encode_into(&mut self.out);
+        self.counters.frames += 1;
+    }
+
+    fn on_fix(&mut self, time_of_day_s: f64, time_ms: u32, lat: f64, lon: f64, now_s: f64) {
+        // Unwrap the time of day across midnight: a step back of more than 12 h is a new day.
+        let mut t = time_of_day_s + self.day_offset_s;
+        if let Some((prev, _)) = self.last_fix {
+            if t < prev - 43_200.0 {
+                self.day_offset_s += 86_400.0;
+                t += 86_400.0;
+            }
+            if t <= prev {
+                self.counters.duplicate_or_old_fix += 1;
+                return;
+            }
+        }
+        let Some((psi_meas, heading_at)) = self.heading else {
+            self.counters.no_fix += 1;
+            return;
+        };
+        if now_s - heading_at > self.cfg.fix_timeout_s {
+            // A stale heading is no heading: stay (or go) safe, answer nothing.
+            self.counters.no_fix += 1;
+            return;
+        }
+        let dt = self.last_fix.map(|(prev, _)| t - prev);
+        let gap = dt.is_none_or(|d| d > self.cfg.gap_s);
+        if gap && dt.is_some() {
+            self.counters.gaps += 1;
+            tracing::warn!(
+                "fix gap of {:.2} s: differentiator reset",
+                dt.unwrap_or_default()
+            );
+        }
+        if gap {
+            for c in &mut self.channels {
+                c.reset();
+            }
+        }
+        self.last_fix = Some((t, time_ms));
+        self.last_fix_mono_s = Some(now_s);
+        if self.safe.take().is_some() {
+            tracing::info!("fixes are back: control resumes");
+        }
+        self.counters.fixes += 1;
+
+        let [east, north, _] = self.local.to_local(lat, lon, self.cfg.site.height_m);
+        // The antenna sits at the lever arm from G: p_G = p_antenna − R(ψ) r.
+        let (s, c) = psi_meas.sin_cos();
+        let arm = Vector2::new(
+            c * self.lever_arm.x - s * self.lever_arm.y,
+            s * self.lever_arm.x + c * self.lever_arm.y,
+        );
+        let measured = Vector3::new(east - arm.x, north - arm.y, psi_meas);
+        let mut filtered = Vector3::zeros();
+        let mut rate = Vector3::zeros();
+        for i in 0..3 {
+            let (y, r) = self.channels[i].update(t, measured[i]);
+            filtered[i] = y;
+            rate[i] = r;
+        }
+        let input = LawInput {
+            pose: filtered,
+            pose_rate: rate,
+            target: self.target,
+            // The first fix (and the first after a gap) integrates nothing.
+            dt_s: if gap { 0.0 } else { dt.unwrap_or(0.0) },
+            saturated: self.last_saturated,
+        };
+        let demand = control_law(
+            &self.model,
+            &self.gains,
+            &mut self.law,
+            &input,
+            self.cfg.paper_rdot_term,
+        );
+        let allocation = self.allocator.allocate(&demand);
+        self.last_saturated = allocation.saturated();
+        if allocation.saturated() {
+            self.counters.saturated += 1;
+        }
+        self.last_azimuth = allocation.azimuth_rad;
+        let frame = JetCommandFrame {
+            version: FRAME_VERSION,
+            seq: self.seq,
+            fix_time_ms: time_ms,
+            flags: if allocation.saturated() {
+                FLAG_SATURATED
+            } else {
+                0
+            },
+            thrust_n: allocation.thrust_n,
+            azimuth_rad: allocation.azimuth_rad,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        frame.encode_into(&mut self.out);
+        self.counters.frames += 1;
+        self.last_record = Some(FixRecord {
+            fix_time_s: t,
+            measured,
+            filtered,
+            rate,
+            allocation,
+        });
+    }
+}

@@ -1,0 +1,16 @@
+//! The DP controller that would run on the platform, unchanged between simulation and sea:
+//! NMEA position and heading in, the Butterworth filter and differentiation of §6.1, the
+//! model-based law (19)–(22), the allocation (23)–(24), safe states, jet-command frames out.
+//!
+//! [`control_loop::ControlLoop`] is the sans-IO core; [`process`] is the thin tokio shell of
+//! the `controller` binary.
+
+pub mod allocation;
+pub mod config;
+pub mod control_loop;
+pub mod law;
+pub mod position_filter;
+pub mod process;
+
+pub use config::ControllerConfig;
+pub use control_loop::{ControlLoop, Counters, Input};

@@ -1,0 +1,172 @@
+//! The measurement filter of §6.1: a Butterworth low-pass on x, y and the unwrapped heading,
+//! then differentiation for velocity.
+//!
+//! Design: the analogue Butterworth prototype of order N, bilinear transform with the cutoff
+//! pre-warped, realised as second-order sections (and one first-order section for odd N) in
+//! transposed direct form II. The filter is designed for the nominal fix rate; the velocity is
+//! the backward difference of the filtered value over the actual interval between fix times,
+//! (y_k − y_{k−1}) / (t_k − t_{k−1}). A gap resets the difference (see [`Channel::reset`]).
+
+use std::f64::consts::PI;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Section {
+    b: [f64; 3],
+    a: [f64; 2],
+    s: [f64; 2],
+}
+
+impl Section {
+    fn step(&mut self, x: f64) -> f64 {
+        let y = self.b[0] * x + self.s[0];
+        self.s[0] = self.b[1] * x - self.a[0] * y + self.s[1];
+        self.s[1] = self.b[2] * x - self.a[1] * y;
+        y
+    }
+
+    /// The state of a section that has seen `v` forever (unit DC gain).
+    fn settle(&mut self, v: f64) {
+        self.s[1] = (self.b[2] - self.a[1]) * v;
+        self.s[0] = (1.0 - self.b[0]) * v;
+    }
+}
+
+/// A Butterworth low-pass of order 0 (pass-through) to 8.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Butterworth {
+    sections: Vec<Section>,
+}
+
+impl Butterworth {
+    pub fn new(order: usize, cutoff_hz: f64, sample_rate_hz: f64) -> Self {
+        let k = (PI * cutoff_hz / sample_rate_hz).tan();
+        let mut sections = vec![];
+        for i in 0..order / 2 {
+            // Pole pair i of the prototype: Q = 1 / (2 sin((2i+1)π / 2N)).
+            let q = 1.0 / (2.0 * ((2 * i + 1) as f64 * PI / (2 * order) as f64).sin());
+            let norm = 1.0 + k / q + k * k;
+            let b0 = k * k / norm;
+            sections.push(Section {
+                b: [b0, 2.0 * b0, b0],
+                a: [2.0 * (k * k - 1.0) / norm, (1.0 - k / q + k * k) / norm],
+                s: [0.0; 2],
+            });
+        }
+        if order % 2 == 1 {
+            let b0 = k / (1.0 + k);
+            sections.push(Section {
+                b: [b0, b0, 0.0],
+                a: [(k - 1.0) / (k + 1.0), 0.0],
+                s: [0.0; 2],
+            });
+        }
+        Self { sections }
+    }
+
+    pub fn step(&mut self, x: f64) -> f64 {
+        self.sections.iter_mut().fold(x, |v, s| s.step(v))
+    }
+
+    pub fn settle(&mut self, v: f64) {
+        for s in &mut self.sections {
+            s.settle(v);
+        }
+    }
+}
+
+/// One filtered, differentiated channel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Channel {
+    filter: Butterworth,
+    last: Option<(f64, f64)>,
+    rate: f64,
+}
+
+impl Channel {
+    pub fn new(filter: Butterworth) -> Self {
+        Self {
+            filter,
+            last: None,
+            rate: 0.0,
+        }
+    }
+
+    /// Feeds a sample taken at time `t_s`; returns (filtered value, rate).
+    pub fn update(&mut self, t_s: f64, x: f64) -> (f64, f64) {
+        let y = match self.last {
+            None => {
+                self.filter.settle(x);
+                x
+            }
+            Some(_) => self.filter.step(x),
+        };
+        if let Some((t0, y0)) = self.last {
+            let dt = t_s - t0;
+            if dt > 0.0 {
+                self.rate = (y - y0) / dt;
+            }
+        }
+        self.last = Some((t_s, y));
+        (y, self.rate)
+    }
+
+    /// After a gap: the filter restarts settled at the next sample, and the rate keeps its last
+    /// estimate until a new difference exists (no jump of the derivative term to zero).
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+
+    pub fn rate(&self) -> f64 {
+        self.rate
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gain_at(order: usize, fc: f64, f: f64) -> f64 {
+        let fs = 5.0;
+        let mut b = Butterworth::new(order, fc, fs);
+        let n = (400.0 / f * fs) as usize;
+        let mut peak: f64 = 0.0;
+        for i in 0..n {
+            let y = b.step((2.0 * PI * f * i as f64 / fs).sin());
+            if i > n / 2 {
+                peak = peak.max(y.abs());
+            }
+        }
+        peak
+    }
+
+    #[test]
+    fn minus_3_db_at_the_cutoff_for_several_orders() {
+        for order in [1, 2, 3, 4] {
+            for fc in [0.05, 0.2, 1.0] {
+                let g = gain_at(order, fc, fc);
+                assert!(
+                    (g - std::f64::consts::FRAC_1_SQRT_2).abs() < 0.01,
+                    "order {order} fc {fc}: gain {g}"
+                );
+            }
+        }
+        // And it is a low-pass: unity well below, strong attenuation well above.
+        assert!((gain_at(2, 0.1, 0.005) - 1.0).abs() < 0.01);
+        assert!(gain_at(2, 0.1, 1.0) < 0.02);
+    }
+
+    #[test]
+    fn settled_filter_holds_a_constant_and_tracks_a_ramp_rate() {
+        let mut c = Channel::new(Butterworth::new(2, 0.05, 5.0));
+        for i in 0..10 {
+            let (y, r) = c.update(i as f64 * 0.2, 123.0);
+            assert!((y - 123.0).abs() < 1e-9 && r.abs() < 1e-9);
+        }
+        let mut c = Channel::new(Butterworth::new(2, 0.05, 5.0));
+        let mut r = 0.0;
+        for i in 0..2000 {
+            r = c.update(i as f64 * 0.2, 0.3 * i as f64 * 0.2).1;
+        }
+        assert!((r - 0.3).abs() < 1e-6, "ramp rate {r}");
+    }
+}

@@ -1,0 +1,173 @@
+//! The `controller` process's shell: opens the links, moves bytes between them and the
+//! [`ControlLoop`], runs the watchdog tick, writes the per-fix log, stops on a signal.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use protocol::link::Role;
+use protocol::{Link, LinkAddress};
+use tokio::time::Instant;
+
+use crate::config::ControllerConfig;
+use crate::control_loop::{ControlLoop, Counters, FixRecord, Input};
+
+/// The watchdog period.
+const TICK: Duration = Duration::from_millis(100);
+
+pub struct Links {
+    pub position: Link,
+    pub heading: Option<Link>,
+    pub jets: Link,
+}
+
+impl Links {
+    pub async fn open(
+        position: &LinkAddress,
+        heading: Option<&LinkAddress>,
+        jets: &LinkAddress,
+    ) -> Result<Self> {
+        let position = Link::open(position, Role::Receive)
+            .await
+            .context("opening --position")?;
+        let heading = match heading {
+            Some(h) => Some(
+                Link::open(h, Role::Receive)
+                    .await
+                    .context("opening --heading")?,
+            ),
+            None => None,
+        };
+        let jets = Link::open(jets, Role::Send)
+            .await
+            .context("opening --jets")?;
+        Ok(Self {
+            position,
+            heading,
+            jets,
+        })
+    }
+}
+
+pub const LOG_HEADER: &str = "fix_time_s,x_meas_m,y_meas_m,psi_meas_rad,x_m,y_m,psi_rad,x_rate_mps,y_rate_mps,psi_rate_radps,\
+demand_fx_n,demand_fy_n,demand_nz_nm,achieved_fx_n,achieved_fy_n,achieved_nz_nm,scale,\
+A_thrust_n,B_thrust_n,C_thrust_n,A_azimuth_rad,B_azimuth_rad,C_azimuth_rad\n";
+
+pub fn log_line(r: &FixRecord) -> String {
+    let a = &r.allocation;
+    let v: Vec<String> = [r.fix_time_s]
+        .iter()
+        .chain(r.measured.iter())
+        .chain(r.filtered.iter())
+        .chain(r.rate.iter())
+        .chain(a.demanded.iter())
+        .chain(a.achieved.iter())
+        .chain(std::iter::once(&a.scale))
+        .chain(a.thrust_n.iter())
+        .chain(a.azimuth_rad.iter())
+        .map(|x| x.to_string())
+        .collect();
+    v.join(",") + "\n"
+}
+
+/// Sends pending frames: one datagram per frame on UDP, the byte stream on serial.
+async fn send_frames(jets: &mut Link, out: &[u8]) -> Result<()> {
+    if out.is_empty() {
+        return Ok(());
+    }
+    match jets {
+        Link::Udp { .. } => {
+            for frame in out.split_inclusive(|&b| b == 0) {
+                jets.send(frame)
+                    .await
+                    .with_context(|| format!("sending a command frame on {}", jets.name()))?;
+            }
+        }
+        Link::Serial { .. } => jets
+            .send(out)
+            .await
+            .with_context(|| format!("writing command frames to {}", jets.name()))?,
+    }
+    Ok(())
+}
+
+/// Runs until `shutdown` resolves or a position stream ends; returns the counters.
+pub async fn run(
+    cfg: ControllerConfig,
+    mut links: Links,
+    log: Option<PathBuf>,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<Counters> {
+    let mut core = ControlLoop::new(cfg)?;
+    let mut log = match log {
+        Some(p) => {
+            let f = std::fs::File::create(&p)
+                .with_context(|| format!("creating the log {}", p.display()))?;
+            let mut w = std::io::BufWriter::new(f);
+            w.write_all(LOG_HEADER.as_bytes())?;
+            Some(w)
+        }
+        None => None,
+    };
+    let start = Instant::now();
+    let mut tick = tokio::time::interval(TICK);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let (mut pbuf, mut hbuf) = (vec![0u8; 4096], vec![0u8; 4096]);
+    let mut out = Vec::with_capacity(1024);
+    tokio::pin!(shutdown);
+    tracing::info!(
+        position = links.position.name(),
+        heading = links.heading.as_ref().map(|h| h.name()),
+        jets = links.jets.name(),
+        "controller running"
+    );
+    loop {
+        let fixes_before = core.counters.fixes;
+        tokio::select! {
+            r = links.position.recv(&mut pbuf) => {
+                let n = r.with_context(|| format!("reading {}", links.position.name()))?;
+                if n == 0 {
+                    tracing::info!("{} closed", links.position.name());
+                    break;
+                }
+                core.on_bytes(Input::Position, &pbuf[..n], start.elapsed().as_secs_f64());
+            }
+            r = async {
+                match links.heading.as_mut() {
+                    Some(h) => h.recv(&mut hbuf).await,
+                    None => std::future::pending().await,
+                }
+            } => {
+                let n = r.context("reading the heading link")?;
+                if n == 0 {
+                    tracing::warn!("heading link closed");
+                    links.heading = None;
+                } else {
+                    core.on_bytes(Input::Heading, &hbuf[..n], start.elapsed().as_secs_f64());
+                }
+            }
+            _ = tick.tick() => core.on_tick(start.elapsed().as_secs_f64()),
+            _ = &mut shutdown => {
+                tracing::info!("signal: stopping");
+                break;
+            }
+        }
+        core.drain_output_into(&mut out);
+        send_frames(&mut links.jets, &out).await?;
+        out.clear();
+        if let (Some(w), true, Some(r)) = (
+            log.as_mut(),
+            core.counters.fixes > fixes_before,
+            core.last_record.as_ref(),
+        ) {
+            w.write_all(log_line(r).as_bytes())
+                .context("writing the log")?;
+        }
+    }
+    if let Some(mut w) = log {
+        w.flush().context("flushing the log")?;
+    }
+    tracing::info!(counters = ?core.counters, "controller stopped");
+    Ok(core.counters)
+}
