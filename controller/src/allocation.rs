@@ -13,7 +13,9 @@
 //! (possible because G is inside the triangle; forces through G have no moment about it).
 //! The smallest such λ (outward or inward, whichever is smaller in size) that lifts every jet
 //! to its idle thrust is taken, so J·f still equals the demand exactly and the extra thrust is
-//! the least this one-parameter family can do.
+//! the least this one-parameter family can do. Should that lift push a jet past its maximum
+//! (a saturated demand with one jet nearly idle), the scale s is reduced further until floor
+//! and ceiling hold together.
 
 use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
@@ -99,22 +101,20 @@ impl Allocator {
             Vector3::zeros()
         };
         let f = self.j_pinv * demanded;
-        let mut pairs: [Vector2<f64>; 3] =
-            std::array::from_fn(|i| Vector2::new(f[2 * i], f[2 * i + 1]));
-        let biggest = pairs.iter().fold(0.0f64, |m, p| m.max(p.norm()));
-        let scale = if biggest > self.max_thrust_n {
-            self.max_thrust_n / biggest
-        } else {
-            1.0
-        };
-        for p in &mut pairs {
-            *p *= scale;
-        }
-        if self.idle_null_space {
-            let lambda = self.idle_lambda(&pairs);
-            for (p, r) in pairs.iter_mut().zip(&self.radial) {
-                *p += r * lambda;
+        let base: [Vector2<f64>; 3] = std::array::from_fn(|i| Vector2::new(f[2 * i], f[2 * i + 1]));
+        let biggest = base.iter().fold(0.0f64, |m, p| m.max(p.norm()));
+        let mut scale = if biggest > self.max_thrust_n { self.max_thrust_n / biggest } else { 1.0 };
+        let mut pairs = self.floored(&base, scale);
+        if scale < 1.0 && pairs.iter().any(|p| p.norm() > self.max_thrust_n * (1.0 + 1e-12)) {
+            // The idle lift pushed a jet past its maximum: shrink the scale (bisection) until
+            // floor and ceiling hold together, keeping the demand's direction.
+            let (mut lo, mut hi) = (0.0, scale);
+            for _ in 0..60 {
+                let mid = 0.5 * (lo + hi);
+                if self.floored(&base, mid).iter().all(|p| p.norm() <= self.max_thrust_n) { lo = mid } else { hi = mid }
             }
+            scale = lo;
+            pairs = self.floored(&base, scale);
         }
         let mut thrust_n = [0.0; 3];
         let mut azimuth_rad = [0.0; 3];
@@ -136,6 +136,18 @@ impl Allocator {
             achieved: self.j * fc,
             scale,
         }
+    }
+
+    /// The scaled minimum-norm pairs with the idle floor applied (when enabled).
+    fn floored(&self, base: &[Vector2<f64>; 3], scale: f64) -> [Vector2<f64>; 3] {
+        let mut pairs = base.map(|p| p * scale);
+        if self.idle_null_space {
+            let lambda = self.idle_lambda(&pairs);
+            for (p, r) in pairs.iter_mut().zip(&self.radial) {
+                *p += r * lambda;
+            }
+        }
+        pairs
     }
 
     /// A λ with ‖p_i + λ r_i‖ ≥ idle for every jet, the smaller in size of the best outward

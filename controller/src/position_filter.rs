@@ -125,18 +125,23 @@ impl Channel {
 mod tests {
     use super::*;
 
+    /// Steady-state amplitude gain at f, by correlating the output with sin and cos over
+    /// whole periods (a peak pick would miss the crest between 5 Hz samples).
     fn gain_at(order: usize, fc: f64, f: f64) -> f64 {
         let fs = 5.0;
         let mut b = Butterworth::new(order, fc, fs);
-        let n = (400.0 / f * fs) as usize;
-        let mut peak: f64 = 0.0;
-        for i in 0..n {
-            let y = b.step((2.0 * PI * f * i as f64 / fs).sin());
-            if i > n / 2 {
-                peak = peak.max(y.abs());
+        let settle = (200.0 / fc * fs) as usize;
+        let n = (100.0 / f * fs).round() as usize;
+        let (mut s, mut c) = (0.0, 0.0);
+        for i in 0..settle + n {
+            let w = 2.0 * PI * f * i as f64 / fs;
+            let y = b.step(w.sin());
+            if i >= settle {
+                s += y * w.sin();
+                c += y * w.cos();
             }
         }
-        peak
+        2.0 * (s * s + c * c).sqrt() / n as f64
     }
 
     #[test]

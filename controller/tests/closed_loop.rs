@@ -8,8 +8,8 @@ use protocol::{FrameDecoder, LocalFrame};
 
 const FIG14: &str = include_str!("../../fixtures/scenarios/paper-fig14.toml");
 
-/// Runs `seconds` of closed loop; returns (max position error after 600 s, time of last
-/// excursion beyond 5 m, mean thrust).
+/// Runs `seconds` of closed loop; returns (max position error after 600 s, time of the last
+/// excursion beyond 5 m or 10°, the path (t, x, y, ψ°)).
 pub fn run(
     scenario: &Scenario,
     cfg: ControllerConfig,

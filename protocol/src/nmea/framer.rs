@@ -74,6 +74,17 @@ impl LineFramer {
         }
     }
 
+    /// End of input (a file read to its end): a pending line is passed on as if a line feed
+    /// had followed it (recordings often lack the last newline).
+    pub fn finish(&mut self, on_line: impl FnMut(&[u8])) {
+        if self.in_line && !self.discarding && !self.buf.is_empty() {
+            self.push(b"\n", on_line);
+        }
+        self.buf.clear();
+        self.in_line = false;
+        self.discarding = false;
+    }
+
     /// Bytes held for an unfinished line.
     pub fn pending(&self) -> usize {
         self.buf.len()

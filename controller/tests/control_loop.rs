@@ -1,0 +1,156 @@
+//! The sans-IO control loop fed NMEA bytes: time from the fixes, refusals, heading unwrap, the
+//! safe state and its bumpless exit, and hostile input.
+
+use proptest::prelude::*;
+
+use controller::config::ControllerConfig;
+use controller::{ControlLoop, Input};
+use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
+use protocol::{FrameDecoder, JetCommandFrame, LocalFrame};
+
+fn gga(t: f64, x: f64, y: f64) -> String {
+    let cfg = ControllerConfig::default();
+    let (lat, lon, _) = LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0).to_geodetic(x, y, 0.0);
+    write_gga(
+        "GN",
+        &GgaFields {
+            time: TimeOfDay(t),
+            lat_deg: lat,
+            lon_deg: lon,
+            quality: 1,
+            satellites: 10,
+            hdop: 0.9,
+            altitude_m: 0.0,
+            geoid_separation_m: 0.0,
+        },
+    )
+}
+
+fn frames(core: &mut ControlLoop) -> Vec<JetCommandFrame> {
+    let mut v = vec![];
+    FrameDecoder::new().push(&core.take_output(), |f| v.push(f.unwrap()));
+    v
+}
+
+fn epoch(core: &mut ControlLoop, t: f64, x: f64, y: f64, heading: f64) -> Vec<JetCommandFrame> {
+    let mut s = write_hdt("GP", heading);
+    s.push_str(&gga(t, x, y));
+    core.on_bytes(Input::Position, s.as_bytes(), t - 43_000.0);
+    frames(core)
+}
+
+#[test]
+fn one_frame_per_fix_echoing_its_time_and_duplicates_or_old_fixes_refused() {
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    for k in 0..10 {
+        let t = 43_200.0 + 0.2 * k as f64;
+        let f = epoch(&mut core, t, 1.0, 1.0, 90.0);
+        assert_eq!(f.len(), 1);
+        assert_eq!(f[0].fix_time_ms, (t * 1000.0).round() as u32);
+        assert_eq!(f[0].seq, k);
+    }
+    assert!(epoch(&mut core, 43_200.0 + 1.8, 1.0, 1.0, 90.0).is_empty(), "duplicate");
+    assert!(epoch(&mut core, 43_200.0 + 1.0, 1.0, 1.0, 90.0).is_empty(), "out of order");
+    assert_eq!(core.counters.duplicate_or_old_fix, 2);
+    assert_eq!(epoch(&mut core, 43_200.0 + 2.0, 1.0, 1.0, 90.0).len(), 1);
+}
+
+#[test]
+fn midnight_rollover_is_not_out_of_order() {
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    assert_eq!(epoch(&mut core, 86_399.8, 0.0, 0.0, 90.0).len(), 1);
+    assert_eq!(epoch(&mut core, 0.0, 0.0, 0.0, 90.0).len(), 1);
+    assert_eq!(core.counters.gaps, 0, "0.2 s across midnight is no gap");
+}
+
+#[test]
+fn heading_across_359_to_0_gives_no_rate_spike() {
+    // Heading noise straddling north (the paper's target ψ = 0° is east here; the same holds
+    // for any heading crossing the wrap): ψ rate stays tiny.
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    let mut worst: f64 = 0.0;
+    for k in 0..2000 {
+        let h = if k % 2 == 0 { 359.8 } else { 0.2 } + 0.001 * k as f64 % 0.1;
+        epoch(&mut core, 43_200.0 + 0.2 * k as f64, 0.0, 0.0, h);
+        let r = core.last_record.unwrap();
+        worst = worst.max(r.rate.z.abs());
+    }
+    assert!(worst < 0.01, "ψ rate spiked to {worst} rad/s");
+    let psi = core.last_record.unwrap().filtered.z;
+    assert!((platform::wrap_pi(psi - std::f64::consts::FRAC_PI_2)).abs() < 0.01, "ψ = {psi}");
+}
+
+#[test]
+fn corrupted_and_hostile_sentences_are_counted_not_fatal() {
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    let good = gga(43_200.0, 0.0, 0.0);
+    let mut bad = good.clone().into_bytes();
+    bad[20] ^= 0x01;
+    core.on_bytes(Input::Position, write_hdt("GP", 10.0).as_bytes(), 0.0);
+    core.on_bytes(Input::Position, &bad, 0.0);
+    core.on_bytes(Input::Position, b"$GPGGA,1,2,3*00\r\n", 0.0);
+    let bad_time = protocol::nmea::sentence("GPGGA,996099,3637.2,N,02134.8,E,1,08,1.0,0.0,M,0.0,M,,");
+    core.on_bytes(Input::Position, bad_time.as_bytes(), 0.0);
+    core.on_bytes(Input::Position, format!("$GPGGA,{}*00\r\n", "9".repeat(100)).as_bytes(), 0.0);
+    assert_eq!(core.counters.bad_checksum, 2);
+    assert_eq!((core.counters.too_long, core.counters.malformed), (1, 1));
+    assert!(frames(&mut core).is_empty());
+    core.on_bytes(Input::Position, good.as_bytes(), 0.1);
+    assert_eq!(frames(&mut core).len(), 1, "a good fix after garbage is answered");
+}
+
+#[test]
+fn no_fix_for_longer_than_fix_timeout_gives_idle_and_held_azimuths_then_a_bumpless_return() {
+    let cfg = ControllerConfig::default();
+    let mut core = ControlLoop::new(cfg).unwrap();
+    let mut last = None;
+    for k in 0..300 {
+        let t = 43_200.0 + 0.2 * k as f64;
+        last = epoch(&mut core, t, 3.0, -2.0, 80.0).pop();
+        core.on_tick(t - 43_000.0);
+    }
+    let last = last.unwrap();
+    assert!(core.safe_state().is_none());
+    // Fixes stop; the watchdog ticks on.
+    let t_stop = 43_200.0 + 0.2 * 299.0 - 43_000.0;
+    core.on_tick(t_stop + 1.9);
+    assert!(core.safe_state().is_none() && frames(&mut core).is_empty());
+    core.on_tick(t_stop + 2.1);
+    assert!(core.safe_state().is_some());
+    let safe = frames(&mut core);
+    assert_eq!(safe.len(), 1);
+    let idle = core.allocator().idle_thrust_n;
+    assert_eq!(safe[0].thrust_n, [idle; 3]);
+    assert_eq!(safe[0].azimuth_rad, last.azimuth_rad, "azimuths held");
+    assert_eq!(safe[0].flags & protocol::frame::FLAG_SAFE_STATE, 1);
+    // Fixes return 5 s later at the same place: control resumes close to where it was.
+    let t_back = 43_200.0 + 0.2 * 299.0 + 5.0;
+    let back = epoch(&mut core, t_back, 3.0, -2.0, 80.0);
+    assert!(core.safe_state().is_none() && back.len() == 1);
+    for i in 0..3 {
+        let rel = (back[0].thrust_n[i] - last.thrust_n[i]).abs() / last.thrust_n[i];
+        assert!(rel < 0.05, "jet {i}: {} after vs {} before", back[0].thrust_n[i], last.thrust_n[i]);
+    }
+    assert_eq!(core.counters.gaps, 1);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(500))]
+    #[test]
+    fn arbitrary_bytes_never_panic_and_memory_stays_bounded(chunks in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..600), 0..20)) {
+        let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+        for (i, c) in chunks.iter().enumerate() {
+            core.on_bytes(Input::Position, c, i as f64);
+            core.on_bytes(Input::Heading, c, i as f64);
+            core.on_tick(i as f64);
+            prop_assert!(core.take_output().len() < 4096);
+        }
+    }
+
+    #[test]
+    fn sentence_like_noise_never_panics(s in "\\$[A-Z]{2}(GGA|RMC|HDT|THS),[0-9.,NSEWAVT-]{0,90}\\*[0-9A-F]{2}\r\n") {
+        let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+        core.on_bytes(Input::Position, s.as_bytes(), 0.0);
+        core.on_tick(10.0);
+    }
+}
