@@ -103,15 +103,31 @@ impl Allocator {
         let f = self.j_pinv * demanded;
         let base: [Vector2<f64>; 3] = std::array::from_fn(|i| Vector2::new(f[2 * i], f[2 * i + 1]));
         let biggest = base.iter().fold(0.0f64, |m, p| m.max(p.norm()));
-        let mut scale = if biggest > self.max_thrust_n { self.max_thrust_n / biggest } else { 1.0 };
+        let mut scale = if biggest > self.max_thrust_n {
+            self.max_thrust_n / biggest
+        } else {
+            1.0
+        };
         let mut pairs = self.floored(&base, scale);
-        if scale < 1.0 && pairs.iter().any(|p| p.norm() > self.max_thrust_n * (1.0 + 1e-12)) {
+        if scale < 1.0
+            && pairs
+                .iter()
+                .any(|p| p.norm() > self.max_thrust_n * (1.0 + 1e-12))
+        {
             // The idle lift pushed a jet past its maximum: shrink the scale (bisection) until
             // floor and ceiling hold together, keeping the demand's direction.
             let (mut lo, mut hi) = (0.0, scale);
             for _ in 0..60 {
                 let mid = 0.5 * (lo + hi);
-                if self.floored(&base, mid).iter().all(|p| p.norm() <= self.max_thrust_n) { lo = mid } else { hi = mid }
+                if self
+                    .floored(&base, mid)
+                    .iter()
+                    .all(|p| p.norm() <= self.max_thrust_n)
+                {
+                    lo = mid
+                } else {
+                    hi = mid
+                }
             }
             scale = lo;
             pairs = self.floored(&base, scale);

@@ -74,6 +74,8 @@ pub struct ControlLoop {
     /// Time of the last accepted fix: unwrapped UTC seconds, and UTC ms of day.
     last_fix: Option<(f64, u32)>,
     last_fix_mono_s: Option<f64>,
+    /// The first monotonic time seen: the watchdog's reference before any fix.
+    started_s: Option<f64>,
     day_offset_s: f64,
     last_azimuth: [f64; 3],
     last_saturated: bool,
@@ -115,6 +117,7 @@ impl ControlLoop {
             heading: None,
             last_fix: None,
             last_fix_mono_s: None,
+            started_s: None,
             day_offset_s: 0.0,
             last_azimuth: [0.0; 3],
             last_saturated: false,
@@ -152,6 +155,7 @@ impl ControlLoop {
 
     /// Feeds bytes from one input, received at monotonic time `now_s`.
     pub fn on_bytes(&mut self, input: Input, bytes: &[u8], now_s: f64) {
+        self.started_s.get_or_insert(now_s);
         let idx = input as usize;
         let mut framer = std::mem::take(&mut self.framers[idx]);
         let before = framer.stats.bytes_skipped;
@@ -216,11 +220,12 @@ impl ControlLoop {
     }
 
     /// Monotonic watchdog: call periodically (the shell does, at 10 Hz). Enters the safe state
-    /// after `fix_timeout_s` without a valid fix or heading, and sends one idle frame each call
-    /// while in it.
+    /// after `fix_timeout_s` without a valid fix or heading (counted from the first call before
+    /// any fix), and sends one idle frame each call while in it.
     pub fn on_tick(&mut self, now_s: f64) {
         let timeout = self.cfg.fix_timeout_s;
-        let stale = |t: Option<f64>| t.is_none_or(|t| now_s - t > timeout);
+        let started = *self.started_s.get_or_insert(now_s);
+        let stale = |t: Option<f64>| now_s - t.unwrap_or(started) > timeout;
         let reason = if stale(self.last_fix_mono_s) {
             Some(SafeReason::NoFix)
         } else if stale(self.heading.map(|h| h.1)) {

@@ -5,12 +5,17 @@ use nalgebra::{SVector, Vector3};
 use proptest::prelude::*;
 
 use controller::allocation::{Allocation, Allocator};
-use platform::{Geometry, JetParams, PumpJet, jet_force_body};
 use plant::actuator::JetModel;
+use platform::{Geometry, JetParams, PumpJet, jet_force_body};
 
 fn allocator(null_space: bool) -> Allocator {
     let pump = PumpJet::new(&JetParams::default());
-    Allocator::new(&Geometry::paper(), pump.idle_thrust(), pump.max_thrust_n, null_space)
+    Allocator::new(
+        &Geometry::paper(),
+        pump.idle_thrust(),
+        pump.max_thrust_n,
+        null_space,
+    )
 }
 
 fn fc_of(a: &Allocation) -> SVector<f64, 6> {
@@ -92,7 +97,13 @@ fn idle_floor_holds_against_the_plants_jet_model() {
     };
     let d = Vector3::new(800.0, -300.0, 5000.0);
     let with_floor = given(&allocator(true).allocate(&d));
-    assert!((with_floor - d).norm() < 1.0, "jets give {with_floor}, demand {d}");
+    assert!(
+        (with_floor - d).norm() < 1.0,
+        "jets give {with_floor}, demand {d}"
+    );
     let plain = given(&allocator(false).allocate(&d));
-    assert!((plain - d).norm() > 500.0, "plain minimum norm under idle should miss: {plain}");
+    assert!(
+        (plain - d).norm() > 500.0,
+        "plain minimum norm under idle should miss: {plain}"
+    );
 }

@@ -8,13 +8,11 @@ use protocol::{FrameDecoder, LocalFrame};
 
 const FIG14: &str = include_str!("../../fixtures/scenarios/paper-fig14.toml");
 
+type Path = Vec<(f64, f64, f64, f64)>;
+
 /// Runs `seconds` of closed loop; returns (max position error after 600 s, time of the last
 /// excursion beyond 5 m or 10°, the path (t, x, y, ψ°)).
-pub fn run(
-    scenario: &Scenario,
-    cfg: ControllerConfig,
-    seconds: f64,
-) -> (f64, f64, Vec<(f64, f64, f64, f64)>) {
+pub fn run(scenario: &Scenario, cfg: ControllerConfig, seconds: f64) -> (f64, f64, Path) {
     let mut plant = Plant::new(scenario).unwrap();
     let local = LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0);
     let mut core = ControlLoop::new(cfg).unwrap();

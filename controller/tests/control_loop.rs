@@ -10,7 +10,8 @@ use protocol::{FrameDecoder, JetCommandFrame, LocalFrame};
 
 fn gga(t: f64, x: f64, y: f64) -> String {
     let cfg = ControllerConfig::default();
-    let (lat, lon, _) = LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0).to_geodetic(x, y, 0.0);
+    let (lat, lon, _) =
+        LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0).to_geodetic(x, y, 0.0);
     write_gga(
         "GN",
         &GgaFields {
@@ -49,8 +50,14 @@ fn one_frame_per_fix_echoing_its_time_and_duplicates_or_old_fixes_refused() {
         assert_eq!(f[0].fix_time_ms, (t * 1000.0).round() as u32);
         assert_eq!(f[0].seq, k);
     }
-    assert!(epoch(&mut core, 43_200.0 + 1.8, 1.0, 1.0, 90.0).is_empty(), "duplicate");
-    assert!(epoch(&mut core, 43_200.0 + 1.0, 1.0, 1.0, 90.0).is_empty(), "out of order");
+    assert!(
+        epoch(&mut core, 43_200.0 + 1.8, 1.0, 1.0, 90.0).is_empty(),
+        "duplicate"
+    );
+    assert!(
+        epoch(&mut core, 43_200.0 + 1.0, 1.0, 1.0, 90.0).is_empty(),
+        "out of order"
+    );
     assert_eq!(core.counters.duplicate_or_old_fix, 2);
     assert_eq!(epoch(&mut core, 43_200.0 + 2.0, 1.0, 1.0, 90.0).len(), 1);
 }
@@ -77,7 +84,10 @@ fn heading_across_359_to_0_gives_no_rate_spike() {
     }
     assert!(worst < 0.01, "ψ rate spiked to {worst} rad/s");
     let psi = core.last_record.unwrap().filtered.z;
-    assert!((platform::wrap_pi(psi - std::f64::consts::FRAC_PI_2)).abs() < 0.01, "ψ = {psi}");
+    assert!(
+        (platform::wrap_pi(psi - std::f64::consts::FRAC_PI_2)).abs() < 0.01,
+        "ψ = {psi}"
+    );
 }
 
 #[test]
@@ -89,14 +99,23 @@ fn corrupted_and_hostile_sentences_are_counted_not_fatal() {
     core.on_bytes(Input::Position, write_hdt("GP", 10.0).as_bytes(), 0.0);
     core.on_bytes(Input::Position, &bad, 0.0);
     core.on_bytes(Input::Position, b"$GPGGA,1,2,3*00\r\n", 0.0);
-    let bad_time = protocol::nmea::sentence("GPGGA,996099,3637.2,N,02134.8,E,1,08,1.0,0.0,M,0.0,M,,");
+    let bad_time =
+        protocol::nmea::sentence("GPGGA,996099,3637.2,N,02134.8,E,1,08,1.0,0.0,M,0.0,M,,");
     core.on_bytes(Input::Position, bad_time.as_bytes(), 0.0);
-    core.on_bytes(Input::Position, format!("$GPGGA,{}*00\r\n", "9".repeat(100)).as_bytes(), 0.0);
+    core.on_bytes(
+        Input::Position,
+        format!("$GPGGA,{}*00\r\n", "9".repeat(100)).as_bytes(),
+        0.0,
+    );
     assert_eq!(core.counters.bad_checksum, 2);
     assert_eq!((core.counters.too_long, core.counters.malformed), (1, 1));
     assert!(frames(&mut core).is_empty());
     core.on_bytes(Input::Position, good.as_bytes(), 0.1);
-    assert_eq!(frames(&mut core).len(), 1, "a good fix after garbage is answered");
+    assert_eq!(
+        frames(&mut core).len(),
+        1,
+        "a good fix after garbage is answered"
+    );
 }
 
 #[test]
@@ -129,7 +148,12 @@ fn no_fix_for_longer_than_fix_timeout_gives_idle_and_held_azimuths_then_a_bumple
     assert!(core.safe_state().is_none() && back.len() == 1);
     for i in 0..3 {
         let rel = (back[0].thrust_n[i] - last.thrust_n[i]).abs() / last.thrust_n[i];
-        assert!(rel < 0.05, "jet {i}: {} after vs {} before", back[0].thrust_n[i], last.thrust_n[i]);
+        assert!(
+            rel < 0.05,
+            "jet {i}: {} after vs {} before",
+            back[0].thrust_n[i],
+            last.thrust_n[i]
+        );
     }
     assert_eq!(core.counters.gaps, 1);
 }

@@ -17,7 +17,8 @@ fn stream() -> Vec<Vec<u8>> {
     (0..60)
         .map(|k| {
             let t = 36_000.0 + 0.2 * k as f64;
-            let (lat, lon, _) = local.to_geodetic(4.0 - 0.01 * k as f64, 3.0 + 0.02 * k as f64, 0.0);
+            let (lat, lon, _) =
+                local.to_geodetic(4.0 - 0.01 * k as f64, 3.0 + 0.02 * k as f64, 0.0);
             let mut s = write_hdt("GP", 85.0 + 0.05 * k as f64);
             s.push_str(&write_gga(
                 "GP",
@@ -47,9 +48,17 @@ where
     let jets_rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let jets_addr = jets_rx.local_addr().unwrap();
     let jets_tx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    let jets = Link::Udp { socket: jets_tx, peer: Some(jets_addr), name: format!("udp://{jets_addr}") };
+    let jets = Link::Udp {
+        socket: jets_tx,
+        peer: Some(jets_addr),
+        name: format!("udp://{jets_addr}"),
+    };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let links = Links { position, heading: None, jets };
+    let links = Links {
+        position,
+        heading: None,
+        jets,
+    };
     let task = tokio::spawn(run(ControllerConfig::default(), links, None, async {
         let _ = stop_rx.await;
     }));
@@ -57,11 +66,18 @@ where
     let mut buf = [0u8; 256];
     for epoch in stream() {
         feed(epoch).await;
-        let n = tokio::time::timeout(Duration::from_secs(5), jets_rx.recv(&mut buf)).await.expect("a frame per fix").unwrap();
+        let n = tokio::time::timeout(Duration::from_secs(5), jets_rx.recv(&mut buf))
+            .await
+            .expect("a frame per fix")
+            .unwrap();
         got.push(buf[..n].to_vec());
     }
     let _ = stop_tx.send(());
-    let counters = tokio::time::timeout(Duration::from_secs(5), task).await.unwrap().unwrap().unwrap();
+    let counters = tokio::time::timeout(Duration::from_secs(5), task)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
     assert_eq!(counters.fixes, 60);
     got
 }
@@ -71,7 +87,11 @@ async fn udp_and_pty_serial_give_identical_frames() {
     // UDP.
     let rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let addr = rx.local_addr().unwrap();
-    let position = Link::Udp { socket: rx, peer: None, name: format!("udp://{addr}") };
+    let position = Link::Udp {
+        socket: rx,
+        peer: None,
+        name: format!("udp://{addr}"),
+    };
     let sender = std::sync::Arc::new(UdpSocket::bind("127.0.0.1:0").await.unwrap());
     let via_udp = frames_through(position, |e| {
         let s = sender.clone();
@@ -99,6 +119,9 @@ async fn udp_and_pty_serial_give_identical_frames() {
     .await;
 
     assert_eq!(via_udp.len(), 60);
-    assert_eq!(via_udp, via_serial, "the link must not change a single byte of the commands");
+    assert_eq!(
+        via_udp, via_serial,
+        "the link must not change a single byte of the commands"
+    );
     assert!(via_udp.iter().all(|f| f.last() == Some(&0)));
 }
