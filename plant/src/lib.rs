@@ -6,10 +6,15 @@
 //! process (a later shell) moves bytes and passes times in.
 
 pub mod actuator;
+pub mod commands;
 pub mod dynamics;
 pub mod environment;
+pub mod gps;
 pub mod hydrodynamics;
+pub mod metrics;
+pub mod process;
 pub mod rk4;
+pub mod run;
 pub mod scenario;
 pub mod simulation;
 pub mod truth;
@@ -17,6 +22,7 @@ pub mod waves;
 pub mod wind;
 
 pub use actuator::{JetCommand, JetState};
+pub use run::{PlantRun, Summary};
 pub use scenario::{Disturbance, Scenario, ScenarioError};
 pub use simulation::{Plant, PlantError};
 pub use truth::{TruthRecorder, TruthRow};

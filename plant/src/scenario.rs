@@ -129,6 +129,8 @@ pub struct Scenario {
     pub environment: Option<EnvironmentConfig>,
     #[serde(default)]
     pub site: Site,
+    #[serde(default)]
+    pub gps: GpsSettings,
 }
 
 impl Scenario {
@@ -198,6 +200,43 @@ impl Scenario {
         if finite.iter().any(|v| !v.is_finite()) {
             return bad("start and target must be finite".into());
         }
+        let g = &self.gps;
+        if !(g.rate_hz.is_finite() && g.rate_hz > 0.0 && g.rate_hz <= 50.0) {
+            return bad(format!("gps.rate_hz = {} must be within 0..50", g.rate_hz));
+        }
+        let steps_per_fix = 1.0 / (g.rate_hz * h);
+        if (steps_per_fix - steps_per_fix.round()).abs() > 1e-9 || steps_per_fix < 0.5 {
+            return bad(format!(
+                "gps.rate_hz = {} needs a fix period that is a whole number of plant steps",
+                g.rate_hz
+            ));
+        }
+        if let Some(s) = g
+            .sentences
+            .iter()
+            .find(|s| !matches!(s.as_str(), "HDT" | "THS" | "GGA" | "RMC"))
+        {
+            return bad(format!(
+                "gps.sentences: unknown sentence {s:?} (HDT, THS, GGA, RMC)"
+            ));
+        }
+        for t in [&g.talker, &g.heading_talker] {
+            if t.len() != 2 || !t.bytes().all(|b| b.is_ascii_uppercase()) {
+                return bad(format!("gps talker {t:?} must be two capital letters"));
+            }
+        }
+        if crate::gps::parse_date(&g.start_date).is_none() {
+            return bad(format!(
+                "gps.start_date {:?} is not YYYY-MM-DD",
+                g.start_date
+            ));
+        }
+        if !(0.0..86_400.0).contains(&g.start_time_s) {
+            return bad(format!(
+                "gps.start_time_s {} is not a time of day",
+                g.start_time_s
+            ));
+        }
         if !(-90.0..=90.0).contains(&self.site.lat_deg)
             || !(-180.0..=180.0).contains(&self.site.lon_deg)
         {
@@ -207,5 +246,45 @@ impl Scenario {
             ));
         }
         Ok(())
+    }
+}
+
+/// What the emulated receivers send, and when (see [`crate::gps`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GpsSettings {
+    /// Fix rate, Hz (the paper's receivers: 5 Hz).
+    pub rate_hz: f64,
+    /// Sentences of each epoch, in order: any of "HDT", "THS", "GGA", "RMC". The heading
+    /// comes first so the controller has it when the position fix arrives.
+    pub sentences: Vec<String>,
+    pub talker: String,
+    /// Talker of the heading receiver's sentences.
+    pub heading_talker: String,
+    /// Position antenna in {B} relative to G, m (the lever arm the controller must know).
+    pub antenna_x_m: f64,
+    pub antenna_y_m: f64,
+    /// UTC date of t = 0, "YYYY-MM-DD".
+    pub start_date: String,
+    /// UTC time of day of t = 0, s.
+    pub start_time_s: f64,
+    pub satellites: u8,
+    pub hdop: f64,
+}
+
+impl Default for GpsSettings {
+    fn default() -> Self {
+        Self {
+            rate_hz: 5.0,
+            sentences: vec!["HDT".into(), "GGA".into(), "RMC".into()],
+            talker: "GP".into(),
+            heading_talker: "GP".into(),
+            antenna_x_m: 0.0,
+            antenna_y_m: 0.0,
+            start_date: "2026-06-01".into(),
+            start_time_s: 43_200.0,
+            satellites: 12,
+            hdop: 0.8,
+        }
     }
 }

@@ -23,6 +23,8 @@ pub enum PlantError {
     Geometry(#[from] GeometryError),
     #[error("the mass matrix is singular")]
     SingularMassMatrix,
+    #[error("truth record: {0}")]
+    Io(#[from] std::io::Error),
 }
 
 /// Independent, portable random streams per use, so that e.g. changing the number of wave

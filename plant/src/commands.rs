@@ -1,0 +1,137 @@
+//! Jet commands in: frames from `protocol` decoded, checked and clamped before the actuators
+//! see them. Bad CRC, unknown layout or non-finite numbers: refused and counted. Thrusts
+//! outside 0..max and azimuths outside ±π: clamped (wrapped) and counted. Frames answering a
+//! fix older than the last one applied: dropped and counted.
+
+use protocol::frame::{FLAG_SAFE_STATE, FrameError};
+use protocol::{FrameDecoder, JetCommandFrame};
+use serde::Serialize;
+
+use platform::wrap_pi;
+
+use crate::actuator::JetCommand;
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct CommandCounters {
+    pub applied: u64,
+    pub bad_crc: u64,
+    pub bad_layout: u64,
+    pub non_finite: u64,
+    pub stale: u64,
+    pub clamped: u64,
+}
+
+impl CommandCounters {
+    pub fn rejected(&self) -> u64 {
+        self.bad_crc + self.bad_layout + self.non_finite + self.stale
+    }
+}
+
+/// A command accepted for the actuators.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Accepted {
+    pub command: JetCommand,
+    pub fix_time_ms: u32,
+    pub seq: u32,
+    pub safe_state: bool,
+}
+
+const DAY_MS: u32 = 86_400_000;
+
+/// Is `a` (ms of day) older than `b`? Times within 12 h behind are older (midnight wraps).
+fn older(a: u32, b: u32) -> bool {
+    let behind = (b as i64 - a as i64).rem_euclid(DAY_MS as i64);
+    behind > 0 && behind < DAY_MS as i64 / 2
+}
+
+#[derive(Debug)]
+pub struct CommandIntake {
+    decoder: FrameDecoder,
+    max_thrust_n: f64,
+    last_fix_ms: Option<u32>,
+    pub counters: CommandCounters,
+}
+
+impl CommandIntake {
+    pub fn new(max_thrust_n: f64) -> Self {
+        Self {
+            decoder: FrameDecoder::new(),
+            max_thrust_n,
+            last_fix_ms: None,
+            counters: CommandCounters::default(),
+        }
+    }
+
+    /// Feeds received bytes (a datagram, or serial bytes); calls `on_accepted` per good frame.
+    pub fn push(&mut self, bytes: &[u8], mut on_accepted: impl FnMut(Accepted)) {
+        let mut decoder = std::mem::take(&mut self.decoder);
+        decoder.push(bytes, |r| match r {
+            Ok(f) => {
+                if let Some(a) = self.check(&f) {
+                    on_accepted(a);
+                }
+            }
+            Err(FrameError::Crc { .. } | FrameError::Cobs) => self.counters.bad_crc += 1,
+            Err(FrameError::NonFinite) => self.counters.non_finite += 1,
+            Err(e) => {
+                tracing::debug!("refused command frame: {e}");
+                self.counters.bad_layout += 1;
+            }
+        });
+        self.decoder = decoder;
+    }
+
+    fn check(&mut self, f: &JetCommandFrame) -> Option<Accepted> {
+        if self
+            .last_fix_ms
+            .is_some_and(|last| older(f.fix_time_ms, last))
+        {
+            self.counters.stale += 1;
+            return None;
+        }
+        let mut clamped = false;
+        let mut command = JetCommand {
+            thrust_n: f.thrust_n,
+            azimuth_rad: f.azimuth_rad,
+        };
+        for t in &mut command.thrust_n {
+            let c = t.clamp(0.0, self.max_thrust_n);
+            clamped |= c != *t;
+            *t = c;
+        }
+        for a in &mut command.azimuth_rad {
+            if a.abs() > std::f64::consts::PI {
+                *a = wrap_pi(*a);
+                clamped = true;
+            }
+        }
+        if clamped {
+            self.counters.clamped += 1;
+        }
+        self.last_fix_ms = Some(f.fix_time_ms);
+        self.counters.applied += 1;
+        Some(Accepted {
+            command,
+            fix_time_ms: f.fix_time_ms,
+            seq: f.seq,
+            safe_state: f.flags & FLAG_SAFE_STATE != 0,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn older_handles_midnight() {
+        assert!(older(1000, 2000));
+        assert!(!older(2000, 1000));
+        assert!(!older(1000, 1000));
+        assert!(
+            older(DAY_MS - 200, 100),
+            "23:59:59.8 is older than 00:00:00.1"
+        );
+        assert!(!older(100, DAY_MS - 200));
+    }
+}

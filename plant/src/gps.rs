@@ -1,0 +1,198 @@
+//! GPS receiver emulation: from the truth state to the sentences real receivers would send.
+//! The position receiver's antenna sits at the configured lever arm; its position goes to
+//! WGS84 lat/lon by the exact ENU ⇄ geodetic transform of `protocol::geodesy` around the
+//! scenario's site; the heading receiver reports the two-antenna baseline's true heading.
+
+use nalgebra::Vector2;
+
+use protocol::LocalFrame;
+use protocol::nmea::{
+    Date, GgaFields, RmcFields, TimeOfDay, write_gga, write_hdt, write_rmc, write_ths,
+};
+
+use crate::dynamics::State;
+use crate::scenario::{GpsSettings, Site};
+
+/// "YYYY-MM-DD" → date.
+pub fn parse_date(s: &str) -> Option<Date> {
+    let mut it = s.split('-');
+    let (y, m, d) = (
+        it.next()?.parse().ok()?,
+        it.next()?.parse().ok()?,
+        it.next()?.parse().ok()?,
+    );
+    if it.next().is_some()
+        || !(1980..=2079).contains(&y)
+        || !(1..=12).contains(&m)
+        || d == 0
+        || d > days_in_month(y, m)
+    {
+        return None;
+    }
+    Some(Date {
+        year: y,
+        month: m,
+        day: d,
+    })
+}
+
+fn days_in_month(y: u16, m: u8) -> u8 {
+    match m {
+        2 if (y.is_multiple_of(4) && !y.is_multiple_of(100)) || y.is_multiple_of(400) => 29,
+        2 => 28,
+        4 | 6 | 9 | 11 => 30,
+        _ => 31,
+    }
+}
+
+fn add_days(mut d: Date, mut n: u64) -> Date {
+    while n > 0 {
+        if d.day < days_in_month(d.year, d.month) {
+            d.day += 1;
+        } else if d.month < 12 {
+            d.day = 1;
+            d.month += 1;
+        } else {
+            d = Date {
+                year: d.year + 1,
+                month: 1,
+                day: 1,
+            };
+        }
+        n -= 1;
+    }
+    d
+}
+
+/// One epoch's sentences: position-receiver bytes and heading-receiver bytes, and the fix's
+/// UTC time of day in ms (what the answering command frame must echo).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Epoch {
+    pub position: Vec<u8>,
+    pub heading: Vec<u8>,
+    pub fix_time_ms: u32,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub heading_deg: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct GpsEmulator {
+    settings: GpsSettings,
+    local: LocalFrame,
+    start_date: Date,
+}
+
+impl GpsEmulator {
+    pub fn new(settings: &GpsSettings, site: &Site) -> Self {
+        Self {
+            local: LocalFrame::new(site.lat_deg, site.lon_deg, site.height_m),
+            // Validated with the scenario; fall back to a fixed date rather than panic.
+            start_date: parse_date(&settings.start_date).unwrap_or(Date {
+                year: 2026,
+                month: 6,
+                day: 1,
+            }),
+            settings: settings.clone(),
+        }
+    }
+
+    /// UTC (date, time of day) of simulated time t.
+    pub fn utc(&self, t_s: f64) -> (Date, TimeOfDay) {
+        // Centisecond resolution, as the sentences carry it; integer arithmetic for the day.
+        let cs = ((self.settings.start_time_s + t_s) * 100.0).round() as u64;
+        (
+            add_days(self.start_date, cs / 8_640_000),
+            TimeOfDay((cs % 8_640_000) as f64 / 100.0),
+        )
+    }
+
+    /// The sentences of the epoch at simulated time t for state `s`.
+    pub fn epoch(&self, t_s: f64, s: &State) -> Epoch {
+        let g = &self.settings;
+        let psi = s.pose.z;
+        let (sn, cs) = psi.sin_cos();
+        let arm = Vector2::new(g.antenna_x_m, g.antenna_y_m);
+        let arm_i = Vector2::new(cs * arm.x - sn * arm.y, sn * arm.x + cs * arm.y);
+        let antenna = s.pose.xy() + arm_i;
+        let (lat, lon, _) = self.local.to_geodetic(antenna.x, antenna.y, 0.0);
+        // Antenna velocity in {I}: R (v + r × arm).
+        let v_b = Vector2::new(s.nu.x - s.nu.z * arm.y, s.nu.y + s.nu.z * arm.x);
+        let v_i = Vector2::new(cs * v_b.x - sn * v_b.y, sn * v_b.x + cs * v_b.y);
+        let sog_kn = v_i.norm() / platform::KNOT_MPS;
+        let cog_deg = v_i.x.atan2(v_i.y).to_degrees().rem_euclid(360.0);
+        let heading_deg = (90.0 - psi.to_degrees()).rem_euclid(360.0);
+        let (date, time) = self.utc(t_s);
+        let mut position = String::with_capacity(200);
+        let mut heading = String::with_capacity(40);
+        for kind in &g.sentences {
+            match kind.as_str() {
+                "GGA" => position.push_str(&write_gga(
+                    &g.talker,
+                    &GgaFields {
+                        time,
+                        lat_deg: lat,
+                        lon_deg: lon,
+                        quality: 1,
+                        satellites: g.satellites,
+                        hdop: g.hdop,
+                        altitude_m: 0.0,
+                        geoid_separation_m: 0.0,
+                    },
+                )),
+                "RMC" => position.push_str(&write_rmc(
+                    &g.talker,
+                    &RmcFields {
+                        time,
+                        valid: true,
+                        lat_deg: lat,
+                        lon_deg: lon,
+                        sog_kn,
+                        cog_deg,
+                        date,
+                    },
+                )),
+                "HDT" => heading.push_str(&write_hdt(&g.heading_talker, heading_deg)),
+                "THS" => heading.push_str(&write_ths(&g.heading_talker, heading_deg, 'A')),
+                _ => {}
+            }
+        }
+        Epoch {
+            position: position.into_bytes(),
+            heading: heading.into_bytes(),
+            fix_time_ms: time.millis(),
+            lat_deg: lat,
+            lon_deg: lon,
+            heading_deg,
+        }
+    }
+
+    /// Both receivers' bytes in one stream, heading first (one link carries both).
+    pub fn combined(epoch: &Epoch) -> Vec<u8> {
+        let mut v = epoch.heading.clone();
+        v.extend_from_slice(&epoch.position);
+        v
+    }
+
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.settings.rate_hz
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dates_roll_over_months_years_and_leap_days() {
+        let d = |s| parse_date(s).unwrap();
+        assert_eq!(add_days(d("2024-02-28"), 1), d("2024-02-29"));
+        assert_eq!(add_days(d("2023-02-28"), 1), d("2023-03-01"));
+        assert_eq!(add_days(d("2026-12-31"), 1), d("2027-01-01"));
+        assert!(
+            parse_date("2026-02-30").is_none()
+                && parse_date("26-1-1").is_none()
+                && parse_date("x").is_none()
+        );
+    }
+}

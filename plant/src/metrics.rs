@@ -1,0 +1,142 @@
+//! The paper's metrics (25)–(26) and the station-keeping figures, accumulated row by row in
+//! O(1) memory.
+//!
+//! Units: Ē in kJ (the mean over the three jets of ∫|p_i| dt, p_i the engine's input power
+//! T_eng ω), ē in m, PI = Ē/2·10⁵ + ē/8 with Ē in kJ (the only unit in which the paper's two
+//! terms are of comparable size; DESIGN.md). Station keeping: within 5 m of the target and
+//! ±10° of its heading; `settle_s` is the first time after which the platform stays inside.
+
+use serde::Serialize;
+
+use platform::wrap_pi;
+
+use crate::truth::TruthRow;
+
+pub const STATION_RADIUS_M: f64 = 5.0;
+pub const STATION_HEADING_DEG: f64 = 10.0;
+
+#[derive(Debug, Clone)]
+pub struct Metrics {
+    target: (f64, f64, f64),
+    step_s: f64,
+    error_integral: f64,
+    duration: f64,
+    outside_until: Option<f64>,
+    inside_since_last_exit: bool,
+    max_pos_after: f64,
+    max_heading_after_deg: f64,
+    energy_kj: [f64; 3],
+}
+
+/// The end-of-run figures.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MetricSummary {
+    pub energy_avg_kj: f64,
+    pub pos_error_avg_m: f64,
+    pub pi: f64,
+    /// None when the run ends outside the station.
+    pub settle_s: Option<f64>,
+    pub max_pos_error_after_settle_m: Option<f64>,
+    pub max_heading_error_after_settle_deg: Option<f64>,
+}
+
+impl Metrics {
+    pub fn new(target_x: f64, target_y: f64, target_psi_rad: f64, step_s: f64) -> Self {
+        Self {
+            target: (target_x, target_y, target_psi_rad),
+            step_s,
+            error_integral: 0.0,
+            duration: 0.0,
+            outside_until: None,
+            inside_since_last_exit: false,
+            max_pos_after: 0.0,
+            max_heading_after_deg: 0.0,
+            energy_kj: [0.0; 3],
+        }
+    }
+
+    /// A row of the truth record, one per step (the row at the step's start).
+    pub fn record(&mut self, row: &TruthRow) {
+        let (tx, ty, tpsi) = self.target;
+        let pos = (tx - row.x_m).hypot(ty - row.y_m);
+        let head = wrap_pi(tpsi - row.psi_rad).to_degrees().abs();
+        self.error_integral += pos * self.step_s;
+        self.duration = row.t_s + self.step_s;
+        if pos > STATION_RADIUS_M || head > STATION_HEADING_DEG {
+            self.outside_until = Some(row.t_s + self.step_s);
+            self.inside_since_last_exit = false;
+            self.max_pos_after = 0.0;
+            self.max_heading_after_deg = 0.0;
+        } else {
+            self.inside_since_last_exit = true;
+            self.max_pos_after = self.max_pos_after.max(pos);
+            self.max_heading_after_deg = self.max_heading_after_deg.max(head);
+        }
+        self.energy_kj = row.jets.map(|j| j.energy_kj);
+    }
+
+    pub fn summary(&self) -> MetricSummary {
+        let energy_avg_kj = self.energy_kj.iter().sum::<f64>() / 3.0;
+        let pos_error_avg_m = if self.duration > 0.0 {
+            self.error_integral / self.duration
+        } else {
+            0.0
+        };
+        let settled = self.inside_since_last_exit;
+        MetricSummary {
+            energy_avg_kj,
+            pos_error_avg_m,
+            pi: energy_avg_kj / 2e5 + pos_error_avg_m / 8.0,
+            settle_s: settled.then(|| self.outside_until.unwrap_or(0.0)),
+            max_pos_error_after_settle_m: settled.then_some(self.max_pos_after),
+            max_heading_error_after_settle_deg: settled.then_some(self.max_heading_after_deg),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(t: f64, x: f64, psi_deg: f64, e: f64) -> TruthRow {
+        let mut r = TruthRow {
+            t_s: t,
+            x_m: x,
+            psi_rad: psi_deg.to_radians(),
+            ..Default::default()
+        };
+        for j in &mut r.jets {
+            j.energy_kj = e;
+        }
+        r
+    }
+
+    #[test]
+    fn settle_is_after_the_last_excursion_and_maxima_count_only_after_it() {
+        let mut m = Metrics::new(0.0, 0.0, 0.0, 1.0);
+        for (t, x, psi) in [
+            (0.0, 8.0, 0.0),
+            (1.0, 4.0, 0.0),
+            (2.0, 3.0, 12.0),
+            (3.0, 2.0, 3.0),
+            (4.0, 1.0, -4.0),
+        ] {
+            m.record(&row(t, x, psi, 10.0 * t));
+        }
+        let s = m.summary();
+        assert_eq!(s.settle_s, Some(3.0));
+        assert_eq!(s.max_pos_error_after_settle_m, Some(2.0));
+        assert!((s.max_heading_error_after_settle_deg.unwrap() - 4.0).abs() < 1e-9);
+        assert!((s.pos_error_avg_m - 18.0 / 5.0).abs() < 1e-12);
+        assert!((s.energy_avg_kj - 40.0).abs() < 1e-12);
+        assert!((s.pi - (40.0 / 2e5 + 3.6 / 8.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ending_outside_means_not_settled() {
+        let mut m = Metrics::new(0.0, 0.0, 0.0, 1.0);
+        m.record(&row(0.0, 1.0, 0.0, 0.0));
+        m.record(&row(1.0, 9.0, 0.0, 0.0));
+        assert_eq!(m.summary().settle_s, None);
+    }
+}

@@ -1,0 +1,221 @@
+//! The `plant` process's shell: links for the emulated receivers and the commands, the
+//! lockstep and real-time clocks, the command watchdog, signals. All physics is in
+//! [`PlantRun`].
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use protocol::link::Role;
+use protocol::{Link, LinkAddress};
+use tokio::time::{Instant, sleep_until};
+
+use crate::gps::GpsEmulator;
+use crate::run::{PlantRun, Summary};
+use crate::scenario::Scenario;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Clock {
+    /// Publish the fix for t, wait for the command answering it, integrate to the next fix.
+    Lockstep,
+    /// Paced by the wall clock; commands are applied as they arrive.
+    Realtime,
+}
+
+impl Clock {
+    pub fn name(self) -> &'static str {
+        match self {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        }
+    }
+}
+
+/// What lockstep does when a fix gets no answer within `lockstep_timeout`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Unanswered {
+    /// End the run with an error naming the link (the default: a lost answer is a fault).
+    Fail,
+    /// Keep the last command and go on (for deliberately lossy GPS paths), counting it.
+    Hold,
+}
+
+pub struct Options {
+    pub clock: Clock,
+    pub lockstep_timeout: Duration,
+    pub command_timeout: Duration,
+    pub unanswered: Unanswered,
+    pub truth_log: Option<PathBuf>,
+    /// `mode` in the summary ("plant" alone, "processes" under `hil run`).
+    pub mode: String,
+}
+
+pub struct Links {
+    pub gps: Link,
+    pub heading: Option<Link>,
+    pub commands: Link,
+}
+
+impl Links {
+    pub async fn open(
+        gps: &LinkAddress,
+        heading: Option<&LinkAddress>,
+        commands: &LinkAddress,
+    ) -> Result<Self> {
+        Ok(Self {
+            gps: Link::open(gps, Role::Send).await.context("opening --gps")?,
+            heading: match heading {
+                Some(h) => Some(
+                    Link::open(h, Role::Send)
+                        .await
+                        .context("opening --heading-gps")?,
+                ),
+                None => None,
+            },
+            commands: Link::open(commands, Role::Receive)
+                .await
+                .context("opening --commands")?,
+        })
+    }
+
+    fn transport(&self) -> &'static str {
+        match self.gps {
+            Link::Udp { .. } => "udp",
+            Link::Serial { .. } => "serial",
+        }
+    }
+}
+
+async fn publish(run: &mut PlantRun, links: &mut Links) -> Result<()> {
+    let e = run.publish();
+    match links.heading.as_mut() {
+        Some(h) => {
+            h.send(&e.heading)
+                .await
+                .with_context(|| format!("sending heading on {}", h.name()))?;
+            links
+                .gps
+                .send(&e.position)
+                .await
+                .with_context(|| format!("sending GPS on {}", links.gps.name()))?;
+        }
+        None => {
+            let both = GpsEmulator::combined(&e);
+            links
+                .gps
+                .send(&both)
+                .await
+                .with_context(|| format!("sending GPS on {}", links.gps.name()))?;
+        }
+    }
+    Ok(())
+}
+
+fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    Some(sorted[i])
+}
+
+/// Runs the scenario to its end (or until `shutdown`); returns the summary.
+pub async fn run(
+    scenario: &Scenario,
+    opts: Options,
+    mut links: Links,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<Summary> {
+    let sink: Option<Box<dyn std::io::Write + Send>> = match &opts.truth_log {
+        Some(p) => Some(Box::new(std::io::BufWriter::new(
+            std::fs::File::create(p)
+                .with_context(|| format!("creating the truth log {}", p.display()))?,
+        ))),
+        None => None,
+    };
+    let mut run = PlantRun::new(scenario, sink).context("building the plant")?;
+    let transport = links.transport();
+    tokio::pin!(shutdown);
+    let mut buf = vec![0u8; 2048];
+    let wall = Instant::now();
+    let mut jitter_ms = vec![];
+    let mut last_command = Instant::now();
+    let mut idled = false;
+    tracing::info!(scenario = %scenario.name, clock = opts.clock.name(), gps = links.gps.name(), commands = links.commands.name(), "plant running");
+    'outer: while !run.done() {
+        match opts.clock {
+            Clock::Lockstep => {
+                if run.is_fix_time() {
+                    publish(&mut run, &mut links).await?;
+                    let deadline = Instant::now() + opts.lockstep_timeout;
+                    while !run.answered() {
+                        tokio::select! {
+                            r = links.commands.recv(&mut buf) => {
+                                let n = r.with_context(|| format!("reading {}", links.commands.name()))?;
+                                if n == 0 {
+                                    bail!("the command link {} closed", links.commands.name());
+                                }
+                                run.on_command_bytes(&buf[..n]);
+                            }
+                            _ = sleep_until(deadline) => match opts.unanswered {
+                                Unanswered::Fail => bail!(
+                                    "lockstep: no command answering the fix at t = {:.1} s arrived on {} within {:.1} s",
+                                    run.time(), links.commands.name(), opts.lockstep_timeout.as_secs_f64()
+                                ),
+                                Unanswered::Hold => break,
+                            },
+                            _ = &mut shutdown => break 'outer,
+                        }
+                    }
+                }
+                run.step().context("writing the truth log")?;
+            }
+            Clock::Realtime => {
+                let due = wall + Duration::from_secs_f64(run.time());
+                tokio::select! {
+                    _ = sleep_until(due) => {
+                        if run.is_fix_time() {
+                            jitter_ms.push((Instant::now() - due).as_secs_f64() * 1e3);
+                            publish(&mut run, &mut links).await?;
+                        }
+                        if last_command.elapsed() > opts.command_timeout {
+                            if !idled {
+                                tracing::error!("no valid command for {:.1} s: jets to idle", opts.command_timeout.as_secs_f64());
+                                idled = true;
+                            }
+                            run.idle_jets();
+                        }
+                        run.step().context("writing the truth log")?;
+                    }
+                    r = links.commands.recv(&mut buf) => {
+                        let n = r.with_context(|| format!("reading {}", links.commands.name()))?;
+                        if n == 0 {
+                            bail!("the command link {} closed", links.commands.name());
+                        }
+                        let applied_before = run.command_counters().applied;
+                        run.on_command_bytes(&buf[..n]);
+                        if run.command_counters().applied > applied_before {
+                            last_command = Instant::now();
+                            idled = false;
+                        }
+                    }
+                    _ = &mut shutdown => break 'outer,
+                }
+            }
+        }
+    }
+    let mut summary = run
+        .finish(
+            &opts.mode,
+            transport,
+            opts.clock.name(),
+            wall.elapsed().as_secs_f64(),
+        )
+        .context("closing the truth log")?;
+    if opts.clock == Clock::Realtime {
+        jitter_ms.sort_by(f64::total_cmp);
+        summary.publish_jitter_p50_ms = percentile(&jitter_ms, 0.5);
+        summary.publish_jitter_p99_ms = percentile(&jitter_ms, 0.99);
+    }
+    Ok(summary)
+}

@@ -1,0 +1,229 @@
+//! The emulated receivers: their sentences parsed back by `protocol/` give the truth to the
+//! printed precision, and `gpsd` (a client no one here wrote), reading them through a pty,
+//! reports the same latitude, longitude, time and heading.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use plant::gps::GpsEmulator;
+use plant::{JetCommand, PlantRun, Scenario};
+use protocol::LocalFrame;
+use protocol::nmea::{LineFramer, Sentence, parse_sentence};
+
+const FIG14: &str = include_str!("../../fixtures/scenarios/paper-fig14.toml");
+
+fn scenario_with_lever_arm() -> Scenario {
+    let mut s = Scenario::from_toml_str(FIG14, "fig14").unwrap();
+    s.gps.antenna_x_m = 12.0;
+    s.gps.antenna_y_m = -4.0;
+    s
+}
+
+#[test]
+fn sentences_round_trip_to_the_truth() {
+    let s = scenario_with_lever_arm();
+    let mut run = PlantRun::new(&s, None).unwrap();
+    let local = LocalFrame::new(s.site.lat_deg, s.site.lon_deg, 0.0);
+    let mut seen = 0;
+    for k in 0..300 {
+        let e = run.publish();
+        let st = *run.plant().state();
+        let (sn, cs) = st.pose.z.sin_cos();
+        let antenna = (
+            st.pose.x + cs * 12.0 + sn * 4.0,
+            st.pose.y + sn * 12.0 - cs * 4.0,
+        );
+        let mut f = LineFramer::new();
+        f.push(&GpsEmulator::combined(&e), |line| {
+            assert!(line.len() + 2 <= 82, "{} chars", line.len() + 2);
+            match parse_sentence(line).unwrap() {
+                Sentence::Gga { gga, .. } => {
+                    let [x, y, _] = local.to_local(gga.lat_deg.unwrap(), gga.lon_deg.unwrap(), 0.0);
+                    assert!(
+                        (x - antenna.0).abs() < 0.005 && (y - antenna.1).abs() < 0.005,
+                        "GGA {x},{y} vs {antenna:?}"
+                    );
+                    let t = gga.time.unwrap().0;
+                    assert!((t - (43_200.0 + 0.2 * k as f64)).abs() < 0.006, "time {t}");
+                    seen += 1;
+                }
+                Sentence::Rmc { rmc, .. } => {
+                    assert!(rmc.valid);
+                    assert_eq!(rmc.date.unwrap().year, 2026);
+                    // The antenna moves with the CM plus r × lever arm.
+                    let vb = nalgebra::Vector3::new(
+                        st.nu.x + st.nu.z * 4.0,
+                        st.nu.y + st.nu.z * 12.0,
+                        0.0,
+                    );
+                    let v = platform::rotation(st.pose.z) * vb;
+                    assert!(
+                        (rmc.sog_kn.unwrap() * platform::KNOT_MPS - v.xy().norm()).abs() < 0.001
+                    );
+                }
+                Sentence::Hdt { heading, .. } => {
+                    let psi = 90.0 - heading.heading_deg.unwrap();
+                    assert!(
+                        platform::wrap_pi((psi - st.pose.z.to_degrees()).to_radians()).abs() < 1e-5
+                    );
+                }
+                other => panic!("unexpected {other:?}"),
+            }
+        });
+        run.on_command_bytes(&[]);
+        for _ in 0..run.steps_per_fix() {
+            run.step().unwrap();
+        }
+        let _ = JetCommand::idle();
+    }
+    assert_eq!(seen, 300);
+}
+
+/// Kills and reaps a child when dropped, so a failing test leaves no process behind.
+struct Reap(Child, Option<std::path::PathBuf>);
+impl Drop for Reap {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+        if let Some(p) = &self.1 {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+fn need(tool: &str) {
+    let ok = Command::new("sh")
+        .args(["-c", &format!("command -v {tool}")])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(
+        ok,
+        "{tool} is not installed: run ./scripts/setup (it installs Debian's gpsd and gpsd-clients)"
+    );
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn gpsd_reads_the_plants_sentences_through_a_pty() {
+    use tokio::io::AsyncWriteExt;
+    need("gpsd");
+    need("gpspipe");
+    let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty pair");
+    let path = tokio_serial::SerialPort::name(&slave).expect("pty name");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let pid_file = std::env::temp_dir().join(format!("gpsd-test-{port}.pid"));
+    let gpsd = Reap(
+        Command::new("gpsd")
+            .args([
+                "-N",
+                "-n",
+                "-b",
+                "-S",
+                &port.to_string(),
+                "-P",
+                pid_file.to_str().unwrap(),
+                &path,
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("gpsd starts"),
+        Some(pid_file),
+    );
+    let s = scenario_with_lever_arm();
+    let mut run = PlantRun::new(&s, None).unwrap();
+    let mut published = vec![];
+    // gpspipe reports what gpsd decodes; start it, then feed the pty at 10× real time.
+    let mut pipe = None;
+    for _ in 0..50 {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let c = Command::new("gpspipe")
+            .args(["-w", "-n", "60", &format!("127.0.0.1:{port}")])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let mut c = Reap(c, None);
+        if c.0.try_wait().unwrap().is_none() {
+            pipe = Some(c);
+            break;
+        }
+    }
+    let mut pipe = pipe.expect("gpspipe connects to gpsd");
+    let reader = BufReader::new(pipe.0.stdout.take().unwrap());
+    let lines = std::thread::spawn(move || {
+        reader
+            .lines()
+            .map_while(Result::ok)
+            .collect::<Vec<String>>()
+    });
+    let t0 = Instant::now();
+    while !lines.is_finished() && t0.elapsed() < Duration::from_secs(30) {
+        let e = run.publish();
+        master.write_all(&GpsEmulator::combined(&e)).await.unwrap();
+        master.flush().await.unwrap();
+        published.push(e);
+        for _ in 0..run.steps_per_fix() {
+            run.step().unwrap();
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    drop(pipe);
+    drop(gpsd);
+    let lines = lines.join().unwrap();
+    let (mut tpv, mut att) = (0, 0);
+    for l in &lines {
+        let v: serde_json::Value = match serde_json::from_str(l) {
+            Ok(v) => v,
+            Err(_) => continue,
+        };
+        match v["class"].as_str() {
+            // gpsd reports a few TPVs without time while it learns the date from RMC.
+            Some("TPV") if v["lat"].is_f64() && v["time"].is_string() => {
+                let time = v["time"].as_str().unwrap_or_default();
+                // "2026-06-01T12:00:03.200Z" → the epoch published at that time.
+                let hms = &time[11..time.len() - 1];
+                let secs: f64 = hms[0..2].parse::<f64>().unwrap() * 3600.0
+                    + hms[3..5].parse::<f64>().unwrap() * 60.0
+                    + hms[6..].parse::<f64>().unwrap();
+                assert!(time.starts_with("2026-06-01T"), "{time}");
+                let e = published
+                    .iter()
+                    .find(|e| (e.fix_time_ms as f64 / 1000.0 - secs).abs() < 0.001)
+                    .unwrap_or_else(|| panic!("no epoch at {time}"));
+                let (lat, lon) = (v["lat"].as_f64().unwrap(), v["lon"].as_f64().unwrap());
+                assert!(
+                    (lat - e.lat_deg).abs() < 1e-6 && (lon - e.lon_deg).abs() < 1e-6,
+                    "gpsd {lat},{lon} vs {},{}",
+                    e.lat_deg,
+                    e.lon_deg
+                );
+                tpv += 1;
+            }
+            Some("ATT") if v["heading"].is_f64() => {
+                let h = v["heading"].as_f64().unwrap();
+                assert!(
+                    published.iter().any(|e| (e.heading_deg - h).abs() < 1e-3),
+                    "gpsd heading {h} matches no published heading"
+                );
+                att += 1;
+            }
+            _ => {}
+        }
+    }
+    assert!(
+        tpv >= 10,
+        "gpsd reported {tpv} positions; output:\n{}",
+        lines.join("\n")
+    );
+    assert!(
+        att >= 5,
+        "gpsd reported {att} headings; output:\n{}",
+        lines.join("\n")
+    );
+}

@@ -1,0 +1,239 @@
+//! The `plant` binary as a process, driven without a controller by a test responder:
+//! hand-made frames (good, corrupted, stale, NaN, out of range, unknown layout), the lockstep
+//! timeout, lockstep determinism, and real-time pacing.
+
+use std::net::UdpSocket;
+use std::process::{Command, Output, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use protocol::JetCommandFrame;
+use protocol::frame::FRAME_VERSION;
+use protocol::nmea::{LineFramer, Sentence, parse_sentence};
+
+const BIN: &str = env!("CARGO_BIN_EXE_plant");
+
+fn scenario(name: &str) -> String {
+    format!(
+        "{}/../fixtures/scenarios/{name}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    )
+}
+
+/// The GGA fix time (ms of day) and east position in a datagram of the plant's sentences.
+fn fix_of(datagram: &[u8]) -> Option<(u32, f64)> {
+    let mut out = None;
+    LineFramer::new().push(datagram, |l| {
+        if let Ok(Sentence::Gga { gga, .. }) = parse_sentence(l) {
+            out = Some((gga.time.unwrap().millis(), gga.lon_deg.unwrap()));
+        }
+    });
+    out
+}
+
+fn frame(fix_ms: u32, thrust: f64, azimuth: f64) -> JetCommandFrame {
+    JetCommandFrame {
+        version: FRAME_VERSION,
+        seq: 0,
+        fix_time_ms: fix_ms,
+        flags: 0,
+        thrust_n: [thrust; 3],
+        azimuth_rad: [azimuth; 3],
+    }
+}
+
+/// Runs the plant with `args`; a responder thread answers each fix with `answer(k, fix_ms)`
+/// (a list of datagrams). Returns the plant's output.
+fn run_plant(
+    args: &[&str],
+    answer: impl Fn(usize, u32) -> Vec<Vec<u8>> + Send + 'static,
+) -> Output {
+    let gps = UdpSocket::bind("127.0.0.1:0").unwrap();
+    gps.set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let cmd_port = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop2 = stop.clone();
+    let gps_addr = gps.local_addr().unwrap();
+    let responder = std::thread::spawn(move || {
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut buf = [0u8; 2048];
+        let mut k = 0;
+        while !stop2.load(Ordering::Relaxed) {
+            if let Ok(n) = gps.recv(&mut buf) {
+                if let Some((ms, _)) = fix_of(&buf[..n]) {
+                    for d in answer(k, ms) {
+                        tx.send_to(&d, ("127.0.0.1", cmd_port)).unwrap();
+                    }
+                    k += 1;
+                }
+            }
+        }
+    });
+    let out = Command::new(BIN)
+        .args(args)
+        .args([
+            "--gps",
+            &format!("udp://{gps_addr}"),
+            "--commands",
+            &format!("udp://127.0.0.1:{cmd_port}"),
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    stop.store(true, Ordering::Relaxed);
+    responder.join().unwrap();
+    out
+}
+
+fn summary(out: &Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "plant failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("one JSON object on stdout")
+}
+
+#[test]
+fn hand_made_frames_are_applied_clamped_or_refused_and_counted() {
+    let log = std::env::temp_dir().join(format!("plant-truth-{}.csv", std::process::id()));
+    let out = run_plant(
+        &[
+            "--scenario",
+            &scenario("calm-short"),
+            "--duration",
+            "2",
+            "--json",
+            "--log",
+            log.to_str().unwrap(),
+        ],
+        |k, ms| {
+            let good = frame(ms, 3000.0, 0.5).encode();
+            match k {
+                0 => {
+                    let mut corrupted = good.clone();
+                    corrupted[10] ^= 0x20;
+                    let nan = frame(ms, f64::NAN, 0.0).encode();
+                    let mut unknown = frame(ms, 1.0, 0.0);
+                    unknown.version = 7;
+                    // Out of range: 1 MN and 7 rad, clamped to 20 kN and wrapped to 7 − 2π.
+                    vec![
+                        corrupted,
+                        nan,
+                        unknown.encode(),
+                        frame(ms, 1e6, 7.0).encode(),
+                    ]
+                }
+                // Answers a fix older than the last one applied (0.4 s ago, before fix 0).
+                1 => vec![frame(ms - 400, 9999.0, 1.0).encode(), good],
+                _ => vec![good],
+            }
+        },
+    );
+    let s = summary(&out);
+    assert_eq!(s["fixes_sent"], 10);
+    assert_eq!(s["commands_applied"], 10);
+    assert_eq!(s["commands"]["bad_crc"], 1);
+    assert_eq!(s["commands"]["non_finite"], 1);
+    assert_eq!(s["commands"]["bad_layout"], 1);
+    assert_eq!(s["commands"]["stale"], 1);
+    assert_eq!(s["commands_rejected"], 4);
+    assert_eq!(s["commands_clamped"], 1);
+    let truth = std::fs::read_to_string(&log).unwrap();
+    let _ = std::fs::remove_file(&log);
+    let rows: Vec<Vec<f64>> = truth
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 41, "40 steps and the final row");
+    // Columns 7 and 9: jet A's commanded thrust and azimuth.
+    assert_eq!(
+        rows[1][7], 20_000.0,
+        "out-of-range thrust clamped to the maximum"
+    );
+    assert!((rows[1][9] - (7.0 - std::f64::consts::TAU)).abs() < 1e-12);
+    assert_eq!(rows[5][7], 3000.0, "the stale 9999 N frame was not applied");
+}
+
+#[test]
+fn lockstep_without_an_answer_ends_with_an_error_naming_the_link() {
+    let out = run_plant(
+        &[
+            "--scenario",
+            &scenario("calm-short"),
+            "--lockstep-timeout",
+            "0.5",
+        ],
+        |_, _| vec![],
+    );
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no command answering the fix") && err.contains("udp://127.0.0.1:"),
+        "{err}"
+    );
+}
+
+/// A deterministic stand-in for a controller: the answer is a fixed function of the fix time.
+fn fixed_responder(_: usize, ms: u32) -> Vec<Vec<u8>> {
+    vec![frame(ms, 2000.0 + (ms % 7000) as f64, -1.0).encode()]
+}
+
+#[test]
+fn lockstep_runs_of_one_scenario_and_seed_have_one_trajectory_hash() {
+    let args = [
+        "--scenario",
+        &scenario("paper-fig14"),
+        "--duration",
+        "60",
+        "--json",
+    ];
+    let a = summary(&run_plant(&args, fixed_responder));
+    let b = summary(&run_plant(&args, fixed_responder));
+    assert_eq!(a["trajectory_sha256"], b["trajectory_sha256"]);
+    assert_eq!(a["fixes_sent"], 300);
+    let c = summary(&run_plant(
+        &[
+            "--scenario",
+            &scenario("paper-fig16"),
+            "--duration",
+            "60",
+            "--json",
+        ],
+        fixed_responder,
+    ));
+    assert_ne!(a["trajectory_sha256"], c["trajectory_sha256"]);
+}
+
+#[test]
+fn realtime_20_s_publishes_100_fixes_and_reports_jitter() {
+    let s = summary(&run_plant(
+        &[
+            "--scenario",
+            &scenario("paper-fig14"),
+            "--clock",
+            "realtime",
+            "--duration",
+            "20",
+            "--json",
+        ],
+        fixed_responder,
+    ));
+    let n = s["fixes_sent"].as_u64().unwrap();
+    assert!((99..=101).contains(&n), "{n} fixes in 20 s");
+    let wall = s["wall_s"].as_f64().unwrap();
+    assert!((19.5..21.5).contains(&wall), "wall {wall} s");
+    assert!(s["publish_jitter_p50_ms"].as_f64().unwrap() >= 0.0);
+    assert!(
+        s["publish_jitter_p99_ms"].as_f64().unwrap()
+            >= s["publish_jitter_p50_ms"].as_f64().unwrap()
+    );
+    assert_eq!(s["clock"], "realtime");
+}
