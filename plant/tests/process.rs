@@ -65,13 +65,12 @@ fn run_plant(
         let mut buf = [0u8; 2048];
         let mut k = 0;
         while !stop2.load(Ordering::Relaxed) {
-            if let Ok(n) = gps.recv(&mut buf) {
-                if let Some((ms, _)) = fix_of(&buf[..n]) {
-                    for d in answer(k, ms) {
-                        tx.send_to(&d, ("127.0.0.1", cmd_port)).unwrap();
-                    }
-                    k += 1;
+            let fix = gps.recv(&mut buf).ok().and_then(|n| fix_of(&buf[..n]));
+            if let Some((ms, _)) = fix {
+                for d in answer(k, ms) {
+                    tx.send_to(&d, ("127.0.0.1", cmd_port)).unwrap();
                 }
+                k += 1;
             }
         }
     });
