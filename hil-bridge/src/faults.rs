@@ -1,0 +1,101 @@
+//! Faults on the GPS path (and, optionally, the command path), decided by a seeded RNG so a
+//! run is reproducible: dropouts (a probability per epoch, or scheduled windows), corrupted
+//! bytes at a rate, duplicated and reordered datagrams. Latency and the baud-rate limit are
+//! applied by the shell ([`crate::pipeline::BaudQueue`] holds the sans-IO part of the latter).
+
+use serde::{Deserialize, Serialize};
+
+/// The fault options, as CLI flags or a scenario's `[faults]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FaultConfig {
+    /// Probability that a position epoch (and the heading sentences after it) is dropped.
+    pub dropout_probability: f64,
+    /// Scheduled dropouts, [start, end) in seconds of GPS time from the first fix.
+    pub dropout_windows: Vec<[f64; 2]>,
+    /// Added latency on every forwarded chunk, ms.
+    pub latency_ms: f64,
+    /// Probability that a forwarded byte has one bit flipped.
+    pub corrupt_byte_rate: f64,
+    /// A position jump of `jump_m` metres toward `jump_direction_deg` (in {I}, from east,
+    /// counter-clockwise) from `jump_at_s` for `jump_for_s` seconds of GPS time.
+    pub jump_m: f64,
+    pub jump_at_s: f64,
+    pub jump_for_s: f64,
+    pub jump_direction_deg: f64,
+    /// Probability that a datagram is sent twice.
+    pub duplicate_probability: f64,
+    /// Probability that a datagram is held back and sent after the next one.
+    pub reorder_probability: f64,
+    /// Serial line rate limit (8N1: 10 bits a byte); none = unlimited.
+    pub baud: Option<u32>,
+    /// Bytes the baud-limited queue may hold before it drops whole chunks.
+    pub queue_bytes: usize,
+}
+
+impl Default for FaultConfig {
+    fn default() -> Self {
+        Self {
+            dropout_probability: 0.0,
+            dropout_windows: vec![],
+            latency_ms: 0.0,
+            corrupt_byte_rate: 0.0,
+            jump_m: 0.0,
+            jump_at_s: 0.0,
+            jump_for_s: 0.0,
+            jump_direction_deg: 0.0,
+            duplicate_probability: 0.0,
+            reorder_probability: 0.0,
+            baud: None,
+            queue_bytes: 2048,
+        }
+    }
+}
+
+impl FaultConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, p) in [
+            ("dropout_probability", self.dropout_probability),
+            ("corrupt_byte_rate", self.corrupt_byte_rate),
+            ("duplicate_probability", self.duplicate_probability),
+            ("reorder_probability", self.reorder_probability),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("{name} must be a probability in 0..1, got {p}"));
+            }
+        }
+        for (name, v) in [
+            ("latency_ms", self.latency_ms),
+            ("jump_m", self.jump_m),
+            ("jump_for_s", self.jump_for_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} must be finite and not negative, got {v}"));
+            }
+        }
+        if self
+            .dropout_windows
+            .iter()
+            .any(|w| !(w[0].is_finite() && w[1] > w[0]))
+        {
+            return Err("dropout_windows must be [start, end] pairs with end > start".into());
+        }
+        if self.baud == Some(0) || self.queue_bytes == 0 {
+            return Err("baud and queue_bytes must be positive".into());
+        }
+        Ok(())
+    }
+
+    /// True when some fault can lose a fix (lockstep then cannot wait for every answer).
+    pub fn may_lose_fixes(&self) -> bool {
+        self.dropout_probability > 0.0
+            || !self.dropout_windows.is_empty()
+            || self.corrupt_byte_rate > 0.0
+            || self.baud.is_some()
+            || self.reorder_probability > 0.0
+    }
+
+    pub fn in_window(&self, t: f64) -> bool {
+        self.dropout_windows.iter().any(|w| t >= w[0] && t < w[1])
+    }
+}

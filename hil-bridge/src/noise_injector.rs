@@ -1,0 +1,193 @@
+//! Adds recorded noise to sentences in flight: a GGA's or RMC's position gets the noise
+//! offset for its time, an HDT's or THS's heading the heading noise; the sentence is
+//! re-encoded with a correct checksum and every other field is left as it came.
+
+use protocol::LocalFrame;
+use protocol::nmea::{
+    Sentence, TimeOfDay, checksum, format_lat, format_lon, parse_sentence_with_limit,
+};
+
+use crate::recorded_noise::{EastNorth, Series};
+
+/// A deliberate position jump: `offset` added while the noise time is within [at, at + for).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Jump {
+    pub at_s: f64,
+    pub for_s: f64,
+    pub offset: EastNorth,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct InjectorCounters {
+    pub positions_rewritten: u64,
+    pub headings_rewritten: u64,
+    pub passed_unchanged: u64,
+}
+
+/// What the injector adds, and where in the records it starts.
+#[derive(Debug, Clone)]
+pub struct NoiseInjector {
+    position: Option<Series<EastNorth>>,
+    heading: Option<Series<f64>>,
+    heading_scale: f64,
+    position_offset_s: f64,
+    heading_offset_s: f64,
+    jump: Option<Jump>,
+    first_time: Option<f64>,
+    last_time: Option<f64>,
+    day_s: f64,
+    pub counters: InjectorCounters,
+}
+
+/// The noise time (s since the first position sentence) and kind of a parsed line.
+pub enum Kind {
+    Position(f64),
+    Heading,
+    Other,
+}
+
+impl NoiseInjector {
+    pub fn new(
+        position: Option<Series<EastNorth>>,
+        heading: Option<Series<f64>>,
+        heading_scale: f64,
+        position_offset_s: f64,
+        heading_offset_s: f64,
+        jump: Option<Jump>,
+    ) -> Self {
+        Self {
+            position,
+            heading,
+            heading_scale,
+            position_offset_s,
+            heading_offset_s,
+            jump,
+            first_time: None,
+            last_time: None,
+            day_s: 0.0,
+            counters: InjectorCounters::default(),
+        }
+    }
+
+    /// Noise time of the latest position sentence (0 before the first).
+    pub fn now_s(&self) -> f64 {
+        match (self.first_time, self.last_time) {
+            (Some(f), Some(l)) => l - f,
+            _ => 0.0,
+        }
+    }
+
+    fn position_time(&mut self, tod: TimeOfDay) -> f64 {
+        let mut t = tod.0 + self.day_s;
+        if let Some(l) = self.last_time
+            && t < l - 43_200.0
+        {
+            self.day_s += 86_400.0;
+            t += 86_400.0;
+        }
+        self.last_time = Some(t);
+        t - *self.first_time.get_or_insert(t)
+    }
+
+    /// The position offset (noise + jump) at noise time t.
+    pub fn position_offset(&self, t: f64) -> EastNorth {
+        let mut o = self
+            .position
+            .as_ref()
+            .map_or(EastNorth::default(), |s| s.at(self.position_offset_s, t));
+        if let Some(j) = self.jump
+            && t >= j.at_s
+            && t < j.at_s + j.for_s
+        {
+            o = o + j.offset;
+        }
+        o
+    }
+
+    /// The heading offset at noise time t, degrees.
+    pub fn heading_offset(&self, t: f64) -> f64 {
+        self.heading
+            .as_ref()
+            .map_or(0.0, |s| s.at(self.heading_offset_s, t) * self.heading_scale)
+    }
+
+    /// Classifies a line without changing anything (for the fault stage's decisions).
+    pub fn classify(&mut self, line: &[u8]) -> Kind {
+        match parse_sentence_with_limit(line, protocol::nmea::MAX_LINE_BYTES) {
+            Ok(Sentence::Gga { gga, .. }) if gga.time.is_some() => {
+                Kind::Position(self.position_time(gga.time.unwrap_or(TimeOfDay(0.0))))
+            }
+            Ok(Sentence::Rmc { rmc, .. }) if rmc.time.is_some() => {
+                Kind::Position(self.position_time(rmc.time.unwrap_or(TimeOfDay(0.0))))
+            }
+            Ok(Sentence::Hdt { .. } | Sentence::Ths { .. }) => Kind::Heading,
+            _ => Kind::Other,
+        }
+    }
+
+    /// Appends `line` (without CR/LF) to `out` with the noise for `kind` added, CRLF-ended.
+    pub fn rewrite(&mut self, line: &[u8], kind: &Kind, out: &mut Vec<u8>) {
+        let rewritten = match kind {
+            Kind::Position(t) => self.rewrite_position(line, *t),
+            Kind::Heading => self.rewrite_heading(line),
+            Kind::Other => None,
+        };
+        match rewritten {
+            Some(s) => out.extend_from_slice(s.as_bytes()),
+            None => {
+                self.counters.passed_unchanged += 1;
+                out.extend_from_slice(line);
+                out.extend_from_slice(b"\r\n");
+            }
+        }
+    }
+
+    fn rewrite_position(&mut self, line: &[u8], t: f64) -> Option<String> {
+        let (lat, lon, lat_idx) =
+            match parse_sentence_with_limit(line, protocol::nmea::MAX_LINE_BYTES).ok()? {
+                Sentence::Gga { gga, .. } => (gga.lat_deg?, gga.lon_deg?, 2),
+                Sentence::Rmc { rmc, .. } => (rmc.lat_deg?, rmc.lon_deg?, 3),
+                _ => return None,
+            };
+        let o = self.position_offset(t);
+        let (nlat, nlon, _) = LocalFrame::new(lat, lon, 0.0).to_geodetic(o.east, o.north, 0.0);
+        let s = replace_fields(line, lat_idx, &[&format_lat(nlat), &format_lon(nlon)])?;
+        self.counters.positions_rewritten += 1;
+        Some(s)
+    }
+
+    fn rewrite_heading(&mut self, line: &[u8]) -> Option<String> {
+        let h = match parse_sentence_with_limit(line, protocol::nmea::MAX_LINE_BYTES).ok()? {
+            Sentence::Hdt { heading, .. } | Sentence::Ths { heading, .. } => heading.heading_deg?,
+            _ => return None,
+        };
+        let mut nh = (h + self.heading_offset(self.now_s())).rem_euclid(360.0);
+        if nh >= 359.9995 {
+            nh = 0.0;
+        }
+        let s = replace_fields(line, 1, &[&format!("{nh:.3}")])?;
+        self.counters.headings_rewritten += 1;
+        Some(s)
+    }
+}
+
+/// Replaces fields `first..` of a checked sentence line with `new` (each may hold commas,
+/// as "ddmm.mmmmmm,N" stands for two fields) and re-checksums it; CRLF-ended.
+fn replace_fields(line: &[u8], first: usize, new: &[&str]) -> Option<String> {
+    let text = std::str::from_utf8(line).ok()?;
+    let (body, _) = text.get(1..)?.rsplit_once('*')?;
+    let mut fields: Vec<&str> = body.split(',').collect();
+    let count: usize = new.iter().map(|s| s.split(',').count()).sum();
+    if fields.len() < first + count {
+        return None;
+    }
+    let joined = new.join(",");
+    let replacement: Vec<&str> = joined.split(',').collect();
+    fields.splice(first..first + count, replacement);
+    let body = fields.join(",");
+    Some(format!(
+        "{}{body}*{:02X}\r\n",
+        &text[..1],
+        checksum(body.as_bytes())
+    ))
+}

@@ -1,0 +1,294 @@
+//! The bridge's sans-IO paths: bytes in, chunks out. The GPS path frames sentences, decides
+//! dropouts per epoch, adds recorded noise (and a jump), corrupts bytes, duplicates and
+//! reorders chunks. The command path applies the byte- and chunk-level faults to COBS frames.
+//! The baud queue models a serial line's capacity with a bounded buffer.
+
+use std::collections::VecDeque;
+
+use rand::rngs::ChaCha8Rng;
+use rand::{RngExt, SeedableRng};
+use serde::Serialize;
+
+use protocol::nmea::LineFramer;
+
+use crate::faults::FaultConfig;
+use crate::noise_injector::{Kind, NoiseInjector};
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct PathCounters {
+    pub lines_in: u64,
+    pub lines_out: u64,
+    pub epochs_dropped: u64,
+    pub lines_dropped: u64,
+    pub chunks_out: u64,
+    pub bytes_corrupted: u64,
+    pub lines_corrupted: u64,
+    pub duplicated: u64,
+    pub reordered: u64,
+}
+
+/// A ChaCha8 stream for one purpose of one seed (portable, reproducible).
+pub fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut key = [0u8; 32];
+    key[..8].copy_from_slice(&seed.to_le_bytes());
+    key[8..16].copy_from_slice(&stream.to_le_bytes());
+    key[16] = 0xB1;
+    ChaCha8Rng::from_seed(key)
+}
+
+/// Byte- and chunk-level faults shared by both paths.
+#[derive(Debug)]
+struct ChunkFaults {
+    corrupt_byte_rate: f64,
+    duplicate_probability: f64,
+    reorder_probability: f64,
+    held: Option<Vec<u8>>,
+    rng: ChaCha8Rng,
+}
+
+impl ChunkFaults {
+    /// Flips one random bit in each byte selected at the configured rate; returns how many.
+    fn corrupt(&mut self, bytes: &mut [u8]) -> u64 {
+        if self.corrupt_byte_rate <= 0.0 {
+            return 0;
+        }
+        let mut n = 0;
+        for b in bytes {
+            if self.rng.random::<f64>() < self.corrupt_byte_rate {
+                *b ^= 1 << self.rng.random_range(0..8u32);
+                n += 1;
+            }
+        }
+        n
+    }
+
+    fn emit(&mut self, chunk: Vec<u8>, out: &mut Vec<Vec<u8>>, c: &mut PathCounters) {
+        let dup = self.duplicate_probability > 0.0
+            && self.rng.random::<f64>() < self.duplicate_probability;
+        if let Some(h) = self.held.take() {
+            out.push(chunk.clone());
+            out.push(h);
+            c.chunks_out += 2;
+        } else if self.reorder_probability > 0.0
+            && self.rng.random::<f64>() < self.reorder_probability
+        {
+            self.held = Some(chunk.clone());
+            c.reordered += 1;
+        } else {
+            out.push(chunk.clone());
+            c.chunks_out += 1;
+        }
+        if dup {
+            out.push(chunk);
+            c.duplicated += 1;
+            c.chunks_out += 1;
+        }
+    }
+}
+
+/// The GPS path from the plant (or a receiver) to the controller.
+#[derive(Debug)]
+pub struct GpsPath {
+    framer: LineFramer,
+    pub injector: NoiseInjector,
+    dropout_probability: f64,
+    faults: FaultConfig,
+    chunk: ChunkFaults,
+    dropping: bool,
+    /// GPS time of the last dropout decision: GGA and RMC of one epoch share it.
+    decided_at: Option<f64>,
+    pub counters: PathCounters,
+}
+
+impl GpsPath {
+    pub fn new(injector: NoiseInjector, faults: &FaultConfig, seed: u64) -> Self {
+        Self {
+            framer: LineFramer::new(),
+            injector,
+            dropout_probability: faults.dropout_probability,
+            chunk: ChunkFaults {
+                corrupt_byte_rate: faults.corrupt_byte_rate,
+                duplicate_probability: faults.duplicate_probability,
+                reorder_probability: faults.reorder_probability,
+                held: None,
+                rng: rng_for(seed, 10),
+            },
+            faults: faults.clone(),
+            dropping: false,
+            decided_at: None,
+            counters: PathCounters::default(),
+        }
+    }
+
+    /// Feeds received bytes; appends the chunks to forward (one per input that produced
+    /// whole lines, plus duplicates or a released reordered chunk).
+    pub fn on_input(&mut self, bytes: &[u8], out: &mut Vec<Vec<u8>>) {
+        let mut chunk = Vec::with_capacity(bytes.len() + 64);
+        let mut framer = std::mem::take(&mut self.framer);
+        framer.push(bytes, |line| {
+            self.counters.lines_in += 1;
+            let kind = self.injector.classify(line);
+            if let Kind::Position(t) = kind
+                && self.decided_at != Some(t)
+            {
+                self.decided_at = Some(t);
+                let was = self.dropping;
+                self.dropping = self.faults.in_window(t)
+                    || (self.dropout_probability > 0.0
+                        && self.chunk.rng.random::<f64>() < self.dropout_probability);
+                if self.dropping && !was {
+                    tracing::debug!("dropout from t = {t:.1} s");
+                }
+                if self.dropping {
+                    self.counters.epochs_dropped += 1;
+                }
+            }
+            if self.dropping {
+                self.counters.lines_dropped += 1;
+                return;
+            }
+            let start = chunk.len();
+            self.injector.rewrite(line, &kind, &mut chunk);
+            let flipped = self.chunk.corrupt(&mut chunk[start..]);
+            if flipped > 0 {
+                self.counters.bytes_corrupted += flipped;
+                self.counters.lines_corrupted += 1;
+            }
+            self.counters.lines_out += 1;
+        });
+        self.framer = framer;
+        if !chunk.is_empty() {
+            self.chunk.emit(chunk, out, &mut self.counters);
+        }
+    }
+}
+
+/// The optional command path (controller → plant): COBS frames with the same byte- and
+/// chunk-level faults, and dropouts by probability per frame.
+#[derive(Debug)]
+pub struct CommandPath {
+    dropout_probability: f64,
+    chunk: ChunkFaults,
+    pub counters: PathCounters,
+}
+
+impl CommandPath {
+    pub fn new(faults: &FaultConfig, seed: u64) -> Self {
+        Self {
+            dropout_probability: faults.dropout_probability,
+            chunk: ChunkFaults {
+                corrupt_byte_rate: faults.corrupt_byte_rate,
+                duplicate_probability: faults.duplicate_probability,
+                reorder_probability: faults.reorder_probability,
+                held: None,
+                rng: rng_for(seed, 11),
+            },
+            counters: PathCounters::default(),
+        }
+    }
+
+    pub fn on_input(&mut self, bytes: &[u8], out: &mut Vec<Vec<u8>>) {
+        self.counters.lines_in += 1;
+        if self.dropout_probability > 0.0
+            && self.chunk.rng.random::<f64>() < self.dropout_probability
+        {
+            self.counters.lines_dropped += 1;
+            return;
+        }
+        let mut chunk = bytes.to_vec();
+        let flipped = self.chunk.corrupt(&mut chunk);
+        if flipped > 0 {
+            self.counters.bytes_corrupted += flipped;
+            self.counters.lines_corrupted += 1;
+        }
+        self.counters.lines_out += 1;
+        self.chunk.emit(chunk, out, &mut self.counters);
+    }
+}
+
+/// A serial line of limited rate with a bounded send queue (8N1: 10 bits a byte).
+#[derive(Debug)]
+pub struct BaudQueue {
+    bytes_per_s: f64,
+    capacity: usize,
+    queue: VecDeque<(f64, Vec<u8>)>,
+    queued: usize,
+    line_free_at: f64,
+    pub dropped_chunks: u64,
+    pub dropped_bytes: u64,
+}
+
+impl BaudQueue {
+    pub fn new(baud: u32, capacity_bytes: usize) -> Self {
+        Self {
+            bytes_per_s: baud as f64 / 10.0,
+            capacity: capacity_bytes,
+            queue: VecDeque::new(),
+            queued: 0,
+            line_free_at: 0.0,
+            dropped_chunks: 0,
+            dropped_bytes: 0,
+        }
+    }
+
+    pub fn bytes_per_s(&self) -> f64 {
+        self.bytes_per_s
+    }
+
+    pub fn queued_bytes(&self) -> usize {
+        self.queued
+    }
+
+    /// Queues a chunk at time `now_s`; false (and counted) when it does not fit.
+    pub fn push(&mut self, now_s: f64, chunk: Vec<u8>) -> bool {
+        if self.queued + chunk.len() > self.capacity {
+            self.dropped_chunks += 1;
+            self.dropped_bytes += chunk.len() as u64;
+            return false;
+        }
+        let start = self.line_free_at.max(now_s);
+        let done = start + chunk.len() as f64 / self.bytes_per_s;
+        self.line_free_at = done;
+        self.queued += chunk.len();
+        self.queue.push_back((done, chunk));
+        true
+    }
+
+    /// When the head chunk has finished crossing the wire.
+    pub fn next_ready_at(&self) -> Option<f64> {
+        self.queue.front().map(|c| c.0)
+    }
+
+    /// The head chunk if it has crossed the wire by `now_s`.
+    pub fn pop_ready(&mut self, now_s: f64) -> Option<Vec<u8>> {
+        if self.queue.front().is_some_and(|c| c.0 <= now_s) {
+            let (_, c) = self.queue.pop_front()?;
+            self.queued -= c.len();
+            Some(c)
+        } else {
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn baud_queue_paces_and_bounds() {
+        let mut q = BaudQueue::new(9600, 1000);
+        assert!(q.push(0.0, vec![b'x'; 480]));
+        assert!(q.push(0.0, vec![b'y'; 480]));
+        assert!(!q.push(0.0, vec![b'z'; 100]), "over the 1000-byte bound");
+        assert_eq!(q.dropped_chunks, 1);
+        assert!(q.pop_ready(0.49).is_none());
+        assert_eq!(
+            q.pop_ready(0.5).unwrap().len(),
+            480,
+            "480 bytes take 0.5 s at 960 B/s"
+        );
+        assert_eq!(q.next_ready_at(), Some(1.0));
+        assert!(q.queued_bytes() <= 1000);
+    }
+}
