@@ -147,6 +147,9 @@ struct Outlet {
     baud: Option<BaudQueue>,
     epoch: Instant,
     warned_overload: bool,
+    /// Bytes offered to the line, for the load warning.
+    offered_bytes: u64,
+    warned_load: bool,
 }
 
 impl Outlet {
@@ -158,6 +161,8 @@ impl Outlet {
             baud: faults.baud.map(|b| BaudQueue::new(b, faults.queue_bytes)),
             epoch,
             warned_overload: false,
+            offered_bytes: 0,
+            warned_load: false,
         }
     }
 
@@ -180,6 +185,15 @@ impl Outlet {
                 .with_context(|| format!("writing to {}", self.link.name())),
             Some(q) => {
                 let now = self.epoch.elapsed().as_secs_f64();
+                self.offered_bytes += chunk.len() as u64;
+                let load = self.offered_bytes as f64 / now.max(1e-9);
+                if now > 2.0 && load > q.bytes_per_s() && !self.warned_load {
+                    tracing::warn!(
+                        "the sentence load, {load:.0} B/s, exceeds the line's capacity of {:.0} B/s: the queue will fill and drop",
+                        q.bytes_per_s()
+                    );
+                    self.warned_load = true;
+                }
                 if !q.push(now, chunk) && !self.warned_overload {
                     tracing::warn!(
                         "the sentence load exceeds the line's capacity ({:.0} B/s): queue full, chunks dropped",

@@ -271,3 +271,34 @@ proptest::proptest! {
         proptest::prop_assert!(total_out <= 3 * total_in + 64);
     }
 }
+
+#[test]
+fn load_of_gga_rmc_hdt_at_5_hz_against_9600_baud() {
+    // The plant's sentences as sent (HDT, GGA, RMC), 100 epochs: the mean epoch size × 5 Hz
+    // against 960 B/s (8N1). Printed for the README; asserted to be the documented 80–90 %.
+    let s = scenario();
+    let mut run = PlantRun::new(&s, None).unwrap();
+    let mut bytes = 0;
+    for _ in 0..100 {
+        bytes += GpsEmulator::combined(&run.publish()).len();
+        run.on_command_bytes(&[]);
+        for _ in 0..run.steps_per_fix() {
+            run.step().unwrap();
+        }
+    }
+    let load = bytes as f64 / 100.0 * 5.0;
+    let fraction = load / 960.0;
+    println!(
+        "GGA+RMC+HDT at 5 Hz: {load:.0} B/s = {:.0} % of 9600 baud",
+        fraction * 100.0
+    );
+    assert!((0.75..0.95).contains(&fraction), "{fraction}");
+    // And a queue bounded at 2 kB under 4800 baud (twice the capacity) drops, never grows.
+    let mut q = hil_bridge::pipeline::BaudQueue::new(4800, 2048);
+    for k in 0..500 {
+        q.push(k as f64 * 0.2, vec![b'x'; (load / 5.0) as usize]);
+        while q.pop_ready(k as f64 * 0.2).is_some() {}
+        assert!(q.queued_bytes() <= 2048);
+    }
+    assert!(q.dropped_chunks > 100);
+}

@@ -1,0 +1,149 @@
+//! The `hil-bridge` binary: --pty prints a pseudo-terminal that tokio-serial opens on the far
+//! side as a serial port; garbage on the input never stops it; SIGTERM ends it cleanly with
+//! its summary.
+
+use std::io::{BufRead, BufReader};
+use std::net::UdpSocket;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use plant::gps::GpsEmulator;
+use plant::{PlantRun, Scenario};
+use protocol::nmea::{LineFramer, Sentence, parse_sentence};
+use tokio::io::AsyncReadExt;
+use tokio_serial::SerialPortBuilderExt;
+
+const BIN: &str = env!("CARGO_BIN_EXE_hil-bridge");
+
+#[tokio::test(flavor = "current_thread")]
+async fn pty_carries_noisy_sentences_to_a_tokio_serial_reader_and_garbage_is_harmless() {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let port = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut child = Command::new(BIN)
+        .args([
+            "--from",
+            &format!("udp://127.0.0.1:{port}"),
+            "--pty",
+            "--json",
+            "--seed",
+            "4",
+        ])
+        .args([
+            "--noise",
+            root.join("fixtures/gps-noise/gpsd_ublox-zed-f9p_hpg1.11.log")
+                .to_str()
+                .unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    stdout.read_line(&mut first).unwrap();
+    let path = first
+        .trim()
+        .strip_prefix("pty: ")
+        .unwrap_or_else(|| panic!("first line {first:?}"))
+        .to_string();
+    let mut serial = tokio_serial::new(&path, 115_200)
+        .open_native_async()
+        .expect("tokio-serial opens the bridge's pty");
+
+    let s = Scenario::load(&root.join("fixtures/scenarios/paper-fig14.toml")).unwrap();
+    let mut run = PlantRun::new(&s, None).unwrap();
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut got = Vec::new();
+    let mut buf = [0u8; 4096];
+    for k in 0..50 {
+        if k % 10 == 5 {
+            tx.send_to(
+                b"\x00\xff$GPGGA,garbage*ZZ\r\n\x1b[31m$$$$\n",
+                ("127.0.0.1", port),
+            )
+            .unwrap();
+        }
+        let e = run.publish();
+        tx.send_to(&GpsEmulator::combined(&e), ("127.0.0.1", port))
+            .unwrap();
+        run.on_command_bytes(&[]);
+        for _ in 0..run.steps_per_fix() {
+            run.step().unwrap();
+        }
+        while let Ok(Ok(n)) =
+            tokio::time::timeout(Duration::from_millis(50), serial.read(&mut buf)).await
+        {
+            got.extend_from_slice(&buf[..n]);
+        }
+    }
+    let (mut gga, mut hdt, mut bad) = (0, 0, 0);
+    LineFramer::new().push(&got, |l| match parse_sentence(l) {
+        Ok(Sentence::Gga { .. }) => gga += 1,
+        Ok(Sentence::Hdt { .. }) => hdt += 1,
+        Ok(_) => {}
+        Err(_) => bad += 1,
+    });
+    assert!(
+        gga >= 48 && hdt >= 48,
+        "{gga} GGA, {hdt} HDT through the pty"
+    );
+    assert!(
+        bad >= 1,
+        "the garbage line is forwarded as it came (the controller refuses it)"
+    );
+
+    Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status}");
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stdout, &mut rest).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(rest.trim()).unwrap_or_else(|e| panic!("{e}: {rest:?}"));
+    assert!(summary["gps"]["lines_in"].as_u64().unwrap() >= 150);
+    assert!(
+        summary["noise"]["position_source"]
+            .as_str()
+            .unwrap()
+            .contains("zed-f9p")
+    );
+    assert!(
+        summary["noise"]["heading_source"]
+            .as_str()
+            .unwrap()
+            .contains("trimble")
+    );
+}
+
+#[test]
+fn bad_options_are_refused_with_the_reason() {
+    let out = Command::new(BIN)
+        .args([
+            "--from",
+            "udp://127.0.0.1:0",
+            "--pty",
+            "--noise",
+            "/no/such.log",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such.log"));
+    let out = Command::new(BIN)
+        .args(["--from", "udp://127.0.0.1:0", "--pty", "--dropout", "1.5"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("dropout_probability"));
+    let out = Command::new(BIN)
+        .args(["--from", "udp://127.0.0.1:0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "neither --to nor --pty");
+}
