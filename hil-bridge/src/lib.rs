@@ -7,7 +7,11 @@
 //! [`process`] is the `hil-bridge` binary's shell.
 
 pub mod faults;
+pub mod launcher;
 pub mod noise_injector;
 pub mod pipeline;
 pub mod process;
 pub mod recorded_noise;
+pub mod report;
+pub mod rig;
+pub mod sweep;

@@ -1,7 +1,8 @@
 //! Jet commands in: frames from `protocol` decoded, checked and clamped before the actuators
 //! see them. Bad CRC, unknown layout or non-finite numbers: refused and counted. Thrusts
 //! outside 0..max and azimuths outside ±π: clamped (wrapped) and counted. Frames answering a
-//! fix older than the last one applied: dropped and counted.
+//! fix older than the last one applied, or one not published yet (a controller's start-up idle
+//! frames answer no fix of this run): dropped and counted.
 
 use protocol::frame::{FLAG_SAFE_STATE, FrameError};
 use protocol::{FrameDecoder, JetCommandFrame};
@@ -18,12 +19,13 @@ pub struct CommandCounters {
     pub bad_layout: u64,
     pub non_finite: u64,
     pub stale: u64,
+    pub unknown_fix: u64,
     pub clamped: u64,
 }
 
 impl CommandCounters {
     pub fn rejected(&self) -> u64 {
-        self.bad_crc + self.bad_layout + self.non_finite + self.stale
+        self.bad_crc + self.bad_layout + self.non_finite + self.stale + self.unknown_fix
     }
 }
 
@@ -49,6 +51,7 @@ pub struct CommandIntake {
     decoder: FrameDecoder,
     max_thrust_n: f64,
     last_fix_ms: Option<u32>,
+    latest_published_ms: Option<u32>,
     pub counters: CommandCounters,
 }
 
@@ -58,8 +61,14 @@ impl CommandIntake {
             decoder: FrameDecoder::new(),
             max_thrust_n,
             last_fix_ms: None,
+            latest_published_ms: None,
             counters: CommandCounters::default(),
         }
+    }
+
+    /// The plant has published the fix of `fix_time_ms`; frames may answer it from now on.
+    pub fn published(&mut self, fix_time_ms: u32) {
+        self.latest_published_ms = Some(fix_time_ms);
     }
 
     /// Feeds received bytes (a datagram, or serial bytes); calls `on_accepted` per good frame.
@@ -82,6 +91,10 @@ impl CommandIntake {
     }
 
     fn check(&mut self, f: &JetCommandFrame) -> Option<Accepted> {
+        if self.latest_published_ms.is_none_or(|p| older(p, f.fix_time_ms)) {
+            self.counters.unknown_fix += 1;
+            return None;
+        }
         if self
             .last_fix_ms
             .is_some_and(|last| older(f.fix_time_ms, last))

@@ -151,6 +151,7 @@ impl PlantRun {
             self.fixes_unanswered += 1;
         }
         self.pending_fix_ms = Some(e.fix_time_ms);
+        self.intake.published(e.fix_time_ms);
         self.fixes_sent += 1;
         e
     }
@@ -184,13 +185,13 @@ impl PlantRun {
         });
     }
 
-    /// One physics step, recorded.
-    pub fn step(&mut self) -> std::io::Result<()> {
+    /// One physics step, recorded; returns the row recorded (the state the step started from).
+    pub fn step(&mut self) -> std::io::Result<crate::truth::TruthRow> {
         let row = self.plant.step();
         self.metrics.record(&row);
         self.recorder.record(&row)?;
         self.steps += 1;
-        Ok(())
+        Ok(row)
     }
 
     pub fn metrics(&self) -> MetricSummary {

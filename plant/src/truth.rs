@@ -103,6 +103,44 @@ impl TruthRow {
         v
     }
 
+    /// The inverse of [`TruthRow::values`] (for reading a truth CSV back); None when `v`
+    /// has the wrong number of columns.
+    pub fn from_values(v: &[f64]) -> Option<Self> {
+        if v.len() != COLUMNS {
+            return None;
+        }
+        let jet = |i: usize| {
+            let j = &v[7 + 8 * i..15 + 8 * i];
+            JetRow {
+                thrust_cmd_n: j[0],
+                thrust_n: j[1],
+                azimuth_cmd_rad: j[2],
+                azimuth_rad: j[3],
+                shaft_speed_rpm: j[4],
+                engine_torque_nm: j[5],
+                power_kw: j[6],
+                energy_kj: j[7],
+            }
+        };
+        Some(Self {
+            t_s: v[0],
+            x_m: v[1],
+            y_m: v[2],
+            psi_rad: v[3],
+            u_mps: v[4],
+            v_mps: v[5],
+            r_radps: v[6],
+            jets: [jet(0), jet(1), jet(2)],
+            wind_load: [v[31], v[32], v[33]],
+            water_load: [v[34], v[35], v[36]],
+            wind_speed_mps: v[37],
+            wind_direction_rad: v[38],
+            current_speed_mps: v[39],
+            current_direction_rad: v[40],
+            wave_elevation_m: v[41],
+        })
+    }
+
     pub fn write_csv(&self, out: &mut String) {
         for (i, v) in self.values().iter().enumerate() {
             let _ = write!(out, "{}{v}", if i == 0 { "" } else { "," });

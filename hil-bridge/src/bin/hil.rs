@@ -1,0 +1,257 @@
+//! `hil`: the whole rig with one command. Wiring only; the program is the library.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand};
+use hil_bridge::faults::FaultConfig;
+use hil_bridge::launcher::{RunOptions, Scratch, Transport, run_processes};
+use hil_bridge::report::{run_report, sweep_report};
+use hil_bridge::rig::{NoiseOptions, controller_config_for, default_noise, fixtures_dir, simulate};
+use hil_bridge::sweep::{findings, load_sets, parse_grid, sweep};
+use plant::Scenario;
+use plant::truth::TruthRow;
+
+/// Hardware-in-the-loop rig for the DP controller of the triangular pump-jet platform.
+///
+/// With no arguments: `hil run` of the paper's HIL case (paper-fig16: disturbance set B,
+/// 3600 s, start (5 m, 5 m, 10°)) with the ZED-F9P recording's real GPS noise, lockstep, UDP:
+/// plant, hil-bridge and controller as three processes.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Cmd>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Plant, hil-bridge and controller as three OS processes with their links wired.
+    Run(RunArgs),
+    /// The same loop in one process through the same sans-IO code (no sockets).
+    Sim(RunArgs),
+    /// §5.1: the three sets over a grid of ω_n, in-process, in parallel (Figs. 12–13).
+    Sweep(SweepArgs),
+}
+
+#[derive(Args, Debug, Clone)]
+struct RunArgs {
+    /// Scenario file; default fixtures/scenarios/paper-fig16.toml.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// udp: every link on loopback UDP; serial: the controller reads the bridge's pty.
+    #[arg(long, value_enum, default_value = "udp")]
+    transport: Transport,
+    /// lockstep (deterministic, fast) or realtime (paced by the wall clock).
+    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
+    clock: String,
+    /// A stationary receiver's recording for the GPS noise, or "none". Default: the u-blox
+    /// ZED-F9P recording in fixtures/gps-noise.
+    #[arg(long)]
+    noise: Option<String>,
+    /// A recording with heading for the heading noise (default: see hil-bridge --help).
+    #[arg(long)]
+    heading_noise: Option<PathBuf>,
+    /// Scale of the heading noise (1 = the recording's own).
+    #[arg(long, default_value_t = 1.0)]
+    heading_noise_scale: f64,
+    /// Seed of the noise offset and faults (default: the scenario's seed).
+    #[arg(long)]
+    noise_seed: Option<u64>,
+    /// Fault options for the bridge as a TOML file (see hil-bridge --help).
+    #[arg(long)]
+    faults: Option<PathBuf>,
+    /// Controller natural frequency ω_n, rad/s (default: the scenario's).
+    #[arg(long)]
+    omega_n: Option<f64>,
+    /// Override the scenario's duration, s.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Write plots and summary.md here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Keep the plant's truth record (CSV) here.
+    #[arg(long)]
+    truth_log: Option<PathBuf>,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    json: bool,
+    /// Do not forward the children's logs.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args, Debug)]
+struct SweepArgs {
+    /// Which of §5.1's sets (fixtures/scenarios/paper-sweep-setN.toml).
+    #[arg(long, default_value = "1,2,3", value_delimiter = ',')]
+    sets: Vec<u32>,
+    /// ω_n values: START:END:STEP (inclusive) or a comma list.
+    #[arg(long, default_value = "0.02:0.11:0.01")]
+    omega_n: String,
+    /// GPS noise recording for every run, or "none" (the default, as the paper's §5.1).
+    #[arg(long, default_value = "none")]
+    noise: String,
+    /// Directory holding the set scenarios.
+    #[arg(long)]
+    scenarios: Option<PathBuf>,
+    /// Write Figs. 12–13 and summary.md here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Print {"rows": [...]} as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+impl Default for RunArgs {
+    fn default() -> Self {
+        Self {
+            scenario: None,
+            transport: Transport::Udp,
+            clock: "lockstep".into(),
+            noise: None,
+            heading_noise: None,
+            heading_noise_scale: 1.0,
+            noise_seed: None,
+            faults: None,
+            omega_n: None,
+            duration: None,
+            report: None,
+            truth_log: None,
+            json: false,
+            quiet: false,
+        }
+    }
+}
+
+fn prepare(a: &RunArgs) -> Result<(Scenario, NoiseOptions)> {
+    let path = a.scenario.clone().unwrap_or_else(|| fixtures_dir().join("scenarios/paper-fig16.toml"));
+    let mut s = Scenario::load(&path)?;
+    if let Some(w) = a.omega_n {
+        anyhow::ensure!(w.is_finite() && w > 0.0, "--omega-n must be positive, got {w}");
+        s.omega_n = w;
+    }
+    if let Some(d) = a.duration {
+        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be positive, got {d}");
+        s.duration_s = d;
+    }
+    let noise = match a.noise.as_deref() {
+        None => Some(default_noise()),
+        Some("none") => None,
+        Some(p) => Some(PathBuf::from(p)),
+    };
+    let faults = match &a.faults {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let f: FaultConfig = toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
+            f.validate().map_err(anyhow::Error::msg)?;
+            f
+        }
+        None => FaultConfig::default(),
+    };
+    let seed = a.noise_seed.unwrap_or(s.seed);
+    Ok((s, NoiseOptions { noise, heading_noise: a.heading_noise.clone(), heading_scale: a.heading_noise_scale, seed, faults }))
+}
+
+fn read_truth(path: &std::path::Path, every: usize) -> Result<Vec<TruthRow>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut rows = vec![];
+    for (i, line) in text.lines().skip(1).enumerate() {
+        if i % every != 0 {
+            continue;
+        }
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+        rows.push(TruthRow::from_values(&v).with_context(|| format!("{}: line {} has {} columns", path.display(), i + 2, v.len()))?);
+    }
+    Ok(rows)
+}
+
+fn print_summary(v: &serde_json::Value, json: bool, extra: &str) {
+    if json {
+        println!("{v}");
+    } else {
+        let g = |k: &str| v.get(k).map(|x| x.to_string()).unwrap_or_default();
+        println!(
+            "{} ({} / {} / {}), ω_n {}: {} s simulated in {} s; Ē {} kJ, ē {} m, PI {}; settled at {} s, then max {} m / {}°; {} fixes, {} commands ({} rejected)\ntrajectory sha256 {}{extra}",
+            g("scenario"), g("mode"), g("transport"), g("clock"), g("omega_n"), g("sim_s"), g("wall_s"), g("energy_avg_kj"), g("pos_error_avg_m"), g("pi"),
+            g("settle_s"), g("max_pos_error_after_settle_m"), g("max_heading_error_after_settle_deg"), g("fixes_sent"), g("commands_applied"), g("commands_rejected"), g("trajectory_sha256")
+        );
+    }
+}
+
+async fn shutdown_signal() {
+    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+        Ok(t) => t,
+        Err(_) => return tokio::signal::ctrl_c().await.unwrap_or(()),
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+    }
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
+    let cli = Cli::parse();
+    match cli.command.unwrap_or(Cmd::Run(RunArgs::default())) {
+        Cmd::Sim(a) => {
+            if a.clock != "lockstep" {
+                bail!("hil sim runs in simulated time only (lockstep)");
+            }
+            let (s, noise) = prepare(&a)?;
+            let r = simulate(&s, controller_config_for(&s), &noise, a.truth_log.as_deref(), a.report.is_some())?;
+            let v = serde_json::to_value(&r.summary)?;
+            if let Some(dir) = &a.report {
+                run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m, s.target.psi_deg))?;
+            }
+            let extra = format!("\nnoise: position {:?}, heading {:?}", r.noise.position_source, r.noise.heading_source);
+            print_summary(&v, a.json, if a.json { "" } else { &extra });
+        }
+        Cmd::Run(a) => {
+            let (s, noise) = prepare(&a)?;
+            let scratch = Scratch::new()?;
+            let truth = match (&a.truth_log, &a.report) {
+                (Some(p), _) => Some(p.clone()),
+                (None, Some(_)) => Some(scratch.0.join("truth.csv")),
+                (None, None) => None,
+            };
+            let opts = RunOptions { transport: a.transport, realtime: a.clock == "realtime", noise, truth_log: truth.clone(), controller_log: None, quiet: a.quiet };
+            let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+            let v = rt.block_on(run_processes(&s, &controller_config_for(&s), &opts, shutdown_signal()))?;
+            if let (Some(dir), Some(t)) = (&a.report, &truth) {
+                let every = (1.0 / (s.gps.rate_hz * s.plant.step_s)).round().max(1.0) as usize;
+                run_report(dir, &v, &read_truth(t, every)?, (s.target.x_m, s.target.y_m, s.target.psi_deg))?;
+            }
+            print_summary(&v, a.json, "");
+        }
+        Cmd::Sweep(a) => {
+            let grid = parse_grid(&a.omega_n)?;
+            let dir = a.scenarios.clone().unwrap_or_else(|| fixtures_dir().join("scenarios"));
+            let sets = load_sets(&dir, &a.sets)?;
+            let noise = NoiseOptions { noise: (a.noise != "none").then(|| PathBuf::from(&a.noise)), ..NoiseOptions::none() };
+            let bar = indicatif::ProgressBar::new((sets.len() * grid.len()) as u64);
+            bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs {elapsed_precise}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+            let wall = std::time::Instant::now();
+            let rows = sweep(&sets, &grid, &noise, || bar.inc(1))?;
+            bar.finish_and_clear();
+            let text = findings(&rows);
+            if let Some(dir) = &a.report {
+                sweep_report(dir, &rows, &text)?;
+            }
+            if a.json {
+                println!("{}", serde_json::json!({ "rows": rows, "wall_s": wall.elapsed().as_secs_f64() }));
+            } else {
+                println!("set  ω_n    Ē (kJ)      ē (m)   PI");
+                for r in &rows {
+                    println!("{:>3}  {:.2}  {:>10.0}  {:>6.3}  {:.4}", r.set, r.omega_n, r.energy_avg_kj, r.pos_error_avg_m, r.pi);
+                }
+                println!("{text}{} runs in {:.2} s", rows.len(), wall.elapsed().as_secs_f64());
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,239 @@
+//! `hil run`: plant, bridge and controller as three OS processes with their links wired,
+//! started in the order that lets each find its peer listening, stopped together. A child
+//! that fails stops the others, and its error is the launcher's.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow, bail};
+use controller::ControllerConfig;
+use plant::Scenario;
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, BufReader};
+use tokio::process::{Child, Command};
+
+use crate::rig::NoiseOptions;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    /// Every link on loopback UDP.
+    Udp,
+    /// The controller reads its GPS from the bridge's pty, as from a serial port.
+    Serial,
+}
+
+impl Transport {
+    pub fn name(self) -> &'static str {
+        match self {
+            Transport::Udp => "udp",
+            Transport::Serial => "serial",
+        }
+    }
+}
+
+/// The three binaries, next to the running one (cargo puts a workspace's binaries together).
+pub fn binary(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the hil executable")?;
+    let dir = exe.parent().ok_or_else(|| anyhow!("the hil executable has no directory"))?;
+    let p = dir.join(name);
+    if p.exists() {
+        Ok(p)
+    } else {
+        bail!("{} not found next to {}: build the workspace first (cargo build --release)", name, exe.display())
+    }
+}
+
+fn free_udp_port() -> Result<u16> {
+    Ok(std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+/// A child with its stderr forwarded (prefixed) and its last lines kept for error reports.
+struct Managed {
+    name: &'static str,
+    child: Child,
+    tail: Arc<Mutex<VecDeque<String>>>,
+}
+
+impl Managed {
+    /// Spawns and waits until a stderr line contains `ready` (each binary logs "… running").
+    async fn start(name: &'static str, mut cmd: Command, ready: &str, quiet: bool) -> Result<(Self, Option<tokio::process::ChildStdout>)> {
+        cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).kill_on_drop(true);
+        let mut child = cmd.spawn().with_context(|| format!("starting {name}"))?;
+        let stderr = child.stderr.take().ok_or_else(|| anyhow!("{name}: no stderr"))?;
+        let stdout = child.stdout.take();
+        let tail = Arc::new(Mutex::new(VecDeque::new()));
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        let ready = ready.to_string();
+        let t2 = tail.clone();
+        tokio::spawn(async move {
+            let mut lines = BufReader::new(stderr).lines();
+            let mut tx = Some(tx);
+            while let Ok(Some(l)) = lines.next_line().await {
+                if tx.is_some() && l.contains(&ready) {
+                    let _ = tx.take().map(|t| t.send(()));
+                }
+                if !quiet {
+                    eprintln!("[{name}] {l}");
+                }
+                let mut t = t2.lock().unwrap_or_else(|e| e.into_inner());
+                t.push_back(l);
+                if t.len() > 20 {
+                    t.pop_front();
+                }
+            }
+        });
+        let mut m = Managed { name, child, tail };
+        tokio::select! {
+            r = rx => { r.map_err(|_| anyhow!("{name} exited before it was ready: {}", m.tail_text()))?; }
+            _ = tokio::time::sleep(Duration::from_secs(20)) => bail!("{name} was not ready within 20 s: {}", m.tail_text()),
+            s = m.child.wait() => bail!("{name} exited ({}) before it was ready: {}", s.map(|s| s.to_string()).unwrap_or_default(), m.tail_text()),
+        }
+        Ok((m, stdout))
+    }
+
+    fn tail_text(&self) -> String {
+        let t = self.tail.lock().unwrap_or_else(|e| e.into_inner());
+        t.iter().rev().take(5).rev().cloned().collect::<Vec<_>>().join(" | ")
+    }
+
+    /// SIGTERM, then SIGKILL after a grace period.
+    async fn stop(&mut self) {
+        if let Some(pid) = self.child.id() {
+            let _ = std::process::Command::new("kill").args(["-TERM", &pid.to_string()]).status();
+        }
+        if tokio::time::timeout(Duration::from_secs(3), self.child.wait()).await.is_err() {
+            let _ = self.child.kill().await;
+        }
+    }
+}
+
+pub struct RunOptions {
+    pub transport: Transport,
+    pub realtime: bool,
+    pub noise: NoiseOptions,
+    pub truth_log: Option<PathBuf>,
+    pub controller_log: Option<PathBuf>,
+    pub quiet: bool,
+}
+
+/// A scratch directory removed when dropped.
+pub struct Scratch(pub PathBuf);
+impl Scratch {
+    pub fn new() -> Result<Self> {
+        let p = std::env::temp_dir().join(format!("hil-{}-{}", std::process::id(), std::time::SystemTime::UNIX_EPOCH.elapsed().map(|d| d.as_nanos()).unwrap_or(0)));
+        std::fs::create_dir_all(&p).with_context(|| format!("creating {}", p.display()))?;
+        Ok(Self(p))
+    }
+}
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn write_toml<T: serde::Serialize>(dir: &Path, name: &str, v: &T) -> Result<PathBuf> {
+    let p = dir.join(name);
+    std::fs::write(&p, toml::to_string(v).context("serialising a configuration")?).with_context(|| format!("writing {}", p.display()))?;
+    Ok(p)
+}
+
+/// Runs the rig as processes; returns the plant's summary (JSON) with mode "processes".
+pub async fn run_processes(scenario: &Scenario, controller: &ControllerConfig, opts: &RunOptions, shutdown: impl std::future::Future<Output = ()>) -> Result<serde_json::Value> {
+    let scratch = Scratch::new()?;
+    let scenario_file = write_toml(&scratch.0, "scenario.toml", scenario)?;
+    let controller_file = write_toml(&scratch.0, "controller.toml", controller)?;
+    let faults_file = write_toml(&scratch.0, "faults.toml", &opts.noise.faults)?;
+    let (plant_bin, bridge_bin, controller_bin) = (binary("plant")?, binary("hil-bridge")?, binary("controller")?);
+    let (bridge_in, controller_in, commands) = (free_udp_port()?, free_udp_port()?, free_udp_port()?);
+    let lossy = opts.noise.faults.may_lose_fixes();
+
+    let mut bridge_cmd = Command::new(&bridge_bin);
+    bridge_cmd.args(["--from", &format!("udp://127.0.0.1:{bridge_in}"), "--seed", &opts.noise.seed.to_string()]);
+    bridge_cmd.args(["--faults", faults_file.to_str().unwrap_or_default()]);
+    bridge_cmd.args(["--heading-noise-scale", &opts.noise.heading_scale.to_string()]);
+    match &opts.noise.noise {
+        Some(n) => bridge_cmd.args(["--noise", n.to_str().unwrap_or_default()]),
+        None => bridge_cmd.args(["--noise", "none"]),
+    };
+    if let Some(h) = &opts.noise.heading_noise {
+        bridge_cmd.args(["--heading-noise", h.to_str().unwrap_or_default()]);
+    }
+    let mut controller_cmd = Command::new(&controller_bin);
+    controller_cmd.args(["--config", controller_file.to_str().unwrap_or_default(), "--jets", &format!("udp://127.0.0.1:{commands}")]);
+    if let Some(l) = &opts.controller_log {
+        controller_cmd.args(["--log", l.to_str().unwrap_or_default()]);
+    }
+
+    let mut children: Vec<Managed> = vec![];
+    let result = async {
+        match opts.transport {
+            Transport::Udp => {
+                controller_cmd.args(["--position", &format!("udp://127.0.0.1:{controller_in}")]);
+                children.push(Managed::start("controller", controller_cmd, "controller running", opts.quiet).await?.0);
+                bridge_cmd.args(["--to", &format!("udp://127.0.0.1:{controller_in}")]);
+                children.push(Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet).await?.0);
+            }
+            Transport::Serial => {
+                bridge_cmd.arg("--pty");
+                let (b, stdout) = Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet).await?;
+                children.push(b);
+                let mut first = String::new();
+                let mut out = BufReader::new(stdout.ok_or_else(|| anyhow!("hil-bridge: no stdout"))?);
+                tokio::time::timeout(Duration::from_secs(10), out.read_line(&mut first)).await.context("waiting for the bridge's pty")??;
+                let pty = first.trim().strip_prefix("pty: ").ok_or_else(|| anyhow!("hil-bridge printed {first:?}, not its pty"))?.to_string();
+                tokio::spawn(async move {
+                    let mut sink = Vec::new();
+                    let _ = out.read_to_end(&mut sink).await;
+                });
+                controller_cmd.args(["--position", &format!("serial://{pty}?baud=115200")]);
+                children.push(Managed::start("controller", controller_cmd, "controller running", opts.quiet).await?.0);
+            }
+        }
+        let mut plant_cmd = Command::new(&plant_bin);
+        plant_cmd.args(["--scenario", scenario_file.to_str().unwrap_or_default(), "--json", "--mode", "processes"]);
+        plant_cmd.args(["--gps", &format!("udp://127.0.0.1:{bridge_in}"), "--commands", &format!("udp://127.0.0.1:{commands}")]);
+        plant_cmd.args(["--clock", if opts.realtime { "realtime" } else { "lockstep" }]);
+        if lossy {
+            // A lossy GPS path loses fixes: lockstep keeps the last command and goes on.
+            plant_cmd.args(["--unanswered", "hold", "--lockstep-timeout", "0.25"]);
+        }
+        if let Some(l) = &opts.truth_log {
+            plant_cmd.args(["--log", l.to_str().unwrap_or_default()]);
+        }
+        let (plant, stdout) = Managed::start("plant", plant_cmd, "plant running", opts.quiet).await?;
+        children.push(plant);
+        let mut stdout = stdout.ok_or_else(|| anyhow!("plant: no stdout"))?;
+        let mut out = String::new();
+        let plant_idx = children.len() - 1;
+        tokio::pin!(shutdown);
+        let status = tokio::select! {
+            s = children[plant_idx].child.wait() => s.context("waiting for the plant")?,
+            _ = &mut shutdown => {
+                children[plant_idx].stop().await;
+                children[plant_idx].child.wait().await.context("waiting for the plant")?
+            }
+        };
+        stdout.read_to_string(&mut out).await.context("reading the plant's summary")?;
+        // The others must still be alive: a dead controller or bridge is a failed run.
+        for c in children.iter_mut().take(plant_idx) {
+            if let Ok(Some(s)) = c.child.try_wait() {
+                bail!("{} exited early ({s}): {}", c.name, c.tail_text());
+            }
+        }
+        if !status.success() {
+            bail!("plant failed ({status}): {}", children[plant_idx].tail_text());
+        }
+        let mut v: serde_json::Value = serde_json::from_str(out.trim()).with_context(|| format!("the plant's summary is not JSON: {out:?}"))?;
+        // The plant sees only its own UDP link to the bridge; the rig's transport is the
+        // controller's.
+        v["transport"] = opts.transport.name().into();
+        Ok(v)
+    }
+    .await;
+    for c in children.iter_mut().rev() {
+        c.stop().await;
+    }
+    result
+}

@@ -1,0 +1,239 @@
+//! Reports: PNG plots and a `summary.md` for a run (the path with the 5 m circle, pose and
+//! velocities as Figs. 18/24, jets as Figs. 17/23, disturbances as Figs. 6–9) and for a sweep
+//! (Figs. 12–13). Text is drawn with an embedded DejaVu Sans through plotters' `ab_glyph`
+//! path, so no system font or fontconfig is needed.
+
+use std::path::Path;
+use std::sync::Once;
+
+use anyhow::{Context, Result, anyhow};
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use plant::truth::TruthRow;
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+fn fonts() {
+    REGISTER.call_once(|| {
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+const COLORS: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+
+/// One panel: named series of (x, y) against each other.
+fn panel(area: &Area, title: &str, xlabel: &str, ylabel: &str, series: &[(&str, Vec<(f64, f64)>)]) -> Result<()> {
+    let pts = series.iter().flat_map(|s| s.1.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for &(x, y) in pts {
+        if x.is_finite() && y.is_finite() {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    let pad = ((y1 - y0) * 0.08).max(1e-6);
+    let (y0, y1) = (y0 - pad, y1 + pad);
+    let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(8)
+        .x_label_area_size(36)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| anyhow!("{e}"))?;
+    chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).label_style(("sans-serif", 13)).draw().map_err(|e| anyhow!("{e}"))?;
+    for (i, (name, data)) in series.iter().enumerate() {
+        let c = COLORS[i % COLORS.len()];
+        chart
+            .draw_series(LineSeries::new(data.iter().copied(), c.stroke_width(2)))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+    }
+    if series.len() > 1 || !series.first().is_some_and(|s| s.0.is_empty()) {
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).label_font(("sans-serif", 13)).draw().map_err(|e| anyhow!("{e}"))?;
+    }
+    Ok(())
+}
+
+fn ts(rows: &[TruthRow], f: impl Fn(&TruthRow) -> f64) -> Vec<(f64, f64)> {
+    rows.iter().map(|r| (r.t_s, f(r))).collect()
+}
+
+/// The path with the 5 m station circle, the start and the target.
+fn path_plot(file: &Path, rows: &[TruthRow], target: (f64, f64)) -> Result<()> {
+    let root = BitMapBackend::new(file, (800, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let r = rows.iter().fold(6.0f64, |m, p| m.max((p.x_m - target.0).abs()).max((p.y_m - target.1).abs())) * 1.1;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Platform path (CM) and the 5 m station circle", ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d((target.0 - r)..(target.0 + r), (target.1 - r)..(target.1 + r))
+        .map_err(|e| anyhow!("{e}"))?;
+    chart.configure_mesh().x_desc("east x (m)").y_desc("north y (m)").label_style(("sans-serif", 14)).draw().map_err(|e| anyhow!("{e}"))?;
+    let circle: Vec<(f64, f64)> = (0..=360).map(|d| (target.0 + 5.0 * (d as f64).to_radians().cos(), target.1 + 5.0 * (d as f64).to_radians().sin())).collect();
+    chart.draw_series(LineSeries::new(circle, BLACK.stroke_width(1))).map_err(|e| anyhow!("{e}"))?.label("5 m").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
+    chart
+        .draw_series(LineSeries::new(rows.iter().map(|p| (p.x_m, p.y_m)), COLORS[0].stroke_width(2)))
+        .map_err(|e| anyhow!("{e}"))?
+        .label("path")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], COLORS[0].stroke_width(2)));
+    if let Some(s) = rows.first() {
+        chart.draw_series(std::iter::once(Circle::new((s.x_m, s.y_m), 6, COLORS[1].filled()))).map_err(|e| anyhow!("{e}"))?.label("start").legend(|(x, y)| Circle::new((x + 8, y), 5, COLORS[1].filled()));
+    }
+    chart.draw_series(std::iter::once(Cross::new(target, 8, BLACK.stroke_width(2)))).map_err(|e| anyhow!("{e}"))?.label("target").legend(|(x, y)| Cross::new((x + 8, y), 5, BLACK));
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).label_font(("sans-serif", 14)).draw().map_err(|e| anyhow!("{e}"))?;
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
+
+fn grid(file: &Path, rows_cols: (usize, usize), panels: Vec<(&str, &str, Vec<(&str, Vec<(f64, f64)>)>)>) -> Result<()> {
+    let root = BitMapBackend::new(file, (600 * rows_cols.1 as u32, 300 * rows_cols.0 as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let areas = root.split_evenly(rows_cols);
+    for (a, (title, ylabel, series)) in areas.iter().zip(panels) {
+        panel(a, title, "t (s)", ylabel, &series)?;
+    }
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// Plots of one run, and `summary.md` with the summary's figures.
+pub fn run_report(dir: &Path, summary: &serde_json::Value, rows: &[TruthRow], target: (f64, f64, f64)) -> Result<()> {
+    fonts();
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    path_plot(&dir.join("path.png"), rows, (target.0, target.1))?;
+    grid(
+        &dir.join("pose_velocities.png"),
+        (3, 2),
+        vec![
+            ("x (Fig. 18a)", "m", vec![("", ts(rows, |r| r.x_m))]),
+            ("surge u (Fig. 18b)", "m/s", vec![("", ts(rows, |r| r.u_mps))]),
+            ("y (Fig. 18c)", "m", vec![("", ts(rows, |r| r.y_m))]),
+            ("sway v (Fig. 18d)", "m/s", vec![("", ts(rows, |r| r.v_mps))]),
+            ("heading ψ (Fig. 18e)", "deg", vec![("", ts(rows, |r| r.psi_rad.to_degrees()))]),
+            ("yaw rate r (Fig. 18f)", "deg/s", vec![("", ts(rows, |r| r.r_radps.to_degrees()))]),
+        ],
+    )?;
+    let jet = |i: usize| -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
+        (
+            ts(rows, |r| r.jets[i].thrust_cmd_n / 1e3),
+            ts(rows, |r| r.jets[i].thrust_n / 1e3),
+            ts(rows, |r| r.jets[i].azimuth_cmd_rad.to_degrees()),
+            ts(rows, |r| r.jets[i].azimuth_rad.to_degrees()),
+        )
+    };
+    let mut jet_panels = vec![];
+    for (i, name) in ["A", "B", "C"].iter().enumerate() {
+        let (fc, f, ac, a) = jet(i);
+        jet_panels.push((["jet A thrust (Fig. 17a)", "jet B thrust (Fig. 17c)", "jet C thrust (Fig. 17e)"][i], "kN", vec![("commanded", fc), ("actual", f)]));
+        jet_panels.push((["jet A azimuth φ (Fig. 17b)", "jet B azimuth φ (Fig. 17d)", "jet C azimuth φ (Fig. 17f)"][i], "deg", vec![("commanded", ac), ("actual", a)]));
+        let _ = name;
+    }
+    grid(&dir.join("jets.png"), (3, 2), jet_panels)?;
+    grid(
+        &dir.join("disturbances.png"),
+        (3, 2),
+        vec![
+            ("current speed (Fig. 6)", "m/s", vec![("", ts(rows, |r| r.current_speed_mps))]),
+            ("current direction (toward, from east)", "deg", vec![("", ts(rows, |r| r.current_direction_rad.to_degrees()))]),
+            ("wind speed (Fig. 7)", "m/s", vec![("", ts(rows, |r| r.wind_speed_mps))]),
+            ("wind direction (toward, from east)", "deg", vec![("", ts(rows, |r| r.wind_direction_rad.to_degrees()))]),
+            ("wave elevation at the CM (Fig. 8)", "m", vec![("", ts(rows, |r| r.wave_elevation_m))]),
+            ("wind loads in {B} (Fig. 9)", "kN, kN·m/10", vec![("f_x", ts(rows, |r| r.wind_load[0] / 1e3)), ("f_y", ts(rows, |r| r.wind_load[1] / 1e3)), ("n_z / 10 m", ts(rows, |r| r.wind_load[2] / 1e4))]),
+        ],
+    )?;
+    let g = |k: &str| summary.get(k).map(|v| v.to_string()).unwrap_or_else(|| "—".into());
+    let md = format!(
+        "# Run `{}`\n\nmode {}, transport {}, clock {}, ω_n = {} rad/s, seed {}\n\n\
+         | figure | value |\n|---|---|\n\
+         | simulated time | {} s (wall {} s) |\n| fixes sent / commands applied / rejected | {} / {} / {} |\n\
+         | Ē (mean over the jets of ∫\\|p_i\\| dt) | {} kJ |\n| ē (mean position error) | {} m |\n| PI = Ē/2·10⁵ + ē/8 (Ē in kJ) | {} |\n\
+         | settled (within 5 m and ±10° for good) at | {} s |\n| max position / heading error after settling | {} m / {} ° |\n\
+         | trajectory SHA-256 | `{}` |\n\n\
+         ![path](path.png)\n\n![pose and velocities](pose_velocities.png)\n\n![jets](jets.png)\n\n![disturbances](disturbances.png)\n",
+        summary["scenario"].as_str().unwrap_or("?"),
+        g("mode"),
+        g("transport"),
+        g("clock"),
+        g("omega_n"),
+        g("seed"),
+        g("sim_s"),
+        g("wall_s"),
+        g("fixes_sent"),
+        g("commands_applied"),
+        g("commands_rejected"),
+        g("energy_avg_kj"),
+        g("pos_error_avg_m"),
+        g("pi"),
+        g("settle_s"),
+        g("max_pos_error_after_settle_m"),
+        g("max_heading_error_after_settle_deg"),
+        summary["trajectory_sha256"].as_str().unwrap_or("?"),
+    );
+    std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
+    let _ = target.2;
+    Ok(())
+}
+
+/// One row of a sweep.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct SweepRow {
+    pub set: u32,
+    pub omega_n: f64,
+    pub energy_avg_kj: f64,
+    pub pos_error_avg_m: f64,
+    pub pi: f64,
+}
+
+/// Figs. 12 and 13 for a sweep, and `summary.md` with the table and the PI argmin per set.
+pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()> {
+    fonts();
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let sets: Vec<u32> = {
+        let mut s: Vec<u32> = rows.iter().map(|r| r.set).collect();
+        s.dedup();
+        s.sort();
+        s.dedup();
+        s
+    };
+    let by = |f: fn(&SweepRow) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
+        sets.iter().map(|&s| (format!("set {s}"), rows.iter().filter(|r| r.set == s).map(|r| (r.omega_n, f(r))).collect())).collect()
+    };
+    let fig12 = dir.join("fig12_energy_error.png");
+    let root = BitMapBackend::new(&fig12, (1200, 450)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let (l, r) = root.split_horizontally(600);
+    let e = by(|r| r.energy_avg_kj / 1e3);
+    let p = by(|r| r.pos_error_avg_m);
+    fn as_ref(v: &[(String, Vec<(f64, f64)>)]) -> Vec<(&str, Vec<(f64, f64)>)> {
+        v.iter().map(|(n, d)| (n.as_str(), d.clone())).collect()
+    }
+    panel(&l, "Fig. 12: mean jet energy Ē", "ω_n (rad/s)", "MJ", &as_ref(&e))?;
+    panel(&r, "Fig. 12: mean position error ē", "ω_n (rad/s)", "m", &as_ref(&p))?;
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    let fig13 = dir.join("fig13_pi.png");
+    let root = BitMapBackend::new(&fig13, (700, 450)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let pi = by(|r| r.pi);
+    panel(&root, "Fig. 13: PI = Ē/2·10⁵ + ē/8 (Ē in kJ)", "ω_n (rad/s)", "PI", &as_ref(&pi))?;
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    let mut md = String::from("# Sweep (§5.1)\n\n| set | ω_n (rad/s) | Ē (kJ) | ē (m) | PI |\n|---|---|---|---|---|\n");
+    for r in rows {
+        md.push_str(&format!("| {} | {:.2} | {:.0} | {:.3} | {:.4} |\n", r.set, r.omega_n, r.energy_avg_kj, r.pos_error_avg_m, r.pi));
+    }
+    md.push_str(&format!("\n{findings}\n\n![Fig. 12](fig12_energy_error.png)\n\n![Fig. 13](fig13_pi.png)\n"));
+    std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
+    Ok(())
+}

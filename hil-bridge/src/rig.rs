@@ -1,0 +1,107 @@
+//! The whole loop in one process through the same sans-IO code as the processes: the plant's
+//! sentence bytes go through the bridge's GPS path into the controller's loop, whose frame
+//! bytes go back to the plant. No sockets, no wall clock: the controller's watchdog is fed
+//! simulated time. In lockstep without faults this is byte for byte what `hil run` does.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use controller::{ControlLoop, ControllerConfig, Input};
+use plant::truth::TruthRow;
+use plant::{PlantRun, Scenario, Summary};
+
+use crate::faults::FaultConfig;
+use crate::pipeline::GpsPath;
+use crate::process::{NoiseSummary, build_injector};
+
+/// Where the rig's default inputs live (resolved at build time; overridable by flags).
+pub fn fixtures_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures")
+}
+
+/// The default recording: the u-blox ZED-F9P, closest to the paper's ±1 m receivers.
+pub fn default_noise() -> PathBuf {
+    fixtures_dir().join("gps-noise/gpsd_ublox-zed-f9p_hpg1.11.log")
+}
+
+/// The controller configuration a scenario implies: its target, site, lever arm and ω_n;
+/// everything else (the controller's own nominal model) at its defaults.
+pub fn controller_config_for(s: &Scenario) -> ControllerConfig {
+    let mut c = ControllerConfig { omega_n: s.omega_n, ..Default::default() };
+    c.target.x_m = s.target.x_m;
+    c.target.y_m = s.target.y_m;
+    c.target.psi_deg = s.target.psi_deg;
+    c.site.lat_deg = s.site.lat_deg;
+    c.site.lon_deg = s.site.lon_deg;
+    c.site.height_m = s.site.height_m;
+    c.antenna.x_m = s.gps.antenna_x_m;
+    c.antenna.y_m = s.gps.antenna_y_m;
+    c.filter.sample_rate_hz = s.gps.rate_hz;
+    c
+}
+
+#[derive(Debug, Clone)]
+pub struct NoiseOptions {
+    pub noise: Option<PathBuf>,
+    pub heading_noise: Option<PathBuf>,
+    pub heading_scale: f64,
+    pub seed: u64,
+    pub faults: FaultConfig,
+}
+
+impl NoiseOptions {
+    pub fn none() -> Self {
+        Self { noise: None, heading_noise: None, heading_scale: 1.0, seed: 1, faults: FaultConfig::default() }
+    }
+}
+
+/// What a rig run gives back: the plant's summary, the rows at fix times (for plots), what
+/// noise was used.
+pub struct RigResult {
+    pub summary: Summary,
+    pub rows: Vec<TruthRow>,
+    pub noise: NoiseSummary,
+}
+
+/// Runs `scenario` in one process. `keep_rows`: keep the truth rows at fix times.
+pub fn simulate(scenario: &Scenario, controller: ControllerConfig, noise: &NoiseOptions, truth_csv: Option<&Path>, keep_rows: bool) -> Result<RigResult> {
+    let sink: Option<Box<dyn std::io::Write + Send>> = match truth_csv {
+        Some(p) => Some(Box::new(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        ))),
+        None => None,
+    };
+    let mut run = PlantRun::new(scenario, sink)?;
+    let (injector, noise_summary) = build_injector(noise.noise.as_deref(), noise.heading_noise.as_deref(), noise.heading_scale, noise.seed, &noise.faults)?;
+    let mut gps = GpsPath::new(injector, &noise.faults, noise.seed);
+    let mut core = ControlLoop::new(controller)?;
+    let wall = std::time::Instant::now();
+    let mut chunks = Vec::new();
+    let mut frames = Vec::new();
+    let mut rows = Vec::new();
+    while !run.done() {
+        let at_fix = run.is_fix_time();
+        if at_fix {
+            let t = run.time();
+            let epoch = run.publish();
+            chunks.clear();
+            gps.on_input(&plant::gps::GpsEmulator::combined(&epoch), &mut chunks);
+            for c in &chunks {
+                core.on_bytes(Input::Position, c, t);
+            }
+            core.on_tick(t);
+            frames.clear();
+            core.drain_output_into(&mut frames);
+            // One frame at a time, as datagrams arrive.
+            for f in frames.split_inclusive(|&b| b == 0) {
+                run.on_command_bytes(f);
+            }
+        }
+        let row = run.step()?;
+        if keep_rows && at_fix {
+            rows.push(row);
+        }
+    }
+    let summary = run.finish("sim", "none", "lockstep", wall.elapsed().as_secs_f64())?;
+    Ok(RigResult { summary, rows, noise: noise_summary })
+}
