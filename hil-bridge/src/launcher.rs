@@ -36,17 +36,25 @@ impl Transport {
 /// The three binaries, next to the running one (cargo puts a workspace's binaries together).
 pub fn binary(name: &str) -> Result<PathBuf> {
     let exe = std::env::current_exe().context("locating the hil executable")?;
-    let dir = exe.parent().ok_or_else(|| anyhow!("the hil executable has no directory"))?;
+    let dir = exe
+        .parent()
+        .ok_or_else(|| anyhow!("the hil executable has no directory"))?;
     let p = dir.join(name);
     if p.exists() {
         Ok(p)
     } else {
-        bail!("{} not found next to {}: build the workspace first (cargo build --release)", name, exe.display())
+        bail!(
+            "{} not found next to {}: build the workspace first (cargo build --release)",
+            name,
+            exe.display()
+        )
     }
 }
 
 fn free_udp_port() -> Result<u16> {
-    Ok(std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
+    Ok(std::net::UdpSocket::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
 }
 
 /// A child with its stderr forwarded (prefixed) and its last lines kept for error reports.
@@ -58,10 +66,21 @@ struct Managed {
 
 impl Managed {
     /// Spawns and waits until a stderr line contains `ready` (each binary logs "… running").
-    async fn start(name: &'static str, mut cmd: Command, ready: &str, quiet: bool) -> Result<(Self, Option<tokio::process::ChildStdout>)> {
-        cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).kill_on_drop(true);
+    async fn start(
+        name: &'static str,
+        mut cmd: Command,
+        ready: &str,
+        quiet: bool,
+    ) -> Result<(Self, Option<tokio::process::ChildStdout>)> {
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .kill_on_drop(true);
         let mut child = cmd.spawn().with_context(|| format!("starting {name}"))?;
-        let stderr = child.stderr.take().ok_or_else(|| anyhow!("{name}: no stderr"))?;
+        let stderr = child
+            .stderr
+            .take()
+            .ok_or_else(|| anyhow!("{name}: no stderr"))?;
         let stdout = child.stdout.take();
         let tail = Arc::new(Mutex::new(VecDeque::new()));
         let (tx, rx) = tokio::sync::oneshot::channel();
@@ -79,7 +98,7 @@ impl Managed {
                 }
                 let mut t = t2.lock().unwrap_or_else(|e| e.into_inner());
                 t.push_back(l);
-                if t.len() > 20 {
+                if t.len() > 200 {
                     t.pop_front();
                 }
             }
@@ -93,17 +112,41 @@ impl Managed {
         Ok((m, stdout))
     }
 
+    /// The child's error for a report: from its "Error:" line (anyhow's), without a
+    /// backtrace; else its last lines.
     fn tail_text(&self) -> String {
         let t = self.tail.lock().unwrap_or_else(|e| e.into_inner());
-        t.iter().rev().take(5).rev().cloned().collect::<Vec<_>>().join(" | ")
+        let lines: Vec<&String> = t.iter().collect();
+        match lines.iter().position(|l| l.starts_with("Error:")) {
+            Some(i) => lines[i..]
+                .iter()
+                .take_while(|l| !l.contains("backtrace"))
+                .map(|l| l.trim())
+                .filter(|l| !l.is_empty())
+                .collect::<Vec<_>>()
+                .join(" "),
+            None => lines
+                .iter()
+                .rev()
+                .take(5)
+                .rev()
+                .map(|l| l.as_str())
+                .collect::<Vec<_>>()
+                .join(" | "),
+        }
     }
 
     /// SIGTERM, then SIGKILL after a grace period.
     async fn stop(&mut self) {
         if let Some(pid) = self.child.id() {
-            let _ = std::process::Command::new("kill").args(["-TERM", &pid.to_string()]).status();
+            let _ = std::process::Command::new("kill")
+                .args(["-TERM", &pid.to_string()])
+                .status();
         }
-        if tokio::time::timeout(Duration::from_secs(3), self.child.wait()).await.is_err() {
+        if tokio::time::timeout(Duration::from_secs(3), self.child.wait())
+            .await
+            .is_err()
+        {
             let _ = self.child.kill().await;
         }
     }
@@ -122,7 +165,14 @@ pub struct RunOptions {
 pub struct Scratch(pub PathBuf);
 impl Scratch {
     pub fn new() -> Result<Self> {
-        let p = std::env::temp_dir().join(format!("hil-{}-{}", std::process::id(), std::time::SystemTime::UNIX_EPOCH.elapsed().map(|d| d.as_nanos()).unwrap_or(0)));
+        let p = std::env::temp_dir().join(format!(
+            "hil-{}-{}",
+            std::process::id(),
+            std::time::SystemTime::UNIX_EPOCH
+                .elapsed()
+                .map(|d| d.as_nanos())
+                .unwrap_or(0)
+        ));
         std::fs::create_dir_all(&p).with_context(|| format!("creating {}", p.display()))?;
         Ok(Self(p))
     }
@@ -135,24 +185,46 @@ impl Drop for Scratch {
 
 fn write_toml<T: serde::Serialize>(dir: &Path, name: &str, v: &T) -> Result<PathBuf> {
     let p = dir.join(name);
-    std::fs::write(&p, toml::to_string(v).context("serialising a configuration")?).with_context(|| format!("writing {}", p.display()))?;
+    std::fs::write(
+        &p,
+        toml::to_string(v).context("serialising a configuration")?,
+    )
+    .with_context(|| format!("writing {}", p.display()))?;
     Ok(p)
 }
 
 /// Runs the rig as processes; returns the plant's summary (JSON) with mode "processes".
-pub async fn run_processes(scenario: &Scenario, controller: &ControllerConfig, opts: &RunOptions, shutdown: impl std::future::Future<Output = ()>) -> Result<serde_json::Value> {
+pub async fn run_processes(
+    scenario: &Scenario,
+    controller: &ControllerConfig,
+    opts: &RunOptions,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<serde_json::Value> {
     let scratch = Scratch::new()?;
     let scenario_file = write_toml(&scratch.0, "scenario.toml", scenario)?;
     let controller_file = write_toml(&scratch.0, "controller.toml", controller)?;
     let faults_file = write_toml(&scratch.0, "faults.toml", &opts.noise.faults)?;
-    let (plant_bin, bridge_bin, controller_bin) = (binary("plant")?, binary("hil-bridge")?, binary("controller")?);
-    let (bridge_in, controller_in, commands) = (free_udp_port()?, free_udp_port()?, free_udp_port()?);
+    let (plant_bin, bridge_bin, controller_bin) = (
+        binary("plant")?,
+        binary("hil-bridge")?,
+        binary("controller")?,
+    );
+    let (bridge_in, controller_in, commands) =
+        (free_udp_port()?, free_udp_port()?, free_udp_port()?);
     let lossy = opts.noise.faults.may_lose_fixes();
 
     let mut bridge_cmd = Command::new(&bridge_bin);
-    bridge_cmd.args(["--from", &format!("udp://127.0.0.1:{bridge_in}"), "--seed", &opts.noise.seed.to_string()]);
+    bridge_cmd.args([
+        "--from",
+        &format!("udp://127.0.0.1:{bridge_in}"),
+        "--seed",
+        &opts.noise.seed.to_string(),
+    ]);
     bridge_cmd.args(["--faults", faults_file.to_str().unwrap_or_default()]);
-    bridge_cmd.args(["--heading-noise-scale", &opts.noise.heading_scale.to_string()]);
+    bridge_cmd.args([
+        "--heading-noise-scale",
+        &opts.noise.heading_scale.to_string(),
+    ]);
     match &opts.noise.noise {
         Some(n) => bridge_cmd.args(["--noise", n.to_str().unwrap_or_default()]),
         None => bridge_cmd.args(["--noise", "none"]),
@@ -161,7 +233,12 @@ pub async fn run_processes(scenario: &Scenario, controller: &ControllerConfig, o
         bridge_cmd.args(["--heading-noise", h.to_str().unwrap_or_default()]);
     }
     let mut controller_cmd = Command::new(&controller_bin);
-    controller_cmd.args(["--config", controller_file.to_str().unwrap_or_default(), "--jets", &format!("udp://127.0.0.1:{commands}")]);
+    controller_cmd.args([
+        "--config",
+        controller_file.to_str().unwrap_or_default(),
+        "--jets",
+        &format!("udp://127.0.0.1:{commands}"),
+    ]);
     if let Some(l) = &opts.controller_log {
         controller_cmd.args(["--log", l.to_str().unwrap_or_default()]);
     }
@@ -171,30 +248,78 @@ pub async fn run_processes(scenario: &Scenario, controller: &ControllerConfig, o
         match opts.transport {
             Transport::Udp => {
                 controller_cmd.args(["--position", &format!("udp://127.0.0.1:{controller_in}")]);
-                children.push(Managed::start("controller", controller_cmd, "controller running", opts.quiet).await?.0);
+                children.push(
+                    Managed::start(
+                        "controller",
+                        controller_cmd,
+                        "controller running",
+                        opts.quiet,
+                    )
+                    .await?
+                    .0,
+                );
                 bridge_cmd.args(["--to", &format!("udp://127.0.0.1:{controller_in}")]);
-                children.push(Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet).await?.0);
+                children.push(
+                    Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet)
+                        .await?
+                        .0,
+                );
             }
             Transport::Serial => {
                 bridge_cmd.arg("--pty");
-                let (b, stdout) = Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet).await?;
+                let (b, stdout) =
+                    Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet).await?;
                 children.push(b);
                 let mut first = String::new();
-                let mut out = BufReader::new(stdout.ok_or_else(|| anyhow!("hil-bridge: no stdout"))?);
-                tokio::time::timeout(Duration::from_secs(10), out.read_line(&mut first)).await.context("waiting for the bridge's pty")??;
-                let pty = first.trim().strip_prefix("pty: ").ok_or_else(|| anyhow!("hil-bridge printed {first:?}, not its pty"))?.to_string();
+                let mut out =
+                    BufReader::new(stdout.ok_or_else(|| anyhow!("hil-bridge: no stdout"))?);
+                tokio::time::timeout(Duration::from_secs(10), out.read_line(&mut first))
+                    .await
+                    .context("waiting for the bridge's pty")??;
+                let pty = first
+                    .trim()
+                    .strip_prefix("pty: ")
+                    .ok_or_else(|| anyhow!("hil-bridge printed {first:?}, not its pty"))?
+                    .to_string();
                 tokio::spawn(async move {
                     let mut sink = Vec::new();
                     let _ = out.read_to_end(&mut sink).await;
                 });
                 controller_cmd.args(["--position", &format!("serial://{pty}?baud=115200")]);
-                children.push(Managed::start("controller", controller_cmd, "controller running", opts.quiet).await?.0);
+                children.push(
+                    Managed::start(
+                        "controller",
+                        controller_cmd,
+                        "controller running",
+                        opts.quiet,
+                    )
+                    .await?
+                    .0,
+                );
             }
         }
         let mut plant_cmd = Command::new(&plant_bin);
-        plant_cmd.args(["--scenario", scenario_file.to_str().unwrap_or_default(), "--json", "--mode", "processes"]);
-        plant_cmd.args(["--gps", &format!("udp://127.0.0.1:{bridge_in}"), "--commands", &format!("udp://127.0.0.1:{commands}")]);
-        plant_cmd.args(["--clock", if opts.realtime { "realtime" } else { "lockstep" }]);
+        plant_cmd.args([
+            "--scenario",
+            scenario_file.to_str().unwrap_or_default(),
+            "--json",
+            "--mode",
+            "processes",
+        ]);
+        plant_cmd.args([
+            "--gps",
+            &format!("udp://127.0.0.1:{bridge_in}"),
+            "--commands",
+            &format!("udp://127.0.0.1:{commands}"),
+        ]);
+        plant_cmd.args([
+            "--clock",
+            if opts.realtime {
+                "realtime"
+            } else {
+                "lockstep"
+            },
+        ]);
         if lossy {
             // A lossy GPS path loses fixes: lockstep keeps the last command and goes on.
             plant_cmd.args(["--unanswered", "hold", "--lockstep-timeout", "0.25"]);
@@ -202,7 +327,8 @@ pub async fn run_processes(scenario: &Scenario, controller: &ControllerConfig, o
         if let Some(l) = &opts.truth_log {
             plant_cmd.args(["--log", l.to_str().unwrap_or_default()]);
         }
-        let (plant, stdout) = Managed::start("plant", plant_cmd, "plant running", opts.quiet).await?;
+        let (plant, stdout) =
+            Managed::start("plant", plant_cmd, "plant running", opts.quiet).await?;
         children.push(plant);
         let mut stdout = stdout.ok_or_else(|| anyhow!("plant: no stdout"))?;
         let mut out = String::new();
@@ -215,7 +341,10 @@ pub async fn run_processes(scenario: &Scenario, controller: &ControllerConfig, o
                 children[plant_idx].child.wait().await.context("waiting for the plant")?
             }
         };
-        stdout.read_to_string(&mut out).await.context("reading the plant's summary")?;
+        stdout
+            .read_to_string(&mut out)
+            .await
+            .context("reading the plant's summary")?;
         // The others must still be alive: a dead controller or bridge is a failed run.
         for c in children.iter_mut().take(plant_idx) {
             if let Ok(Some(s)) = c.child.try_wait() {
@@ -223,9 +352,13 @@ pub async fn run_processes(scenario: &Scenario, controller: &ControllerConfig, o
             }
         }
         if !status.success() {
-            bail!("plant failed ({status}): {}", children[plant_idx].tail_text());
+            bail!(
+                "plant failed ({status}): {}",
+                children[plant_idx].tail_text()
+            );
         }
-        let mut v: serde_json::Value = serde_json::from_str(out.trim()).with_context(|| format!("the plant's summary is not JSON: {out:?}"))?;
+        let mut v: serde_json::Value = serde_json::from_str(out.trim())
+            .with_context(|| format!("the plant's summary is not JSON: {out:?}"))?;
         // The plant sees only its own UDP link to the bridge; the rig's transport is the
         // controller's.
         v["transport"] = opts.transport.name().into();

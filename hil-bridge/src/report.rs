@@ -21,14 +21,33 @@ fn fonts() {
     });
 }
 
-const COLORS: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+const COLORS: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+type Curve = Vec<(f64, f64)>;
+/// A panel: title, y label, named curves.
+type Panel<'a> = (&'a str, &'a str, Vec<(&'a str, Curve)>);
 
 /// One panel: named series of (x, y) against each other.
-fn panel(area: &Area, title: &str, xlabel: &str, ylabel: &str, series: &[(&str, Vec<(f64, f64)>)]) -> Result<()> {
+fn panel(
+    area: &Area,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    series: &[(&str, Vec<(f64, f64)>)],
+) -> Result<()> {
     let pts = series.iter().flat_map(|s| s.1.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for &(x, y) in pts {
         if x.is_finite() && y.is_finite() {
             x0 = x0.min(x);
@@ -50,56 +69,127 @@ fn panel(area: &Area, title: &str, xlabel: &str, ylabel: &str, series: &[(&str, 
         .y_label_area_size(64)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|e| anyhow!("{e}"))?;
-    chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).label_style(("sans-serif", 13)).draw().map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc(xlabel)
+        .y_desc(ylabel)
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
     for (i, (name, data)) in series.iter().enumerate() {
         let c = COLORS[i % COLORS.len()];
         chart
-            .draw_series(LineSeries::new(data.iter().copied(), c.stroke_width(2)))
+            .draw_series(LineSeries::new(data.iter().copied(), c.stroke_width(1)))
             .map_err(|e| anyhow!("{e}"))?
             .label(*name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
     }
     if series.len() > 1 || !series.first().is_some_and(|s| s.0.is_empty()) {
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).label_font(("sans-serif", 13)).draw().map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
     }
     Ok(())
 }
 
+/// A time series of at most ~2400 points (a plot is 600 px wide; more only fattens the PNG).
 fn ts(rows: &[TruthRow], f: impl Fn(&TruthRow) -> f64) -> Vec<(f64, f64)> {
-    rows.iter().map(|r| (r.t_s, f(r))).collect()
+    let stride = rows.len().div_ceil(2400).max(1);
+    rows.iter().step_by(stride).map(|r| (r.t_s, f(r))).collect()
+}
+
+/// Azimuths in 0..360°: the jets mostly push near φ = 180°, where ±180° would wrap.
+fn deg360(rad: f64) -> f64 {
+    rad.to_degrees().rem_euclid(360.0)
 }
 
 /// The path with the 5 m station circle, the start and the target.
 fn path_plot(file: &Path, rows: &[TruthRow], target: (f64, f64)) -> Result<()> {
     let root = BitMapBackend::new(file, (800, 800)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let r = rows.iter().fold(6.0f64, |m, p| m.max((p.x_m - target.0).abs()).max((p.y_m - target.1).abs())) * 1.1;
+    let r = rows.iter().fold(6.0f64, |m, p| {
+        m.max((p.x_m - target.0).abs())
+            .max((p.y_m - target.1).abs())
+    }) * 1.1;
     let mut chart = ChartBuilder::on(&root)
-        .caption("Platform path (CM) and the 5 m station circle", ("sans-serif", 20))
+        .caption(
+            "Platform path (CM) and the 5 m station circle",
+            ("sans-serif", 20),
+        )
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(56)
-        .build_cartesian_2d((target.0 - r)..(target.0 + r), (target.1 - r)..(target.1 + r))
+        .build_cartesian_2d(
+            (target.0 - r)..(target.0 + r),
+            (target.1 - r)..(target.1 + r),
+        )
         .map_err(|e| anyhow!("{e}"))?;
-    chart.configure_mesh().x_desc("east x (m)").y_desc("north y (m)").label_style(("sans-serif", 14)).draw().map_err(|e| anyhow!("{e}"))?;
-    let circle: Vec<(f64, f64)> = (0..=360).map(|d| (target.0 + 5.0 * (d as f64).to_radians().cos(), target.1 + 5.0 * (d as f64).to_radians().sin())).collect();
-    chart.draw_series(LineSeries::new(circle, BLACK.stroke_width(1))).map_err(|e| anyhow!("{e}"))?.label("5 m").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
     chart
-        .draw_series(LineSeries::new(rows.iter().map(|p| (p.x_m, p.y_m)), COLORS[0].stroke_width(2)))
+        .configure_mesh()
+        .x_desc("east x (m)")
+        .y_desc("north y (m)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    let circle: Vec<(f64, f64)> = (0..=360)
+        .map(|d| {
+            (
+                target.0 + 5.0 * (d as f64).to_radians().cos(),
+                target.1 + 5.0 * (d as f64).to_radians().sin(),
+            )
+        })
+        .collect();
+    chart
+        .draw_series(LineSeries::new(circle, BLACK.stroke_width(1)))
+        .map_err(|e| anyhow!("{e}"))?
+        .label("5 m")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
+    chart
+        .draw_series(LineSeries::new(
+            rows.iter().map(|p| (p.x_m, p.y_m)),
+            COLORS[0].stroke_width(2),
+        ))
         .map_err(|e| anyhow!("{e}"))?
         .label("path")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], COLORS[0].stroke_width(2)));
     if let Some(s) = rows.first() {
-        chart.draw_series(std::iter::once(Circle::new((s.x_m, s.y_m), 6, COLORS[1].filled()))).map_err(|e| anyhow!("{e}"))?.label("start").legend(|(x, y)| Circle::new((x + 8, y), 5, COLORS[1].filled()));
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                (s.x_m, s.y_m),
+                6,
+                COLORS[1].filled(),
+            )))
+            .map_err(|e| anyhow!("{e}"))?
+            .label("start")
+            .legend(|(x, y)| Circle::new((x + 8, y), 5, COLORS[1].filled()));
     }
-    chart.draw_series(std::iter::once(Cross::new(target, 8, BLACK.stroke_width(2)))).map_err(|e| anyhow!("{e}"))?.label("target").legend(|(x, y)| Cross::new((x + 8, y), 5, BLACK));
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).label_font(("sans-serif", 14)).draw().map_err(|e| anyhow!("{e}"))?;
+    chart
+        .draw_series(std::iter::once(Cross::new(
+            target,
+            8,
+            BLACK.stroke_width(2),
+        )))
+        .map_err(|e| anyhow!("{e}"))?
+        .label("target")
+        .legend(|(x, y)| Cross::new((x + 8, y), 5, BLACK));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
     root.present().map_err(|e| anyhow!("{e}"))?;
     Ok(())
 }
 
-fn grid(file: &Path, rows_cols: (usize, usize), panels: Vec<(&str, &str, Vec<(&str, Vec<(f64, f64)>)>)>) -> Result<()> {
-    let root = BitMapBackend::new(file, (600 * rows_cols.1 as u32, 300 * rows_cols.0 as u32)).into_drawing_area();
+fn grid(file: &Path, rows_cols: (usize, usize), panels: Vec<Panel>) -> Result<()> {
+    let root = BitMapBackend::new(file, (600 * rows_cols.1 as u32, 300 * rows_cols.0 as u32))
+        .into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let areas = root.split_evenly(rows_cols);
     for (a, (title, ylabel, series)) in areas.iter().zip(panels) {
@@ -110,7 +200,12 @@ fn grid(file: &Path, rows_cols: (usize, usize), panels: Vec<(&str, &str, Vec<(&s
 }
 
 /// Plots of one run, and `summary.md` with the summary's figures.
-pub fn run_report(dir: &Path, summary: &serde_json::Value, rows: &[TruthRow], target: (f64, f64, f64)) -> Result<()> {
+pub fn run_report(
+    dir: &Path,
+    summary: &serde_json::Value,
+    rows: &[TruthRow],
+    target: (f64, f64, f64),
+) -> Result<()> {
     fonts();
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     path_plot(&dir.join("path.png"), rows, (target.0, target.1))?;
@@ -119,42 +214,105 @@ pub fn run_report(dir: &Path, summary: &serde_json::Value, rows: &[TruthRow], ta
         (3, 2),
         vec![
             ("x (Fig. 18a)", "m", vec![("", ts(rows, |r| r.x_m))]),
-            ("surge u (Fig. 18b)", "m/s", vec![("", ts(rows, |r| r.u_mps))]),
+            (
+                "surge u (Fig. 18b)",
+                "m/s",
+                vec![("", ts(rows, |r| r.u_mps))],
+            ),
             ("y (Fig. 18c)", "m", vec![("", ts(rows, |r| r.y_m))]),
-            ("sway v (Fig. 18d)", "m/s", vec![("", ts(rows, |r| r.v_mps))]),
-            ("heading ψ (Fig. 18e)", "deg", vec![("", ts(rows, |r| r.psi_rad.to_degrees()))]),
-            ("yaw rate r (Fig. 18f)", "deg/s", vec![("", ts(rows, |r| r.r_radps.to_degrees()))]),
+            (
+                "sway v (Fig. 18d)",
+                "m/s",
+                vec![("", ts(rows, |r| r.v_mps))],
+            ),
+            (
+                "heading ψ (Fig. 18e)",
+                "deg",
+                vec![("", ts(rows, |r| r.psi_rad.to_degrees()))],
+            ),
+            (
+                "yaw rate r (Fig. 18f)",
+                "deg/s",
+                vec![("", ts(rows, |r| r.r_radps.to_degrees()))],
+            ),
         ],
     )?;
-    let jet = |i: usize| -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
-        (
-            ts(rows, |r| r.jets[i].thrust_cmd_n / 1e3),
-            ts(rows, |r| r.jets[i].thrust_n / 1e3),
-            ts(rows, |r| r.jets[i].azimuth_cmd_rad.to_degrees()),
-            ts(rows, |r| r.jets[i].azimuth_rad.to_degrees()),
-        )
-    };
     let mut jet_panels = vec![];
-    for (i, name) in ["A", "B", "C"].iter().enumerate() {
-        let (fc, f, ac, a) = jet(i);
-        jet_panels.push((["jet A thrust (Fig. 17a)", "jet B thrust (Fig. 17c)", "jet C thrust (Fig. 17e)"][i], "kN", vec![("commanded", fc), ("actual", f)]));
-        jet_panels.push((["jet A azimuth φ (Fig. 17b)", "jet B azimuth φ (Fig. 17d)", "jet C azimuth φ (Fig. 17f)"][i], "deg", vec![("commanded", ac), ("actual", a)]));
-        let _ = name;
+    for i in 0..3 {
+        let thrust = [
+            "jet A thrust (Fig. 17a)",
+            "jet B thrust (Fig. 17c)",
+            "jet C thrust (Fig. 17e)",
+        ][i];
+        let azimuth = [
+            "jet A azimuth φ, 0–360° (Fig. 17b)",
+            "jet B azimuth φ, 0–360° (Fig. 17d)",
+            "jet C azimuth φ, 0–360° (Fig. 17f)",
+        ][i];
+        jet_panels.push((
+            thrust,
+            "kN",
+            vec![
+                ("commanded", ts(rows, |r| r.jets[i].thrust_cmd_n / 1e3)),
+                ("actual", ts(rows, |r| r.jets[i].thrust_n / 1e3)),
+            ],
+        ));
+        jet_panels.push((
+            azimuth,
+            "deg",
+            vec![
+                ("commanded", ts(rows, |r| deg360(r.jets[i].azimuth_cmd_rad))),
+                ("actual", ts(rows, |r| deg360(r.jets[i].azimuth_rad))),
+            ],
+        ));
     }
     grid(&dir.join("jets.png"), (3, 2), jet_panels)?;
     grid(
         &dir.join("disturbances.png"),
         (3, 2),
         vec![
-            ("current speed (Fig. 6)", "m/s", vec![("", ts(rows, |r| r.current_speed_mps))]),
-            ("current direction (toward, from east)", "deg", vec![("", ts(rows, |r| r.current_direction_rad.to_degrees()))]),
-            ("wind speed (Fig. 7)", "m/s", vec![("", ts(rows, |r| r.wind_speed_mps))]),
-            ("wind direction (toward, from east)", "deg", vec![("", ts(rows, |r| r.wind_direction_rad.to_degrees()))]),
-            ("wave elevation at the CM (Fig. 8)", "m", vec![("", ts(rows, |r| r.wave_elevation_m))]),
-            ("wind loads in {B} (Fig. 9)", "kN, kN·m/10", vec![("f_x", ts(rows, |r| r.wind_load[0] / 1e3)), ("f_y", ts(rows, |r| r.wind_load[1] / 1e3)), ("n_z / 10 m", ts(rows, |r| r.wind_load[2] / 1e4))]),
+            (
+                "current speed (Fig. 6)",
+                "m/s",
+                vec![("", ts(rows, |r| r.current_speed_mps))],
+            ),
+            (
+                "current direction (toward, from east)",
+                "deg",
+                vec![("", ts(rows, |r| deg360(r.current_direction_rad)))],
+            ),
+            (
+                "wind speed (Fig. 7)",
+                "m/s",
+                vec![("", ts(rows, |r| r.wind_speed_mps))],
+            ),
+            (
+                "wind direction (toward, from east)",
+                "deg",
+                vec![("", ts(rows, |r| deg360(r.wind_direction_rad)))],
+            ),
+            (
+                "wave elevation at the CM (Fig. 8)",
+                "m",
+                vec![("", ts(rows, |r| r.wave_elevation_m))],
+            ),
+            (
+                "wind loads in {B} (Fig. 9)",
+                "kN, kN·m/10",
+                vec![
+                    ("f_x", ts(rows, |r| r.wind_load[0] / 1e3)),
+                    ("f_y", ts(rows, |r| r.wind_load[1] / 1e3)),
+                    ("n_z / 10 m", ts(rows, |r| r.wind_load[2] / 1e4)),
+                ],
+            ),
         ],
     )?;
-    let g = |k: &str| summary.get(k).map(|v| v.to_string()).unwrap_or_else(|| "—".into());
+    let g = |k: &str| {
+        summary
+            .get(k)
+            .map(|v| v.to_string())
+            .unwrap_or_else(|| "—".into())
+    };
     let md = format!(
         "# Run `{}`\n\nmode {}, transport {}, clock {}, ω_n = {} rad/s, seed {}\n\n\
          | figure | value |\n|---|---|\n\
@@ -209,7 +367,17 @@ pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()>
         s
     };
     let by = |f: fn(&SweepRow) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
-        sets.iter().map(|&s| (format!("set {s}"), rows.iter().filter(|r| r.set == s).map(|r| (r.omega_n, f(r))).collect())).collect()
+        sets.iter()
+            .map(|&s| {
+                (
+                    format!("set {s}"),
+                    rows.iter()
+                        .filter(|r| r.set == s)
+                        .map(|r| (r.omega_n, f(r)))
+                        .collect(),
+                )
+            })
+            .collect()
     };
     let fig12 = dir.join("fig12_energy_error.png");
     let root = BitMapBackend::new(&fig12, (1200, 450)).into_drawing_area();
@@ -220,20 +388,45 @@ pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()>
     fn as_ref(v: &[(String, Vec<(f64, f64)>)]) -> Vec<(&str, Vec<(f64, f64)>)> {
         v.iter().map(|(n, d)| (n.as_str(), d.clone())).collect()
     }
-    panel(&l, "Fig. 12: mean jet energy Ē", "ω_n (rad/s)", "MJ", &as_ref(&e))?;
-    panel(&r, "Fig. 12: mean position error ē", "ω_n (rad/s)", "m", &as_ref(&p))?;
+    panel(
+        &l,
+        "Fig. 12: mean jet energy Ē",
+        "ω_n (rad/s)",
+        "MJ",
+        &as_ref(&e),
+    )?;
+    panel(
+        &r,
+        "Fig. 12: mean position error ē",
+        "ω_n (rad/s)",
+        "m",
+        &as_ref(&p),
+    )?;
     root.present().map_err(|e| anyhow!("{e}"))?;
     let fig13 = dir.join("fig13_pi.png");
     let root = BitMapBackend::new(&fig13, (700, 450)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let pi = by(|r| r.pi);
-    panel(&root, "Fig. 13: PI = Ē/2·10⁵ + ē/8 (Ē in kJ)", "ω_n (rad/s)", "PI", &as_ref(&pi))?;
+    panel(
+        &root,
+        "Fig. 13: PI = Ē/2·10⁵ + ē/8 (Ē in kJ)",
+        "ω_n (rad/s)",
+        "PI",
+        &as_ref(&pi),
+    )?;
     root.present().map_err(|e| anyhow!("{e}"))?;
-    let mut md = String::from("# Sweep (§5.1)\n\n| set | ω_n (rad/s) | Ē (kJ) | ē (m) | PI |\n|---|---|---|---|---|\n");
+    let mut md = String::from(
+        "# Sweep (§5.1)\n\n| set | ω_n (rad/s) | Ē (kJ) | ē (m) | PI |\n|---|---|---|---|---|\n",
+    );
     for r in rows {
-        md.push_str(&format!("| {} | {:.2} | {:.0} | {:.3} | {:.4} |\n", r.set, r.omega_n, r.energy_avg_kj, r.pos_error_avg_m, r.pi));
+        md.push_str(&format!(
+            "| {} | {:.2} | {:.0} | {:.3} | {:.4} |\n",
+            r.set, r.omega_n, r.energy_avg_kj, r.pos_error_avg_m, r.pi
+        ));
     }
-    md.push_str(&format!("\n{findings}\n\n![Fig. 12](fig12_energy_error.png)\n\n![Fig. 13](fig13_pi.png)\n"));
+    md.push_str(&format!(
+        "\n{findings}\n\n![Fig. 12](fig12_energy_error.png)\n\n![Fig. 13](fig13_pi.png)\n"
+    ));
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
     Ok(())
 }

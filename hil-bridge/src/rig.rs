@@ -27,7 +27,10 @@ pub fn default_noise() -> PathBuf {
 /// The controller configuration a scenario implies: its target, site, lever arm and ω_n;
 /// everything else (the controller's own nominal model) at its defaults.
 pub fn controller_config_for(s: &Scenario) -> ControllerConfig {
-    let mut c = ControllerConfig { omega_n: s.omega_n, ..Default::default() };
+    let mut c = ControllerConfig {
+        omega_n: s.omega_n,
+        ..Default::default()
+    };
     c.target.x_m = s.target.x_m;
     c.target.y_m = s.target.y_m;
     c.target.psi_deg = s.target.psi_deg;
@@ -51,7 +54,13 @@ pub struct NoiseOptions {
 
 impl NoiseOptions {
     pub fn none() -> Self {
-        Self { noise: None, heading_noise: None, heading_scale: 1.0, seed: 1, faults: FaultConfig::default() }
+        Self {
+            noise: None,
+            heading_noise: None,
+            heading_scale: 1.0,
+            seed: 1,
+            faults: FaultConfig::default(),
+        }
     }
 }
 
@@ -64,7 +73,13 @@ pub struct RigResult {
 }
 
 /// Runs `scenario` in one process. `keep_rows`: keep the truth rows at fix times.
-pub fn simulate(scenario: &Scenario, controller: ControllerConfig, noise: &NoiseOptions, truth_csv: Option<&Path>, keep_rows: bool) -> Result<RigResult> {
+pub fn simulate(
+    scenario: &Scenario,
+    controller: ControllerConfig,
+    noise: &NoiseOptions,
+    truth_csv: Option<&Path>,
+    keep_rows: bool,
+) -> Result<RigResult> {
     let sink: Option<Box<dyn std::io::Write + Send>> = match truth_csv {
         Some(p) => Some(Box::new(std::io::BufWriter::new(
             std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
@@ -72,7 +87,13 @@ pub fn simulate(scenario: &Scenario, controller: ControllerConfig, noise: &Noise
         None => None,
     };
     let mut run = PlantRun::new(scenario, sink)?;
-    let (injector, noise_summary) = build_injector(noise.noise.as_deref(), noise.heading_noise.as_deref(), noise.heading_scale, noise.seed, &noise.faults)?;
+    let (injector, noise_summary) = build_injector(
+        noise.noise.as_deref(),
+        noise.heading_noise.as_deref(),
+        noise.heading_scale,
+        noise.seed,
+        &noise.faults,
+    )?;
     let mut gps = GpsPath::new(injector, &noise.faults, noise.seed);
     let mut core = ControlLoop::new(controller)?;
     let wall = std::time::Instant::now();
@@ -103,5 +124,9 @@ pub fn simulate(scenario: &Scenario, controller: ControllerConfig, noise: &Noise
         }
     }
     let summary = run.finish("sim", "none", "lockstep", wall.elapsed().as_secs_f64())?;
-    Ok(RigResult { summary, rows, noise: noise_summary })
+    Ok(RigResult {
+        summary,
+        rows,
+        noise: noise_summary,
+    })
 }

@@ -21,9 +21,18 @@ pub fn parse_grid(s: &str) -> Result<Vec<f64>> {
                 bail!("ω_n grid {s:?}: need START ≤ END and STEP > 0");
             }
             let n = ((b - a) / c).round() as usize;
-            (0..=n).map(|i| ((a + i as f64 * c) * 1e9).round() / 1e9).collect()
+            (0..=n)
+                .map(|i| ((a + i as f64 * c) * 1e9).round() / 1e9)
+                .collect()
         }
-        _ => s.split(',').map(|x| x.trim().parse::<f64>().with_context(|| format!("{x:?} is not a number"))).collect::<Result<Vec<_>>>()?,
+        _ => s
+            .split(',')
+            .map(|x| {
+                x.trim()
+                    .parse::<f64>()
+                    .with_context(|| format!("{x:?} is not a number"))
+            })
+            .collect::<Result<Vec<_>>>()?,
     };
     if v.is_empty() || v.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
         bail!("ω_n grid {s:?}: every value must be positive");
@@ -32,27 +41,50 @@ pub fn parse_grid(s: &str) -> Result<Vec<f64>> {
 }
 
 /// Runs every (set, ω_n) pair; `progress` is told each completion.
-pub fn sweep(scenarios: &[(u32, Scenario)], grid: &[f64], noise: &NoiseOptions, progress: impl Fn() + Sync) -> Result<Vec<SweepRow>> {
-    let jobs: Vec<(u32, &Scenario, f64)> = scenarios.iter().flat_map(|(k, s)| grid.iter().map(move |&w| (*k, s, w))).collect();
+pub fn sweep(
+    scenarios: &[(u32, Scenario)],
+    grid: &[f64],
+    noise: &NoiseOptions,
+    progress: impl Fn() + Sync,
+) -> Result<Vec<SweepRow>> {
+    let jobs: Vec<(u32, &Scenario, f64)> = scenarios
+        .iter()
+        .flat_map(|(k, s)| grid.iter().map(move |&w| (*k, s, w)))
+        .collect();
     let next = AtomicUsize::new(0);
     let out = Mutex::new(Vec::with_capacity(jobs.len()));
-    let threads = std::thread::available_parallelism().map_or(2, |n| n.get()).min(jobs.len().max(1));
+    let threads = std::thread::available_parallelism()
+        .map_or(2, |n| n.get())
+        .min(jobs.len().max(1));
     let first_error = Mutex::new(None);
     std::thread::scope(|scope| {
         for _ in 0..threads {
             scope.spawn(|| {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(set, s, w)) = jobs.get(i) else { break };
+                    let Some(&(set, s, w)) = jobs.get(i) else {
+                        break;
+                    };
                     let mut sc = s.clone();
                     sc.omega_n = w;
                     match simulate(&sc, controller_config_for(&sc), noise, None, false) {
                         Ok(r) => {
                             let m = &r.summary;
-                            out.lock().unwrap_or_else(|e| e.into_inner()).push(SweepRow { set, omega_n: w, energy_avg_kj: m.energy_avg_kj, pos_error_avg_m: m.pos_error_avg_m, pi: m.pi });
+                            out.lock()
+                                .unwrap_or_else(|e| e.into_inner())
+                                .push(SweepRow {
+                                    set,
+                                    omega_n: w,
+                                    energy_avg_kj: m.energy_avg_kj,
+                                    pos_error_avg_m: m.pos_error_avg_m,
+                                    pi: m.pi,
+                                });
                         }
                         Err(e) => {
-                            first_error.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert(e);
+                            first_error
+                                .lock()
+                                .unwrap_or_else(|e| e.into_inner())
+                                .get_or_insert(e);
                         }
                     }
                     progress();
@@ -77,21 +109,38 @@ pub fn findings(rows: &[SweepRow]) -> String {
     for s in sets {
         let r: Vec<&SweepRow> = rows.iter().filter(|r| r.set == s).collect();
         let at = |w: f64| r.iter().find(|x| (x.omega_n - w).abs() < 1e-9);
-        let rising = r.windows(2).filter(|p| p[1].energy_avg_kj >= p[0].energy_avg_kj).count();
+        let rising = r
+            .windows(2)
+            .filter(|p| p[1].energy_avg_kj >= p[0].energy_avg_kj)
+            .count();
         let best = r.iter().min_by(|a, b| a.pi.total_cmp(&b.pi));
-        let best_e = r.iter().min_by(|a, b| a.pos_error_avg_m.total_cmp(&b.pos_error_avg_m));
-        out.push_str(&format!("- set {s}: Ē rises in {rising} of {} steps of ω_n", r.len().saturating_sub(1)));
+        let best_e = r
+            .iter()
+            .min_by(|a, b| a.pos_error_avg_m.total_cmp(&b.pos_error_avg_m));
+        out.push_str(&format!(
+            "- set {s}: Ē rises in {rising} of {} steps of ω_n",
+            r.len().saturating_sub(1)
+        ));
         if let (Some(a), Some(b)) = (at(0.04), at(0.11)) {
-            out.push_str(&format!("; Ē(0.04)/Ē(0.11) = {:.2}", a.energy_avg_kj / b.energy_avg_kj));
+            out.push_str(&format!(
+                "; Ē(0.04)/Ē(0.11) = {:.2}",
+                a.energy_avg_kj / b.energy_avg_kj
+            ));
         }
         if let (Some(a), Some(b)) = (at(0.02), at(0.04)) {
-            out.push_str(&format!("; ē(0.02) = {:.2} m vs ē(0.04) = {:.2} m", a.pos_error_avg_m, b.pos_error_avg_m));
+            out.push_str(&format!(
+                "; ē(0.02) = {:.2} m vs ē(0.04) = {:.2} m",
+                a.pos_error_avg_m, b.pos_error_avg_m
+            ));
         }
         if let Some(b) = best_e {
             out.push_str(&format!("; ē smallest at ω_n = {:.2}", b.omega_n));
         }
         if let Some(b) = best {
-            out.push_str(&format!("; PI (Ē in kJ) smallest at ω_n = {:.2} (PI = {:.4})", b.omega_n, b.pi));
+            out.push_str(&format!(
+                "; PI (Ē in kJ) smallest at ω_n = {:.2} (PI = {:.4})",
+                b.omega_n, b.pi
+            ));
         }
         out.push('\n');
     }
@@ -100,5 +149,12 @@ pub fn findings(rows: &[SweepRow]) -> String {
 
 /// Loads `paper-sweep-set{k}.toml` for each requested set.
 pub fn load_sets(dir: &Path, sets: &[u32]) -> Result<Vec<(u32, Scenario)>> {
-    sets.iter().map(|&k| Ok((k, Scenario::load(&dir.join(format!("paper-sweep-set{k}.toml")))?))).collect()
+    sets.iter()
+        .map(|&k| {
+            Ok((
+                k,
+                Scenario::load(&dir.join(format!("paper-sweep-set{k}.toml")))?,
+            ))
+        })
+        .collect()
 }

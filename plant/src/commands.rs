@@ -91,7 +91,10 @@ impl CommandIntake {
     }
 
     fn check(&mut self, f: &JetCommandFrame) -> Option<Accepted> {
-        if self.latest_published_ms.is_none_or(|p| older(p, f.fix_time_ms)) {
+        if self
+            .latest_published_ms
+            .is_none_or(|p| older(p, f.fix_time_ms))
+        {
             self.counters.unknown_fix += 1;
             return None;
         }

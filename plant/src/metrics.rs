@@ -25,6 +25,9 @@ pub struct Metrics {
     inside_since_last_exit: bool,
     max_pos_after: f64,
     max_heading_after_deg: f64,
+    second_half_from_s: f64,
+    max_pos_second_half: f64,
+    max_heading_second_half_deg: f64,
     energy_kj: [f64; 3],
 }
 
@@ -38,10 +41,21 @@ pub struct MetricSummary {
     pub settle_s: Option<f64>,
     pub max_pos_error_after_settle_m: Option<f64>,
     pub max_heading_error_after_settle_deg: Option<f64>,
+    /// Over the second half of the run: the steady state, which `…_after_settle` is not
+    /// (it starts at the moment the platform crosses 5 m inward, so it is ≈ 5 m by design).
+    pub max_pos_error_second_half_m: f64,
+    pub max_heading_error_second_half_deg: f64,
 }
 
 impl Metrics {
-    pub fn new(target_x: f64, target_y: f64, target_psi_rad: f64, step_s: f64) -> Self {
+    /// `duration_s` sets where the second half starts.
+    pub fn new(
+        target_x: f64,
+        target_y: f64,
+        target_psi_rad: f64,
+        step_s: f64,
+        duration_s: f64,
+    ) -> Self {
         Self {
             target: (target_x, target_y, target_psi_rad),
             step_s,
@@ -51,6 +65,9 @@ impl Metrics {
             inside_since_last_exit: false,
             max_pos_after: 0.0,
             max_heading_after_deg: 0.0,
+            second_half_from_s: duration_s / 2.0,
+            max_pos_second_half: 0.0,
+            max_heading_second_half_deg: 0.0,
             energy_kj: [0.0; 3],
         }
     }
@@ -72,6 +89,10 @@ impl Metrics {
             self.max_pos_after = self.max_pos_after.max(pos);
             self.max_heading_after_deg = self.max_heading_after_deg.max(head);
         }
+        if row.t_s >= self.second_half_from_s {
+            self.max_pos_second_half = self.max_pos_second_half.max(pos);
+            self.max_heading_second_half_deg = self.max_heading_second_half_deg.max(head);
+        }
         self.energy_kj = row.jets.map(|j| j.energy_kj);
     }
 
@@ -90,6 +111,8 @@ impl Metrics {
             settle_s: settled.then(|| self.outside_until.unwrap_or(0.0)),
             max_pos_error_after_settle_m: settled.then_some(self.max_pos_after),
             max_heading_error_after_settle_deg: settled.then_some(self.max_heading_after_deg),
+            max_pos_error_second_half_m: self.max_pos_second_half,
+            max_heading_error_second_half_deg: self.max_heading_second_half_deg,
         }
     }
 }
@@ -113,7 +136,7 @@ mod tests {
 
     #[test]
     fn settle_is_after_the_last_excursion_and_maxima_count_only_after_it() {
-        let mut m = Metrics::new(0.0, 0.0, 0.0, 1.0);
+        let mut m = Metrics::new(0.0, 0.0, 0.0, 1.0, 5.0);
         for (t, x, psi) in [
             (0.0, 8.0, 0.0),
             (1.0, 4.0, 0.0),
@@ -134,7 +157,7 @@ mod tests {
 
     #[test]
     fn ending_outside_means_not_settled() {
-        let mut m = Metrics::new(0.0, 0.0, 0.0, 1.0);
+        let mut m = Metrics::new(0.0, 0.0, 0.0, 1.0, 5.0);
         m.record(&row(0.0, 1.0, 0.0, 0.0));
         m.record(&row(1.0, 9.0, 0.0, 0.0));
         assert_eq!(m.summary().settle_s, None);

@@ -35,6 +35,8 @@ pub struct Summary {
     pub settle_s: Option<f64>,
     pub max_pos_error_after_settle_m: Option<f64>,
     pub max_heading_error_after_settle_deg: Option<f64>,
+    pub max_pos_error_second_half_m: f64,
+    pub max_heading_error_second_half_deg: f64,
     pub trajectory_sha256: String,
     pub commands: CommandCounters,
     pub commands_clamped: u64,
@@ -54,7 +56,7 @@ impl Summary {
             "scenario {} ({} / {} / {}), ω_n = {} rad/s, seed {}\n\
              simulated {:.1} s in {:.2} s wall; {} fixes sent, {} commands applied, {} rejected, {} clamped\n\
              Ē = {:.1} kJ per jet, ē = {:.3} m, PI = {:.4}\n\
-             settled at {}; after that max position error {}, max heading error {}\n\
+             settled at {}; after that max position error {}, max heading error {}; in the second half {:.2} m, {:.2}°\n\
              trajectory sha256 {}",
             self.scenario,
             self.mode,
@@ -74,6 +76,8 @@ impl Summary {
             opt(self.settle_s, "s"),
             opt(self.max_pos_error_after_settle_m, "m"),
             opt(self.max_heading_error_after_settle_deg, "°"),
+            self.max_pos_error_second_half_m,
+            self.max_heading_error_second_half_deg,
             self.trajectory_sha256
         )
     }
@@ -110,6 +114,7 @@ impl PlantRun {
                 scenario.target.y_m,
                 scenario.target.psi_deg.to_radians(),
                 h,
+                scenario.duration_s,
             ),
             steps_per_fix: (1.0 / (scenario.gps.rate_hz * h)).round() as u64,
             total_steps: (scenario.duration_s / h).round() as u64,
@@ -231,6 +236,8 @@ impl PlantRun {
             settle_s: m.settle_s,
             max_pos_error_after_settle_m: m.max_pos_error_after_settle_m,
             max_heading_error_after_settle_deg: m.max_heading_error_after_settle_deg,
+            max_pos_error_second_half_m: m.max_pos_error_second_half_m,
+            max_heading_error_second_half_deg: m.max_heading_error_second_half_deg,
             trajectory_sha256: self.recorder.finish()?,
             commands: c,
             commands_clamped: c.clamped,

@@ -125,14 +125,23 @@ impl Default for RunArgs {
 }
 
 fn prepare(a: &RunArgs) -> Result<(Scenario, NoiseOptions)> {
-    let path = a.scenario.clone().unwrap_or_else(|| fixtures_dir().join("scenarios/paper-fig16.toml"));
+    let path = a
+        .scenario
+        .clone()
+        .unwrap_or_else(|| fixtures_dir().join("scenarios/paper-fig16.toml"));
     let mut s = Scenario::load(&path)?;
     if let Some(w) = a.omega_n {
-        anyhow::ensure!(w.is_finite() && w > 0.0, "--omega-n must be positive, got {w}");
+        anyhow::ensure!(
+            w.is_finite() && w > 0.0,
+            "--omega-n must be positive, got {w}"
+        );
         s.omega_n = w;
     }
     if let Some(d) = a.duration {
-        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be positive, got {d}");
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be positive, got {d}"
+        );
         s.duration_s = d;
     }
     let noise = match a.noise.as_deref() {
@@ -142,26 +151,43 @@ fn prepare(a: &RunArgs) -> Result<(Scenario, NoiseOptions)> {
     };
     let faults = match &a.faults {
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            let f: FaultConfig = toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let f: FaultConfig =
+                toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
             f.validate().map_err(anyhow::Error::msg)?;
             f
         }
         None => FaultConfig::default(),
     };
     let seed = a.noise_seed.unwrap_or(s.seed);
-    Ok((s, NoiseOptions { noise, heading_noise: a.heading_noise.clone(), heading_scale: a.heading_noise_scale, seed, faults }))
+    Ok((
+        s,
+        NoiseOptions {
+            noise,
+            heading_noise: a.heading_noise.clone(),
+            heading_scale: a.heading_noise_scale,
+            seed,
+            faults,
+        },
+    ))
 }
 
 fn read_truth(path: &std::path::Path, every: usize) -> Result<Vec<TruthRow>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut rows = vec![];
     for (i, line) in text.lines().skip(1).enumerate() {
         if i % every != 0 {
             continue;
         }
-        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
-        rows.push(TruthRow::from_values(&v).with_context(|| format!("{}: line {} has {} columns", path.display(), i + 2, v.len()))?);
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|x| x.parse().unwrap_or(f64::NAN))
+            .collect();
+        rows.push(TruthRow::from_values(&v).with_context(|| {
+            format!("{}: line {} has {} columns", path.display(), i + 2, v.len())
+        })?);
     }
     Ok(rows)
 }
@@ -173,8 +199,23 @@ fn print_summary(v: &serde_json::Value, json: bool, extra: &str) {
         let g = |k: &str| v.get(k).map(|x| x.to_string()).unwrap_or_default();
         println!(
             "{} ({} / {} / {}), ω_n {}: {} s simulated in {} s; Ē {} kJ, ē {} m, PI {}; settled at {} s, then max {} m / {}°; {} fixes, {} commands ({} rejected)\ntrajectory sha256 {}{extra}",
-            g("scenario"), g("mode"), g("transport"), g("clock"), g("omega_n"), g("sim_s"), g("wall_s"), g("energy_avg_kj"), g("pos_error_avg_m"), g("pi"),
-            g("settle_s"), g("max_pos_error_after_settle_m"), g("max_heading_error_after_settle_deg"), g("fixes_sent"), g("commands_applied"), g("commands_rejected"), g("trajectory_sha256")
+            g("scenario"),
+            g("mode"),
+            g("transport"),
+            g("clock"),
+            g("omega_n"),
+            g("sim_s"),
+            g("wall_s"),
+            g("energy_avg_kj"),
+            g("pos_error_avg_m"),
+            g("pi"),
+            g("settle_s"),
+            g("max_pos_error_after_settle_m"),
+            g("max_heading_error_after_settle_deg"),
+            g("fixes_sent"),
+            g("commands_applied"),
+            g("commands_rejected"),
+            g("trajectory_sha256")
         );
     }
 }
@@ -192,7 +233,9 @@ async fn shutdown_signal() {
 
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
@@ -203,12 +246,26 @@ fn main() -> Result<()> {
                 bail!("hil sim runs in simulated time only (lockstep)");
             }
             let (s, noise) = prepare(&a)?;
-            let r = simulate(&s, controller_config_for(&s), &noise, a.truth_log.as_deref(), a.report.is_some())?;
+            let r = simulate(
+                &s,
+                controller_config_for(&s),
+                &noise,
+                a.truth_log.as_deref(),
+                a.report.is_some(),
+            )?;
             let v = serde_json::to_value(&r.summary)?;
             if let Some(dir) = &a.report {
-                run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m, s.target.psi_deg))?;
+                run_report(
+                    dir,
+                    &v,
+                    &r.rows,
+                    (s.target.x_m, s.target.y_m, s.target.psi_deg),
+                )?;
             }
-            let extra = format!("\nnoise: position {:?}, heading {:?}", r.noise.position_source, r.noise.heading_source);
+            let extra = format!(
+                "\nnoise: position {:?}, heading {:?}",
+                r.noise.position_source, r.noise.heading_source
+            );
             print_summary(&v, a.json, if a.json { "" } else { &extra });
         }
         Cmd::Run(a) => {
@@ -219,22 +276,53 @@ fn main() -> Result<()> {
                 (None, Some(_)) => Some(scratch.0.join("truth.csv")),
                 (None, None) => None,
             };
-            let opts = RunOptions { transport: a.transport, realtime: a.clock == "realtime", noise, truth_log: truth.clone(), controller_log: None, quiet: a.quiet };
-            let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-            let v = rt.block_on(run_processes(&s, &controller_config_for(&s), &opts, shutdown_signal()))?;
+            let opts = RunOptions {
+                transport: a.transport,
+                realtime: a.clock == "realtime",
+                noise,
+                truth_log: truth.clone(),
+                controller_log: None,
+                quiet: a.quiet,
+            };
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()?;
+            let v = rt.block_on(run_processes(
+                &s,
+                &controller_config_for(&s),
+                &opts,
+                shutdown_signal(),
+            ))?;
             if let (Some(dir), Some(t)) = (&a.report, &truth) {
                 let every = (1.0 / (s.gps.rate_hz * s.plant.step_s)).round().max(1.0) as usize;
-                run_report(dir, &v, &read_truth(t, every)?, (s.target.x_m, s.target.y_m, s.target.psi_deg))?;
+                run_report(
+                    dir,
+                    &v,
+                    &read_truth(t, every)?,
+                    (s.target.x_m, s.target.y_m, s.target.psi_deg),
+                )?;
             }
             print_summary(&v, a.json, "");
         }
         Cmd::Sweep(a) => {
             let grid = parse_grid(&a.omega_n)?;
-            let dir = a.scenarios.clone().unwrap_or_else(|| fixtures_dir().join("scenarios"));
+            let dir = a
+                .scenarios
+                .clone()
+                .unwrap_or_else(|| fixtures_dir().join("scenarios"));
             let sets = load_sets(&dir, &a.sets)?;
-            let noise = NoiseOptions { noise: (a.noise != "none").then(|| PathBuf::from(&a.noise)), ..NoiseOptions::none() };
+            let noise = NoiseOptions {
+                noise: (a.noise != "none").then(|| PathBuf::from(&a.noise)),
+                ..NoiseOptions::none()
+            };
             let bar = indicatif::ProgressBar::new((sets.len() * grid.len()) as u64);
-            bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs {elapsed_precise}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40} {pos}/{len} runs {elapsed_precise}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
             let wall = std::time::Instant::now();
             let rows = sweep(&sets, &grid, &noise, || bar.inc(1))?;
             bar.finish_and_clear();
@@ -243,13 +331,23 @@ fn main() -> Result<()> {
                 sweep_report(dir, &rows, &text)?;
             }
             if a.json {
-                println!("{}", serde_json::json!({ "rows": rows, "wall_s": wall.elapsed().as_secs_f64() }));
+                println!(
+                    "{}",
+                    serde_json::json!({ "rows": rows, "wall_s": wall.elapsed().as_secs_f64() })
+                );
             } else {
                 println!("set  ω_n    Ē (kJ)      ē (m)   PI");
                 for r in &rows {
-                    println!("{:>3}  {:.2}  {:>10.0}  {:>6.3}  {:.4}", r.set, r.omega_n, r.energy_avg_kj, r.pos_error_avg_m, r.pi);
+                    println!(
+                        "{:>3}  {:.2}  {:>10.0}  {:>6.3}  {:.4}",
+                        r.set, r.omega_n, r.energy_avg_kj, r.pos_error_avg_m, r.pi
+                    );
                 }
-                println!("{text}{} runs in {:.2} s", rows.len(), wall.elapsed().as_secs_f64());
+                println!(
+                    "{text}{} runs in {:.2} s",
+                    rows.len(),
+                    wall.elapsed().as_secs_f64()
+                );
             }
         }
     }

@@ -1,0 +1,229 @@
+//! The rig as its user meets it: `hil run` spawning plant, hil-bridge and controller as three
+//! processes over UDP and over the bridge's pty, `hil sim` in one process, the same trajectory
+//! from all three, and failures that stop every child.
+//!
+//! Cargo gives a test no path to other packages' binaries, so the harness builds them once
+//! (`cargo build --bins` in this profile) and fails with a clear message if that fails.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn bin_dir() -> PathBuf {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        // target/<profile>/deps/e2e-… → target/<profile>
+        let exe = std::env::current_exe().expect("test executable path");
+        let dir = exe
+            .parent()
+            .and_then(|d| d.parent())
+            .expect("target/<profile>")
+            .to_path_buf();
+        let release = dir.file_name().is_some_and(|n| n == "release");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.args(["build", "--bins", "--workspace", "--quiet"])
+            .current_dir(env!("CARGO_MANIFEST_DIR"));
+        if release {
+            cmd.arg("--release");
+        }
+        let status = cmd
+            .status()
+            .expect("running cargo build for the rig's binaries");
+        assert!(
+            status.success(),
+            "building the binaries (plant, controller, hil-bridge, hil) failed"
+        );
+        for b in ["hil", "plant", "controller", "hil-bridge"] {
+            assert!(
+                dir.join(b).exists(),
+                "{} is missing after the build",
+                dir.join(b).display()
+            );
+        }
+        dir
+    })
+    .clone()
+}
+
+fn hil(args: &[&str]) -> Output {
+    Command::new(bin_dir().join("hil"))
+        .args(args)
+        .output()
+        .expect("running hil")
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "hil failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)))
+}
+
+const SHORT: [&str; 4] = ["--duration", "120", "--quiet", "--json"];
+
+#[test]
+fn sim_udp_and_serial_give_the_same_trajectory_with_recorded_noise() {
+    let sim = json(&hil(&[&["sim"][..], &SHORT[..]].concat()));
+    let udp = json(&hil(
+        &[&["run", "--transport", "udp"][..], &SHORT[..]].concat()
+    ));
+    let serial = json(&hil(
+        &[&["run", "--transport", "serial"][..], &SHORT[..]].concat()
+    ));
+    for (name, v) in [("sim", &sim), ("udp", &udp), ("serial", &serial)] {
+        assert_eq!(v["scenario"], "paper-fig16", "{name}");
+        assert_eq!(v["fixes_sent"], 600, "{name}");
+        assert_eq!(v["commands_applied"], 600, "{name}");
+        assert_eq!(v["commands_rejected"], 0, "{name}");
+        for key in [
+            "energy_avg_kj",
+            "pos_error_avg_m",
+            "pi",
+            "settle_s",
+            "wall_s",
+            "omega_n",
+            "seed",
+        ] {
+            assert!(v[key].is_number(), "{name}: {key} = {}", v[key]);
+        }
+    }
+    assert_eq!(sim["mode"], "sim");
+    assert_eq!(
+        (udp["mode"].as_str(), udp["transport"].as_str()),
+        (Some("processes"), Some("udp"))
+    );
+    assert_eq!(
+        (serial["mode"].as_str(), serial["transport"].as_str()),
+        (Some("processes"), Some("serial"))
+    );
+    assert_eq!(
+        sim["trajectory_sha256"], udp["trajectory_sha256"],
+        "sim and UDP processes differ"
+    );
+    assert_eq!(
+        sim["trajectory_sha256"], serial["trajectory_sha256"],
+        "sim and serial processes differ"
+    );
+}
+
+fn leftovers(pid: u32) -> String {
+    // Every child's command line holds the launcher's scratch directory, hil-<pid>-….
+    let out = Command::new("pgrep")
+        .args(["-af", &format!("hil-{pid}-")])
+        .output()
+        .expect("pgrep");
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter(|l| !l.contains("pgrep"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn a_failing_child_stops_the_others_and_its_error_is_reported() {
+    let child = Command::new(bin_dir().join("hil"))
+        .args([
+            "run",
+            "--quiet",
+            "--duration",
+            "10",
+            "--noise",
+            "/no/such/recording.log",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let out = child.wait_with_output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("hil-bridge") && err.contains("/no/such/recording.log"),
+        "{err}"
+    );
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert_eq!(leftovers(pid), "", "processes left behind");
+}
+
+#[test]
+fn a_finished_run_leaves_no_process_behind() {
+    let child = Command::new(bin_dir().join("hil"))
+        .args([
+            "run",
+            "--quiet",
+            "--json",
+            "--duration",
+            "20",
+            "--transport",
+            "serial",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let out = child.wait_with_output().unwrap();
+    json(&out);
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert_eq!(leftovers(pid), "", "processes left behind");
+}
+
+#[test]
+fn reports_are_written_as_pictures_and_a_summary() {
+    let dir = std::env::temp_dir().join(format!("hil-report-{}", std::process::id()));
+    let out = hil(&[
+        "sim",
+        "--duration",
+        "300",
+        "--quiet",
+        "--report",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "path.png",
+        "pose_velocities.png",
+        "jets.png",
+        "disturbances.png",
+        "summary.md",
+    ] {
+        let p = dir.join(f);
+        let len = std::fs::metadata(&p)
+            .unwrap_or_else(|_| panic!("{} missing", p.display()))
+            .len();
+        assert!(
+            len > if f.ends_with(".png") { 10_000 } else { 300 },
+            "{} is only {len} bytes",
+            p.display()
+        );
+        if f.ends_with(".png") {
+            assert_eq!(&std::fs::read(&p).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+        }
+    }
+    let md = std::fs::read_to_string(dir.join("summary.md")).unwrap();
+    assert!(md.contains("paper-fig16") && md.contains("trajectory SHA-256"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sweep_prints_the_rows_as_json() {
+    let out = hil(&["sweep", "--sets", "1", "--omega-n", "0.04,0.11", "--json"]);
+    let v = json(&out);
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        for k in ["set", "omega_n", "energy_avg_kj", "pos_error_avg_m", "pi"] {
+            assert!(r[k].is_number(), "{k}");
+        }
+    }
+    assert!(rows[0]["energy_avg_kj"].as_f64() < rows[1]["energy_avg_kj"].as_f64());
+}
