@@ -7,6 +7,7 @@ use std::path::Path;
 use thiserror::Error;
 
 use platform::{JetParams, PlatformParams};
+pub use protocol::Site;
 
 #[derive(Debug, Error)]
 pub enum ConfigError {
@@ -24,24 +25,7 @@ pub enum ConfigError {
     Invalid(String),
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Site {
-    pub lat_deg: f64,
-    pub lon_deg: f64,
-    pub height_m: f64,
-}
-
-impl Default for Site {
-    fn default() -> Self {
-        Self {
-            lat_deg: 36.62,
-            lon_deg: 21.58,
-            height_m: 0.0,
-        }
-    }
-}
-
+/// The station to keep, in {I}.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Target {

@@ -6,6 +6,7 @@ use std::path::Path;
 use thiserror::Error;
 
 use platform::{JetParams, PlatformParams};
+pub use protocol::Site;
 
 use crate::environment::{EnvironmentConfig, SAMPLE_TIME_S};
 
@@ -82,25 +83,6 @@ impl Default for PlantSettings {
         Self {
             step_s: 0.05,
             deck_girder_height_m: 2.0,
-        }
-    }
-}
-
-/// The site the local frame is anchored at (for the GPS emulation): NESTOR, off Pylos.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Site {
-    pub lat_deg: f64,
-    pub lon_deg: f64,
-    pub height_m: f64,
-}
-
-impl Default for Site {
-    fn default() -> Self {
-        Self {
-            lat_deg: 36.62,
-            lon_deg: 21.58,
-            height_m: 0.0,
         }
     }
 }

@@ -105,7 +105,11 @@ pub struct WaveField {
     vel_amp: Vec<f64>,
     /// ω² ζ A(k): acceleration amplitude at the column.
     acc_amp: Vec<f64>,
+    real_components: usize,
 }
+
+/// Components are processed in independent blocks of this many (see `kinematics_with`).
+const LANES: usize = 4;
 
 impl WaveField {
     /// No waves.
@@ -125,6 +129,7 @@ impl WaveField {
             phase: vec![],
             vel_amp: vec![],
             acc_amp: vec![],
+            real_components: 0,
         }
     }
 
@@ -143,18 +148,29 @@ impl WaveField {
         f.direction = Vector2::new(sea.direction_rad.cos(), sea.direction_rad.sin());
         f.k0 = k0;
         f.dk = dk;
-        for n in 0..components {
+        // Padded with zero-amplitude components to a multiple of LANES, so the kinematics
+        // loop runs in whole blocks (no random draw for the padding: the phases of the real
+        // components do not depend on it).
+        let padded = components.div_ceil(LANES) * LANES;
+        for n in 0..padded {
             let k = k0 + n as f64 * dk;
             let w = (GRAVITY * k).sqrt();
             let dw = GRAVITY * dk / (2.0 * w);
-            let amp = (2.0 * modified_pm_spectrum(w, &sea) * dw).sqrt();
+            let real = n < components;
+            let amp = if real {
+                (2.0 * modified_pm_spectrum(w, &sea) * dw).sqrt()
+            } else {
+                0.0
+            };
             let att = column.attenuation(k);
             f.omega.push(w);
             f.amplitude.push(amp);
-            f.phase.push(rng.random::<f64>() * TAU);
+            f.phase
+                .push(if real { rng.random::<f64>() * TAU } else { 0.0 });
             f.vel_amp.push(w * amp * att);
             f.acc_amp.push(w * w * amp * att);
         }
+        f.real_components = components;
         f
     }
 
@@ -163,7 +179,7 @@ impl WaveField {
     }
 
     pub fn components(&self) -> usize {
-        self.omega.len()
+        self.real_components
     }
 
     /// Zeroth spectral moment of the discretised record, Σ ζ_n²/2 (m²).
@@ -193,59 +209,63 @@ impl WaveField {
         r
     }
 
-    /// Calls `each(n, cos θ_n, sin θ_n)` with θ_n = k_n d − ω_n t + ε_n at point `p`, the
-    /// temporal part given by `phasors` (for time t).
+    /// The spatial factors e^{i k_n d} at point `p` for the first block of LANES components,
+    /// and the factor e^{i LANES Δk d} that moves a block to the next.
     ///
-    /// The spatial factors e^{i k_n d} follow by recurrence from e^{i k_0 d} and e^{i Δk d}.
-    /// One chain of complex products is latency-bound, so the components are walked as
-    /// `LANES` interleaved chains (n = LANES·j + l), each stepping by e^{i LANES Δk d}.
+    /// They follow by recurrence from e^{i k_0 d} and e^{i Δk d}; walking the components as
+    /// LANES interleaved chains keeps the chains independent (one chain of complex products
+    /// is latency-bound) and lets the compiler use vector instructions.
     #[inline]
-    fn for_each_phase(
-        &self,
-        phasors: &WavePhasors,
-        p: &Vector2<f64>,
-        mut each: impl FnMut(usize, f64, f64),
-    ) {
-        const LANES: usize = 4;
+    fn spatial(&self, p: &Vector2<f64>) -> ([f64; LANES], [f64; LANES], (f64, f64)) {
         let d = p.dot(&self.direction);
         let (s0, c0) = (self.k0 * d).sin_cos();
         let (s1, c1) = (self.dk * d).sin_cos();
         let mul = |a: (f64, f64), b: (f64, f64)| (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0);
-        let mut lane = [(c0, s0); LANES];
-        for l in 1..LANES {
-            lane[l] = mul(lane[l - 1], (c1, s1));
+        let (mut lr, mut li) = ([0.0; LANES], [0.0; LANES]);
+        let mut z = (c0, s0);
+        for l in 0..LANES {
+            (lr[l], li[l]) = z;
+            z = mul(z, (c1, s1));
         }
         let step2 = mul((c1, s1), (c1, s1));
-        let step = mul(step2, step2);
-        let n_comp = self.omega.len();
-        let mut base = 0;
-        while base < n_comp {
-            for l in 0..LANES.min(n_comp - base) {
-                let n = base + l;
-                let (sr, si) = lane[l];
-                let (tr, ti) = (phasors.re[n], phasors.im[n]);
-                each(n, sr * tr - si * ti, sr * ti + si * tr);
-                lane[l] = mul(lane[l], step);
+        (lr, li, mul(step2, step2))
+    }
+
+    /// Σ_n (a_n cos θ_n, b_n sin θ_n), θ_n = k_n d − ω_n t + ε_n at `p`, the temporal part
+    /// from `phasors`.
+    #[inline]
+    fn sums(&self, phasors: &WavePhasors, p: &Vector2<f64>, a: &[f64], b: &[f64]) -> (f64, f64) {
+        let (mut lr, mut li, (sr, si)) = self.spatial(p);
+        let (mut sc, mut ss) = ([0.0; LANES], [0.0; LANES]);
+        let blocks = phasors
+            .re
+            .chunks_exact(LANES)
+            .zip(phasors.im.chunks_exact(LANES))
+            .zip(a.chunks_exact(LANES))
+            .zip(b.chunks_exact(LANES));
+        for (((tr, ti), a4), b4) in blocks {
+            for l in 0..LANES {
+                let c = lr[l] * tr[l] - li[l] * ti[l];
+                let s = lr[l] * ti[l] + li[l] * tr[l];
+                sc[l] += a4[l] * c;
+                ss[l] += b4[l] * s;
+                let nr = lr[l] * sr - li[l] * si;
+                li[l] = lr[l] * si + li[l] * sr;
+                lr[l] = nr;
             }
-            base += LANES;
         }
+        (sc.iter().sum(), ss.iter().sum())
     }
 
     /// Surface elevation ζ at point `p` of {I}, (14), at the time of `phasors`.
     pub fn elevation_with(&self, phasors: &WavePhasors, p: &Vector2<f64>) -> f64 {
-        let mut z = 0.0;
-        self.for_each_phase(phasors, p, |n, c, _| z += self.amplitude[n] * c);
-        z
+        self.sums(phasors, p, &self.amplitude, &self.amplitude).0
     }
 
     /// Column-averaged horizontal water velocity and acceleration at `p`, in {I}, at the time
     /// of `phasors`.
     pub fn kinematics_with(&self, phasors: &WavePhasors, p: &Vector2<f64>) -> WaterKinematics {
-        let (mut u, mut a) = (0.0, 0.0);
-        self.for_each_phase(phasors, p, |n, c, s| {
-            u += self.vel_amp[n] * c;
-            a += self.acc_amp[n] * s;
-        });
+        let (u, a) = self.sums(phasors, p, &self.vel_amp, &self.acc_amp);
         WaterKinematics {
             velocity: self.direction * u,
             acceleration: self.direction * a,

@@ -5,6 +5,34 @@
 //! Bowring's iteration, which converges to well below a micrometre in three rounds near the
 //! surface. The rig's {I} frame is this ENU plane: x east, y north.
 
+use serde::{Deserialize, Serialize};
+
+/// The site {I} is anchored at: its origin's latitude, longitude (degrees, WGS84) and
+/// ellipsoidal height. Default: the NESTOR deployment area off Pylos, Greece.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Site {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub height_m: f64,
+}
+
+impl Default for Site {
+    fn default() -> Self {
+        Self {
+            lat_deg: 36.62,
+            lon_deg: 21.58,
+            height_m: 0.0,
+        }
+    }
+}
+
+impl Site {
+    pub fn frame(&self) -> LocalFrame {
+        LocalFrame::new(self.lat_deg, self.lon_deg, self.height_m)
+    }
+}
+
 const A: f64 = 6_378_137.0;
 const F: f64 = 1.0 / 298.257_223_563;
 const E2: f64 = F * (2.0 - F);

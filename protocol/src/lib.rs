@@ -8,7 +8,8 @@ pub mod frame;
 pub mod geodesy;
 pub mod link;
 pub mod nmea;
+pub mod shell;
 
 pub use frame::{FrameDecoder, FrameError, JetCommandFrame};
-pub use geodesy::LocalFrame;
+pub use geodesy::{LocalFrame, Site};
 pub use link::{Link, LinkAddress, LinkError};

@@ -40,32 +40,8 @@ struct Cli {
     log: Option<PathBuf>,
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    #[cfg(unix)]
-    {
-        let mut term =
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(t) => t,
-                Err(_) => return ctrl_c.await.unwrap_or(()),
-            };
-        tokio::select! {
-            _ = ctrl_c => {}
-            _ = term.recv() => {}
-        }
-    }
-    #[cfg(not(unix))]
-    ctrl_c.await.unwrap_or(());
-}
-
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    protocol::shell::init_tracing("info");
     let cli = Cli::parse();
     let mut cfg = match &cli.config {
         Some(p) => ControllerConfig::load(p)?,
@@ -81,7 +57,7 @@ fn main() -> Result<()> {
         .context("starting the runtime")?;
     rt.block_on(async {
         let links = Links::open(&cli.position, cli.heading.as_ref(), &cli.jets).await?;
-        run(cfg, links, cli.log, shutdown_signal()).await?;
+        run(cfg, links, cli.log, protocol::shell::shutdown_signal()).await?;
         Ok(())
     })
 }

@@ -104,25 +104,8 @@ fn parse_jump(s: &str) -> Result<[f64; 3], String> {
     Ok([num(m)?, num(a)?, num(d)?])
 }
 
-async fn shutdown_signal() {
-    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-        Ok(t) => t,
-        Err(_) => return tokio::signal::ctrl_c().await.unwrap_or(()),
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = term.recv() => {}
-    }
-}
-
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    protocol::shell::init_tracing("info");
     let cli = Cli::parse();
     let mut faults: FaultConfig = match &cli.faults {
         Some(p) => {
@@ -182,7 +165,7 @@ fn main() -> Result<()> {
         .enable_all()
         .build()
         .context("starting the runtime")?;
-    let summary = rt.block_on(run(opts, announce_pty, shutdown_signal()))?;
+    let summary = rt.block_on(run(opts, announce_pty, protocol::shell::shutdown_signal()))?;
     if cli.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {

@@ -220,25 +220,8 @@ fn print_summary(v: &serde_json::Value, json: bool, extra: &str) {
     }
 }
 
-async fn shutdown_signal() {
-    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-        Ok(t) => t,
-        Err(_) => return tokio::signal::ctrl_c().await.unwrap_or(()),
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = term.recv() => {}
-    }
-}
-
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    protocol::shell::init_tracing("warn");
     let cli = Cli::parse();
     match cli.command.unwrap_or(Cmd::Run(RunArgs::default())) {
         Cmd::Sim(a) => {
@@ -292,7 +275,7 @@ fn main() -> Result<()> {
                 &s,
                 &controller_config_for(&s),
                 &opts,
-                shutdown_signal(),
+                protocol::shell::shutdown_signal(),
             ))?;
             if let (Some(dir), Some(t)) = (&a.report, &truth) {
                 let every = (1.0 / (s.gps.rate_hz * s.plant.step_s)).round().max(1.0) as usize;

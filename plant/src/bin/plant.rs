@@ -55,17 +55,6 @@ struct Cli {
     mode: String,
 }
 
-async fn shutdown_signal() {
-    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-        Ok(t) => t,
-        Err(_) => return tokio::signal::ctrl_c().await.unwrap_or(()),
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = term.recv() => {}
-    }
-}
-
 fn seconds(name: &str, v: f64) -> Result<Duration> {
     Duration::try_from_secs_f64(v)
         .ok()
@@ -74,13 +63,7 @@ fn seconds(name: &str, v: f64) -> Result<Duration> {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    protocol::shell::init_tracing("info");
     let cli = Cli::parse();
     let mut scenario = Scenario::load(&cli.scenario)?;
     if let Some(d) = cli.duration {
@@ -104,7 +87,7 @@ fn main() -> Result<()> {
         .context("starting the runtime")?;
     let summary = rt.block_on(async {
         let links = Links::open(&cli.gps, cli.heading_gps.as_ref(), &cli.commands).await?;
-        run(&scenario, opts, links, shutdown_signal()).await
+        run(&scenario, opts, links, protocol::shell::shutdown_signal()).await
     })?;
     if cli.json {
         println!("{}", serde_json::to_string(&summary)?);
