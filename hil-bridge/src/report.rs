@@ -319,6 +319,7 @@ pub fn run_report(
          | simulated time | {} s (wall {} s) |\n| fixes sent / commands applied / rejected | {} / {} / {} |\n\
          | Ē (mean over the jets of ∫\\|p_i\\| dt) | {} kJ |\n| ē (mean position error) | {} m |\n| PI = Ē/2·10⁵ + ē/8 (Ē in kJ) | {} |\n\
          | settled (within 5 m and ±10° for good) at | {} s |\n| max position / heading error after settling | {} m / {} ° |\n\
+         | max position / heading error in the second half | {} m / {} ° |\n\
          | trajectory SHA-256 | `{}` |\n\n\
          ![path](path.png)\n\n![pose and velocities](pose_velocities.png)\n\n![jets](jets.png)\n\n![disturbances](disturbances.png)\n",
         summary["scenario"].as_str().unwrap_or("?"),
@@ -338,6 +339,8 @@ pub fn run_report(
         g("settle_s"),
         g("max_pos_error_after_settle_m"),
         g("max_heading_error_after_settle_deg"),
+        g("max_pos_error_second_half_m"),
+        g("max_heading_error_second_half_deg"),
         summary["trajectory_sha256"].as_str().unwrap_or("?"),
     );
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;

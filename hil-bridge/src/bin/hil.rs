@@ -198,7 +198,7 @@ fn print_summary(v: &serde_json::Value, json: bool, extra: &str) {
     } else {
         let g = |k: &str| v.get(k).map(|x| x.to_string()).unwrap_or_default();
         println!(
-            "{} ({} / {} / {}), ω_n {}: {} s simulated in {} s; Ē {} kJ, ē {} m, PI {}; settled at {} s, then max {} m / {}°; {} fixes, {} commands ({} rejected)\ntrajectory sha256 {}{extra}",
+            "{} ({} / {} / {}), ω_n {}: {} s simulated in {} s; Ē {} kJ, ē {} m, PI {}; settled at {} s, then max {} m / {}° (second half: {} m / {}°); {} fixes, {} commands ({} rejected)\ntrajectory sha256 {}{extra}",
             g("scenario"),
             g("mode"),
             g("transport"),
@@ -212,6 +212,8 @@ fn print_summary(v: &serde_json::Value, json: bool, extra: &str) {
             g("settle_s"),
             g("max_pos_error_after_settle_m"),
             g("max_heading_error_after_settle_deg"),
+            g("max_pos_error_second_half_m"),
+            g("max_heading_error_second_half_deg"),
             g("fixes_sent"),
             g("commands_applied"),
             g("commands_rejected"),
