@@ -322,7 +322,7 @@ pub async fn run_processes(
         ]);
         if lossy {
             // A lossy GPS path loses fixes: lockstep keeps the last command and goes on.
-            plant_cmd.args(["--unanswered", "hold", "--lockstep-timeout", "0.25"]);
+            plant_cmd.args(["--unanswered", "hold", "--lockstep-timeout", "0.1"]);
         }
         if let Some(l) = &opts.truth_log {
             plant_cmd.args(["--log", l.to_str().unwrap_or_default()]);

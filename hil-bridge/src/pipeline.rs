@@ -292,3 +292,45 @@ mod tests {
         assert!(q.queued_bytes() <= 1000);
     }
 }
+
+#[cfg(test)]
+mod chunk_fault_tests {
+    use super::*;
+    use crate::noise_injector::NoiseInjector;
+
+    fn path(f: FaultConfig) -> GpsPath {
+        GpsPath::new(NoiseInjector::new(None, None, 1.0, 0.0, 0.0, None), &f, 1)
+    }
+
+    fn line(i: u32) -> Vec<u8> {
+        protocol::nmea::write_hdt("GP", f64::from(i)).into_bytes()
+    }
+
+    #[test]
+    fn duplicates_send_each_chunk_twice() {
+        let mut p = path(FaultConfig {
+            duplicate_probability: 1.0,
+            ..Default::default()
+        });
+        let mut out = vec![];
+        p.on_input(&line(1), &mut out);
+        p.on_input(&line(2), &mut out);
+        assert_eq!(out, vec![line(1), line(1), line(2), line(2)]);
+        assert_eq!(p.counters.duplicated, 2);
+    }
+
+    #[test]
+    fn reordering_holds_a_chunk_back_behind_the_next() {
+        let mut p = path(FaultConfig {
+            reorder_probability: 1.0,
+            ..Default::default()
+        });
+        let mut out = vec![];
+        for i in 1..=4 {
+            p.on_input(&line(i), &mut out);
+        }
+        // 1 held, 2 released before it; 3 held, 4 released before it.
+        assert_eq!(out, vec![line(2), line(1), line(4), line(3)]);
+        assert_eq!(p.counters.reordered, 2);
+    }
+}

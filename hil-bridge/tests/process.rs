@@ -147,3 +147,59 @@ fn bad_options_are_refused_with_the_reason() {
         .unwrap();
     assert!(!out.status.success(), "neither --to nor --pty");
 }
+
+#[test]
+fn latency_delays_every_datagram() {
+    use std::time::Instant;
+    let port = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let out = UdpSocket::bind("127.0.0.1:0").unwrap();
+    out.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut child = Command::new(BIN)
+        .args([
+            "--from",
+            &format!("udp://127.0.0.1:{port}"),
+            "--to",
+            &format!("udp://{}", out.local_addr().unwrap()),
+        ])
+        .args(["--latency-ms", "300"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let sentence = protocol::nmea::write_hdt("GP", 12.5);
+    let mut delays = vec![];
+    let mut buf = [0u8; 512];
+    // The bridge may not be listening yet: retry until a first datagram comes through.
+    for _ in 0..50 {
+        let t0 = Instant::now();
+        tx.send_to(sentence.as_bytes(), ("127.0.0.1", port))
+            .unwrap();
+        out.set_read_timeout(Some(Duration::from_millis(600)))
+            .unwrap();
+        if let Ok(n) = out.recv(&mut buf) {
+            assert_eq!(
+                &buf[..n],
+                sentence.as_bytes(),
+                "no noise: forwarded as it came"
+            );
+            delays.push(t0.elapsed());
+            if delays.len() == 5 {
+                break;
+            }
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(delays.len(), 5);
+    assert!(
+        delays
+            .iter()
+            .all(|d| *d >= Duration::from_millis(300) && *d < Duration::from_millis(590)),
+        "{delays:?}"
+    );
+}

@@ -113,6 +113,10 @@ pub struct Scenario {
     pub site: Site,
     #[serde(default)]
     pub gps: GpsSettings,
+    /// Faults for the GPS path (the keys of `hil-bridge`'s fault options); the plant itself
+    /// does not read them, the `hil` launcher hands them to the bridge.
+    #[serde(default)]
+    pub faults: Option<toml::Table>,
 }
 
 impl Scenario {

@@ -236,3 +236,103 @@ fn realtime_20_s_publishes_100_fixes_and_reports_jitter() {
     );
     assert_eq!(s["clock"], "realtime");
 }
+
+#[test]
+fn realtime_watchdog_idles_the_jets_when_commands_stop() {
+    // Answers for the first 3 s of fixes only; the jets must be commanded idle 2 s later.
+    let log = std::env::temp_dir().join(format!("plant-watchdog-{}.csv", std::process::id()));
+    let out = run_plant(
+        &[
+            "--scenario",
+            &scenario("calm-short"),
+            "--clock",
+            "realtime",
+            "--duration",
+            "8",
+            "--json",
+            "--log",
+            log.to_str().unwrap(),
+        ],
+        |k, ms| {
+            if k < 15 {
+                vec![frame(ms, 5000.0, 0.3).encode()]
+            } else {
+                vec![]
+            }
+        },
+    );
+    summary(&out);
+    let truth = std::fs::read_to_string(&log).unwrap();
+    let _ = std::fs::remove_file(&log);
+    let thrust_at = |t: f64| -> f64 {
+        let row = truth
+            .lines()
+            .skip(1)
+            .find(|l| {
+                l.split(',')
+                    .next()
+                    .and_then(|v| v.parse::<f64>().ok())
+                    .is_some_and(|x| x >= t)
+            })
+            .unwrap();
+        row.split(',').nth(7).unwrap().parse().unwrap()
+    };
+    assert_eq!(thrust_at(2.0), 5000.0, "commanded while answers come");
+    assert_eq!(
+        thrust_at(4.0),
+        5000.0,
+        "held within the 2 s command timeout"
+    );
+    assert_eq!(thrust_at(6.5), 0.0, "idle after 2 s without a command");
+}
+
+#[test]
+fn a_heading_link_gets_the_heading_and_the_gps_link_the_position() {
+    let gps = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let heading = UdpSocket::bind("127.0.0.1:0").unwrap();
+    for s in [&gps, &heading] {
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    }
+    let cmd_port = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let (ga, ha) = (gps.local_addr().unwrap(), heading.local_addr().unwrap());
+    let child = std::thread::spawn(move || {
+        Command::new(BIN)
+            .args([
+                "--scenario",
+                &scenario("calm-short"),
+                "--duration",
+                "1",
+                "--json",
+            ])
+            .args([
+                "--gps",
+                &format!("udp://{ga}"),
+                "--heading-gps",
+                &format!("udp://{ha}"),
+            ])
+            .args(["--commands", &format!("udp://127.0.0.1:{cmd_port}")])
+            .output()
+            .unwrap()
+    });
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut buf = [0u8; 2048];
+    for _ in 0..5 {
+        let n = heading.recv(&mut buf).unwrap();
+        let text = String::from_utf8_lossy(&buf[..n]).to_string();
+        assert!(
+            text.starts_with("$GPHDT,") && !text.contains("GGA"),
+            "heading link: {text}"
+        );
+        let n = gps.recv(&mut buf).unwrap();
+        let (ms, _) = fix_of(&buf[..n]).expect("a GGA on the GPS link");
+        assert!(!String::from_utf8_lossy(&buf[..n]).contains("HDT"));
+        tx.send_to(&frame(ms, 1000.0, 0.0).encode(), ("127.0.0.1", cmd_port))
+            .unwrap();
+    }
+    let s = summary(&child.join().unwrap());
+    assert_eq!(s["fixes_sent"], 5);
+}

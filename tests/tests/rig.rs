@@ -227,3 +227,38 @@ fn sweep_prints_the_rows_as_json() {
     }
     assert!(rows[0]["energy_avg_kj"].as_f64() < rows[1]["energy_avg_kj"].as_f64());
 }
+
+#[test]
+fn a_faulty_gps_path_is_survived_in_one_process_and_as_processes() {
+    let scenario = format!(
+        "{}/../fixtures/scenarios/faults-dropout.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    for mode in ["sim", "run"] {
+        let v = json(&hil(&[
+            mode,
+            "--scenario",
+            &scenario,
+            "--noise",
+            "none",
+            "--quiet",
+            "--json",
+        ]));
+        let unanswered = v["fixes_unanswered"].as_u64().unwrap();
+        // 25 fixes lost in the outage, a few more to flipped bits.
+        assert!(
+            (25..60).contains(&unanswered),
+            "{mode}: {unanswered} unanswered"
+        );
+        assert_eq!(v["fixes_sent"], 1500, "{mode}");
+        assert!(
+            v["settle_s"].as_f64().is_some_and(|s| s < 150.0),
+            "{mode}: settle {}",
+            v["settle_s"]
+        );
+        assert!(
+            v["max_pos_error_second_half_m"].as_f64().unwrap() < 5.0,
+            "{mode}"
+        );
+    }
+}

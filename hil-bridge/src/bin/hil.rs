@@ -58,7 +58,8 @@ struct RunArgs {
     /// Seed of the noise offset and faults (default: the scenario's seed).
     #[arg(long)]
     noise_seed: Option<u64>,
-    /// Fault options for the bridge as a TOML file (see hil-bridge --help).
+    /// Fault options for the bridge as a TOML file (see hil-bridge --help); default: the
+    /// scenario's [faults] table, if any.
     #[arg(long)]
     faults: Option<PathBuf>,
     /// Controller natural frequency ω_n, rad/s (default: the scenario's).
@@ -158,7 +159,19 @@ fn prepare(a: &RunArgs) -> Result<(Scenario, NoiseOptions)> {
             f.validate().map_err(anyhow::Error::msg)?;
             f
         }
-        None => FaultConfig::default(),
+        None => match &s.faults {
+            Some(t) => {
+                let f: FaultConfig = t
+                    .clone()
+                    .try_into()
+                    .with_context(|| format!("the [faults] of {}", path.display()))?;
+                f.validate()
+                    .map_err(anyhow::Error::msg)
+                    .with_context(|| format!("the [faults] of {}", path.display()))?;
+                f
+            }
+            None => FaultConfig::default(),
+        },
     };
     let seed = a.noise_seed.unwrap_or(s.seed);
     Ok((
