@@ -39,10 +39,19 @@ pub struct NoiseInjector {
     pub counters: InjectorCounters,
 }
 
-/// The noise time (s since the first position sentence) and kind of a parsed line.
+/// A line parsed once: what the fault stage decides on and the rewrite uses.
 pub enum Kind {
-    Position(f64),
-    Heading,
+    /// A GGA or RMC: its noise time (s since the first position sentence), its position,
+    /// and the index of its latitude field.
+    Position {
+        t: f64,
+        lat_deg: f64,
+        lon_deg: f64,
+        lat_field: usize,
+    },
+    Heading {
+        heading_deg: f64,
+    },
     Other,
 }
 
@@ -111,25 +120,62 @@ impl NoiseInjector {
             .map_or(0.0, |s| s.at(self.heading_offset_s, t) * self.heading_scale)
     }
 
-    /// Classifies a line without changing anything (for the fault stage's decisions).
+    /// Parses a line once, without changing anything (for the fault stage's decisions and
+    /// then [`NoiseInjector::rewrite`]).
     pub fn classify(&mut self, line: &[u8]) -> Kind {
-        match parse_sentence_with_limit(line, protocol::nmea::MAX_LINE_BYTES) {
-            Ok(Sentence::Gga { gga, .. }) if gga.time.is_some() => {
-                Kind::Position(self.position_time(gga.time.unwrap_or(TimeOfDay(0.0))))
+        let position =
+            |time: Option<TimeOfDay>, lat: Option<f64>, lon: Option<f64>, lat_field| match (
+                time, lat, lon,
+            ) {
+                (Some(t), Some(la), Some(lo)) => Some((t, la, lo, lat_field)),
+                _ => None,
+            };
+        let found = match parse_sentence_with_limit(line, protocol::nmea::MAX_LINE_BYTES) {
+            Ok(Sentence::Gga { gga, .. }) => position(gga.time, gga.lat_deg, gga.lon_deg, 2),
+            Ok(Sentence::Rmc { rmc, .. }) => position(rmc.time, rmc.lat_deg, rmc.lon_deg, 3),
+            Ok(Sentence::Hdt { heading, .. } | Sentence::Ths { heading, .. }) => {
+                return heading
+                    .heading_deg
+                    .map_or(Kind::Other, |h| Kind::Heading { heading_deg: h });
             }
-            Ok(Sentence::Rmc { rmc, .. }) if rmc.time.is_some() => {
-                Kind::Position(self.position_time(rmc.time.unwrap_or(TimeOfDay(0.0))))
-            }
-            Ok(Sentence::Hdt { .. } | Sentence::Ths { .. }) => Kind::Heading,
-            _ => Kind::Other,
+            _ => None,
+        };
+        match found {
+            Some((t, lat_deg, lon_deg, lat_field)) => Kind::Position {
+                t: self.position_time(t),
+                lat_deg,
+                lon_deg,
+                lat_field,
+            },
+            None => Kind::Other,
         }
     }
 
     /// Appends `line` (without CR/LF) to `out` with the noise for `kind` added, CRLF-ended.
     pub fn rewrite(&mut self, line: &[u8], kind: &Kind, out: &mut Vec<u8>) {
-        let rewritten = match kind {
-            Kind::Position(t) => self.rewrite_position(line, *t),
-            Kind::Heading => self.rewrite_heading(line),
+        let rewritten = match *kind {
+            Kind::Position {
+                t,
+                lat_deg,
+                lon_deg,
+                lat_field,
+            } => {
+                let o = self.position_offset(t);
+                let (nlat, nlon, _) =
+                    LocalFrame::new(lat_deg, lon_deg, 0.0).to_geodetic(o.east, o.north, 0.0);
+                let s = replace_fields(line, lat_field, &[&format_lat(nlat), &format_lon(nlon)]);
+                self.counters.positions_rewritten += u64::from(s.is_some());
+                s
+            }
+            Kind::Heading { heading_deg } => {
+                let mut nh = (heading_deg + self.heading_offset(self.now_s())).rem_euclid(360.0);
+                if nh >= 359.9995 {
+                    nh = 0.0;
+                }
+                let s = replace_fields(line, 1, &[&format!("{nh:.3}")]);
+                self.counters.headings_rewritten += u64::from(s.is_some());
+                s
+            }
             Kind::Other => None,
         };
         match rewritten {
@@ -140,34 +186,6 @@ impl NoiseInjector {
                 out.extend_from_slice(b"\r\n");
             }
         }
-    }
-
-    fn rewrite_position(&mut self, line: &[u8], t: f64) -> Option<String> {
-        let (lat, lon, lat_idx) =
-            match parse_sentence_with_limit(line, protocol::nmea::MAX_LINE_BYTES).ok()? {
-                Sentence::Gga { gga, .. } => (gga.lat_deg?, gga.lon_deg?, 2),
-                Sentence::Rmc { rmc, .. } => (rmc.lat_deg?, rmc.lon_deg?, 3),
-                _ => return None,
-            };
-        let o = self.position_offset(t);
-        let (nlat, nlon, _) = LocalFrame::new(lat, lon, 0.0).to_geodetic(o.east, o.north, 0.0);
-        let s = replace_fields(line, lat_idx, &[&format_lat(nlat), &format_lon(nlon)])?;
-        self.counters.positions_rewritten += 1;
-        Some(s)
-    }
-
-    fn rewrite_heading(&mut self, line: &[u8]) -> Option<String> {
-        let h = match parse_sentence_with_limit(line, protocol::nmea::MAX_LINE_BYTES).ok()? {
-            Sentence::Hdt { heading, .. } | Sentence::Ths { heading, .. } => heading.heading_deg?,
-            _ => return None,
-        };
-        let mut nh = (h + self.heading_offset(self.now_s())).rem_euclid(360.0);
-        if nh >= 359.9995 {
-            nh = 0.0;
-        }
-        let s = replace_fields(line, 1, &[&format!("{nh:.3}")])?;
-        self.counters.headings_rewritten += 1;
-        Some(s)
     }
 }
 

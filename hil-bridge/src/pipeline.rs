@@ -128,7 +128,7 @@ impl GpsPath {
         framer.push(bytes, |line| {
             self.counters.lines_in += 1;
             let kind = self.injector.classify(line);
-            if let Kind::Position(t) = kind
+            if let Kind::Position { t, .. } = kind
                 && self.decided_at != Some(t)
             {
                 self.decided_at = Some(t);
