@@ -203,3 +203,71 @@ fn latency_delays_every_datagram() {
         "{delays:?}"
     );
 }
+
+#[test]
+fn jet_commands_pass_through_with_their_own_faults() {
+    // --commands-from/--commands-to with --duplicate 1: each frame arrives twice, unchanged.
+    let (gps_in, cmd_in) = (
+        UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port(),
+        UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port(),
+    );
+    let plant_side = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut child = Command::new(BIN)
+        .args([
+            "--from",
+            &format!("udp://127.0.0.1:{gps_in}"),
+            "--to",
+            "udp://127.0.0.1:9",
+        ])
+        .args(["--commands-from", &format!("udp://127.0.0.1:{cmd_in}")])
+        .args([
+            "--commands-to",
+            &format!("udp://{}", plant_side.local_addr().unwrap()),
+            "--duplicate",
+            "1",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let f = protocol::JetCommandFrame {
+        version: protocol::frame::FRAME_VERSION,
+        seq: 3,
+        fix_time_ms: 1000,
+        flags: 0,
+        thrust_n: [1500.0, 2500.0, 3500.0],
+        azimuth_rad: [0.1, 0.2, 0.3],
+    }
+    .encode();
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    plant_side
+        .set_read_timeout(Some(Duration::from_millis(300)))
+        .unwrap();
+    let mut got = vec![];
+    let mut buf = [0u8; 256];
+    for _ in 0..30 {
+        tx.send_to(&f, ("127.0.0.1", cmd_in)).unwrap();
+        while let Ok(n) = plant_side.recv(&mut buf) {
+            got.push(buf[..n].to_vec());
+        }
+        if got.len() >= 2 {
+            break;
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(
+        got.len() >= 2 && got.len() % 2 == 0,
+        "{} datagrams",
+        got.len()
+    );
+    assert!(got.iter().all(|g| *g == f), "frames changed in transit");
+}
