@@ -7,7 +7,7 @@ use nalgebra::{Vector2, Vector3};
 
 use platform::{Geometry, PumpJet, wrap_pi};
 use protocol::frame::{FLAG_SAFE_STATE, FLAG_SATURATED, FRAME_VERSION};
-use protocol::nmea::{LineFramer, NmeaError, Sentence, parse_sentence_with_limit};
+use protocol::nmea::{DayClock, LineFramer, NmeaError, Sentence, parse_sentence_with_limit};
 use protocol::{JetCommandFrame, LocalFrame};
 
 use crate::allocation::{Allocation, Allocator};
@@ -76,7 +76,7 @@ pub struct ControlLoop {
     last_fix_mono_s: Option<f64>,
     /// The first monotonic time seen: the watchdog's reference before any fix.
     started_s: Option<f64>,
-    day_offset_s: f64,
+    day_clock: DayClock,
     last_azimuth: [f64; 3],
     last_saturated: bool,
     safe: Option<SafeReason>,
@@ -118,7 +118,7 @@ impl ControlLoop {
             last_fix: None,
             last_fix_mono_s: None,
             started_s: None,
-            day_offset_s: 0.0,
+            day_clock: DayClock::default(),
             last_azimuth: [0.0; 3],
             last_saturated: false,
             safe: None,
@@ -262,17 +262,12 @@ impl ControlLoop {
     }
 
     fn on_fix(&mut self, time_of_day_s: f64, time_ms: u32, lat: f64, lon: f64, now_s: f64) {
-        // Unwrap the time of day across midnight: a step back of more than 12 h is a new day.
-        let mut t = time_of_day_s + self.day_offset_s;
-        if let Some((prev, _)) = self.last_fix {
-            if t < prev - 43_200.0 {
-                self.day_offset_s += 86_400.0;
-                t += 86_400.0;
-            }
-            if t <= prev {
-                self.counters.duplicate_or_old_fix += 1;
-                return;
-            }
+        let t = self.day_clock.unwrap(time_of_day_s);
+        if let Some((prev, _)) = self.last_fix
+            && t <= prev
+        {
+            self.counters.duplicate_or_old_fix += 1;
+            return;
         }
         let Some((psi_meas, heading_at)) = self.heading else {
             self.counters.no_fix += 1;

@@ -4,7 +4,7 @@
 
 use protocol::LocalFrame;
 use protocol::nmea::{
-    Sentence, TimeOfDay, checksum, format_lat, format_lon, parse_sentence_with_limit,
+    DayClock, Sentence, TimeOfDay, checksum, format_lat, format_lon, parse_sentence_with_limit,
 };
 
 use crate::recorded_noise::{EastNorth, Series};
@@ -34,8 +34,7 @@ pub struct NoiseInjector {
     heading_offset_s: f64,
     jump: Option<Jump>,
     first_time: Option<f64>,
-    last_time: Option<f64>,
-    day_s: f64,
+    clock: DayClock,
     pub counters: InjectorCounters,
 }
 
@@ -72,29 +71,21 @@ impl NoiseInjector {
             heading_offset_s,
             jump,
             first_time: None,
-            last_time: None,
-            day_s: 0.0,
+            clock: DayClock::default(),
             counters: InjectorCounters::default(),
         }
     }
 
     /// Noise time of the latest position sentence (0 before the first).
     pub fn now_s(&self) -> f64 {
-        match (self.first_time, self.last_time) {
+        match (self.first_time, self.clock.last()) {
             (Some(f), Some(l)) => l - f,
             _ => 0.0,
         }
     }
 
     fn position_time(&mut self, tod: TimeOfDay) -> f64 {
-        let mut t = tod.0 + self.day_s;
-        if let Some(l) = self.last_time
-            && t < l - 43_200.0
-        {
-            self.day_s += 86_400.0;
-            t += 86_400.0;
-        }
-        self.last_time = Some(t);
+        let t = self.clock.unwrap(tod.0);
         t - *self.first_time.get_or_insert(t)
     }
 

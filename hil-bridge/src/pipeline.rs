@@ -5,8 +5,8 @@
 
 use std::collections::VecDeque;
 
+use rand::RngExt;
 use rand::rngs::ChaCha8Rng;
-use rand::{RngExt, SeedableRng};
 use serde::Serialize;
 
 use protocol::nmea::LineFramer;
@@ -27,14 +27,7 @@ pub struct PathCounters {
     pub reordered: u64,
 }
 
-/// A ChaCha8 stream for one purpose of one seed (portable, reproducible).
-pub fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
-    let mut key = [0u8; 32];
-    key[..8].copy_from_slice(&seed.to_le_bytes());
-    key[8..16].copy_from_slice(&stream.to_le_bytes());
-    key[16] = 0xB1;
-    ChaCha8Rng::from_seed(key)
-}
+pub use plant::simulation::rng_for;
 
 /// Byte- and chunk-level faults shared by both paths.
 #[derive(Debug)]

@@ -18,7 +18,7 @@
 use std::path::Path;
 
 use protocol::LocalFrame;
-use protocol::nmea::{LineFramer, MAX_LINE_BYTES, Sentence, parse_sentence_with_limit};
+use protocol::nmea::{DayClock, LineFramer, MAX_LINE_BYTES, Sentence, parse_sentence_with_limit};
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -122,18 +122,6 @@ pub struct RecordedNoise {
     pub reference: (f64, f64),
 }
 
-fn unwrap_time(last: &mut Option<f64>, day: &mut f64, tod: f64) -> f64 {
-    let mut t = tod + *day;
-    if let Some(l) = *last
-        && t < l - 43_200.0
-    {
-        *day += 86_400.0;
-        t += 86_400.0;
-    }
-    *last = Some(t);
-    t
-}
-
 /// `$PTNL,AVR,hhmmss.ss,yaw,Yaw,…`: Trimble's moving-baseline yaw (degrees true).
 fn ptnl_avr(line: &[u8]) -> Option<(f64, f64)> {
     let text = std::str::from_utf8(line).ok()?;
@@ -165,8 +153,11 @@ impl RecordedNoise {
 
     pub fn from_bytes(bytes: &[u8], source: &str) -> Self {
         let (mut gga, mut rmc, mut heading) = (vec![], vec![], vec![]);
-        let (mut last_g, mut day_g, mut last_r, mut day_r, mut last_h, mut day_h) =
-            (None, 0.0, None, 0.0, None, 0.0);
+        let (mut clock_g, mut clock_r, mut clock_h) = (
+            DayClock::default(),
+            DayClock::default(),
+            DayClock::default(),
+        );
         let mut each = |line: &[u8]| {
             // Checksum verification applies to $PTNL too; a proprietary sentence with a bad
             // checksum is refused by the same parser first.
@@ -174,25 +165,25 @@ impl RecordedNoise {
             match parsed {
                 Ok(Sentence::Gga { gga: g, .. }) if g.has_fix() => {
                     if let (Some(t), Some(la), Some(lo)) = (g.time, g.lat_deg, g.lon_deg) {
-                        gga.push((unwrap_time(&mut last_g, &mut day_g, t.0), la, lo));
+                        gga.push((clock_g.unwrap(t.0), la, lo));
                     }
                 }
                 Ok(Sentence::Rmc { rmc: r, .. }) if r.valid => {
                     if let (Some(t), Some(la), Some(lo)) = (r.time, r.lat_deg, r.lon_deg) {
-                        rmc.push((unwrap_time(&mut last_r, &mut day_r, t.0), la, lo));
+                        rmc.push((clock_r.unwrap(t.0), la, lo));
                     }
                 }
                 Ok(Sentence::Hdt { heading: h, .. } | Sentence::Ths { heading: h, .. })
                     if h.is_valid() =>
                 {
                     // HDT carries no time: place it at the latest position time.
-                    if let (Some(v), Some(t)) = (h.heading_deg, last_g.or(last_r)) {
+                    if let (Some(v), Some(t)) = (h.heading_deg, clock_g.last().or(clock_r.last())) {
                         heading.push((t, v));
                     }
                 }
                 Ok(Sentence::Other { address: "PTNL" }) => {
                     if let Some((tod, yaw)) = ptnl_avr(line) {
-                        heading.push((unwrap_time(&mut last_h, &mut day_h, tod), yaw));
+                        heading.push((clock_h.unwrap(tod), yaw));
                     }
                 }
                 _ => {}

@@ -69,7 +69,7 @@ pub fn sweep(
                     sc.omega_n = w;
                     match simulate(&sc, controller_config_for(&sc), noise, None, false) {
                         Ok(r) => {
-                            let m = &r.summary;
+                            let m = &r.summary.metrics;
                             out.lock()
                                 .unwrap_or_else(|e| e.into_inner())
                                 .push(SweepRow {

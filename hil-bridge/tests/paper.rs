@@ -10,7 +10,8 @@ fn fig16() -> Scenario {
     Scenario::load(&fixtures_dir().join("scenarios/paper-fig16.toml")).unwrap()
 }
 
-fn assert_station_kept(s: &plant::Summary, what: &str) {
+fn assert_station_kept(summary: &plant::Summary, what: &str) {
+    let s = &summary.metrics;
     let settle = s
         .settle_s
         .unwrap_or_else(|| panic!("{what}: never settled for good"));
@@ -20,9 +21,12 @@ fn assert_station_kept(s: &plant::Summary, what: &str) {
         s.max_heading_error_after_settle_deg.unwrap() <= 10.0,
         "{what}"
     );
-    assert_eq!(s.sim_s, 3600.0, "{what}: the whole 3600 s");
-    assert_eq!(s.fixes_sent, 18_000);
-    assert_eq!(s.commands_applied, 18_000, "{what}: every fix answered");
+    assert_eq!(summary.sim_s, 3600.0, "{what}: the whole 3600 s");
+    assert_eq!(summary.fixes_sent, 18_000);
+    assert_eq!(
+        summary.commands_applied, 18_000,
+        "{what}: every fix answered"
+    );
 }
 
 #[test]
@@ -62,7 +66,7 @@ fn fig22_station_keeping_with_real_recorded_gps_noise() {
         false,
     )
     .unwrap();
-    assert!(r.summary.pos_error_avg_m > clean.summary.pos_error_avg_m);
+    assert!(r.summary.metrics.pos_error_avg_m > clean.summary.metrics.pos_error_avg_m);
 }
 
 fn spearman(x: &[f64], y: &[f64]) -> f64 {

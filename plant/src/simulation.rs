@@ -28,8 +28,8 @@ pub enum PlantError {
 }
 
 /// Independent, portable random streams per use, so that e.g. changing the number of wave
-/// components does not change the current.
-fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
+/// components does not change the current. The plant takes streams 1–9; the bridge 10 on.
+pub fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut key = [0u8; 32];
     key[..8].copy_from_slice(&seed.to_le_bytes());
     key[8..16].copy_from_slice(&stream.to_le_bytes());

@@ -20,8 +20,54 @@ pub use write::{
     write_ths,
 };
 
+#[cfg(test)]
+mod tests {
+    use super::DayClock;
+
+    #[test]
+    fn midnight_is_the_next_day_and_small_steps_back_are_not() {
+        let mut c = DayClock::default();
+        assert_eq!(c.unwrap(86_399.8), 86_399.8);
+        assert_eq!(c.unwrap(0.0), 86_400.0);
+        assert_eq!(c.unwrap(0.2), 86_400.2);
+        assert_eq!(
+            c.unwrap(0.0),
+            86_400.0,
+            "a step back of 0.2 s stays on the same day"
+        );
+    }
+}
+
 /// The standard's limit: 82 characters from `$` to the line feed, so 80 before CRLF.
 pub const MAX_SENTENCE_CHARS: usize = 80;
+
+/// Turns successive UTC times of day into one continuous time, since GGA carries no date: a
+/// step back of more than 12 h is taken as the next day.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DayClock {
+    day_offset_s: f64,
+    last_s: Option<f64>,
+}
+
+impl DayClock {
+    /// The continuous time (s, from the first day's midnight) of a time of day.
+    pub fn unwrap(&mut self, time_of_day_s: f64) -> f64 {
+        let mut t = time_of_day_s + self.day_offset_s;
+        if let Some(last) = self.last_s
+            && t < last - 43_200.0
+        {
+            self.day_offset_s += 86_400.0;
+            t += 86_400.0;
+        }
+        self.last_s = Some(t);
+        t
+    }
+
+    /// The last time returned.
+    pub fn last(&self) -> Option<f64> {
+        self.last_s
+    }
+}
 
 /// XOR of the bytes between `$` (or `!`) and `*`.
 pub fn checksum(body: &[u8]) -> u8 {
