@@ -42,6 +42,8 @@ pub struct BridgeSummary {
     pub commands: Option<PathCounters>,
     pub queue_dropped_chunks: u64,
     pub queue_dropped_bytes: u64,
+    /// Chunks dropped because the latency queue was full.
+    pub latency_dropped_chunks: u64,
     pub injector: crate::noise_injector::InjectorCounters,
 }
 
@@ -139,11 +141,17 @@ pub struct Options {
     pub commands_to: Option<LinkAddress>,
 }
 
+/// Bytes the latency queue may hold (about 20 minutes of the plant's sentences at 5 Hz).
+const MAX_DELAYED_BYTES: usize = 1 << 20;
+
 /// Writes delayed and rate-limited chunks to one link.
 struct Outlet {
     link: Link,
     latency: Duration,
     delayed: VecDeque<(Instant, Vec<u8>)>,
+    delayed_bytes: usize,
+    /// Chunks dropped because the latency queue was full.
+    pub delay_dropped: u64,
     baud: Option<BaudQueue>,
     epoch: Instant,
     warned_overload: bool,
@@ -158,6 +166,8 @@ impl Outlet {
             link,
             latency: Duration::from_secs_f64(faults.latency_ms / 1e3),
             delayed: VecDeque::new(),
+            delayed_bytes: 0,
+            delay_dropped: 0,
             baud: faults.baud.map(|b| BaudQueue::new(b, faults.queue_bytes)),
             epoch,
             warned_overload: false,
@@ -169,7 +179,12 @@ impl Outlet {
     async fn accept(&mut self, chunk: Vec<u8>) -> Result<()> {
         if self.latency.is_zero() {
             self.enqueue(chunk).await
+        } else if self.delayed_bytes + chunk.len() > MAX_DELAYED_BYTES {
+            // A flood into a long latency must not grow memory without bound.
+            self.delay_dropped += 1;
+            Ok(())
         } else {
+            self.delayed_bytes += chunk.len();
             self.delayed
                 .push_back((Instant::now() + self.latency, chunk));
             Ok(())
@@ -223,6 +238,7 @@ impl Outlet {
         let now = Instant::now();
         while self.delayed.front().is_some_and(|d| d.0 <= now) {
             if let Some((_, c)) = self.delayed.pop_front() {
+                self.delayed_bytes -= c.len();
                 self.enqueue(c).await?;
             }
         }
@@ -346,6 +362,7 @@ pub async fn run(
         commands: cmd_path.map(|p| p.counters),
         queue_dropped_chunks: qc,
         queue_dropped_bytes: qb,
+        latency_dropped_chunks: outlet.delay_dropped,
         injector: gps.injector.counters,
     })
 }

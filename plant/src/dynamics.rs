@@ -59,7 +59,8 @@ pub struct Loads {
     pub wind: Vector3<f64>,
     pub water: Vector3<f64>,
     pub control: Vector3<f64>,
-    /// q(r) + the transport term, see [`Geometry::transport_q`].
+    /// q(r) of (8b); the transport term −M S(r) ν ([`Geometry::transport_q`]) enters ν̇ as
+    /// −S(r) ν directly, see [`PlantModel::derivative`].
     pub inertial: Vector3<f64>,
     pub jet_thrust_n: [f64; 3],
     pub jet_power_w: [f64; 3],
@@ -85,8 +86,17 @@ fn rot2(psi: f64) -> Matrix2<f64> {
 impl PlantModel {
     /// Loads on state x under `weather`, with the waves at the time of `waves_now`.
     pub fn loads(&self, x: &State, weather: &Weather, waves_now: &WavePhasors) -> Loads {
+        self.loads_rotated(x, weather, waves_now, &rot2(x.pose.z))
+    }
+
+    fn loads_rotated(
+        &self,
+        x: &State,
+        weather: &Weather,
+        waves_now: &WavePhasors,
+        r_ib: &Matrix2<f64>,
+    ) -> Loads {
         let g = &self.geometry;
-        let r_ib = rot2(x.pose.z);
         let r_bi = r_ib.transpose();
         let origin = x.pose.xy();
         let current = weather.current_velocity();
@@ -119,7 +129,7 @@ impl PlantModel {
             wind: self.wind.load(&relative_wind),
             water: water_load(g, &x.nu, &water),
             control,
-            inertial: g.coriolis_like_q(x.nu.z) + g.transport_q(&x.nu),
+            inertial: g.coriolis_like_q(x.nu.z),
             jet_thrust_n,
             jet_power_w,
             jet_inflow_mps,
@@ -135,10 +145,13 @@ impl PlantModel {
         waves_now: &WavePhasors,
         command: &JetCommand,
     ) -> ([f64; STATE_LEN], Loads) {
-        let loads = self.loads(x, weather, waves_now);
-        let nu_dot =
-            self.mass_matrix_inv * (loads.inertial + loads.water + loads.wind + loads.control);
         let r = rot2(x.pose.z);
+        let loads = self.loads_rotated(x, weather, waves_now, &r);
+        // M(ν̇ + S(r)ν) = Σq, so ν̇ = M⁻¹ Σq − S(r)ν with S(r)ν = (−r v, r u, 0).
+        let (u, v, yaw_rate) = (x.nu.x, x.nu.y, x.nu.z);
+        let nu_dot = self.mass_matrix_inv
+            * (loads.inertial + loads.water + loads.wind + loads.control)
+            - Vector3::new(-yaw_rate * v, yaw_rate * u, 0.0);
         let v = r * x.nu.xy();
         let pose_dot = Vector3::new(v.x, v.y, x.nu.z);
         let mut d = [0.0; STATE_LEN];

@@ -190,7 +190,7 @@ impl Geometry {
     /// dropping ω × v; written for a rigid body in a rotating frame, the equations of motion
     /// are M(ν̇ + S(r)ν) = q(r) + q_dist + q_c. Collecting the dropped terms of the rigid body
     /// and of the three cylinders' added mass gives exactly −M S(r)ν, which this returns. The
-    /// plant integrates the corrected form; with it, the inertial error dynamics (21) hold for
+    /// plant integrates the corrected form (as ν̇ = M⁻¹Σq − S(r)ν); with it, the inertial error dynamics (21) hold for
     /// q_c = M Rᵀ f_fb − q, i.e. (19) without its Ṙ term (that term cancels the omission).
     pub fn transport_q(&self, nu: &Vector3<f64>) -> Vector3<f64> {
         let (u, v, r) = (nu.x, nu.y, nu.z);
@@ -287,6 +287,24 @@ mod tests {
         let expected = -g.added_mass * r * r * g.position_sum();
         let q = g.coriolis_like_q(r);
         assert!((q.xy() - expected).norm() < 1e-9 * expected.norm());
+    }
+
+    #[test]
+    fn transport_term_is_the_rigid_body_coriolis_at_the_centroid() {
+        // At the centroid M is diagonal: −M S(r)ν = (m11 r v, −m11 r u, 0), the familiar
+        // m(r v, −r u) of a rigid body in a rotating frame, with the added mass included.
+        let g = Geometry::paper();
+        let nu = Vector3::new(0.3, -0.2, 0.01);
+        let m11 = g.mass_matrix()[(0, 0)];
+        let t = g.transport_q(&nu);
+        let expected = Vector3::new(m11 * nu.z * nu.y, -m11 * nu.z * nu.x, 0.0);
+        assert!((t - expected).norm() < 1e-9 * expected.norm());
+        // Off the centroid it also carries a moment, −m_a (Σ s_i) × S(r)ν.
+        let p = PlatformParams {
+            d_ae_m: Some(25.0),
+            ..Default::default()
+        };
+        assert!(Geometry::new(&p).unwrap().transport_q(&nu).z.abs() > 1.0);
     }
 
     #[test]
