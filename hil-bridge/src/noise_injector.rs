@@ -5,6 +5,7 @@
 use protocol::LocalFrame;
 use protocol::nmea::{
     DayClock, Sentence, TimeOfDay, checksum, format_lat, format_lon, parse_sentence_with_limit,
+    push_heading,
 };
 
 use crate::recorded_noise::{EastNorth, Series};
@@ -159,11 +160,9 @@ impl NoiseInjector {
                 s
             }
             Kind::Heading { heading_deg } => {
-                let mut nh = (heading_deg + self.heading_offset(self.now_s())).rem_euclid(360.0);
-                if nh >= 359.9995 {
-                    nh = 0.0;
-                }
-                let s = replace_fields(line, 1, &[&format!("{nh:.3}")]);
+                let mut text = String::with_capacity(8);
+                push_heading(&mut text, heading_deg + self.heading_offset(self.now_s()));
+                let s = replace_fields(line, 1, &[&text]);
                 self.counters.headings_rewritten += u64::from(s.is_some());
                 s
             }

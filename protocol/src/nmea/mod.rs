@@ -16,8 +16,8 @@ pub use parse::{
     parse_sentence_with_limit,
 };
 pub use write::{
-    GgaFields, RmcFields, format_lat, format_lon, sentence, write_gga, write_hdt, write_rmc,
-    write_ths,
+    GgaFields, RmcFields, format_lat, format_lon, push_heading, sentence, write_gga, write_hdt,
+    write_rmc, write_ths,
 };
 
 #[cfg(test)]

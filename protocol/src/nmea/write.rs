@@ -8,18 +8,67 @@ use super::{Date, TimeOfDay, checksum};
 
 /// `$` + body + `*HH\r\n`.
 pub fn sentence(body: &str) -> String {
+    const HEX: &[u8; 16] = b"0123456789ABCDEF";
     let mut s = String::with_capacity(body.len() + 6);
     s.push('$');
     s.push_str(body);
-    let _ = write!(s, "*{:02X}\r\n", checksum(body.as_bytes()));
+    let c = checksum(body.as_bytes());
+    s.push('*');
+    s.push(HEX[usize::from(c >> 4)] as char);
+    s.push(HEX[usize::from(c & 15)] as char);
+    s.push_str("\r\n");
     s
+}
+
+// The fields are written digit by digit rather than through `core::fmt`: the plant and the
+// bridge write three sentences a fix, and `fmt`'s float path was 6 % of a whole `hil sim`.
+
+/// Appends `v` in decimal, zero-padded to at least `width` digits.
+fn push_uint(out: &mut String, mut v: u64, width: usize) {
+    let mut buf = [0u8; 20];
+    let mut i = buf.len();
+    loop {
+        i -= 1;
+        buf[i] = b'0' + (v % 10) as u8;
+        v /= 10;
+        if v == 0 {
+            break;
+        }
+    }
+    for _ in buf.len() - i..width {
+        out.push('0');
+    }
+    out.extend(buf[i..].iter().map(|&b| b as char));
+}
+
+/// Appends `x` rounded to `decimals` places (half away from zero).
+fn push_fixed(out: &mut String, x: f64, decimals: u32) {
+    let scale = 10u64.pow(decimals);
+    let scaled = (x.abs() * scale as f64).round();
+    if !scaled.is_finite() || scaled >= 1e18 {
+        // Not a number a receiver would send; `fmt` copes with anything.
+        let _ = write!(out, "{x:.*}", decimals as usize);
+        return;
+    }
+    let n = scaled as u64;
+    if x < 0.0 && n != 0 {
+        out.push('-');
+    }
+    push_uint(out, n / scale, 1);
+    if decimals > 0 {
+        out.push('.');
+        push_uint(out, n % scale, decimals as usize);
+    }
 }
 
 fn time_field(out: &mut String, t: TimeOfDay) {
     // Round to centiseconds first so 59.999 s never prints as "60.00".
     let cs = (t.0 * 100.0).round() as u64 % (86_400 * 100);
-    let (h, m, s, c) = (cs / 360_000, cs / 6000 % 60, cs / 100 % 60, cs % 100);
-    let _ = write!(out, "{h:02}{m:02}{s:02}.{c:02}");
+    push_uint(out, cs / 360_000, 2);
+    push_uint(out, cs / 6000 % 60, 2);
+    push_uint(out, cs / 100 % 60, 2);
+    out.push('.');
+    push_uint(out, cs % 100, 2);
 }
 
 fn angle_field(out: &mut String, value_deg: f64, deg_digits: usize, pos: char, neg: char) {
@@ -27,12 +76,12 @@ fn angle_field(out: &mut String, value_deg: f64, deg_digits: usize, pos: char, n
     // Work in integer micro-minutes so rounding can carry into the degrees.
     let micro_min = (value_deg.abs() * 60.0e6).round() as u64;
     let (deg, rem) = (micro_min / 60_000_000, micro_min % 60_000_000);
-    let _ = write!(
-        out,
-        "{deg:0deg_digits$}{:02}.{:06},{hemi}",
-        rem / 1_000_000,
-        rem % 1_000_000
-    );
+    push_uint(out, deg, deg_digits);
+    push_uint(out, rem / 1_000_000, 2);
+    out.push('.');
+    push_uint(out, rem % 1_000_000, 6);
+    out.push(',');
+    out.push(hemi);
 }
 
 /// `ddmm.mmmmmm,N` for a latitude in degrees.
@@ -64,17 +113,24 @@ pub struct GgaFields {
 
 pub fn write_gga(talker: &str, g: &GgaFields) -> String {
     let mut b = String::with_capacity(80);
-    let _ = write!(b, "{talker}GGA,");
+    b.push_str(talker);
+    b.push_str("GGA,");
     time_field(&mut b, g.time);
     b.push(',');
     angle_field(&mut b, g.lat_deg, 2, 'N', 'S');
     b.push(',');
     angle_field(&mut b, g.lon_deg, 3, 'E', 'W');
-    let _ = write!(
-        b,
-        ",{},{:02},{:.1},{:.2},M,{:.1},M,,",
-        g.quality, g.satellites, g.hdop, g.altitude_m, g.geoid_separation_m
-    );
+    b.push(',');
+    push_uint(&mut b, u64::from(g.quality), 1);
+    b.push(',');
+    push_uint(&mut b, u64::from(g.satellites), 2);
+    b.push(',');
+    push_fixed(&mut b, g.hdop, 1);
+    b.push(',');
+    push_fixed(&mut b, g.altitude_m, 2);
+    b.push_str(",M,");
+    push_fixed(&mut b, g.geoid_separation_m, 1);
+    b.push_str(",M,,");
     sentence(&b)
 }
 
@@ -92,44 +148,83 @@ pub struct RmcFields {
 
 pub fn write_rmc(talker: &str, r: &RmcFields) -> String {
     let mut b = String::with_capacity(80);
-    let _ = write!(b, "{talker}RMC,");
+    b.push_str(talker);
+    b.push_str("RMC,");
     time_field(&mut b, r.time);
-    let _ = write!(b, ",{},", if r.valid { 'A' } else { 'V' });
+    b.push_str(if r.valid { ",A," } else { ",V," });
     angle_field(&mut b, r.lat_deg, 2, 'N', 'S');
     b.push(',');
     angle_field(&mut b, r.lon_deg, 3, 'E', 'W');
     let cog = r.cog_deg.rem_euclid(360.0);
-    let _ = write!(
-        b,
-        ",{:.3},{:.2},{:02}{:02}{:02},,,{}",
-        r.sog_kn.max(0.0),
-        if cog >= 359.995 { 0.0 } else { cog },
-        r.date.day,
-        r.date.month,
-        r.date.year % 100,
-        if r.valid { 'D' } else { 'N' }
-    );
+    b.push(',');
+    push_fixed(&mut b, r.sog_kn.max(0.0), 3);
+    b.push(',');
+    push_fixed(&mut b, if cog >= 359.995 { 0.0 } else { cog }, 2);
+    b.push(',');
+    push_uint(&mut b, u64::from(r.date.day), 2);
+    push_uint(&mut b, u64::from(r.date.month), 2);
+    push_uint(&mut b, u64::from(r.date.year % 100), 2);
+    b.push_str(if r.valid { ",,,D" } else { ",,,N" });
     sentence(&b)
 }
 
-fn heading_text(heading_deg: f64) -> String {
+/// A heading in 0 ≤ h < 360 with 3 decimals (359.9996 is north, not "360.000").
+pub fn push_heading(out: &mut String, heading_deg: f64) {
     let h = heading_deg.rem_euclid(360.0);
-    let h = if h >= 359.9995 { 0.0 } else { h };
-    format!("{h:.3}")
+    push_fixed(out, if h >= 359.9995 { 0.0 } else { h }, 3);
+}
+
+fn write_heading(talker: &str, kind: &str, heading_deg: f64, last: char) -> String {
+    let mut b = String::with_capacity(24);
+    b.push_str(talker);
+    b.push_str(kind);
+    b.push(',');
+    push_heading(&mut b, heading_deg);
+    b.push(',');
+    b.push(last);
+    sentence(&b)
 }
 
 pub fn write_hdt(talker: &str, heading_deg: f64) -> String {
-    sentence(&format!("{talker}HDT,{},T", heading_text(heading_deg)))
+    write_heading(talker, "HDT", heading_deg, 'T')
 }
 
 pub fn write_ths(talker: &str, heading_deg: f64, mode: char) -> String {
-    sentence(&format!("{talker}THS,{},{mode}", heading_text(heading_deg)))
+    write_heading(talker, "THS", heading_deg, mode)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::nmea::{Sentence, parse_sentence};
+
+    #[test]
+    fn digits_agree_with_fmt() {
+        for (x, d) in [
+            (0.7, 1),
+            (-12.345, 2),
+            (35.2, 1),
+            (0.0, 3),
+            (-0.0001, 2),
+            (359.25, 2),
+            (1234.5678, 3),
+            (7.0, 0),
+        ] {
+            let mut s = String::new();
+            push_fixed(&mut s, x, d);
+            let f = format!("{x:.*}", d as usize);
+            let f = if f.starts_with("-0") && f.trim_start_matches(['-', '0', '.']).is_empty() {
+                f[1..].to_string()
+            } else {
+                f
+            };
+            assert_eq!(s, f, "{x} to {d}");
+        }
+        let mut s = String::new();
+        push_uint(&mut s, 7, 3);
+        push_uint(&mut s, 12345, 2);
+        assert_eq!(s, "00712345");
+    }
 
     fn parse(s: &str) -> Sentence<'_> {
         parse_sentence(s.trim_end().as_bytes()).unwrap()
