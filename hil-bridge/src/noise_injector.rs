@@ -4,8 +4,8 @@
 
 use protocol::LocalFrame;
 use protocol::nmea::{
-    DayClock, Sentence, TimeOfDay, checksum, format_lat, format_lon, parse_sentence_with_limit,
-    push_heading,
+    DayClock, Sentence, TimeOfDay, format_lat, format_lon, parse_sentence_with_limit, push_heading,
+    rewrite_fields,
 };
 
 use crate::recorded_noise::{EastNorth, Series};
@@ -155,14 +155,14 @@ impl NoiseInjector {
                 let o = self.position_offset(t);
                 let (nlat, nlon, _) =
                     LocalFrame::new(lat_deg, lon_deg, 0.0).to_geodetic(o.east, o.north, 0.0);
-                let s = replace_fields(line, lat_field, &[&format_lat(nlat), &format_lon(nlon)]);
+                let s = rewrite_fields(line, lat_field, &[&format_lat(nlat), &format_lon(nlon)]);
                 self.counters.positions_rewritten += u64::from(s.is_some());
                 s
             }
             Kind::Heading { heading_deg } => {
                 let mut text = String::with_capacity(8);
                 push_heading(&mut text, heading_deg + self.heading_offset(self.now_s()));
-                let s = replace_fields(line, 1, &[&text]);
+                let s = rewrite_fields(line, 1, &[&text]);
                 self.counters.headings_rewritten += u64::from(s.is_some());
                 s
             }
@@ -177,25 +177,4 @@ impl NoiseInjector {
             }
         }
     }
-}
-
-/// Replaces fields `first..` of a checked sentence line with `new` (each may hold commas,
-/// as "ddmm.mmmmmm,N" stands for two fields) and re-checksums it; CRLF-ended.
-fn replace_fields(line: &[u8], first: usize, new: &[&str]) -> Option<String> {
-    let text = std::str::from_utf8(line).ok()?;
-    let (body, _) = text.get(1..)?.rsplit_once('*')?;
-    let mut fields: Vec<&str> = body.split(',').collect();
-    let count: usize = new.iter().map(|s| s.split(',').count()).sum();
-    if fields.len() < first + count {
-        return None;
-    }
-    let joined = new.join(",");
-    let replacement: Vec<&str> = joined.split(',').collect();
-    fields.splice(first..first + count, replacement);
-    let body = fields.join(",");
-    Some(format!(
-        "{}{body}*{:02X}\r\n",
-        &text[..1],
-        checksum(body.as_bytes())
-    ))
 }

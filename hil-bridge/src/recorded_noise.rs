@@ -18,7 +18,9 @@
 use std::path::Path;
 
 use protocol::LocalFrame;
-use protocol::nmea::{DayClock, LineFramer, MAX_LINE_BYTES, Sentence, parse_sentence_with_limit};
+use protocol::nmea::{
+    DayClock, LineFramer, MAX_LINE_BYTES, Sentence, parse_ptnl_avr, parse_sentence_with_limit,
+};
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -122,25 +124,6 @@ pub struct RecordedNoise {
     pub reference: (f64, f64),
 }
 
-/// `$PTNL,AVR,hhmmss.ss,yaw,Yaw,…`: Trimble's moving-baseline yaw (degrees true).
-fn ptnl_avr(line: &[u8]) -> Option<(f64, f64)> {
-    let text = std::str::from_utf8(line).ok()?;
-    let body = text.strip_prefix("$PTNL,AVR,")?;
-    let (body, _sum) = body.rsplit_once('*')?;
-    let mut f = body.split(',');
-    let time = f.next()?;
-    let yaw: f64 = f.next()?.parse().ok()?;
-    if f.next()? != "Yaw" || time.len() < 6 {
-        return None;
-    }
-    let (h, m, s): (f64, f64, f64) = (
-        time[0..2].parse().ok()?,
-        time[2..4].parse().ok()?,
-        time[4..].parse().ok()?,
-    );
-    Some((h * 3600.0 + m * 60.0 + s, yaw))
-}
-
 impl RecordedNoise {
     pub fn load(path: &Path) -> Result<Self, NoiseError> {
         let shown = path.display().to_string();
@@ -182,7 +165,7 @@ impl RecordedNoise {
                     }
                 }
                 Ok(Sentence::Other { address: "PTNL" }) => {
-                    if let Some((tod, yaw)) = ptnl_avr(line) {
+                    if let Some((tod, yaw)) = parse_ptnl_avr(line) {
                         heading.push((clock_h.unwrap(tod), yaw));
                     }
                 }

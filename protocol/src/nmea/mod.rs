@@ -12,12 +12,12 @@ mod write;
 
 pub use framer::{LineFramer, MAX_LINE_BYTES};
 pub use parse::{
-    Date, Gga, Heading, NmeaError, Rmc, Sentence, TimeOfDay, parse_sentence,
+    Date, Gga, Heading, NmeaError, Rmc, Sentence, TimeOfDay, parse_ptnl_avr, parse_sentence,
     parse_sentence_with_limit,
 };
 pub use write::{
-    GgaFields, RmcFields, format_lat, format_lon, push_heading, sentence, write_gga, write_hdt,
-    write_rmc, write_ths,
+    GgaFields, RmcFields, format_lat, format_lon, push_heading, rewrite_fields, sentence,
+    write_gga, write_hdt, write_rmc, write_ths,
 };
 
 #[cfg(test)]

@@ -434,6 +434,31 @@ fn parse_ths(f: &Fields) -> Result<Heading, NmeaError> {
     })
 }
 
+/// Trimble's `$PTNL,AVR,hhmmss.ss,yaw,Yaw,tilt,Tilt,…` moving-baseline attitude: the UTC time
+/// of day (s) and the yaw (degrees true). Checks the checksum; None for anything else.
+pub fn parse_ptnl_avr(line: &[u8]) -> Option<(f64, f64)> {
+    if !matches!(
+        parse_sentence_with_limit(line, super::MAX_LINE_BYTES),
+        Ok(Sentence::Other { address: "PTNL" })
+    ) {
+        return None;
+    }
+    let text = std::str::from_utf8(line).ok()?;
+    let (body, _) = text.strip_prefix("$PTNL,AVR,")?.rsplit_once('*')?;
+    let mut f = body.split(',');
+    let time = f.next()?;
+    let yaw: f64 = f.next()?.parse().ok().filter(|y: &f64| y.is_finite())?;
+    if f.next()? != "Yaw" {
+        return None;
+    }
+    let (h, m, s): (f64, f64, f64) = (
+        time.get(0..2)?.parse().ok()?,
+        time.get(2..4)?.parse().ok()?,
+        time.get(4..)?.parse().ok()?,
+    );
+    Some((h * 3600.0 + m * 60.0 + s, yaw))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -473,6 +498,20 @@ mod tests {
             panic!()
         };
         assert!(!heading.is_valid(), "THS mode V is no heading");
+    }
+
+    #[test]
+    fn trimble_avr_yaw() {
+        let l = b"$PTNL,AVR,140143.00,+17.7861,Yaw,-0.6458,Tilt,,,0.314,3,2.0,12*07";
+        assert_eq!(
+            parse_ptnl_avr(l),
+            Some((14.0 * 3600.0 + 60.0 + 43.0, 17.7861))
+        );
+        assert_eq!(
+            parse_ptnl_avr(b"$PTNL,AVR,140143.00,+17.7861,Yaw,-0.6458,Tilt,,,0.314,3,2.0,12*08"),
+            None
+        );
+        assert_eq!(parse_ptnl_avr(b"$GPHDT,1,T*00"), None);
     }
 
     #[test]

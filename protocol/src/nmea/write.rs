@@ -193,10 +193,50 @@ pub fn write_ths(talker: &str, heading_deg: f64, mode: char) -> String {
     write_heading(talker, "THS", heading_deg, mode)
 }
 
+/// Replaces fields `first..` of a sentence line (without CR/LF) with `new` (each may hold
+/// commas, as "ddmm.mmmmmm,N" stands for two fields), keeps every other field as it came,
+/// and re-checksums it; CRLF-ended. None when the line has no `*` or too few fields.
+pub fn rewrite_fields(line: &[u8], first: usize, new: &[&str]) -> Option<String> {
+    let text = std::str::from_utf8(line).ok()?;
+    let (body, _) = text.get(1..)?.rsplit_once('*')?;
+    let mut fields: Vec<&str> = body.split(',').collect();
+    let count: usize = new.iter().map(|s| s.split(',').count()).sum();
+    if fields.len() < first + count {
+        return None;
+    }
+    let joined = new.join(",");
+    let replacement: Vec<&str> = joined.split(',').collect();
+    fields.splice(first..first + count, replacement);
+    let body = fields.join(",");
+    let start = text.get(..1)?;
+    let mut s = sentence(&body);
+    s.replace_range(..1, start);
+    Some(s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::nmea::{Sentence, parse_sentence};
+
+    #[test]
+    fn rewritten_fields_get_a_new_checksum_and_the_rest_stays() {
+        let line = b"$GNGGA,011903.00,4552.65550,S,17030.00756,E,1,12,1.17,16.7,M,1.8,M,,*5C";
+        let s = rewrite_fields(line, 2, &["4552.660000,S", "17030.010000,E"]).unwrap();
+        assert_eq!(
+            s,
+            sentence("GNGGA,011903.00,4552.660000,S,17030.010000,E,1,12,1.17,16.7,M,1.8,M,,")
+        );
+        assert!(parse_sentence(s.trim_end().as_bytes()).is_ok());
+        assert!(
+            rewrite_fields(b"$GPHDT,1,T", 1, &["2"]).is_none(),
+            "no checksum"
+        );
+        assert!(
+            rewrite_fields(b"$GPHDT*00", 1, &["2", "3"]).is_none(),
+            "too few fields"
+        );
+    }
 
     #[test]
     fn digits_agree_with_fmt() {
