@@ -178,3 +178,21 @@ proptest! {
         core.on_tick(10.0);
     }
 }
+
+#[test]
+fn the_antenna_lever_arm_is_taken_back_to_the_cm() {
+    // The antenna 12 m forward and 4 m to starboard (−y_b) of G; the platform at (3, −2)
+    // heading ψ = 30° (NMEA 60°). The controller must measure G, not the antenna.
+    let mut cfg = ControllerConfig::default();
+    cfg.antenna.x_m = 12.0;
+    cfg.antenna.y_m = -4.0;
+    let mut core = ControlLoop::new(cfg).unwrap();
+    let psi = 30f64.to_radians();
+    let (s, c) = psi.sin_cos();
+    let (gx, gy) = (3.0, -2.0);
+    let (ax, ay) = (gx + c * 12.0 + s * 4.0, gy + s * 12.0 - c * 4.0);
+    epoch(&mut core, 43_200.0, ax, ay, 60.0);
+    let m = core.last_record.unwrap().measured;
+    assert!((m.x - gx).abs() < 0.01 && (m.y - gy).abs() < 0.01, "measured {m}, CM at ({gx}, {gy})");
+    assert!((m.z - psi).abs() < 1e-4);
+}
