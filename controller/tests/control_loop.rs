@@ -193,6 +193,9 @@ fn the_antenna_lever_arm_is_taken_back_to_the_cm() {
     let (ax, ay) = (gx + c * 12.0 + s * 4.0, gy + s * 12.0 - c * 4.0);
     epoch(&mut core, 43_200.0, ax, ay, 60.0);
     let m = core.last_record.unwrap().measured;
-    assert!((m.x - gx).abs() < 0.01 && (m.y - gy).abs() < 0.01, "measured {m}, CM at ({gx}, {gy})");
+    assert!(
+        (m.x - gx).abs() < 0.01 && (m.y - gy).abs() < 0.01,
+        "measured {m}, CM at ({gx}, {gy})"
+    );
     assert!((m.z - psi).abs() < 1e-4);
 }
