@@ -204,11 +204,11 @@ pub fn run_report(
     dir: &Path,
     summary: &serde_json::Value,
     rows: &[TruthRow],
-    target: (f64, f64, f64),
+    target: (f64, f64),
 ) -> Result<()> {
     fonts();
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    path_plot(&dir.join("path.png"), rows, (target.0, target.1))?;
+    path_plot(&dir.join("path.png"), rows, target)?;
     grid(
         &dir.join("pose_velocities.png"),
         (3, 2),
@@ -344,7 +344,6 @@ pub fn run_report(
         summary["trajectory_sha256"].as_str().unwrap_or("?"),
     );
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
-    let _ = target.2;
     Ok(())
 }
 

@@ -11,7 +11,7 @@ use hil_bridge::pipeline::GpsPath;
 use hil_bridge::process::build_injector;
 use hil_bridge::recorded_noise::{RecordedNoise, horizontal_std};
 use plant::gps::GpsEmulator;
-use plant::{JetCommand, PlantRun, Scenario};
+use plant::{PlantRun, Scenario};
 use protocol::nmea::{LineFramer, Sentence, parse_sentence};
 use protocol::{FrameDecoder, LocalFrame};
 
@@ -219,7 +219,6 @@ fn a_dropout_longer_than_fix_timeout_gives_the_safe_state_and_control_comes_back
                 safe_frames += 1;
             }
             run.on_command_bytes(&f.encode());
-            let _ = JetCommand::idle();
         });
         if was_safe && entered_at.is_none() {
             entered_at = Some(t);

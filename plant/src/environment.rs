@@ -195,12 +195,9 @@ impl Environment {
             ],
             interval_start_s: 0.0,
         };
+        // Draw the first interval's rates; with no rate yet the values stay the initial ones.
         for c in &mut e.channels {
-            // Draw the first interval's rate; the value stays the initial one.
-            c.rate = 0.0;
-            let v = c.value;
             c.next_interval(rng);
-            c.value = v;
         }
         e
     }

@@ -7,7 +7,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use plant::gps::GpsEmulator;
-use plant::{JetCommand, PlantRun, Scenario};
+use plant::{PlantRun, Scenario};
 use protocol::LocalFrame;
 use protocol::nmea::{LineFramer, Sentence, parse_sentence};
 
@@ -75,7 +75,6 @@ fn sentences_round_trip_to_the_truth() {
         for _ in 0..run.steps_per_fix() {
             run.step().unwrap();
         }
-        let _ = JetCommand::idle();
     }
     assert_eq!(seen, 300);
 }

@@ -253,12 +253,7 @@ fn main() -> Result<()> {
             )?;
             let v = serde_json::to_value(&r.summary)?;
             if let Some(dir) = &a.report {
-                run_report(
-                    dir,
-                    &v,
-                    &r.rows,
-                    (s.target.x_m, s.target.y_m, s.target.psi_deg),
-                )?;
+                run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m))?;
             }
             let extra = format!(
                 "\nnoise: position {:?}, heading {:?}",
@@ -298,7 +293,7 @@ fn main() -> Result<()> {
                     dir,
                     &v,
                     &read_truth(t, every)?,
-                    (s.target.x_m, s.target.y_m, s.target.psi_deg),
+                    (s.target.x_m, s.target.y_m),
                 )?;
             }
             print_summary(&v, a.json, "");
