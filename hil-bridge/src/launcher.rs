@@ -243,7 +243,17 @@ pub async fn run_processes(
         controller_cmd.args(["--log", l.to_str().unwrap_or_default()]);
     }
 
+    bridge_cmd.arg("--json");
     let mut children: Vec<Managed> = vec![];
+    // The bridge prints its summary (noise sources, counters) as JSON when it stops.
+    let mut bridge_out: Option<tokio::task::JoinHandle<String>> = None;
+    let collect = |mut r: Box<dyn tokio::io::AsyncRead + Unpin + Send>| {
+        tokio::spawn(async move {
+            let mut text = String::new();
+            let _ = r.read_to_string(&mut text).await;
+            text
+        })
+    };
     let result = async {
         match opts.transport {
             Transport::Udp => {
@@ -259,11 +269,10 @@ pub async fn run_processes(
                     .0,
                 );
                 bridge_cmd.args(["--to", &format!("udp://127.0.0.1:{controller_in}")]);
-                children.push(
-                    Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet)
-                        .await?
-                        .0,
-                );
+                let (b, stdout) =
+                    Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet).await?;
+                children.push(b);
+                bridge_out = stdout.map(|o| collect(Box::new(o)));
             }
             Transport::Serial => {
                 bridge_cmd.arg("--pty");
@@ -281,10 +290,7 @@ pub async fn run_processes(
                     .strip_prefix("pty: ")
                     .ok_or_else(|| anyhow!("hil-bridge printed {first:?}, not its pty"))?
                     .to_string();
-                tokio::spawn(async move {
-                    let mut sink = Vec::new();
-                    let _ = out.read_to_end(&mut sink).await;
-                });
+                bridge_out = Some(collect(Box::new(out)));
                 controller_cmd.args(["--position", &format!("serial://{pty}?baud=115200")]);
                 children.push(
                     Managed::start(
@@ -368,5 +374,16 @@ pub async fn run_processes(
     for c in children.iter_mut().rev() {
         c.stop().await;
     }
-    result
+    let mut v = result?;
+    if let Some(h) = bridge_out
+        && let Ok(Ok(text)) = tokio::time::timeout(Duration::from_secs(3), h).await
+    {
+        let last = text
+            .lines()
+            .rev()
+            .find(|l| l.starts_with('{'))
+            .unwrap_or("null");
+        v["bridge"] = serde_json::from_str(last).unwrap_or(serde_json::Value::Null);
+    }
+    Ok(v)
 }

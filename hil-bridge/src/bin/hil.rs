@@ -251,7 +251,9 @@ fn main() -> Result<()> {
                 a.truth_log.as_deref(),
                 a.report.is_some(),
             )?;
-            let v = serde_json::to_value(&r.summary)?;
+            let mut v = serde_json::to_value(&r.summary)?;
+            // As `hil run` reports its bridge: the noise it added.
+            v["bridge"] = serde_json::json!({ "noise": r.noise });
             if let Some(dir) = &a.report {
                 run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m))?;
             }
