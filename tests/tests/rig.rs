@@ -123,54 +123,53 @@ fn leftovers(pid: u32) -> String {
         .join("\n")
 }
 
-#[test]
-fn a_failing_child_stops_the_others_and_its_error_is_reported() {
+/// Runs `hil` with `args`; returns its output and whatever processes of that run are still
+/// there 300 ms after it exited.
+fn hil_then_leftovers(args: &[&str]) -> (Output, String) {
     let child = Command::new(bin_dir().join("hil"))
-        .args([
-            "run",
-            "--quiet",
-            "--duration",
-            "10",
-            "--noise",
-            "/no/such/recording.log",
-        ])
+        .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let pid = child.id();
     let out = child.wait_with_output().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    (out, leftovers(pid))
+}
+
+#[test]
+fn a_failing_child_stops_the_others_and_its_error_is_reported() {
+    let (out, left) = hil_then_leftovers(&[
+        "run",
+        "--quiet",
+        "--duration",
+        "10",
+        "--noise",
+        "/no/such/recording.log",
+    ]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("hil-bridge") && err.contains("/no/such/recording.log"),
         "{err}"
     );
-    std::thread::sleep(std::time::Duration::from_millis(300));
-    assert_eq!(leftovers(pid), "", "processes left behind");
+    assert_eq!(left, "", "processes left behind");
 }
 
 #[test]
 fn a_finished_run_leaves_no_process_behind() {
-    let child = Command::new(bin_dir().join("hil"))
-        .args([
-            "run",
-            "--quiet",
-            "--json",
-            "--duration",
-            "20",
-            "--transport",
-            "serial",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let out = child.wait_with_output().unwrap();
+    let (out, left) = hil_then_leftovers(&[
+        "run",
+        "--quiet",
+        "--json",
+        "--duration",
+        "20",
+        "--transport",
+        "serial",
+    ]);
     json(&out);
-    std::thread::sleep(std::time::Duration::from_millis(300));
-    assert_eq!(leftovers(pid), "", "processes left behind");
+    assert_eq!(left, "", "processes left behind");
 }
 
 #[test]
