@@ -173,10 +173,6 @@ impl GpsEmulator {
         v.extend_from_slice(&epoch.position);
         v
     }
-
-    pub fn period_s(&self) -> f64 {
-        1.0 / self.settings.rate_hz
-    }
 }
 
 #[cfg(test)]

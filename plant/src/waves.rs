@@ -94,7 +94,6 @@ pub struct WaterKinematics {
 /// recurrence), ω_n = √(g k_n), amplitudes ζ_n = √(2 S(ω_n) Δω_n), seeded phases.
 #[derive(Debug, Clone)]
 pub struct WaveField {
-    sea: SeaState,
     direction: Vector2<f64>,
     k0: f64,
     dk: f64,
@@ -105,7 +104,6 @@ pub struct WaveField {
     vel_amp: Vec<f64>,
     /// ω² ζ A(k): acceleration amplitude at the column.
     acc_amp: Vec<f64>,
-    real_components: usize,
 }
 
 /// Components are processed in independent blocks of this many (see `kinematics_with`).
@@ -114,13 +112,7 @@ const LANES: usize = 4;
 impl WaveField {
     /// No waves.
     pub fn calm() -> Self {
-        let sea = SeaState {
-            significant_height_m: 0.0,
-            zero_crossing_period_s: 0.0,
-            direction_rad: 0.0,
-        };
         Self {
-            sea,
             direction: Vector2::new(1.0, 0.0),
             k0: 0.0,
             dk: 0.0,
@@ -129,7 +121,6 @@ impl WaveField {
             phase: vec![],
             vel_amp: vec![],
             acc_amp: vec![],
-            real_components: 0,
         }
     }
 
@@ -144,7 +135,6 @@ impl WaveField {
         let dk = (k_hi - k_lo) / components as f64;
         let k0 = k_lo + 0.5 * dk;
         let mut f = Self::calm();
-        f.sea = sea;
         f.direction = Vector2::new(sea.direction_rad.cos(), sea.direction_rad.sin());
         f.k0 = k0;
         f.dk = dk;
@@ -170,21 +160,7 @@ impl WaveField {
             f.vel_amp.push(w * amp * att);
             f.acc_amp.push(w * w * amp * att);
         }
-        f.real_components = components;
         f
-    }
-
-    pub fn sea_state(&self) -> &SeaState {
-        &self.sea
-    }
-
-    pub fn components(&self) -> usize {
-        self.real_components
-    }
-
-    /// Zeroth spectral moment of the discretised record, Σ ζ_n²/2 (m²).
-    pub fn discrete_m0(&self) -> f64 {
-        self.amplitude.iter().map(|a| a * a / 2.0).sum()
     }
 
     /// The temporal phasors e^{i(ε_n − ω_n t)} at time t, into `out`.
