@@ -56,6 +56,11 @@ pub enum Kind {
 }
 
 impl NoiseInjector {
+    /// An injector that adds nothing (the sentences still pass through its parse and rewrite).
+    pub fn none() -> Self {
+        Self::new(None, None, 1.0, 0.0, 0.0, None)
+    }
+
     pub fn new(
         position: Option<Series<EastNorth>>,
         heading: Option<Series<f64>>,

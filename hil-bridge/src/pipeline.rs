@@ -40,6 +40,16 @@ struct ChunkFaults {
 }
 
 impl ChunkFaults {
+    fn new(faults: &FaultConfig, rng: ChaCha8Rng) -> Self {
+        Self {
+            corrupt_byte_rate: faults.corrupt_byte_rate,
+            duplicate_probability: faults.duplicate_probability,
+            reorder_probability: faults.reorder_probability,
+            held: None,
+            rng,
+        }
+    }
+
     /// Flips one random bit in each byte selected at the configured rate; returns how many.
     fn corrupt(&mut self, bytes: &mut [u8]) -> u64 {
         if self.corrupt_byte_rate <= 0.0 {
@@ -84,7 +94,6 @@ impl ChunkFaults {
 pub struct GpsPath {
     framer: LineFramer,
     pub injector: NoiseInjector,
-    dropout_probability: f64,
     faults: FaultConfig,
     chunk: ChunkFaults,
     dropping: bool,
@@ -98,14 +107,7 @@ impl GpsPath {
         Self {
             framer: LineFramer::new(),
             injector,
-            dropout_probability: faults.dropout_probability,
-            chunk: ChunkFaults {
-                corrupt_byte_rate: faults.corrupt_byte_rate,
-                duplicate_probability: faults.duplicate_probability,
-                reorder_probability: faults.reorder_probability,
-                held: None,
-                rng: rng_for(seed, 10),
-            },
+            chunk: ChunkFaults::new(faults, rng_for(seed, 10)),
             faults: faults.clone(),
             dropping: false,
             decided_at: None,
@@ -127,8 +129,8 @@ impl GpsPath {
                 self.decided_at = Some(t);
                 let was = self.dropping;
                 self.dropping = self.faults.in_window(t)
-                    || (self.dropout_probability > 0.0
-                        && self.chunk.rng.random::<f64>() < self.dropout_probability);
+                    || (self.faults.dropout_probability > 0.0
+                        && self.chunk.rng.random::<f64>() < self.faults.dropout_probability);
                 if self.dropping && !was {
                     tracing::debug!("dropout from t = {t:.1} s");
                 }
@@ -169,13 +171,7 @@ impl CommandPath {
     pub fn new(faults: &FaultConfig, seed: u64) -> Self {
         Self {
             dropout_probability: faults.dropout_probability,
-            chunk: ChunkFaults {
-                corrupt_byte_rate: faults.corrupt_byte_rate,
-                duplicate_probability: faults.duplicate_probability,
-                reorder_probability: faults.reorder_probability,
-                held: None,
-                rng: rng_for(seed, 11),
-            },
+            chunk: ChunkFaults::new(faults, rng_for(seed, 11)),
             counters: PathCounters::default(),
         }
     }
@@ -292,7 +288,7 @@ mod chunk_fault_tests {
     use crate::noise_injector::NoiseInjector;
 
     fn path(f: FaultConfig) -> GpsPath {
-        GpsPath::new(NoiseInjector::new(None, None, 1.0, 0.0, 0.0, None), &f, 1)
+        GpsPath::new(NoiseInjector::none(), &f, 1)
     }
 
     fn line(i: u32) -> Vec<u8> {

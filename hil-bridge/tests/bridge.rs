@@ -134,8 +134,7 @@ fn corrupted_sentences_never_become_wrong_fixes_and_intact_ones_all_become_fixes
         corrupt_byte_rate: 0.002,
         ..Default::default()
     };
-    let mk =
-        |f: &FaultConfig| GpsPath::new(NoiseInjector::new(None, None, 1.0, 0.0, 0.0, None), f, 9);
+    let mk = |f: &FaultConfig| GpsPath::new(NoiseInjector::none(), f, 9);
     let (mut corrupted, mut clean) = (mk(&faults), mk(&FaultConfig::default()));
     let s = scenario();
     let mut run = PlantRun::new(&s, None).unwrap();
@@ -191,11 +190,7 @@ fn a_dropout_longer_than_fix_timeout_gives_the_safe_state_and_control_comes_back
         dropout_windows: vec![[60.0, 65.0]],
         ..Default::default()
     };
-    let mut path = GpsPath::new(
-        NoiseInjector::new(None, None, 1.0, 0.0, 0.0, None),
-        &faults,
-        1,
-    );
+    let mut path = GpsPath::new(NoiseInjector::none(), &faults, 1);
     let s = scenario();
     let mut run = PlantRun::new(&s, None).unwrap();
     let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
