@@ -152,6 +152,14 @@ impl Managed {
     }
 }
 
+async fn start_controller(cmd: Command, quiet: bool) -> Result<Managed> {
+    Ok(
+        Managed::start("controller", cmd, "controller running", quiet)
+            .await?
+            .0,
+    )
+}
+
 pub struct RunOptions {
     pub transport: Transport,
     pub realtime: bool,
@@ -258,16 +266,7 @@ pub async fn run_processes(
         match opts.transport {
             Transport::Udp => {
                 controller_cmd.args(["--position", &format!("udp://127.0.0.1:{controller_in}")]);
-                children.push(
-                    Managed::start(
-                        "controller",
-                        controller_cmd,
-                        "controller running",
-                        opts.quiet,
-                    )
-                    .await?
-                    .0,
-                );
+                children.push(start_controller(controller_cmd, opts.quiet).await?);
                 bridge_cmd.args(["--to", &format!("udp://127.0.0.1:{controller_in}")]);
                 let (b, stdout) =
                     Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet).await?;
@@ -292,16 +291,7 @@ pub async fn run_processes(
                     .to_string();
                 bridge_out = Some(collect(Box::new(out)));
                 controller_cmd.args(["--position", &format!("serial://{pty}?baud=115200")]);
-                children.push(
-                    Managed::start(
-                        "controller",
-                        controller_cmd,
-                        "controller running",
-                        opts.quiet,
-                    )
-                    .await?
-                    .0,
-                );
+                children.push(start_controller(controller_cmd, opts.quiet).await?);
             }
         }
         let mut plant_cmd = Command::new(&plant_bin);
