@@ -11,8 +11,8 @@
 //! (I − J⁺J) f₀, adds a set of jet forces that sum to no force and no torque: each jet pushes
 //! along the line from G through its own cylinder, with magnitudes a_i such that Σ a_i ê_i = 0
 //! (possible because G is inside the triangle; forces through G have no moment about it).
-//! The smallest such λ (outward or inward, whichever is smaller in size) that lifts every jet
-//! to its idle thrust is taken, so J·f still equals the demand exactly and the extra thrust is
+//! The smallest such λ on the side (outward or inward) that adds less total thrust and lifts
+//! every jet to its idle thrust is taken, so J·f still equals the demand exactly and the extra thrust is
 //! the least this one-parameter family can do. Should that lift push a jet past its maximum
 //! (a saturated demand with one jet nearly idle), the scale s is reduced further until floor
 //! and ceiling hold together.
@@ -42,6 +42,27 @@ pub struct Allocation {
     pub achieved: Vector3<f64>,
     /// The saturation scale s (1 when within limits).
     pub scale: f64,
+    /// Which way the idle lift pushed (the side asked for when none was needed).
+    pub idle_side: IdleSide,
+    /// Total thrust the other side would save, N (≤ 0 when it costs more, 0 without a lift).
+    pub other_side_saving_n: f64,
+}
+
+/// The sign of the idle floor's radial lift.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum IdleSide {
+    #[default]
+    Outward,
+    Inward,
+}
+
+impl IdleSide {
+    pub fn other(self) -> Self {
+        match self {
+            Self::Outward => Self::Inward,
+            Self::Inward => Self::Outward,
+        }
+    }
 }
 
 impl Allocation {
@@ -93,8 +114,17 @@ impl Allocator {
         SVector::<f64, 6>::from_iterator(self.radial.iter().flat_map(|v| [v.x, v.y]))
     }
 
-    /// Allocates `demand` = q_c. Non-finite demands allocate as zero demand.
+    /// Allocates `demand` = q_c with the idle lift on whichever side adds less thrust.
     pub fn allocate(&self, demand: &Vector3<f64>) -> Allocation {
+        self.allocate_impl(demand, None)
+    }
+
+    /// Allocates `demand` with the idle lift on `side` (see the module's doc).
+    pub fn allocate_on(&self, demand: &Vector3<f64>, side: IdleSide) -> Allocation {
+        self.allocate_impl(demand, Some(side))
+    }
+
+    fn allocate_impl(&self, demand: &Vector3<f64>, side: Option<IdleSide>) -> Allocation {
         let demanded = if demand.iter().all(|v| v.is_finite()) {
             *demand
         } else {
@@ -108,7 +138,8 @@ impl Allocator {
         } else {
             1.0
         };
-        let mut pairs = self.floored(&base, scale);
+        let (side, other_side_saving_n) = self.idle_side(&base.map(|p| p * scale), side);
+        let mut pairs = self.floored(&base, scale, side);
         if scale < 1.0
             && pairs
                 .iter()
@@ -120,7 +151,7 @@ impl Allocator {
             for _ in 0..60 {
                 let mid = 0.5 * (lo + hi);
                 if self
-                    .floored(&base, mid)
+                    .floored(&base, mid, side)
                     .iter()
                     .all(|p| p.norm() <= self.max_thrust_n)
                 {
@@ -130,7 +161,7 @@ impl Allocator {
                 }
             }
             scale = lo;
-            pairs = self.floored(&base, scale);
+            pairs = self.floored(&base, scale, side);
         }
         let mut thrust_n = [0.0; 3];
         let mut azimuth_rad = [0.0; 3];
@@ -151,14 +182,16 @@ impl Allocator {
             demanded,
             achieved: self.j * fc,
             scale,
+            idle_side: side,
+            other_side_saving_n,
         }
     }
 
     /// The scaled minimum-norm pairs with the idle floor applied (when enabled).
-    fn floored(&self, base: &[Vector2<f64>; 3], scale: f64) -> [Vector2<f64>; 3] {
+    fn floored(&self, base: &[Vector2<f64>; 3], scale: f64, side: IdleSide) -> [Vector2<f64>; 3] {
         let mut pairs = base.map(|p| p * scale);
         if self.idle_null_space {
-            let lambda = self.idle_lambda(&pairs);
+            let lambda = self.idle_lambda(&pairs, side);
             for (p, r) in pairs.iter_mut().zip(&self.radial) {
                 *p += r * lambda;
             }
@@ -166,45 +199,70 @@ impl Allocator {
         pairs
     }
 
-    /// A λ with ‖p_i + λ r_i‖ ≥ idle for every jet, the smaller in size of the best outward
-    /// and inward ones.
+    /// The side of the lift for these pairs (`given`, or the one adding less total thrust),
+    /// and what the other side would save.
+    fn idle_side(&self, pairs: &[Vector2<f64>; 3], given: Option<IdleSide>) -> (IdleSide, f64) {
+        if !self.idle_null_space || pairs.iter().all(|p| p.norm() >= self.idle_thrust_n) {
+            return (given.unwrap_or_default(), 0.0);
+        }
+        let total = |side: IdleSide| {
+            let lambda = self.idle_lambda(pairs, side);
+            pairs
+                .iter()
+                .zip(&self.radial)
+                .map(|(p, r)| (p + r * lambda).norm())
+                .sum::<f64>()
+        };
+        let (out, inward) = (total(IdleSide::Outward), total(IdleSide::Inward));
+        let side = given.unwrap_or(if out <= inward {
+            IdleSide::Outward
+        } else {
+            IdleSide::Inward
+        });
+        match side {
+            IdleSide::Outward => (side, out - inward),
+            IdleSide::Inward => (side, inward - out),
+        }
+    }
+
+    /// A λ ≥ 0 with ‖p_i + σλ r_i‖ ≥ idle for every jet, for the side σ = ±1.
     ///
     /// For one sign σ and jet i, ‖p_i + σλ r_i‖² − idle² is a parabola in λ opening upward, so
     /// it is non-negative beyond its larger root (everywhere, if it has none). The largest of
     /// those roots over the jets is therefore feasible for all of them at once. Where a jet is
     /// above idle at λ = 0 and the others need only a little, this can overshoot the true
     /// minimum by the width of that jet's dip; it never undershoots.
-    fn idle_lambda(&self, pairs: &[Vector2<f64>; 3]) -> f64 {
+    fn lift(&self, pairs: &[Vector2<f64>; 3], sigma: f64) -> f64 {
         let idle = self.idle_thrust_n;
-        if pairs.iter().all(|p| p.norm() >= idle) {
+        pairs
+            .iter()
+            .zip(&self.radial)
+            .map(|(p, r)| {
+                let (a, b, c) = (
+                    r.norm_squared(),
+                    2.0 * sigma * p.dot(r),
+                    p.norm_squared() - idle * idle,
+                );
+                let disc = b * b - 4.0 * a * c;
+                if disc < 0.0 {
+                    0.0
+                } else {
+                    ((-b + disc.sqrt()) / (2.0 * a)).max(0.0)
+                }
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// The signed λ of the floor on `side` (0 when every jet is at or above idle already).
+    fn idle_lambda(&self, pairs: &[Vector2<f64>; 3], side: IdleSide) -> f64 {
+        if pairs.iter().all(|p| p.norm() >= self.idle_thrust_n) {
             return 0.0;
         }
-        let need = |sigma: f64| -> f64 {
-            pairs
-                .iter()
-                .zip(&self.radial)
-                .map(|(p, r)| {
-                    let (a, b, c) = (
-                        r.norm_squared(),
-                        2.0 * sigma * p.dot(r),
-                        p.norm_squared() - idle * idle,
-                    );
-                    let disc = b * b - 4.0 * a * c;
-                    if disc < 0.0 {
-                        0.0
-                    } else {
-                        ((-b + disc.sqrt()) / (2.0 * a)).max(0.0)
-                    }
-                })
-                .fold(0.0, f64::max)
-        };
-        let (out, inward) = (need(1.0), need(-1.0));
         // A hair beyond the root, so rounding never leaves a jet a micronewton under idle.
         let margin = 1.0 + 1e-9;
-        if out <= inward {
-            out * margin
-        } else {
-            -inward * margin
+        match side {
+            IdleSide::Outward => self.lift(pairs, 1.0) * margin,
+            IdleSide::Inward => -self.lift(pairs, -1.0) * margin,
         }
     }
 }
@@ -250,5 +308,37 @@ mod tests {
         // Without the floor the plant's idle thrust would spoil it.
         let plain = allocator(false).allocate(&d);
         assert!((plain.achieved - d).norm() > 100.0);
+    }
+
+    #[test]
+    fn allocation_on_a_side_stays_there_and_says_what_the_other_saves() {
+        // 10 N demands in every direction round zero (calm water at the target).
+        let a = allocator(true);
+        let demands: Vec<Vector3<f64>> = (0..72)
+            .map(|k| {
+                let t = k as f64 * 5f64.to_radians();
+                Vector3::new(10.0 * t.cos(), 10.0 * t.sin(), 50.0 * (3.0 * t).sin())
+            })
+            .collect();
+        // The cheaper side changes with the demand's direction…
+        let sides: Vec<IdleSide> = demands.iter().map(|d| a.allocate(d).idle_side).collect();
+        assert!(sides.contains(&IdleSide::Outward) && sides.contains(&IdleSide::Inward));
+        // …which would turn every jet round; on one side the jets barely move.
+        let mut last = a.allocate_on(&demands[0], IdleSide::Outward).azimuth_rad;
+        for d in &demands {
+            let r = a.allocate_on(d, IdleSide::Outward);
+            assert_eq!(r.idle_side, IdleSide::Outward);
+            assert!((r.achieved - d).norm() < 1e-6, "still exact");
+            for i in 0..3 {
+                let turn = platform::wrap_pi(r.azimuth_rad[i] - last[i]).abs();
+                assert!(turn < 5f64.to_radians(), "jet {i} turned {turn} rad");
+            }
+            last = r.azimuth_rad;
+            // What the other side saves is what it costs less, by the totals.
+            let o = a.allocate_on(d, IdleSide::Inward);
+            let (t_out, t_in): (f64, f64) = (r.thrust_n.iter().sum(), o.thrust_n.iter().sum());
+            assert!((r.other_side_saving_n - (t_out - t_in)).abs() < 1e-3);
+            assert!((o.other_side_saving_n + r.other_side_saving_n).abs() < 1e-3);
+        }
     }
 }

@@ -52,27 +52,130 @@ pub struct LeverArm {
     pub y_m: f64,
 }
 
-/// The Butterworth low-pass on x, y and unwrapped ψ (§6.1).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FilterConfig {
-    /// 0 (no filter) to 8.
-    pub order: usize,
-    pub cutoff_hz: f64,
-    /// The fix rate the filter is designed for (the receivers' 5 Hz).
-    pub sample_rate_hz: f64,
+/// Which estimator turns fixes into the pose and rate the law feeds back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EstimatorKind {
+    /// The fixes themselves, rate by backward difference (§5's noise-free simulations).
+    None,
+    /// §6.1: Butterworth low-pass, rate by backward difference.
+    Butterworth,
+    /// Kalman filter on position, velocity and force bias with the commanded thrust as input.
+    Kalman,
 }
 
-impl Default for FilterConfig {
-    /// Second order at 0.05 Hz: eight times the closed-loop bandwidth at ω_n = 0.04 rad/s
-    /// (0.0064 Hz), so about 10° of phase lag there, while metre-level receiver noise at 5 Hz
-    /// gives a differentiated-velocity noise of a few cm/s rather than decimetres.
+impl EstimatorKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Butterworth => "butterworth",
+            Self::Kalman => "kalman",
+        }
+    }
+}
+
+impl std::str::FromStr for EstimatorKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "none" => Ok(Self::None),
+            "butterworth" => Ok(Self::Butterworth),
+            "kalman" => Ok(Self::Kalman),
+            _ => Err(format!(
+                "unknown estimator {s:?}: none, butterworth or kalman"
+            )),
+        }
+    }
+}
+
+/// §6.1's Butterworth low-pass on x, y and unwrapped ψ.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ButterworthConfig {
+    /// 1 to 8.
+    pub order: usize,
+    /// A fixed cutoff, Hz. Absent: `cutoff_per_crossover` × the loop's crossover.
+    pub cutoff_hz: Option<f64>,
+    /// The rule: the cutoff as a multiple of the loop's gain crossover ω_c = 3.06 ω_n.
+    pub cutoff_per_crossover: f64,
+}
+
+impl Default for ButterworthConfig {
+    /// Second order at 8 × ω_c: 10° of lag at the crossover, where the loop's phase margin
+    /// is decided (at ω_n = 0.04: ω_c = 0.122 rad/s, cutoff 0.98 rad/s = 0.156 Hz). The old
+    /// 0.05 Hz (10° at ω_n, 32° at ω_c) left ζ ≈ 0.2; see README "The closed loop".
     fn default() -> Self {
         Self {
             order: 2,
-            cutoff_hz: 0.05,
-            sample_rate_hz: 5.0,
+            cutoff_hz: None,
+            cutoff_per_crossover: 8.0,
         }
+    }
+}
+
+/// The Kalman filter of [`crate::estimator::KalmanAxis`], one per axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KalmanConfig {
+    /// The position receiver's σ per axis, m (measurement variance σ²). Default: the ZED-F9P
+    /// recording's 1.42 m.
+    pub position_sigma_m: f64,
+    /// The heading receiver's σ, degrees. Default: the Trimble recording's 0.46°.
+    pub heading_sigma_deg: f64,
+    /// The position/velocity estimate's bandwidth ω_e as a multiple of the loop's crossover
+    /// ω_c = 3.06 ω_n: the white-acceleration density is q = σ² ω_e⁴ (a double integrator's
+    /// steady-state Kalman filter has its poles at ω_e (−1 ± j)/√2 for that q).
+    pub bandwidth_per_crossover: f64,
+    /// The force bias's bandwidth as a multiple of ω_n: bias random-walk density σ² ω_b⁶.
+    pub bias_bandwidth_per_omega_n: f64,
+    /// The jets' lag as the filter models it, s. Absent: the thrust chain's equivalent lag
+    /// I_r / (b + K_m) from `[jets]` (0.50 s at the defaults). The analysis prefers it to the
+    /// 1 s azimuth lag: ζ 0.719 vs 0.688 at ω_n = 0.04, 0.586 vs 0.551 at 0.11.
+    pub actuator_lag_s: Option<f64>,
+}
+
+impl Default for KalmanConfig {
+    fn default() -> Self {
+        Self {
+            position_sigma_m: 1.42,
+            heading_sigma_deg: 0.46,
+            bandwidth_per_crossover: 2.0,
+            bias_bandwidth_per_omega_n: 4.0,
+            actuator_lag_s: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorConfig {
+    pub kind: EstimatorKind,
+    /// The fix rate the estimators are designed for (the receivers' 5 Hz).
+    pub fix_rate_hz: f64,
+    pub butterworth: ButterworthConfig,
+    pub kalman: KalmanConfig,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            kind: EstimatorKind::Kalman,
+            fix_rate_hz: 5.0,
+            butterworth: ButterworthConfig::default(),
+            kalman: KalmanConfig::default(),
+        }
+    }
+}
+
+impl EstimatorConfig {
+    /// The Butterworth's cutoff at ω_n, Hz: the fixed one, or the rule's.
+    pub fn butterworth_cutoff_hz(&self, omega_n: f64) -> f64 {
+        self.butterworth.cutoff_hz.unwrap_or(
+            self.butterworth.cutoff_per_crossover
+                * crate::estimator::CROSSOVER_PER_OMEGA_N
+                * omega_n
+                / (2.0 * std::f64::consts::PI),
+        )
     }
 }
 
@@ -108,7 +211,7 @@ pub struct ControllerConfig {
     pub site: Site,
     pub target: Target,
     pub antenna: LeverArm,
-    pub filter: FilterConfig,
+    pub estimator: EstimatorConfig,
     /// The controller's own nominal platform model.
     pub model: PlatformParams,
     pub jets: JetParams,
@@ -127,7 +230,7 @@ impl Default for ControllerConfig {
             site: Site::default(),
             target: Target::default(),
             antenna: LeverArm::default(),
-            filter: FilterConfig::default(),
+            estimator: EstimatorConfig::default(),
             model: PlatformParams::default(),
             jets: JetParams::default(),
         }
@@ -166,20 +269,42 @@ impl ControllerConfig {
         pos("omega_n", self.omega_n)?;
         pos("fix_timeout_s", self.fix_timeout_s)?;
         pos("gap_s", self.gap_s)?;
-        pos("filter.sample_rate_hz", self.filter.sample_rate_hz)?;
-        if self.filter.order > 8 {
+        let e = &self.estimator;
+        pos("estimator.fix_rate_hz", e.fix_rate_hz)?;
+        if !(1..=8).contains(&e.butterworth.order) {
             return Err(ConfigError::Invalid(format!(
-                "filter.order {} is above 8",
-                self.filter.order
+                "estimator.butterworth.order {} is not within 1..=8",
+                e.butterworth.order
             )));
         }
-        if self.filter.order > 0
-            && !(self.filter.cutoff_hz > 0.0
-                && self.filter.cutoff_hz < self.filter.sample_rate_hz / 2.0)
+        pos(
+            "estimator.butterworth.cutoff_per_crossover",
+            e.butterworth.cutoff_per_crossover,
+        )?;
+        if e.kind == EstimatorKind::Butterworth {
+            let fc = e.butterworth_cutoff_hz(self.omega_n);
+            if !(fc > 0.0 && fc < e.fix_rate_hz / 2.0) {
+                return Err(ConfigError::Invalid(format!(
+                    "estimator.butterworth: the cutoff {fc} Hz (cutoff_hz, or cutoff_per_crossover × 3.06 ω_n) must lie between 0 and half the fix rate"
+                )));
+            }
+        }
+        let k = &e.kalman;
+        pos("estimator.kalman.position_sigma_m", k.position_sigma_m)?;
+        pos("estimator.kalman.heading_sigma_deg", k.heading_sigma_deg)?;
+        pos(
+            "estimator.kalman.bandwidth_per_crossover",
+            k.bandwidth_per_crossover,
+        )?;
+        pos(
+            "estimator.kalman.bias_bandwidth_per_omega_n",
+            k.bias_bandwidth_per_omega_n,
+        )?;
+        if let Some(l) = k.actuator_lag_s
+            && !(l.is_finite() && l >= 0.0)
         {
             return Err(ConfigError::Invalid(format!(
-                "filter.cutoff_hz {} must lie between 0 and half the sample rate",
-                self.filter.cutoff_hz
+                "estimator.kalman.actuator_lag_s must be 0 or more, got {l}"
             )));
         }
         if !(12..=protocol::nmea::MAX_LINE_BYTES).contains(&self.max_sentence_chars) {

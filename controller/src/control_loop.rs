@@ -10,10 +10,10 @@ use protocol::frame::{FLAG_SAFE_STATE, FLAG_SATURATED, FRAME_VERSION};
 use protocol::nmea::{DayClock, LineFramer, NmeaError, Sentence, parse_sentence_with_limit};
 use protocol::{JetCommandFrame, LocalFrame};
 
-use crate::allocation::{Allocation, Allocator};
+use crate::allocation::{Allocation, Allocator, IdleSide};
 use crate::config::{ConfigError, ControllerConfig, PositionSentence};
-use crate::law::{Gains, LawInput, LawState, NominalModel, control_law};
-use crate::position_filter::{Butterworth, Channel};
+use crate::estimator::{self, AxisEstimator};
+use crate::law::{Gains, LawInput, LawState, NominalModel, commanded_acceleration, control_law};
 
 /// Which input a chunk of bytes came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -67,7 +67,7 @@ pub struct ControlLoop {
     target: Vector3<f64>,
     lever_arm: Vector2<f64>,
     framers: [LineFramer; 2],
-    channels: [Channel; 3],
+    estimators: [AxisEstimator; 3],
     law: LawState,
     /// Last measured ψ, unwrapped, and when (monotonic) it arrived.
     heading: Option<(f64, f64)>,
@@ -79,6 +79,9 @@ pub struct ControlLoop {
     day_clock: DayClock,
     last_azimuth: [f64; 3],
     last_saturated: bool,
+    idle_side: IdleSide,
+    /// Since when (fix time) the other idle side has saved more than one idle thrust.
+    other_side_cheaper_since: Option<f64>,
     safe: Option<SafeReason>,
     seq: u32,
     out: Vec<u8>,
@@ -98,8 +101,7 @@ impl ControlLoop {
             pump.max_thrust_n,
             cfg.idle_null_space,
         );
-        let f = cfg.filter;
-        let channel = || Channel::new(Butterworth::new(f.order, f.cutoff_hz, f.sample_rate_hz));
+        let estimators = estimator::build(&cfg.estimator, cfg.omega_n, cfg.jets.thrust_lag_s());
         Ok(Self {
             model: NominalModel::new(geometry),
             gains: Gains::from_omega_n(cfg.omega_n),
@@ -112,7 +114,7 @@ impl ControlLoop {
             ),
             lever_arm: Vector2::new(cfg.antenna.x_m, cfg.antenna.y_m),
             framers: [LineFramer::new(), LineFramer::new()],
-            channels: [channel(), channel(), channel()],
+            estimators,
             law: LawState::default(),
             heading: None,
             last_fix: None,
@@ -121,6 +123,8 @@ impl ControlLoop {
             day_clock: DayClock::default(),
             last_azimuth: [0.0; 3],
             last_saturated: false,
+            idle_side: IdleSide::default(),
+            other_side_cheaper_since: None,
             safe: None,
             seq: 0,
             out: Vec::with_capacity(256),
@@ -261,6 +265,25 @@ impl ControlLoop {
         self.counters.frames += 1;
     }
 
+    /// The idle lift stays on its side until the other has saved more than one idle thrust
+    /// for as long as a jet takes to turn round (π / φ̇_max, 3.7 s): a shorter saving costs
+    /// less than the turn, during which the jets push the wrong way (see [`crate::allocation`]).
+    fn allocate_holding_side(&mut self, demand: &Vector3<f64>, t: f64) -> Allocation {
+        let a = self.allocator.allocate_on(demand, self.idle_side);
+        if a.other_side_saving_n <= self.allocator.idle_thrust_n {
+            self.other_side_cheaper_since = None;
+            return a;
+        }
+        let since = *self.other_side_cheaper_since.get_or_insert(t);
+        let turn_s = std::f64::consts::PI / self.cfg.jets.max_azimuth_rate_radps.max(1e-6);
+        if t - since < turn_s {
+            return a;
+        }
+        self.other_side_cheaper_since = None;
+        self.idle_side = self.idle_side.other();
+        self.allocator.allocate_on(demand, self.idle_side)
+    }
+
     fn on_fix(&mut self, time_of_day_s: f64, time_ms: u32, lat: f64, lon: f64, now_s: f64) {
         let t = self.day_clock.unwrap(time_of_day_s);
         if let Some((prev, _)) = self.last_fix
@@ -288,8 +311,8 @@ impl ControlLoop {
             );
         }
         if gap {
-            for c in &mut self.channels {
-                c.reset();
+            for e in &mut self.estimators {
+                e.reset();
             }
         }
         self.last_fix = Some((t, time_ms));
@@ -310,7 +333,7 @@ impl ControlLoop {
         let mut filtered = Vector3::zeros();
         let mut rate = Vector3::zeros();
         for i in 0..3 {
-            let (y, r) = self.channels[i].update(t, measured[i]);
+            let (y, r) = self.estimators[i].update(t, measured[i]);
             filtered[i] = y;
             rate[i] = r;
         }
@@ -329,12 +352,18 @@ impl ControlLoop {
             &input,
             self.cfg.paper_rdot_term,
         );
-        let allocation = self.allocator.allocate(&demand);
+        let allocation = self.allocate_holding_side(&demand, t);
         self.last_saturated = allocation.saturated();
         if allocation.saturated() {
             self.counters.saturated += 1;
         }
         self.last_azimuth = allocation.azimuth_rad;
+        if self.estimators[0].uses_input() {
+            let a = commanded_acceleration(&self.model, &filtered, &rate, &allocation.achieved);
+            for i in 0..3 {
+                self.estimators[i].set_input(a[i]);
+            }
+        }
         let frame = JetCommandFrame {
             version: FRAME_VERSION,
             seq: self.seq,

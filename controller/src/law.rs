@@ -30,14 +30,18 @@ impl Gains {
 pub struct NominalModel {
     pub geometry: Geometry,
     pub mass_matrix: Matrix3<f64>,
+    pub mass_matrix_inverse: Matrix3<f64>,
 }
 
 impl NominalModel {
     pub fn new(geometry: Geometry) -> Self {
         let mass_matrix = geometry.mass_matrix();
+        // M is symmetric positive definite for any CM inside the triangle (tested in platform).
+        let mass_matrix_inverse = mass_matrix.try_inverse().unwrap_or_else(Matrix3::zeros);
         Self {
             geometry,
             mass_matrix,
+            mass_matrix_inverse,
         }
     }
 }
@@ -101,6 +105,21 @@ pub fn control_law(
         q_c -= model.mass_matrix * s_nu;
     }
     q_c
+}
+
+/// The acceleration of the pose in {I} that a body force/torque `achieved` gives the nominal
+/// model at `pose` moving at `pose_rate`: R M⁻¹ (q_c + q(r)), the inverse of (19) without its
+/// feedback. For an unsaturated allocation it is f_fb itself; it is the Kalman filter's input.
+pub fn commanded_acceleration(
+    model: &NominalModel,
+    pose: &Vector3<f64>,
+    pose_rate: &Vector3<f64>,
+    achieved: &Vector3<f64>,
+) -> Vector3<f64> {
+    let r_ib = rotation(pose.z);
+    let nu = r_ib.transpose() * pose_rate;
+    let q = achieved + model.geometry.coriolis_like_q(nu.z);
+    r_ib * (model.mass_matrix_inverse * q)
 }
 
 #[cfg(test)]

@@ -8,7 +8,9 @@
 pub mod allocation;
 pub mod config;
 pub mod control_loop;
+pub mod estimator;
 pub mod law;
+pub mod loop_analysis;
 pub mod position_filter;
 pub mod process;
 

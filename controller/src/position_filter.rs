@@ -72,6 +72,17 @@ impl Butterworth {
             s.settle(v);
         }
     }
+
+    /// The sections' delay states, two per section (for the loop analysis).
+    pub fn state(&self) -> Vec<f64> {
+        self.sections.iter().flat_map(|s| s.s).collect()
+    }
+
+    pub fn set_state(&mut self, v: &[f64]) {
+        for (s, pair) in self.sections.iter_mut().zip(v.chunks(2)) {
+            s.s = [pair[0], pair[1]];
+        }
+    }
 }
 
 /// One filtered, differentiated channel.
@@ -118,6 +129,20 @@ impl Channel {
 
     pub fn rate(&self) -> f64 {
         self.rate
+    }
+
+    /// The filter's delay states, then the last filtered value (for the loop analysis).
+    pub fn state(&self) -> Vec<f64> {
+        let mut v = self.filter.state();
+        v.push(self.last.map_or(0.0, |l| l.1));
+        v
+    }
+
+    /// Sets [`Self::state`]'s layout, as if the last sample came at `t_s`.
+    pub fn set_state(&mut self, v: &[f64], t_s: f64) {
+        let (filter, last) = v.split_at(v.len() - 1);
+        self.filter.set_state(filter);
+        self.last = Some((t_s, last[0]));
     }
 }
 

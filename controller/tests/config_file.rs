@@ -17,8 +17,52 @@ fn unknown_keys_and_bad_values_are_refused_with_the_file_named() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("x.toml") && e.contains("omega"), "{e}");
-    let e = ControllerConfig::from_toml_str("[filter]\ncutoff_hz = 3.0", "y.toml")
+    let e = ControllerConfig::from_toml_str(
+        "[estimator]\nkind = \"butterworth\"\n[estimator.butterworth]\ncutoff_hz = 3.0",
+        "y.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("cutoff_hz") && e.contains("half the fix rate"),
+        "{e}"
+    );
+    // The rule's cutoff is checked too: at ω_n = 1 rad/s, 8 × 3.06 / 2π = 3.9 Hz.
+    let e = ControllerConfig::from_toml_str(
+        "omega_n = 1.0\n[estimator]\nkind = \"butterworth\"",
+        "y.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("half the fix rate"), "{e}");
+    // The table before estimators existed is refused by name, not silently ignored.
+    let e = ControllerConfig::from_toml_str("[filter]\norder = 2", "old.toml")
         .unwrap_err()
         .to_string();
-    assert!(e.contains("cutoff_hz"), "{e}");
+    assert!(e.contains("filter") && e.contains("old.toml"), "{e}");
+    let e = ControllerConfig::from_toml_str("[estimator]\nkind = \"luenberger\"", "z.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("luenberger"), "{e}");
+    let e =
+        ControllerConfig::from_toml_str("[estimator.kalman]\nposition_sigma_m = -1.0", "z.toml")
+            .unwrap_err()
+            .to_string();
+    assert!(e.contains("position_sigma_m"), "{e}");
+}
+
+#[test]
+fn each_estimator_kind_loads_by_name() {
+    use controller::config::EstimatorKind;
+    for (name, kind) in [
+        ("none", EstimatorKind::None),
+        ("butterworth", EstimatorKind::Butterworth),
+        ("kalman", EstimatorKind::Kalman),
+    ] {
+        let c = ControllerConfig::from_toml_str(&format!("[estimator]\nkind = \"{name}\""), "k")
+            .unwrap();
+        assert_eq!(c.estimator.kind, kind);
+        assert_eq!(name.parse::<EstimatorKind>().unwrap(), kind);
+        assert_eq!(kind.name(), name);
+    }
 }

@@ -73,21 +73,43 @@ fn midnight_rollover_is_not_out_of_order() {
 #[test]
 fn heading_across_359_to_0_gives_no_rate_spike() {
     // Heading noise straddling north (the paper's target ψ = 0° is east here; the same holds
-    // for any heading crossing the wrap): ψ rate stays tiny.
-    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
-    let mut worst: f64 = 0.0;
-    for k in 0..2000 {
-        let h = if k % 2 == 0 { 359.8 } else { 0.2 } + 0.001 * k as f64 % 0.1;
-        epoch(&mut core, 43_200.0 + 0.2 * k as f64, 0.0, 0.0, h);
-        let r = core.last_record.unwrap();
-        worst = worst.max(r.rate.z.abs());
+    // for any heading crossing the wrap): the ψ rate is exactly what the same noise gives
+    // away from the wrap, with every estimator. A wrap bug would show as ~2π / 0.2 s.
+    use controller::config::EstimatorKind;
+    for kind in [
+        EstimatorKind::None,
+        EstimatorKind::Butterworth,
+        EstimatorKind::Kalman,
+    ] {
+        let mut cfg = ControllerConfig::default();
+        cfg.estimator.kind = kind;
+        // Each targets the heading it sits at, so both laws ask the same of the jets (the
+        // Kalman filter's input) and only the wrap differs.
+        let mut away = ControlLoop::new(cfg.clone()).unwrap();
+        cfg.target.psi_deg = 90.0;
+        let mut across = ControlLoop::new(cfg).unwrap();
+        let mut worst: f64 = 0.0;
+        for k in 0..2000 {
+            let d = if k % 2 == 0 { -0.2 } else { 0.2 } + 0.001 * k as f64 % 0.1;
+            let t = 43_200.0 + 0.2 * k as f64;
+            epoch(&mut across, t, 0.0, 0.0, (360.0 + d) % 360.0);
+            epoch(&mut away, t, 0.0, 0.0, 90.0 + d);
+            let (a, b) = (across.last_record.unwrap(), away.last_record.unwrap());
+            assert!(
+                (a.rate.z - b.rate.z).abs() < 1e-9 + 1e-6 * b.rate.z.abs(),
+                "{kind:?} fix {k}: ψ rate {} across north, {} away from it",
+                a.rate.z,
+                b.rate.z
+            );
+            worst = worst.max(a.rate.z.abs());
+        }
+        assert!(worst < 0.1, "{kind:?}: ψ rate spiked to {worst} rad/s");
+        let psi = across.last_record.unwrap().filtered.z;
+        assert!(
+            (platform::wrap_pi(psi - std::f64::consts::FRAC_PI_2)).abs() < 0.01,
+            "ψ = {psi}"
+        );
     }
-    assert!(worst < 0.01, "ψ rate spiked to {worst} rad/s");
-    let psi = core.last_record.unwrap().filtered.z;
-    assert!(
-        (platform::wrap_pi(psi - std::f64::consts::FRAC_PI_2)).abs() < 0.01,
-        "ψ = {psi}"
-    );
 }
 
 #[test]

@@ -347,14 +347,29 @@ pub fn run_report(
     Ok(())
 }
 
-/// One row of a sweep.
-#[derive(Debug, Clone, Copy, serde::Serialize)]
+/// One row of a sweep: the set, the estimator, and the run's whole summary (flattened, so
+/// `omega_n`, `energy_avg_kj`, `settle_s`, `jet_thrust_std_n`, … are keys of the row).
+#[derive(Debug, Clone, serde::Serialize)]
 pub struct SweepRow {
     pub set: u32,
-    pub omega_n: f64,
-    pub energy_avg_kj: f64,
-    pub pos_error_avg_m: f64,
-    pub pi: f64,
+    pub estimator: &'static str,
+    #[serde(flatten)]
+    pub summary: plant::Summary,
+}
+
+impl SweepRow {
+    pub fn omega_n(&self) -> f64 {
+        self.summary.omega_n
+    }
+    pub fn energy_avg_kj(&self) -> f64 {
+        self.summary.metrics.energy_avg_kj
+    }
+    pub fn pos_error_avg_m(&self) -> f64 {
+        self.summary.metrics.pos_error_avg_m
+    }
+    pub fn pi(&self) -> f64 {
+        self.summary.metrics.pi
+    }
 }
 
 /// Figs. 12 and 13 for a sweep, and `summary.md` with the table and the PI argmin per set.
@@ -375,7 +390,7 @@ pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()>
                     format!("set {s}"),
                     rows.iter()
                         .filter(|r| r.set == s)
-                        .map(|r| (r.omega_n, f(r)))
+                        .map(|r| (r.omega_n(), f(r)))
                         .collect(),
                 )
             })
@@ -385,8 +400,8 @@ pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()>
     let root = BitMapBackend::new(&fig12, (1200, 450)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let (l, r) = root.split_horizontally(600);
-    let e = by(|r| r.energy_avg_kj / 1e3);
-    let p = by(|r| r.pos_error_avg_m);
+    let e = by(|r| r.energy_avg_kj() / 1e3);
+    let p = by(|r| r.pos_error_avg_m());
     fn as_ref(v: &[(String, Vec<(f64, f64)>)]) -> Vec<(&str, Vec<(f64, f64)>)> {
         v.iter().map(|(n, d)| (n.as_str(), d.clone())).collect()
     }
@@ -408,7 +423,7 @@ pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()>
     let fig13 = dir.join("fig13_pi.png");
     let root = BitMapBackend::new(&fig13, (700, 450)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let pi = by(|r| r.pi);
+    let pi = by(|r| r.pi());
     panel(
         &root,
         "Fig. 13: PI = Ē/2·10⁵ + ē/8 (Ē in kJ)",
@@ -423,12 +438,180 @@ pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()>
     for r in rows {
         md.push_str(&format!(
             "| {} | {:.2} | {:.0} | {:.3} | {:.4} |\n",
-            r.set, r.omega_n, r.energy_avg_kj, r.pos_error_avg_m, r.pi
+            r.set,
+            r.omega_n(),
+            r.energy_avg_kj(),
+            r.pos_error_avg_m(),
+            r.pi()
         ));
     }
     md.push_str(&format!(
         "\n{findings}\n\n![Fig. 12](fig12_energy_error.png)\n\n![Fig. 13](fig13_pi.png)\n"
     ));
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
+    Ok(())
+}
+
+/// `hil analyze --report`: the slow closed-loop poles against ω_n (real part and damping),
+/// a Bode plot of each axis's loop at the chosen ω_n, and `summary.md` with the table.
+pub fn analysis_report(
+    dir: &Path,
+    rows: &[controller::loop_analysis::AnalysisRow],
+    bode: &controller::loop_analysis::LinearLoop,
+) -> Result<()> {
+    fonts();
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let poles = dir.join("poles.png");
+    let root = BitMapBackend::new(&poles, (1200, 450)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let (l, r) = root.split_horizontally(600);
+    // The poles that decide the loop: slower than 10 ω_n (jets' and filters' own fast poles
+    // are in the JSON).
+    let mut re = vec![];
+    let mut im = vec![];
+    for row in rows {
+        for p in row
+            .poles
+            .iter()
+            .filter(|p| p[0].hypot(p[1]) < 10.0 * row.omega_n)
+        {
+            re.push((row.omega_n, p[0] / row.omega_n));
+            im.push((row.omega_n, p[1] / row.omega_n));
+        }
+    }
+    let damping: Curve = rows.iter().map(|r| (r.omega_n, r.damping)).collect();
+    let design: Curve = rows.iter().map(|r| (r.omega_n, -1.0)).collect();
+    scatter_panel(
+        &l,
+        &format!(
+            "slow closed-loop poles / ω_n ({})",
+            rows.first().map_or("", |r| r.estimator)
+        ),
+        &[("Re s/ω_n", re), ("Im s/ω_n", im), ("design −1", design)],
+    )?;
+    panel(
+        &r,
+        "smallest damping ratio of the closed loop",
+        "ω_n (rad/s)",
+        "ζ",
+        &[("ζ", damping)],
+    )?;
+    root.present().map_err(|e| anyhow!("{e}"))?;
+
+    let bode_png = dir.join("bode.png");
+    let root = BitMapBackend::new(&bode_png, (1200, 450)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let (l, r) = root.split_horizontally(600);
+    let nyq = std::f64::consts::PI / bode.sample_s;
+    let omegas: Vec<f64> = (0..400)
+        .map(|i| 1e-3 * (nyq * 0.999 / 1e-3).powf(i as f64 / 399.0))
+        .collect();
+    let names = ["surge", "sway", "yaw"];
+    let mut mags = vec![];
+    let mut phases = vec![];
+    for (axis, name) in names.iter().enumerate() {
+        let g = bode.loop_gain(axis, &omegas);
+        mags.push((
+            *name,
+            omegas
+                .iter()
+                .zip(&g)
+                .map(|(w, g)| (w.log10(), 20.0 * g.norm().log10()))
+                .collect::<Curve>(),
+        ));
+        let mut prev = -270.0;
+        let ph: Curve = omegas
+            .iter()
+            .zip(&g)
+            .map(|(w, g)| {
+                let mut p = g.arg().to_degrees();
+                while p - prev > 180.0 {
+                    p -= 360.0;
+                }
+                while p - prev < -180.0 {
+                    p += 360.0;
+                }
+                prev = p;
+                (w.log10(), p)
+            })
+            .collect();
+        phases.push((*name, ph));
+    }
+    let title = format!("loop gain |L| at ω_n = {}", bode.omega_n);
+    panel(&l, &title, "log10 ω (rad/s)", "dB", &mags)?;
+    panel(&r, "phase of L", "log10 ω (rad/s)", "°", &phases)?;
+    root.present().map_err(|e| anyhow!("{e}"))?;
+
+    let o = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.1}"));
+    let mut md = String::from(
+        "# Closed-loop analysis\n\n| ω_n (rad/s) | estimator | stable | ζ min | PM (°) | GM (dB) | ω_c (rad/s) |\n|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        md.push_str(&format!(
+            "| {:.3} | {} | {} | {:.3} | {} | {} | {} |\n",
+            r.omega_n,
+            r.estimator,
+            r.stable,
+            r.damping,
+            o(r.phase_margin_deg),
+            o(r.gain_margin_db),
+            r.crossover_radps.map_or("—".into(), |x| format!("{x:.3}"))
+        ));
+    }
+    md.push_str("\n![poles](poles.png)\n\n![Bode](bode.png)\n");
+    std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
+    Ok(())
+}
+
+/// Points, not lines: several poles share each ω_n.
+fn scatter_panel(area: &Area, title: &str, series: &[(&str, Curve)]) -> Result<()> {
+    let pts = series.iter().flat_map(|s| s.1.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &(x, y) in pts {
+        if x.is_finite() && y.is_finite() {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    let pad = |a: f64, b: f64| ((b - a).abs() * 0.05).max(1e-6);
+    let (px, py) = (pad(x0, x1), pad(y0, y1));
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d((x0 - px)..(x1 + px), (y0 - py)..(y1 + py))
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("ω_n (rad/s)")
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    for (i, (name, pts)) in series.iter().enumerate() {
+        let c = COLORS[i % COLORS.len()];
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(*name)
+            .legend(move |(x, y)| Circle::new((x + 10, y), 3, c.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
     Ok(())
 }

@@ -27,9 +27,14 @@ pub fn default_noise() -> PathBuf {
 /// The controller configuration a scenario implies: its target, site, lever arm and ω_n;
 /// everything else (the controller's own nominal model) at its defaults.
 pub fn controller_config_for(s: &Scenario) -> ControllerConfig {
+    controller_config_from(ControllerConfig::default(), s)
+}
+
+/// `base` with what the scenario decides: target, site, lever arm, ω_n and the fix rate.
+pub fn controller_config_from(base: ControllerConfig, s: &Scenario) -> ControllerConfig {
     let mut c = ControllerConfig {
         omega_n: s.omega_n,
-        ..Default::default()
+        ..base
     };
     c.target.x_m = s.target.x_m;
     c.target.y_m = s.target.y_m;
@@ -39,7 +44,7 @@ pub fn controller_config_for(s: &Scenario) -> ControllerConfig {
     c.site.height_m = s.site.height_m;
     c.antenna.x_m = s.gps.antenna_x_m;
     c.antenna.y_m = s.gps.antenna_y_m;
-    c.filter.sample_rate_hz = s.gps.rate_hz;
+    c.estimator.fix_rate_hz = s.gps.rate_hz;
     c
 }
 

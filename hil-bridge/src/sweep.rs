@@ -6,6 +6,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{Context, Result, bail};
+use controller::config::EstimatorKind;
 use plant::Scenario;
 
 use crate::report::SweepRow;
@@ -45,6 +46,7 @@ pub fn sweep(
     scenarios: &[(u32, Scenario)],
     grid: &[f64],
     noise: &NoiseOptions,
+    estimator: EstimatorKind,
     progress: impl Fn() + Sync,
 ) -> Result<Vec<SweepRow>> {
     let jobs: Vec<(u32, &Scenario, f64)> = scenarios
@@ -67,17 +69,16 @@ pub fn sweep(
                     };
                     let mut sc = s.clone();
                     sc.omega_n = w;
-                    match simulate(&sc, controller_config_for(&sc), noise, None, false) {
+                    let mut cc = controller_config_for(&sc);
+                    cc.estimator.kind = estimator;
+                    match simulate(&sc, cc, noise, None, false) {
                         Ok(r) => {
-                            let m = &r.summary.metrics;
                             out.lock()
                                 .unwrap_or_else(|e| e.into_inner())
                                 .push(SweepRow {
                                     set,
-                                    omega_n: w,
-                                    energy_avg_kj: m.energy_avg_kj,
-                                    pos_error_avg_m: m.pos_error_avg_m,
-                                    pi: m.pi,
+                                    estimator: estimator.name(),
+                                    summary: r.summary,
                                 });
                         }
                         Err(e) => {
@@ -96,7 +97,7 @@ pub fn sweep(
         return Err(e);
     }
     let mut rows = out.into_inner().unwrap_or_else(|e| e.into_inner());
-    rows.sort_by(|a, b| a.set.cmp(&b.set).then(a.omega_n.total_cmp(&b.omega_n)));
+    rows.sort_by(|a, b| a.set.cmp(&b.set).then(a.omega_n().total_cmp(&b.omega_n())));
     Ok(rows)
 }
 
@@ -108,15 +109,15 @@ pub fn findings(rows: &[SweepRow]) -> String {
     sets.dedup();
     for s in sets {
         let r: Vec<&SweepRow> = rows.iter().filter(|r| r.set == s).collect();
-        let at = |w: f64| r.iter().find(|x| (x.omega_n - w).abs() < 1e-9);
+        let at = |w: f64| r.iter().find(|x| (x.omega_n() - w).abs() < 1e-9);
         let rising = r
             .windows(2)
-            .filter(|p| p[1].energy_avg_kj >= p[0].energy_avg_kj)
+            .filter(|p| p[1].energy_avg_kj() >= p[0].energy_avg_kj())
             .count();
-        let best = r.iter().min_by(|a, b| a.pi.total_cmp(&b.pi));
+        let best = r.iter().min_by(|a, b| a.pi().total_cmp(&b.pi()));
         let best_e = r
             .iter()
-            .min_by(|a, b| a.pos_error_avg_m.total_cmp(&b.pos_error_avg_m));
+            .min_by(|a, b| a.pos_error_avg_m().total_cmp(&b.pos_error_avg_m()));
         out.push_str(&format!(
             "- set {s}: Ē rises in {rising} of {} steps of ω_n",
             r.len().saturating_sub(1)
@@ -124,22 +125,24 @@ pub fn findings(rows: &[SweepRow]) -> String {
         if let (Some(a), Some(b)) = (at(0.04), at(0.11)) {
             out.push_str(&format!(
                 "; Ē(0.04)/Ē(0.11) = {:.2}",
-                a.energy_avg_kj / b.energy_avg_kj
+                a.energy_avg_kj() / b.energy_avg_kj()
             ));
         }
         if let (Some(a), Some(b)) = (at(0.02), at(0.04)) {
             out.push_str(&format!(
                 "; ē(0.02) = {:.2} m vs ē(0.04) = {:.2} m",
-                a.pos_error_avg_m, b.pos_error_avg_m
+                a.pos_error_avg_m(),
+                b.pos_error_avg_m()
             ));
         }
         if let Some(b) = best_e {
-            out.push_str(&format!("; ē smallest at ω_n = {:.2}", b.omega_n));
+            out.push_str(&format!("; ē smallest at ω_n = {:.2}", b.omega_n()));
         }
         if let Some(b) = best {
             out.push_str(&format!(
                 "; PI (Ē in kJ) smallest at ω_n = {:.2} (PI = {:.4})",
-                b.omega_n, b.pi
+                b.omega_n(),
+                b.pi()
             ));
         }
         out.push('\n');

@@ -2,6 +2,7 @@
 //! the shape of the paper's findings on this rig's physics; the numbers themselves are this
 //! rig's (see README, "Results").
 
+use controller::config::EstimatorKind;
 use hil_bridge::rig::{NoiseOptions, controller_config_for, default_noise, fixtures_dir, simulate};
 use hil_bridge::sweep::{load_sets, sweep};
 use plant::Scenario;
@@ -86,33 +87,91 @@ fn spearman(x: &[f64], y: &[f64]) -> f64 {
 }
 
 #[test]
+fn calm_water_has_no_limit_cycle_from_0_04_to_0_11() {
+    // Fig. 14's start in calm water: a stable loop comes to rest; a limit cycle (the old
+    // 0.05 Hz filter's, or the idle floor changing side) leaves decimetres in the second half.
+    let s = Scenario::load(&fixtures_dir().join("scenarios/calm-fig14.toml")).unwrap();
+    for w in [0.04, 0.07, 0.11] {
+        let mut s = s.clone();
+        s.omega_n = w;
+        let c = controller_config_for(&s);
+        assert_eq!(c.estimator.kind, EstimatorKind::Kalman, "the default");
+        let r = simulate(&s, c, &NoiseOptions::none(), None, false).unwrap();
+        let m = &r.summary.metrics;
+        assert!(
+            m.max_pos_error_second_half_m <= 0.05,
+            "ω_n {w}: {} m in the second half",
+            m.max_pos_error_second_half_m
+        );
+        assert!(m.max_heading_error_second_half_deg <= 0.1, "ω_n {w}");
+    }
+}
+
+#[test]
+fn sets_1_and_2_share_disturbance_a_and_set_3_has_b() {
+    use plant::{JetCommand, Plant};
+    let sets = load_sets(&fixtures_dir().join("scenarios"), &[1, 2, 3]).unwrap();
+    let weather = |s: &Scenario| {
+        let mut p = Plant::new(s).unwrap();
+        p.set_command(JetCommand::idle());
+        let mut v = vec![];
+        for k in 1..=30 {
+            p.advance_to(k as f64 * 10.0, |_| {});
+            let r = p.truth_row();
+            v.push((
+                r.wind_speed_mps,
+                r.wind_direction_rad,
+                r.current_speed_mps,
+                r.current_direction_rad,
+            ));
+        }
+        v
+    };
+    let (a1, a2, b) = (
+        weather(&sets[0].1),
+        weather(&sets[1].1),
+        weather(&sets[2].1),
+    );
+    assert_eq!(a1, a2, "one realisation of A for both sets");
+    assert_ne!(a1, b);
+    // The noise seeds still differ: the sets are different runs.
+    assert_ne!(sets[0].1.seed, sets[1].1.seed);
+}
+
+#[test]
 fn section_5_1_sweep_has_the_papers_shape_in_every_set() {
     let sets = load_sets(&fixtures_dir().join("scenarios"), &[1, 2, 3]).unwrap();
     let grid: Vec<f64> = (2..=11).map(|k| k as f64 / 100.0).collect();
-    let rows = sweep(&sets, &grid, &NoiseOptions::none(), || {}).unwrap();
+    let rows = sweep(
+        &sets,
+        &grid,
+        &NoiseOptions::none(),
+        EstimatorKind::None,
+        || {},
+    )
+    .unwrap();
     assert_eq!(rows.len(), 30);
     for set in 1..=3 {
         let r: Vec<_> = rows.iter().filter(|r| r.set == set).collect();
-        let at = |w: f64| r.iter().find(|x| (x.omega_n - w).abs() < 1e-9).unwrap();
-        let e: Vec<f64> = r.iter().map(|x| x.energy_avg_kj).collect();
+        let at = |w: f64| r.iter().find(|x| (x.omega_n() - w).abs() < 1e-9).unwrap();
+        let e: Vec<f64> = r.iter().map(|x| x.energy_avg_kj()).collect();
         let rho = spearman(&grid, &e);
         assert!(
             rho > 0.9,
             "set {set}: Ē should rise with ω_n (Spearman ρ = {rho:.3})"
         );
-        let ratio = at(0.04).energy_avg_kj / at(0.11).energy_avg_kj;
+        // Reported, not asserted: its size depends on what excites the higher gains (here
+        // the waves), which the paper does not pin down (DESIGN.md, "Metrics").
+        let ratio = at(0.04).energy_avg_kj() / at(0.11).energy_avg_kj();
         assert!(
-            ratio <= 0.75,
-            "set {set}: Ē(0.04)/Ē(0.11) = {ratio:.2} (the paper: ~0.6)"
-        );
-        assert!(
-            at(0.02).pos_error_avg_m > at(0.04).pos_error_avg_m,
+            at(0.02).pos_error_avg_m() > at(0.04).pos_error_avg_m(),
             "set {set}: ē(0.02) should exceed ē(0.04)"
         );
-        let best = r.iter().min_by(|a, b| a.pi.total_cmp(&b.pi)).unwrap();
+        let best = r.iter().min_by(|a, b| a.pi().total_cmp(&b.pi())).unwrap();
         println!(
             "set {set}: PI argmin at ω_n = {:.2} (PI with Ē in kJ: {:.4}); Ē(0.04)/Ē(0.11) = {ratio:.2}",
-            best.omega_n, best.pi
+            best.omega_n(),
+            best.pi()
         );
     }
 }

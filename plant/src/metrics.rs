@@ -29,6 +29,8 @@ pub struct Metrics {
     max_pos_second_half: f64,
     max_heading_second_half_deg: f64,
     energy_kj: [f64; 3],
+    /// Welford's running (count, mean, M2) of each jet's applied thrust in the second half.
+    thrust_second_half: [(f64, f64, f64); 3],
 }
 
 /// The end-of-run figures.
@@ -45,6 +47,9 @@ pub struct MetricSummary {
     /// (it starts at the moment the platform crosses 5 m inward, so it is ≈ 5 m by design).
     pub max_pos_error_second_half_m: f64,
     pub max_heading_error_second_half_deg: f64,
+    /// The mean over the three jets of the standard deviation of the thrust they developed
+    /// in the second half, N: how busy the jets are holding station (noise and waves chased).
+    pub jet_thrust_std_n: f64,
 }
 
 impl Metrics {
@@ -69,6 +74,7 @@ impl Metrics {
             max_pos_second_half: 0.0,
             max_heading_second_half_deg: 0.0,
             energy_kj: [0.0; 3],
+            thrust_second_half: [(0.0, 0.0, 0.0); 3],
         }
     }
 
@@ -92,6 +98,13 @@ impl Metrics {
         if row.t_s >= self.second_half_from_s {
             self.max_pos_second_half = self.max_pos_second_half.max(pos);
             self.max_heading_second_half_deg = self.max_heading_second_half_deg.max(head);
+            for (acc, jet) in self.thrust_second_half.iter_mut().zip(&row.jets) {
+                let (n, mean, m2) = acc;
+                *n += 1.0;
+                let d = jet.thrust_n - *mean;
+                *mean += d / *n;
+                *m2 += d * (jet.thrust_n - *mean);
+            }
         }
         self.energy_kj = row.jets.map(|j| j.energy_kj);
     }
@@ -113,6 +126,12 @@ impl Metrics {
             max_heading_error_after_settle_deg: settled.then_some(self.max_heading_after_deg),
             max_pos_error_second_half_m: self.max_pos_second_half,
             max_heading_error_second_half_deg: self.max_heading_second_half_deg,
+            jet_thrust_std_n: self
+                .thrust_second_half
+                .iter()
+                .map(|&(n, _, m2)| if n > 1.0 { (m2 / n).sqrt() } else { 0.0 })
+                .sum::<f64>()
+                / 3.0,
         }
     }
 }
@@ -153,6 +172,20 @@ mod tests {
         assert!((s.pos_error_avg_m - 18.0 / 5.0).abs() < 1e-12);
         assert!((s.energy_avg_kj - 40.0).abs() < 1e-12);
         assert!((s.pi - (40.0 / 2e5 + 3.6 / 8.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn thrust_spread_is_over_the_second_half_only() {
+        let mut m = Metrics::new(0.0, 0.0, 0.0, 1.0, 4.0);
+        for (t, f) in [(0.0, 9000.0), (1.0, -9000.0), (2.0, 1000.0), (3.0, 3000.0)] {
+            let mut r = row(t, 0.0, 0.0, 0.0);
+            for j in &mut r.jets {
+                j.thrust_n = f;
+            }
+            m.record(&r);
+        }
+        // Second half: 1000 and 3000 on every jet, population σ = 1000.
+        assert!((m.summary().jet_thrust_std_n - 1000.0).abs() < 1e-9);
     }
 
     #[test]

@@ -94,7 +94,13 @@ pub struct Scenario {
     #[serde(default)]
     pub description: String,
     pub disturbance: Disturbance,
+    /// Seeds the GPS noise offsets and faults, and the disturbances unless
+    /// `disturbance_seed` is given.
     pub seed: u64,
+    /// Seeds the realisation of current, wind and waves. Scenarios of one disturbance set
+    /// share it (the paper's sets 1 and 2 run "under the same disturbance A").
+    #[serde(default)]
+    pub disturbance_seed: Option<u64>,
     pub duration_s: f64,
     pub omega_n: f64,
     pub start: StartPose,
@@ -136,6 +142,11 @@ impl Scenario {
             source,
         })?;
         Self::from_toml_str(&text, &shown)
+    }
+
+    /// The seed of the current, wind and wave realisation.
+    pub fn disturbance_seed(&self) -> u64 {
+        self.disturbance_seed.unwrap_or(self.seed)
     }
 
     /// The environment this scenario runs in.

@@ -63,7 +63,7 @@ impl Plant {
             .try_inverse()
             .ok_or(PlantError::SingularMassMatrix)?;
         let env_cfg = scenario.environment();
-        let mut env_rng = rng_for(scenario.seed, STREAM_ENVIRONMENT);
+        let mut env_rng = rng_for(scenario.disturbance_seed(), STREAM_ENVIRONMENT);
         let env = Environment::new(&env_cfg, &mut env_rng);
         let w0 = env.weather(0.0);
         let column = WetColumn {
@@ -78,7 +78,7 @@ impl Plant {
                 sea,
                 env_cfg.wave_components,
                 &column,
-                &mut rng_for(scenario.seed, STREAM_WAVES),
+                &mut rng_for(scenario.disturbance_seed(), STREAM_WAVES),
             )
         } else {
             WaveField::calm()

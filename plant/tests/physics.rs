@@ -202,8 +202,8 @@ fn run_hash(s: &Scenario, seconds: f64) -> String {
 
 #[test]
 fn determinism_same_seed_same_record_different_seed_different_record() {
-    let a = scenario("seed = 5");
-    let b = scenario("seed = 6");
+    let a = scenario("disturbance_seed = 5");
+    let b = scenario("disturbance_seed = 6");
     assert_eq!(run_hash(&a, 120.0), run_hash(&a, 120.0));
     assert_ne!(run_hash(&a, 120.0), run_hash(&b, 120.0));
 }

@@ -78,7 +78,28 @@ pub struct JetParams {
     /// Load (friction) torque at n_sh,max, N m; the load torque is proportional to shaft speed.
     pub load_torque_at_max_speed_nm: f64,
     /// Proportional gain K_m of the engine governor (Fig. 4), N m per rad/s of speed error.
+    ///
+    /// 290 places the governor's own speed loop (engine torque lag τ_d, shaft inertia I_r,
+    /// load b = T_f/ω) at damping 0.7, the usual tuning of a speed governor:
+    /// τ_d I_r s² + I_r s + (b + K_m) = 0 has ζ = ½ √(I_r / (τ_d (b + K_m))), so ζ = 0.7 needs
+    /// b + K_m = I_r / (4 ζ² τ_d) = 150 / (4 · 0.49 · 0.25) = 306 N m s, b = 1200 N m / 167.6
+    /// rad/s = 7.2. Then the thrust follows a demand as a second-order lag of ω₀ = 2.8 rad/s
+    /// (≈ 0.5 s), and K_m spans the engine's 1323 N m over 44 rpm of speed error, 2.7 % of
+    /// 1600 rpm: the proportional band of a marine diesel governor. The earlier 50 had no such
+    /// source and gave a 2.6 s lag (I_r / (b + K_m)), an overdamped governor slower than the
+    /// jets' 1 s azimuth lag.
     pub governor_gain_nm_per_radps: f64,
+}
+
+impl JetParams {
+    /// The thrust chain's first-order equivalent lag, s: I_r / (b + K_m), the time constant
+    /// the shaft speed follows a small change of demand with once the engine lag is folded in
+    /// (2ζ/ω₀ of the governor loop, see `governor_gain_nm_per_radps`).
+    pub fn thrust_lag_s(&self) -> f64 {
+        let b = self.load_torque_at_max_speed_nm
+            / (self.max_shaft_speed_rpm * 2.0 * std::f64::consts::PI / 60.0);
+        self.rotor_inertia_kgm2 / (b + self.governor_gain_nm_per_radps).max(1e-9)
+    }
 }
 
 impl Default for JetParams {
@@ -94,7 +115,7 @@ impl Default for JetParams {
             bollard_thrust_at_max_speed_n: 20_000.0,
             jet_velocity_at_max_speed_mps: 12.8,
             load_torque_at_max_speed_nm: 1200.0,
-            governor_gain_nm_per_radps: 50.0,
+            governor_gain_nm_per_radps: 290.0,
         }
     }
 }

@@ -220,11 +220,88 @@ fn sweep_prints_the_rows_as_json() {
     let rows = v["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
     for r in rows {
-        for k in ["set", "omega_n", "energy_avg_kj", "pos_error_avg_m", "pi"] {
-            assert!(r[k].is_number(), "{k}");
+        // The whole run summary rides along with the set and the estimator.
+        for k in [
+            "set",
+            "omega_n",
+            "energy_avg_kj",
+            "pos_error_avg_m",
+            "pi",
+            "settle_s",
+            "max_pos_error_second_half_m",
+            "jet_thrust_std_n",
+            "fixes_sent",
+        ] {
+            assert!(r[k].is_number(), "{k} in {r}");
         }
+        assert!(r["trajectory_sha256"].is_string());
+        // §5.1 runs without measurement noise the way §5 was run: exact fixes.
+        assert_eq!(r["estimator"], "none");
+        assert!(r["jet_thrust_std_n"].as_f64().unwrap() > 0.0);
     }
     assert!(rows[0]["energy_avg_kj"].as_f64() < rows[1]["energy_avg_kj"].as_f64());
+    let out = hil(&[
+        "sweep",
+        "--sets",
+        "1",
+        "--omega-n",
+        "0.04",
+        "--estimator",
+        "kalman",
+        "--json",
+    ]);
+    assert_eq!(json(&out)["rows"][0]["estimator"], "kalman");
+}
+
+#[test]
+fn analyze_prints_the_loop_per_omega_n_and_draws_its_report() {
+    let dir = std::env::temp_dir().join(format!("hil-analyze-{}", std::process::id()));
+    let out = hil(&[
+        "analyze",
+        "--omega-n",
+        "0.02:0.11:0.01",
+        "--json",
+        "--report",
+        dir.to_str().unwrap(),
+    ]);
+    let v = json(&out);
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 10);
+    for r in rows {
+        for k in ["omega_n", "damping", "phase_margin_deg", "crossover_radps"] {
+            assert!(r[k].is_number(), "{k} in {r}");
+        }
+        assert_eq!(r["estimator"], "kalman", "the controller's default");
+        assert_eq!(r["stable"], true, "{r}");
+        assert!(r["poles"].as_array().unwrap().len() > 10);
+        assert!(r.get("gain_margin_db").is_some());
+    }
+    for f in ["poles.png", "bode.png", "summary.md"] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    // The paper's §6.1 filter as it was (2nd order at 0.05 Hz): unstable from ω_n = 0.07.
+    let cfg = std::env::temp_dir().join(format!("hil-old-filter-{}.toml", std::process::id()));
+    std::fs::write(
+        &cfg,
+        "[estimator]\nkind = \"butterworth\"\n[estimator.butterworth]\ncutoff_hz = 0.05\n",
+    )
+    .unwrap();
+    let out = hil(&[
+        "analyze",
+        "--omega-n",
+        "0.04,0.09",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--json",
+    ]);
+    let _ = std::fs::remove_file(&cfg);
+    let v = json(&out);
+    assert_eq!(v["rows"][0]["stable"], true);
+    assert_eq!(v["rows"][1]["stable"], false, "{}", v["rows"][1]);
+    let out = hil(&["analyze", "--estimator", "luenberger"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("luenberger"));
 }
 
 #[test]

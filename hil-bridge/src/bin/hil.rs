@@ -4,10 +4,14 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
+use controller::ControllerConfig;
+use controller::config::EstimatorKind;
 use hil_bridge::faults::FaultConfig;
 use hil_bridge::launcher::{RunOptions, Scratch, Transport, run_processes};
 use hil_bridge::report::{run_report, sweep_report};
-use hil_bridge::rig::{NoiseOptions, controller_config_for, default_noise, fixtures_dir, simulate};
+use hil_bridge::rig::{
+    NoiseOptions, controller_config_from, default_noise, fixtures_dir, simulate,
+};
 use hil_bridge::sweep::{findings, load_sets, parse_grid, sweep};
 use plant::Scenario;
 use plant::truth::TruthRow;
@@ -32,6 +36,36 @@ enum Cmd {
     Sim(RunArgs),
     /// §5.1: the three sets over a grid of ω_n, in-process, in parallel (Figs. 12–13).
     Sweep(SweepArgs),
+    /// The linearised, sampled closed loop per ω_n: poles, damping, margins (the controller's
+    /// own model, estimator, law and allocation).
+    Analyze(AnalyzeArgs),
+}
+
+#[derive(Args, Debug)]
+struct AnalyzeArgs {
+    /// ω_n values: START:END:STEP (inclusive) or a comma list.
+    #[arg(long, default_value = "0.02:0.11:0.01")]
+    omega_n: String,
+    /// The estimator to analyse (default: the configuration's).
+    #[arg(long)]
+    estimator: Option<EstimatorKind>,
+    /// A controller configuration (TOML); default: the controller's defaults.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Linearise about this mean body force and moment the jets hold, "FX,FY,NZ" in N, N, N m
+    /// (default 0,0,0: calm water).
+    #[arg(long, default_value = "0,0,0")]
+    operating_force: String,
+    /// Write poles.png (poles against ω_n), bode.png (the loop at --bode-omega-n) and
+    /// summary.md here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// ω_n of the report's Bode plot (default 0.04).
+    #[arg(long, default_value_t = 0.04)]
+    bode_omega_n: f64,
+    /// Print {"rows": [...]} as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -65,6 +99,14 @@ struct RunArgs {
     /// Controller natural frequency ω_n, rad/s (default: the scenario's).
     #[arg(long)]
     omega_n: Option<f64>,
+    /// The controller's estimator: kalman (the default), butterworth (§6.1) or none (exact
+    /// fixes, differenced).
+    #[arg(long)]
+    estimator: Option<EstimatorKind>,
+    /// The controller's configuration (TOML, as `controller --config`); the scenario still
+    /// sets its target, site, antenna lever arm, ω_n and fix rate.
+    #[arg(long)]
+    controller_config: Option<PathBuf>,
     /// Override the scenario's duration, s.
     #[arg(long)]
     duration: Option<f64>,
@@ -93,6 +135,10 @@ struct SweepArgs {
     /// GPS noise recording for every run, or "none" (the default, as the paper's §5.1).
     #[arg(long, default_value = "none")]
     noise: String,
+    /// The controller's estimator. Default none: exact fixes, differenced, as §5's
+    /// noise-free simulations were run.
+    #[arg(long, default_value = "none")]
+    estimator: EstimatorKind,
     /// Directory holding the set scenarios.
     #[arg(long)]
     scenarios: Option<PathBuf>,
@@ -116,6 +162,8 @@ impl Default for RunArgs {
             noise_seed: None,
             faults: None,
             omega_n: None,
+            estimator: None,
+            controller_config: None,
             duration: None,
             report: None,
             truth_log: None,
@@ -186,6 +234,73 @@ fn prepare(a: &RunArgs) -> Result<(Scenario, NoiseOptions)> {
     ))
 }
 
+/// The controller configuration of a run: `--controller-config` (or the defaults) with the
+/// scenario's target, site and ω_n, and `--estimator` if given.
+fn controller_for(a: &RunArgs, s: &Scenario) -> Result<ControllerConfig> {
+    let base = match &a.controller_config {
+        Some(p) => ControllerConfig::load(p)?,
+        None => ControllerConfig::default(),
+    };
+    let mut c = controller_config_from(base, s);
+    if let Some(k) = a.estimator {
+        c.estimator.kind = k;
+    }
+    c.validate()?;
+    Ok(c)
+}
+
+fn analyze_command(a: &AnalyzeArgs) -> Result<()> {
+    use controller::loop_analysis::{LinearLoop, OperatingPoint, analyze};
+    let grid = parse_grid(&a.omega_n)?;
+    let mut cfg = match &a.config {
+        Some(p) => ControllerConfig::load(p)?,
+        None => ControllerConfig::default(),
+    };
+    if let Some(k) = a.estimator {
+        cfg.estimator.kind = k;
+    }
+    let f: Vec<f64> = a
+        .operating_force
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--operating-force {:?}", a.operating_force))?;
+    anyhow::ensure!(
+        f.len() == 3 && f.iter().all(|v| v.is_finite()),
+        "--operating-force takes three finite numbers FX,FY,NZ"
+    );
+    let op = OperatingPoint {
+        force_body: nalgebra::Vector3::new(f[0], f[1], f[2]),
+    };
+    let rows = analyze(&cfg, &grid, op)?;
+    if let Some(dir) = &a.report {
+        let mut c = cfg.clone();
+        c.omega_n = a.bode_omega_n;
+        let l = LinearLoop::new(&c, op)?;
+        hil_bridge::report::analysis_report(dir, &rows, &l)?;
+    }
+    if a.json {
+        println!("{}", serde_json::json!({ "rows": rows }));
+    } else {
+        println!("ω_n    estimator    stable  damping  PM (°)  GM (dB)  ω_c (rad/s)");
+        let o = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.1}"));
+        for r in &rows {
+            println!(
+                "{:.3}  {:<11}  {:<6}  {:>7.3}  {:>6}  {:>7}  {}",
+                r.omega_n,
+                r.estimator,
+                r.stable,
+                r.damping,
+                o(r.phase_margin_deg),
+                o(r.gain_margin_db),
+                r.crossover_radps
+                    .map_or("—".to_string(), |x| format!("{x:.3}"))
+            );
+        }
+    }
+    Ok(())
+}
+
 fn read_truth(path: &std::path::Path, every: usize) -> Result<Vec<TruthRow>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
@@ -239,19 +354,22 @@ fn main() -> Result<()> {
     protocol::shell::init_tracing("warn");
     let cli = Cli::parse();
     match cli.command.unwrap_or(Cmd::Run(RunArgs::default())) {
+        Cmd::Analyze(a) => analyze_command(&a)?,
         Cmd::Sim(a) => {
             if a.clock != "lockstep" {
                 bail!("hil sim runs in simulated time only (lockstep)");
             }
             let (s, noise) = prepare(&a)?;
+            let cc = controller_for(&a, &s)?;
             let r = simulate(
                 &s,
-                controller_config_for(&s),
+                cc.clone(),
                 &noise,
                 a.truth_log.as_deref(),
                 a.report.is_some(),
             )?;
             let mut v = serde_json::to_value(&r.summary)?;
+            v["estimator"] = cc.estimator.kind.name().into();
             // As `hil run` reports its bridge: the noise it added.
             v["bridge"] = serde_json::json!({ "noise": r.noise });
             if let Some(dir) = &a.report {
@@ -283,12 +401,14 @@ fn main() -> Result<()> {
                 .worker_threads(2)
                 .enable_all()
                 .build()?;
-            let v = rt.block_on(run_processes(
+            let cc = controller_for(&a, &s)?;
+            let mut v = rt.block_on(run_processes(
                 &s,
-                &controller_config_for(&s),
+                &cc,
                 &opts,
                 protocol::shell::shutdown_signal(),
             ))?;
+            v["estimator"] = cc.estimator.kind.name().into();
             if let (Some(dir), Some(t)) = (&a.report, &truth) {
                 let every = (1.0 / (s.gps.rate_hz * s.plant.step_s)).round().max(1.0) as usize;
                 run_report(
@@ -319,7 +439,7 @@ fn main() -> Result<()> {
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
             );
             let wall = std::time::Instant::now();
-            let rows = sweep(&sets, &grid, &noise, || bar.inc(1))?;
+            let rows = sweep(&sets, &grid, &noise, a.estimator, || bar.inc(1))?;
             bar.finish_and_clear();
             let text = findings(&rows);
             if let Some(dir) = &a.report {
@@ -331,11 +451,17 @@ fn main() -> Result<()> {
                     serde_json::json!({ "rows": rows, "wall_s": wall.elapsed().as_secs_f64() })
                 );
             } else {
-                println!("set  ω_n    Ē (kJ)      ē (m)   PI");
+                println!("set  ω_n    Ē (kJ)      ē (m)   PI      2nd-half max (m)  thrust σ (N)");
                 for r in &rows {
                     println!(
-                        "{:>3}  {:.2}  {:>10.0}  {:>6.3}  {:.4}",
-                        r.set, r.omega_n, r.energy_avg_kj, r.pos_error_avg_m, r.pi
+                        "{:>3}  {:.2}  {:>10.0}  {:>6.3}  {:.4}  {:>16.3}  {:>12.0}",
+                        r.set,
+                        r.omega_n(),
+                        r.energy_avg_kj(),
+                        r.pos_error_avg_m(),
+                        r.pi(),
+                        r.summary.metrics.max_pos_error_second_half_m,
+                        r.summary.metrics.jet_thrust_std_n
                     );
                 }
                 println!(
