@@ -263,6 +263,23 @@ impl ControlLoop {
         self.seq = self.seq.wrapping_add(1);
         frame.encode_into(&mut self.out);
         self.counters.frames += 1;
+        // The Kalman filter's input is what the jets are told: idle on held azimuths now, so
+        // its prediction across the outage is not driven by the last active command.
+        if let Some(r) = self.last_record
+            && self.estimators[0].uses_input()
+        {
+            let mut fc = nalgebra::SVector::<f64, 6>::zeros();
+            for i in 0..3 {
+                let (s, c) = self.last_azimuth[i].sin_cos();
+                fc[2 * i] = self.allocator.idle_thrust_n * s;
+                fc[2 * i + 1] = self.allocator.idle_thrust_n * c;
+            }
+            let achieved = self.allocator.j * fc;
+            let a = commanded_acceleration(&self.model, &r.filtered, &r.rate, &achieved);
+            for i in 0..3 {
+                self.estimators[i].set_input(a[i]);
+            }
+        }
     }
 
     /// The idle lift stays on its side until the other has saved more than one idle thrust

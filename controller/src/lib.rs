@@ -1,6 +1,7 @@
 //! The DP controller that would run on the platform, unchanged between simulation and sea:
-//! NMEA position and heading in, the Butterworth filter and differentiation of §6.1, the
-//! model-based law (19)–(22), the allocation (23)–(24), safe states, jet-command frames out.
+//! NMEA position and heading in, an estimator (Kalman by default; §6.1's Butterworth and
+//! differentiation; or none), the model-based law (19)–(22), the allocation (23)–(24), safe
+//! states, jet-command frames out. [`loop_analysis`] linearises that very code in closed loop.
 //!
 //! [`control_loop::ControlLoop`] is the sans-IO core; [`process`] is the thin tokio shell of
 //! the `controller` binary.

@@ -84,10 +84,15 @@ struct Equilibrium {
 }
 
 /// Where the loop is linearised: the body force/torque the jets hold on average (what the
-/// integral has learnt: current, wind), zero in calm water.
+/// integral has learnt: current, wind), and the water's speed past the cylinders; both zero in
+/// calm water.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct OperatingPoint {
     pub force_body: Vector3<f64>,
+    /// Relative current speed, m/s: the quadratic drag of (5a) linearised about it gives the
+    /// platform damping (the cross-flow value C_d ρ D' w₀ per cylinder, the smaller of the
+    /// two, so the analysis errs toward less damping). 0 leaves the platform undamped.
+    pub current_mps: f64,
 }
 
 const T0: f64 = 1000.0;
@@ -131,8 +136,8 @@ impl Equilibrium {
             cfg,
             &geometry,
             &pump,
-            &a0.thrust_n,
-            &a0.azimuth_rad,
+            (&a0.thrust_n, &a0.azimuth_rad),
+            op.current_mps,
             sample_s,
         );
         Ok(Self {
@@ -236,8 +241,8 @@ fn plant_discrete(
     cfg: &ControllerConfig,
     geometry: &Geometry,
     pump: &PumpJet,
-    thrust: &[f64; 3],
-    azimuth: &[f64; 3],
+    (thrust, azimuth): (&[f64; 3], &[f64; 3]),
+    current_mps: f64,
     sample_s: f64,
 ) -> (DMatrix<f64>, DMatrix<f64>) {
     let jets = &cfg.jets;
@@ -251,6 +256,26 @@ fn plant_discrete(
     let mut b = DMatrix::<f64>::zeros(n, 6);
     for k in 0..3 {
         a[(k, 3 + k)] = 1.0;
+    }
+    // Linearised drag: per cylinder C_d ρ D' w₀ against its own velocity (ν_xy + r ẑ × s_i).
+    let p = &geometry.params;
+    let per_cylinder =
+        p.drag_coefficient * p.water_density_kgm3 * geometry.drag_bracket * current_mps.abs();
+    let arm2: f64 = geometry
+        .cylinder_positions
+        .iter()
+        .map(|s| s.norm_squared())
+        .sum();
+    let damping = nalgebra::Matrix3::from_diagonal(&Vector3::new(
+        3.0 * per_cylinder,
+        3.0 * per_cylinder,
+        per_cylinder * arm2,
+    ));
+    let md = -(m_inv * damping);
+    for r in 0..3 {
+        for c in 0..3 {
+            a[(3 + r, 3 + c)] = md[(r, c)];
+        }
     }
     let b_load = pump.load_coefficient;
     let k_gov = jets.governor_gain_nm_per_radps;
@@ -546,8 +571,14 @@ mod tests {
             EstimatorKind::Kalman,
         ] {
             for q0 in [Vector3::zeros(), Vector3::new(8000.0, -3000.0, 2e4)] {
-                let eq =
-                    Equilibrium::new(&cfg(kind, 0.04), OperatingPoint { force_body: q0 }).unwrap();
+                let eq = Equilibrium::new(
+                    &cfg(kind, 0.04),
+                    OperatingPoint {
+                        force_body: q0,
+                        current_mps: 0.5,
+                    },
+                )
+                .unwrap();
                 let dim = PLANT_STATES + 3 * eq.est_eq[0].len() + 3;
                 let (z, _) = eq.step(&DVector::zeros(dim), None);
                 assert!(z.amax() < 1e-9, "{kind:?} {q0}: {}", z.amax());
@@ -610,9 +641,11 @@ mod tests {
             assert!(r.damping >= 0.6, "ω_n {}: ζ {}", r.omega_n, r.damping);
             assert!(r.phase_margin_deg.unwrap() >= 45.0, "ω_n {}", r.omega_n);
         }
-        // Under a mean load too (5 kN a jet's worth against current and wind).
+        // Under a mean load too (≈ 4 kN a jet against set B's current and wind), in its
+        // 0.5 m/s current.
         let op = OperatingPoint {
             force_body: Vector3::new(-12_000.0, 6_000.0, 0.0),
+            current_mps: 0.5,
         };
         let r = &analyze(&ControllerConfig::default(), &[0.04], op).unwrap()[0];
         assert!(r.stable && r.damping >= 0.6, "{r:?}");

@@ -142,7 +142,11 @@ fn corrupted_and_hostile_sentences_are_counted_not_fatal() {
 
 #[test]
 fn no_fix_for_longer_than_fix_timeout_gives_idle_and_held_azimuths_then_a_bumpless_return() {
-    let cfg = ControllerConfig::default();
+    // Fixes frozen at one place whatever the jets do: a world only the model-free estimators
+    // can be bumpless in (the Kalman filter rightly predicts a drift while the jets idle; its
+    // return is tested against the plant in hil-bridge/tests/bridge.rs).
+    let mut cfg = ControllerConfig::default();
+    cfg.estimator.kind = controller::config::EstimatorKind::Butterworth;
     let mut core = ControlLoop::new(cfg).unwrap();
     let mut last = None;
     for k in 0..300 {

@@ -56,6 +56,10 @@ struct AnalyzeArgs {
     /// (default 0,0,0: calm water).
     #[arg(long, default_value = "0,0,0")]
     operating_force: String,
+    /// Linearise the cylinders' quadratic drag about this relative current speed, m/s
+    /// (default 0: no hydrodynamic damping, the least damped case).
+    #[arg(long, default_value_t = 0.0)]
+    current_mps: f64,
     /// Write poles.png (poles against ω_n), bode.png (the loop at --bode-omega-n) and
     /// summary.md here.
     #[arg(long)]
@@ -139,6 +143,10 @@ struct SweepArgs {
     /// noise-free simulations were run.
     #[arg(long, default_value = "none")]
     estimator: EstimatorKind,
+    /// Keep the sets' current and wind but no waves: the control experiment that shows what
+    /// the waves cost at each ω_n.
+    #[arg(long)]
+    no_waves: bool,
     /// Directory holding the set scenarios.
     #[arg(long)]
     scenarios: Option<PathBuf>,
@@ -269,8 +277,14 @@ fn analyze_command(a: &AnalyzeArgs) -> Result<()> {
         f.len() == 3 && f.iter().all(|v| v.is_finite()),
         "--operating-force takes three finite numbers FX,FY,NZ"
     );
+    anyhow::ensure!(
+        a.current_mps.is_finite() && a.current_mps >= 0.0,
+        "--current-mps must be 0 or more, got {}",
+        a.current_mps
+    );
     let op = OperatingPoint {
         force_body: nalgebra::Vector3::new(f[0], f[1], f[2]),
+        current_mps: a.current_mps,
     };
     let rows = analyze(&cfg, &grid, op)?;
     if let Some(dir) = &a.report {
@@ -426,7 +440,14 @@ fn main() -> Result<()> {
                 .scenarios
                 .clone()
                 .unwrap_or_else(|| fixtures_dir().join("scenarios"));
-            let sets = load_sets(&dir, &a.sets)?;
+            let mut sets = load_sets(&dir, &a.sets)?;
+            if a.no_waves {
+                for (_, s) in &mut sets {
+                    let mut e = s.environment();
+                    e.wave_components = 0;
+                    s.environment = Some(e);
+                }
+            }
             let noise = NoiseOptions {
                 noise: (a.noise != "none").then(|| PathBuf::from(&a.noise)),
                 ..NoiseOptions::none()
