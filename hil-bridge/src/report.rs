@@ -433,16 +433,20 @@ pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()>
     )?;
     root.present().map_err(|e| anyhow!("{e}"))?;
     let mut md = String::from(
-        "# Sweep (§5.1)\n\n| set | ω_n (rad/s) | Ē (kJ) | ē (m) | PI |\n|---|---|---|---|---|\n",
+        "# Sweep (§5.1)\n\n| set | estimator | ω_n (rad/s) | Ē (kJ) | ē (m) | PI | second-half max (m) | thrust σ (N) |\n|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
+        let m = &r.summary.metrics;
         md.push_str(&format!(
-            "| {} | {:.2} | {:.0} | {:.3} | {:.4} |\n",
+            "| {} | {} | {:.2} | {:.0} | {:.3} | {:.4} | {:.3} | {:.0} |\n",
             r.set,
+            r.estimator,
             r.omega_n(),
             r.energy_avg_kj(),
             r.pos_error_avg_m(),
-            r.pi()
+            r.pi(),
+            m.max_pos_error_second_half_m,
+            m.jet_thrust_std_n
         ));
     }
     md.push_str(&format!(
