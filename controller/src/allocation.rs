@@ -77,6 +77,23 @@ fn fc_of_force(force: Vector2<f64>) -> Vector2<f64> {
 }
 
 impl Allocator {
+    /// The allocator and geometry a controller configuration implies: its own model's
+    /// geometry, its jets' idle and maximum thrust, its idle-floor choice.
+    pub fn for_config(
+        cfg: &crate::ControllerConfig,
+    ) -> Result<(Geometry, Self), crate::config::ConfigError> {
+        let geometry = Geometry::new(&cfg.model)
+            .map_err(|e| crate::config::ConfigError::Invalid(format!("model: {e}")))?;
+        let pump = platform::PumpJet::new(&cfg.jets);
+        let allocator = Self::new(
+            &geometry,
+            pump.idle_thrust(),
+            pump.max_thrust_n,
+            cfg.idle_null_space,
+        );
+        Ok((geometry, allocator))
+    }
+
     pub fn new(
         geometry: &Geometry,
         idle_thrust_n: f64,

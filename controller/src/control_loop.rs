@@ -5,7 +5,7 @@
 
 use nalgebra::{Vector2, Vector3};
 
-use platform::{Geometry, PumpJet, wrap_pi};
+use platform::wrap_pi;
 use protocol::frame::{FLAG_SAFE_STATE, FLAG_SATURATED, FRAME_VERSION};
 use protocol::nmea::{DayClock, LineFramer, NmeaError, Sentence, parse_sentence_with_limit};
 use protocol::{JetCommandFrame, LocalFrame};
@@ -92,15 +92,7 @@ pub struct ControlLoop {
 impl ControlLoop {
     pub fn new(cfg: ControllerConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
-        let geometry =
-            Geometry::new(&cfg.model).map_err(|e| ConfigError::Invalid(format!("model: {e}")))?;
-        let pump = PumpJet::new(&cfg.jets);
-        let allocator = Allocator::new(
-            &geometry,
-            pump.idle_thrust(),
-            pump.max_thrust_n,
-            cfg.idle_null_space,
-        );
+        let (geometry, allocator) = Allocator::for_config(&cfg)?;
         let estimators = estimator::build(&cfg.estimator, cfg.omega_n, cfg.jets.thrust_lag_s());
         Ok(Self {
             model: NominalModel::new(geometry),

@@ -100,15 +100,8 @@ const T0: f64 = 1000.0;
 impl Equilibrium {
     fn new(cfg: &ControllerConfig, op: OperatingPoint) -> Result<Self, ConfigError> {
         cfg.validate()?;
-        let geometry =
-            Geometry::new(&cfg.model).map_err(|e| ConfigError::Invalid(format!("model: {e}")))?;
+        let (geometry, allocator) = Allocator::for_config(cfg)?;
         let pump = PumpJet::new(&cfg.jets);
-        let allocator = Allocator::new(
-            &geometry,
-            pump.idle_thrust(),
-            pump.max_thrust_n,
-            cfg.idle_null_space,
-        );
         let model = NominalModel::new(geometry.clone());
         let gains = Gains::from_omega_n(cfg.omega_n);
         let sample_s = 1.0 / cfg.estimator.fix_rate_hz;

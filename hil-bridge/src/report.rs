@@ -33,6 +33,29 @@ type Curve = Vec<(f64, f64)>;
 /// A panel: title, y label, named curves.
 type Panel<'a> = (&'a str, &'a str, Vec<(&'a str, Curve)>);
 
+/// The finite extent (x0, x1, y0, y1) of some series; the unit square when there is none.
+fn bounds(series: &[(&str, Curve)]) -> (f64, f64, f64, f64) {
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &(x, y) in series.iter().flat_map(|s| s.1.iter()) {
+        if x.is_finite() && y.is_finite() {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if x0.is_finite() {
+        (x0, x1, y0, y1)
+    } else {
+        (0.0, 1.0, 0.0, 1.0)
+    }
+}
+
 /// One panel: named series of (x, y) against each other.
 fn panel(
     area: &Area,
@@ -41,24 +64,7 @@ fn panel(
     ylabel: &str,
     series: &[(&str, Vec<(f64, f64)>)],
 ) -> Result<()> {
-    let pts = series.iter().flat_map(|s| s.1.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
-    for &(x, y) in pts {
-        if x.is_finite() && y.is_finite() {
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-    }
-    if !x0.is_finite() {
-        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
-    }
+    let (x0, x1, y0, y1) = bounds(series);
     let pad = ((y1 - y0) * 0.08).max(1e-6);
     let (y0, y1) = (y0 - pad, y1 + pad);
     let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
@@ -546,9 +552,18 @@ pub fn analysis_report(
     panel(&r, "phase of L", "log10 ω (rad/s)", "°", &phases)?;
     root.present().map_err(|e| anyhow!("{e}"))?;
 
-    let o = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.1}"));
+    let mut md = format!("# Closed-loop analysis\n\n{}", analysis_table(rows));
+    md.push_str("\n![poles](poles.png)\n\n![Bode](bode.png)\n");
+    std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
+    Ok(())
+}
+
+/// The analysis rows as a Markdown table (for `summary.md` and the terminal).
+pub fn analysis_table(rows: &[controller::loop_analysis::AnalysisRow]) -> String {
+    let o =
+        |v: Option<f64>, digits: usize| v.map_or("—".to_string(), |x| format!("{x:.digits$}"));
     let mut md = String::from(
-        "# Closed-loop analysis\n\n| ω_n (rad/s) | estimator | stable | ζ min | PM (°) | GM (dB) | ω_c (rad/s) |\n|---|---|---|---|---|---|---|\n",
+        "| ω_n (rad/s) | estimator | stable | ζ min | PM (°) | GM (dB) | ω_c (rad/s) |\n|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         md.push_str(&format!(
@@ -557,36 +572,17 @@ pub fn analysis_report(
             r.estimator,
             r.stable,
             r.damping,
-            o(r.phase_margin_deg),
-            o(r.gain_margin_db),
-            r.crossover_radps.map_or("—".into(), |x| format!("{x:.3}"))
+            o(r.phase_margin_deg, 1),
+            o(r.gain_margin_db, 1),
+            o(r.crossover_radps, 3)
         ));
     }
-    md.push_str("\n![poles](poles.png)\n\n![Bode](bode.png)\n");
-    std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
-    Ok(())
+    md
 }
 
 /// Points, not lines: several poles share each ω_n.
 fn scatter_panel(area: &Area, title: &str, series: &[(&str, Curve)]) -> Result<()> {
-    let pts = series.iter().flat_map(|s| s.1.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
-    for &(x, y) in pts {
-        if x.is_finite() && y.is_finite() {
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-    }
-    if !x0.is_finite() {
-        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
-    }
+    let (x0, x1, y0, y1) = bounds(series);
     let pad = |a: f64, b: f64| ((b - a).abs() * 0.05).max(1e-6);
     let (px, py) = (pad(x0, x1), pad(y0, y1));
     let mut chart = ChartBuilder::on(area)

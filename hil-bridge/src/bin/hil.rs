@@ -296,21 +296,7 @@ fn analyze_command(a: &AnalyzeArgs) -> Result<()> {
     if a.json {
         println!("{}", serde_json::json!({ "rows": rows }));
     } else {
-        println!("ω_n    estimator    stable  damping  PM (°)  GM (dB)  ω_c (rad/s)");
-        let o = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.1}"));
-        for r in &rows {
-            println!(
-                "{:.3}  {:<11}  {:<6}  {:>7.3}  {:>6}  {:>7}  {}",
-                r.omega_n,
-                r.estimator,
-                r.stable,
-                r.damping,
-                o(r.phase_margin_deg),
-                o(r.gain_margin_db),
-                r.crossover_radps
-                    .map_or("—".to_string(), |x| format!("{x:.3}"))
-            );
-        }
+        print!("{}", hil_bridge::report::analysis_table(&rows));
     }
     Ok(())
 }
