@@ -1,17 +1,14 @@
 //! The GPS path of the rig, after the paper's §6.2: real measurement noise from recordings of
 //! stationary receivers superimposed on the simulated fixes, faults of real links, and the
 //! links themselves (UDP, serial, or a pty that the controller opens as a serial port).
-//! Also home of the `hil` launcher that runs plant, bridge and controller together.
+//! It knows NMEA and links (`protocol`), not the plant or the controller: it is the process a
+//! user puts on a real receiver's line. The rig that runs the three together is `rig`.
 //!
 //! [`recorded_noise`], [`noise_injector`], [`faults`] and [`pipeline`] are sans-IO;
 //! [`process`] is the `hil-bridge` binary's shell.
 
 pub mod faults;
-pub mod launcher;
 pub mod noise_injector;
 pub mod pipeline;
 pub mod process;
 pub mod recorded_noise;
-pub mod report;
-pub mod rig;
-pub mod sweep;

@@ -27,7 +27,7 @@ pub struct PathCounters {
     pub reordered: u64,
 }
 
-pub use plant::simulation::rng_for;
+pub use protocol::seeds::{Stream, rng_for};
 
 /// Byte- and chunk-level faults shared by both paths.
 #[derive(Debug)]
@@ -107,7 +107,7 @@ impl GpsPath {
         Self {
             framer: LineFramer::new(),
             injector,
-            chunk: ChunkFaults::new(faults, rng_for(seed, 10)),
+            chunk: ChunkFaults::new(faults, rng_for(seed, Stream::GpsFaults)),
             faults: faults.clone(),
             dropping: false,
             decided_at: None,
@@ -171,7 +171,7 @@ impl CommandPath {
     pub fn new(faults: &FaultConfig, seed: u64) -> Self {
         Self {
             dropout_probability: faults.dropout_probability,
-            chunk: ChunkFaults::new(faults, rng_for(seed, 11)),
+            chunk: ChunkFaults::new(faults, rng_for(seed, Stream::CommandFaults)),
             counters: PathCounters::default(),
         }
     }

@@ -15,7 +15,7 @@ use tokio::time::{Instant, sleep_until};
 
 use crate::faults::FaultConfig;
 use crate::noise_injector::{Jump, NoiseInjector};
-use crate::pipeline::{BaudQueue, CommandPath, GpsPath, PathCounters, rng_for};
+use crate::pipeline::{BaudQueue, CommandPath, GpsPath, PathCounters, Stream, rng_for};
 use crate::recorded_noise::{EastNorth, RecordedNoise, horizontal_std};
 
 /// The recording used when a position recording has no heading: Trimble's moving-baseline
@@ -93,7 +93,7 @@ pub fn build_injector(
             None => None,
         },
     };
-    let mut rng = rng_for(seed, 20);
+    let mut rng = rng_for(seed, Stream::NoiseOffsets);
     let pos_series = position.map(|p| p.1);
     if let Some(s) = &pos_series {
         summary.position_offset_s = rng.random::<f64>() * 2.0 * s.duration();

@@ -2,7 +2,6 @@
 //! simulated time. Commands are held between updates (zero-order hold).
 
 use nalgebra::Vector3;
-use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
 use thiserror::Error;
 
@@ -27,17 +26,7 @@ pub enum PlantError {
     Io(#[from] std::io::Error),
 }
 
-/// Independent, portable random streams per use, so that e.g. changing the number of wave
-/// components does not change the current. The plant takes streams 1–9; the bridge 10 on.
-pub fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
-    let mut key = [0u8; 32];
-    key[..8].copy_from_slice(&seed.to_le_bytes());
-    key[8..16].copy_from_slice(&stream.to_le_bytes());
-    ChaCha8Rng::from_seed(key)
-}
-
-const STREAM_ENVIRONMENT: u64 = 1;
-const STREAM_WAVES: u64 = 2;
+pub use protocol::seeds::{Stream, rng_for};
 /// How often the wave phasors are recomputed from sines and cosines rather than rotated.
 const REANCHOR_STEPS: u64 = 200;
 
@@ -63,7 +52,7 @@ impl Plant {
             .try_inverse()
             .ok_or(PlantError::SingularMassMatrix)?;
         let env_cfg = scenario.environment();
-        let mut env_rng = rng_for(scenario.disturbance_seed(), STREAM_ENVIRONMENT);
+        let mut env_rng = rng_for(scenario.disturbance_seed(), Stream::Environment);
         let env = Environment::new(&env_cfg, &mut env_rng);
         let w0 = env.weather(0.0);
         let column = WetColumn {
@@ -78,7 +67,7 @@ impl Plant {
                 sea,
                 env_cfg.wave_components,
                 &column,
-                &mut rng_for(scenario.disturbance_seed(), STREAM_WAVES),
+                &mut rng_for(scenario.disturbance_seed(), Stream::Waves),
             )
         } else {
             WaveField::calm()

@@ -1,6 +1,6 @@
 //! What crosses the rig's wires, and nothing of physics: NMEA 0183 sentences (parsing with
 //! checksums and limits, writing, line framing), WGS84 lat/lon ⇄ local metres, the jet-command
-//! frame, and link addresses (`udp://…`, `serial:///dev/…?baud=…`) with their async opening.
+//! frame, the named random streams every part of the rig seeds from, and link addresses (`udp://…`, `serial:///dev/…?baud=…`) with their async opening.
 //!
 //! Everything but [`link`] is sans-IO: functions and state machines fed bytes.
 
@@ -8,6 +8,7 @@ pub mod frame;
 pub mod geodesy;
 pub mod link;
 pub mod nmea;
+pub mod seeds;
 pub mod shell;
 
 pub use frame::{FrameDecoder, FrameError, JetCommandFrame};

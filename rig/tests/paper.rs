@@ -3,9 +3,9 @@
 //! rig's (see README, "Results").
 
 use controller::config::EstimatorKind;
-use hil_bridge::rig::{NoiseOptions, controller_config_for, default_noise, fixtures_dir, simulate};
-use hil_bridge::sweep::{load_sets, sweep};
 use plant::Scenario;
+use rig::harness::{NoiseOptions, controller_config_for, default_noise, fixtures_dir, simulate};
+use rig::sweep::{load_sets, sweep};
 
 fn fig16() -> Scenario {
     Scenario::load(&fixtures_dir().join("scenarios/paper-fig16.toml")).unwrap()

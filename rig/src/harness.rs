@@ -10,9 +10,9 @@ use controller::{ControlLoop, ControllerConfig, Input};
 use plant::truth::TruthRow;
 use plant::{PlantRun, Scenario, Summary};
 
-use crate::faults::FaultConfig;
-use crate::pipeline::GpsPath;
-use crate::process::{NoiseSummary, build_injector};
+use hil_bridge::faults::FaultConfig;
+use hil_bridge::pipeline::GpsPath;
+use hil_bridge::process::{NoiseSummary, build_injector};
 
 /// Where the rig's default inputs live (resolved at build time; overridable by flags).
 pub fn fixtures_dir() -> PathBuf {

@@ -9,8 +9,8 @@ use anyhow::{Context, Result, bail};
 use controller::config::EstimatorKind;
 use plant::Scenario;
 
+use crate::harness::{NoiseOptions, controller_config_for, simulate};
 use crate::report::SweepRow;
-use crate::rig::{NoiseOptions, controller_config_for, simulate};
 
 /// "START:END:STEP" (inclusive) or a comma list.
 pub fn parse_grid(s: &str) -> Result<Vec<f64>> {

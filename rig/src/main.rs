@@ -7,14 +7,12 @@ use clap::{Args, Parser, Subcommand};
 use controller::ControllerConfig;
 use controller::config::EstimatorKind;
 use hil_bridge::faults::FaultConfig;
-use hil_bridge::launcher::{RunOptions, Scratch, Transport, run_processes};
-use hil_bridge::report::{run_report, sweep_report};
-use hil_bridge::rig::{
-    NoiseOptions, controller_config_from, default_noise, fixtures_dir, simulate,
-};
-use hil_bridge::sweep::{findings, load_sets, parse_grid, sweep};
 use plant::Scenario;
 use plant::truth::TruthRow;
+use rig::harness::{NoiseOptions, controller_config_from, default_noise, fixtures_dir, simulate};
+use rig::launcher::{RunOptions, Scratch, Transport, run_processes};
+use rig::report::{run_report, sweep_report};
+use rig::sweep::{findings, load_sets, parse_grid, sweep};
 
 /// Hardware-in-the-loop rig for the DP controller of the triangular pump-jet platform.
 ///
@@ -22,7 +20,7 @@ use plant::truth::TruthRow;
 /// 3600 s, start (5 m, 5 m, 10°)) with the ZED-F9P recording's real GPS noise, lockstep, UDP:
 /// plant, hil-bridge and controller as three processes.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about)]
+#[command(name = "hil", version, about, long_about)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Cmd>,
@@ -291,12 +289,12 @@ fn analyze_command(a: &AnalyzeArgs) -> Result<()> {
         let mut c = cfg.clone();
         c.omega_n = a.bode_omega_n;
         let l = LinearLoop::new(&c, op)?;
-        hil_bridge::report::analysis_report(dir, &rows, &l)?;
+        rig::report::analysis_report(dir, &rows, &l)?;
     }
     if a.json {
         println!("{}", serde_json::json!({ "rows": rows }));
     } else {
-        print!("{}", hil_bridge::report::analysis_table(&rows));
+        print!("{}", rig::report::analysis_table(&rows));
     }
     Ok(())
 }

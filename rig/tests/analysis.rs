@@ -10,9 +10,9 @@
 use controller::ControllerConfig;
 use controller::config::EstimatorKind;
 use controller::loop_analysis::{LinearLoop, OperatingPoint};
-use hil_bridge::rig::{NoiseOptions, controller_config_from, fixtures_dir, simulate};
 use nalgebra::Vector3;
 use plant::Scenario;
+use rig::harness::{NoiseOptions, controller_config_from, fixtures_dir, simulate};
 
 /// Calm water, at rest at `start` (x m, y m, ψ rad) from the target, for `duration` s.
 fn step_scenario(start: Vector3<f64>, omega_n: f64, duration: f64) -> Scenario {

@@ -1,0 +1,9 @@
+//! The `hil` bench: the rig around plant, hil-bridge and controller. [`harness`] runs the
+//! loop in one process through the same sans-IO code as the processes; [`launcher`] runs the
+//! three binaries with their links wired; [`sweep`] runs §5.1's sets over ω_n; [`report`]
+//! draws runs, sweeps and the closed-loop analysis.
+
+pub mod harness;
+pub mod launcher;
+pub mod report;
+pub mod sweep;
