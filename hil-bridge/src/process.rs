@@ -260,10 +260,11 @@ async fn wake_at(t: Option<Instant>) {
     }
 }
 
-/// Runs the bridge until `shutdown`; `on_pty` is told the pty's path when one is made.
+/// Runs the bridge until `shutdown`; `on_ready` is told, once every link is open, the pty's
+/// path when one was made.
 pub async fn run(
     opts: Options,
-    on_pty: impl FnOnce(&str),
+    on_ready: impl FnOnce(Option<&str>) -> Result<()>,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<BridgeSummary> {
     opts.faults
@@ -282,12 +283,13 @@ pub async fn run(
         .await
         .context("opening --from")?;
     let mut _pty_slave = None;
+    let mut pty_path = None;
     let out_link = match &opts.to {
         Some(a) => Link::open(a, Role::Send).await.context("opening --to")?,
         None => {
             let (master, slave) = tokio_serial::SerialStream::pair().context("creating a pty")?;
             let path = tokio_serial::SerialPort::name(&slave).context("the pty has no name")?;
-            on_pty(&path);
+            pty_path = Some(path.clone());
             // Held open so the pty persists whether or not the controller has opened it yet.
             _pty_slave = Some(slave);
             Link::from_serial(master, format!("pty {path}"))
@@ -315,6 +317,7 @@ pub async fn run(
         _ => anyhow::bail!("--commands-from and --commands-to go together"),
     };
     tracing::info!(from = input.name(), to = outlet.link.name(), noise = ?noise.position_source, heading = ?noise.heading_source, "bridge running");
+    on_ready(pty_path.as_deref())?;
     tokio::pin!(shutdown);
     let (mut buf, mut cbuf) = (vec![0u8; 4096], vec![0u8; 4096]);
     let mut chunks = Vec::new();
@@ -367,9 +370,14 @@ pub async fn run(
     })
 }
 
-/// Prints the pty line the launcher (and a person) reads, flushed at once.
-pub fn announce_pty(path: &str) {
-    let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "pty: {path}");
-    let _ = out.flush();
+/// Tells a person the pty (on stderr: stdout carries only the JSON summary) and a supervisor
+/// too (the `--ready-file`, with `"pty"`).
+pub fn announce_ready(ready_file: Option<&std::path::Path>, pty: Option<&str>) -> Result<()> {
+    if let Some(p) = pty {
+        let mut err = std::io::stderr().lock();
+        let _ = writeln!(err, "pty: {p}");
+        let _ = err.flush();
+    }
+    let extra: Vec<(&str, &str)> = pty.map(|p| ("pty", p)).into_iter().collect();
+    protocol::shell::announce_ready(ready_file, &extra).context("writing --ready-file")
 }

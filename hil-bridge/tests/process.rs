@@ -2,7 +2,7 @@
 //! side as a serial port; garbage on the input never stops it; SIGTERM ends it cleanly with
 //! its summary.
 
-use std::io::{BufRead, BufReader};
+use std::io::BufReader;
 use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -23,6 +23,8 @@ async fn pty_carries_noisy_sentences_to_a_tokio_serial_reader_and_garbage_is_har
         .local_addr()
         .unwrap()
         .port();
+    let ready = std::env::temp_dir().join(format!("bridge-{}.ready", std::process::id()));
+    let _ = std::fs::remove_file(&ready);
     let mut child = Command::new(BIN)
         .args([
             "--from",
@@ -32,6 +34,8 @@ async fn pty_carries_noisy_sentences_to_a_tokio_serial_reader_and_garbage_is_har
             "--seed",
             "4",
         ])
+        .arg("--ready-file")
+        .arg(&ready)
         .args([
             "--noise",
             root.join("fixtures/gps-noise/gpsd_ublox-zed-f9p_hpg1.11.log")
@@ -43,12 +47,21 @@ async fn pty_carries_noisy_sentences_to_a_tokio_serial_reader_and_garbage_is_har
         .spawn()
         .unwrap();
     let mut stdout = BufReader::new(child.stdout.take().unwrap());
-    let mut first = String::new();
-    stdout.read_line(&mut first).unwrap();
-    let path = first
-        .trim()
-        .strip_prefix("pty: ")
-        .unwrap_or_else(|| panic!("first line {first:?}"))
+    // The pty is announced in the ready file (and on stderr for a person); stdout carries
+    // only the summary.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    let info: serde_json::Value = loop {
+        if let Ok(t) = std::fs::read_to_string(&ready) {
+            break serde_json::from_str(&t).unwrap();
+        }
+        assert!(std::time::Instant::now() < deadline, "no ready file");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    };
+    let _ = std::fs::remove_file(&ready);
+    assert_eq!(info["ready"], true);
+    let path = info["pty"]
+        .as_str()
+        .expect("the pty in the ready file")
         .to_string();
     let mut serial = tokio_serial::new(&path, 115_200)
         .open_native_async()

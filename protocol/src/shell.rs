@@ -1,4 +1,8 @@
-//! What every binary's thin shell does the same way: log set-up and the stop signal.
+//! What every binary's thin shell does the same way: log set-up, the stop signal, and telling
+//! a supervisor (the `hil` launcher, or a script) that it is ready and what it did, through
+//! files rather than log text, so neither depends on `RUST_LOG` nor on what stdout carries.
+
+use std::path::Path;
 
 /// Logs to stderr through `tracing`, filtered by `RUST_LOG` (default `default_filter`),
 /// coloured only on a terminal.
@@ -22,5 +26,62 @@ pub async fn shutdown_signal() {
     tokio::select! {
         _ = tokio::signal::ctrl_c() => {}
         _ = term.recv() => {}
+    }
+}
+
+/// Writes `json` to `path` so that a reader polling for the file never sees half of it (a
+/// temporary file beside it, then a rename).
+pub fn write_file_atomically(path: &Path, json: &str) -> std::io::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".part");
+    std::fs::write(&tmp, json)?;
+    std::fs::rename(&tmp, path)
+}
+
+/// `--ready-file`: once the links are open, one JSON object (`{"ready": true, …}`, e.g. the
+/// bridge's pty) written to the file, if one was asked for.
+pub fn announce_ready(path: Option<&Path>, extra: &[(&str, &str)]) -> std::io::Result<()> {
+    let Some(path) = path else { return Ok(()) };
+    let mut json = String::from("{\"ready\":true");
+    for (k, v) in extra {
+        json.push_str(&format!(",{}:{}", quote(k), quote(v)));
+    }
+    json.push('}');
+    write_file_atomically(path, &json)
+}
+
+/// A JSON string literal.
+fn quote(s: &str) -> String {
+    let mut out = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if (c as u32) < 0x20 => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ready_file_is_one_json_object_with_its_fields_escaped() {
+        let dir = std::env::temp_dir().join(format!("ready-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("x.ready");
+        announce_ready(Some(&p), &[("pty", "/dev/pts/7"), ("odd", "a\"b\\c\n")]).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert_eq!(
+            text,
+            r#"{"ready":true,"pty":"/dev/pts/7","odd":"a\"b\\c\u000a"}"#
+        );
+        assert!(!dir.join("x.ready.part").exists());
+        announce_ready(None, &[]).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

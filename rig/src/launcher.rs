@@ -11,7 +11,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, anyhow, bail};
 use controller::ControllerConfig;
 use plant::Scenario;
-use tokio::io::{AsyncBufReadExt, AsyncReadExt, BufReader};
+use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 
 use crate::harness::NoiseOptions;
@@ -65,15 +65,19 @@ struct Managed {
 }
 
 impl Managed {
-    /// Spawns and waits until a stderr line contains `ready` (each binary logs "… running").
+    /// Spawns with `--ready-file` and waits until the child writes it (once its links are
+    /// open); returns what it wrote. Readiness is a file, not a log line, so it holds whatever
+    /// `RUST_LOG` says.
     async fn start(
         name: &'static str,
         mut cmd: Command,
-        ready: &str,
+        ready_file: &Path,
         quiet: bool,
-    ) -> Result<(Self, Option<tokio::process::ChildStdout>)> {
-        cmd.stdin(Stdio::null())
-            .stdout(Stdio::piped())
+    ) -> Result<(Self, serde_json::Value)> {
+        cmd.arg("--ready-file")
+            .arg(ready_file)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .kill_on_drop(true);
         let mut child = cmd.spawn().with_context(|| format!("starting {name}"))?;
@@ -81,18 +85,11 @@ impl Managed {
             .stderr
             .take()
             .ok_or_else(|| anyhow!("{name}: no stderr"))?;
-        let stdout = child.stdout.take();
         let tail = Arc::new(Mutex::new(VecDeque::new()));
-        let (tx, rx) = tokio::sync::oneshot::channel();
-        let ready = ready.to_string();
         let t2 = tail.clone();
         tokio::spawn(async move {
             let mut lines = BufReader::new(stderr).lines();
-            let mut tx = Some(tx);
             while let Ok(Some(l)) = lines.next_line().await {
-                if tx.is_some() && l.contains(&ready) {
-                    let _ = tx.take().map(|t| t.send(()));
-                }
                 if !quiet {
                     eprintln!("[{name}] {l}");
                 }
@@ -104,12 +101,26 @@ impl Managed {
             }
         });
         let mut m = Managed { name, child, tail };
-        tokio::select! {
-            r = rx => { r.map_err(|_| anyhow!("{name} exited before it was ready: {}", m.tail_text()))?; }
+        let poll = async {
+            loop {
+                if let Ok(text) = std::fs::read_to_string(ready_file) {
+                    return text;
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+        };
+        let text = tokio::select! {
+            t = poll => t,
             _ = tokio::time::sleep(Duration::from_secs(20)) => bail!("{name} was not ready within 20 s: {}", m.tail_text()),
-            s = m.child.wait() => bail!("{name} exited ({}) before it was ready: {}", s.map(|s| s.to_string()).unwrap_or_default(), m.tail_text()),
-        }
-        Ok((m, stdout))
+            s = m.child.wait() => {
+                // Let the stderr reader catch the child's last words.
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                bail!("{name} exited ({}) before it was ready: {}", s.map(|s| s.to_string()).unwrap_or_default(), m.tail_text())
+            }
+        };
+        let info = serde_json::from_str(&text)
+            .with_context(|| format!("{name} wrote {text:?} as its ready file"))?;
+        Ok((m, info))
     }
 
     /// The child's error for a report: from its "Error:" line (anyhow's), without a
@@ -152,9 +163,9 @@ impl Managed {
     }
 }
 
-async fn start_controller(cmd: Command, quiet: bool) -> Result<Managed> {
+async fn start_controller(cmd: Command, dir: &Path, quiet: bool) -> Result<Managed> {
     Ok(
-        Managed::start("controller", cmd, "controller running", quiet)
+        Managed::start("controller", cmd, &dir.join("controller.ready"), quiet)
             .await?
             .0,
     )
@@ -251,57 +262,55 @@ pub async fn run_processes(
         controller_cmd.args(["--log", l.to_str().unwrap_or_default()]);
     }
 
-    bridge_cmd.arg("--json");
+    let bridge_summary = scratch.0.join("hil-bridge.json");
+    let plant_summary = scratch.0.join("plant.json");
+    // --json: the summary goes to the (discarded) stdout rather than the user's terminal.
+    bridge_cmd
+        .arg("--json")
+        .arg("--summary-file")
+        .arg(&bridge_summary);
     let mut children: Vec<Managed> = vec![];
-    // The bridge prints its summary (noise sources, counters) as JSON when it stops.
-    let mut bridge_out: Option<tokio::task::JoinHandle<String>> = None;
-    let collect = |mut r: Box<dyn tokio::io::AsyncRead + Unpin + Send>| {
-        tokio::spawn(async move {
-            let mut text = String::new();
-            let _ = r.read_to_string(&mut text).await;
-            text
-        })
-    };
     let result = async {
         match opts.transport {
             Transport::Udp => {
                 controller_cmd.args(["--position", &format!("udp://127.0.0.1:{controller_in}")]);
-                children.push(start_controller(controller_cmd, opts.quiet).await?);
+                children.push(start_controller(controller_cmd, &scratch.0, opts.quiet).await?);
                 bridge_cmd.args(["--to", &format!("udp://127.0.0.1:{controller_in}")]);
-                let (b, stdout) =
-                    Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet).await?;
+                let (b, _) = Managed::start(
+                    "hil-bridge",
+                    bridge_cmd,
+                    &scratch.0.join("hil-bridge.ready"),
+                    opts.quiet,
+                )
+                .await?;
                 children.push(b);
-                bridge_out = stdout.map(|o| collect(Box::new(o)));
             }
             Transport::Serial => {
                 bridge_cmd.arg("--pty");
-                let (b, stdout) =
-                    Managed::start("hil-bridge", bridge_cmd, "bridge running", opts.quiet).await?;
+                let (b, info) = Managed::start(
+                    "hil-bridge",
+                    bridge_cmd,
+                    &scratch.0.join("hil-bridge.ready"),
+                    opts.quiet,
+                )
+                .await?;
                 children.push(b);
-                let mut first = String::new();
-                let mut out =
-                    BufReader::new(stdout.ok_or_else(|| anyhow!("hil-bridge: no stdout"))?);
-                tokio::time::timeout(Duration::from_secs(10), out.read_line(&mut first))
-                    .await
-                    .context("waiting for the bridge's pty")??;
-                let pty = first
-                    .trim()
-                    .strip_prefix("pty: ")
-                    .ok_or_else(|| anyhow!("hil-bridge printed {first:?}, not its pty"))?
+                let pty = info["pty"]
+                    .as_str()
+                    .ok_or_else(|| anyhow!("hil-bridge's ready file names no pty: {info}"))?
                     .to_string();
-                bridge_out = Some(collect(Box::new(out)));
                 controller_cmd.args(["--position", &format!("serial://{pty}?baud=115200")]);
-                children.push(start_controller(controller_cmd, opts.quiet).await?);
+                children.push(start_controller(controller_cmd, &scratch.0, opts.quiet).await?);
             }
         }
         let mut plant_cmd = Command::new(&plant_bin);
         plant_cmd.args([
             "--scenario",
             scenario_file.to_str().unwrap_or_default(),
-            "--json",
             "--mode",
             "processes",
         ]);
+        plant_cmd.arg("--summary-file").arg(&plant_summary);
         plant_cmd.args([
             "--gps",
             &format!("udp://127.0.0.1:{bridge_in}"),
@@ -323,11 +332,14 @@ pub async fn run_processes(
         if let Some(l) = &opts.truth_log {
             plant_cmd.args(["--log", l.to_str().unwrap_or_default()]);
         }
-        let (plant, stdout) =
-            Managed::start("plant", plant_cmd, "plant running", opts.quiet).await?;
+        let (plant, _) = Managed::start(
+            "plant",
+            plant_cmd,
+            &scratch.0.join("plant.ready"),
+            opts.quiet,
+        )
+        .await?;
         children.push(plant);
-        let mut stdout = stdout.ok_or_else(|| anyhow!("plant: no stdout"))?;
-        let mut out = String::new();
         let plant_idx = children.len() - 1;
         tokio::pin!(shutdown);
         let status = tokio::select! {
@@ -337,10 +349,6 @@ pub async fn run_processes(
                 children[plant_idx].child.wait().await.context("waiting for the plant")?
             }
         };
-        stdout
-            .read_to_string(&mut out)
-            .await
-            .context("reading the plant's summary")?;
         // The others must still be alive: a dead controller or bridge is a failed run.
         for c in children.iter_mut().take(plant_idx) {
             if let Ok(Some(s)) = c.child.try_wait() {
@@ -353,7 +361,9 @@ pub async fn run_processes(
                 children[plant_idx].tail_text()
             );
         }
-        let mut v: serde_json::Value = serde_json::from_str(out.trim())
+        let out = std::fs::read_to_string(&plant_summary)
+            .with_context(|| format!("reading the plant's summary {}", plant_summary.display()))?;
+        let mut v: serde_json::Value = serde_json::from_str(&out)
             .with_context(|| format!("the plant's summary is not JSON: {out:?}"))?;
         // The plant sees only its own UDP link to the bridge; the rig's transport is the
         // controller's.
@@ -365,15 +375,10 @@ pub async fn run_processes(
         c.stop().await;
     }
     let mut v = result?;
-    if let Some(h) = bridge_out
-        && let Ok(Ok(text)) = tokio::time::timeout(Duration::from_secs(3), h).await
-    {
-        let last = text
-            .lines()
-            .rev()
-            .find(|l| l.starts_with('{'))
-            .unwrap_or("null");
-        v["bridge"] = serde_json::from_str(last).unwrap_or(serde_json::Value::Null);
-    }
+    // Written by the bridge as it stops (SIGTERM above).
+    let text = std::fs::read_to_string(&bridge_summary)
+        .with_context(|| format!("reading the bridge's summary {}", bridge_summary.display()))?;
+    v["bridge"] = serde_json::from_str(&text)
+        .with_context(|| format!("the bridge's summary is not JSON: {text:?}"))?;
     Ok(v)
 }

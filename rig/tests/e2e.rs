@@ -66,6 +66,39 @@ fn json(out: &Output) -> serde_json::Value {
 const SHORT: [&str; 4] = ["--duration", "120", "--quiet", "--json"];
 
 #[test]
+fn the_processes_start_and_report_whatever_rust_log_says() {
+    // Readiness and summaries travel in files, not in log lines: with the logs off, both
+    // transports still run, and the bridge's own summary still arrives.
+    for transport in ["udp", "serial"] {
+        let out = Command::new(bin_dir().join("hil"))
+            .args([
+                "run",
+                "--transport",
+                transport,
+                "--duration",
+                "20",
+                "--json",
+            ])
+            .env("RUST_LOG", "off")
+            .output()
+            .expect("running hil");
+        let v = json(&out);
+        assert_eq!(v["fixes_sent"], 100, "{transport}");
+        assert_eq!(v["transport"], transport);
+        assert!(
+            v["bridge"]["gps"]["lines_in"].as_u64().unwrap() >= 300,
+            "{transport}: {v}"
+        );
+        // Nothing logged; the bridge's one line for a person naming its pty is not a log.
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.lines().all(|l| l.contains("] pty: /dev/")),
+            "{transport}: nothing logged: {stderr}"
+        );
+    }
+}
+
+#[test]
 fn sim_udp_and_serial_give_the_same_trajectory_with_recorded_noise() {
     let sim = json(&hil(&[&["sim"][..], &SHORT[..]].concat()));
     let udp = json(&hil(

@@ -38,6 +38,12 @@ struct Cli {
     /// Write a CSV line per fix (measured, filtered, demanded and achieved force, commands).
     #[arg(long)]
     log: Option<PathBuf>,
+    /// Once the links are open, write {"ready": true} here (for a supervisor such as `hil`).
+    #[arg(long)]
+    ready_file: Option<PathBuf>,
+    /// At the end, write the counters (JSON) here.
+    #[arg(long)]
+    summary_file: Option<PathBuf>,
 }
 
 fn main() -> Result<()> {
@@ -57,7 +63,13 @@ fn main() -> Result<()> {
         .context("starting the runtime")?;
     rt.block_on(async {
         let links = Links::open(&cli.position, cli.heading.as_ref(), &cli.jets).await?;
-        run(cfg, links, cli.log, protocol::shell::shutdown_signal()).await?;
+        protocol::shell::announce_ready(cli.ready_file.as_deref(), &[])
+            .context("writing --ready-file")?;
+        let counters = run(cfg, links, cli.log, protocol::shell::shutdown_signal()).await?;
+        if let Some(p) = &cli.summary_file {
+            protocol::shell::write_file_atomically(p, &serde_json::to_string(&counters)?)
+                .with_context(|| format!("writing {}", p.display()))?;
+        }
         Ok(())
     })
 }

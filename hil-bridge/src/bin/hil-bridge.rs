@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Parser;
 use hil_bridge::faults::FaultConfig;
-use hil_bridge::process::{Options, announce_pty, run};
+use hil_bridge::process::{Options, announce_ready, run};
 use protocol::LinkAddress;
 
 /// Sits on the GPS path of the rig (the paper's §6.2): adds to each position (GGA, RMC) the
@@ -13,7 +13,7 @@ use protocol::LinkAddress;
 /// THS) the noise of a heading recording, re-encodes the sentences with correct checksums,
 /// and can inject faults: dropouts, latency, corrupted bytes, a position jump, duplicated and
 /// reordered datagrams, a baud-rate limit with a bounded queue. With --pty it makes a
-/// pseudo-terminal, prints "pty: /dev/pts/N" and writes there, for the controller to open as
+/// pseudo-terminal, prints "pty: /dev/pts/N" on stderr and writes there, for the controller to open as
 /// a serial port.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about)]
@@ -82,6 +82,13 @@ struct Cli {
     /// Print the summary as one JSON object on stdout at exit.
     #[arg(long)]
     json: bool,
+    /// Once the links are open, write {"ready": true} here, with "pty" under --pty (for a
+    /// supervisor such as `hil`).
+    #[arg(long)]
+    ready_file: Option<PathBuf>,
+    /// At exit, also write the summary (JSON) here.
+    #[arg(long)]
+    summary_file: Option<PathBuf>,
 }
 
 fn parse_window(s: &str) -> Result<[f64; 2], String> {
@@ -165,7 +172,16 @@ fn main() -> Result<()> {
         .enable_all()
         .build()
         .context("starting the runtime")?;
-    let summary = rt.block_on(run(opts, announce_pty, protocol::shell::shutdown_signal()))?;
+    let ready_file = cli.ready_file.clone();
+    let summary = rt.block_on(run(
+        opts,
+        |pty| announce_ready(ready_file.as_deref(), pty),
+        protocol::shell::shutdown_signal(),
+    ))?;
+    if let Some(p) = &cli.summary_file {
+        protocol::shell::write_file_atomically(p, &serde_json::to_string(&summary)?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
     if cli.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {

@@ -53,6 +53,12 @@ struct Cli {
     /// The `mode` reported in the summary.
     #[arg(long, default_value = "plant", hide = true)]
     mode: String,
+    /// Once the links are open, write {"ready": true} here (for a supervisor such as `hil`).
+    #[arg(long)]
+    ready_file: Option<PathBuf>,
+    /// At the end, also write the summary (JSON) here.
+    #[arg(long)]
+    summary_file: Option<PathBuf>,
 }
 
 fn seconds(name: &str, v: f64) -> Result<Duration> {
@@ -87,8 +93,14 @@ fn main() -> Result<()> {
         .context("starting the runtime")?;
     let summary = rt.block_on(async {
         let links = Links::open(&cli.gps, cli.heading_gps.as_ref(), &cli.commands).await?;
+        protocol::shell::announce_ready(cli.ready_file.as_deref(), &[])
+            .context("writing --ready-file")?;
         run(&scenario, opts, links, protocol::shell::shutdown_signal()).await
     })?;
+    if let Some(p) = &cli.summary_file {
+        protocol::shell::write_file_atomically(p, &serde_json::to_string(&summary)?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
     if cli.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
