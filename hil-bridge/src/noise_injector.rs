@@ -18,7 +18,7 @@ pub struct Jump {
     pub offset: EastNorth,
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct InjectorCounters {
     pub positions_rewritten: u64,
     pub headings_rewritten: u64,

@@ -14,7 +14,7 @@ use protocol::nmea::LineFramer;
 use crate::faults::FaultConfig;
 use crate::noise_injector::{Kind, NoiseInjector};
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct PathCounters {
     pub lines_in: u64,
     pub lines_out: u64,

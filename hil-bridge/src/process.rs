@@ -23,7 +23,7 @@ use crate::recorded_noise::{EastNorth, RecordedNoise, horizontal_std};
 pub const HEADING_FALLBACK: &str = "bosch_nmea_navsat_driver_trimble.log";
 
 /// Where the noise comes from, for the summary.
-#[derive(Debug, Clone, Serialize, Default)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
 pub struct NoiseSummary {
     pub position_source: Option<String>,
     pub position_std_m: Option<f64>,
@@ -35,7 +35,7 @@ pub struct NoiseSummary {
     pub heading_offset_s: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
 pub struct BridgeSummary {
     pub noise: NoiseSummary,
     pub gps: PathCounters,

@@ -12,7 +12,7 @@ use platform::wrap_pi;
 
 use crate::actuator::JetCommand;
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct CommandCounters {
     pub applied: u64,
     pub bad_crc: u64,

@@ -34,7 +34,7 @@ pub struct Metrics {
 }
 
 /// The end-of-run figures.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct MetricSummary {
     pub energy_avg_kj: f64,
     pub pos_error_avg_m: f64,

@@ -16,7 +16,7 @@ use crate::simulation::{Plant, PlantError};
 use crate::truth::TruthRecorder;
 
 /// The end-of-run summary, printed by the plant (and by `hil`). Units: SI, Ē in kJ.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct Summary {
     pub scenario: String,
     pub mode: String,

@@ -12,7 +12,9 @@ use plant::{PlantRun, Scenario, Summary};
 
 use hil_bridge::faults::FaultConfig;
 use hil_bridge::pipeline::GpsPath;
-use hil_bridge::process::{NoiseSummary, build_injector};
+use hil_bridge::process::{BridgeSummary, NoiseSummary, build_injector};
+
+use crate::summary::RunSummary;
 
 /// Where the rig's default inputs live (resolved at build time; overridable by flags).
 pub fn fixtures_dir() -> PathBuf {
@@ -48,6 +50,36 @@ pub fn controller_config_from(base: ControllerConfig, s: &Scenario) -> Controlle
     c
 }
 
+/// A controller configuration file under a scenario: the file wins where it sets `target`,
+/// `site`, `antenna` or `omega_n` (unless `omega_n_given`: a command-line ω_n, already in the
+/// scenario, wins over both); the scenario decides the rest of what
+/// [`controller_config_from`] takes from it.
+pub fn controller_config_from_file(
+    path: &Path,
+    s: &Scenario,
+    omega_n_given: bool,
+) -> Result<ControllerConfig> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let file = ControllerConfig::from_toml_str(&text, &path.display().to_string())?;
+    let keys: toml::Table =
+        toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let mut c = controller_config_from(file.clone(), s);
+    if keys.contains_key("target") {
+        c.target = file.target;
+    }
+    if keys.contains_key("site") {
+        c.site = file.site;
+    }
+    if keys.contains_key("antenna") {
+        c.antenna = file.antenna;
+    }
+    if keys.contains_key("omega_n") && !omega_n_given {
+        c.omega_n = file.omega_n;
+    }
+    Ok(c)
+}
+
 #[derive(Debug, Clone)]
 pub struct NoiseOptions {
     pub noise: Option<PathBuf>,
@@ -75,6 +107,20 @@ pub struct RigResult {
     pub summary: Summary,
     pub rows: Vec<TruthRow>,
     pub noise: NoiseSummary,
+    /// The GPS path's noise and counters, as the bridge process would report them.
+    pub bridge: BridgeSummary,
+    pub estimator: &'static str,
+}
+
+impl RigResult {
+    /// The run's one summary.
+    pub fn run_summary(&self) -> RunSummary {
+        RunSummary {
+            plant: self.summary.clone(),
+            estimator: self.estimator.into(),
+            bridge: self.bridge.clone(),
+        }
+    }
 }
 
 /// Runs `scenario` in one process. `keep_rows`: keep the truth rows at fix times.
@@ -100,6 +146,7 @@ pub fn simulate(
         &noise.faults,
     )?;
     let mut gps = GpsPath::new(injector, &noise.faults, noise.seed);
+    let estimator = controller.estimator.kind.name();
     let mut core = ControlLoop::new(controller)?;
     let wall = std::time::Instant::now();
     let mut chunks = Vec::new();
@@ -129,9 +176,58 @@ pub fn simulate(
         }
     }
     let summary = run.finish("sim", "none", "lockstep", wall.elapsed().as_secs_f64())?;
+    let bridge = BridgeSummary {
+        noise: noise_summary.clone(),
+        gps: gps.counters,
+        injector: gps.injector.counters,
+        ..Default::default()
+    };
     Ok(RigResult {
         summary,
         rows,
         noise: noise_summary,
+        bridge,
+        estimator,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_controller_file_keeps_what_it_sets_and_the_scenario_gives_the_rest() {
+        let s = Scenario::load(&fixtures_dir().join("scenarios/paper-fig16.toml")).unwrap();
+        let dir = std::env::temp_dir().join(format!("cc-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("c.toml");
+        std::fs::write(&f, "omega_n = 0.07\n[target]\nx_m = 3.0\ny_m = -2.0\npsi_deg = 45.0\n[estimator]\nkind = \"none\"\n").unwrap();
+        let c = controller_config_from_file(&f, &s, false).unwrap();
+        assert_eq!(
+            (c.target.x_m, c.target.y_m, c.target.psi_deg),
+            (3.0, -2.0, 45.0)
+        );
+        assert_eq!(c.omega_n, 0.07);
+        assert_eq!(c.estimator.kind, controller::config::EstimatorKind::None);
+        assert_eq!(
+            c.site,
+            controller_config_for(&s).site,
+            "the scenario's site"
+        );
+        // A command-line ω_n (already in the scenario) wins over the file's.
+        let mut s2 = s.clone();
+        s2.omega_n = 0.05;
+        assert_eq!(
+            controller_config_from_file(&f, &s2, true).unwrap().omega_n,
+            0.05
+        );
+        // A file that sets no target keeps the scenario's.
+        std::fs::write(&f, "[estimator]\nkind = \"butterworth\"\n").unwrap();
+        let c = controller_config_from_file(&f, &s, false).unwrap();
+        assert_eq!(c.target, controller_config_for(&s).target);
+        assert_eq!(c.omega_n, s.omega_n);
+        let e = controller_config_from_file(&dir.join("missing.toml"), &s, false).unwrap_err();
+        assert!(format!("{e:#}").contains("missing.toml"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

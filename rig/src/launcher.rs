@@ -15,6 +15,7 @@ use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 
 use crate::harness::NoiseOptions;
+use crate::summary::RunSummary;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Transport {
@@ -212,13 +213,13 @@ fn write_toml<T: serde::Serialize>(dir: &Path, name: &str, v: &T) -> Result<Path
     Ok(p)
 }
 
-/// Runs the rig as processes; returns the plant's summary (JSON) with mode "processes".
+/// Runs the rig as processes; returns the run's summary (mode "processes").
 pub async fn run_processes(
     scenario: &Scenario,
     controller: &ControllerConfig,
     opts: &RunOptions,
     shutdown: impl std::future::Future<Output = ()>,
-) -> Result<serde_json::Value> {
+) -> Result<RunSummary> {
     let scratch = Scratch::new()?;
     let scenario_file = write_toml(&scratch.0, "scenario.toml", scenario)?;
     let controller_file = write_toml(&scratch.0, "controller.toml", controller)?;
@@ -363,22 +364,26 @@ pub async fn run_processes(
         }
         let out = std::fs::read_to_string(&plant_summary)
             .with_context(|| format!("reading the plant's summary {}", plant_summary.display()))?;
-        let mut v: serde_json::Value = serde_json::from_str(&out)
-            .with_context(|| format!("the plant's summary is not JSON: {out:?}"))?;
+        let mut v: plant::Summary = serde_json::from_str(&out)
+            .with_context(|| format!("the plant's summary is not one: {out:?}"))?;
         // The plant sees only its own UDP link to the bridge; the rig's transport is the
         // controller's.
-        v["transport"] = opts.transport.name().into();
+        v.transport = opts.transport.name().into();
         Ok(v)
     }
     .await;
     for c in children.iter_mut().rev() {
         c.stop().await;
     }
-    let mut v = result?;
+    let plant = result?;
     // Written by the bridge as it stops (SIGTERM above).
     let text = std::fs::read_to_string(&bridge_summary)
         .with_context(|| format!("reading the bridge's summary {}", bridge_summary.display()))?;
-    v["bridge"] = serde_json::from_str(&text)
-        .with_context(|| format!("the bridge's summary is not JSON: {text:?}"))?;
-    Ok(v)
+    let bridge = serde_json::from_str(&text)
+        .with_context(|| format!("the bridge's summary is not one: {text:?}"))?;
+    Ok(RunSummary {
+        plant,
+        estimator: controller.estimator.kind.name().into(),
+        bridge,
+    })
 }

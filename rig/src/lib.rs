@@ -6,4 +6,5 @@
 pub mod harness;
 pub mod launcher;
 pub mod report;
+pub mod summary;
 pub mod sweep;

@@ -2,16 +2,20 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use controller::ControllerConfig;
 use controller::config::EstimatorKind;
 use hil_bridge::faults::FaultConfig;
 use plant::Scenario;
 use plant::truth::TruthRow;
-use rig::harness::{NoiseOptions, controller_config_from, default_noise, fixtures_dir, simulate};
+use rig::harness::{
+    NoiseOptions, controller_config_from, controller_config_from_file, default_noise, fixtures_dir,
+    simulate,
+};
 use rig::launcher::{RunOptions, Scratch, Transport, run_processes};
 use rig::report::{run_report, sweep_report};
+use rig::summary::RunSummary;
 use rig::sweep::{findings, load_sets, parse_grid, sweep};
 
 /// Hardware-in-the-loop rig for the DP controller of the triangular pump-jet platform.
@@ -30,8 +34,8 @@ struct Cli {
 enum Cmd {
     /// Plant, hil-bridge and controller as three OS processes with their links wired.
     Run(RunArgs),
-    /// The same loop in one process through the same sans-IO code (no sockets).
-    Sim(RunArgs),
+    /// The same loop in one process through the same sans-IO code (no sockets, lockstep).
+    Sim(CommonArgs),
     /// §5.1: the three sets over a grid of ω_n, in-process, in parallel (Figs. 12–13).
     Sweep(SweepArgs),
     /// The linearised, sampled closed loop per ω_n: poles, damping, margins (the controller's
@@ -70,17 +74,27 @@ struct AnalyzeArgs {
     json: bool,
 }
 
+/// What `hil run` adds to `hil sim`'s options: how the processes are linked and paced.
 #[derive(Args, Debug, Clone)]
 struct RunArgs {
-    /// Scenario file; default fixtures/scenarios/paper-fig16.toml.
-    #[arg(long)]
-    scenario: Option<PathBuf>,
+    #[command(flatten)]
+    common: CommonArgs,
     /// udp: every link on loopback UDP; serial: the controller reads the bridge's pty.
     #[arg(long, value_enum, default_value = "udp")]
     transport: Transport,
     /// lockstep (deterministic, fast) or realtime (paced by the wall clock).
     #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
     clock: String,
+    /// Do not forward the children's logs.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args, Debug, Clone, Default)]
+struct CommonArgs {
+    /// Scenario file; default fixtures/scenarios/paper-fig16.toml.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
     /// A stationary receiver's recording for the GPS noise, or "none". Default: the u-blox
     /// ZED-F9P recording in fixtures/gps-noise.
     #[arg(long)]
@@ -105,8 +119,9 @@ struct RunArgs {
     /// fixes, differenced).
     #[arg(long)]
     estimator: Option<EstimatorKind>,
-    /// The controller's configuration (TOML, as `controller --config`); the scenario still
-    /// sets its target, site, antenna lever arm, ω_n and fix rate.
+    /// The controller's configuration (TOML, as `controller --config`). The scenario's target,
+    /// site, antenna lever arm and ω_n apply where the file does not set them; --omega-n and
+    /// --estimator win over both.
     #[arg(long)]
     controller_config: Option<PathBuf>,
     /// Override the scenario's duration, s.
@@ -121,9 +136,6 @@ struct RunArgs {
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
-    /// Do not forward the children's logs.
-    #[arg(long)]
-    quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -159,27 +171,18 @@ struct SweepArgs {
 impl Default for RunArgs {
     fn default() -> Self {
         Self {
-            scenario: None,
+            common: CommonArgs {
+                heading_noise_scale: 1.0,
+                ..Default::default()
+            },
             transport: Transport::Udp,
             clock: "lockstep".into(),
-            noise: None,
-            heading_noise: None,
-            heading_noise_scale: 1.0,
-            noise_seed: None,
-            faults: None,
-            omega_n: None,
-            estimator: None,
-            controller_config: None,
-            duration: None,
-            report: None,
-            truth_log: None,
-            json: false,
             quiet: false,
         }
     }
 }
 
-fn prepare(a: &RunArgs) -> Result<(Scenario, NoiseOptions)> {
+fn prepare(a: &CommonArgs) -> Result<(Scenario, NoiseOptions)> {
     let path = a
         .scenario
         .clone()
@@ -241,13 +244,13 @@ fn prepare(a: &RunArgs) -> Result<(Scenario, NoiseOptions)> {
 }
 
 /// The controller configuration of a run: `--controller-config` (or the defaults) with the
-/// scenario's target, site and ω_n, and `--estimator` if given.
-fn controller_for(a: &RunArgs, s: &Scenario) -> Result<ControllerConfig> {
-    let base = match &a.controller_config {
-        Some(p) => ControllerConfig::load(p)?,
-        None => ControllerConfig::default(),
+/// scenario's target, site, lever arm and ω_n where the file does not set them, then
+/// `--omega-n` (already in the scenario) and `--estimator`.
+fn controller_for(a: &CommonArgs, s: &Scenario) -> Result<ControllerConfig> {
+    let mut c = match &a.controller_config {
+        Some(path) => controller_config_from_file(path, s, a.omega_n.is_some())?,
+        None => controller_config_from(ControllerConfig::default(), s),
     };
-    let mut c = controller_config_from(base, s);
     if let Some(k) = a.estimator {
         c.estimator.kind = k;
     }
@@ -318,34 +321,13 @@ fn read_truth(path: &std::path::Path, every: usize) -> Result<Vec<TruthRow>> {
     Ok(rows)
 }
 
-fn print_summary(v: &serde_json::Value, json: bool, extra: &str) {
+fn print_summary(v: &RunSummary, json: bool) -> Result<()> {
     if json {
-        println!("{v}");
+        println!("{}", serde_json::to_string(v)?);
     } else {
-        let g = |k: &str| v.get(k).map(|x| x.to_string()).unwrap_or_default();
-        println!(
-            "{} ({} / {} / {}), ω_n {}: {} s simulated in {} s; Ē {} kJ, ē {} m, PI {}; settled at {} s, then max {} m / {}° (second half: {} m / {}°); {} fixes, {} commands ({} rejected)\ntrajectory sha256 {}{extra}",
-            g("scenario"),
-            g("mode"),
-            g("transport"),
-            g("clock"),
-            g("omega_n"),
-            g("sim_s"),
-            g("wall_s"),
-            g("energy_avg_kj"),
-            g("pos_error_avg_m"),
-            g("pi"),
-            g("settle_s"),
-            g("max_pos_error_after_settle_m"),
-            g("max_heading_error_after_settle_deg"),
-            g("max_pos_error_second_half_m"),
-            g("max_heading_error_second_half_deg"),
-            g("fixes_sent"),
-            g("commands_applied"),
-            g("commands_rejected"),
-            g("trajectory_sha256")
-        );
+        println!("{}", v.human());
     }
+    Ok(())
 }
 
 fn main() -> Result<()> {
@@ -354,33 +336,18 @@ fn main() -> Result<()> {
     match cli.command.unwrap_or(Cmd::Run(RunArgs::default())) {
         Cmd::Analyze(a) => analyze_command(&a)?,
         Cmd::Sim(a) => {
-            if a.clock != "lockstep" {
-                bail!("hil sim runs in simulated time only (lockstep)");
-            }
             let (s, noise) = prepare(&a)?;
             let cc = controller_for(&a, &s)?;
-            let r = simulate(
-                &s,
-                cc.clone(),
-                &noise,
-                a.truth_log.as_deref(),
-                a.report.is_some(),
-            )?;
-            let mut v = serde_json::to_value(&r.summary)?;
-            v["estimator"] = cc.estimator.kind.name().into();
-            // As `hil run` reports its bridge: the noise it added.
-            v["bridge"] = serde_json::json!({ "noise": r.noise });
+            let r = simulate(&s, cc, &noise, a.truth_log.as_deref(), a.report.is_some())?;
+            let v = r.run_summary();
             if let Some(dir) = &a.report {
                 run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m))?;
             }
-            let extra = format!(
-                "\nnoise: position {:?}, heading {:?}",
-                r.noise.position_source, r.noise.heading_source
-            );
-            print_summary(&v, a.json, if a.json { "" } else { &extra });
+            print_summary(&v, a.json)?;
         }
-        Cmd::Run(a) => {
-            let (s, noise) = prepare(&a)?;
+        Cmd::Run(run) => {
+            let a = &run.common;
+            let (s, noise) = prepare(a)?;
             let scratch = Scratch::new()?;
             let truth = match (&a.truth_log, &a.report) {
                 (Some(p), _) => Some(p.clone()),
@@ -388,25 +355,24 @@ fn main() -> Result<()> {
                 (None, None) => None,
             };
             let opts = RunOptions {
-                transport: a.transport,
-                realtime: a.clock == "realtime",
+                transport: run.transport,
+                realtime: run.clock == "realtime",
                 noise,
                 truth_log: truth.clone(),
                 controller_log: None,
-                quiet: a.quiet,
+                quiet: run.quiet,
             };
             let rt = tokio::runtime::Builder::new_multi_thread()
                 .worker_threads(2)
                 .enable_all()
                 .build()?;
-            let cc = controller_for(&a, &s)?;
-            let mut v = rt.block_on(run_processes(
+            let cc = controller_for(a, &s)?;
+            let v = rt.block_on(run_processes(
                 &s,
                 &cc,
                 &opts,
                 protocol::shell::shutdown_signal(),
             ))?;
-            v["estimator"] = cc.estimator.kind.name().into();
             if let (Some(dir), Some(t)) = (&a.report, &truth) {
                 let every = (1.0 / (s.gps.rate_hz * s.plant.step_s)).round().max(1.0) as usize;
                 run_report(
@@ -416,7 +382,7 @@ fn main() -> Result<()> {
                     (s.target.x_m, s.target.y_m),
                 )?;
             }
-            print_summary(&v, a.json, "");
+            print_summary(&v, a.json)?;
         }
         Cmd::Sweep(a) => {
             let grid = parse_grid(&a.omega_n)?;

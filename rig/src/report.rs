@@ -208,7 +208,7 @@ fn grid(file: &Path, rows_cols: (usize, usize), panels: Vec<Panel>) -> Result<()
 /// Plots of one run, and `summary.md` with the summary's figures.
 pub fn run_report(
     dir: &Path,
-    summary: &serde_json::Value,
+    summary: &crate::summary::RunSummary,
     rows: &[TruthRow],
     target: (f64, f64),
 ) -> Result<()> {
@@ -313,42 +313,7 @@ pub fn run_report(
             ),
         ],
     )?;
-    let g = |k: &str| {
-        summary
-            .get(k)
-            .map(|v| v.to_string())
-            .unwrap_or_else(|| "—".into())
-    };
-    let md = format!(
-        "# Run `{}`\n\nmode {}, transport {}, clock {}, ω_n = {} rad/s, seed {}\n\n\
-         | figure | value |\n|---|---|\n\
-         | simulated time | {} s (wall {} s) |\n| fixes sent / commands applied / rejected | {} / {} / {} |\n\
-         | Ē (mean over the jets of ∫\\|p_i\\| dt) | {} kJ |\n| ē (mean position error) | {} m |\n| PI = Ē/2·10⁵ + ē/8 (Ē in kJ) | {} |\n\
-         | settled (within 5 m and ±10° for good) at | {} s |\n| max position / heading error after settling | {} m / {} ° |\n\
-         | max position / heading error in the second half | {} m / {} ° |\n\
-         | trajectory SHA-256 | `{}` |\n\n\
-         ![path](path.png)\n\n![pose and velocities](pose_velocities.png)\n\n![jets](jets.png)\n\n![disturbances](disturbances.png)\n",
-        summary["scenario"].as_str().unwrap_or("?"),
-        g("mode"),
-        g("transport"),
-        g("clock"),
-        g("omega_n"),
-        g("seed"),
-        g("sim_s"),
-        g("wall_s"),
-        g("fixes_sent"),
-        g("commands_applied"),
-        g("commands_rejected"),
-        g("energy_avg_kj"),
-        g("pos_error_avg_m"),
-        g("pi"),
-        g("settle_s"),
-        g("max_pos_error_after_settle_m"),
-        g("max_heading_error_after_settle_deg"),
-        g("max_pos_error_second_half_m"),
-        g("max_heading_error_second_half_deg"),
-        summary["trajectory_sha256"].as_str().unwrap_or("?"),
-    );
+    let md = summary.markdown();
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
     Ok(())
 }

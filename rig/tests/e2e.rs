@@ -63,7 +63,7 @@ fn json(out: &Output) -> serde_json::Value {
         .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)))
 }
 
-const SHORT: [&str; 4] = ["--duration", "120", "--quiet", "--json"];
+const SHORT: [&str; 3] = ["--duration", "120", "--json"];
 
 #[test]
 fn the_processes_start_and_report_whatever_rust_log_says() {
@@ -101,12 +101,16 @@ fn the_processes_start_and_report_whatever_rust_log_says() {
 #[test]
 fn sim_udp_and_serial_give_the_same_trajectory_with_recorded_noise() {
     let sim = json(&hil(&[&["sim"][..], &SHORT[..]].concat()));
-    let udp = json(&hil(
-        &[&["run", "--transport", "udp"][..], &SHORT[..]].concat()
-    ));
-    let serial = json(&hil(
-        &[&["run", "--transport", "serial"][..], &SHORT[..]].concat()
-    ));
+    let udp = json(&hil(&[
+        &["run", "--quiet", "--transport", "udp"][..],
+        &SHORT[..],
+    ]
+    .concat()));
+    let serial = json(&hil(&[
+        &["run", "--quiet", "--transport", "serial"][..],
+        &SHORT[..],
+    ]
+    .concat()));
     for (name, v) in [("sim", &sim), ("udp", &udp), ("serial", &serial)] {
         assert_eq!(v["scenario"], "paper-fig16", "{name}");
         assert_eq!(v["fixes_sent"], 600, "{name}");
@@ -206,13 +210,35 @@ fn a_finished_run_leaves_no_process_behind() {
 }
 
 #[test]
+fn sim_refuses_the_flags_of_processes_and_prints_rounded_lines() {
+    for flag in [
+        &["--transport", "serial"][..],
+        &["--clock", "realtime"],
+        &["--quiet"],
+    ] {
+        let out = hil(&[&["sim"][..], flag].concat());
+        assert!(!out.status.success(), "hil sim {flag:?} was accepted");
+        assert!(String::from_utf8_lossy(&out.stderr).contains(flag[0]));
+    }
+    let out = hil(&["sim", "--duration", "5", "--noise", "none"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for bad in ["Some(", "None", "null"] {
+        assert!(!text.contains(bad), "{bad} in {text}");
+    }
+    assert!(
+        text.contains("never settled") && text.contains("estimator kalman"),
+        "{text}"
+    );
+}
+
+#[test]
 fn reports_are_written_as_pictures_and_a_summary() {
     let dir = std::env::temp_dir().join(format!("hil-report-{}", std::process::id()));
     let out = hil(&[
         "sim",
         "--duration",
         "300",
-        "--quiet",
         "--report",
         dir.to_str().unwrap(),
     ]);
@@ -344,15 +370,12 @@ fn a_faulty_gps_path_is_survived_in_one_process_and_as_processes() {
         env!("CARGO_MANIFEST_DIR")
     );
     for mode in ["sim", "run"] {
+        let quiet: &[&str] = if mode == "run" { &["--quiet"] } else { &[] };
         let v = json(&hil(&[
-            mode,
-            "--scenario",
-            &scenario,
-            "--noise",
-            "none",
-            "--quiet",
-            "--json",
-        ]));
+            &[mode, "--scenario", &scenario, "--noise", "none", "--json"][..],
+            quiet,
+        ]
+        .concat()));
         let unanswered = v["fixes_unanswered"].as_u64().unwrap();
         // 25 fixes lost in the outage, a few more to flipped bits.
         assert!(

@@ -1,0 +1,216 @@
+//! The one summary of a rig run: the plant's figures, the controller's estimator, the bridge's
+//! noise and counters. `--json` prints it as is (every key flat but `bridge` and `commands`);
+//! [`RunSummary::human`] and [`RunSummary::markdown`] are its only two renderings, with numbers
+//! rounded to what they mean (0.1 s, 0.01 m, 0.1°, three significant digits of kJ) and no
+//! `Some`, `None` or `null` in them.
+
+use hil_bridge::process::BridgeSummary;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunSummary {
+    #[serde(flatten)]
+    pub plant: plant::Summary,
+    /// The controller's estimator (`kalman`, `butterworth`, `none`).
+    pub estimator: String,
+    pub bridge: BridgeSummary,
+}
+
+/// `x` to three significant digits, as a plain number (no exponent): 193053.4 → "193000".
+pub fn significant3(x: f64) -> String {
+    if !x.is_finite() {
+        return "—".into();
+    }
+    if x == 0.0 {
+        return "0".into();
+    }
+    let digits = x.abs().log10().floor() as i32;
+    let decimals = (2 - digits).max(0) as usize;
+    let scale = 10f64.powi(digits - 2);
+    let rounded = (x / scale).round() * scale;
+    format!("{rounded:.decimals$}")
+}
+
+/// The file name of a recording, not the build machine's path to it.
+fn source(path: &Option<String>) -> String {
+    match path {
+        Some(p) => std::path::Path::new(p)
+            .file_name()
+            .map_or(p.clone(), |n| n.to_string_lossy().into_owned()),
+        None => "none".into(),
+    }
+}
+
+impl RunSummary {
+    fn settled(&self) -> String {
+        let m = &self.plant.metrics;
+        match (
+            m.settle_s,
+            m.max_pos_error_after_settle_m,
+            m.max_heading_error_after_settle_deg,
+        ) {
+            (Some(t), Some(p), Some(h)) => {
+                format!("settled for good at {t:.1} s, then within {p:.2} m and {h:.1}°")
+            }
+            _ => "never settled for good (ends outside 5 m or ±10°)".into(),
+        }
+    }
+
+    fn noise(&self) -> String {
+        let n = &self.bridge.noise;
+        let sigma = |v: Option<f64>, unit: &str, digits: usize| {
+            v.map_or(String::new(), |v| format!(" (σ {v:.digits$}{unit})"))
+        };
+        format!(
+            "GPS noise: position {}{}, heading {}{}",
+            source(&n.position_source),
+            sigma(n.position_std_m, " m", 2),
+            source(&n.heading_source),
+            sigma(n.heading_std_deg, "°", 2),
+        )
+    }
+
+    /// A few lines for the terminal.
+    pub fn human(&self) -> String {
+        let p = &self.plant;
+        let m = &p.metrics;
+        let speed = if p.wall_s > 0.0 {
+            format!(" ({}× real time)", significant3(p.sim_s / p.wall_s))
+        } else {
+            String::new()
+        };
+        let jitter = match (p.publish_jitter_p50_ms, p.publish_jitter_p99_ms) {
+            (Some(a), Some(b)) => format!("; publication jitter p50 {a:.2} ms, p99 {b:.2} ms"),
+            _ => String::new(),
+        };
+        format!(
+            "{} ({}, {}, {}), ω_n {} rad/s, estimator {}, seed {}\n\
+             {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}\n\
+             Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half\n\
+             {}; second half within {:.2} m and {:.1}°\n\
+             {}\n\
+             trajectory sha256 {}",
+            p.scenario,
+            p.mode,
+            p.transport,
+            p.clock,
+            p.omega_n,
+            self.estimator,
+            p.seed,
+            p.sim_s,
+            p.wall_s,
+            p.fixes_sent,
+            p.commands_applied,
+            p.commands_rejected,
+            p.commands_clamped,
+            significant3(m.energy_avg_kj),
+            m.pos_error_avg_m,
+            m.pi,
+            significant3(m.jet_thrust_std_n),
+            self.settled(),
+            m.max_pos_error_second_half_m,
+            m.max_heading_error_second_half_deg,
+            self.noise(),
+            p.trajectory_sha256
+        )
+    }
+
+    /// `summary.md` of a run report (the plots beside it).
+    pub fn markdown(&self) -> String {
+        let p = &self.plant;
+        let m = &p.metrics;
+        format!(
+            "# Run `{}`\n\n{}, {}, {}; ω_n {} rad/s, estimator {}, seed {}\n\n\
+             | figure | value |\n|---|---|\n\
+             | simulated time | {:.1} s (wall {:.2} s) |\n\
+             | fixes sent / commands applied / rejected | {} / {} / {} |\n\
+             | Ē (mean over the jets of ∫\\|p_i\\| dt) | {} kJ |\n\
+             | ē (mean position error) | {:.2} m |\n\
+             | PI = Ē/2·10⁵ + ē/8 (Ē in kJ) | {:.3} |\n\
+             | station keeping (5 m, ±10°) | {} |\n\
+             | max position / heading error in the second half | {:.2} m / {:.1}° |\n\
+             | jets' thrust σ in the second half | {} N |\n\
+             | {} |  |\n\
+             | trajectory SHA-256 | `{}` |\n\n\
+             ![path](path.png)\n\n![pose and velocities](pose_velocities.png)\n\n![jets](jets.png)\n\n![disturbances](disturbances.png)\n",
+            p.scenario,
+            p.mode,
+            p.transport,
+            p.clock,
+            p.omega_n,
+            self.estimator,
+            p.seed,
+            p.sim_s,
+            p.wall_s,
+            p.fixes_sent,
+            p.commands_applied,
+            p.commands_rejected,
+            significant3(m.energy_avg_kj),
+            m.pos_error_avg_m,
+            m.pi,
+            self.settled(),
+            m.max_pos_error_second_half_m,
+            m.max_heading_error_second_half_deg,
+            significant3(m.jet_thrust_std_n),
+            self.noise(),
+            p.trajectory_sha256
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_renderings_have_no_raw_floats_nor_options() {
+        let json = r#"{"scenario":"s","mode":"sim","transport":"none","clock":"lockstep",
+            "omega_n":0.04,"seed":1,"sim_s":5.0,"wall_s":0.0004,"fixes_sent":25,
+            "commands_applied":25,"commands_rejected":0,"energy_avg_kj":349.529811,
+            "pos_error_avg_m":6.92006,"pi":0.86675578,"settle_s":null,
+            "max_pos_error_after_settle_m":null,"max_heading_error_after_settle_deg":null,
+            "max_pos_error_second_half_m":6.969083385,"max_heading_error_second_half_deg":9.8928588,
+            "jet_thrust_std_n":357.1234,"trajectory_sha256":"ab",
+            "commands":{"applied":25,"bad_crc":0,"bad_layout":0,"clamped":0,"non_finite":0,"stale":0,"unknown_fix":0},
+            "commands_clamped":0,"fixes_unanswered":0,"publish_jitter_p50_ms":null,
+            "publish_jitter_p99_ms":null,"estimator":"kalman",
+            "bridge":{"noise":{"position_source":"/build/tree/fixtures/x.log","position_std_m":1.4241842,
+            "position_offset_s":1.0,"heading_source":null,"heading_std_deg":null,"heading_scale":1.0,
+            "heading_offset_s":0.0},"gps":{"lines_in":0,"lines_out":0,"epochs_dropped":0,
+            "lines_dropped":0,"chunks_out":0,"bytes_corrupted":0,"lines_corrupted":0,"duplicated":0,
+            "reordered":0},"commands":null,"queue_dropped_chunks":0,"queue_dropped_bytes":0,
+            "latency_dropped_chunks":0,"injector":{"positions_rewritten":0,"headings_rewritten":0,
+            "passed_unchanged":0}}}"#;
+        let v: RunSummary = serde_json::from_str(json).unwrap();
+        for text in [v.human(), v.markdown()] {
+            for bad in [
+                "Some",
+                "None",
+                "null",
+                "0.86675",
+                "6.9200",
+                "349.5",
+                "/build/tree",
+            ] {
+                assert!(!text.contains(bad), "{bad:?} in {text}");
+            }
+            assert!(text.contains("never settled"), "{text}");
+            assert!(text.contains("350 kJ") && text.contains("6.92 m"), "{text}");
+            assert!(text.contains("x.log (σ 1.42 m)"), "{text}");
+        }
+        // And it round-trips: what `--json` prints is what the launcher reads back.
+        let again: RunSummary = serde_json::from_str(&serde_json::to_string(&v).unwrap()).unwrap();
+        assert_eq!(again.human(), v.human());
+    }
+
+    #[test]
+    fn three_significant_digits_without_exponents() {
+        assert_eq!(significant3(193053.446), "193000");
+        assert_eq!(significant3(1514.7), "1510");
+        assert_eq!(significant3(52.557), "52.6");
+        assert_eq!(significant3(0.012345), "0.0123");
+        assert_eq!(significant3(-999.6), "-1000");
+        assert_eq!(significant3(0.0), "0");
+        assert_eq!(significant3(f64::NAN), "—");
+    }
+}
