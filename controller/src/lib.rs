@@ -7,6 +7,7 @@
 //! the `controller` binary.
 
 pub mod allocation;
+pub mod cli;
 pub mod config;
 pub mod control_loop;
 pub mod estimator;

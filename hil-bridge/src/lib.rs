@@ -7,6 +7,7 @@
 //! [`recorded_noise`], [`noise_injector`], [`faults`] and [`pipeline`] are sans-IO;
 //! [`process`] is the `hil-bridge` binary's shell.
 
+pub mod cli;
 pub mod faults;
 pub mod noise_injector;
 pub mod pipeline;

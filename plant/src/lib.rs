@@ -6,6 +6,7 @@
 //! process (a later shell) moves bytes and passes times in.
 
 pub mod actuator;
+pub mod cli;
 pub mod commands;
 pub mod dynamics;
 pub mod environment;

@@ -16,9 +16,9 @@ use hil_bridge::process::{BridgeSummary, NoiseSummary, build_injector};
 
 use crate::summary::RunSummary;
 
-/// Where the rig's default inputs live (resolved at build time; overridable by flags).
+/// Where the rig's default inputs live (see [`crate::fixtures`]).
 pub fn fixtures_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures")
+    crate::fixtures::root().to_path_buf()
 }
 
 /// The default recording: the u-blox ZED-F9P, closest to the paper's ±1 m receivers.

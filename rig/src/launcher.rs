@@ -34,22 +34,13 @@ impl Transport {
     }
 }
 
-/// The three binaries, next to the running one (cargo puts a workspace's binaries together).
-pub fn binary(name: &str) -> Result<PathBuf> {
+/// One of the three programs: the running `hil` itself with the program's name as its first
+/// argument (`hil plant …`), so an installed `hil` needs nothing beside it.
+fn program(name: &str) -> Result<Command> {
     let exe = std::env::current_exe().context("locating the hil executable")?;
-    let dir = exe
-        .parent()
-        .ok_or_else(|| anyhow!("the hil executable has no directory"))?;
-    let p = dir.join(name);
-    if p.exists() {
-        Ok(p)
-    } else {
-        bail!(
-            "{} not found next to {}: build the workspace first (cargo build --release)",
-            name,
-            exe.display()
-        )
-    }
+    let mut cmd = Command::new(exe);
+    cmd.arg(name);
+    Ok(cmd)
 }
 
 fn free_udp_port() -> Result<u16> {
@@ -111,13 +102,18 @@ impl Managed {
             }
         };
         let text = tokio::select! {
+            biased;
             t = poll => t,
+            s = m.child.wait() => match std::fs::read_to_string(ready_file) {
+                // Ready, and already done (a short lockstep run): its exit status is read later.
+                Ok(t) => t,
+                Err(_) => {
+                    // Let the stderr reader catch the child's last words.
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    bail!("{name} exited ({}) before it was ready: {}", s.map(|s| s.to_string()).unwrap_or_default(), m.tail_text())
+                }
+            },
             _ = tokio::time::sleep(Duration::from_secs(20)) => bail!("{name} was not ready within 20 s: {}", m.tail_text()),
-            s = m.child.wait() => {
-                // Let the stderr reader catch the child's last words.
-                tokio::time::sleep(Duration::from_millis(50)).await;
-                bail!("{name} exited ({}) before it was ready: {}", s.map(|s| s.to_string()).unwrap_or_default(), m.tail_text())
-            }
         };
         let info = serde_json::from_str(&text)
             .with_context(|| format!("{name} wrote {text:?} as its ready file"))?;
@@ -224,16 +220,11 @@ pub async fn run_processes(
     let scenario_file = write_toml(&scratch.0, "scenario.toml", scenario)?;
     let controller_file = write_toml(&scratch.0, "controller.toml", controller)?;
     let faults_file = write_toml(&scratch.0, "faults.toml", &opts.noise.faults)?;
-    let (plant_bin, bridge_bin, controller_bin) = (
-        binary("plant")?,
-        binary("hil-bridge")?,
-        binary("controller")?,
-    );
     let (bridge_in, controller_in, commands) =
         (free_udp_port()?, free_udp_port()?, free_udp_port()?);
     let lossy = opts.noise.faults.may_lose_fixes();
 
-    let mut bridge_cmd = Command::new(&bridge_bin);
+    let mut bridge_cmd = program("hil-bridge")?;
     bridge_cmd.args([
         "--from",
         &format!("udp://127.0.0.1:{bridge_in}"),
@@ -252,7 +243,7 @@ pub async fn run_processes(
     if let Some(h) = &opts.noise.heading_noise {
         bridge_cmd.args(["--heading-noise", h.to_str().unwrap_or_default()]);
     }
-    let mut controller_cmd = Command::new(&controller_bin);
+    let mut controller_cmd = program("controller")?;
     controller_cmd.args([
         "--config",
         controller_file.to_str().unwrap_or_default(),
@@ -304,7 +295,7 @@ pub async fn run_processes(
                 children.push(start_controller(controller_cmd, &scratch.0, opts.quiet).await?);
             }
         }
-        let mut plant_cmd = Command::new(&plant_bin);
+        let mut plant_cmd = program("plant")?;
         plant_cmd.args([
             "--scenario",
             scenario_file.to_str().unwrap_or_default(),

@@ -3,6 +3,7 @@
 //! three binaries with their links wired; [`sweep`] runs §5.1's sets over ω_n; [`report`]
 //! draws runs, sweeps and the closed-loop analysis.
 
+pub mod fixtures;
 pub mod harness;
 pub mod launcher;
 pub mod report;

@@ -28,10 +28,28 @@ use rig::sweep::{findings, load_sets, parse_grid, sweep};
 struct Cli {
     #[command(subcommand)]
     command: Option<Cmd>,
+    /// The fixtures directory (scenarios/, controller/, gps-noise/). Default: $DP_HIL_FIXTURES,
+    /// else the source tree hil was built from, else the copies built into hil.
+    #[arg(long, global = true)]
+    fixtures: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
+    #[command(flatten)]
+    Rig(Box<RigCmd>),
+    /// The plant process (`hil plant --help`): the same program as the `plant` binary, so one
+    /// installed `hil` is the whole rig.
+    Plant(Passthrough),
+    /// The controller process, as the `controller` binary (`hil controller --help`).
+    Controller(Passthrough),
+    /// The bridge process, as the `hil-bridge` binary (`hil hil-bridge --help`).
+    #[command(name = "hil-bridge")]
+    HilBridge(Passthrough),
+}
+
+#[derive(Subcommand, Debug)]
+enum RigCmd {
     /// Plant, hil-bridge and controller as three OS processes with their links wired.
     Run(RunArgs),
     /// The same loop in one process through the same sans-IO code (no sockets, lockstep).
@@ -41,6 +59,19 @@ enum Cmd {
     /// The linearised, sampled closed loop per ω_n: poles, damping, margins (the controller's
     /// own model, estimator, law and allocation).
     Analyze(AnalyzeArgs),
+}
+
+/// Every argument goes to the program as is.
+#[derive(Args, Debug)]
+struct Passthrough {
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+    args: Vec<std::ffi::OsString>,
+}
+
+impl Passthrough {
+    fn with_name(self, name: &str) -> Vec<std::ffi::OsString> {
+        std::iter::once(name.into()).chain(self.args).collect()
+    }
 }
 
 #[derive(Args, Debug)]
@@ -331,11 +362,20 @@ fn print_summary(v: &RunSummary, json: bool) -> Result<()> {
 }
 
 fn main() -> Result<()> {
-    protocol::shell::init_tracing("warn");
     let cli = Cli::parse();
-    match cli.command.unwrap_or(Cmd::Run(RunArgs::default())) {
-        Cmd::Analyze(a) => analyze_command(&a)?,
-        Cmd::Sim(a) => {
+    // The three programs set up their own logging.
+    let cmd = match cli.command {
+        None => RigCmd::Run(RunArgs::default()),
+        Some(Cmd::Rig(c)) => *c,
+        Some(Cmd::Plant(p)) => return plant::cli::main_from(p.with_name("plant")),
+        Some(Cmd::Controller(p)) => return controller::cli::main_from(p.with_name("controller")),
+        Some(Cmd::HilBridge(p)) => return hil_bridge::cli::main_from(p.with_name("hil-bridge")),
+    };
+    protocol::shell::init_tracing("warn");
+    rig::fixtures::init(cli.fixtures.as_deref())?;
+    match cmd {
+        RigCmd::Analyze(a) => analyze_command(&a)?,
+        RigCmd::Sim(a) => {
             let (s, noise) = prepare(&a)?;
             let cc = controller_for(&a, &s)?;
             let r = simulate(&s, cc, &noise, a.truth_log.as_deref(), a.report.is_some())?;
@@ -345,7 +385,7 @@ fn main() -> Result<()> {
             }
             print_summary(&v, a.json)?;
         }
-        Cmd::Run(run) => {
+        RigCmd::Run(run) => {
             let a = &run.common;
             let (s, noise) = prepare(a)?;
             let scratch = Scratch::new()?;
@@ -384,7 +424,7 @@ fn main() -> Result<()> {
             }
             print_summary(&v, a.json)?;
         }
-        Cmd::Sweep(a) => {
+        RigCmd::Sweep(a) => {
             let grid = parse_grid(&a.omega_n)?;
             let dir = a
                 .scenarios

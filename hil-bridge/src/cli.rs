@@ -1,0 +1,197 @@
+//! The `hil-bridge` command line: real recorded GPS noise and faults between the plant and the controller.
+
+use std::path::PathBuf;
+
+use crate::faults::FaultConfig;
+use crate::process::{Options, announce_ready, run};
+use anyhow::{Context, Result};
+use clap::Parser;
+use protocol::LinkAddress;
+
+/// Sits on the GPS path of the rig (the paper's §6.2): adds to each position (GGA, RMC) the
+/// noise of a real stationary receiver's recording at that time, and to each heading (HDT,
+/// THS) the noise of a heading recording, re-encodes the sentences with correct checksums,
+/// and can inject faults: dropouts, latency, corrupted bytes, a position jump, duplicated and
+/// reordered datagrams, a baud-rate limit with a bounded queue. With --pty it makes a
+/// pseudo-terminal, prints "pty: /dev/pts/N" on stderr and writes there, for the controller to open as
+/// a serial port.
+#[derive(Parser, Debug)]
+#[command(name = "hil-bridge", version, about, long_about)]
+struct Cli {
+    /// Where sentences come from: udp://HOST:PORT (bound) or serial:///dev/PATH?baud=N.
+    #[arg(long)]
+    from: LinkAddress,
+    /// Where they go: udp://HOST:PORT or a serial device.
+    #[arg(long, conflicts_with = "pty", required_unless_present = "pty")]
+    to: Option<LinkAddress>,
+    /// Create a pty and write to it instead of --to.
+    #[arg(long)]
+    pty: bool,
+    /// A recording of a stationary receiver (NMEA); "none" (the default) adds no position noise.
+    #[arg(long, default_value = "none")]
+    noise: String,
+    /// A recording with heading (HDT/THS or $PTNL,AVR). Default: the position recording's own
+    /// heading, else the Trimble recording next to it, else none.
+    #[arg(long)]
+    heading_noise: Option<PathBuf>,
+    /// Multiply the heading noise by this (1 = the recording's own, unscaled).
+    #[arg(long, default_value_t = 1.0)]
+    heading_noise_scale: f64,
+    /// Seed for the noise's starting offset and for every fault decision.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Fault options as a TOML file (the keys of a scenario's [faults] table); flags override.
+    #[arg(long)]
+    faults: Option<PathBuf>,
+    /// Probability that an epoch is dropped.
+    #[arg(long)]
+    dropout: Option<f64>,
+    /// Scheduled dropout START:END (seconds of GPS time from the first fix); repeatable.
+    #[arg(long, value_parser = parse_window)]
+    dropout_window: Vec<[f64; 2]>,
+    /// Added latency, ms.
+    #[arg(long)]
+    latency_ms: Option<f64>,
+    /// Probability that a byte gets a bit flipped.
+    #[arg(long)]
+    corrupt_rate: Option<f64>,
+    /// Position jump: METRES@START+DURATION (e.g. 10@300+20), toward --jump-direction-deg.
+    #[arg(long, value_parser = parse_jump)]
+    jump: Option<[f64; 3]>,
+    /// Direction of the jump in the local frame, degrees from east counter-clockwise.
+    #[arg(long)]
+    jump_direction_deg: Option<f64>,
+    /// Probability that a datagram is duplicated.
+    #[arg(long)]
+    duplicate: Option<f64>,
+    /// Probability that a datagram is held back behind the next.
+    #[arg(long)]
+    reorder: Option<f64>,
+    /// Serial line rate limit, baud (8N1).
+    #[arg(long)]
+    baud: Option<u32>,
+    /// Bound of the baud-limited queue, bytes.
+    #[arg(long)]
+    queue_bytes: Option<usize>,
+    /// Pass jet commands through from this link (with the same faults)...
+    #[arg(long, requires = "commands_to")]
+    commands_from: Option<LinkAddress>,
+    /// ...to this one.
+    #[arg(long, requires = "commands_from")]
+    commands_to: Option<LinkAddress>,
+    /// Print the summary as one JSON object on stdout at exit.
+    #[arg(long)]
+    json: bool,
+    /// Once the links are open, write {"ready": true} here, with "pty" under --pty (for a
+    /// supervisor such as `hil`).
+    #[arg(long)]
+    ready_file: Option<PathBuf>,
+    /// At exit, also write the summary (JSON) here.
+    #[arg(long)]
+    summary_file: Option<PathBuf>,
+}
+
+fn parse_window(s: &str) -> Result<[f64; 2], String> {
+    let (a, b) = s.split_once(':').ok_or("expected START:END")?;
+    Ok([
+        a.parse().map_err(|_| "START is not a number")?,
+        b.parse().map_err(|_| "END is not a number")?,
+    ])
+}
+
+fn parse_jump(s: &str) -> Result<[f64; 3], String> {
+    let (m, rest) = s.split_once('@').ok_or("expected METRES@START+DURATION")?;
+    let (a, d) = rest
+        .split_once('+')
+        .ok_or("expected METRES@START+DURATION")?;
+    let num = |x: &str| {
+        x.parse::<f64>()
+            .map_err(|_| format!("{x:?} is not a number"))
+    };
+    Ok([num(m)?, num(a)?, num(d)?])
+}
+
+/// Runs the `hil-bridge` program with `args` (the program name first), as its binary does and as
+/// `hil hil-bridge …` does.
+pub fn main_from<I, T>(args: I) -> Result<()>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    protocol::shell::init_tracing("info");
+    let cli = Cli::parse_from(args);
+    let mut faults: FaultConfig = match &cli.faults {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&text)
+                .with_context(|| format!("parsing the faults in {}", p.display()))?
+        }
+        None => FaultConfig::default(),
+    };
+    if let Some(v) = cli.dropout {
+        faults.dropout_probability = v;
+    }
+    faults
+        .dropout_windows
+        .extend(cli.dropout_window.iter().copied());
+    if let Some(v) = cli.latency_ms {
+        faults.latency_ms = v;
+    }
+    if let Some(v) = cli.corrupt_rate {
+        faults.corrupt_byte_rate = v;
+    }
+    if let Some([m, a, d]) = cli.jump {
+        (faults.jump_m, faults.jump_at_s, faults.jump_for_s) = (m, a, d);
+    }
+    if let Some(v) = cli.jump_direction_deg {
+        faults.jump_direction_deg = v;
+    }
+    if let Some(v) = cli.duplicate {
+        faults.duplicate_probability = v;
+    }
+    if let Some(v) = cli.reorder {
+        faults.reorder_probability = v;
+    }
+    if cli.baud.is_some() {
+        faults.baud = cli.baud;
+    }
+    if let Some(v) = cli.queue_bytes {
+        faults.queue_bytes = v;
+    }
+    anyhow::ensure!(
+        cli.heading_noise_scale.is_finite() && cli.heading_noise_scale >= 0.0,
+        "--heading-noise-scale must be ≥ 0"
+    );
+    let opts = Options {
+        from: cli.from,
+        to: cli.to,
+        noise: (cli.noise != "none").then(|| PathBuf::from(&cli.noise)),
+        heading_noise: cli.heading_noise,
+        heading_scale: cli.heading_noise_scale,
+        seed: cli.seed,
+        faults,
+        commands_from: cli.commands_from,
+        commands_to: cli.commands_to,
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    let ready_file = cli.ready_file.clone();
+    let summary = rt.block_on(run(
+        opts,
+        |pty| announce_ready(ready_file.as_deref(), pty),
+        protocol::shell::shutdown_signal(),
+    ))?;
+    if let Some(p) = &cli.summary_file {
+        protocol::shell::write_file_atomically(p, &serde_json::to_string(&summary)?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    if cli.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        eprintln!("hil-bridge: {}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(())
+}

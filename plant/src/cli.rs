@@ -1,0 +1,116 @@
+//! The `plant` command line: the simulated platform, jets, sea and GPS receivers as a process. Wiring only.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::Scenario;
+use crate::process::{Clock, Links, Options, Unanswered, run};
+use anyhow::{Context, Result};
+use clap::Parser;
+use protocol::LinkAddress;
+
+/// The plant of the HIL rig: integrates the platform, its three pump-jets and the sea, wind
+/// and waves of a scenario, publishes what the GPS receivers would (NMEA GGA, RMC, HDT at
+/// 5 Hz) and applies the jet-command frames it receives through the actuator dynamics.
+/// At the end (or on SIGINT/SIGTERM) the truth log is flushed and a summary printed.
+#[derive(Parser, Debug)]
+#[command(name = "plant", version, about, long_about)]
+struct Cli {
+    /// Scenario file (TOML), e.g. fixtures/scenarios/paper-fig16.toml.
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Where the position receiver's sentences go: udp://HOST:PORT or serial:///dev/PATH?baud=N.
+    /// Without --heading-gps the heading sentences go here too.
+    #[arg(long)]
+    gps: LinkAddress,
+    /// A second link for the heading receiver (the paper's two-receiver setup).
+    #[arg(long)]
+    heading_gps: Option<LinkAddress>,
+    /// Where jet-command frames arrive: udp://HOST:PORT (bound) or a serial device.
+    #[arg(long)]
+    commands: LinkAddress,
+    /// lockstep: deterministic, as fast as the loop goes; realtime: paced by the wall clock.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    clock: Clock,
+    /// Write the truth record (one CSV row per integration step) here.
+    #[arg(long)]
+    log: Option<PathBuf>,
+    /// Print the summary as one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Override the scenario's duration, s.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Lockstep: wall-clock seconds to wait for the command answering a fix.
+    #[arg(long, default_value_t = 5.0)]
+    lockstep_timeout: f64,
+    /// Lockstep: what to do when that wait runs out.
+    #[arg(long, value_enum, default_value = "fail")]
+    unanswered: Unanswered,
+    /// Real time: seconds without a valid command before the jets go to idle.
+    #[arg(long, default_value_t = 2.0)]
+    command_timeout: f64,
+    /// The `mode` reported in the summary.
+    #[arg(long, default_value = "plant", hide = true)]
+    mode: String,
+    /// Once the links are open, write {"ready": true} here (for a supervisor such as `hil`).
+    #[arg(long)]
+    ready_file: Option<PathBuf>,
+    /// At the end, also write the summary (JSON) here.
+    #[arg(long)]
+    summary_file: Option<PathBuf>,
+}
+
+fn seconds(name: &str, v: f64) -> Result<Duration> {
+    Duration::try_from_secs_f64(v)
+        .ok()
+        .filter(|d| !d.is_zero())
+        .with_context(|| format!("--{name} must be a positive number of seconds, got {v}"))
+}
+
+/// Runs the `plant` program with `args` (the program name first), as its binary does and as
+/// `hil plant …` does.
+pub fn main_from<I, T>(args: I) -> Result<()>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    protocol::shell::init_tracing("info");
+    let cli = Cli::parse_from(args);
+    let mut scenario = Scenario::load(&cli.scenario)?;
+    if let Some(d) = cli.duration {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be positive, got {d}"
+        );
+        scenario.duration_s = d;
+    }
+    let opts = Options {
+        clock: cli.clock,
+        lockstep_timeout: seconds("lockstep-timeout", cli.lockstep_timeout)?,
+        command_timeout: seconds("command-timeout", cli.command_timeout)?,
+        unanswered: cli.unanswered,
+        truth_log: cli.log.clone(),
+        mode: cli.mode.clone(),
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    let summary = rt.block_on(async {
+        let links = Links::open(&cli.gps, cli.heading_gps.as_ref(), &cli.commands).await?;
+        protocol::shell::announce_ready(cli.ready_file.as_deref(), &[])
+            .context("writing --ready-file")?;
+        run(&scenario, opts, links, protocol::shell::shutdown_signal()).await
+    })?;
+    if let Some(p) = &cli.summary_file {
+        protocol::shell::write_file_atomically(p, &serde_json::to_string(&summary)?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    if cli.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        println!("{}", summary.human());
+    }
+    Ok(())
+}
