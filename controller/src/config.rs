@@ -223,7 +223,7 @@ impl Default for ControllerConfig {
             omega_n: 0.04,
             fix_timeout_s: 2.0,
             gap_s: 0.5,
-            max_sentence_chars: 82,
+            max_sentence_chars: protocol::nmea::MAX_SENTENCE_CHARS,
             position_sentence: PositionSentence::Gga,
             paper_rdot_term: false,
             idle_null_space: true,

@@ -11,7 +11,9 @@ use protocol::nmea::{
 };
 
 use crate::dynamics::State;
-use crate::scenario::{GpsSettings, Site};
+use serde::{Deserialize, Serialize};
+
+use protocol::Site;
 
 /// "YYYY-MM-DD" → date.
 pub fn parse_date(s: &str) -> Option<Date> {
@@ -76,6 +78,56 @@ pub struct Epoch {
     pub heading_deg: f64,
 }
 
+/// UTC date of t = 0 unless a scenario says otherwise.
+pub const DEFAULT_START_DATE: Date = Date {
+    year: 2026,
+    month: 6,
+    day: 1,
+};
+
+/// What the emulated receivers send, and when.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GpsSettings {
+    /// Fix rate, Hz (the paper's receivers: 5 Hz).
+    pub rate_hz: f64,
+    /// Sentences of each epoch, in order: any of "HDT", "THS", "GGA", "RMC". The heading
+    /// comes first so the controller has it when the position fix arrives.
+    pub sentences: Vec<String>,
+    pub talker: String,
+    /// Talker of the heading receiver's sentences.
+    pub heading_talker: String,
+    /// Position antenna in {B} relative to G, m (the lever arm the controller must know).
+    pub antenna_x_m: f64,
+    pub antenna_y_m: f64,
+    /// UTC date of t = 0, "YYYY-MM-DD".
+    pub start_date: String,
+    /// UTC time of day of t = 0, s.
+    pub start_time_s: f64,
+    pub satellites: u8,
+    pub hdop: f64,
+}
+
+impl Default for GpsSettings {
+    fn default() -> Self {
+        Self {
+            rate_hz: 5.0,
+            sentences: vec!["HDT".into(), "GGA".into(), "RMC".into()],
+            talker: "GP".into(),
+            heading_talker: "GP".into(),
+            antenna_x_m: 0.0,
+            antenna_y_m: 0.0,
+            start_date: format!(
+                "{:04}-{:02}-{:02}",
+                DEFAULT_START_DATE.year, DEFAULT_START_DATE.month, DEFAULT_START_DATE.day
+            ),
+            start_time_s: 43_200.0,
+            satellites: 12,
+            hdop: 0.8,
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct GpsEmulator {
     settings: GpsSettings,
@@ -87,12 +139,8 @@ impl GpsEmulator {
     pub fn new(settings: &GpsSettings, site: &Site) -> Self {
         Self {
             local: LocalFrame::new(site.lat_deg, site.lon_deg, site.height_m),
-            // Validated with the scenario; fall back to a fixed date rather than panic.
-            start_date: parse_date(&settings.start_date).unwrap_or(Date {
-                year: 2026,
-                month: 6,
-                day: 1,
-            }),
+            // Validated with the scenario; fall back to the default rather than panic.
+            start_date: parse_date(&settings.start_date).unwrap_or(DEFAULT_START_DATE),
             settings: settings.clone(),
         }
     }

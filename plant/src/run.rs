@@ -111,7 +111,7 @@ impl PlantRun {
                 h,
                 scenario.duration_s,
             ),
-            steps_per_fix: (1.0 / (scenario.gps.rate_hz * h)).round() as u64,
+            steps_per_fix: scenario.steps_per_fix(),
             total_steps: (scenario.duration_s / h).round() as u64,
             steps: 0,
             pending_fix_ms: None,

@@ -9,6 +9,7 @@ use platform::{JetParams, PlatformParams};
 pub use protocol::Site;
 
 use crate::environment::{EnvironmentConfig, SAMPLE_TIME_S};
+pub use crate::gps::GpsSettings;
 
 #[derive(Debug, Error)]
 pub enum ScenarioError {
@@ -160,6 +161,16 @@ impl Scenario {
         (SAMPLE_TIME_S / self.plant.step_s).round() as u64
     }
 
+    /// Plant steps per GPS fix, as the real number validation checks is whole.
+    fn fix_period_in_steps(&self) -> f64 {
+        1.0 / (self.gps.rate_hz * self.plant.step_s)
+    }
+
+    /// Plant steps per GPS fix (a whole number for a valid scenario).
+    pub fn steps_per_fix(&self) -> u64 {
+        self.fix_period_in_steps().round().max(1.0) as u64
+    }
+
     fn validate(&self, path: &str) -> Result<(), ScenarioError> {
         let bad = |what: String| {
             Err(ScenarioError::Invalid {
@@ -201,7 +212,7 @@ impl Scenario {
         if !(g.rate_hz.is_finite() && g.rate_hz > 0.0 && g.rate_hz <= 50.0) {
             return bad(format!("gps.rate_hz = {} must be within 0..50", g.rate_hz));
         }
-        let steps_per_fix = 1.0 / (g.rate_hz * h);
+        let steps_per_fix = self.fix_period_in_steps();
         if (steps_per_fix - steps_per_fix.round()).abs() > 1e-9 || steps_per_fix < 0.5 {
             return bad(format!(
                 "gps.rate_hz = {} needs a fix period that is a whole number of plant steps",
@@ -243,45 +254,5 @@ impl Scenario {
             ));
         }
         Ok(())
-    }
-}
-
-/// What the emulated receivers send, and when (see [`crate::gps`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct GpsSettings {
-    /// Fix rate, Hz (the paper's receivers: 5 Hz).
-    pub rate_hz: f64,
-    /// Sentences of each epoch, in order: any of "HDT", "THS", "GGA", "RMC". The heading
-    /// comes first so the controller has it when the position fix arrives.
-    pub sentences: Vec<String>,
-    pub talker: String,
-    /// Talker of the heading receiver's sentences.
-    pub heading_talker: String,
-    /// Position antenna in {B} relative to G, m (the lever arm the controller must know).
-    pub antenna_x_m: f64,
-    pub antenna_y_m: f64,
-    /// UTC date of t = 0, "YYYY-MM-DD".
-    pub start_date: String,
-    /// UTC time of day of t = 0, s.
-    pub start_time_s: f64,
-    pub satellites: u8,
-    pub hdop: f64,
-}
-
-impl Default for GpsSettings {
-    fn default() -> Self {
-        Self {
-            rate_hz: 5.0,
-            sentences: vec!["HDT".into(), "GGA".into(), "RMC".into()],
-            talker: "GP".into(),
-            heading_talker: "GP".into(),
-            antenna_x_m: 0.0,
-            antenna_y_m: 0.0,
-            start_date: "2026-06-01".into(),
-            start_time_s: 43_200.0,
-            satellites: 12,
-            hdop: 0.8,
-        }
     }
 }

@@ -414,7 +414,7 @@ fn main() -> Result<()> {
                 protocol::shell::shutdown_signal(),
             ))?;
             if let (Some(dir), Some(t)) = (&a.report, &truth) {
-                let every = (1.0 / (s.gps.rate_hz * s.plant.step_s)).round().max(1.0) as usize;
+                let every = s.steps_per_fix() as usize;
                 run_report(
                     dir,
                     &v,

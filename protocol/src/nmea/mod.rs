@@ -38,8 +38,9 @@ mod tests {
     }
 }
 
-/// The standard's limit: 82 characters from `$` to the line feed, so 80 before CRLF.
-pub const MAX_SENTENCE_CHARS: usize = 80;
+/// The standard's limit: 82 characters from `$` to the line feed, CRLF included. Every
+/// sentence limit in the rig is counted this way (the controller's `max_sentence_chars` too).
+pub const MAX_SENTENCE_CHARS: usize = 82;
 
 /// Turns successive UTC times of day into one continuous time, since GGA carries no date: a
 /// step back of more than 12 h is taken as the next day.

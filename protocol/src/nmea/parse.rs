@@ -130,7 +130,7 @@ pub enum Sentence<'a> {
 /// Checks and parses one line (without CR/LF), refusing lines over the standard's 82
 /// characters.
 pub fn parse_sentence(line: &[u8]) -> Result<Sentence<'_>, NmeaError> {
-    parse_sentence_with_limit(line, MAX_SENTENCE_CHARS + 2)
+    parse_sentence_with_limit(line, MAX_SENTENCE_CHARS)
 }
 
 /// As [`parse_sentence`] with another length limit (characters including CRLF). Real
