@@ -7,6 +7,7 @@
 //! the `controller` binary.
 
 pub mod allocation;
+#[cfg(feature = "shell")]
 pub mod cli;
 pub mod config;
 pub mod control_loop;
@@ -14,6 +15,7 @@ pub mod estimator;
 pub mod law;
 pub mod loop_analysis;
 pub mod position_filter;
+#[cfg(feature = "shell")]
 pub mod process;
 
 pub use config::ControllerConfig;

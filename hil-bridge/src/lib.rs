@@ -7,9 +7,12 @@
 //! [`recorded_noise`], [`noise_injector`], [`faults`] and [`pipeline`] are sans-IO;
 //! [`process`] is the `hil-bridge` binary's shell.
 
+#[cfg(feature = "shell")]
 pub mod cli;
 pub mod faults;
 pub mod noise_injector;
 pub mod pipeline;
+#[cfg(feature = "shell")]
 pub mod process;
 pub mod recorded_noise;
+pub mod setup;

@@ -260,9 +260,77 @@ impl BaudQueue {
     }
 }
 
+/// A link's latency: every chunk leaves `latency_s` after it arrived, in order, and the queue
+/// holds at most `capacity` bytes (a flood into a long latency drops, counted, rather than
+/// growing memory). Times are seconds on the caller's clock.
+#[derive(Debug)]
+pub struct LatencyQueue {
+    latency_s: f64,
+    capacity: usize,
+    queue: VecDeque<(f64, Vec<u8>)>,
+    queued: usize,
+    pub dropped_chunks: u64,
+}
+
+impl LatencyQueue {
+    pub fn new(latency_s: f64, capacity_bytes: usize) -> Self {
+        Self {
+            latency_s,
+            capacity: capacity_bytes,
+            queue: VecDeque::new(),
+            queued: 0,
+            dropped_chunks: 0,
+        }
+    }
+
+    /// Takes a chunk that arrived at `now_s`; false (and counted) when it does not fit.
+    pub fn push(&mut self, now_s: f64, chunk: Vec<u8>) -> bool {
+        if self.queued + chunk.len() > self.capacity {
+            self.dropped_chunks += 1;
+            return false;
+        }
+        self.queued += chunk.len();
+        self.queue.push_back((now_s + self.latency_s, chunk));
+        true
+    }
+
+    /// When the head chunk is due.
+    pub fn next_ready_at(&self) -> Option<f64> {
+        self.queue.front().map(|c| c.0)
+    }
+
+    /// The head chunk if it is due by `now_s`.
+    pub fn pop_ready(&mut self, now_s: f64) -> Option<Vec<u8>> {
+        if self.queue.front().is_some_and(|c| c.0 <= now_s) {
+            let (_, c) = self.queue.pop_front()?;
+            self.queued -= c.len();
+            Some(c)
+        } else {
+            None
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn latency_queue_delays_in_order_and_bounds() {
+        let mut q = LatencyQueue::new(0.3, 100);
+        assert!(q.push(1.0, vec![1; 40]));
+        assert!(q.push(1.1, vec![2; 40]));
+        assert!(!q.push(1.2, vec![3; 40]), "past 100 bytes");
+        assert_eq!(q.dropped_chunks, 1);
+        assert_eq!(q.next_ready_at(), Some(1.3));
+        assert_eq!(q.pop_ready(1.29), None);
+        assert_eq!(q.pop_ready(1.3), Some(vec![1; 40]));
+        assert_eq!(q.pop_ready(1.3), None, "the second is due at 1.4");
+        assert!(q.push(1.35, vec![4; 40]), "room again");
+        assert_eq!(q.pop_ready(2.0), Some(vec![2; 40]));
+        assert_eq!(q.pop_ready(2.0), Some(vec![4; 40]));
+        assert_eq!(q.next_ready_at(), None);
+    }
 
     #[test]
     fn baud_queue_paces_and_bounds() {

@@ -1,132 +1,19 @@
 //! The `hil-bridge` process's shell: links in and out (or a pty), the latency and baud-rate
 //! queues in wall-clock time, the optional command pass-through, signals, the summary.
 
-use std::collections::VecDeque;
 use std::io::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
 use protocol::link::Role;
 use protocol::{Link, LinkAddress};
-use rand::RngExt;
-use serde::Serialize;
 use tokio::time::{Instant, sleep_until};
 
 use crate::faults::FaultConfig;
-use crate::noise_injector::{Jump, NoiseInjector};
-use crate::pipeline::{BaudQueue, CommandPath, GpsPath, PathCounters, Stream, rng_for};
-use crate::recorded_noise::{EastNorth, RecordedNoise, horizontal_std};
+use crate::pipeline::{BaudQueue, CommandPath, GpsPath, LatencyQueue};
 
-/// The recording used when a position recording has no heading: Trimble's moving-baseline
-/// yaw (`$PTNL,AVR`, 0.31 m baseline, σ ≈ 0.46°), looked for next to the position recording.
-pub const HEADING_FALLBACK: &str = "bosch_nmea_navsat_driver_trimble.log";
-
-/// Where the noise comes from, for the summary.
-#[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
-pub struct NoiseSummary {
-    pub position_source: Option<String>,
-    pub position_std_m: Option<f64>,
-    pub position_offset_s: f64,
-    pub heading_source: Option<String>,
-    pub heading_std_deg: Option<f64>,
-    /// Heading noise scale factor (1 = the recording's own noise, unscaled).
-    pub heading_scale: f64,
-    pub heading_offset_s: f64,
-}
-
-#[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
-pub struct BridgeSummary {
-    pub noise: NoiseSummary,
-    pub gps: PathCounters,
-    pub commands: Option<PathCounters>,
-    pub queue_dropped_chunks: u64,
-    pub queue_dropped_bytes: u64,
-    /// Chunks dropped because the latency queue was full.
-    pub latency_dropped_chunks: u64,
-    pub injector: crate::noise_injector::InjectorCounters,
-}
-
-/// Builds the injector from the noise options: `noise` = None for no position noise.
-pub fn build_injector(
-    noise: Option<&Path>,
-    heading_noise: Option<&Path>,
-    heading_scale: f64,
-    seed: u64,
-    faults: &FaultConfig,
-) -> Result<(NoiseInjector, NoiseSummary)> {
-    let mut summary = NoiseSummary {
-        heading_scale,
-        ..Default::default()
-    };
-    let position = match noise {
-        Some(p) => {
-            let rec = RecordedNoise::load(p)?;
-            let series = rec.require_position()?.clone();
-            summary.position_source = Some(p.display().to_string());
-            summary.position_std_m = Some(horizontal_std(&series));
-            Some((rec, series))
-        }
-        None => None,
-    };
-    let heading = match heading_noise {
-        Some(h) => {
-            let rec = RecordedNoise::load(h)?;
-            Some((h.display().to_string(), rec.require_heading()?.clone()))
-        }
-        None => match position.as_ref() {
-            Some((rec, _)) if rec.heading_deg.is_some() => {
-                rec.heading_deg.clone().map(|s| (rec.source.clone(), s))
-            }
-            Some(_) => {
-                let fallback = noise
-                    .and_then(|p| p.parent())
-                    .map(|d| d.join(HEADING_FALLBACK));
-                match fallback.filter(|f| f.exists()) {
-                    Some(f) => {
-                        let rec = RecordedNoise::load(&f)?;
-                        Some((f.display().to_string(), rec.require_heading()?.clone()))
-                    }
-                    None => None,
-                }
-            }
-            None => None,
-        },
-    };
-    let mut rng = rng_for(seed, Stream::NoiseOffsets);
-    let pos_series = position.map(|p| p.1);
-    if let Some(s) = &pos_series {
-        summary.position_offset_s = rng.random::<f64>() * 2.0 * s.duration();
-    }
-    let head_series = heading.map(|(src, s)| {
-        summary.heading_source = Some(src);
-        let n = s.v.len() as f64;
-        summary.heading_std_deg =
-            Some((s.v.iter().map(|v| v * v).sum::<f64>() / n).sqrt() * heading_scale);
-        summary.heading_offset_s = rng.random::<f64>() * 2.0 * s.duration();
-        s
-    });
-    let jump = (faults.jump_m > 0.0 && faults.jump_for_s > 0.0).then(|| {
-        let (s, c) = faults.jump_direction_deg.to_radians().sin_cos();
-        Jump {
-            at_s: faults.jump_at_s,
-            for_s: faults.jump_for_s,
-            offset: EastNorth {
-                east: faults.jump_m * c,
-                north: faults.jump_m * s,
-            },
-        }
-    });
-    let injector = NoiseInjector::new(
-        pos_series,
-        head_series,
-        heading_scale,
-        summary.position_offset_s,
-        summary.heading_offset_s,
-        jump,
-    );
-    Ok((injector, summary))
-}
+pub use crate::setup::{BridgeSummary, HEADING_FALLBACK, NoiseSummary, build_injector};
 
 pub struct Options {
     pub from: LinkAddress,
@@ -144,14 +31,11 @@ pub struct Options {
 /// Bytes the latency queue may hold (about 20 minutes of the plant's sentences at 5 Hz).
 const MAX_DELAYED_BYTES: usize = 1 << 20;
 
-/// Writes delayed and rate-limited chunks to one link.
+/// Writes delayed and rate-limited chunks to one link: the IO around the sans-IO
+/// [`LatencyQueue`] and [`BaudQueue`], on one clock (seconds since `epoch`).
 struct Outlet {
     link: Link,
-    latency: Duration,
-    delayed: VecDeque<(Instant, Vec<u8>)>,
-    delayed_bytes: usize,
-    /// Chunks dropped because the latency queue was full.
-    pub delay_dropped: u64,
+    delay: Option<LatencyQueue>,
     baud: Option<BaudQueue>,
     epoch: Instant,
     warned_overload: bool,
@@ -164,10 +48,8 @@ impl Outlet {
     fn new(link: Link, faults: &FaultConfig, epoch: Instant) -> Self {
         Self {
             link,
-            latency: Duration::from_secs_f64(faults.latency_ms / 1e3),
-            delayed: VecDeque::new(),
-            delayed_bytes: 0,
-            delay_dropped: 0,
+            delay: (faults.latency_ms > 0.0)
+                .then(|| LatencyQueue::new(faults.latency_ms / 1e3, MAX_DELAYED_BYTES)),
             baud: faults.baud.map(|b| BaudQueue::new(b, faults.queue_bytes)),
             epoch,
             warned_overload: false,
@@ -176,18 +58,22 @@ impl Outlet {
         }
     }
 
+    fn now(&self) -> f64 {
+        self.epoch.elapsed().as_secs_f64()
+    }
+
+    fn delay_dropped(&self) -> u64 {
+        self.delay.as_ref().map_or(0, |d| d.dropped_chunks)
+    }
+
     async fn accept(&mut self, chunk: Vec<u8>) -> Result<()> {
-        if self.latency.is_zero() {
-            self.enqueue(chunk).await
-        } else if self.delayed_bytes + chunk.len() > MAX_DELAYED_BYTES {
-            // A flood into a long latency must not grow memory without bound.
-            self.delay_dropped += 1;
-            Ok(())
-        } else {
-            self.delayed_bytes += chunk.len();
-            self.delayed
-                .push_back((Instant::now() + self.latency, chunk));
-            Ok(())
+        let now = self.now();
+        match self.delay.as_mut() {
+            None => self.enqueue(chunk).await,
+            Some(d) => {
+                d.push(now, chunk);
+                Ok(())
+            }
         }
     }
 
@@ -222,27 +108,21 @@ impl Outlet {
     }
 
     fn next_wake(&self) -> Option<Instant> {
-        let d = self.delayed.front().map(|d| d.0);
-        let b = self
-            .baud
-            .as_ref()
-            .and_then(|q| q.next_ready_at())
-            .map(|s| self.epoch + Duration::from_secs_f64(s));
-        match (d, b) {
+        let d = self.delay.as_ref().and_then(|q| q.next_ready_at());
+        let b = self.baud.as_ref().and_then(|q| q.next_ready_at());
+        let due = match (d, b) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
-        }
+        };
+        due.map(|s| self.epoch + Duration::from_secs_f64(s.max(0.0)))
     }
 
     async fn wake(&mut self) -> Result<()> {
-        let now = Instant::now();
-        while self.delayed.front().is_some_and(|d| d.0 <= now) {
-            if let Some((_, c)) = self.delayed.pop_front() {
-                self.delayed_bytes -= c.len();
-                self.enqueue(c).await?;
-            }
+        let now = self.now();
+        while let Some(c) = self.delay.as_mut().and_then(|q| q.pop_ready(now)) {
+            self.enqueue(c).await?;
         }
-        let t = self.epoch.elapsed().as_secs_f64();
+        let t = self.now();
         while let Some(c) = self.baud.as_mut().and_then(|q| q.pop_ready(t)) {
             self.link
                 .send(&c)
@@ -365,7 +245,7 @@ pub async fn run(
         commands: cmd_path.map(|p| p.counters),
         queue_dropped_chunks: qc,
         queue_dropped_bytes: qb,
-        latency_dropped_chunks: outlet.delay_dropped,
+        latency_dropped_chunks: outlet.delay_dropped(),
         injector: gps.injector.counters,
     })
 }

@@ -6,6 +6,7 @@
 //! process (a later shell) moves bytes and passes times in.
 
 pub mod actuator;
+#[cfg(feature = "shell")]
 pub mod cli;
 pub mod commands;
 pub mod dynamics;
@@ -13,6 +14,7 @@ pub mod environment;
 pub mod gps;
 pub mod hydrodynamics;
 pub mod metrics;
+#[cfg(feature = "shell")]
 pub mod process;
 pub mod rk4;
 pub mod run;

@@ -2,10 +2,12 @@
 //! checksums and limits, writing, line framing), WGS84 lat/lon ⇄ local metres, the jet-command
 //! frame, the named random streams every part of the rig seeds from, and link addresses (`udp://…`, `serial:///dev/…?baud=…`) with their async opening.
 //!
-//! Everything but [`link`] is sans-IO: functions and state machines fed bytes.
+//! Everything but `link` and half of [`shell`] is sans-IO: functions and state machines fed
+//! bytes. Those two are the `shell` feature (on by default); without it the crate has no tokio.
 
 pub mod frame;
 pub mod geodesy;
+#[cfg(feature = "shell")]
 pub mod link;
 pub mod nmea;
 pub mod seeds;
@@ -13,4 +15,5 @@ pub mod shell;
 
 pub use frame::{FrameDecoder, FrameError, JetCommandFrame};
 pub use geodesy::{LocalFrame, Site};
+#[cfg(feature = "shell")]
 pub use link::{Link, LinkAddress, LinkError};

@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+#[cfg(feature = "shell")]
 /// Logs to stderr through `tracing`, filtered by `RUST_LOG` (default `default_filter`),
 /// coloured only on a terminal.
 pub fn init_tracing(default_filter: &str) {
@@ -17,6 +18,7 @@ pub fn init_tracing(default_filter: &str) {
         .init();
 }
 
+#[cfg(feature = "shell")]
 /// Resolves on SIGINT or SIGTERM.
 pub async fn shutdown_signal() {
     let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {

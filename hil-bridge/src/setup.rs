@@ -1,0 +1,124 @@
+//! What the bridge is built from and what it reports, without any IO loop: the noise
+//! injector assembled from the recordings (read from files, once), and the summary types the
+//! process writes and the rig reads back.
+
+use std::path::Path;
+
+use anyhow::Result;
+use rand::RngExt;
+use serde::Serialize;
+
+use crate::faults::FaultConfig;
+use crate::noise_injector::{Jump, NoiseInjector};
+use crate::pipeline::{PathCounters, Stream, rng_for};
+use crate::recorded_noise::{EastNorth, RecordedNoise, horizontal_std};
+
+/// The recording used when a position recording has no heading: Trimble's moving-baseline
+/// yaw (`$PTNL,AVR`, 0.31 m baseline, σ ≈ 0.46°), looked for next to the position recording.
+pub const HEADING_FALLBACK: &str = "bosch_nmea_navsat_driver_trimble.log";
+
+/// Where the noise comes from, for the summary.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
+pub struct NoiseSummary {
+    pub position_source: Option<String>,
+    pub position_std_m: Option<f64>,
+    pub position_offset_s: f64,
+    pub heading_source: Option<String>,
+    pub heading_std_deg: Option<f64>,
+    /// Heading noise scale factor (1 = the recording's own noise, unscaled).
+    pub heading_scale: f64,
+    pub heading_offset_s: f64,
+}
+
+#[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
+pub struct BridgeSummary {
+    pub noise: NoiseSummary,
+    pub gps: PathCounters,
+    pub commands: Option<PathCounters>,
+    pub queue_dropped_chunks: u64,
+    pub queue_dropped_bytes: u64,
+    /// Chunks dropped because the latency queue was full.
+    pub latency_dropped_chunks: u64,
+    pub injector: crate::noise_injector::InjectorCounters,
+}
+
+/// Builds the injector from the noise options: `noise` = None for no position noise.
+pub fn build_injector(
+    noise: Option<&Path>,
+    heading_noise: Option<&Path>,
+    heading_scale: f64,
+    seed: u64,
+    faults: &FaultConfig,
+) -> Result<(NoiseInjector, NoiseSummary)> {
+    let mut summary = NoiseSummary {
+        heading_scale,
+        ..Default::default()
+    };
+    let position = match noise {
+        Some(p) => {
+            let rec = RecordedNoise::load(p)?;
+            let series = rec.require_position()?.clone();
+            summary.position_source = Some(p.display().to_string());
+            summary.position_std_m = Some(horizontal_std(&series));
+            Some((rec, series))
+        }
+        None => None,
+    };
+    let heading = match heading_noise {
+        Some(h) => {
+            let rec = RecordedNoise::load(h)?;
+            Some((h.display().to_string(), rec.require_heading()?.clone()))
+        }
+        None => match position.as_ref() {
+            Some((rec, _)) if rec.heading_deg.is_some() => {
+                rec.heading_deg.clone().map(|s| (rec.source.clone(), s))
+            }
+            Some(_) => {
+                let fallback = noise
+                    .and_then(|p| p.parent())
+                    .map(|d| d.join(HEADING_FALLBACK));
+                match fallback.filter(|f| f.exists()) {
+                    Some(f) => {
+                        let rec = RecordedNoise::load(&f)?;
+                        Some((f.display().to_string(), rec.require_heading()?.clone()))
+                    }
+                    None => None,
+                }
+            }
+            None => None,
+        },
+    };
+    let mut rng = rng_for(seed, Stream::NoiseOffsets);
+    let pos_series = position.map(|p| p.1);
+    if let Some(s) = &pos_series {
+        summary.position_offset_s = rng.random::<f64>() * 2.0 * s.duration();
+    }
+    let head_series = heading.map(|(src, s)| {
+        summary.heading_source = Some(src);
+        let n = s.v.len() as f64;
+        summary.heading_std_deg =
+            Some((s.v.iter().map(|v| v * v).sum::<f64>() / n).sqrt() * heading_scale);
+        summary.heading_offset_s = rng.random::<f64>() * 2.0 * s.duration();
+        s
+    });
+    let jump = (faults.jump_m > 0.0 && faults.jump_for_s > 0.0).then(|| {
+        let (s, c) = faults.jump_direction_deg.to_radians().sin_cos();
+        Jump {
+            at_s: faults.jump_at_s,
+            for_s: faults.jump_for_s,
+            offset: EastNorth {
+                east: faults.jump_m * c,
+                north: faults.jump_m * s,
+            },
+        }
+    });
+    let injector = NoiseInjector::new(
+        pos_series,
+        head_series,
+        heading_scale,
+        summary.position_offset_s,
+        summary.heading_offset_s,
+        jump,
+    );
+    Ok((injector, summary))
+}
