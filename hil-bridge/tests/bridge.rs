@@ -52,15 +52,16 @@ fn offsets_equal_the_recordings_and_the_spread_matches_it() {
         "F9P has no heading: the fallback is used"
     );
     let mut path = GpsPath::new(injector, &FaultConfig::default(), 3);
-    let s = scenario();
-    let mut run = PlantRun::new(&s, None).unwrap();
-    let local = LocalFrame::new(s.site.lat_deg, s.site.lon_deg, 0.0);
     // One full ping-pong period of the 654 s record, at 5 Hz, platform held still.
     let n = (2.0 * series.duration() * 5.0) as usize;
+    let mut s = scenario();
+    s.duration_s = n as f64 * 0.2 + 1.0;
+    let mut run = PlantRun::new(&s, None).unwrap();
+    let local = LocalFrame::new(s.site.lat_deg, s.site.lon_deg, 0.0);
     let (mut e, mut nn) = (vec![], vec![]);
     let mut chunks = vec![];
     for k in 0..n {
-        let ep = run.publish();
+        let ep = run.next_fix().unwrap().expect("a fix within the scenario");
         run.on_command_bytes(&[]);
         chunks.clear();
         path.on_input(&GpsEmulator::combined(&ep), &mut chunks);
@@ -87,9 +88,6 @@ fn offsets_equal_the_recordings_and_the_spread_matches_it() {
         );
         e.push(x - x0);
         nn.push(y - y0);
-        for _ in 0..run.steps_per_fix() {
-            run.step().unwrap();
-        }
     }
     let m = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let (me, mn) = (m(&e), m(&nn));
@@ -142,7 +140,7 @@ fn corrupted_sentences_never_become_wrong_fixes_and_intact_ones_all_become_fixes
     let (mut a, mut b) = (vec![], vec![]);
     let mut intact_gga = 0;
     for k in 0..3000 {
-        let ep = run.publish();
+        let ep = run.next_fix().unwrap().expect("a fix within the scenario");
         run.on_command_bytes(&[]);
         let bytes = GpsEmulator::combined(&ep);
         a.clear();
@@ -165,9 +163,6 @@ fn corrupted_sentences_never_become_wrong_fixes_and_intact_ones_all_become_fixes
                 (m.x - p.x).abs() < 0.01 && (m.y - p.y).abs() < 0.01,
                 "k={k}: accepted fix at {m} is not the truth {p}"
             );
-        }
-        for _ in 0..run.steps_per_fix() {
-            run.step().unwrap();
         }
     }
     let c = core.counters;
@@ -199,7 +194,7 @@ fn a_dropout_longer_than_fix_timeout_gives_the_safe_state_and_control_comes_back
     let (mut safe_frames, mut entered_at, mut left_at) = (0, None, None);
     for k in 0..600 {
         let t = 0.2 * k as f64;
-        let ep = run.publish();
+        let ep = run.next_fix().unwrap().expect("a fix within the scenario");
         chunks.clear();
         path.on_input(&GpsEmulator::combined(&ep), &mut chunks);
         for c in &chunks {
@@ -220,9 +215,6 @@ fn a_dropout_longer_than_fix_timeout_gives_the_safe_state_and_control_comes_back
         }
         if entered_at.is_some() && left_at.is_none() && !was_safe {
             left_at = Some(t);
-        }
-        for _ in 0..run.steps_per_fix() {
-            run.step().unwrap();
         }
     }
     let (entered, left) = (
@@ -274,11 +266,10 @@ fn load_of_gga_rmc_hdt_at_5_hz_against_9600_baud() {
     let mut run = PlantRun::new(&s, None).unwrap();
     let mut bytes = 0;
     for _ in 0..100 {
-        bytes += GpsEmulator::combined(&run.publish()).len();
+        bytes +=
+            GpsEmulator::combined(&run.next_fix().unwrap().expect("a fix within the scenario"))
+                .len();
         run.on_command_bytes(&[]);
-        for _ in 0..run.steps_per_fix() {
-            run.step().unwrap();
-        }
     }
     let load = bytes as f64 / 100.0 * 5.0;
     let fraction = load / 960.0;

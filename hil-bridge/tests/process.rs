@@ -80,13 +80,10 @@ async fn pty_carries_noisy_sentences_to_a_tokio_serial_reader_and_garbage_is_har
             )
             .unwrap();
         }
-        let e = run.publish();
+        let e = run.next_fix().unwrap().expect("a fix within the scenario");
         tx.send_to(&GpsEmulator::combined(&e), ("127.0.0.1", port))
             .unwrap();
         run.on_command_bytes(&[]);
-        for _ in 0..run.steps_per_fix() {
-            run.step().unwrap();
-        }
         while let Ok(Ok(n)) =
             tokio::time::timeout(Duration::from_millis(50), serial.read(&mut buf)).await
         {

@@ -25,7 +25,7 @@ pub mod waves;
 pub mod wind;
 
 pub use actuator::{JetCommand, JetState};
-pub use run::{PlantRun, Summary};
+pub use run::{Next, PlantRun, Summary};
 pub use scenario::{Disturbance, Scenario, ScenarioError};
 pub use simulation::{Plant, PlantError};
 pub use truth::{TruthRecorder, TruthRow};

@@ -11,7 +11,7 @@ use protocol::{Link, LinkAddress};
 use tokio::time::{Instant, sleep_until};
 
 use crate::gps::GpsEmulator;
-use crate::run::{PlantRun, Summary};
+use crate::run::{Next, PlantRun, Summary};
 use crate::scenario::Scenario;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -144,11 +144,12 @@ pub async fn run(
     tracing::info!(scenario = %scenario.name, clock = opts.clock.name(), gps = links.gps.name(), commands = links.commands.name(), "plant running");
     'outer: while !run.done() {
         match opts.clock {
-            Clock::Lockstep => {
-                if run.is_fix_time() {
-                    publish(&mut run, &mut links).await?;
+            Clock::Lockstep => match run.next() {
+                Next::Done => break,
+                Next::Publish => publish(&mut run, &mut links).await?,
+                Next::AwaitCommand { .. } => {
                     let deadline = Instant::now() + opts.lockstep_timeout;
-                    while !run.answered() {
+                    while run.next() != Next::Step {
                         tokio::select! {
                             r = links.commands.recv(&mut buf) => {
                                 let n = r.with_context(|| format!("reading {}", links.commands.name()))?;
@@ -162,14 +163,16 @@ pub async fn run(
                                     "lockstep: no command answering the fix at t = {:.1} s arrived on {} within {:.1} s",
                                     run.time(), links.commands.name(), opts.lockstep_timeout.as_secs_f64()
                                 ),
-                                Unanswered::Hold => break,
+                                Unanswered::Hold => run.give_up(),
                             },
                             _ = &mut shutdown => break 'outer,
                         }
                     }
                 }
-                run.step().context("writing the truth log")?;
-            }
+                Next::Step => {
+                    run.step().context("writing the truth log")?;
+                }
+            },
             Clock::Realtime => {
                 let due = wall + Duration::from_secs_f64(run.time());
                 tokio::select! {

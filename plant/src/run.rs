@@ -78,6 +78,23 @@ impl Summary {
     }
 }
 
+/// What a lockstep run asks for next. This is the one schedule of the rig: the plant's shell
+/// (over links), `hil sim` and the sweep (in one process, through [`PlantRun::run_lockstep`])
+/// and the tests all follow it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Next {
+    /// Now is a fix time: publish its epoch ([`PlantRun::publish`]).
+    Publish,
+    /// The published fix `fix_time_ms` awaits its command ([`PlantRun::on_command_bytes`]),
+    /// or the driver gives up on it ([`PlantRun::give_up`]: the last command holds).
+    AwaitCommand {
+        fix_time_ms: u32,
+    },
+    /// Integrate one step ([`PlantRun::step`]).
+    Step,
+    Done,
+}
+
 pub struct PlantRun {
     pub scenario: Scenario,
     plant: Plant,
@@ -89,6 +106,9 @@ pub struct PlantRun {
     steps: u64,
     total_steps: u64,
     pending_fix_ms: Option<u32>,
+    /// The step at which the last epoch was published, and whether its wait was given up.
+    published_at_step: Option<u64>,
+    gave_up: bool,
     pub fixes_sent: u64,
     pub fixes_unanswered: u64,
 }
@@ -115,6 +135,8 @@ impl PlantRun {
             total_steps: (scenario.duration_s / h).round() as u64,
             steps: 0,
             pending_fix_ms: None,
+            published_at_step: None,
+            gave_up: false,
             fixes_sent: 0,
             fixes_unanswered: 0,
             recorder,
@@ -144,6 +166,74 @@ impl PlantRun {
         self.steps_per_fix
     }
 
+    /// What the schedule asks for now.
+    pub fn next(&self) -> Next {
+        if self.done() {
+            return Next::Done;
+        }
+        let published_now = self.published_at_step == Some(self.steps);
+        if self.is_fix_time() && !published_now {
+            return Next::Publish;
+        }
+        match self.pending_fix_ms {
+            Some(fix_time_ms) if published_now && !self.gave_up => {
+                Next::AwaitCommand { fix_time_ms }
+            }
+            _ => Next::Step,
+        }
+    }
+
+    /// Stops waiting for the pending fix's command (a lossy path): the last command holds,
+    /// and the fix counts as unanswered unless its command still comes before the next one.
+    pub fn give_up(&mut self) {
+        self.gave_up = true;
+    }
+
+    /// Runs to the end in lockstep with a controller side in the same process: at each fix,
+    /// `at_fix(t, epoch)` returns the command bytes sent back (0x00-terminated frames, fed
+    /// one at a time as datagrams arrive); a fix they do not answer is given up on.
+    /// `on_step` sees each step's row and whether the step began at a fix.
+    pub fn run_lockstep(
+        &mut self,
+        mut at_fix: impl FnMut(f64, &Epoch) -> Vec<u8>,
+        mut on_step: impl FnMut(&crate::truth::TruthRow, bool),
+    ) -> std::io::Result<()> {
+        loop {
+            match self.next() {
+                Next::Done => return Ok(()),
+                Next::Publish => {
+                    let t = self.time();
+                    let epoch = self.publish();
+                    let bytes = at_fix(t, &epoch);
+                    for frame in bytes.split_inclusive(|&b| b == 0) {
+                        self.on_command_bytes(frame);
+                    }
+                }
+                Next::AwaitCommand { .. } => self.give_up(),
+                Next::Step => {
+                    let at_fix = self.published_at_step == Some(self.steps);
+                    let row = self.step()?;
+                    on_step(&row, at_fix);
+                }
+            }
+        }
+    }
+
+    /// Follows the schedule to the next fix and publishes it (giving up on an unanswered
+    /// one); None at the end. For drivers that answer, or not, one fix at a time.
+    pub fn next_fix(&mut self) -> std::io::Result<Option<Epoch>> {
+        loop {
+            match self.next() {
+                Next::Done => return Ok(None),
+                Next::Publish => return Ok(Some(self.publish())),
+                Next::AwaitCommand { .. } => self.give_up(),
+                Next::Step => {
+                    self.step()?;
+                }
+            }
+        }
+    }
+
     /// The sentences for now; the run then expects the command answering this fix.
     pub fn publish(&mut self) -> Epoch {
         let e = self.gps.epoch(self.plant.time(), self.plant.state());
@@ -151,6 +241,8 @@ impl PlantRun {
             self.fixes_unanswered += 1;
         }
         self.pending_fix_ms = Some(e.fix_time_ms);
+        self.published_at_step = Some(self.steps);
+        self.gave_up = false;
         self.intake.published(e.fix_time_ms);
         self.fixes_sent += 1;
         e
@@ -233,5 +325,65 @@ impl PlantRun {
             publish_jitter_p50_ms: None,
             publish_jitter_p99_ms: None,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::JetCommandFrame;
+    use protocol::frame::FRAME_VERSION;
+
+    fn answer(fix_time_ms: u32) -> Vec<u8> {
+        let mut out = vec![];
+        JetCommandFrame {
+            version: FRAME_VERSION,
+            seq: 0,
+            fix_time_ms,
+            flags: 0,
+            thrust_n: [2000.0; 3],
+            azimuth_rad: [0.0; 3],
+        }
+        .encode_into(&mut out);
+        out
+    }
+
+    #[test]
+    fn the_schedule_publishes_awaits_steps_and_ends() {
+        let mut s = Scenario::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../fixtures/scenarios/calm-short.toml"
+        )))
+        .unwrap();
+        s.duration_s = 0.4;
+        let mut run = PlantRun::new(&s, None).unwrap();
+        assert_eq!(run.next(), Next::Publish);
+        let e = run.publish();
+        assert_eq!(
+            run.next(),
+            Next::AwaitCommand {
+                fix_time_ms: e.fix_time_ms
+            }
+        );
+        // A frame answering some other fix does not release the wait.
+        run.on_command_bytes(&answer(e.fix_time_ms + 1));
+        assert!(matches!(run.next(), Next::AwaitCommand { .. }));
+        assert!(run.on_command_bytes(&answer(e.fix_time_ms)));
+        for _ in 0..run.steps_per_fix() {
+            assert_eq!(run.next(), Next::Step);
+            run.step().unwrap();
+        }
+        // The second fix goes unanswered: giving up lets the run go on, and it is counted.
+        assert_eq!(run.next(), Next::Publish);
+        run.publish();
+        run.give_up();
+        assert_eq!(run.next(), Next::Step);
+        while run.next() == Next::Step {
+            run.step().unwrap();
+        }
+        assert_eq!(run.next(), Next::Done);
+        assert_eq!(run.next_fix().unwrap().map(|e| e.fix_time_ms), None);
+        let summary = run.finish("test", "none", "lockstep", 0.0).unwrap();
+        assert_eq!((summary.fixes_sent, summary.fixes_unanswered), (2, 1));
     }
 }

@@ -27,7 +27,7 @@ fn sentences_round_trip_to_the_truth() {
     let local = LocalFrame::new(s.site.lat_deg, s.site.lon_deg, 0.0);
     let mut seen = 0;
     for k in 0..300 {
-        let e = run.publish();
+        let e = run.next_fix().unwrap().expect("a fix within the scenario");
         let st = *run.plant().state();
         let (sn, cs) = st.pose.z.sin_cos();
         let antenna = (
@@ -72,9 +72,6 @@ fn sentences_round_trip_to_the_truth() {
             }
         });
         run.on_command_bytes(&[]);
-        for _ in 0..run.steps_per_fix() {
-            run.step().unwrap();
-        }
     }
     assert_eq!(seen, 300);
 }
@@ -163,13 +160,10 @@ async fn gpsd_reads_the_plants_sentences_through_a_pty() {
     });
     let t0 = Instant::now();
     while !lines.is_finished() && t0.elapsed() < Duration::from_secs(30) {
-        let e = run.publish();
+        let e = run.next_fix().unwrap().expect("a fix within the scenario");
         master.write_all(&GpsEmulator::combined(&e)).await.unwrap();
         master.flush().await.unwrap();
         published.push(e);
-        for _ in 0..run.steps_per_fix() {
-            run.step().unwrap();
-        }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     drop(pipe);

@@ -150,31 +150,23 @@ pub fn simulate(
     let mut core = ControlLoop::new(controller)?;
     let wall = std::time::Instant::now();
     let mut chunks = Vec::new();
-    let mut frames = Vec::new();
     let mut rows = Vec::new();
-    while !run.done() {
-        let at_fix = run.is_fix_time();
-        if at_fix {
-            let t = run.time();
-            let epoch = run.publish();
+    run.run_lockstep(
+        |t, epoch| {
             chunks.clear();
-            gps.on_input(&plant::gps::GpsEmulator::combined(&epoch), &mut chunks);
+            gps.on_input(&plant::gps::GpsEmulator::combined(epoch), &mut chunks);
             for c in &chunks {
                 core.on_bytes(Input::Position, c, t);
             }
             core.on_tick(t);
-            frames.clear();
-            core.drain_output_into(&mut frames);
-            // One frame at a time, as datagrams arrive.
-            for f in frames.split_inclusive(|&b| b == 0) {
-                run.on_command_bytes(f);
+            core.take_output()
+        },
+        |row, at_fix| {
+            if keep_rows && at_fix {
+                rows.push(*row);
             }
-        }
-        let row = run.step()?;
-        if keep_rows && at_fix {
-            rows.push(row);
-        }
-    }
+        },
+    )?;
     let summary = run.finish("sim", "none", "lockstep", wall.elapsed().as_secs_f64())?;
     let bridge = BridgeSummary {
         noise: noise_summary.clone(),
