@@ -26,23 +26,7 @@ pub enum ConfigError {
 }
 
 /// The station to keep, in {I}.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Target {
-    pub x_m: f64,
-    pub y_m: f64,
-    pub psi_deg: f64,
-}
-
-impl Default for Target {
-    fn default() -> Self {
-        Self {
-            x_m: 0.0,
-            y_m: 0.0,
-            psi_deg: 0.0,
-        }
-    }
-}
+pub use platform::StationPose as Target;
 
 /// Position of the GPS antenna relative to the CM, in {B}.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]

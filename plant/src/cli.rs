@@ -50,9 +50,6 @@ struct Cli {
     /// Real time: seconds without a valid command before the jets go to idle.
     #[arg(long, default_value_t = 2.0)]
     command_timeout: f64,
-    /// The `mode` reported in the summary.
-    #[arg(long, default_value = "plant", hide = true)]
-    mode: String,
     /// Once the links are open, write {"ready": true} here (for a supervisor such as `hil`).
     #[arg(long)]
     ready_file: Option<PathBuf>,
@@ -91,7 +88,6 @@ where
         command_timeout: seconds("command-timeout", cli.command_timeout)?,
         unanswered: cli.unanswered,
         truth_log: cli.log.clone(),
-        mode: cli.mode.clone(),
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -46,8 +46,6 @@ pub struct Options {
     pub command_timeout: Duration,
     pub unanswered: Unanswered,
     pub truth_log: Option<PathBuf>,
-    /// `mode` in the summary ("plant" alone, "processes" under `hil run`).
-    pub mode: String,
 }
 
 pub struct Links {
@@ -76,13 +74,6 @@ impl Links {
                 .await
                 .context("opening --commands")?,
         })
-    }
-
-    fn transport(&self) -> &'static str {
-        match self.gps {
-            Link::Udp { .. } => "udp",
-            Link::Serial { .. } => "serial",
-        }
     }
 }
 
@@ -134,7 +125,6 @@ pub async fn run(
         None => None,
     };
     let mut run = PlantRun::new(scenario, sink).context("building the plant")?;
-    let transport = links.transport();
     tokio::pin!(shutdown);
     let mut buf = vec![0u8; 2048];
     let wall = Instant::now();
@@ -208,12 +198,7 @@ pub async fn run(
         }
     }
     let mut summary = run
-        .finish(
-            &opts.mode,
-            transport,
-            opts.clock.name(),
-            wall.elapsed().as_secs_f64(),
-        )
+        .finish(opts.clock.name(), wall.elapsed().as_secs_f64())
         .context("closing the truth log")?;
     if opts.clock == Clock::Realtime {
         jitter_ms.sort_by(f64::total_cmp);

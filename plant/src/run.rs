@@ -19,10 +19,7 @@ use crate::truth::TruthRecorder;
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct Summary {
     pub scenario: String,
-    pub mode: String,
-    pub transport: String,
     pub clock: String,
-    pub omega_n: f64,
     pub seed: u64,
     pub sim_s: f64,
     pub wall_s: f64,
@@ -48,16 +45,13 @@ impl Summary {
             v.map_or("never".to_string(), |v| format!("{v:.2} {unit}"))
         };
         format!(
-            "scenario {} ({} / {} / {}), ω_n = {} rad/s, seed {}\n\
+            "scenario {} ({}), seed {}\n\
              simulated {:.1} s in {:.2} s wall; {} fixes sent, {} commands applied, {} rejected, {} clamped\n\
              Ē = {:.1} kJ per jet, ē = {:.3} m, PI = {:.4}\n\
              settled at {}; after that max position error {}, max heading error {}; in the second half {:.2} m, {:.2}°\n\
              trajectory sha256 {}",
             self.scenario,
-            self.mode,
-            self.transport,
             self.clock,
-            self.omega_n,
             self.seed,
             self.sim_s,
             self.wall_s,
@@ -295,22 +289,13 @@ impl PlantRun {
     }
 
     /// Closes the truth record (its last row at the final time) and builds the summary.
-    pub fn finish(
-        mut self,
-        mode: &str,
-        transport: &str,
-        clock: &str,
-        wall_s: f64,
-    ) -> std::io::Result<Summary> {
+    pub fn finish(mut self, clock: &str, wall_s: f64) -> std::io::Result<Summary> {
         self.recorder.record(&self.plant.truth_row())?;
         let m = self.metrics.summary();
         let c = self.intake.counters;
         Ok(Summary {
             scenario: self.scenario.name.clone(),
-            mode: mode.into(),
-            transport: transport.into(),
             clock: clock.into(),
-            omega_n: self.scenario.omega_n,
             seed: self.scenario.seed,
             sim_s: self.plant.time(),
             wall_s,
@@ -383,7 +368,7 @@ mod tests {
         }
         assert_eq!(run.next(), Next::Done);
         assert_eq!(run.next_fix().unwrap().map(|e| e.fix_time_ms), None);
-        let summary = run.finish("test", "none", "lockstep", 0.0).unwrap();
+        let summary = run.finish("lockstep", 0.0).unwrap();
         assert_eq!((summary.fixes_sent, summary.fixes_unanswered), (2, 1));
     }
 }

@@ -61,13 +61,8 @@ pub struct StartPose {
     pub r_radps: f64,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TargetPose {
-    pub x_m: f64,
-    pub y_m: f64,
-    pub psi_deg: f64,
-}
+/// The station to keep (the metrics measure the error from it).
+pub use platform::StationPose as TargetPose;
 
 /// Numerical settings of the plant.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -103,7 +98,6 @@ pub struct Scenario {
     #[serde(default)]
     pub disturbance_seed: Option<u64>,
     pub duration_s: f64,
-    pub omega_n: f64,
     pub start: StartPose,
     pub target: TargetPose,
     #[serde(default)]
@@ -120,18 +114,24 @@ pub struct Scenario {
     pub site: Site,
     #[serde(default)]
     pub gps: GpsSettings,
-    /// Faults for the GPS path (the keys of `hil-bridge`'s fault options); the plant itself
-    /// does not read them, the `hil` launcher hands them to the bridge.
-    #[serde(default)]
-    pub faults: Option<toml::Table>,
 }
+
+/// Keys of a scenario file that belong to the rig, not the plant (the controller's `omega_n`,
+/// the bridge's `[faults]`): the plant reads the same files and passes over these, and only
+/// these.
+pub const RIG_KEYS: [&str; 2] = ["omega_n", "faults"];
 
 impl Scenario {
     pub fn from_toml_str(text: &str, path: &str) -> Result<Self, ScenarioError> {
-        let s: Scenario = toml::from_str(text).map_err(|source| ScenarioError::Parse {
+        let parse = |source| ScenarioError::Parse {
             path: path.into(),
             source,
-        })?;
+        };
+        let mut table: toml::Table = toml::from_str(text).map_err(parse)?;
+        for k in RIG_KEYS {
+            table.remove(k);
+        }
+        let s = Scenario::deserialize(table).map_err(parse)?;
         s.validate(path)?;
         Ok(s)
     }
@@ -183,9 +183,6 @@ impl Scenario {
                 "duration_s must be positive, got {}",
                 self.duration_s
             ));
-        }
-        if !(self.omega_n.is_finite() && self.omega_n > 0.0) {
-            return bad(format!("omega_n must be positive, got {}", self.omega_n));
         }
         let h = self.plant.step_s;
         let m = SAMPLE_TIME_S / h;

@@ -19,7 +19,7 @@ pub use allocation_matrix::{
 };
 pub use geometry::{Geometry, GeometryError, JETS};
 pub use kinematics::{point_acceleration, point_velocity, rotation, wrap_pi};
-pub use params::{JetParams, PlatformParams};
+pub use params::{JetParams, PlatformParams, StationPose};
 pub use pump_jet::PumpJet;
 
 /// Standard gravity, m/s².

@@ -119,3 +119,13 @@ impl Default for JetParams {
         }
     }
 }
+
+/// A pose to keep in {I}: position (m) and heading ψ (degrees, counter-clockwise from east, as
+/// in the configuration files). The scenario's target and the controller's are this one type.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StationPose {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub psi_deg: f64,
+}

@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use controller::{ControlLoop, ControllerConfig, Input};
 use plant::truth::TruthRow;
-use plant::{PlantRun, Scenario, Summary};
+use plant::{PlantRun, Summary};
+
+use crate::scenario::RigScenario as Scenario;
 
 use hil_bridge::faults::FaultConfig;
 use hil_bridge::pipeline::GpsPath;
@@ -36,14 +38,10 @@ pub fn controller_config_for(s: &Scenario) -> ControllerConfig {
 pub fn controller_config_from(base: ControllerConfig, s: &Scenario) -> ControllerConfig {
     let mut c = ControllerConfig {
         omega_n: s.omega_n,
+        target: s.target,
+        site: s.site,
         ..base
     };
-    c.target.x_m = s.target.x_m;
-    c.target.y_m = s.target.y_m;
-    c.target.psi_deg = s.target.psi_deg;
-    c.site.lat_deg = s.site.lat_deg;
-    c.site.lon_deg = s.site.lon_deg;
-    c.site.height_m = s.site.height_m;
     c.antenna.x_m = s.gps.antenna_x_m;
     c.antenna.y_m = s.gps.antenna_y_m;
     c.estimator.fix_rate_hz = s.gps.rate_hz;
@@ -105,6 +103,7 @@ impl NoiseOptions {
 /// noise was used.
 pub struct RigResult {
     pub summary: Summary,
+    pub omega_n: f64,
     pub rows: Vec<TruthRow>,
     pub noise: NoiseSummary,
     /// The GPS path's noise and counters, as the bridge process would report them.
@@ -116,6 +115,9 @@ impl RigResult {
     /// The run's one summary.
     pub fn run_summary(&self) -> RunSummary {
         RunSummary {
+            mode: "sim".into(),
+            transport: "none".into(),
+            omega_n: self.omega_n,
             plant: self.summary.clone(),
             estimator: self.estimator.into(),
             bridge: self.bridge.clone(),
@@ -137,7 +139,7 @@ pub fn simulate(
         ))),
         None => None,
     };
-    let mut run = PlantRun::new(scenario, sink)?;
+    let mut run = PlantRun::new(&scenario.plant, sink)?;
     let (injector, noise_summary) = build_injector(
         noise.noise.as_deref(),
         noise.heading_noise.as_deref(),
@@ -167,7 +169,7 @@ pub fn simulate(
             }
         },
     )?;
-    let summary = run.finish("sim", "none", "lockstep", wall.elapsed().as_secs_f64())?;
+    let summary = run.finish("lockstep", wall.elapsed().as_secs_f64())?;
     let bridge = BridgeSummary {
         noise: noise_summary.clone(),
         gps: gps.counters,
@@ -176,6 +178,7 @@ pub fn simulate(
     };
     Ok(RigResult {
         summary,
+        omega_n: scenario.omega_n,
         rows,
         noise: noise_summary,
         bridge,

@@ -8,9 +8,9 @@ use std::process::Stdio;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use crate::scenario::RigScenario as Scenario;
 use anyhow::{Context, Result, anyhow, bail};
 use controller::ControllerConfig;
-use plant::Scenario;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 
@@ -217,7 +217,7 @@ pub async fn run_processes(
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<RunSummary> {
     let scratch = Scratch::new()?;
-    let scenario_file = write_toml(&scratch.0, "scenario.toml", scenario)?;
+    let scenario_file = write_toml(&scratch.0, "scenario.toml", &scenario.plant)?;
     let controller_file = write_toml(&scratch.0, "controller.toml", controller)?;
     let faults_file = write_toml(&scratch.0, "faults.toml", &opts.noise.faults)?;
     let (bridge_in, controller_in, commands) =
@@ -296,12 +296,7 @@ pub async fn run_processes(
             }
         }
         let mut plant_cmd = program("plant")?;
-        plant_cmd.args([
-            "--scenario",
-            scenario_file.to_str().unwrap_or_default(),
-            "--mode",
-            "processes",
-        ]);
+        plant_cmd.args(["--scenario", scenario_file.to_str().unwrap_or_default()]);
         plant_cmd.arg("--summary-file").arg(&plant_summary);
         plant_cmd.args([
             "--gps",
@@ -355,11 +350,8 @@ pub async fn run_processes(
         }
         let out = std::fs::read_to_string(&plant_summary)
             .with_context(|| format!("reading the plant's summary {}", plant_summary.display()))?;
-        let mut v: plant::Summary = serde_json::from_str(&out)
+        let v: plant::Summary = serde_json::from_str(&out)
             .with_context(|| format!("the plant's summary is not one: {out:?}"))?;
-        // The plant sees only its own UDP link to the bridge; the rig's transport is the
-        // controller's.
-        v.transport = opts.transport.name().into();
         Ok(v)
     }
     .await;
@@ -373,6 +365,11 @@ pub async fn run_processes(
     let bridge = serde_json::from_str(&text)
         .with_context(|| format!("the bridge's summary is not one: {text:?}"))?;
     Ok(RunSummary {
+        mode: "processes".into(),
+        // The plant sees only its own UDP link to the bridge; the rig's transport is the
+        // controller's.
+        transport: opts.transport.name().into(),
+        omega_n: scenario.omega_n,
         plant,
         estimator: controller.estimator.kind.name().into(),
         bridge,

@@ -7,5 +7,6 @@ pub mod fixtures;
 pub mod harness;
 pub mod launcher;
 pub mod report;
+pub mod scenario;
 pub mod summary;
 pub mod sweep;

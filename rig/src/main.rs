@@ -7,7 +7,6 @@ use clap::{Args, Parser, Subcommand};
 use controller::ControllerConfig;
 use controller::config::EstimatorKind;
 use hil_bridge::faults::FaultConfig;
-use plant::Scenario;
 use plant::truth::TruthRow;
 use rig::harness::{
     NoiseOptions, controller_config_from, controller_config_from_file, default_noise, fixtures_dir,
@@ -15,6 +14,7 @@ use rig::harness::{
 };
 use rig::launcher::{RunOptions, Scratch, Transport, run_processes};
 use rig::report::{run_report, sweep_report};
+use rig::scenario::RigScenario as Scenario;
 use rig::summary::RunSummary;
 use rig::sweep::{findings, load_sets, parse_grid, sweep};
 
@@ -247,19 +247,7 @@ fn prepare(a: &CommonArgs) -> Result<(Scenario, NoiseOptions)> {
             f.validate().map_err(anyhow::Error::msg)?;
             f
         }
-        None => match &s.faults {
-            Some(t) => {
-                let f: FaultConfig = t
-                    .clone()
-                    .try_into()
-                    .with_context(|| format!("the [faults] of {}", path.display()))?;
-                f.validate()
-                    .map_err(anyhow::Error::msg)
-                    .with_context(|| format!("the [faults] of {}", path.display()))?;
-                f
-            }
-            None => FaultConfig::default(),
-        },
+        None => s.faults.clone(),
     };
     let seed = a.noise_seed.unwrap_or(s.seed);
     Ok((
@@ -471,8 +459,8 @@ fn main() -> Result<()> {
                         r.energy_avg_kj(),
                         r.pos_error_avg_m(),
                         r.pi(),
-                        r.summary.metrics.max_pos_error_second_half_m,
-                        r.summary.metrics.jet_thrust_std_n
+                        r.run.plant.metrics.max_pos_error_second_half_m,
+                        r.run.plant.metrics.jet_thrust_std_n
                     );
                 }
                 println!(

@@ -318,28 +318,27 @@ pub fn run_report(
     Ok(())
 }
 
-/// One row of a sweep: the set, the estimator, and the run's whole summary (flattened, so
-/// `omega_n`, `energy_avg_kj`, `settle_s`, `jet_thrust_std_n`, … are keys of the row).
+/// One row of a sweep: the set and the run's whole summary (flattened, so `omega_n`,
+/// `estimator`, `energy_avg_kj`, `settle_s`, `jet_thrust_std_n`, … are keys of the row).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct SweepRow {
     pub set: u32,
-    pub estimator: &'static str,
     #[serde(flatten)]
-    pub summary: plant::Summary,
+    pub run: crate::summary::RunSummary,
 }
 
 impl SweepRow {
     pub fn omega_n(&self) -> f64 {
-        self.summary.omega_n
+        self.run.omega_n
     }
     pub fn energy_avg_kj(&self) -> f64 {
-        self.summary.metrics.energy_avg_kj
+        self.run.plant.metrics.energy_avg_kj
     }
     pub fn pos_error_avg_m(&self) -> f64 {
-        self.summary.metrics.pos_error_avg_m
+        self.run.plant.metrics.pos_error_avg_m
     }
     pub fn pi(&self) -> f64 {
-        self.summary.metrics.pi
+        self.run.plant.metrics.pi
     }
 }
 
@@ -407,11 +406,11 @@ pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()>
         "# Sweep (§5.1)\n\n| set | estimator | ω_n (rad/s) | Ē (kJ) | ē (m) | PI | second-half max (m) | thrust σ (N) |\n|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
-        let m = &r.summary.metrics;
+        let m = &r.run.plant.metrics;
         md.push_str(&format!(
             "| {} | {} | {:.2} | {:.0} | {:.3} | {:.4} | {:.3} | {:.0} |\n",
             r.set,
-            r.estimator,
+            r.run.estimator,
             r.omega_n(),
             r.energy_avg_kj(),
             r.pos_error_avg_m(),

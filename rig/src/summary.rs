@@ -9,6 +9,12 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunSummary {
+    /// `sim` (one process) or `processes`.
+    pub mode: String,
+    /// How the controller got its GPS: `udp`, `serial`, or `none` in one process.
+    pub transport: String,
+    /// The controller's ω_n, rad/s.
+    pub omega_n: f64,
     #[serde(flatten)]
     pub plant: plant::Summary,
     /// The controller's estimator (`kalman`, `butterworth`, `none`).
@@ -91,10 +97,10 @@ impl RunSummary {
              {}\n\
              trajectory sha256 {}",
             p.scenario,
-            p.mode,
-            p.transport,
+            self.mode,
+            self.transport,
             p.clock,
-            p.omega_n,
+            self.omega_n,
             self.estimator,
             p.seed,
             p.sim_s,
@@ -134,10 +140,10 @@ impl RunSummary {
              | trajectory SHA-256 | `{}` |\n\n\
              ![path](path.png)\n\n![pose and velocities](pose_velocities.png)\n\n![jets](jets.png)\n\n![disturbances](disturbances.png)\n",
             p.scenario,
-            p.mode,
-            p.transport,
+            self.mode,
+            self.transport,
             p.clock,
-            p.omega_n,
+            self.omega_n,
             self.estimator,
             p.seed,
             p.sim_s,

@@ -5,9 +5,9 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use crate::scenario::RigScenario as Scenario;
 use anyhow::{Context, Result, bail};
 use controller::config::EstimatorKind;
-use plant::Scenario;
 
 use crate::harness::{NoiseOptions, controller_config_for, simulate};
 use crate::report::SweepRow;
@@ -77,8 +77,7 @@ pub fn sweep(
                                 .unwrap_or_else(|e| e.into_inner())
                                 .push(SweepRow {
                                     set,
-                                    estimator: estimator.name(),
-                                    summary: r.summary,
+                                    run: r.run_summary(),
                                 });
                         }
                         Err(e) => {

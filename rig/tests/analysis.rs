@@ -11,8 +11,8 @@ use controller::ControllerConfig;
 use controller::config::EstimatorKind;
 use controller::loop_analysis::{LinearLoop, OperatingPoint};
 use nalgebra::Vector3;
-use plant::Scenario;
 use rig::harness::{NoiseOptions, controller_config_from, fixtures_dir, simulate};
+use rig::scenario::RigScenario as Scenario;
 
 /// Calm water, at rest at `start` (x m, y m, ψ rad) from the target, for `duration` s.
 fn step_scenario(start: Vector3<f64>, omega_n: f64, duration: f64) -> Scenario {

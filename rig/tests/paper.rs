@@ -3,8 +3,8 @@
 //! rig's (see README, "Results").
 
 use controller::config::EstimatorKind;
-use plant::Scenario;
 use rig::harness::{NoiseOptions, controller_config_for, default_noise, fixtures_dir, simulate};
+use rig::scenario::RigScenario as Scenario;
 use rig::sweep::{load_sets, sweep};
 
 fn fig16() -> Scenario {
