@@ -15,6 +15,21 @@ use crate::truth::TruthRow;
 pub const STATION_RADIUS_M: f64 = 5.0;
 pub const STATION_HEADING_DEG: f64 = 10.0;
 
+/// `x` to three significant digits, as a plain number (no exponent): 193053.4 → "193000".
+pub fn significant3(x: f64) -> String {
+    if !x.is_finite() {
+        return "—".into();
+    }
+    if x == 0.0 {
+        return "0".into();
+    }
+    let digits = x.abs().log10().floor() as i32;
+    let decimals = (2 - digits).max(0) as usize;
+    let scale = 10f64.powi(digits - 2);
+    let rounded = (x / scale).round() * scale;
+    format!("{rounded:.decimals$}")
+}
+
 #[derive(Debug, Clone)]
 pub struct Metrics {
     target: (f64, f64, f64),

@@ -39,16 +39,41 @@ pub struct Summary {
 }
 
 impl Summary {
-    /// A few readable lines.
+    /// Station keeping in words: when it settled for good and how close it stayed.
+    pub fn settled(&self) -> String {
+        let m = &self.metrics;
+        match (
+            m.settle_s,
+            m.max_pos_error_after_settle_m,
+            m.max_heading_error_after_settle_deg,
+        ) {
+            (Some(t), Some(p), Some(h)) => {
+                format!("settled for good at {t:.1} s, then within {p:.2} m and {h:.1}°")
+            }
+            _ => "never settled for good (ends outside 5 m or ±10°)".into(),
+        }
+    }
+
+    /// The plant's figures in a few lines, rounded to what they mean (0.1 s, 0.01 m, 0.1°,
+    /// three significant digits of kJ and N); `hil` adds its own lines around these.
     pub fn human(&self) -> String {
-        let opt = |v: Option<f64>, unit: &str| {
-            v.map_or("never".to_string(), |v| format!("{v:.2} {unit}"))
+        use crate::metrics::significant3;
+        let m = &self.metrics;
+        let speed = if self.wall_s > 0.0 {
+            format!(" ({}× real time)", significant3(self.sim_s / self.wall_s))
+        } else {
+            String::new()
         };
+        let jitter = match (self.publish_jitter_p50_ms, self.publish_jitter_p99_ms) {
+            (Some(a), Some(b)) => format!("; publication jitter p50 {a:.2} ms, p99 {b:.2} ms"),
+            _ => String::new(),
+        };
+        let settled = self.settled();
         format!(
-            "scenario {} ({}), seed {}\n\
-             simulated {:.1} s in {:.2} s wall; {} fixes sent, {} commands applied, {} rejected, {} clamped\n\
-             Ē = {:.1} kJ per jet, ē = {:.3} m, PI = {:.4}\n\
-             settled at {}; after that max position error {}, max heading error {}; in the second half {:.2} m, {:.2}°\n\
+            "{} ({}), seed {}\n\
+             {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}\n\
+             Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half\n\
+             {settled}; second half within {:.2} m and {:.1}°\n\
              trajectory sha256 {}",
             self.scenario,
             self.clock,
@@ -59,14 +84,12 @@ impl Summary {
             self.commands_applied,
             self.commands_rejected,
             self.commands_clamped,
-            self.metrics.energy_avg_kj,
-            self.metrics.pos_error_avg_m,
-            self.metrics.pi,
-            opt(self.metrics.settle_s, "s"),
-            opt(self.metrics.max_pos_error_after_settle_m, "m"),
-            opt(self.metrics.max_heading_error_after_settle_deg, "°"),
-            self.metrics.max_pos_error_second_half_m,
-            self.metrics.max_heading_error_second_half_deg,
+            significant3(m.energy_avg_kj),
+            m.pos_error_avg_m,
+            m.pi,
+            significant3(m.jet_thrust_std_n),
+            m.max_pos_error_second_half_m,
+            m.max_heading_error_second_half_deg,
             self.trajectory_sha256
         )
     }

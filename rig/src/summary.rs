@@ -22,20 +22,7 @@ pub struct RunSummary {
     pub bridge: BridgeSummary,
 }
 
-/// `x` to three significant digits, as a plain number (no exponent): 193053.4 → "193000".
-pub fn significant3(x: f64) -> String {
-    if !x.is_finite() {
-        return "—".into();
-    }
-    if x == 0.0 {
-        return "0".into();
-    }
-    let digits = x.abs().log10().floor() as i32;
-    let decimals = (2 - digits).max(0) as usize;
-    let scale = 10f64.powi(digits - 2);
-    let rounded = (x / scale).round() * scale;
-    format!("{rounded:.decimals$}")
-}
+pub use plant::metrics::significant3;
 
 /// The file name of a recording, not the build machine's path to it.
 fn source(path: &Option<String>) -> String {
@@ -48,20 +35,6 @@ fn source(path: &Option<String>) -> String {
 }
 
 impl RunSummary {
-    fn settled(&self) -> String {
-        let m = &self.plant.metrics;
-        match (
-            m.settle_s,
-            m.max_pos_error_after_settle_m,
-            m.max_heading_error_after_settle_deg,
-        ) {
-            (Some(t), Some(p), Some(h)) => {
-                format!("settled for good at {t:.1} s, then within {p:.2} m and {h:.1}°")
-            }
-            _ => "never settled for good (ends outside 5 m or ±10°)".into(),
-        }
-    }
-
     fn noise(&self) -> String {
         let n = &self.bridge.noise;
         let sigma = |v: Option<f64>, unit: &str, digits: usize| {
@@ -76,48 +49,16 @@ impl RunSummary {
         )
     }
 
-    /// A few lines for the terminal.
+    /// A few lines for the terminal: the rig's, then the plant's own rendering.
     pub fn human(&self) -> String {
-        let p = &self.plant;
-        let m = &p.metrics;
-        let speed = if p.wall_s > 0.0 {
-            format!(" ({}× real time)", significant3(p.sim_s / p.wall_s))
-        } else {
-            String::new()
-        };
-        let jitter = match (p.publish_jitter_p50_ms, p.publish_jitter_p99_ms) {
-            (Some(a), Some(b)) => format!("; publication jitter p50 {a:.2} ms, p99 {b:.2} ms"),
-            _ => String::new(),
-        };
         format!(
-            "{} ({}, {}, {}), ω_n {} rad/s, estimator {}, seed {}\n\
-             {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}\n\
-             Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half\n\
-             {}; second half within {:.2} m and {:.1}°\n\
-             {}\n\
-             trajectory sha256 {}",
-            p.scenario,
+            "{}, {}, ω_n {} rad/s, estimator {}\n{}\n{}",
             self.mode,
             self.transport,
-            p.clock,
             self.omega_n,
             self.estimator,
-            p.seed,
-            p.sim_s,
-            p.wall_s,
-            p.fixes_sent,
-            p.commands_applied,
-            p.commands_rejected,
-            p.commands_clamped,
-            significant3(m.energy_avg_kj),
-            m.pos_error_avg_m,
-            m.pi,
-            significant3(m.jet_thrust_std_n),
-            self.settled(),
-            m.max_pos_error_second_half_m,
-            m.max_heading_error_second_half_deg,
-            self.noise(),
-            p.trajectory_sha256
+            self.plant.human(),
+            self.noise()
         )
     }
 
@@ -154,7 +95,7 @@ impl RunSummary {
             significant3(m.energy_avg_kj),
             m.pos_error_avg_m,
             m.pi,
-            self.settled(),
+            p.settled(),
             m.max_pos_error_second_half_m,
             m.max_heading_error_second_half_deg,
             significant3(m.jet_thrust_std_n),
