@@ -195,13 +195,41 @@ impl CommandPath {
     }
 }
 
+/// Chunks each due at a time, in order, with their total size: what the baud and latency
+/// queues both hold.
+#[derive(Debug, Default)]
+struct TimedChunks {
+    queue: VecDeque<(f64, Vec<u8>)>,
+    bytes: usize,
+}
+
+impl TimedChunks {
+    fn push(&mut self, due_s: f64, chunk: Vec<u8>) {
+        self.bytes += chunk.len();
+        self.queue.push_back((due_s, chunk));
+    }
+
+    fn next_due(&self) -> Option<f64> {
+        self.queue.front().map(|c| c.0)
+    }
+
+    fn pop_due(&mut self, now_s: f64) -> Option<Vec<u8>> {
+        if self.queue.front().is_some_and(|c| c.0 <= now_s) {
+            let (_, c) = self.queue.pop_front()?;
+            self.bytes -= c.len();
+            Some(c)
+        } else {
+            None
+        }
+    }
+}
+
 /// A serial line of limited rate with a bounded send queue (8N1: 10 bits a byte).
 #[derive(Debug)]
 pub struct BaudQueue {
     bytes_per_s: f64,
     capacity: usize,
-    queue: VecDeque<(f64, Vec<u8>)>,
-    queued: usize,
+    queue: TimedChunks,
     line_free_at: f64,
     pub dropped_chunks: u64,
     pub dropped_bytes: u64,
@@ -212,8 +240,7 @@ impl BaudQueue {
         Self {
             bytes_per_s: baud as f64 / 10.0,
             capacity: capacity_bytes,
-            queue: VecDeque::new(),
-            queued: 0,
+            queue: TimedChunks::default(),
             line_free_at: 0.0,
             dropped_chunks: 0,
             dropped_bytes: 0,
@@ -225,12 +252,12 @@ impl BaudQueue {
     }
 
     pub fn queued_bytes(&self) -> usize {
-        self.queued
+        self.queue.bytes
     }
 
     /// Queues a chunk at time `now_s`; false (and counted) when it does not fit.
     pub fn push(&mut self, now_s: f64, chunk: Vec<u8>) -> bool {
-        if self.queued + chunk.len() > self.capacity {
+        if self.queue.bytes + chunk.len() > self.capacity {
             self.dropped_chunks += 1;
             self.dropped_bytes += chunk.len() as u64;
             return false;
@@ -238,25 +265,18 @@ impl BaudQueue {
         let start = self.line_free_at.max(now_s);
         let done = start + chunk.len() as f64 / self.bytes_per_s;
         self.line_free_at = done;
-        self.queued += chunk.len();
-        self.queue.push_back((done, chunk));
+        self.queue.push(done, chunk);
         true
     }
 
     /// When the head chunk has finished crossing the wire.
     pub fn next_ready_at(&self) -> Option<f64> {
-        self.queue.front().map(|c| c.0)
+        self.queue.next_due()
     }
 
     /// The head chunk if it has crossed the wire by `now_s`.
     pub fn pop_ready(&mut self, now_s: f64) -> Option<Vec<u8>> {
-        if self.queue.front().is_some_and(|c| c.0 <= now_s) {
-            let (_, c) = self.queue.pop_front()?;
-            self.queued -= c.len();
-            Some(c)
-        } else {
-            None
-        }
+        self.queue.pop_due(now_s)
     }
 }
 
@@ -267,8 +287,7 @@ impl BaudQueue {
 pub struct LatencyQueue {
     latency_s: f64,
     capacity: usize,
-    queue: VecDeque<(f64, Vec<u8>)>,
-    queued: usize,
+    queue: TimedChunks,
     pub dropped_chunks: u64,
 }
 
@@ -277,37 +296,29 @@ impl LatencyQueue {
         Self {
             latency_s,
             capacity: capacity_bytes,
-            queue: VecDeque::new(),
-            queued: 0,
+            queue: TimedChunks::default(),
             dropped_chunks: 0,
         }
     }
 
     /// Takes a chunk that arrived at `now_s`; false (and counted) when it does not fit.
     pub fn push(&mut self, now_s: f64, chunk: Vec<u8>) -> bool {
-        if self.queued + chunk.len() > self.capacity {
+        if self.queue.bytes + chunk.len() > self.capacity {
             self.dropped_chunks += 1;
             return false;
         }
-        self.queued += chunk.len();
-        self.queue.push_back((now_s + self.latency_s, chunk));
+        self.queue.push(now_s + self.latency_s, chunk);
         true
     }
 
     /// When the head chunk is due.
     pub fn next_ready_at(&self) -> Option<f64> {
-        self.queue.front().map(|c| c.0)
+        self.queue.next_due()
     }
 
     /// The head chunk if it is due by `now_s`.
     pub fn pop_ready(&mut self, now_s: f64) -> Option<Vec<u8>> {
-        if self.queue.front().is_some_and(|c| c.0 <= now_s) {
-            let (_, c) = self.queue.pop_front()?;
-            self.queued -= c.len();
-            Some(c)
-        } else {
-            None
-        }
+        self.queue.pop_due(now_s)
     }
 }
 

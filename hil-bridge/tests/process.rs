@@ -15,6 +15,49 @@ use tokio_serial::SerialPortBuilderExt;
 
 const BIN: &str = env!("CARGO_BIN_EXE_hil-bridge");
 
+fn free_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Starts the bridge on two fresh ports (`args(a, b)` says how it uses them) and waits for its
+/// ready file. A port picked free can be taken by a parallel test before the bridge binds it:
+/// then the bridge exits at once, and this picks new ports and starts it again.
+fn start_ready(args: impl Fn(u16, u16) -> Vec<String>) -> (std::process::Child, u16, u16) {
+    for attempt in 0..5 {
+        let (a, b) = (free_port(), free_port());
+        let ready = std::env::temp_dir().join(format!(
+            "bridge-test-{}-{a}-{b}-{attempt}.ready",
+            std::process::id()
+        ));
+        let mut child = Command::new(BIN)
+            .args(args(a, b))
+            .arg("--ready-file")
+            .arg(&ready)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        while std::time::Instant::now() < deadline {
+            if ready.exists() {
+                let _ = std::fs::remove_file(&ready);
+                return (child, a, b);
+            }
+            if child.try_wait().unwrap().is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+    panic!("the bridge did not start in 5 attempts");
+}
+
 #[tokio::test(flavor = "current_thread")]
 async fn pty_carries_noisy_sentences_to_a_tokio_serial_reader_and_garbage_is_harmless() {
     let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -161,25 +204,21 @@ fn bad_options_are_refused_with_the_reason() {
 #[test]
 fn latency_delays_every_datagram() {
     use std::time::Instant;
-    let port = UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
     let out = UdpSocket::bind("127.0.0.1:0").unwrap();
     out.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    let mut child = Command::new(BIN)
-        .args([
+    let to = format!("udp://{}", out.local_addr().unwrap());
+    let (mut child, port, _) = start_ready(|a, _| {
+        [
             "--from",
-            &format!("udp://127.0.0.1:{port}"),
+            &format!("udp://127.0.0.1:{a}"),
             "--to",
-            &format!("udp://{}", out.local_addr().unwrap()),
-        ])
-        .args(["--latency-ms", "300"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+            &to,
+            "--latency-ms",
+            "300",
+        ]
+        .map(String::from)
+        .to_vec()
+    });
     let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
     let sentence = protocol::nmea::write_hdt("GP", 12.5);
     let mut delays = vec![];
@@ -217,37 +256,24 @@ fn latency_delays_every_datagram() {
 #[test]
 fn jet_commands_pass_through_with_their_own_faults() {
     // --commands-from/--commands-to with --duplicate 1: each frame arrives twice, unchanged.
-    let (gps_in, cmd_in) = (
-        UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port(),
-        UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port(),
-    );
     let plant_side = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let mut child = Command::new(BIN)
-        .args([
+    let to_plant = format!("udp://{}", plant_side.local_addr().unwrap());
+    let (mut child, _, cmd_in) = start_ready(|gps_in, cmd_in| {
+        [
             "--from",
             &format!("udp://127.0.0.1:{gps_in}"),
             "--to",
             "udp://127.0.0.1:9",
-        ])
-        .args(["--commands-from", &format!("udp://127.0.0.1:{cmd_in}")])
-        .args([
+            "--commands-from",
+            &format!("udp://127.0.0.1:{cmd_in}"),
             "--commands-to",
-            &format!("udp://{}", plant_side.local_addr().unwrap()),
+            &to_plant,
             "--duplicate",
             "1",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+        ]
+        .map(String::from)
+        .to_vec()
+    });
     let f = protocol::JetCommandFrame {
         version: protocol::frame::FRAME_VERSION,
         seq: 3,

@@ -168,6 +168,15 @@ async fn start_controller(cmd: Command, dir: &Path, quiet: bool) -> Result<Manag
     )
 }
 
+/// The bridge, and what its ready file says (its pty under `--pty`).
+async fn start_bridge(
+    cmd: Command,
+    dir: &Path,
+    quiet: bool,
+) -> Result<(Managed, serde_json::Value)> {
+    Managed::start("hil-bridge", cmd, &dir.join("hil-bridge.ready"), quiet).await
+}
+
 pub struct RunOptions {
     pub transport: Transport,
     pub realtime: bool,
@@ -268,24 +277,11 @@ pub async fn run_processes(
                 controller_cmd.args(["--position", &format!("udp://127.0.0.1:{controller_in}")]);
                 children.push(start_controller(controller_cmd, &scratch.0, opts.quiet).await?);
                 bridge_cmd.args(["--to", &format!("udp://127.0.0.1:{controller_in}")]);
-                let (b, _) = Managed::start(
-                    "hil-bridge",
-                    bridge_cmd,
-                    &scratch.0.join("hil-bridge.ready"),
-                    opts.quiet,
-                )
-                .await?;
-                children.push(b);
+                children.push(start_bridge(bridge_cmd, &scratch.0, opts.quiet).await?.0);
             }
             Transport::Serial => {
                 bridge_cmd.arg("--pty");
-                let (b, info) = Managed::start(
-                    "hil-bridge",
-                    bridge_cmd,
-                    &scratch.0.join("hil-bridge.ready"),
-                    opts.quiet,
-                )
-                .await?;
+                let (b, info) = start_bridge(bridge_cmd, &scratch.0, opts.quiet).await?;
                 children.push(b);
                 let pty = info["pty"]
                     .as_str()
