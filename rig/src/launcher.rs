@@ -219,7 +219,30 @@ fn write_toml<T: serde::Serialize>(dir: &Path, name: &str, v: &T) -> Result<Path
 }
 
 /// Runs the rig as processes; returns the run's summary (mode "processes").
+///
+/// The ports are picked free just before the children bind them; should another program take
+/// one in between (a child then fails with "address in use" before it is ready), the run starts
+/// again on new ports, up to three times.
 pub async fn run_processes(
+    scenario: &Scenario,
+    controller: &ControllerConfig,
+    opts: &RunOptions,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<RunSummary> {
+    tokio::pin!(shutdown);
+    let mut attempt = 0;
+    loop {
+        match run_once(scenario, controller, opts, &mut shutdown).await {
+            Err(e) if attempt < 2 && format!("{e:#}").contains("in use") => {
+                tracing::warn!("a port was taken before a child bound it; starting again: {e:#}");
+                attempt += 1;
+            }
+            r => return r,
+        }
+    }
+}
+
+async fn run_once(
     scenario: &Scenario,
     controller: &ControllerConfig,
     opts: &RunOptions,
