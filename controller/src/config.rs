@@ -181,9 +181,15 @@ pub struct ControllerConfig {
     pub fix_timeout_s: f64,
     /// A fix interval longer than this resets the differentiator, s.
     pub gap_s: f64,
-    /// Longest sentence accepted, characters with CRLF (82 is NMEA 0183's limit; some
-    /// high-precision receivers need up to ~94).
+    /// Longest sentence accepted, characters with CRLF. Default 102, gpsd's limit, because the
+    /// receivers a DP platform carries write up to 94 (NMEA 0183 says 82; those longer are
+    /// taken and counted as `longer_than_82`). `strict_nmea` brings it down to 82.
     pub max_sentence_chars: usize,
+    /// Refuse every sentence over NMEA 0183's 82 characters, whatever `max_sentence_chars` says.
+    pub strict_nmea: bool,
+    /// GGA fix qualities steered by: 1 GPS, 2 DGPS, 3 PPS, 4 RTK fixed, 5 RTK float. Not 6
+    /// (dead reckoning), 7 (manual input) or 8 (simulator): those are refused and counted.
+    pub accepted_gga_qualities: Vec<u8>,
     pub position_sentence: PositionSentence,
     /// Add (19)'s −M Rᵀ Ṙ Rᵀ ẋ term as the paper writes it. Off by default: for the plant's
     /// rigid-body equations, which keep the transport term (3) leaves out, that term is already
@@ -207,7 +213,9 @@ impl Default for ControllerConfig {
             omega_n: 0.04,
             fix_timeout_s: 2.0,
             gap_s: 0.5,
-            max_sentence_chars: protocol::nmea::MAX_SENTENCE_CHARS,
+            max_sentence_chars: protocol::nmea::MAX_RECEIVER_SENTENCE_CHARS,
+            strict_nmea: false,
+            accepted_gga_qualities: vec![1, 2, 3, 4, 5],
             position_sentence: PositionSentence::Gga,
             paper_rdot_term: false,
             idle_null_space: true,
@@ -222,6 +230,16 @@ impl Default for ControllerConfig {
 }
 
 impl ControllerConfig {
+    /// The sentence length limit in force (characters with CRLF).
+    pub fn sentence_limit(&self) -> usize {
+        if self.strict_nmea {
+            self.max_sentence_chars
+                .min(protocol::nmea::MAX_SENTENCE_CHARS)
+        } else {
+            self.max_sentence_chars
+        }
+    }
+
     pub fn from_toml_str(text: &str, path: &str) -> Result<Self, ConfigError> {
         let c: Self = toml::from_str(text).map_err(|source| ConfigError::Parse {
             path: path.into(),

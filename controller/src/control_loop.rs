@@ -28,6 +28,12 @@ pub struct Counters {
     pub sentences: u64,
     pub bad_checksum: u64,
     pub too_long: u64,
+    /// Taken, but longer than NMEA 0183's 82 characters (high-precision receivers).
+    pub longer_than_82: u64,
+    /// GGAs whose fix quality is not in `accepted_gga_qualities` (6, 7, 8 by default).
+    pub refused_quality: u64,
+    /// Fixes that came with no heading, or one older than `fix_timeout_s`.
+    pub no_heading: u64,
     pub malformed: u64,
     pub other_sentences: u64,
     pub no_fix: u64,
@@ -162,7 +168,10 @@ impl ControlLoop {
 
     fn on_line(&mut self, input: Input, line: &[u8], now_s: f64) {
         self.counters.sentences += 1;
-        let parsed = parse_sentence_with_limit(line, self.cfg.max_sentence_chars);
+        let parsed = parse_sentence_with_limit(line, self.cfg.sentence_limit());
+        if parsed.is_ok() && line.len() + 2 > protocol::nmea::MAX_SENTENCE_CHARS {
+            self.counters.longer_than_82 += 1;
+        }
         match parsed {
             Err(NmeaError::ChecksumMismatch { .. } | NmeaError::MissingChecksum) => {
                 self.counters.bad_checksum += 1
@@ -183,6 +192,9 @@ impl ControlLoop {
                     && self.cfg.position_sentence == PositionSentence::Gga =>
             {
                 match (gga.has_fix(), gga.time, gga.lat_deg, gga.lon_deg) {
+                    (true, ..) if !self.cfg.accepted_gga_qualities.contains(&gga.quality) => {
+                        self.counters.refused_quality += 1
+                    }
                     (true, Some(t), Some(lat), Some(lon)) => {
                         self.on_fix(t.0, t.millis(), lat, lon, now_s)
                     }
@@ -302,12 +314,12 @@ impl ControlLoop {
             return;
         }
         let Some((psi_meas, heading_at)) = self.heading else {
-            self.counters.no_fix += 1;
+            self.counters.no_heading += 1;
             return;
         };
         if now_s - heading_at > self.cfg.fix_timeout_s {
             // A stale heading is no heading: stay (or go) safe, answer nothing.
-            self.counters.no_fix += 1;
+            self.counters.no_heading += 1;
             return;
         }
         let dt = self.last_fix.map(|(prev, _)| t - prev);

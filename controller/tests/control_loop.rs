@@ -62,6 +62,49 @@ fn one_frame_per_fix_echoing_its_time_and_duplicates_or_old_fixes_refused() {
     assert_eq!(epoch(&mut core, 43_200.0 + 2.0, 1.0, 1.0, 90.0).len(), 1);
 }
 
+/// A sentence with its checksum and CRLF.
+fn sentence(body: &str) -> String {
+    let x = body.bytes().fold(0u8, |a, b| a ^ b);
+    format!("${body}*{x:02X}\r\n")
+}
+
+#[test]
+fn real_receivers_sentences_are_taken_by_default_and_counted() {
+    // A Septentrio GGA from the shared recordings (ROSA01TUW): 88 characters, RTK-quality
+    // digits. Taken by default, counted as longer than NMEA's 82, refused under strict_nmea.
+    let long = "$GPGGA,235942.00,4742.4458616,N,01617.9735217,E,2,20,0.8,623.5201,M,43.2110,M,2.2,0123*40\r\n";
+    assert!(long.len() > 82);
+    let feed = |cfg: ControllerConfig| {
+        let mut core = ControlLoop::new(cfg).unwrap();
+        core.on_bytes(Input::Position, write_hdt("GP", 10.0).as_bytes(), 0.0);
+        core.on_bytes(Input::Position, long.as_bytes(), 0.0);
+        core.counters
+    };
+    let c = feed(ControllerConfig::default());
+    assert_eq!((c.fixes, c.longer_than_82, c.too_long), (1, 1, 0));
+    let strict = ControllerConfig {
+        strict_nmea: true,
+        ..Default::default()
+    };
+    let c = feed(strict);
+    assert_eq!((c.fixes, c.too_long), (0, 1));
+    // Dead reckoning (6), manual (7) and simulator (8) fixes are not steered by.
+    for (q, fixes) in [(1, 1), (4, 1), (5, 1), (6, 0), (7, 0), (8, 0)] {
+        let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+        core.on_bytes(Input::Position, write_hdt("GP", 10.0).as_bytes(), 0.0);
+        let gga = sentence(&format!(
+            "GPGGA,120000.00,3637.2000,N,02134.8000,E,{q},10,0.9,0.0,M,0.0,M,,"
+        ));
+        core.on_bytes(Input::Position, gga.as_bytes(), 0.0);
+        assert_eq!(core.counters.fixes, fixes, "quality {q}");
+        assert_eq!(core.counters.refused_quality, 1 - fixes, "quality {q}");
+    }
+    // A fix before any heading is counted as that, not as "no fix".
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    core.on_bytes(Input::Position, long.as_bytes(), 0.0);
+    assert_eq!((core.counters.no_heading, core.counters.no_fix), (1, 0));
+}
+
 #[test]
 fn midnight_rollover_is_not_out_of_order() {
     let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();

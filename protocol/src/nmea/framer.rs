@@ -49,7 +49,9 @@ impl LineFramer {
                 }
                 b'\n' => {
                     if self.in_line && !self.discarding {
-                        if self.buf.last() == Some(&b'\r') {
+                        // CRLF, a lone LF, CR CR LF (some modems), and blanks before the end:
+                        // none of it is part of the sentence or its checksum.
+                        while matches!(self.buf.last(), Some(b'\r' | b' ' | b'\t')) {
                             self.buf.pop();
                         }
                         on_line(&self.buf);
@@ -128,5 +130,20 @@ mod tests {
         assert!(f.pending() <= MAX_LINE_BYTES);
         f.push(b"\n$GPHDT,1,T*00\n", |_| n += 1);
         assert_eq!((n, f.stats.overlong), (1, 1));
+    }
+
+    #[test]
+    fn line_ends_real_receivers_write_are_all_one_line_end() {
+        for input in [
+            &b"$GPHDT,1.0,T*00\r\n"[..],
+            b"$GPHDT,1.0,T*00\n",
+            b"$GPHDT,1.0,T*00\r\r\n",
+            b"$GPHDT,1.0,T*00 \r\n",
+            b"$GPHDT,1.0,T*00\t \r\r\n",
+        ] {
+            let mut lines = vec![];
+            LineFramer::new().push(input, |l| lines.push(l.to_vec()));
+            assert_eq!(lines, vec![b"$GPHDT,1.0,T*00".to_vec()], "{input:?}");
+        }
     }
 }

@@ -42,6 +42,11 @@ mod tests {
 /// sentence limit in the rig is counted this way (the controller's `max_sentence_chars` too).
 pub const MAX_SENTENCE_CHARS: usize = 82;
 
+/// The longest sentence real receivers are taken at, CRLF included: gpsd's `NMEA_MAX` (102),
+/// which the `nmea` crate keeps too. Septentrio, u-blox F9P in high-precision mode, Trimble and
+/// SkyTraq RTK receivers write 86–94-character GGAs; MediaTek DGPS modules 83–84.
+pub const MAX_RECEIVER_SENTENCE_CHARS: usize = 102;
+
 /// Turns successive UTC times of day into one continuous time, since GGA carries no date: a
 /// step back of more than 12 h is taken as the next day.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
