@@ -44,6 +44,10 @@ struct Cli {
     /// At the end, write the counters (JSON) here.
     #[arg(long)]
     summary_file: Option<PathBuf>,
+    /// At the end, print the counters (what was taken and refused, and why) as one JSON object
+    /// on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Runs the `controller` program with `args` (the program name first), as its binary does and as
@@ -72,9 +76,13 @@ where
         protocol::shell::announce_ready(cli.ready_file.as_deref(), &[])
             .context("writing --ready-file")?;
         let counters = run(cfg, links, cli.log, protocol::shell::shutdown_signal()).await?;
+        let json = serde_json::to_string(&counters)?;
         if let Some(p) = &cli.summary_file {
-            protocol::shell::write_file_atomically(p, &serde_json::to_string(&counters)?)
+            protocol::shell::write_file_atomically(p, &json)
                 .with_context(|| format!("writing {}", p.display()))?;
+        }
+        if cli.json {
+            println!("{json}");
         }
         Ok(())
     })

@@ -87,6 +87,8 @@ fn answers_each_fix_over_udp_and_exits_cleanly_on_sigterm() {
         .args(["--position", &format!("udp://127.0.0.1:{pos_port}")])
         .args(["--jets", &format!("udp://{}", jets.local_addr().unwrap())])
         .args(["--log", log.to_str().unwrap()])
+        .arg("--json")
+        .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
@@ -148,6 +150,16 @@ fn answers_each_fix_over_udp_and_exits_cleanly_on_sigterm() {
         std::thread::sleep(Duration::from_millis(20));
     };
     assert!(status.success(), "exit status {status}");
+    // --json: the counters as one JSON object on stdout at exit.
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
+    let counters: serde_json::Value =
+        serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out:?}"));
+    assert!(
+        counters["fixes"].as_u64().unwrap() >= frames as u64,
+        "{counters}"
+    );
+    assert_eq!(counters["bad_checksum"], 0);
     let text = std::fs::read_to_string(&log).unwrap();
     let _ = std::fs::remove_file(&log);
     assert!(text.starts_with("fix_time_s,"));
