@@ -126,6 +126,17 @@ impl Allocator {
         }
     }
 
+    /// J·f (7a): the body force and moment of the jets at these thrusts and azimuths.
+    pub fn force_of(&self, thrust_n: &[f64; 3], azimuth_rad: &[f64; 3]) -> Vector3<f64> {
+        let mut fc = SVector::<f64, 6>::zeros();
+        for i in 0..3 {
+            let (s, c) = azimuth_rad[i].sin_cos();
+            fc[2 * i] = thrust_n[i] * s;
+            fc[2 * i + 1] = thrust_n[i] * c;
+        }
+        self.j * fc
+    }
+
     /// The radial null-space vector as a 6-vector (for tests: J times it is zero).
     pub fn null_pattern(&self) -> SVector<f64, 6> {
         SVector::<f64, 6>::from_iterator(self.radial.iter().flat_map(|v| [v.x, v.y]))
@@ -182,22 +193,17 @@ impl Allocator {
         }
         let mut thrust_n = [0.0; 3];
         let mut azimuth_rad = [0.0; 3];
-        let mut fc = SVector::<f64, 6>::zeros();
         for (i, p) in pairs.iter().enumerate() {
             // (24); a jet asked for less than idle (possible only without the null-space
             // floor) still gives idle thrust along its azimuth, which `achieved` reports.
-            let t = p.norm().clamp(self.idle_thrust_n, self.max_thrust_n);
-            let phi = if p.norm() > 0.0 { p.x.atan2(p.y) } else { 0.0 };
-            thrust_n[i] = t;
-            azimuth_rad[i] = phi;
-            fc[2 * i] = t * phi.sin();
-            fc[2 * i + 1] = t * phi.cos();
+            thrust_n[i] = p.norm().clamp(self.idle_thrust_n, self.max_thrust_n);
+            azimuth_rad[i] = if p.norm() > 0.0 { p.x.atan2(p.y) } else { 0.0 };
         }
         Allocation {
             thrust_n,
             azimuth_rad,
             demanded,
-            achieved: self.j * fc,
+            achieved: self.force_of(&thrust_n, &azimuth_rad),
             scale,
             idle_side: side,
             other_side_saving_n,

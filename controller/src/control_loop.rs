@@ -272,13 +272,7 @@ impl ControlLoop {
         if let Some(r) = self.last_record
             && self.estimators[0].uses_input()
         {
-            let mut fc = nalgebra::SVector::<f64, 6>::zeros();
-            for i in 0..3 {
-                let (s, c) = self.last_azimuth[i].sin_cos();
-                fc[2 * i] = self.allocator.idle_thrust_n * s;
-                fc[2 * i + 1] = self.allocator.idle_thrust_n * c;
-            }
-            let achieved = self.allocator.j * fc;
+            let achieved = self.allocator.force_of(&frame.thrust_n, &frame.azimuth_rad);
             let a = commanded_acceleration(&self.model, &r.filtered, &r.rate, &achieved);
             for i in 0..3 {
                 self.estimators[i].set_input(a[i]);

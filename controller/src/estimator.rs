@@ -112,14 +112,15 @@ impl KalmanAxis {
         }
     }
 
-    fn correct(&mut self, y: f64) {
+    /// The gain for a position measurement now.
+    fn gain(&self) -> [f64; 3] {
         let s = self.p[0][0] + self.r;
-        let k = [self.p[0][0] / s, self.p[1][0] / s, self.p[2][0] / s];
-        let innovation = y - self.x[0];
-        for i in 0..3 {
-            self.x[i] += k[i] * innovation;
-        }
-        // Joseph-free form is enough for a 3-state filter in f64; keep P symmetric.
+        [self.p[0][0] / s, self.p[1][0] / s, self.p[2][0] / s]
+    }
+
+    /// P ← (I − K H) P for the gain `k`, kept symmetric (the Joseph form is not needed for a
+    /// 3-state filter in f64).
+    fn correct_covariance(&mut self, k: &[f64; 3]) {
         let row0 = self.p[0];
         for i in 0..3 {
             for j in 0..3 {
@@ -133,6 +134,15 @@ impl KalmanAxis {
                 self.p[j][i] = m;
             }
         }
+    }
+
+    fn correct(&mut self, y: f64) {
+        let k = self.gain();
+        let innovation = y - self.x[0];
+        for i in 0..3 {
+            self.x[i] += k[i] * innovation;
+        }
+        self.correct_covariance(&k);
     }
 
     /// Feeds a fix at `t_s`; returns (position, velocity).
@@ -166,14 +176,8 @@ impl KalmanAxis {
         for _ in 0..20_000 {
             let before = self.p;
             self.predict_covariance_only(dt);
-            let s = self.p[0][0] + self.r;
-            let k = [self.p[0][0] / s, self.p[1][0] / s, self.p[2][0] / s];
-            let row0 = self.p[0];
-            for i in 0..3 {
-                for j in 0..3 {
-                    self.p[i][j] -= k[i] * row0[j];
-                }
-            }
+            let k = self.gain();
+            self.correct_covariance(&k);
             let change = (0..3)
                 .flat_map(|i| (0..3).map(move |j| (i, j)))
                 .map(|(i, j)| (self.p[i][j] - before[i][j]).abs() / before[i][j].abs().max(1e-30))
@@ -196,8 +200,7 @@ impl KalmanAxis {
         let mut k = self.clone();
         k.settle_covariance(dt);
         k.predict_covariance_only(dt);
-        let s = k.p[0][0] + k.r;
-        [k.p[0][0] / s, k.p[1][0] / s, k.p[2][0] / s]
+        k.gain()
     }
 }
 

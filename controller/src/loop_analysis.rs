@@ -358,22 +358,14 @@ impl LinearLoop {
     /// The state a first fix at pose `start` (x, y, ψ offsets from the target, at rest)
     /// leaves: the platform there, the estimators initialised by that one fix.
     pub fn initial_state(&self, start: Vector3<f64>) -> DVector<f64> {
-        let t = self.sample_s;
+        let cfg = &self.eq.cfg;
+        let mut fresh = estimator::build(&cfg.estimator, self.omega_n, cfg.jets.thrust_lag_s());
         let mut z = DVector::zeros(self.dimension());
-        for i in 0..3 {
+        for (i, e) in fresh.iter_mut().enumerate() {
             z[i] = start[i];
-            let mut e = self.eq.estimators[i].clone();
-            let mut fresh = estimator::build(
-                &self.eq.cfg.estimator,
-                self.omega_n,
-                self.eq.cfg.jets.thrust_lag_s(),
-            )[i]
-                .clone();
-            fresh.update(T0 - t, start[i]);
-            e.set_state(&fresh.state(), T0 - t);
-            let s = e.state();
-            for k in 0..self.est_len {
-                z[PLANT_STATES + i * self.est_len + k] = s[k] - self.eq.est_eq[i][k];
+            e.update(T0 - self.sample_s, start[i]);
+            for (k, v) in e.state().iter().enumerate() {
+                z[PLANT_STATES + i * self.est_len + k] = v - self.eq.est_eq[i][k];
             }
         }
         z

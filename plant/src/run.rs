@@ -207,21 +207,24 @@ impl PlantRun {
     }
 
     /// Runs to the end in lockstep with a controller side in the same process: at each fix,
-    /// `at_fix(t, epoch)` returns the command bytes sent back (0x00-terminated frames, fed
-    /// one at a time as datagrams arrive); a fix they do not answer is given up on.
+    /// `at_fix(t, epoch, out)` appends to `out` the command bytes sent back (0x00-terminated
+    /// frames, fed one at a time as datagrams arrive; `out` is reused from fix to fix); a fix
+    /// they do not answer is given up on.
     /// `on_step` sees each step's row and whether the step began at a fix.
     pub fn run_lockstep(
         &mut self,
-        mut at_fix: impl FnMut(f64, &Epoch) -> Vec<u8>,
+        mut at_fix: impl FnMut(f64, &Epoch, &mut Vec<u8>),
         mut on_step: impl FnMut(&crate::truth::TruthRow, bool),
     ) -> std::io::Result<()> {
+        let mut bytes = Vec::new();
         loop {
             match self.next() {
                 Next::Done => return Ok(()),
                 Next::Publish => {
                     let t = self.time();
                     let epoch = self.publish();
-                    let bytes = at_fix(t, &epoch);
+                    bytes.clear();
+                    at_fix(t, &epoch, &mut bytes);
                     for frame in bytes.split_inclusive(|&b| b == 0) {
                         self.on_command_bytes(frame);
                     }
@@ -263,11 +266,6 @@ impl PlantRun {
         self.intake.published(e.fix_time_ms);
         self.fixes_sent += 1;
         e
-    }
-
-    /// Has the last published fix been answered?
-    pub fn answered(&self) -> bool {
-        self.pending_fix_ms.is_none()
     }
 
     /// Decodes command bytes and applies what is accepted; returns true when one of them

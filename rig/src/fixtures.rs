@@ -124,11 +124,6 @@ fn materialise() -> Result<PathBuf> {
     }
 }
 
-/// Where the embedded fixtures go: for tests.
-pub fn materialised() -> Result<PathBuf> {
-    materialise()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

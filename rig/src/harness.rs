@@ -14,7 +14,7 @@ use crate::scenario::RigScenario as Scenario;
 
 use hil_bridge::faults::FaultConfig;
 use hil_bridge::pipeline::GpsPath;
-use hil_bridge::process::{BridgeSummary, NoiseSummary, build_injector};
+use hil_bridge::process::{BridgeSummary, build_injector};
 
 use crate::summary::RunSummary;
 
@@ -105,7 +105,6 @@ pub struct RigResult {
     pub summary: Summary,
     pub omega_n: f64,
     pub rows: Vec<TruthRow>,
-    pub noise: NoiseSummary,
     /// The GPS path's noise and counters, as the bridge process would report them.
     pub bridge: BridgeSummary,
     pub estimator: &'static str,
@@ -154,14 +153,14 @@ pub fn simulate(
     let mut chunks = Vec::new();
     let mut rows = Vec::new();
     run.run_lockstep(
-        |t, epoch| {
+        |t, epoch, frames| {
             chunks.clear();
             gps.on_input(&plant::gps::GpsEmulator::combined(epoch), &mut chunks);
             for c in &chunks {
                 core.on_bytes(Input::Position, c, t);
             }
             core.on_tick(t);
-            core.take_output()
+            core.drain_output_into(frames);
         },
         |row, at_fix| {
             if keep_rows && at_fix {
@@ -171,7 +170,7 @@ pub fn simulate(
     )?;
     let summary = run.finish("lockstep", wall.elapsed().as_secs_f64())?;
     let bridge = BridgeSummary {
-        noise: noise_summary.clone(),
+        noise: noise_summary,
         gps: gps.counters,
         injector: gps.injector.counters,
         ..Default::default()
@@ -180,7 +179,6 @@ pub fn simulate(
         summary,
         omega_n: scenario.omega_n,
         rows,
-        noise: noise_summary,
         bridge,
         estimator,
     })

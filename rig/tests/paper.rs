@@ -53,10 +53,10 @@ fn fig22_station_keeping_with_real_recorded_gps_noise() {
     };
     let r = simulate(&s, controller_config_for(&s), &noise, None, false).unwrap();
     assert!(
-        r.noise.position_std_m.unwrap() > 1.0,
+        r.bridge.noise.position_std_m.unwrap() > 1.0,
         "the ZED-F9P noise is on"
     );
-    assert!(r.noise.heading_source.is_some());
+    assert!(r.bridge.noise.heading_source.is_some());
     assert_station_kept(&r.summary, "HIL with the ZED-F9P noise (Fig. 22)");
     // Noise costs accuracy: the mean error is larger than without it.
     let clean = simulate(
