@@ -11,7 +11,7 @@ use protocol::{Link, LinkAddress};
 use tokio::time::{Instant, sleep_until};
 
 use crate::faults::FaultConfig;
-use crate::pipeline::{BaudQueue, CommandPath, GpsPath, LatencyQueue};
+use crate::pipeline::{BaudQueue, CommandPath, LatencyQueue};
 
 pub use crate::setup::{BridgeSummary, HEADING_FALLBACK, NoiseSummary, build_injector};
 
@@ -151,14 +151,13 @@ pub async fn run(
         .validate()
         .map_err(anyhow::Error::msg)
         .context("fault options")?;
-    let (injector, noise) = build_injector(
+    let (mut gps, noise) = crate::setup::gps_path(
         opts.noise.as_deref(),
         opts.heading_noise.as_deref(),
         opts.heading_scale,
         opts.seed,
         &opts.faults,
     )?;
-    let mut gps = GpsPath::new(injector, &opts.faults, opts.seed);
     let mut input = Link::open(&opts.from, Role::Receive)
         .await
         .context("opening --from")?;

@@ -42,6 +42,22 @@ pub struct BridgeSummary {
     pub injector: crate::noise_injector::InjectorCounters,
 }
 
+/// The GPS path with the noise and faults of these options, and what noise it carries: what
+/// the bridge process and `hil sim` both put between the plant and the controller.
+pub fn gps_path(
+    noise: Option<&Path>,
+    heading_noise: Option<&Path>,
+    heading_scale: f64,
+    seed: u64,
+    faults: &FaultConfig,
+) -> Result<(crate::pipeline::GpsPath, NoiseSummary)> {
+    let (injector, summary) = build_injector(noise, heading_noise, heading_scale, seed, faults)?;
+    Ok((
+        crate::pipeline::GpsPath::new(injector, faults, seed),
+        summary,
+    ))
+}
+
 /// Builds the injector from the noise options: `noise` = None for no position noise.
 pub fn build_injector(
     noise: Option<&Path>,

@@ -117,13 +117,14 @@ pub async fn run(
     mut links: Links,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<Summary> {
-    let sink: Option<Box<dyn std::io::Write + Send>> = match &opts.truth_log {
-        Some(p) => Some(Box::new(std::io::BufWriter::new(
-            std::fs::File::create(p)
-                .with_context(|| format!("creating the truth log {}", p.display()))?,
-        ))),
-        None => None,
-    };
+    let sink = opts
+        .truth_log
+        .as_deref()
+        .map(|p| {
+            crate::truth::csv_file(p)
+                .with_context(|| format!("creating the truth log {}", p.display()))
+        })
+        .transpose()?;
     let mut run = PlantRun::new(scenario, sink).context("building the plant")?;
     tokio::pin!(shutdown);
     let mut buf = vec![0u8; 2048];

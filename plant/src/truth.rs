@@ -205,3 +205,8 @@ impl TruthRecorder {
             .collect())
     }
 }
+
+/// A buffered file for the truth record's CSV.
+pub fn csv_file(path: &std::path::Path) -> io::Result<Box<dyn io::Write + Send>> {
+    Ok(Box::new(io::BufWriter::new(std::fs::File::create(path)?)))
+}

@@ -13,8 +13,7 @@ use plant::{PlantRun, Summary};
 use crate::scenario::RigScenario as Scenario;
 
 use hil_bridge::faults::FaultConfig;
-use hil_bridge::pipeline::GpsPath;
-use hil_bridge::process::{BridgeSummary, build_injector};
+use hil_bridge::process::BridgeSummary;
 
 use crate::summary::RunSummary;
 
@@ -132,21 +131,17 @@ pub fn simulate(
     truth_csv: Option<&Path>,
     keep_rows: bool,
 ) -> Result<RigResult> {
-    let sink: Option<Box<dyn std::io::Write + Send>> = match truth_csv {
-        Some(p) => Some(Box::new(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
-        ))),
-        None => None,
-    };
+    let sink = truth_csv
+        .map(|p| plant::truth::csv_file(p).with_context(|| format!("creating {}", p.display())))
+        .transpose()?;
     let mut run = PlantRun::new(&scenario.plant, sink)?;
-    let (injector, noise_summary) = build_injector(
+    let (mut gps, noise_summary) = hil_bridge::setup::gps_path(
         noise.noise.as_deref(),
         noise.heading_noise.as_deref(),
         noise.heading_scale,
         noise.seed,
         &noise.faults,
     )?;
-    let mut gps = GpsPath::new(injector, &noise.faults, noise.seed);
     let estimator = controller.estimator.kind.name();
     let mut core = ControlLoop::new(controller)?;
     let wall = std::time::Instant::now();
