@@ -188,7 +188,9 @@ pub struct ControllerConfig {
     /// Refuse every sentence over NMEA 0183's 82 characters, whatever `max_sentence_chars` says.
     pub strict_nmea: bool,
     /// GGA fix qualities steered by: 1 GPS, 2 DGPS, 3 PPS, 4 RTK fixed, 5 RTK float. Not 6
-    /// (dead reckoning), 7 (manual input) or 8 (simulator): those are refused and counted.
+    /// (dead reckoning), 7 (manual input) or 8 (simulator): those are refused and counted. With
+    /// `position_sentence = "RMC"` the RMC's mode is judged by the same list (A 1, D 2, P 3,
+    /// R 4, F 5, E 6, M 7, S 8).
     pub accepted_gga_qualities: Vec<u8>,
     pub position_sentence: PositionSentence,
     /// Add (19)'s −M Rᵀ Ṙ Rᵀ ẋ term as the paper writes it. Off by default: for the plant's

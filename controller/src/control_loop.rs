@@ -14,6 +14,7 @@ use crate::allocation::{Allocation, Allocator, IdleSide};
 use crate::config::{ConfigError, ControllerConfig, PositionSentence};
 use crate::estimator::{self, AxisEstimator};
 use crate::law::{Gains, LawInput, LawState, NominalModel, commanded_acceleration, control_law};
+use crate::refusals::{Refusal, RefusalLog};
 
 /// Which input a chunk of bytes came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -32,7 +33,8 @@ pub struct Counters {
     pub longer_than_82: u64,
     /// GGAs whose fix quality is not in `accepted_gga_qualities` (6, 7, 8 by default).
     pub refused_quality: u64,
-    /// Fixes that came with no heading, or one older than `fix_timeout_s`.
+    /// Fixes that came with no heading, or one older than `fix_timeout_s` (by the monotonic
+    /// clock, or by the receivers' own time: see [`ControlLoop::on_fix`]).
     pub no_heading: u64,
     pub malformed: u64,
     pub other_sentences: u64,
@@ -57,6 +59,22 @@ pub struct FixRecord {
     pub allocation: Allocation,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct HeadingSample {
+    psi_unwrapped: f64,
+    mono_s: f64,
+    receiver_time_of_day: Option<f64>,
+}
+
+/// A sentence for a log line: printable, and short.
+fn quoted(line: &[u8]) -> String {
+    let text: String = String::from_utf8_lossy(&line[..line.len().min(100)])
+        .chars()
+        .map(|c| if c.is_control() { '.' } else { c })
+        .collect();
+    format!("{text:?}")
+}
+
 /// Safe-state reasons.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SafeReason {
@@ -75,8 +93,10 @@ pub struct ControlLoop {
     framers: [LineFramer; 2],
     estimators: [AxisEstimator; 3],
     law: LawState,
-    /// Last measured ψ, unwrapped, and when (monotonic) it arrived.
-    heading: Option<(f64, f64)>,
+    /// Last measured ψ, unwrapped, and when it arrived: monotonic time, and the receivers'
+    /// UTC time of day (that of the next timed sentence).
+    heading: Option<HeadingSample>,
+    refusals: RefusalLog,
     /// Time of the last accepted fix: unwrapped UTC seconds, and UTC ms of day.
     last_fix: Option<(f64, u32)>,
     last_fix_mono_s: Option<f64>,
@@ -115,6 +135,7 @@ impl ControlLoop {
             estimators,
             law: LawState::default(),
             heading: None,
+            refusals: RefusalLog::default(),
             last_fix: None,
             last_fix_mono_s: None,
             started_s: None,
@@ -172,19 +193,35 @@ impl ControlLoop {
         if parsed.is_ok() && line.len() + 2 > protocol::nmea::MAX_SENTENCE_CHARS {
             self.counters.longer_than_82 += 1;
         }
+        match &parsed {
+            Ok(Sentence::Gga { gga, .. }) => self.note_receiver_time(gga.time),
+            Ok(Sentence::Rmc { rmc, .. }) => self.note_receiver_time(rmc.time),
+            _ => {}
+        }
         match parsed {
-            Err(NmeaError::ChecksumMismatch { .. } | NmeaError::MissingChecksum) => {
-                self.counters.bad_checksum += 1
-            }
-            Err(NmeaError::TooLong { .. }) => self.counters.too_long += 1,
-            Err(e) => {
-                tracing::debug!("refused sentence: {e}");
-                self.counters.malformed += 1;
-            }
+            Err(e @ (NmeaError::ChecksumMismatch { .. } | NmeaError::MissingChecksum)) => self
+                .refuse(Refusal::BadChecksum, now_s, |_| {
+                    format!("{e}: {}", quoted(line))
+                }),
+            Err(e @ NmeaError::TooLong { .. }) => self.refuse(Refusal::TooLong, now_s, |cfg| {
+                format!(
+                    "{e} of {} (max_sentence_chars, strict_nmea): {}",
+                    cfg.sentence_limit(),
+                    quoted(line)
+                )
+            }),
+            Err(e) => self.refuse(Refusal::Malformed, now_s, |_| {
+                format!("{e}: {}", quoted(line))
+            }),
             Ok(Sentence::Hdt { heading, .. } | Sentence::Ths { heading, .. }) => {
                 match heading.heading_deg {
                     Some(h) if heading.is_valid() => self.on_heading(h, now_s),
-                    _ => self.counters.no_fix += 1,
+                    _ => self.refuse(Refusal::NoFix, now_s, |_| {
+                        format!(
+                            "a heading sentence without a valid heading: {}",
+                            quoted(line)
+                        )
+                    }),
                 }
             }
             Ok(Sentence::Gga { gga, .. })
@@ -192,13 +229,21 @@ impl ControlLoop {
                     && self.cfg.position_sentence == PositionSentence::Gga =>
             {
                 match (gga.has_fix(), gga.time, gga.lat_deg, gga.lon_deg) {
-                    (true, ..) if !self.cfg.accepted_gga_qualities.contains(&gga.quality) => {
-                        self.counters.refused_quality += 1
-                    }
+                    (true, ..) if !self.cfg.accepted_gga_qualities.contains(&gga.quality) => self
+                        .refuse(Refusal::RefusedQuality, now_s, |cfg| {
+                            format!(
+                                "GGA quality {} is not in accepted_gga_qualities {:?}: {}",
+                                gga.quality,
+                                cfg.accepted_gga_qualities,
+                                quoted(line)
+                            )
+                        }),
                     (true, Some(t), Some(lat), Some(lon)) => {
                         self.on_fix(t.0, t.millis(), lat, lon, now_s)
                     }
-                    _ => self.counters.no_fix += 1,
+                    _ => self.refuse(Refusal::NoFix, now_s, |_| {
+                        format!("the receiver reports no fix: {}", quoted(line))
+                    }),
                 }
             }
             Ok(Sentence::Rmc { rmc, .. })
@@ -206,13 +251,60 @@ impl ControlLoop {
                     && self.cfg.position_sentence == PositionSentence::Rmc =>
             {
                 match (rmc.valid, rmc.time, rmc.lat_deg, rmc.lon_deg) {
+                    // The RMC's mode judged by the same list as GGA's quality (E → 6, S → 8…).
+                    (true, ..) if !self.cfg.accepted_gga_qualities.contains(&rmc.quality()) => {
+                        self.refuse(Refusal::RefusedQuality, now_s, |cfg| {
+                            format!(
+                                "RMC mode {} (quality {}) is not in accepted_gga_qualities {:?}: {}",
+                                rmc.mode.map_or('-', char::from),
+                                rmc.quality(),
+                                cfg.accepted_gga_qualities,
+                                quoted(line)
+                            )
+                        })
+                    }
                     (true, Some(t), Some(lat), Some(lon)) => {
                         self.on_fix(t.0, t.millis(), lat, lon, now_s)
                     }
-                    _ => self.counters.no_fix += 1,
+                    _ => self.refuse(Refusal::NoFix, now_s, |_| {
+                        format!("the receiver reports no fix: {}", quoted(line))
+                    }),
                 }
             }
             Ok(_) => self.counters.other_sentences += 1,
+        }
+    }
+
+    /// Counts a refusal and logs it, rate-limited ([`crate::refusals`]).
+    fn refuse(
+        &mut self,
+        kind: Refusal,
+        now_s: f64,
+        detail: impl FnOnce(&ControllerConfig) -> String,
+    ) {
+        let c = &mut self.counters;
+        *match kind {
+            Refusal::BadChecksum => &mut c.bad_checksum,
+            Refusal::TooLong => &mut c.too_long,
+            Refusal::Malformed => &mut c.malformed,
+            Refusal::RefusedQuality => &mut c.refused_quality,
+            Refusal::NoHeading => &mut c.no_heading,
+            Refusal::NoFix => &mut c.no_fix,
+            Refusal::DuplicateOrOldFix => &mut c.duplicate_or_old_fix,
+        } += 1;
+        let cfg = &self.cfg;
+        if let Some(line) = self.refusals.note(kind, now_s, || detail(cfg)) {
+            tracing::warn!("{line}");
+        }
+    }
+
+    /// HDT carries no time: a heading takes the time of the first timed sentence (GGA or RMC,
+    /// taken or not) after it, the epoch it belongs to whichever order the receiver writes.
+    fn note_receiver_time(&mut self, time: Option<protocol::nmea::TimeOfDay>) {
+        if let (Some(t), Some(h)) = (time, self.heading.as_mut())
+            && h.receiver_time_of_day.is_none()
+        {
+            h.receiver_time_of_day = Some(t.0);
         }
     }
 
@@ -220,11 +312,28 @@ impl ControlLoop {
         // NMEA true heading is clockwise from north; ψ is counter-clockwise from east.
         let psi = wrap_pi(std::f64::consts::FRAC_PI_2 - heading_deg.to_radians());
         let unwrapped = match self.heading {
-            Some((prev, _)) => prev + wrap_pi(psi - prev),
+            Some(prev) => prev.psi_unwrapped + wrap_pi(psi - prev.psi_unwrapped),
             None => psi,
         };
-        self.heading = Some((unwrapped, now_s));
+        self.heading = Some(HeadingSample {
+            psi_unwrapped: unwrapped,
+            mono_s: now_s,
+            receiver_time_of_day: None,
+        });
         self.counters.headings += 1;
+    }
+
+    /// How old the heading is at a fix of time of day `fix_time_of_day_s`, s: by the monotonic
+    /// clock, and by the receivers' clock (the fix's time against the heading's epoch),
+    /// whichever is older. The second is what catches a replayed log, fed
+    /// faster than real time, reusing one old HDT for many later fixes.
+    fn heading_age_s(&self, h: &HeadingSample, fix_time_of_day_s: f64, now_s: f64) -> f64 {
+        let by_receiver = h.receiver_time_of_day.map_or(0.0, |at| {
+            let d = (fix_time_of_day_s - at).rem_euclid(86_400.0);
+            // A heading stamped "after" the fix (d near a day) is fresh, not a day old.
+            if d > 43_200.0 { 0.0 } else { d }
+        });
+        (now_s - h.mono_s).max(by_receiver)
     }
 
     /// Monotonic watchdog: call periodically (the shell does, at 10 Hz). Enters the safe state
@@ -234,9 +343,12 @@ impl ControlLoop {
         let timeout = self.cfg.fix_timeout_s;
         let started = *self.started_s.get_or_insert(now_s);
         let stale = |t: Option<f64>| now_s - t.unwrap_or(started) > timeout;
+        for line in self.refusals.flush(now_s) {
+            tracing::warn!("{line}");
+        }
         let reason = if stale(self.last_fix_mono_s) {
             Some(SafeReason::NoFix)
-        } else if stale(self.heading.map(|h| h.1)) {
+        } else if stale(self.heading.map(|h| h.mono_s)) {
             Some(SafeReason::NoHeading)
         } else {
             None
@@ -304,18 +416,30 @@ impl ControlLoop {
         if let Some((prev, _)) = self.last_fix
             && t <= prev
         {
-            self.counters.duplicate_or_old_fix += 1;
+            self.refuse(Refusal::DuplicateOrOldFix, now_s, |_| {
+                format!("a fix at {time_of_day_s:.2} s of day, after one at {prev:.2} s")
+            });
             return;
         }
-        let Some((psi_meas, heading_at)) = self.heading else {
-            self.counters.no_heading += 1;
+        let Some(heading) = self.heading else {
+            self.refuse(Refusal::NoHeading, now_s, |_| {
+                format!("a fix at {time_of_day_s:.2} s of day before any heading (HDT or THS)")
+            });
             return;
         };
-        if now_s - heading_at > self.cfg.fix_timeout_s {
+        let age_s = self.heading_age_s(&heading, time_of_day_s, now_s);
+        if age_s > self.cfg.fix_timeout_s {
             // A stale heading is no heading: stay (or go) safe, answer nothing.
-            self.counters.no_heading += 1;
+            self.refuse(Refusal::NoHeading, now_s, |cfg| {
+                format!(
+                    "a fix at {time_of_day_s:.2} s of day with a heading {age_s:.1} s old \
+                     (fix_timeout_s = {})",
+                    cfg.fix_timeout_s
+                )
+            });
             return;
         }
+        let psi_meas = heading.psi_unwrapped;
         let dt = self.last_fix.map(|(prev, _)| t - prev);
         let gap = dt.is_none_or(|d| d > self.cfg.gap_s);
         if gap && dt.is_some() {

@@ -17,6 +17,7 @@ pub mod loop_analysis;
 pub mod position_filter;
 #[cfg(feature = "shell")]
 pub mod process;
+pub mod refusals;
 
 pub use config::ControllerConfig;
 pub use control_loop::{ControlLoop, Counters, Input};

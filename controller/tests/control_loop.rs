@@ -268,3 +268,56 @@ fn the_antenna_lever_arm_is_taken_back_to_the_cm() {
     );
     assert!((m.z - psi).abs() < 1e-4);
 }
+
+#[test]
+fn a_heading_is_judged_by_the_fixes_own_times_as_well_as_the_wall_clock() {
+    // A log replayed as fast as it can be read: one HDT, then 3 s of fixes within the same
+    // millisecond of wall clock. Those more than fix_timeout_s (2 s) of receiver time after
+    // the heading are refused as having none.
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    core.on_bytes(Input::Position, write_hdt("GP", 90.0).as_bytes(), 0.0);
+    let mut frames_out = 0;
+    for k in 0..=12 {
+        let t = 43_200.0 + 0.25 * k as f64;
+        core.on_bytes(Input::Position, gga(t, 0.0, 0.0).as_bytes(), 0.001);
+        frames_out += frames(&mut core).len();
+    }
+    assert_eq!((core.counters.fixes, frames_out), (9, 9), "0 … 2.0 s");
+    assert_eq!(core.counters.no_heading, 4, "2.25 … 3.0 s");
+    // A fresh heading brings the fixes back, stamped with the receivers' latest time.
+    core.on_bytes(Input::Position, write_hdt("GP", 90.0).as_bytes(), 0.002);
+    core.on_bytes(Input::Position, gga(43_203.25, 0.0, 0.0).as_bytes(), 0.002);
+    assert_eq!(core.counters.fixes, 10);
+    // Across midnight the age is the short way round.
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    assert_eq!(epoch(&mut core, 86_399.8, 0.0, 0.0, 90.0).len(), 1);
+    core.on_bytes(Input::Position, gga(0.4, 0.0, 0.0).as_bytes(), 43_000.0);
+    assert_eq!(core.counters.fixes, 2);
+}
+
+#[test]
+fn rmc_modes_are_judged_by_the_accepted_qualities() {
+    use controller::config::PositionSentence;
+    for (mode, fixes) in [
+        ("A", 1),
+        ("D", 1),
+        ("R", 1),
+        ("F", 1),
+        ("E", 0),
+        ("S", 0),
+        ("M", 0),
+    ] {
+        let mut core = ControlLoop::new(ControllerConfig {
+            position_sentence: PositionSentence::Rmc,
+            ..Default::default()
+        })
+        .unwrap();
+        core.on_bytes(Input::Position, write_hdt("GP", 10.0).as_bytes(), 0.0);
+        let rmc = sentence(&format!(
+            "GPRMC,120000.00,A,3637.2000,N,02134.8000,E,0.1,0.0,010626,,,{mode}"
+        ));
+        core.on_bytes(Input::Position, rmc.as_bytes(), 0.0);
+        assert_eq!(core.counters.fixes, fixes, "mode {mode}");
+        assert_eq!(core.counters.refused_quality, 1 - fixes, "mode {mode}");
+    }
+}

@@ -85,6 +85,42 @@ pub const DEFAULT_START_DATE: Date = Date {
     day: 1,
 };
 
+/// Which fix the emulated position receiver claims, said the same way in the GGA's quality and
+/// the RMC's mode indicator (gpsd, OpenCPN and the controller read one or the other).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FixQuality {
+    /// Autonomous GNSS: GGA 1, RMC A (what the default ZED-F9P recording reports).
+    #[default]
+    Gps,
+    /// SBAS or DGPS corrections: GGA 2, RMC D.
+    Dgps,
+    /// RTK with fixed ambiguities: GGA 4, RMC R.
+    RtkFixed,
+    /// RTK float: GGA 5, RMC F.
+    RtkFloat,
+}
+
+impl FixQuality {
+    pub fn gga_quality(self) -> u8 {
+        match self {
+            FixQuality::Gps => 1,
+            FixQuality::Dgps => 2,
+            FixQuality::RtkFixed => 4,
+            FixQuality::RtkFloat => 5,
+        }
+    }
+
+    pub fn rmc_mode(self) -> char {
+        match self {
+            FixQuality::Gps => 'A',
+            FixQuality::Dgps => 'D',
+            FixQuality::RtkFixed => 'R',
+            FixQuality::RtkFloat => 'F',
+        }
+    }
+}
+
 /// What the emulated receivers send, and when.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -106,6 +142,13 @@ pub struct GpsSettings {
     pub start_time_s: f64,
     pub satellites: u8,
     pub hdop: f64,
+    /// The fix the receiver claims (GGA quality and RMC mode agree): "gps", "dgps", "rtk-fixed"
+    /// or "rtk-float".
+    pub fix_quality: FixQuality,
+    /// The position antenna's height above mean sea level, m: GGA's altitude field (the
+    /// platform does not heave in the 3-DOF model, so it is constant). 3 m: a mast on the
+    /// paper's deck.
+    pub antenna_height_m: f64,
 }
 
 impl Default for GpsSettings {
@@ -124,6 +167,8 @@ impl Default for GpsSettings {
             start_time_s: 43_200.0,
             satellites: 12,
             hdop: 0.8,
+            fix_quality: FixQuality::Gps,
+            antenna_height_m: 3.0,
         }
     }
 }
@@ -132,6 +177,7 @@ impl Default for GpsSettings {
 pub struct GpsEmulator {
     settings: GpsSettings,
     local: LocalFrame,
+    geoid_separation_m: f64,
     start_date: Date,
 }
 
@@ -139,6 +185,7 @@ impl GpsEmulator {
     pub fn new(settings: &GpsSettings, site: &Site) -> Self {
         Self {
             local: LocalFrame::new(site.lat_deg, site.lon_deg, site.height_m),
+            geoid_separation_m: site.geoid_separation_m,
             // Validated with the scenario; fall back to the default rather than panic.
             start_date: parse_date(&settings.start_date).unwrap_or(DEFAULT_START_DATE),
             settings: settings.clone(),
@@ -181,11 +228,11 @@ impl GpsEmulator {
                         time,
                         lat_deg: lat,
                         lon_deg: lon,
-                        quality: 1,
+                        quality: g.fix_quality.gga_quality(),
                         satellites: g.satellites,
                         hdop: g.hdop,
-                        altitude_m: 0.0,
-                        geoid_separation_m: 0.0,
+                        altitude_m: g.antenna_height_m,
+                        geoid_separation_m: self.geoid_separation_m,
                     },
                 )),
                 "RMC" => position.push_str(&write_rmc(
@@ -198,6 +245,7 @@ impl GpsEmulator {
                         sog_kn,
                         cog_deg,
                         date,
+                        mode: g.fix_quality.rmc_mode(),
                     },
                 )),
                 "HDT" => heading.push_str(&write_hdt(&g.heading_talker, heading_deg)),

@@ -242,6 +242,16 @@ impl Scenario {
                 g.start_time_s
             ));
         }
+        if !(g.antenna_height_m.is_finite()
+            && self.site.geoid_separation_m.is_finite()
+            && g.antenna_height_m.abs() < 10_000.0
+            && self.site.geoid_separation_m.abs() < 200.0)
+        {
+            return bad(format!(
+                "gps.antenna_height_m {} and site.geoid_separation_m {} must be finite (|N| < 200 m)",
+                g.antenna_height_m, self.site.geoid_separation_m
+            ));
+        }
         if !(-90.0..=90.0).contains(&self.site.lat_deg)
             || !(-180.0..=180.0).contains(&self.site.lon_deg)
         {

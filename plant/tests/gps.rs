@@ -169,7 +169,7 @@ async fn gpsd_reads_the_plants_sentences_through_a_pty() {
     drop(pipe);
     drop(gpsd);
     let lines = lines.join().unwrap();
-    let (mut tpv, mut att) = (0, 0);
+    let (mut tpv, mut att, mut with_altitude) = (0, 0, 0);
     for l in &lines {
         let v: serde_json::Value = match serde_json::from_str(l) {
             Ok(v) => v,
@@ -196,6 +196,19 @@ async fn gpsd_reads_the_plants_sentences_through_a_pty() {
                     e.lat_deg,
                     e.lon_deg
                 );
+                // The GGA (quality 1) and the RMC (mode A) claim the same fix, so gpsd reports a
+                // plain GPS fix, not DGPS; and the altitude and geoid are the published ones.
+                assert!(
+                    v["status"].is_null() || v["status"] == 1,
+                    "gpsd status {} for a GPS fix: {l}",
+                    v["status"]
+                );
+                if v["altMSL"].is_f64() {
+                    assert!((v["altMSL"].as_f64().unwrap() - 3.0).abs() < 0.01, "{l}");
+                    assert!((v["geoidSep"].as_f64().unwrap() - 26.7).abs() < 0.01, "{l}");
+                    assert!((v["altHAE"].as_f64().unwrap() - 29.7).abs() < 0.01, "{l}");
+                    with_altitude += 1;
+                }
                 tpv += 1;
             }
             Some("ATT") if v["heading"].is_f64() => {
@@ -214,9 +227,108 @@ async fn gpsd_reads_the_plants_sentences_through_a_pty() {
         "gpsd reported {tpv} positions; output:\n{}",
         lines.join("\n")
     );
+    assert!(with_altitude >= 5, "gpsd reported no altitude");
     assert!(
         att >= 5,
         "gpsd reported {att} headings; output:\n{}",
         lines.join("\n")
     );
+}
+
+/// pynmea2 (Debian's python3-nmea2, installed by ./scripts/setup) parses every sentence the plant
+/// writes, checksum checked, and reads the same claim in GGA and RMC for each setting (1.15 names
+/// no RMC mode field, so it is read by position).
+#[test]
+fn pynmea2_reads_the_same_fix_claim_in_gga_and_rmc() {
+    use plant::gps::FixQuality;
+    use std::io::Write;
+    const PY: &str = r#"
+import sys, json, pynmea2
+for line in sys.stdin:
+    m = pynmea2.parse(line.strip(), check=True)
+    if m.sentence_type == "GGA":
+        print(json.dumps({"t": "GGA", "q": int(m.gps_qual), "alt": float(m.altitude),
+                          "sep": float(m.geo_sep), "lat": m.latitude, "lon": m.longitude}))
+    elif m.sentence_type == "RMC":
+        print(json.dumps({"t": "RMC", "mode": m.data[11], "status": m.status,
+                          "lat": m.latitude, "lon": m.longitude}))
+    else:
+        print(json.dumps({"t": m.sentence_type}))
+"#;
+    let python = "/usr/bin/python3";
+    let has_pynmea2 = Command::new(python)
+        .args(["-c", "import pynmea2"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        has_pynmea2,
+        "pynmea2 is not installed: run ./scripts/setup (it installs Debian's python3-nmea2)"
+    );
+    for (claim, quality, mode) in [
+        (FixQuality::Gps, 1, "A"),
+        (FixQuality::Dgps, 2, "D"),
+        (FixQuality::RtkFixed, 4, "R"),
+        (FixQuality::RtkFloat, 5, "F"),
+    ] {
+        let mut s = scenario_with_lever_arm();
+        s.gps.fix_quality = claim;
+        let mut run = PlantRun::new(&s, None).unwrap();
+        let mut text = Vec::new();
+        let mut published = vec![];
+        for _ in 0..50 {
+            let e = run.next_fix().unwrap().unwrap();
+            text.extend_from_slice(&GpsEmulator::combined(&e));
+            published.push((e.lat_deg, e.lon_deg));
+            run.on_command_bytes(&[]);
+        }
+        let mut child = Command::new(python)
+            .args(["-c", PY])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        child.stdin.take().unwrap().write_all(&text).unwrap();
+        let out = child.wait_with_output().unwrap();
+        assert!(
+            out.status.success(),
+            "pynmea2 refused the plant's output: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let rows: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(rows.len(), 150, "{claim:?}: 50 epochs of HDT, GGA, RMC");
+        let (mut gga, mut rmc) = (0, 0);
+        for r in &rows {
+            let near = |r: &serde_json::Value| {
+                let (lat, lon) = (r["lat"].as_f64().unwrap(), r["lon"].as_f64().unwrap());
+                published
+                    .iter()
+                    .any(|p| (p.0 - lat).abs() < 1e-7 && (p.1 - lon).abs() < 1e-7)
+            };
+            match r["t"].as_str().unwrap() {
+                "GGA" => {
+                    assert_eq!(r["q"], quality, "{claim:?}: {r}");
+                    assert!((r["alt"].as_f64().unwrap() - 3.0).abs() < 1e-9, "{r}");
+                    assert!((r["sep"].as_f64().unwrap() - 26.7).abs() < 1e-9, "{r}");
+                    assert!(near(r), "{r}");
+                    gga += 1;
+                }
+                "RMC" => {
+                    assert_eq!(
+                        (r["mode"].as_str(), r["status"].as_str()),
+                        (Some(mode), Some("A")),
+                        "{claim:?}: {r}"
+                    );
+                    assert!(near(r), "{r}");
+                    rmc += 1;
+                }
+                t => assert_eq!(t, "HDT"),
+            }
+        }
+        assert_eq!((gga, rmc), (50, 50));
+    }
 }

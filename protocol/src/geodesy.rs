@@ -15,6 +15,11 @@ pub struct Site {
     pub lat_deg: f64,
     pub lon_deg: f64,
     pub height_m: f64,
+    /// The geoid's height above the WGS84 ellipsoid here, m: what a receiver writes in GGA's
+    /// separation field (MSL altitude + separation = ellipsoidal height). The default, 26.7 m, is
+    /// gpsd's own `wgs84_separation()` at the NESTOR site (EGM2008 on a 5° grid, bilinear), so
+    /// gpsd, given the plant's GGA, reports the same altHAE as it would compute itself.
+    pub geoid_separation_m: f64,
 }
 
 impl Default for Site {
@@ -23,9 +28,14 @@ impl Default for Site {
             lat_deg: 36.62,
             lon_deg: 21.58,
             height_m: 0.0,
+            geoid_separation_m: NESTOR_GEOID_SEPARATION_M,
         }
     }
 }
+
+/// gpsd 3.x `wgs84_separation(36.62, 21.58)`: its EGM2008 5°-grid nodes around the site
+/// (22.99, 20.57, 33.95, 40.32 m at 35/40° N, 20/25° E), interpolated bilinearly (see the test).
+pub const NESTOR_GEOID_SEPARATION_M: f64 = 26.7;
 
 impl Site {
     pub fn frame(&self) -> LocalFrame {
@@ -116,6 +126,19 @@ impl LocalFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_nestor_geoid_separation_is_gpsds_bilinear_egm2008_grid() {
+        // gpsd/geoid.c geoid_delta (cm), rows 35° and 40° N, columns 20° and 25° E.
+        let (n35_20, n35_25, n40_20, n40_25) = (22.99, 20.57, 33.95, 40.32);
+        let s = Site::default();
+        let (fx, fy) = ((s.lon_deg - 20.0) / 5.0, (s.lat_deg - 35.0) / 5.0);
+        let south = n35_20 + fx * (n35_25 - n35_20);
+        let north = n40_20 + fx * (n40_25 - n40_20);
+        let n = south + fy * (north - south);
+        assert!((n - NESTOR_GEOID_SEPARATION_M).abs() < 0.05, "{n}");
+        assert_eq!(s.geoid_separation_m, NESTOR_GEOID_SEPARATION_M);
+    }
 
     #[test]
     fn round_trip_is_sub_millimetre_and_scale_is_right() {

@@ -87,6 +87,32 @@ pub struct Rmc {
     pub sog_kn: Option<f64>,
     pub cog_deg: Option<f64>,
     pub date: Option<Date>,
+    /// NMEA 2.3's mode indicator (field 12), when present: A autonomous, D differential,
+    /// R RTK fixed, F RTK float, P precise; E estimated (dead reckoning), M manual, S simulator,
+    /// N not valid.
+    pub mode: Option<u8>,
+}
+
+impl Rmc {
+    /// The GGA fix quality that the RMC's mode corresponds to (A → 1, D → 2, P → 3, R → 4,
+    /// F → 5, E → 6, M → 7, S → 8, N → 0), so one list of accepted qualities judges both.
+    /// Without a mode (NMEA before 2.3) a valid RMC counts as quality 1.
+    pub fn quality(&self) -> u8 {
+        if !self.valid {
+            return 0;
+        }
+        match self.mode {
+            None | Some(b'A') => 1,
+            Some(b'D') => 2,
+            Some(b'P') => 3,
+            Some(b'R') => 4,
+            Some(b'F') => 5,
+            Some(b'E') => 6,
+            Some(b'M') => 7,
+            Some(b'S') => 8,
+            Some(_) => 0,
+        }
+    }
 }
 
 /// True heading from HDT, or THS with its mode indicator.
@@ -397,6 +423,11 @@ fn parse_rmc(f: &Fields) -> Result<Rmc, NmeaError> {
         sog_kn: opt_f64(S, f, 6, "speed over ground")?,
         cog_deg: opt_f64(S, f, 7, "course over ground")?,
         date,
+        mode: match f.get(11).as_bytes() {
+            [] => None,
+            [m @ (b'A' | b'D' | b'P' | b'R' | b'F' | b'E' | b'M' | b'S' | b'N')] => Some(*m),
+            _ => return Err(bad(S, 11, "mode", f.get(11))),
+        },
     })
 }
 

@@ -144,6 +144,8 @@ pub struct RmcFields {
     pub sog_kn: f64,
     pub cog_deg: f64,
     pub date: Date,
+    /// The mode indicator (A, D, R, F, …): the same claim as the GGA's quality.
+    pub mode: char,
 }
 
 pub fn write_rmc(talker: &str, r: &RmcFields) -> String {
@@ -164,7 +166,8 @@ pub fn write_rmc(talker: &str, r: &RmcFields) -> String {
     push_uint(&mut b, u64::from(r.date.day), 2);
     push_uint(&mut b, u64::from(r.date.month), 2);
     push_uint(&mut b, u64::from(r.date.year % 100), 2);
-    b.push_str(if r.valid { ",,,D" } else { ",,,N" });
+    b.push_str(",,,");
+    b.push(if r.valid { r.mode } else { 'N' });
     sentence(&b)
 }
 
@@ -314,6 +317,7 @@ mod tests {
                 month: 12,
                 day: 14,
             },
+            mode: 'R',
         };
         let s = write_rmc("GP", &r);
         assert!(s.len() <= 82);
@@ -322,6 +326,7 @@ mod tests {
         };
         assert_eq!(rmc.date, Some(r.date));
         assert!(rmc.valid && rmc.cog_deg == Some(0.0));
+        assert_eq!((rmc.mode, rmc.quality()), (Some(b'R'), 4));
         let Sentence::Hdt { heading, .. } = parse(&write_hdt("GP", 359.9999)) else {
             panic!()
         };
