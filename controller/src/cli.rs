@@ -16,16 +16,18 @@ use protocol::LinkAddress;
 /// It takes its time from the GPS sentences only, so it runs the same against the simulated
 /// plant, recorded data, or real receivers.
 #[derive(Parser, Debug)]
-#[command(name = "controller", version, about, long_about)]
+#[command(name = "controller", version, about, long_about, after_help = protocol::address::LINKS_HELP)]
 struct Cli {
-    /// Position input: udp://HOST:PORT (bound and listened on) or serial:///dev/PATH?baud=N.
+    /// Position input (a link: see below): udp://HOST:PORT (bound and listened on),
+    /// serial:///dev/PATH?baud=N, tcp://HOST:10110, tcp-server://HOST:PORT, gpsd://HOST (TPV
+    /// and ATT) or file://LOG?rate=R (a replay; the controller stops at its end).
     #[arg(long)]
     position: LinkAddress,
     /// Heading input, when a second receiver sends it on its own port; default: the position
     /// link carries HDT/THS too.
     #[arg(long)]
     heading: Option<LinkAddress>,
-    /// Jet-command output: udp://HOST:PORT (sent to) or a serial device.
+    /// Jet-command output: udp://HOST:PORT (sent to), a serial device, or any link.
     #[arg(long)]
     jets: LinkAddress,
     /// Controller configuration (TOML): model, target, site, filter, antenna lever arm,

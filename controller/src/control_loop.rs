@@ -6,7 +6,9 @@
 use nalgebra::{Vector2, Vector3};
 
 use platform::wrap_pi;
+use protocol::address::Carries;
 use protocol::frame::{FLAG_SAFE_STATE, FLAG_SATURATED, FRAME_VERSION};
+use protocol::gpsd::{GpsdDecoder, GpsdReport};
 use protocol::nmea::{DayClock, LineFramer, NmeaError, Sentence, parse_sentence_with_limit};
 use protocol::{JetCommandFrame, LocalFrame};
 
@@ -91,6 +93,7 @@ pub struct ControlLoop {
     target: Vector3<f64>,
     lever_arm: Vector2<f64>,
     framers: [LineFramer; 2],
+    gpsd: [GpsdDecoder; 2],
     estimators: [AxisEstimator; 3],
     law: LawState,
     /// Last measured ψ, unwrapped, and when it arrived: monotonic time, and the receivers'
@@ -132,6 +135,7 @@ impl ControlLoop {
             ),
             lever_arm: Vector2::new(cfg.antenna.x_m, cfg.antenna.y_m),
             framers: [LineFramer::new(), LineFramer::new()],
+            gpsd: [GpsdDecoder::new(), GpsdDecoder::new()],
             estimators,
             law: LawState::default(),
             heading: None,
@@ -185,6 +189,56 @@ impl ControlLoop {
         framer.push(bytes, |line| self.on_line(input, line, now_s));
         self.counters.bytes_skipped += framer.stats.bytes_skipped - before;
         self.framers[idx] = framer;
+    }
+
+    /// Feeds bytes of what the link carries: NMEA, or gpsd's JSON reports.
+    pub fn on_input(&mut self, input: Input, carries: Carries, bytes: &[u8], now_s: f64) {
+        match carries {
+            Carries::Bytes => self.on_bytes(input, bytes, now_s),
+            Carries::GpsdJson => self.on_gpsd_bytes(input, bytes, now_s),
+        }
+    }
+
+    /// Feeds gpsd's JSON reports (a `gpsd://` link): TPV as fixes, ATT as headings, judged
+    /// by the same rules as the sentences (its status as a GGA quality, the heading's age).
+    pub fn on_gpsd_bytes(&mut self, input: Input, bytes: &[u8], now_s: f64) {
+        self.started_s.get_or_insert(now_s);
+        let idx = input as usize;
+        let mut decoder = std::mem::take(&mut self.gpsd[idx]);
+        decoder.push(bytes, |r| self.on_gpsd_report(input, r, now_s));
+        self.gpsd[idx] = decoder;
+    }
+
+    fn on_gpsd_report(
+        &mut self,
+        input: Input,
+        report: Result<GpsdReport, protocol::gpsd::GpsdError>,
+        now_s: f64,
+    ) {
+        self.counters.sentences += 1;
+        match report {
+            Err(e) => self.refuse(Refusal::Malformed, now_s, |_| format!("gpsd: {e}")),
+            Ok(GpsdReport::Heading(h)) => self.on_heading(h, now_s),
+            Ok(GpsdReport::Fix(f)) if input == Input::Position => {
+                self.note_receiver_time(Some(protocol::nmea::TimeOfDay(f.time_of_day_s)));
+                if self.cfg.accepted_gga_qualities.contains(&f.quality) {
+                    self.on_fix(f.time_of_day_s, f.time_ms, f.lat_deg, f.lon_deg, now_s);
+                } else {
+                    self.refuse(Refusal::RefusedQuality, now_s, |cfg| {
+                        format!(
+                            "gpsd TPV as quality {} is not in accepted_gga_qualities {:?}",
+                            f.quality, cfg.accepted_gga_qualities
+                        )
+                    });
+                }
+            }
+            Ok(GpsdReport::NoFix) if input == Input::Position => {
+                self.refuse(Refusal::NoFix, now_s, |_| {
+                    "gpsd reports no fix (TPV mode < 2)".into()
+                })
+            }
+            Ok(_) => self.counters.other_sentences += 1,
+        }
     }
 
     fn on_line(&mut self, input: Input, line: &[u8], now_s: f64) {

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
+use protocol::address::Carries;
 use protocol::link::Role;
 use protocol::{Link, LinkAddress};
 use tokio::time::Instant;
@@ -20,6 +21,9 @@ pub struct Links {
     pub position: Link,
     pub heading: Option<Link>,
     pub jets: Link,
+    /// What the position and heading links carry (NMEA, or gpsd's JSON reports).
+    pub position_carries: Carries,
+    pub heading_carries: Carries,
 }
 
 impl Links {
@@ -28,6 +32,7 @@ impl Links {
         heading: Option<&LinkAddress>,
         jets: &LinkAddress,
     ) -> Result<Self> {
+        let (position_addr, heading_addr) = (position, heading);
         let position = Link::open(position, Role::Receive)
             .await
             .context("opening --position")?;
@@ -46,6 +51,8 @@ impl Links {
             position,
             heading,
             jets,
+            position_carries: position_addr.carries(),
+            heading_carries: heading_addr.map_or(Carries::Bytes, |h| h.carries()),
         })
     }
 }
@@ -71,23 +78,21 @@ pub fn log_line(r: &FixRecord) -> String {
     v.join(",") + "\n"
 }
 
-/// Sends pending frames: one datagram per frame on UDP, the byte stream on serial.
+/// Sends pending frames: one datagram per frame on UDP, the byte stream otherwise.
 async fn send_frames(jets: &mut Link, out: &[u8]) -> Result<()> {
     if out.is_empty() {
         return Ok(());
     }
-    match jets {
-        Link::Udp { .. } => {
-            for frame in out.split_inclusive(|&b| b == 0) {
-                jets.send(frame)
-                    .await
-                    .with_context(|| format!("sending a command frame on {}", jets.name()))?;
-            }
+    if jets.is_datagram() {
+        for frame in out.split_inclusive(|&b| b == 0) {
+            jets.send(frame)
+                .await
+                .with_context(|| format!("sending a command frame on {}", jets.name()))?;
         }
-        Link::Serial { .. } => jets
-            .send(out)
+    } else {
+        jets.send(out)
             .await
-            .with_context(|| format!("writing command frames to {}", jets.name()))?,
+            .with_context(|| format!("writing command frames to {}", jets.name()))?;
     }
     Ok(())
 }
@@ -131,7 +136,7 @@ pub async fn run(
                     tracing::info!("{} closed", links.position.name());
                     break;
                 }
-                core.on_bytes(Input::Position, &pbuf[..n], start.elapsed().as_secs_f64());
+                core.on_input(Input::Position, links.position_carries, &pbuf[..n], start.elapsed().as_secs_f64());
             }
             r = async {
                 match links.heading.as_mut() {
@@ -144,7 +149,7 @@ pub async fn run(
                     tracing::warn!("heading link closed");
                     links.heading = None;
                 } else {
-                    core.on_bytes(Input::Heading, &hbuf[..n], start.elapsed().as_secs_f64());
+                    core.on_input(Input::Heading, links.heading_carries, &hbuf[..n], start.elapsed().as_secs_f64());
                 }
             }
             _ = tick.tick() => core.on_tick(start.elapsed().as_secs_f64()),

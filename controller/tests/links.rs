@@ -58,6 +58,8 @@ where
         position,
         heading: None,
         jets,
+        position_carries: protocol::address::Carries::Bytes,
+        heading_carries: protocol::address::Carries::Bytes,
     };
     let task = tokio::spawn(run(ControllerConfig::default(), links, None, async {
         let _ = stop_rx.await;
@@ -82,9 +84,8 @@ where
     got
 }
 
-#[tokio::test(flavor = "current_thread")]
-async fn udp_and_pty_serial_give_identical_frames() {
-    // UDP.
+/// The reference: the stream over UDP.
+async fn frames_via_udp() -> Vec<Vec<u8>> {
     let rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let addr = rx.local_addr().unwrap();
     let position = Link::Udp {
@@ -93,13 +94,19 @@ async fn udp_and_pty_serial_give_identical_frames() {
         name: format!("udp://{addr}"),
     };
     let sender = std::sync::Arc::new(UdpSocket::bind("127.0.0.1:0").await.unwrap());
-    let via_udp = frames_through(position, |e| {
+    frames_through(position, |e| {
         let s = sender.clone();
         async move {
             s.send_to(&e, addr).await.unwrap();
         }
     })
-    .await;
+    .await
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn udp_and_pty_serial_give_identical_frames() {
+    // UDP.
+    let via_udp = frames_via_udp().await;
 
     // A pty pair: the controller reads one end as a serial port, the test writes the other.
     let (ours, theirs) = SerialStream::pair().expect("pty pair");
@@ -124,4 +131,126 @@ async fn udp_and_pty_serial_give_identical_frames() {
         "the link must not change a single byte of the commands"
     );
     assert!(via_udp.iter().all(|f| f.last() == Some(&0)));
+}
+
+async fn frames_via(addr: &str, feed_to: impl FnOnce(u16) -> Feed) -> Vec<Vec<u8>> {
+    let port = addr
+        .rsplit_once(':')
+        .and_then(|(_, p)| p.parse().ok())
+        .unwrap_or(0);
+    let feed = feed_to(port);
+    let position = Link::open(&addr.parse().unwrap(), protocol::link::Role::Receive)
+        .await
+        .unwrap();
+    frames_through(position, move |e| feed.send(e)).await
+}
+
+/// Where a test writes each epoch: a TCP connection it accepted or made, or nowhere (the
+/// controller reads a file).
+#[derive(Clone)]
+struct Feed(std::sync::Arc<tokio::sync::Mutex<FeedState>>);
+
+enum FeedState {
+    /// A listener the controller connects to; the connection is dropped after `reconnect_at`
+    /// epochs and the next one accepted.
+    Server {
+        listener: tokio::net::TcpListener,
+        conn: Option<tokio::net::TcpStream>,
+        sent: usize,
+        reconnect_at: usize,
+    },
+    /// The controller listens; the test connects.
+    Client {
+        port: u16,
+        conn: Option<tokio::net::TcpStream>,
+    },
+    Nothing,
+}
+
+impl Feed {
+    fn new(s: FeedState) -> Self {
+        Feed(std::sync::Arc::new(tokio::sync::Mutex::new(s)))
+    }
+
+    fn send(&self, epoch: Vec<u8>) -> impl std::future::Future<Output = ()> + use<> {
+        let me = self.0.clone();
+        async move {
+            let mut st = me.lock().await;
+            match &mut *st {
+                FeedState::Server {
+                    listener,
+                    conn,
+                    sent,
+                    reconnect_at,
+                } => {
+                    if *sent == *reconnect_at {
+                        *conn = None;
+                    }
+                    if conn.is_none() {
+                        let (c, _) =
+                            tokio::time::timeout(Duration::from_secs(10), listener.accept())
+                                .await
+                                .expect("the controller connects (again)")
+                                .unwrap();
+                        *conn = Some(c);
+                    }
+                    conn.as_mut().unwrap().write_all(&epoch).await.unwrap();
+                    *sent += 1;
+                }
+                FeedState::Client { port, conn } => {
+                    if conn.is_none() {
+                        *conn = Some(
+                            tokio::net::TcpStream::connect(("127.0.0.1", *port))
+                                .await
+                                .unwrap(),
+                        );
+                    }
+                    conn.as_mut().unwrap().write_all(&epoch).await.unwrap();
+                }
+                FeedState::Nothing => {}
+            }
+        }
+    }
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn tcp_both_ways_and_a_replayed_log_give_the_frames_udp_gives() {
+    let via_udp = frames_via_udp().await;
+
+    // tcp://: the controller connects to an NMEA server, which drops it halfway through.
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let feed = Feed::new(FeedState::Server {
+        listener,
+        conn: None,
+        sent: 0,
+        reconnect_at: 30,
+    });
+    let via_tcp = frames_via(&format!("tcp://127.0.0.1:{port}"), |_| feed).await;
+    assert_eq!(via_tcp, via_udp, "tcp://, reconnected once");
+
+    // tcp-server://: a multiplexer connects to the controller and writes.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let via_server = frames_via(&format!("tcp-server://127.0.0.1:{port}"), |p| {
+        Feed::new(FeedState::Client {
+            port: p,
+            conn: None,
+        })
+    })
+    .await;
+    assert_eq!(via_server, via_udp, "tcp-server://");
+
+    // file://…?rate=0: the same epochs from a log, as fast as they can be read.
+    let path = std::env::temp_dir().join(format!("controller-links-{}.nmea", std::process::id()));
+    std::fs::write(&path, stream().concat()).unwrap();
+    let via_file = frames_via(&format!("file://{}?rate=0", path.display()), |_| {
+        Feed::new(FeedState::Nothing)
+    })
+    .await;
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(via_file, via_udp, "file://");
 }

@@ -16,12 +16,13 @@ use protocol::LinkAddress;
 /// pseudo-terminal, prints "pty: /dev/pts/N" on stderr and writes there, for the controller to open as
 /// a serial port.
 #[derive(Parser, Debug)]
-#[command(name = "hil-bridge", version, about, long_about)]
+#[command(name = "hil-bridge", version, about, long_about, after_help = protocol::address::LINKS_HELP)]
 struct Cli {
-    /// Where sentences come from: udp://HOST:PORT (bound) or serial:///dev/PATH?baud=N.
+    /// Where sentences come from (a link: see below), e.g. udp://HOST:PORT (bound),
+    /// serial:///dev/PATH?baud=N, tcp://HOST:10110, gpsd://HOST?nmea or file://LOG?rate=1.
     #[arg(long)]
     from: LinkAddress,
-    /// Where they go: udp://HOST:PORT or a serial device.
+    /// Where they go: udp://HOST:PORT, a serial device, tcp-server://HOST:PORT, … (see below).
     #[arg(long, conflicts_with = "pty", required_unless_present = "pty")]
     to: Option<LinkAddress>,
     /// Create a pty and write to it instead of --to.

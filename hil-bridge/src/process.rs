@@ -158,6 +158,14 @@ pub async fn run(
         opts.seed,
         &opts.faults,
     )?;
+    if opts.from.carries() == protocol::address::Carries::GpsdJson {
+        anyhow::bail!(
+            "--from {}: the bridge passes NMEA sentences, and gpsd's default stream is JSON; \
+             ask gpsd for its NMEA with {}?nmea",
+            opts.from,
+            opts.from
+        );
+    }
     let mut input = Link::open(&opts.from, Role::Receive)
         .await
         .context("opening --from")?;

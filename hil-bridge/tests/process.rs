@@ -307,3 +307,78 @@ fn jet_commands_pass_through_with_their_own_faults() {
     );
     assert!(got.iter().all(|g| *g == f), "frames changed in transit");
 }
+
+#[test]
+fn a_log_replayed_through_the_bridge_comes_out_with_noise_and_the_bridge_stops_at_its_end() {
+    let help = Command::new(BIN).arg("--help").output().unwrap();
+    let help = String::from_utf8_lossy(&help.stdout);
+    for scheme in [
+        "udp://",
+        "serial://",
+        "tcp://",
+        "tcp-server://",
+        "gpsd://",
+        "file://",
+    ] {
+        assert!(help.contains(scheme), "--help lacks {scheme}:\n{help}");
+    }
+    // gpsd's JSON is not NMEA: refused with the address to use instead.
+    let out = Command::new(BIN)
+        .args(["--from", "gpsd://127.0.0.1", "--to", "udp://127.0.0.1:9"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("gpsd://127.0.0.1:2947?nmea"),
+        "{err}"
+    );
+
+    // 50 epochs of the plant's sentences in a log, replayed at once through ZED-F9P noise.
+    let s = Scenario::from_toml_str(
+        include_str!("../../fixtures/scenarios/paper-fig14.toml"),
+        "fig14",
+    )
+    .unwrap();
+    let mut run = PlantRun::new(&s, None).unwrap();
+    let mut log = Vec::new();
+    for _ in 0..50 {
+        log.extend_from_slice(&GpsEmulator::combined(&run.next_fix().unwrap().unwrap()));
+        run.on_command_bytes(&[]);
+    }
+    let path = std::env::temp_dir().join(format!("bridge-replay-{}.nmea", std::process::id()));
+    std::fs::write(&path, &log).unwrap();
+    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    rx.set_read_timeout(Some(Duration::from_millis(500)))
+        .unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let out = Command::new(BIN)
+        .args(["--from", &format!("file://{}?rate=0", path.display())])
+        .args(["--to", &format!("udp://{}", rx.local_addr().unwrap())])
+        .arg("--noise")
+        .arg(root.join("fixtures/gps-noise/gpsd_ublox-zed-f9p_hpg1.11.log"))
+        .arg("--json")
+        .output()
+        .unwrap();
+    let _ = std::fs::remove_file(&path);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut buf = [0u8; 4096];
+    let (mut gga, mut moved) = (0, 0);
+    let original = String::from_utf8(log).unwrap();
+    while let Ok(n) = rx.recv(&mut buf) {
+        LineFramer::new().push(&buf[..n], |l| {
+            if let Ok(Sentence::Gga { .. }) = parse_sentence(l) {
+                gga += 1;
+                if !original.contains(std::str::from_utf8(l).unwrap()) {
+                    moved += 1;
+                }
+            }
+        });
+    }
+    assert_eq!(gga, 50, "every fix of the log; summary {summary}");
+    assert_eq!(moved, 50, "each moved by the recorded noise");
+}

@@ -14,19 +14,20 @@ use protocol::LinkAddress;
 /// 5 Hz) and applies the jet-command frames it receives through the actuator dynamics.
 /// At the end (or on SIGINT/SIGTERM) the truth log is flushed and a summary printed.
 #[derive(Parser, Debug)]
-#[command(name = "plant", version, about, long_about)]
+#[command(name = "plant", version, about, long_about, after_help = protocol::address::LINKS_HELP)]
 struct Cli {
     /// Scenario file (TOML), e.g. fixtures/scenarios/paper-fig16.toml.
     #[arg(long)]
     scenario: PathBuf,
-    /// Where the position receiver's sentences go: udp://HOST:PORT or serial:///dev/PATH?baud=N.
-    /// Without --heading-gps the heading sentences go here too.
+    /// Where the position receiver's sentences go (a link: see below), e.g. udp://HOST:PORT,
+    /// serial:///dev/PATH?baud=N or tcp-server://0.0.0.0:10110. Without --heading-gps the
+    /// heading sentences go here too.
     #[arg(long)]
     gps: LinkAddress,
     /// A second link for the heading receiver (the paper's two-receiver setup).
     #[arg(long)]
     heading_gps: Option<LinkAddress>,
-    /// Where jet-command frames arrive: udp://HOST:PORT (bound) or a serial device.
+    /// Where jet-command frames arrive: udp://HOST:PORT (bound), a serial device, or any link.
     #[arg(long)]
     commands: LinkAddress,
     /// lockstep: deterministic, as fast as the loop goes; realtime: paced by the wall clock.

@@ -336,3 +336,87 @@ fn a_heading_link_gets_the_heading_and_the_gps_link_the_position() {
     let s = summary(&child.join().unwrap());
     assert_eq!(s["fixes_sent"], 5);
 }
+
+#[test]
+fn tcp_readers_of_a_tcp_server_link_each_get_gga_rmc_and_hdt() {
+    use std::io::{BufRead, BufReader};
+    let help = Command::new(BIN).arg("--help").output().unwrap();
+    let help = String::from_utf8_lossy(&help.stdout);
+    for scheme in [
+        "udp://",
+        "serial://",
+        "tcp://",
+        "tcp-server://",
+        "gpsd://",
+        "file://",
+    ] {
+        assert!(help.contains(scheme), "--help lacks {scheme}:\n{help}");
+    }
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let cmd_port = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut plant = Command::new(BIN)
+        .args([
+            "--scenario",
+            &scenario("paper-fig14"),
+            "--clock",
+            "realtime",
+        ])
+        .args(["--duration", "3", "--json"])
+        .args(["--gps", &format!("tcp-server://127.0.0.1:{port}")])
+        .args(["--commands", &format!("udp://127.0.0.1:{cmd_port}")])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Two readers, as OpenCPN and a logger would be; each reads until the plant ends.
+    let readers: Vec<_> = (0..2)
+        .map(|_| {
+            std::thread::spawn(move || {
+                let t0 = std::time::Instant::now();
+                let stream = loop {
+                    match std::net::TcpStream::connect(("127.0.0.1", port)) {
+                        Ok(s) => break s,
+                        Err(_) if t0.elapsed() < Duration::from_secs(10) => {
+                            std::thread::sleep(Duration::from_millis(20))
+                        }
+                        Err(e) => panic!("the plant's tcp-server did not listen: {e}"),
+                    }
+                };
+                stream
+                    .set_read_timeout(Some(Duration::from_secs(10)))
+                    .unwrap();
+                BufReader::new(stream)
+                    .lines()
+                    .map_while(Result::ok)
+                    .collect::<Vec<String>>()
+            })
+        })
+        .collect();
+    let status = plant.wait().unwrap();
+    assert!(status.success());
+    for r in readers {
+        let lines = r.join().unwrap();
+        let (mut gga, mut rmc, mut hdt) = (0, 0, 0);
+        for l in &lines {
+            match parse_sentence(l.trim_end().as_bytes()) {
+                Ok(Sentence::Gga { .. }) => gga += 1,
+                Ok(Sentence::Rmc { .. }) => rmc += 1,
+                Ok(Sentence::Hdt { .. }) => hdt += 1,
+                other => panic!("{l:?}: {other:?}"),
+            }
+        }
+        // 3 s at 5 Hz, less what passed before the reader connected.
+        assert!(
+            gga >= 8 && rmc >= 8 && hdt >= 8,
+            "{gga} {rmc} {hdt}: {lines:?}"
+        );
+    }
+}

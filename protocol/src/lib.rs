@@ -1,19 +1,24 @@
 //! What crosses the rig's wires, and nothing of physics: NMEA 0183 sentences (parsing with
 //! checksums and limits, writing, line framing), WGS84 lat/lon ⇄ local metres, the jet-command
-//! frame, the named random streams every part of the rig seeds from, and link addresses (`udp://…`, `serial:///dev/…?baud=…`) with their async opening.
+//! frame, gpsd's JSON reports, the named random streams every part of the rig seeds from, and
+//! link addresses (`udp://`, `serial://`, `tcp://`, `tcp-server://`, `gpsd://`, `file://`) with
+//! their async opening.
 //!
 //! Everything but `link` and half of [`shell`] is sans-IO: functions and state machines fed
 //! bytes. Those two are the `shell` feature (on by default); without it the crate has no tokio.
 
+pub mod address;
 pub mod frame;
 pub mod geodesy;
+pub mod gpsd;
 #[cfg(feature = "shell")]
 pub mod link;
 pub mod nmea;
 pub mod seeds;
 pub mod shell;
 
+pub use address::{AddressError, LinkAddress};
 pub use frame::{FrameDecoder, FrameError, JetCommandFrame};
 pub use geodesy::{LocalFrame, Site};
 #[cfg(feature = "shell")]
-pub use link::{Link, LinkAddress, LinkError};
+pub use link::{Link, LinkError};

@@ -1,131 +1,93 @@
-//! Link addresses, parsed and opened in one place: `udp://HOST:PORT` and
-//! `serial:///dev/PATH?baud=N`. A link moves bytes one way or both; what the bytes mean
-//! (NMEA lines, command frames) is the framers' business, the same over UDP and serial.
+//! Opening link addresses ([`crate::address`]) as byte pipes, the same API for every scheme:
+//! `recv` the next chunk, `send` bytes. What the bytes mean (NMEA lines, gpsd reports, command
+//! frames) is the framers' business.
 //!
-//! UDP roles: a receiving link binds HOST:PORT; a sending link sends to HOST:PORT from an
-//! ephemeral port. A serial link does both on the one device.
+//! UDP and serial are read and written directly (the lockstep loop's fast path). The
+//! connection-keeping schemes run in background tasks that this link owns and stops when
+//! dropped: a TCP client reconnects with back-off ([`BACKOFF_MIN`] doubling to [`BACKOFF_MAX`])
+//! and drops what is sent while it is away, since old GPS data is worse than none; a TCP
+//! server gives each reader its own bounded queue and drops a reader that lets it fill rather
+//! than wait for it; a replayed file ends the link (`recv` returns 0) at its end.
 
-use std::fmt;
-use std::net::SocketAddr;
-use std::path::PathBuf;
-use std::str::FromStr;
+use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use thiserror::Error;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::UdpSocket;
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio::sync::mpsc;
+use tokio::task::JoinHandle;
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
-pub const DEFAULT_BAUD: u32 = 9600;
+pub use crate::address::{AddressError, Carries, DEFAULT_BAUD, LinkAddress};
+use crate::nmea::replay::LogReplay;
+
+/// First reconnection delay; doubled after each failure up to [`BACKOFF_MAX`].
+pub const BACKOFF_MIN: Duration = Duration::from_millis(100);
+/// 5 s: a receiver or multiplexer that restarts is back within one retry of coming up, and a
+/// dead one costs one connection attempt per 5 s.
+pub const BACKOFF_MAX: Duration = Duration::from_secs(5);
+/// Chunks queued for one TCP reader (or the TCP client's connection) before it counts as
+/// slow: 256 publications, 51 s of the plant's 5 Hz epochs, after the kernel's socket buffer.
+pub const WRITER_QUEUE_CHUNKS: usize = 256;
+/// Chunks queued from background readers before they wait for `recv`.
+const READER_QUEUE_CHUNKS: usize = 64;
+const READ_CHUNK: usize = 4096;
 
 #[derive(Debug, Error)]
 pub enum LinkError {
-    #[error(
-        "link address {addr:?}: unknown scheme (use udp://HOST:PORT or serial:///dev/PATH?baud=N)"
-    )]
-    UnknownScheme { addr: String },
-    #[error("link address {addr:?}: {what}")]
-    Malformed { addr: String, what: String },
-    #[error("link {addr}: cannot resolve or bind: {source}")]
-    Udp {
-        addr: String,
-        source: std::io::Error,
-    },
-    #[error("link {addr}: cannot open the serial device: {source}")]
+    #[error(transparent)]
+    Address(#[from] AddressError),
+    #[error("link {addr}: cannot resolve or bind: {error}")]
+    Udp { addr: String, error: std::io::Error },
+    #[error("link {addr}: cannot resolve or listen: {error}")]
+    Tcp { addr: String, error: std::io::Error },
+    #[error("link {addr}: cannot open the serial device: {error}")]
     Serial {
         addr: String,
-        source: tokio_serial::Error,
+        error: tokio_serial::Error,
     },
+    #[error("link {addr}: {error}")]
+    File { addr: String, error: std::io::Error },
+    #[error("link {addr}: {what}")]
+    Unsupported { addr: String, what: &'static str },
 }
 
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum LinkAddress {
-    Udp { host: String, port: u16 },
-    Serial { path: PathBuf, baud: u32 },
-}
-
-impl fmt::Display for LinkAddress {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            LinkAddress::Udp { host, port } if host.contains(':') => {
-                write!(f, "udp://[{host}]:{port}")
-            }
-            LinkAddress::Udp { host, port } => write!(f, "udp://{host}:{port}"),
-            LinkAddress::Serial { path, baud } => {
-                write!(f, "serial://{}?baud={baud}", path.display())
-            }
-        }
-    }
-}
-
-impl FromStr for LinkAddress {
-    type Err = LinkError;
-
-    fn from_str(addr: &str) -> Result<Self, LinkError> {
-        let malformed = |what: &str| LinkError::Malformed {
-            addr: addr.to_string(),
-            what: what.to_string(),
-        };
-        if let Some(rest) = addr.strip_prefix("udp://") {
-            let (host, port) = if let Some(v6) = rest.strip_prefix('[') {
-                let (h, p) = v6
-                    .split_once(']')
-                    .ok_or_else(|| malformed("unclosed [ in IPv6 host"))?;
-                (
-                    h,
-                    p.strip_prefix(':')
-                        .ok_or_else(|| malformed("missing :PORT"))?,
-                )
-            } else {
-                rest.rsplit_once(':')
-                    .ok_or_else(|| malformed("missing :PORT"))?
-            };
-            if host.is_empty() {
-                return Err(malformed("missing HOST"));
-            }
-            let port: u16 = port
-                .parse()
-                .map_err(|_| malformed("PORT is not a number from 0 to 65535"))?;
-            Ok(LinkAddress::Udp {
-                host: host.to_string(),
-                port,
-            })
-        } else if let Some(rest) = addr.strip_prefix("serial://") {
-            let (path, query) = rest.split_once('?').unwrap_or((rest, ""));
-            if !path.starts_with('/') {
-                return Err(malformed(
-                    "the device must be an absolute path, as in serial:///dev/ttyUSB0",
-                ));
-            }
-            let mut baud = DEFAULT_BAUD;
-            for kv in query.split('&').filter(|s| !s.is_empty()) {
-                match kv.split_once('=') {
-                    Some(("baud", v)) => {
-                        baud = v
-                            .parse()
-                            .ok()
-                            .filter(|&b| b > 0)
-                            .ok_or_else(|| malformed("baud must be a positive integer"))?;
-                    }
-                    _ => return Err(malformed(&format!("unknown option {kv:?} (only baud=N)"))),
-                }
-            }
-            Ok(LinkAddress::Serial {
-                path: PathBuf::from(path),
-                baud,
-            })
-        } else {
-            Err(LinkError::UnknownScheme {
-                addr: addr.to_string(),
-            })
-        }
-    }
-}
-
-/// Which way a UDP link faces.
+/// Which way a link faces.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {
     Receive,
     Send,
+}
+
+/// Background tasks, stopped when the link is dropped.
+#[derive(Default)]
+pub struct Tasks(Vec<JoinHandle<()>>);
+
+impl Drop for Tasks {
+    fn drop(&mut self) {
+        for t in &self.0 {
+            t.abort();
+        }
+    }
+}
+
+type Chunk = Arc<[u8]>;
+
+/// Where the bytes of an [`Link::Outgoing`] go.
+pub enum Sink {
+    /// A TCP client's connection task.
+    Connection(mpsc::Sender<Chunk>),
+    /// A TCP server's readers.
+    Readers(Arc<Mutex<Vec<Reader>>>),
+    /// A log file.
+    File(std::fs::File),
+}
+
+pub struct Reader {
+    peer: SocketAddr,
+    tx: mpsc::Sender<Chunk>,
 }
 
 /// An open link.
@@ -139,47 +101,441 @@ pub enum Link {
         port: SerialStream,
         name: String,
     },
+    /// Bytes from background tasks (TCP, gpsd, a replayed file).
+    Incoming {
+        rx: mpsc::Receiver<std::io::Result<Vec<u8>>>,
+        pending: Vec<u8>,
+        at: usize,
+        name: String,
+        tasks: Tasks,
+    },
+    /// Bytes to background writers or a file.
+    Outgoing {
+        sink: Sink,
+        name: String,
+        /// Chunks not delivered (no connection, a full queue), for the logs.
+        dropped: u64,
+        tasks: Tasks,
+    },
+}
+
+async fn resolve(host: &str, port: u16) -> std::io::Result<SocketAddr> {
+    tokio::net::lookup_host((host, port))
+        .await?
+        .next()
+        .ok_or_else(|| std::io::Error::other("the name has no address"))
+}
+
+/// A UDP socket for the role: multicast groups joined (on `iface`), broadcast allowed on
+/// sending sockets, several listeners sharing a broadcast or multicast port.
+fn udp_socket(target: SocketAddr, iface: Option<IpAddr>, role: Role) -> std::io::Result<UdpSocket> {
+    use socket2::{Domain, Protocol, Socket, Type};
+    let domain = if target.is_ipv4() {
+        Domain::IPV4
+    } else {
+        Domain::IPV6
+    };
+    let s = Socket::new(domain, Type::DGRAM, Some(Protocol::UDP))?;
+    let ip = target.ip();
+    let shared = ip.is_multicast() || ip == IpAddr::V4(Ipv4Addr::BROADCAST);
+    match role {
+        Role::Receive => {
+            let bind = if shared {
+                s.set_reuse_address(true)?;
+                let any: IpAddr = if target.is_ipv4() {
+                    Ipv4Addr::UNSPECIFIED.into()
+                } else {
+                    Ipv6Addr::UNSPECIFIED.into()
+                };
+                SocketAddr::new(any, target.port())
+            } else {
+                target
+            };
+            s.bind(&bind.into())?;
+            match (ip, iface) {
+                (IpAddr::V4(g), i) if g.is_multicast() => {
+                    let i = match i {
+                        Some(IpAddr::V4(i)) => i,
+                        _ => Ipv4Addr::UNSPECIFIED,
+                    };
+                    s.join_multicast_v4(&g, &i)?;
+                }
+                (IpAddr::V6(g), _) if g.is_multicast() => s.join_multicast_v6(&g, 0)?,
+                _ => {}
+            }
+        }
+        Role::Send => {
+            let any: SocketAddr = if target.is_ipv4() {
+                (Ipv4Addr::UNSPECIFIED, 0).into()
+            } else {
+                (Ipv6Addr::UNSPECIFIED, 0).into()
+            };
+            s.bind(&any.into())?;
+            if target.is_ipv4() {
+                s.set_broadcast(true)?;
+            }
+            if let (IpAddr::V4(g), Some(IpAddr::V4(i))) = (ip, iface)
+                && g.is_multicast()
+            {
+                s.set_multicast_if_v4(&i)?;
+            }
+        }
+    }
+    s.set_nonblocking(true)?;
+    UdpSocket::from_std(s.into())
+}
+
+fn incoming(
+    name: String,
+) -> (
+    mpsc::Sender<std::io::Result<Vec<u8>>>,
+    impl FnOnce(Tasks) -> Link,
+) {
+    let (tx, rx) = mpsc::channel(READER_QUEUE_CHUNKS);
+    (tx, move |tasks| Link::Incoming {
+        rx,
+        pending: Vec::new(),
+        at: 0,
+        name,
+        tasks,
+    })
+}
+
+/// Waits `delay`, then doubles it up to [`BACKOFF_MAX`].
+async fn back_off(delay: &mut Duration) {
+    tokio::time::sleep(*delay).await;
+    *delay = (*delay * 2).min(BACKOFF_MAX);
+}
+
+/// Connects to `target` until it works, logging the first failure of each outage.
+async fn connect(target: SocketAddr, name: &str, delay: &mut Duration) -> TcpStream {
+    let mut warned = false;
+    loop {
+        match TcpStream::connect(target).await {
+            Ok(s) => {
+                let _ = s.set_nodelay(true);
+                tracing::info!("{name}: connected");
+                *delay = BACKOFF_MIN;
+                return s;
+            }
+            Err(e) => {
+                if !warned {
+                    tracing::warn!(
+                        "{name}: cannot connect ({e}); retrying, at most every {} s",
+                        BACKOFF_MAX.as_secs()
+                    );
+                    warned = true;
+                }
+                back_off(delay).await;
+            }
+        }
+    }
+}
+
+/// Reads a TCP connection (re-established whenever it ends) into `tx`; `hello` is written
+/// first on each connection (gpsd's `?WATCH`).
+async fn read_reconnecting(
+    target: SocketAddr,
+    name: String,
+    hello: Option<String>,
+    tx: mpsc::Sender<std::io::Result<Vec<u8>>>,
+) {
+    let mut delay = BACKOFF_MIN;
+    loop {
+        let mut stream = connect(target, &name, &mut delay).await;
+        if let Some(h) = &hello
+            && let Err(e) = stream.write_all(h.as_bytes()).await
+        {
+            tracing::warn!("{name}: {e}; reconnecting");
+            back_off(&mut delay).await;
+            continue;
+        }
+        let mut buf = vec![0u8; READ_CHUNK];
+        loop {
+            match stream.read(&mut buf).await {
+                Ok(0) => {
+                    tracing::warn!("{name}: the server closed the connection; reconnecting");
+                    break;
+                }
+                Ok(n) => {
+                    if tx.send(Ok(buf[..n].to_vec())).await.is_err() {
+                        return;
+                    }
+                }
+                Err(e) => {
+                    tracing::warn!("{name}: {e}; reconnecting");
+                    break;
+                }
+            }
+        }
+        back_off(&mut delay).await;
+    }
+}
+
+/// Writes what arrives on `rx` to a TCP connection, re-established whenever it fails; what
+/// arrives while there is none is dropped.
+async fn write_reconnecting(target: SocketAddr, name: String, mut rx: mpsc::Receiver<Chunk>) {
+    let mut delay = BACKOFF_MIN;
+    loop {
+        let mut stream = tokio::select! {
+            s = connect(target, &name, &mut delay) => s,
+            // Drained while away: the chunks are stale by the time a connection exists.
+            c = async { while rx.recv().await.is_some() {} } => return c,
+        };
+        loop {
+            let Some(chunk) = rx.recv().await else { return };
+            if let Err(e) = stream.write_all(&chunk).await {
+                tracing::warn!("{name}: {e}; reconnecting");
+                break;
+            }
+        }
+        back_off(&mut delay).await;
+    }
+}
+
+/// The next connection; a failed accept (out of descriptors, say) is logged and retried.
+async fn accept(listener: &TcpListener, name: &str) -> (TcpStream, SocketAddr) {
+    loop {
+        match listener.accept().await {
+            Ok(c) => return c,
+            Err(e) => {
+                tracing::warn!("{name}: accept: {e}");
+                tokio::time::sleep(BACKOFF_MIN).await;
+            }
+        }
+    }
+}
+
+/// Accepts TCP readers for a sending server; each gets a writer task with its own queue.
+async fn accept_readers(listener: TcpListener, name: String, readers: Arc<Mutex<Vec<Reader>>>) {
+    loop {
+        let (mut stream, peer) = accept(&listener, &name).await;
+        let _ = stream.set_nodelay(true);
+        tracing::info!("{name}: reader {peer} connected");
+        let (tx, mut rx) = mpsc::channel::<Chunk>(WRITER_QUEUE_CHUNKS);
+        if let Ok(mut r) = readers.lock() {
+            r.push(Reader { peer, tx });
+        }
+        let name = name.clone();
+        tokio::spawn(async move {
+            while let Some(chunk) = rx.recv().await {
+                if let Err(e) = stream.write_all(&chunk).await {
+                    tracing::info!("{name}: reader {peer} left ({e})");
+                    return;
+                }
+            }
+        });
+    }
+}
+
+/// Accepts TCP writers for a receiving server; what any of them writes goes to `tx`.
+async fn accept_writers(
+    listener: TcpListener,
+    name: String,
+    tx: mpsc::Sender<std::io::Result<Vec<u8>>>,
+) {
+    loop {
+        let (mut stream, peer) = accept(&listener, &name).await;
+        tracing::info!("{name}: writer {peer} connected");
+        let (tx, name) = (tx.clone(), name.clone());
+        tokio::spawn(async move {
+            let mut buf = vec![0u8; READ_CHUNK];
+            loop {
+                match stream.read(&mut buf).await {
+                    Ok(0) | Err(_) => {
+                        tracing::info!("{name}: writer {peer} left");
+                        return;
+                    }
+                    Ok(n) => {
+                        if tx.send(Ok(buf[..n].to_vec())).await.is_err() {
+                            return;
+                        }
+                    }
+                }
+            }
+        });
+    }
+}
+
+/// Replays a log at its own pace ([`LogReplay`]), then ends.
+async fn replay_file(
+    mut file: tokio::fs::File,
+    rate: f64,
+    name: String,
+    tx: mpsc::Sender<std::io::Result<Vec<u8>>>,
+) {
+    let mut replay = LogReplay::new(rate);
+    let start = tokio::time::Instant::now();
+    let mut buf = vec![0u8; 64 * 1024];
+    // Lines due at the same time go out as one chunk.
+    let mut batch: Vec<u8> = Vec::new();
+    let mut batch_due = 0.0;
+    loop {
+        let n = match file.read(&mut buf).await {
+            Ok(n) => n,
+            Err(e) => {
+                let _ = tx.send(Err(e)).await;
+                return;
+            }
+        };
+        let mut lines: Vec<(Vec<u8>, f64)> = Vec::new();
+        if n == 0 {
+            replay.finish(|l, due| lines.push((l.to_vec(), due)));
+        } else {
+            replay.push(&buf[..n], |l, due| lines.push((l.to_vec(), due)));
+        }
+        for (line, due) in lines {
+            if due > batch_due && !batch.is_empty() {
+                tokio::time::sleep_until(start + Duration::from_secs_f64(batch_due)).await;
+                if tx.send(Ok(std::mem::take(&mut batch))).await.is_err() {
+                    return;
+                }
+            }
+            batch_due = due;
+            batch.extend_from_slice(&line);
+            if batch.len() >= READ_CHUNK {
+                tokio::time::sleep_until(start + Duration::from_secs_f64(batch_due)).await;
+                if tx.send(Ok(std::mem::take(&mut batch))).await.is_err() {
+                    return;
+                }
+            }
+        }
+        if n == 0 {
+            break;
+        }
+    }
+    if !batch.is_empty() {
+        tokio::time::sleep_until(start + Duration::from_secs_f64(batch_due)).await;
+        let _ = tx.send(Ok(batch)).await;
+    }
+    let s = replay.stats;
+    tracing::info!(
+        lines = s.lines,
+        timed = s.timed,
+        comments = s.comments,
+        overlong = s.overlong,
+        jumps = s.jumps,
+        "{name}: end of the log"
+    );
 }
 
 impl Link {
     pub async fn open(addr: &LinkAddress, role: Role) -> Result<Link, LinkError> {
         let name = addr.to_string();
+        let tcp_err = |error| LinkError::Tcp {
+            addr: name.clone(),
+            error,
+        };
         match addr {
-            LinkAddress::Udp { host, port } => {
-                let target = tokio::net::lookup_host((host.as_str(), *port))
-                    .await
-                    .map_err(|source| LinkError::Udp {
-                        addr: name.clone(),
-                        source,
-                    })?
-                    .next()
-                    .ok_or_else(|| LinkError::Udp {
-                        addr: name.clone(),
-                        source: std::io::Error::other("no address"),
-                    })?;
-                let (bind, peer) = match role {
-                    Role::Receive => (target, None),
-                    Role::Send if target.is_ipv4() => {
-                        ("0.0.0.0:0".parse().expect("literal"), Some(target))
-                    }
-                    Role::Send => ("[::]:0".parse().expect("literal"), Some(target)),
+            LinkAddress::Udp { host, port, iface } => {
+                let udp_err = |error| LinkError::Udp {
+                    addr: name.clone(),
+                    error,
                 };
-                let socket = UdpSocket::bind(bind)
-                    .await
-                    .map_err(|source| LinkError::Udp {
-                        addr: name.clone(),
-                        source,
-                    })?;
+                let target = resolve(host, *port).await.map_err(udp_err)?;
+                let iface = iface.as_deref().and_then(|i| i.parse().ok());
+                let socket = udp_socket(target, iface, role).map_err(udp_err)?;
+                let peer = (role == Role::Send).then_some(target);
                 Ok(Link::Udp { socket, peer, name })
             }
             LinkAddress::Serial { path, baud } => {
                 let port = tokio_serial::new(path.to_string_lossy(), *baud)
                     .open_native_async()
-                    .map_err(|source| LinkError::Serial {
+                    .map_err(|error| LinkError::Serial {
                         addr: name.clone(),
-                        source,
+                        error,
                     })?;
                 Ok(Link::Serial { port, name })
+            }
+            LinkAddress::Tcp { host, port } => {
+                let target = resolve(host, *port).await.map_err(tcp_err)?;
+                Ok(match role {
+                    Role::Receive => {
+                        let (tx, link) = incoming(name.clone());
+                        link(Tasks(vec![tokio::spawn(read_reconnecting(
+                            target, name, None, tx,
+                        ))]))
+                    }
+                    Role::Send => {
+                        let (tx, rx) = mpsc::channel(WRITER_QUEUE_CHUNKS);
+                        let task = tokio::spawn(write_reconnecting(target, name.clone(), rx));
+                        Link::Outgoing {
+                            sink: Sink::Connection(tx),
+                            name,
+                            dropped: 0,
+                            tasks: Tasks(vec![task]),
+                        }
+                    }
+                })
+            }
+            LinkAddress::TcpServer { host, port } => {
+                let at = resolve(host, *port).await.map_err(tcp_err)?;
+                let listener = TcpListener::bind(at).await.map_err(tcp_err)?;
+                Ok(match role {
+                    Role::Receive => {
+                        let (tx, link) = incoming(name.clone());
+                        link(Tasks(vec![tokio::spawn(accept_writers(
+                            listener, name, tx,
+                        ))]))
+                    }
+                    Role::Send => {
+                        let readers = Arc::new(Mutex::new(Vec::new()));
+                        let task =
+                            tokio::spawn(accept_readers(listener, name.clone(), readers.clone()));
+                        Link::Outgoing {
+                            sink: Sink::Readers(readers),
+                            name,
+                            dropped: 0,
+                            tasks: Tasks(vec![task]),
+                        }
+                    }
+                })
+            }
+            LinkAddress::Gpsd {
+                host,
+                port,
+                nmea,
+                device,
+            } => {
+                if role == Role::Send {
+                    return Err(LinkError::Unsupported {
+                        addr: name,
+                        what: "gpsd:// is a source; nothing can be sent to it",
+                    });
+                }
+                let target = resolve(host, *port).await.map_err(tcp_err)?;
+                let hello = crate::gpsd::watch_command(*nmea, device.as_deref());
+                let (tx, link) = incoming(name.clone());
+                Ok(link(Tasks(vec![tokio::spawn(read_reconnecting(
+                    target,
+                    name,
+                    Some(hello),
+                    tx,
+                ))])))
+            }
+            LinkAddress::File { path, rate } => {
+                let file_err = |error| LinkError::File {
+                    addr: name.clone(),
+                    error,
+                };
+                match role {
+                    Role::Receive => {
+                        let file = tokio::fs::File::open(path).await.map_err(file_err)?;
+                        let (tx, link) = incoming(name.clone());
+                        Ok(link(Tasks(vec![tokio::spawn(replay_file(
+                            file, *rate, name, tx,
+                        ))])))
+                    }
+                    Role::Send => {
+                        let file = std::fs::File::create(path).map_err(file_err)?;
+                        Ok(Link::Outgoing {
+                            sink: Sink::File(file),
+                            name,
+                            dropped: 0,
+                            tasks: Tasks::default(),
+                        })
+                    }
+                }
             }
         }
     }
@@ -194,28 +550,71 @@ impl Link {
 
     pub fn name(&self) -> &str {
         match self {
-            Link::Udp { name, .. } | Link::Serial { name, .. } => name,
+            Link::Udp { name, .. }
+            | Link::Serial { name, .. }
+            | Link::Incoming { name, .. }
+            | Link::Outgoing { name, .. } => name,
         }
+    }
+
+    /// Whether each `send` is one datagram (so a reader sees message boundaries).
+    pub fn is_datagram(&self) -> bool {
+        matches!(self, Link::Udp { .. })
     }
 
     /// The local address of a UDP link (to learn an ephemeral port).
     pub fn local_addr(&self) -> Option<SocketAddr> {
         match self {
             Link::Udp { socket, .. } => socket.local_addr().ok(),
-            Link::Serial { .. } => None,
+            _ => None,
         }
     }
 
-    /// Receives the next chunk of bytes (one datagram, or what the serial port has).
-    /// Returns 0 only at the end of a serial stream.
+    /// How many TCP readers a sending `tcp-server://` link has now.
+    pub fn readers(&self) -> usize {
+        match self {
+            Link::Outgoing {
+                sink: Sink::Readers(r),
+                ..
+            } => r.lock().map_or(0, |r| r.len()),
+            _ => 0,
+        }
+    }
+
+    /// Receives the next chunk of bytes (one datagram, or what a stream has). Returns 0 only
+    /// when the source has ended for good: a serial stream's end, a replayed file's end.
     pub async fn recv(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         match self {
             Link::Udp { socket, .. } => socket.recv(buf).await,
             Link::Serial { port, .. } => port.read(buf).await,
+            Link::Incoming {
+                rx, pending, at, ..
+            } => {
+                if *at >= pending.len() {
+                    match rx.recv().await {
+                        None => return Ok(0),
+                        Some(Err(e)) => return Err(e),
+                        Some(Ok(chunk)) => {
+                            *pending = chunk;
+                            *at = 0;
+                        }
+                    }
+                }
+                let n = (pending.len() - *at).min(buf.len());
+                buf[..n].copy_from_slice(&pending[*at..*at + n]);
+                *at += n;
+                Ok(n)
+            }
+            Link::Outgoing { name, .. } => {
+                let name = name.clone();
+                std::future::pending::<()>().await;
+                Err(std::io::Error::other(format!("link {name} only sends")))
+            }
         }
     }
 
-    /// Sends bytes: one datagram to the peer, or written whole to the serial port.
+    /// Sends bytes: one datagram to the peer, written whole to a serial port or a file, or
+    /// queued for the background writers (never waiting for a slow or absent reader).
     pub async fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
         match self {
             Link::Udp {
@@ -229,6 +628,49 @@ impl Link {
                 "link {name} was opened for receiving"
             ))),
             Link::Serial { port, .. } => port.write_all(bytes).await,
+            Link::Incoming { name, .. } => Err(std::io::Error::other(format!(
+                "link {name} was opened for receiving"
+            ))),
+            Link::Outgoing {
+                sink,
+                name,
+                dropped,
+                ..
+            } => {
+                use std::io::Write;
+                match sink {
+                    Sink::File(f) => f.write_all(bytes),
+                    Sink::Connection(tx) => {
+                        if tx.try_send(bytes.into()).is_err() {
+                            *dropped += 1;
+                            if *dropped == 1 {
+                                tracing::warn!(
+                                    "{name}: the connection is not keeping up; dropping what it cannot take"
+                                );
+                            }
+                        }
+                        Ok(())
+                    }
+                    Sink::Readers(readers) => {
+                        let chunk: Chunk = bytes.into();
+                        if let Ok(mut r) = readers.lock() {
+                            r.retain(|reader| match reader.tx.try_send(chunk.clone()) {
+                                Ok(()) => true,
+                                Err(mpsc::error::TrySendError::Full(_)) => {
+                                    tracing::warn!(
+                                        "{name}: reader {} is too slow ({} chunks behind): dropped",
+                                        reader.peer,
+                                        WRITER_QUEUE_CHUNKS
+                                    );
+                                    false
+                                }
+                                Err(mpsc::error::TrySendError::Closed(_)) => false,
+                            });
+                        }
+                        Ok(())
+                    }
+                }
+            }
         }
     }
 }
@@ -237,50 +679,29 @@ impl Link {
 mod tests {
     use super::*;
 
-    #[test]
-    fn addresses_parse_and_errors_name_the_address() {
-        assert_eq!(
-            "udp://127.0.0.1:10110".parse::<LinkAddress>().unwrap(),
-            LinkAddress::Udp {
-                host: "127.0.0.1".into(),
-                port: 10110
-            }
-        );
-        assert_eq!(
-            "serial:///dev/ttyUSB0?baud=115200"
-                .parse::<LinkAddress>()
-                .unwrap(),
-            LinkAddress::Serial {
-                path: "/dev/ttyUSB0".into(),
-                baud: 115_200
-            }
-        );
-        assert_eq!(
-            "udp://[::1]:5".parse::<LinkAddress>().unwrap().to_string(),
-            "udp://[::1]:5"
-        );
-        for bad in [
-            "tcp://x:1",
-            "udp://host",
-            "udp://:4",
-            "udp://h:99999",
-            "serial://dev/tty",
-            "serial:///dev/t?baud=x",
-            "serial:///dev/t?parity=n",
-        ] {
-            let e = bad.parse::<LinkAddress>().unwrap_err().to_string();
-            assert!(e.contains(bad), "{bad}: {e}");
-        }
-    }
-
     #[tokio::test]
-    async fn missing_device_is_a_clear_error() {
-        let addr: LinkAddress = "serial:///dev/does-not-exist?baud=9600".parse().unwrap();
-        let e = Link::open(&addr, Role::Receive)
+    async fn missing_device_or_file_is_a_clear_error() {
+        for a in [
+            "serial:///dev/does-not-exist?baud=9600",
+            "file:///does/not/exist.nmea",
+        ] {
+            let addr: LinkAddress = a.parse().unwrap();
+            let e = Link::open(&addr, Role::Receive)
+                .await
+                .err()
+                .unwrap()
+                .to_string();
+            assert!(e.contains("/does"), "{e}");
+        }
+        let addr: LinkAddress = "gpsd://127.0.0.1".parse().unwrap();
+        let e = Link::open(&addr, Role::Send)
             .await
             .err()
             .unwrap()
             .to_string();
-        assert!(e.contains("/dev/does-not-exist"), "{e}");
+        assert!(
+            e.contains("gpsd://127.0.0.1:2947") && e.contains("source"),
+            "{e}"
+        );
     }
 }

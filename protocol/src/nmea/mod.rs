@@ -8,6 +8,7 @@
 
 mod framer;
 mod parse;
+pub mod replay;
 mod write;
 
 pub use framer::{LineFramer, MAX_LINE_BYTES};

@@ -1,0 +1,153 @@
+//! `--position gpsd://…` against the real gpsd of `scripts/setup`: gpsd reads a receiver's
+//! NMEA on a pty and the controller steers by its TPV and ATT reports, one frame per fix,
+//! each echoing the time of a fix that was published.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use controller::ControllerConfig;
+use controller::process::{Links, run};
+use protocol::address::Carries;
+use protocol::nmea::{Date, GgaFields, RmcFields, TimeOfDay, write_gga, write_hdt, write_rmc};
+use protocol::{FrameDecoder, Link, LocalFrame};
+use tokio::io::AsyncWriteExt;
+use tokio::net::UdpSocket;
+
+/// Kills and reaps gpsd when dropped, so a failing test leaves no process behind.
+struct Reap(Child, std::path::PathBuf);
+impl Drop for Reap {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+        let _ = std::fs::remove_file(&self.1);
+    }
+}
+
+fn epoch(k: u32, local: &LocalFrame) -> (Vec<u8>, u32) {
+    let t = 36_000.0 + 0.2 * f64::from(k);
+    let (lat, lon, _) = local.to_geodetic(2.0 + 0.01 * f64::from(k), -1.0, 0.0);
+    let mut s = write_hdt("GP", 80.0 + 0.1 * f64::from(k));
+    s.push_str(&write_gga(
+        "GP",
+        &GgaFields {
+            time: TimeOfDay(t),
+            lat_deg: lat,
+            lon_deg: lon,
+            quality: 1,
+            satellites: 10,
+            hdop: 0.8,
+            altitude_m: 3.0,
+            geoid_separation_m: 26.7,
+        },
+    ));
+    s.push_str(&write_rmc(
+        "GP",
+        &RmcFields {
+            time: TimeOfDay(t),
+            valid: true,
+            lat_deg: lat,
+            lon_deg: lon,
+            sog_kn: 0.1,
+            cog_deg: 90.0,
+            date: Date {
+                year: 2026,
+                month: 6,
+                day: 1,
+            },
+            mode: 'A',
+        },
+    ));
+    (s.into_bytes(), TimeOfDay(t).millis())
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn the_controller_steers_by_a_real_gpsds_reports() {
+    let installed = Command::new("sh")
+        .args(["-c", "command -v gpsd"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(installed, "gpsd is not installed: run ./scripts/setup");
+    let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty pair");
+    let path = tokio_serial::SerialPort::name(&slave).expect("pty name");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let pid_file = std::env::temp_dir().join(format!("gpsd-controller-{port}.pid"));
+    let _gpsd = Reap(
+        Command::new("gpsd")
+            .args(["-N", "-n", "-b", "-S", &port.to_string(), "-P"])
+            .arg(&pid_file)
+            .arg(&path)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("gpsd starts"),
+        pid_file.clone(),
+    );
+    // The controller connects (retrying while gpsd starts) and asks for JSON.
+    let addr = format!("gpsd://127.0.0.1:{port}").parse().unwrap();
+    let position = Link::open(&addr, protocol::link::Role::Receive)
+        .await
+        .unwrap();
+    let jets_rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let jets_tx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let links = Links {
+        position,
+        heading: None,
+        jets: Link::Udp {
+            socket: jets_tx,
+            peer: Some(jets_rx.local_addr().unwrap()),
+            name: "jets".into(),
+        },
+        position_carries: Carries::GpsdJson,
+        heading_carries: Carries::Bytes,
+    };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(run(ControllerConfig::default(), links, None, async {
+        let _ = stop_rx.await;
+    }));
+    let cfg = ControllerConfig::default();
+    let local = LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0);
+    let mut published = vec![];
+    let mut frames = vec![];
+    let mut buf = [0u8; 256];
+    let t0 = Instant::now();
+    let mut k = 0;
+    // gpsd needs a moment to open the pty and learn the date; feed at 10× real time.
+    while frames.len() < 20 && t0.elapsed() < Duration::from_secs(30) {
+        let (bytes, ms) = epoch(k, &local);
+        master.write_all(&bytes).await.unwrap();
+        master.flush().await.unwrap();
+        published.push(ms);
+        k += 1;
+        if let Ok(Ok(n)) =
+            tokio::time::timeout(Duration::from_millis(20), jets_rx.recv(&mut buf)).await
+        {
+            FrameDecoder::new().push(&buf[..n], |f| frames.push(f.unwrap()));
+        }
+    }
+    let _ = stop_tx.send(());
+    let counters = tokio::time::timeout(Duration::from_secs(5), task)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert!(
+        frames.len() >= 20,
+        "{} frames; counters {counters:?}",
+        frames.len()
+    );
+    for f in &frames {
+        assert!(
+            published.contains(&f.fix_time_ms),
+            "frame for {} ms, never published",
+            f.fix_time_ms
+        );
+    }
+    assert!(
+        counters.headings >= 20 && counters.malformed == 0 && counters.refused_quality == 0,
+        "{counters:?}"
+    );
+}

@@ -1,0 +1,396 @@
+//! Link addresses, parsed and printed in one place (sans-IO; [`crate::link`] opens them):
+//!
+//! | address | receives | sends |
+//! |---|---|---|
+//! | `udp://HOST:PORT` | binds HOST:PORT | to HOST:PORT (broadcast allowed) |
+//! | `udp://GROUP:PORT?iface=ADDR` (224/4, ff00::/8) | joins GROUP on ADDR | to GROUP via ADDR |
+//! | `serial:///dev/PATH?baud=N` | reads the device | writes it |
+//! | `tcp://HOST:PORT` | connects, reconnects with back-off | the same |
+//! | `tcp-server://HOST:PORT` | accepts writers, merges them | accepts readers, each gets all |
+//! | `gpsd://HOST[:PORT][?nmea][&device=PATH]` | gpsd's TPV/ATT (or its NMEA) | — |
+//! | `file://PATH[?rate=R]` | replays a log (R × its own timing; 0: at once) | writes a log |
+
+use std::fmt;
+use std::path::PathBuf;
+use std::str::FromStr;
+
+use thiserror::Error;
+
+pub const DEFAULT_BAUD: u32 = 9600;
+/// gpsd's registered port.
+pub const GPSD_PORT: u16 = 2947;
+
+/// Every scheme, for messages and `--help`.
+pub const SCHEMES: &str = "udp://HOST:PORT[?iface=ADDR], serial:///dev/PATH?baud=N, \
+tcp://HOST:PORT, tcp-server://HOST:PORT, gpsd://HOST[:PORT][?nmea][&device=PATH], \
+file://PATH[?rate=R]";
+
+/// The link table every program's `--help` ends with.
+pub const LINKS_HELP: &str = "\
+Links (any input or output above):
+  udp://HOST:PORT            receive: bind HOST:PORT; send: to HOST:PORT (255.255.255.255 or a
+                             subnet's broadcast address allowed)
+  udp://GROUP:PORT?iface=IP  multicast (224.0.0.0/4, ff00::/8): join GROUP on the interface with
+                             address IP (default: the kernel's choice) / send to it from there
+  serial:///dev/PATH?baud=N  a serial device (default 9600 baud)
+  tcp://HOST:PORT            connect, and reconnect with back-off (0.1 s doubling to 5 s) when
+                             the server goes away; what is sent meanwhile is dropped
+  tcp-server://HOST:PORT     listen (NMEA over TCP's usual port: 10110); send: every reader
+                             gets the stream, a reader 256 chunks behind is dropped; receive:
+                             what every connected writer sends
+  gpsd://HOST[:PORT]         a running gpsd (port 2947): its TPV reports as fixes, ATT as
+                             heading (receive only); options ?nmea (the NMEA it relays
+                             instead) and ?device=PATH (one of its devices), joined by &
+  file://PATH?rate=R         receive: replay a log at R times its own timing (default 1; 0: as
+                             fast as it can be read), ending at its end; send: write a log";
+
+#[derive(Debug, Error, Clone, PartialEq, Eq)]
+pub enum AddressError {
+    #[error("link address {addr:?}: unknown scheme (use one of {SCHEMES})")]
+    UnknownScheme { addr: String },
+    #[error("link address {addr:?}: {what}")]
+    Malformed { addr: String, what: String },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum LinkAddress {
+    /// Unicast, broadcast (`255.255.255.255`, or a subnet's) or multicast (the host is a
+    /// group; `iface` is the local address of the interface to join it on and send it from).
+    Udp {
+        host: String,
+        port: u16,
+        iface: Option<String>,
+    },
+    Serial {
+        path: PathBuf,
+        baud: u32,
+    },
+    Tcp {
+        host: String,
+        port: u16,
+    },
+    TcpServer {
+        host: String,
+        port: u16,
+    },
+    /// A running gpsd: its JSON reports (TPV as fixes, ATT as heading), or with `nmea` the
+    /// NMEA it relays from its devices; `device` picks one of them.
+    Gpsd {
+        host: String,
+        port: u16,
+        nmea: bool,
+        device: Option<String>,
+    },
+    /// A log file: replayed at `rate` times its own timing (0: as fast as it can be read)
+    /// when received from, written when sent to.
+    File {
+        path: PathBuf,
+        rate: f64,
+    },
+}
+
+/// What the bytes of a link are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Carries {
+    /// NMEA 0183 lines, or whatever framed bytes the reader expects (command frames).
+    Bytes,
+    /// gpsd's JSON reports, one per line.
+    GpsdJson,
+}
+
+impl LinkAddress {
+    pub fn carries(&self) -> Carries {
+        match self {
+            LinkAddress::Gpsd { nmea: false, .. } => Carries::GpsdJson,
+            _ => Carries::Bytes,
+        }
+    }
+
+    /// Whether a datagram is a message (UDP) rather than part of a byte stream.
+    pub fn is_datagram(&self) -> bool {
+        matches!(self, LinkAddress::Udp { .. })
+    }
+}
+
+fn host_port(f: &mut fmt::Formatter<'_>, scheme: &str, host: &str, port: u16) -> fmt::Result {
+    if host.contains(':') {
+        write!(f, "{scheme}://[{host}]:{port}")
+    } else {
+        write!(f, "{scheme}://{host}:{port}")
+    }
+}
+
+impl fmt::Display for LinkAddress {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LinkAddress::Udp { host, port, iface } => {
+                host_port(f, "udp", host, *port)?;
+                match iface {
+                    Some(i) => write!(f, "?iface={i}"),
+                    None => Ok(()),
+                }
+            }
+            LinkAddress::Serial { path, baud } => {
+                write!(f, "serial://{}?baud={baud}", path.display())
+            }
+            LinkAddress::Tcp { host, port } => host_port(f, "tcp", host, *port),
+            LinkAddress::TcpServer { host, port } => host_port(f, "tcp-server", host, *port),
+            LinkAddress::Gpsd {
+                host,
+                port,
+                nmea,
+                device,
+            } => {
+                host_port(f, "gpsd", host, *port)?;
+                let mut sep = '?';
+                if *nmea {
+                    write!(f, "{sep}nmea")?;
+                    sep = '&';
+                }
+                match device {
+                    Some(d) => write!(f, "{sep}device={d}"),
+                    None => Ok(()),
+                }
+            }
+            LinkAddress::File { path, rate } => write!(f, "file://{}?rate={rate}", path.display()),
+        }
+    }
+}
+
+/// `HOST:PORT`, `[V6]:PORT`, or with `default_port` just `HOST`.
+fn split_host_port(
+    rest: &str,
+    default_port: Option<u16>,
+    malformed: &dyn Fn(&str) -> AddressError,
+) -> Result<(String, u16), AddressError> {
+    let (host, port) = if let Some(v6) = rest.strip_prefix('[') {
+        let (h, p) = v6
+            .split_once(']')
+            .ok_or_else(|| malformed("unclosed [ in IPv6 host"))?;
+        (h, p.strip_prefix(':'))
+    } else {
+        match rest.rsplit_once(':') {
+            Some((h, p)) => (h, Some(p)),
+            None => (rest, None),
+        }
+    };
+    if host.is_empty() {
+        return Err(malformed("missing HOST"));
+    }
+    let port = match (port, default_port) {
+        (Some(p), _) => p
+            .parse()
+            .map_err(|_| malformed("PORT is not a number from 0 to 65535"))?,
+        (None, Some(d)) => d,
+        (None, None) => return Err(malformed("missing :PORT")),
+    };
+    Ok((host.to_string(), port))
+}
+
+/// `key=value` (or a bare `key`) options after `?`, joined by `&`.
+fn options(query: &str) -> impl Iterator<Item = (&str, Option<&str>)> {
+    query
+        .split('&')
+        .filter(|s| !s.is_empty())
+        .map(|kv| match kv.split_once('=') {
+            Some((k, v)) => (k, Some(v)),
+            None => (kv, None),
+        })
+}
+
+impl FromStr for LinkAddress {
+    type Err = AddressError;
+
+    fn from_str(addr: &str) -> Result<Self, AddressError> {
+        let malformed = |what: &str| AddressError::Malformed {
+            addr: addr.to_string(),
+            what: what.to_string(),
+        };
+        let Some((scheme, rest)) = addr.split_once("://") else {
+            return Err(AddressError::UnknownScheme {
+                addr: addr.to_string(),
+            });
+        };
+        let (target, query) = rest.split_once('?').unwrap_or((rest, ""));
+        let unknown =
+            |k: &str, allowed: &str| malformed(&format!("unknown option {k:?} ({allowed})"));
+        match scheme {
+            "udp" => {
+                let (host, port) = split_host_port(target, None, &malformed)?;
+                let mut iface = None;
+                for (k, v) in options(query) {
+                    match (k, v) {
+                        ("iface", Some(v)) if v.parse::<std::net::IpAddr>().is_ok() => {
+                            iface = Some(v.to_string())
+                        }
+                        ("iface", _) => {
+                            return Err(malformed("iface must be a local IP address"));
+                        }
+                        _ => return Err(unknown(k, "only iface=ADDR")),
+                    }
+                }
+                Ok(LinkAddress::Udp { host, port, iface })
+            }
+            "tcp" | "tcp-server" => {
+                let (host, port) = split_host_port(target, None, &malformed)?;
+                if let Some((k, _)) = options(query).next() {
+                    return Err(unknown(k, "none are taken"));
+                }
+                Ok(if scheme == "tcp" {
+                    LinkAddress::Tcp { host, port }
+                } else {
+                    LinkAddress::TcpServer { host, port }
+                })
+            }
+            "gpsd" => {
+                let (host, port) = split_host_port(target, Some(GPSD_PORT), &malformed)?;
+                let (mut nmea, mut device) = (false, None);
+                for (k, v) in options(query) {
+                    match (k, v) {
+                        ("nmea", None | Some("true" | "1")) => nmea = true,
+                        ("device", Some(d)) if !d.is_empty() => device = Some(d.to_string()),
+                        _ => return Err(unknown(k, "nmea, device=PATH")),
+                    }
+                }
+                Ok(LinkAddress::Gpsd {
+                    host,
+                    port,
+                    nmea,
+                    device,
+                })
+            }
+            "serial" => {
+                if !target.starts_with('/') {
+                    return Err(malformed(
+                        "the device must be an absolute path, as in serial:///dev/ttyUSB0",
+                    ));
+                }
+                let mut baud = DEFAULT_BAUD;
+                for (k, v) in options(query) {
+                    match (k, v) {
+                        ("baud", Some(v)) => {
+                            baud = v
+                                .parse()
+                                .ok()
+                                .filter(|&b| b > 0)
+                                .ok_or_else(|| malformed("baud must be a positive integer"))?;
+                        }
+                        _ => return Err(unknown(k, "only baud=N")),
+                    }
+                }
+                Ok(LinkAddress::Serial {
+                    path: PathBuf::from(target),
+                    baud,
+                })
+            }
+            "file" => {
+                if target.is_empty() {
+                    return Err(malformed("missing PATH"));
+                }
+                let mut rate = 1.0;
+                for (k, v) in options(query) {
+                    match (k, v) {
+                        ("rate", Some(v)) => {
+                            rate = v
+                                .parse::<f64>()
+                                .ok()
+                                .filter(|r| r.is_finite() && (0.0..=1e6).contains(r))
+                                .ok_or_else(|| {
+                                    malformed(
+                                        "rate must be a number from 0 (as fast as possible) to 1e6",
+                                    )
+                                })?;
+                        }
+                        _ => return Err(unknown(k, "only rate=R")),
+                    }
+                }
+                Ok(LinkAddress::File {
+                    path: PathBuf::from(target),
+                    rate,
+                })
+            }
+            _ => Err(AddressError::UnknownScheme {
+                addr: addr.to_string(),
+            }),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn addresses_parse_print_back_and_errors_name_the_address() {
+        let p = |s: &str| s.parse::<LinkAddress>().unwrap();
+        assert_eq!(
+            p("udp://127.0.0.1:10110"),
+            LinkAddress::Udp {
+                host: "127.0.0.1".into(),
+                port: 10110,
+                iface: None
+            }
+        );
+        assert_eq!(
+            p("serial:///dev/ttyUSB0?baud=115200"),
+            LinkAddress::Serial {
+                path: "/dev/ttyUSB0".into(),
+                baud: 115_200
+            }
+        );
+        assert_eq!(
+            p("gpsd://localhost"),
+            LinkAddress::Gpsd {
+                host: "localhost".into(),
+                port: 2947,
+                nmea: false,
+                device: None
+            }
+        );
+        assert_eq!(p("gpsd://localhost").carries(), Carries::GpsdJson);
+        assert_eq!(p("gpsd://h:5?nmea").carries(), Carries::Bytes);
+        assert_eq!(
+            p("file://logs/a.nmea?rate=0"),
+            LinkAddress::File {
+                path: "logs/a.nmea".into(),
+                rate: 0.0
+            }
+        );
+        for s in [
+            "udp://[::1]:5",
+            "udp://239.255.10.110:10110?iface=127.0.0.1",
+            "tcp://gw.local:10110",
+            "tcp-server://0.0.0.0:10110",
+            "tcp-server://[::]:10110",
+            "gpsd://127.0.0.1:2948?nmea&device=/dev/ttyUSB0",
+            "gpsd://127.0.0.1:2947?device=/dev/ttyUSB0",
+            "file:///var/log/gps.nmea?rate=2.5",
+            "serial:///dev/ttyS0?baud=4800",
+        ] {
+            assert_eq!(p(s).to_string(), s);
+        }
+        for bad in [
+            "ftp://x:1",
+            "x:1",
+            "udp://host",
+            "udp://:4",
+            "udp://h:99999",
+            "udp://h:1?iface=eth0",
+            "udp://h:1?ttl=3",
+            "tcp://h",
+            "tcp-server://h:1?x=1",
+            "gpsd://:2947",
+            "gpsd://h?json=false",
+            "serial://dev/tty",
+            "serial:///dev/t?baud=x",
+            "serial:///dev/t?parity=n",
+            "file://",
+            "file://a?rate=-1",
+            "file://a?rate=NaN",
+            "file://a?speed=2",
+        ] {
+            let e = bad.parse::<LinkAddress>().unwrap_err().to_string();
+            assert!(e.contains(bad), "{bad}: {e}");
+        }
+    }
+}

@@ -1,0 +1,251 @@
+//! gpsd's JSON reports as fixes and headings (sans-IO): what `gpsd://` links carry. A TPV is
+//! a position fix, its `status` mapped to the GGA quality it stands for so the controller's one
+//! list of accepted qualities judges both; an ATT with a `heading` is a true heading (gpsd
+//! reports HDT and THS that way). Every other class (VERSION, DEVICES, WATCH, SKY…) is passed
+//! over. Lines are bounded; a bad one is an error for the caller to count, never a panic.
+//!
+//! The protocol: <https://gpsd.gitlab.io/gpsd/gpsd_json.html> (gpsd 3.22, the release
+//! `scripts/setup` installs).
+
+use serde::Deserialize;
+use thiserror::Error;
+
+/// What a client asks gpsd for on connecting: JSON reports from every device.
+pub const WATCH_JSON: &str = "?WATCH={\"enable\":true,\"json\":true}\n";
+
+/// gpsd's own reports stay well under this (a SKY with 64 satellites is ≈ 7 KiB).
+pub const MAX_REPORT_BYTES: usize = 16 * 1024;
+
+/// The `?WATCH` command for a link: JSON or the devices' NMEA, from one device or all.
+pub fn watch_command(nmea: bool, device: Option<&str>) -> String {
+    let mut v = serde_json::json!({ "enable": true });
+    v[if nmea { "nmea" } else { "json" }] = true.into();
+    if let Some(d) = device {
+        v["device"] = d.into();
+    }
+    format!("?WATCH={v}\n")
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpsdFix {
+    /// UTC time of day, s, and the same in whole ms (what a command frame echoes).
+    pub time_of_day_s: f64,
+    pub time_ms: u32,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// The GGA fix quality this TPV stands for (0: no fix).
+    pub quality: u8,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum GpsdReport {
+    /// A TPV with a 2D or 3D fix, a time and a position.
+    Fix(GpsdFix),
+    /// A TPV without a usable fix (mode 0 or 1, or no time or position yet).
+    NoFix,
+    /// True heading, degrees clockwise from north.
+    Heading(f64),
+    /// Another class, by name.
+    Other(String),
+}
+
+#[derive(Debug, Error, PartialEq)]
+pub enum GpsdError {
+    #[error("gpsd report is not JSON: {0}")]
+    NotJson(String),
+    #[error("gpsd report of more than {MAX_REPORT_BYTES} bytes")]
+    TooLong,
+    #[error("gpsd TPV time {0:?} is not ISO 8601 UTC")]
+    BadTime(String),
+    #[error("gpsd report field {0} is out of range")]
+    OutOfRange(&'static str),
+}
+
+#[derive(Deserialize)]
+struct Raw {
+    class: String,
+    mode: Option<u8>,
+    status: Option<u8>,
+    time: Option<String>,
+    lat: Option<f64>,
+    lon: Option<f64>,
+    heading: Option<f64>,
+}
+
+/// gpsd's `status` (gps.h: STATUS_*) as a GGA fix quality.
+fn quality_of_status(status: Option<u8>) -> u8 {
+    match status {
+        None | Some(1) => 1,
+        Some(2) => 2,
+        Some(3) => 4, // RTK fixed
+        Some(4) => 5, // RTK float
+        Some(5) => 6, // dead reckoning only
+        Some(6) => 1, // GNSS aided by dead reckoning: a GNSS fix
+        Some(8) => 8, // simulated
+        Some(9) => 3, // P(Y)
+        _ => 0,       // 0 no fix, 7 time only, unknown
+    }
+}
+
+/// "2026-06-01T12:00:03.200Z" → seconds of the UTC day.
+fn time_of_day(iso: &str) -> Option<f64> {
+    let t = iso.strip_suffix('Z')?.split_once('T')?.1;
+    let mut it = t.splitn(3, ':');
+    let (h, m, s) = (it.next()?, it.next()?, it.next()?);
+    let (h, m, s): (u32, u32, f64) = (h.parse().ok()?, m.parse().ok()?, s.parse().ok()?);
+    (h < 24 && m < 60 && (0.0..61.0).contains(&s)).then(|| f64::from(h * 3600 + m * 60) + s)
+}
+
+/// One report line (without its newline).
+pub fn parse_report(line: &[u8]) -> Result<GpsdReport, GpsdError> {
+    if line.len() > MAX_REPORT_BYTES {
+        return Err(GpsdError::TooLong);
+    }
+    let raw: Raw = serde_json::from_slice(line).map_err(|e| GpsdError::NotJson(e.to_string()))?;
+    match raw.class.as_str() {
+        "TPV" => {
+            let (Some(mode), Some(time), Some(lat), Some(lon)) =
+                (raw.mode, raw.time, raw.lat, raw.lon)
+            else {
+                return Ok(GpsdReport::NoFix);
+            };
+            if mode < 2 {
+                return Ok(GpsdReport::NoFix);
+            }
+            let tod = time_of_day(&time).ok_or(GpsdError::BadTime(time))?;
+            if !(lat.is_finite() && lat.abs() <= 90.0) {
+                return Err(GpsdError::OutOfRange("lat"));
+            }
+            if !(lon.is_finite() && lon.abs() <= 180.0) {
+                return Err(GpsdError::OutOfRange("lon"));
+            }
+            Ok(GpsdReport::Fix(GpsdFix {
+                time_of_day_s: tod,
+                time_ms: ((tod * 1000.0).round() as u32) % 86_400_000,
+                lat_deg: lat,
+                lon_deg: lon,
+                quality: quality_of_status(raw.status),
+            }))
+        }
+        "ATT" => match raw.heading {
+            Some(h) if h.is_finite() && (0.0..=360.0).contains(&h) => Ok(GpsdReport::Heading(h)),
+            Some(_) => Err(GpsdError::OutOfRange("heading")),
+            None => Ok(GpsdReport::Other("ATT".into())),
+        },
+        other => Ok(GpsdReport::Other(other.to_string())),
+    }
+}
+
+/// Splits gpsd's stream into report lines, bounded: a line longer than [`MAX_REPORT_BYTES`] is
+/// skipped up to its end and reported once as [`GpsdError::TooLong`].
+#[derive(Debug, Default)]
+pub struct GpsdDecoder {
+    line: Vec<u8>,
+    discarding: bool,
+}
+
+impl GpsdDecoder {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn push(&mut self, bytes: &[u8], mut on_report: impl FnMut(Result<GpsdReport, GpsdError>)) {
+        for &b in bytes {
+            match b {
+                b'\n' => {
+                    if !self.discarding {
+                        let end = self
+                            .line
+                            .iter()
+                            .rposition(|c| !c.is_ascii_whitespace())
+                            .map_or(0, |i| i + 1);
+                        if end > 0 {
+                            on_report(parse_report(&self.line[..end]));
+                        }
+                    }
+                    self.line.clear();
+                    self.discarding = false;
+                }
+                _ if self.discarding => {}
+                _ if self.line.len() >= MAX_REPORT_BYTES => {
+                    self.line.clear();
+                    self.discarding = true;
+                    on_report(Err(GpsdError::TooLong));
+                }
+                _ => self.line.push(b),
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tpv_and_att_as_gpsd_3_22_writes_them() {
+        // Lines as gpsd 3.22 printed them for the plant's sentences (plant/tests/gps.rs).
+        let tpv = br#"{"class":"TPV","device":"/dev/pts/0","mode":3,"time":"2026-06-01T12:00:06.800Z","ept":0.005,"lat":36.620052950,"lon":21.580181600,"altHAE":29.7000,"altMSL":3.0000,"alt":3.0000,"track":329.7400,"speed":0.482,"geoidSep":26.700,"eph":15.200}"#;
+        let GpsdReport::Fix(f) = parse_report(tpv).unwrap() else {
+            panic!()
+        };
+        assert_eq!((f.time_ms, f.quality), (43_206_800, 1));
+        assert!((f.time_of_day_s - 43_206.8).abs() < 1e-9 && f.lat_deg == 36.620052950);
+        let att = br#"{"class":"ATT","device":"/dev/pts/0","heading":329.740,"mag_st":"T"}"#;
+        assert_eq!(parse_report(att).unwrap(), GpsdReport::Heading(329.74));
+        for (status, q) in [(2, 2), (3, 4), (4, 5), (5, 6), (8, 8), (7, 0)] {
+            let l = format!(
+                r#"{{"class":"TPV","mode":3,"status":{status},"time":"2026-06-01T00:00:00.000Z","lat":1.0,"lon":2.0}}"#
+            );
+            let GpsdReport::Fix(f) = parse_report(l.as_bytes()).unwrap() else {
+                panic!()
+            };
+            assert_eq!(f.quality, q, "status {status}");
+        }
+        let no_fix = br#"{"class":"TPV","device":"/dev/pts/0","mode":1}"#;
+        assert_eq!(parse_report(no_fix).unwrap(), GpsdReport::NoFix);
+        assert_eq!(
+            parse_report(br#"{"class":"VERSION","release":"3.22"}"#).unwrap(),
+            GpsdReport::Other("VERSION".into())
+        );
+    }
+
+    #[test]
+    fn bad_reports_are_errors_and_the_decoder_stays_bounded() {
+        for bad in [
+            &b"{"[..],
+            br#"{"class":"TPV","mode":3,"time":"12:00","lat":1,"lon":2}"#,
+            br#"{"class":"TPV","mode":3,"time":"2026-06-01T12:00:00Z","lat":91,"lon":2}"#,
+            br#"{"class":"ATT","heading":-5}"#,
+            br#"{"mode":3}"#,
+        ] {
+            assert!(
+                parse_report(bad).is_err(),
+                "{}",
+                String::from_utf8_lossy(bad)
+            );
+        }
+        let mut d = GpsdDecoder::new();
+        let mut seen = vec![];
+        let mut stream = vec![b'x'; 100_000];
+        stream.extend_from_slice(b"\n{\"class\":\"ATT\",\"heading\":10.5}\r\n");
+        for c in stream.chunks(333) {
+            d.push(c, |r| seen.push(r));
+        }
+        assert_eq!(
+            seen,
+            vec![Err(GpsdError::TooLong), Ok(GpsdReport::Heading(10.5))]
+        );
+        assert!(d.line.capacity() <= 2 * MAX_REPORT_BYTES);
+    }
+
+    #[test]
+    fn the_watch_command_asks_for_what_the_link_carries() {
+        assert_eq!(watch_command(false, None), WATCH_JSON);
+        let w = watch_command(true, Some("/dev/ttyUSB0"));
+        let v: serde_json::Value =
+            serde_json::from_str(w.trim().strip_prefix("?WATCH=").unwrap()).unwrap();
+        assert_eq!(v["nmea"], true);
+        assert_eq!(v["device"], "/dev/ttyUSB0");
+    }
+}
