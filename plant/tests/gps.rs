@@ -1,6 +1,7 @@
 //! The emulated receivers: their sentences parsed back by `protocol/` give the truth to the
-//! printed precision, and `gpsd` (a client no one here wrote), reading them through a pty,
-//! reports the same latitude, longitude, time and heading.
+//! printed precision; `gpsd` (a client no one here wrote), reading them through a pty or from a
+//! `tcp-server://` link, reports the same latitude, longitude, time, heading, fix status and
+//! altitude; pynmea2 reads the same fix claim in GGA and RMC.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -99,13 +100,52 @@ fn need(tool: &str) {
     );
 }
 
+/// Where the test writes the plant's bytes for gpsd: a pty gpsd opens as its device, or the
+/// rig's own `tcp-server://` link gpsd connects to as `tcp://` (how gpsd reads a receiver on
+/// a network).
+enum Feed {
+    Pty(tokio_serial::SerialStream),
+    Link(protocol::Link),
+}
+
+impl Feed {
+    async fn send(&mut self, bytes: &[u8]) {
+        use tokio::io::AsyncWriteExt;
+        match self {
+            Feed::Pty(m) => {
+                m.write_all(bytes).await.unwrap();
+                m.flush().await.unwrap();
+            }
+            Feed::Link(l) => l.send(bytes).await.unwrap(),
+        }
+    }
+}
+
 #[tokio::test(flavor = "current_thread")]
 async fn gpsd_reads_the_plants_sentences_through_a_pty() {
-    use tokio::io::AsyncWriteExt;
+    let (master, slave) = tokio_serial::SerialStream::pair().expect("pty pair");
+    let path = tokio_serial::SerialPort::name(&slave).expect("pty name");
+    gpsd_reports_match_the_published_epochs(&path, Feed::Pty(master)).await;
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn gpsd_reads_the_plants_sentences_from_a_tcp_server_link() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let addr = format!("tcp-server://127.0.0.1:{port}").parse().unwrap();
+    let link = protocol::Link::open(&addr, protocol::link::Role::Send)
+        .await
+        .unwrap();
+    gpsd_reports_match_the_published_epochs(&format!("tcp://127.0.0.1:{port}"), Feed::Link(link))
+        .await;
+}
+
+async fn gpsd_reports_match_the_published_epochs(device: &str, mut feed: Feed) {
     need("gpsd");
     need("gpspipe");
-    let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty pair");
-    let path = tokio_serial::SerialPort::name(&slave).expect("pty name");
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
@@ -122,7 +162,7 @@ async fn gpsd_reads_the_plants_sentences_through_a_pty() {
                 &port.to_string(),
                 "-P",
                 pid_file.to_str().unwrap(),
-                &path,
+                device,
             ])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
@@ -161,8 +201,7 @@ async fn gpsd_reads_the_plants_sentences_through_a_pty() {
     let t0 = Instant::now();
     while !lines.is_finished() && t0.elapsed() < Duration::from_secs(30) {
         let e = run.next_fix().unwrap().expect("a fix within the scenario");
-        master.write_all(&GpsEmulator::combined(&e)).await.unwrap();
-        master.flush().await.unwrap();
+        feed.send(&GpsEmulator::combined(&e)).await;
         published.push(e);
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
