@@ -51,6 +51,33 @@ pub struct Counters {
     pub bytes_skipped: u64,
 }
 
+impl Counters {
+    /// One line for a person: what was steered by, then only the counters that are not zero,
+    /// by their JSON names.
+    pub fn human(&self) -> String {
+        let v = serde_json::to_value(self).unwrap_or_default();
+        let mut line = format!(
+            "{} fixes answered with {} frames ({} safe-state entries)",
+            self.fixes, self.frames, self.safe_state_entries
+        );
+        let rest: Vec<String> = v
+            .as_object()
+            .into_iter()
+            .flatten()
+            .filter(|(k, n)| {
+                !matches!(k.as_str(), "fixes" | "frames" | "safe_state_entries")
+                    && n.as_u64().is_some_and(|n| n > 0)
+            })
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect();
+        if !rest.is_empty() {
+            line.push_str("; ");
+            line.push_str(&rest.join(", "));
+        }
+        line
+    }
+}
+
 /// One fix's worth of controller internals, for the log.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FixRecord {

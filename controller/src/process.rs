@@ -173,6 +173,6 @@ pub async fn run(
     if let Some(mut w) = log {
         w.flush().context("flushing the log")?;
     }
-    tracing::info!(counters = ?core.counters, "controller stopped");
+    tracing::info!("controller stopped: {}", core.counters.human());
     Ok(core.counters)
 }

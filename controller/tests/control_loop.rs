@@ -321,3 +321,18 @@ fn rmc_modes_are_judged_by_the_accepted_qualities() {
         assert_eq!(core.counters.refused_quality, 1 - fixes, "mode {mode}");
     }
 }
+
+#[test]
+fn the_counters_read_as_one_line_with_only_what_happened() {
+    let c = controller::Counters {
+        fixes: 3,
+        frames: 4,
+        bad_checksum: 2,
+        no_heading: 1,
+        ..Default::default()
+    };
+    assert_eq!(
+        c.human(),
+        "3 fixes answered with 4 frames (0 safe-state entries); bad_checksum 2, no_heading 1"
+    );
+}
