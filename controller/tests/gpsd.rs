@@ -96,11 +96,7 @@ async fn the_controller_steers_by_a_real_gpsds_reports() {
     let links = Links {
         position,
         heading: None,
-        jets: Link::Udp {
-            socket: jets_tx,
-            peer: Some(jets_rx.local_addr().unwrap()),
-            name: "jets".into(),
-        },
+        jets: Link::udp(jets_tx, Some(jets_rx.local_addr().unwrap()), "jets"),
         position_carries: Carries::GpsdJson,
         heading_carries: Carries::Bytes,
     };

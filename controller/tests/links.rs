@@ -48,11 +48,7 @@ where
     let jets_rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let jets_addr = jets_rx.local_addr().unwrap();
     let jets_tx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    let jets = Link::Udp {
-        socket: jets_tx,
-        peer: Some(jets_addr),
-        name: format!("udp://{jets_addr}"),
-    };
+    let jets = Link::udp(jets_tx, Some(jets_addr), format!("udp://{jets_addr}"));
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let links = Links {
         position,
@@ -88,11 +84,7 @@ where
 async fn frames_via_udp() -> Vec<Vec<u8>> {
     let rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let addr = rx.local_addr().unwrap();
-    let position = Link::Udp {
-        socket: rx,
-        peer: None,
-        name: format!("udp://{addr}"),
-    };
+    let position = Link::udp(rx, None, format!("udp://{addr}"));
     let sender = std::sync::Arc::new(UdpSocket::bind("127.0.0.1:0").await.unwrap());
     frames_through(position, |e| {
         let s = sender.clone();

@@ -21,11 +21,26 @@ pub struct CommandCounters {
     pub stale: u64,
     pub unknown_fix: u64,
     pub clamped: u64,
+    /// Frames for the fix already applied whose sequence number does not advance: re-sent or
+    /// replayed copies. Dropped.
+    pub repeated: u64,
+    /// Datagrams with bytes after their last frame delimiter (garbage, a truncated frame).
+    pub partial_datagrams: u64,
+    /// Bytes that made no frame (garbage on a serial line, overlong blocks, partial tails).
+    pub skipped_bytes: u64,
+    /// Datagrams from a sender other than the command link's `?from=`, dropped by the link
+    /// before any decoding (the shell fills it in).
+    pub foreign: u64,
 }
 
 impl CommandCounters {
     pub fn rejected(&self) -> u64 {
-        self.bad_crc + self.bad_layout + self.non_finite + self.stale + self.unknown_fix
+        self.bad_crc
+            + self.bad_layout
+            + self.non_finite
+            + self.stale
+            + self.unknown_fix
+            + self.repeated
     }
 }
 
@@ -51,6 +66,7 @@ pub struct CommandIntake {
     decoder: FrameDecoder,
     max_thrust_n: f64,
     last_fix_ms: Option<u32>,
+    last_seq: Option<u32>,
     latest_published_ms: Option<u32>,
     pub counters: CommandCounters,
 }
@@ -61,6 +77,7 @@ impl CommandIntake {
             decoder: FrameDecoder::new(),
             max_thrust_n,
             last_fix_ms: None,
+            last_seq: None,
             latest_published_ms: None,
             counters: CommandCounters::default(),
         }
@@ -71,10 +88,21 @@ impl CommandIntake {
         self.latest_published_ms = Some(fix_time_ms);
     }
 
-    /// Feeds received bytes (a datagram, or serial bytes); calls `on_accepted` per good frame.
-    pub fn push(&mut self, bytes: &[u8], mut on_accepted: impl FnMut(Accepted)) {
+    /// Feeds bytes of a stream (serial): frames may span calls; calls `on_accepted` per good
+    /// frame.
+    pub fn push(&mut self, bytes: &[u8], on_accepted: impl FnMut(Accepted)) {
+        self.feed(bytes, false, on_accepted);
+    }
+
+    /// Feeds one datagram (UDP): whole frames or garbage, nothing kept for the next one.
+    pub fn push_datagram(&mut self, datagram: &[u8], on_accepted: impl FnMut(Accepted)) {
+        self.feed(datagram, true, on_accepted);
+    }
+
+    fn feed(&mut self, bytes: &[u8], datagram: bool, mut on_accepted: impl FnMut(Accepted)) {
         let mut decoder = std::mem::take(&mut self.decoder);
-        decoder.push(bytes, |r| match r {
+        let skipped = decoder.skipped_bytes;
+        let mut each = |r: Result<JetCommandFrame, FrameError>| match r {
             Ok(f) => {
                 if let Some(a) = self.check(&f) {
                     on_accepted(a);
@@ -86,7 +114,15 @@ impl CommandIntake {
                 tracing::debug!("refused command frame: {e}");
                 self.counters.bad_layout += 1;
             }
-        });
+        };
+        if datagram {
+            if decoder.push_datagram(bytes, &mut each) {
+                self.counters.partial_datagrams += 1;
+            }
+        } else {
+            decoder.push(bytes, &mut each);
+        }
+        self.counters.skipped_bytes += decoder.skipped_bytes - skipped;
         self.decoder = decoder;
     }
 
@@ -103,6 +139,16 @@ impl CommandIntake {
             .is_some_and(|last| older(f.fix_time_ms, last))
         {
             self.counters.stale += 1;
+            return None;
+        }
+        // A second frame for the fix already applied is taken only if it is newer from the
+        // controller (its safe-state frames, one per watchdog tick): a copy is not. A restarted
+        // controller's counter starts again, but it answers newer fixes, which pass.
+        let seq_advances = self
+            .last_seq
+            .is_none_or(|last| (f.seq.wrapping_sub(last) as i32) > 0);
+        if self.last_fix_ms == Some(f.fix_time_ms) && !seq_advances {
+            self.counters.repeated += 1;
             return None;
         }
         let mut clamped = false;
@@ -125,6 +171,7 @@ impl CommandIntake {
             self.counters.clamped += 1;
         }
         self.last_fix_ms = Some(f.fix_time_ms);
+        self.last_seq = Some(f.seq);
         self.counters.applied += 1;
         Some(Accepted {
             command,

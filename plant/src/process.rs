@@ -102,6 +102,16 @@ async fn publish(run: &mut PlantRun, links: &mut Links) -> Result<()> {
     Ok(())
 }
 
+/// A datagram is decoded on its own (nothing kept for the next: see
+/// [`protocol::FrameDecoder::push_datagram`]); a stream's bytes continue the last call's.
+fn take_commands(run: &mut PlantRun, datagram: bool, bytes: &[u8]) {
+    if datagram {
+        run.on_command_datagram(bytes);
+    } else {
+        run.on_command_bytes(bytes);
+    }
+}
+
 fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
     if sorted.is_empty() {
         return None;
@@ -147,7 +157,7 @@ pub async fn run(
                                 if n == 0 {
                                     bail!("the command link {} closed", links.commands.name());
                                 }
-                                run.on_command_bytes(&buf[..n]);
+                                take_commands(&mut run, links.commands.is_datagram(), &buf[..n]);
                             }
                             _ = sleep_until(deadline) => match opts.unanswered {
                                 Unanswered::Fail => bail!(
@@ -187,7 +197,7 @@ pub async fn run(
                             bail!("the command link {} closed", links.commands.name());
                         }
                         let applied_before = run.command_counters().applied;
-                        run.on_command_bytes(&buf[..n]);
+                        take_commands(&mut run, links.commands.is_datagram(), &buf[..n]);
                         if run.command_counters().applied > applied_before {
                             last_command = Instant::now();
                             idled = false;
@@ -201,6 +211,7 @@ pub async fn run(
     let mut summary = run
         .finish(opts.clock.name(), wall.elapsed().as_secs_f64())
         .context("closing the truth log")?;
+    summary.commands.foreign = links.commands.foreign();
     if opts.clock == Clock::Realtime {
         jitter_ms.sort_by(f64::total_cmp);
         summary.publish_jitter_p50_ms = percentile(&jitter_ms, 0.5);

@@ -271,15 +271,29 @@ impl PlantRun {
     /// Decodes command bytes and applies what is accepted; returns true when one of them
     /// answered the pending fix.
     pub fn on_command_bytes(&mut self, bytes: &[u8]) -> bool {
+        self.on_commands(bytes, false)
+    }
+
+    /// As [`PlantRun::on_command_bytes`], for one datagram (nothing carried to the next).
+    pub fn on_command_datagram(&mut self, datagram: &[u8]) -> bool {
+        self.on_commands(datagram, true)
+    }
+
+    fn on_commands(&mut self, bytes: &[u8], datagram: bool) -> bool {
         let mut answered = false;
         let (plant, pending) = (&mut self.plant, &mut self.pending_fix_ms);
-        self.intake.push(bytes, |a| {
+        let on_accepted = |a: crate::commands::Accepted| {
             plant.set_command(a.command);
             if *pending == Some(a.fix_time_ms) && !a.safe_state {
                 *pending = None;
                 answered = true;
             }
-        });
+        };
+        if datagram {
+            self.intake.push_datagram(bytes, on_accepted);
+        } else {
+            self.intake.push(bytes, on_accepted);
+        }
         answered
     }
 

@@ -49,6 +49,18 @@ fn run_plant(
     args: &[&str],
     answer: impl Fn(usize, u32) -> Vec<Vec<u8>> + Send + 'static,
 ) -> Output {
+    run_plant_with(args, answer, false)
+}
+
+/// As [`run_plant`]; with `hostile`, the command link accepts only the responder's port
+/// (`?from=`), and before each answer a spoofer on another port sends a 20 kN frame for the
+/// same fix, the responder's own port sends a one-byte poison datagram, and the answer is sent
+/// twice.
+fn run_plant_with(
+    args: &[&str],
+    answer: impl Fn(usize, u32) -> Vec<Vec<u8>> + Send + 'static,
+    hostile: bool,
+) -> Output {
     let gps = UdpSocket::bind("127.0.0.1:0").unwrap();
     gps.set_read_timeout(Some(Duration::from_millis(200)))
         .unwrap();
@@ -60,27 +72,43 @@ fn run_plant(
     let stop = Arc::new(AtomicBool::new(false));
     let stop2 = stop.clone();
     let gps_addr = gps.local_addr().unwrap();
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let from = tx.local_addr().unwrap();
     let responder = std::thread::spawn(move || {
-        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let spoofer = UdpSocket::bind("127.0.0.1:0").unwrap();
         let mut buf = [0u8; 2048];
         let mut k = 0;
         while !stop2.load(Ordering::Relaxed) {
             let fix = gps.recv(&mut buf).ok().and_then(|n| fix_of(&buf[..n]));
             if let Some((ms, _)) = fix {
+                let to = ("127.0.0.1", cmd_port);
+                if hostile {
+                    let evil = frame(ms, 20_000.0, 1.0).encode();
+                    spoofer.send_to(&evil, to).unwrap();
+                    tx.send_to(&[0x01], to).unwrap();
+                }
                 for d in answer(k, ms) {
-                    tx.send_to(&d, ("127.0.0.1", cmd_port)).unwrap();
+                    tx.send_to(&d, to).unwrap();
+                    if hostile {
+                        tx.send_to(&d, to).unwrap();
+                    }
                 }
                 k += 1;
             }
         }
     });
+    let commands = if hostile {
+        format!("udp://127.0.0.1:{cmd_port}?from={from}")
+    } else {
+        format!("udp://127.0.0.1:{cmd_port}")
+    };
     let out = Command::new(BIN)
         .args(args)
         .args([
             "--gps",
             &format!("udp://{gps_addr}"),
             "--commands",
-            &format!("udp://127.0.0.1:{cmd_port}"),
+            &commands,
         ])
         .stdin(Stdio::null())
         .output()
@@ -419,4 +447,35 @@ fn tcp_readers_of_a_tcp_server_link_each_get_gga_rmc_and_hdt() {
             "{gga} {rmc} {hdt}: {lines:?}"
         );
     }
+}
+
+#[test]
+fn spoofed_poisoned_and_repeated_frames_change_nothing() {
+    // Lockstep, 60 s: the run a spoofer, one-byte poison datagrams and re-sent frames attack
+    // has the trajectory of the quiet run, every real answer applied once, nothing else.
+    let args = [
+        "--scenario",
+        &scenario("paper-fig14"),
+        "--duration",
+        "60",
+        "--json",
+    ];
+    let quiet = summary(&run_plant_with(&args, fixed_responder, false));
+    let attacked = summary(&run_plant_with(&args, fixed_responder, true));
+    assert_eq!(quiet["trajectory_sha256"], attacked["trajectory_sha256"]);
+    let c = &attacked["commands"];
+    assert_eq!(c["applied"], 300, "{c}");
+    assert_eq!(
+        c["foreign"], 300,
+        "every spoofed frame dropped by the link: {c}"
+    );
+    // The last fix's copy may come after the run has ended.
+    let repeated = c["repeated"].as_u64().unwrap();
+    assert!((299..=300).contains(&repeated), "every copy dropped: {c}");
+    assert_eq!(c["partial_datagrams"], 300, "{c}");
+    assert_eq!(
+        (&c["bad_crc"], &c["unknown_fix"]),
+        (&0.into(), &0.into()),
+        "{c}"
+    );
 }

@@ -30,6 +30,8 @@ pub const LINKS_HELP: &str = "\
 Links (any input or output above):
   udp://HOST:PORT            receive: bind HOST:PORT; send: to HOST:PORT (255.255.255.255 or a
                              subnet's broadcast address allowed)
+  udp://…?bind=IP:PORT       send from this address; ?from=IP:PORT: receive from it only
+                             (others are counted as foreign and dropped)
   udp://GROUP:PORT?iface=IP  multicast (224.0.0.0/4, ff00::/8): join GROUP on the interface with
                              address IP (default: the kernel's choice) / send to it from there
   serial:///dev/PATH?baud=N  a serial device (default 9600 baud)
@@ -60,6 +62,11 @@ pub enum LinkAddress {
         host: String,
         port: u16,
         iface: Option<String>,
+        /// Sending: the local address to send from (so a receiver can name it in `from`).
+        bind: Option<std::net::SocketAddr>,
+        /// Receiving: the only sender accepted; datagrams from anyone else are counted
+        /// (`foreign`) and dropped.
+        from: Option<std::net::SocketAddr>,
     },
     Serial {
         path: PathBuf,
@@ -123,12 +130,26 @@ fn host_port(f: &mut fmt::Formatter<'_>, scheme: &str, host: &str, port: u16) ->
 impl fmt::Display for LinkAddress {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            LinkAddress::Udp { host, port, iface } => {
+            LinkAddress::Udp {
+                host,
+                port,
+                iface,
+                bind,
+                from,
+            } => {
                 host_port(f, "udp", host, *port)?;
-                match iface {
-                    Some(i) => write!(f, "?iface={i}"),
-                    None => Ok(()),
+                let mut sep = '?';
+                for (k, v) in [
+                    ("iface", iface.clone()),
+                    ("bind", bind.map(|b| b.to_string())),
+                    ("from", from.map(|b| b.to_string())),
+                ] {
+                    if let Some(v) = v {
+                        write!(f, "{sep}{k}={v}")?;
+                        sep = '&';
+                    }
                 }
+                Ok(())
             }
             LinkAddress::Serial { path, baud } => {
                 write!(f, "serial://{}?baud={baud}", path.display())
@@ -217,7 +238,11 @@ impl FromStr for LinkAddress {
         match scheme {
             "udp" => {
                 let (host, port) = split_host_port(target, None, &malformed)?;
-                let mut iface = None;
+                let (mut iface, mut bind, mut from) = (None, None, None);
+                let socket = |v: Option<&str>, what: &str| {
+                    v.and_then(|v| v.parse::<std::net::SocketAddr>().ok())
+                        .ok_or_else(|| malformed(&format!("{what} must be IP:PORT")))
+                };
                 for (k, v) in options(query) {
                     match (k, v) {
                         ("iface", Some(v)) if v.parse::<std::net::IpAddr>().is_ok() => {
@@ -226,10 +251,18 @@ impl FromStr for LinkAddress {
                         ("iface", _) => {
                             return Err(malformed("iface must be a local IP address"));
                         }
-                        _ => return Err(unknown(k, "only iface=ADDR")),
+                        ("bind", v) => bind = Some(socket(v, "bind")?),
+                        ("from", v) => from = Some(socket(v, "from")?),
+                        _ => return Err(unknown(k, "iface=ADDR, bind=IP:PORT, from=IP:PORT")),
                     }
                 }
-                Ok(LinkAddress::Udp { host, port, iface })
+                Ok(LinkAddress::Udp {
+                    host,
+                    port,
+                    iface,
+                    bind,
+                    from,
+                })
             }
             "tcp" | "tcp-server" => {
                 let (host, port) = split_host_port(target, None, &malformed)?;
@@ -328,7 +361,9 @@ mod tests {
             LinkAddress::Udp {
                 host: "127.0.0.1".into(),
                 port: 10110,
-                iface: None
+                iface: None,
+                bind: None,
+                from: None,
             }
         );
         assert_eq!(
@@ -359,6 +394,8 @@ mod tests {
         for s in [
             "udp://[::1]:5",
             "udp://239.255.10.110:10110?iface=127.0.0.1",
+            "udp://127.0.0.1:10120?bind=127.0.0.1:40001",
+            "udp://127.0.0.1:10120?from=127.0.0.1:40001",
             "tcp://gw.local:10110",
             "tcp-server://0.0.0.0:10110",
             "tcp-server://[::]:10110",
@@ -377,6 +414,8 @@ mod tests {
             "udp://h:99999",
             "udp://h:1?iface=eth0",
             "udp://h:1?ttl=3",
+            "udp://h:1?from=localhost:5",
+            "udp://h:1?bind",
             "tcp://h",
             "tcp-server://h:1?x=1",
             "gpsd://:2947",

@@ -110,11 +110,16 @@ impl JetCommandFrame {
     }
 }
 
-/// Accumulates bytes and yields a result per 0x00-delimited block; bounded memory.
+/// Accumulates bytes and yields a result per 0x00-delimited block; bounded memory. On a byte
+/// stream (serial) it resynchronises at the next 0x00 after garbage; on datagrams use
+/// [`FrameDecoder::push_datagram`], which keeps nothing from one datagram to the next.
 #[derive(Debug, Default)]
 pub struct FrameDecoder {
     buf: Vec<u8>,
     overflow: bool,
+    /// Bytes thrown away without making a frame: an overlong block's, or a datagram's tail
+    /// with no 0x00 after it.
+    pub skipped_bytes: u64,
 }
 
 impl FrameDecoder {
@@ -122,6 +127,7 @@ impl FrameDecoder {
         Self {
             buf: Vec::with_capacity(MAX_FRAME_BYTES),
             overflow: false,
+            skipped_bytes: 0,
         }
     }
 
@@ -143,8 +149,30 @@ impl FrameDecoder {
                 self.buf.push(b);
             } else {
                 self.overflow = true;
+                self.skipped_bytes += 1;
             }
         }
+    }
+
+    /// Decodes one datagram on its own: a datagram is whole frames or garbage, so a byte sent
+    /// before it (a poisoning one-byte datagram) cannot spoil the next real frame. Returns
+    /// whether the datagram ended with an unterminated tail (counted in `skipped_bytes`).
+    pub fn push_datagram(
+        &mut self,
+        datagram: &[u8],
+        on_frame: impl FnMut(Result<JetCommandFrame, FrameError>),
+    ) -> bool {
+        self.discard();
+        self.push(datagram, on_frame);
+        let tail = !self.buf.is_empty() || self.overflow;
+        self.discard();
+        tail
+    }
+
+    fn discard(&mut self) {
+        self.skipped_bytes += self.buf.len() as u64;
+        self.buf.clear();
+        self.overflow = false;
     }
 
     pub fn pending(&self) -> usize {
@@ -226,5 +254,27 @@ mod tests {
         assert_eq!(got.len(), 2);
         assert_eq!(got[0], Err(FrameError::TooLong));
         assert_eq!(got[1], Ok(frame()));
+    }
+
+    #[test]
+    fn a_poison_datagram_spoils_the_next_frame_on_a_stream_but_not_as_datagrams() {
+        let real = frame().encode();
+        let mut stream = FrameDecoder::new();
+        let mut got = vec![];
+        stream.push(&[0x01], |r| got.push(r));
+        stream.push(&real, |r| got.push(r));
+        assert!(
+            matches!(got[..], [Err(_)]),
+            "a stream joins the byte to the frame"
+        );
+        let mut dgrams = FrameDecoder::new();
+        let mut got = vec![];
+        assert!(
+            dgrams.push_datagram(&[0x01], |r| got.push(r)),
+            "an unterminated tail"
+        );
+        assert!(!dgrams.push_datagram(&real, |r| got.push(r)));
+        assert_eq!(got, vec![Ok(frame())]);
+        assert_eq!(dgrams.skipped_bytes, 1);
     }
 }

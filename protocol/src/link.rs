@@ -95,6 +95,10 @@ pub enum Link {
     Udp {
         socket: UdpSocket,
         peer: Option<SocketAddr>,
+        /// The only sender accepted (`?from=`).
+        from: Option<SocketAddr>,
+        /// Datagrams from anyone else, dropped.
+        foreign: u64,
         name: String,
     },
     Serial {
@@ -128,7 +132,12 @@ async fn resolve(host: &str, port: u16) -> std::io::Result<SocketAddr> {
 
 /// A UDP socket for the role: multicast groups joined (on `iface`), broadcast allowed on
 /// sending sockets, several listeners sharing a broadcast or multicast port.
-fn udp_socket(target: SocketAddr, iface: Option<IpAddr>, role: Role) -> std::io::Result<UdpSocket> {
+fn udp_socket(
+    target: SocketAddr,
+    iface: Option<IpAddr>,
+    bind: Option<SocketAddr>,
+    role: Role,
+) -> std::io::Result<UdpSocket> {
     use socket2::{Domain, Protocol, Socket, Type};
     let domain = if target.is_ipv4() {
         Domain::IPV4
@@ -170,7 +179,7 @@ fn udp_socket(target: SocketAddr, iface: Option<IpAddr>, role: Role) -> std::io:
             } else {
                 (Ipv6Addr::UNSPECIFIED, 0).into()
             };
-            s.bind(&any.into())?;
+            s.bind(&bind.unwrap_or(any).into())?;
             if target.is_ipv4() {
                 s.set_broadcast(true)?;
             }
@@ -427,16 +436,28 @@ impl Link {
             error,
         };
         match addr {
-            LinkAddress::Udp { host, port, iface } => {
+            LinkAddress::Udp {
+                host,
+                port,
+                iface,
+                bind,
+                from,
+            } => {
                 let udp_err = |error| LinkError::Udp {
                     addr: name.clone(),
                     error,
                 };
                 let target = resolve(host, *port).await.map_err(udp_err)?;
                 let iface = iface.as_deref().and_then(|i| i.parse().ok());
-                let socket = udp_socket(target, iface, role).map_err(udp_err)?;
+                let socket = udp_socket(target, iface, *bind, role).map_err(udp_err)?;
                 let peer = (role == Role::Send).then_some(target);
-                Ok(Link::Udp { socket, peer, name })
+                Ok(Link::Udp {
+                    socket,
+                    peer,
+                    from: *from,
+                    foreign: 0,
+                    name,
+                })
             }
             LinkAddress::Serial { path, baud } => {
                 let port = tokio_serial::new(path.to_string_lossy(), *baud)
@@ -540,6 +561,25 @@ impl Link {
         }
     }
 
+    /// Wraps an open UDP socket: sending to `peer`, or (without one) receiving from anyone.
+    pub fn udp(socket: UdpSocket, peer: Option<SocketAddr>, name: impl Into<String>) -> Link {
+        Link::Udp {
+            socket,
+            peer,
+            from: None,
+            foreign: 0,
+            name: name.into(),
+        }
+    }
+
+    /// Datagrams dropped for coming from a sender other than `?from=`.
+    pub fn foreign(&self) -> u64 {
+        match self {
+            Link::Udp { foreign, .. } => *foreign,
+            _ => 0,
+        }
+    }
+
     /// Wraps an already open serial stream (e.g. one end of a pty pair).
     pub fn from_serial(port: SerialStream, name: impl Into<String>) -> Link {
         Link::Serial {
@@ -585,7 +625,27 @@ impl Link {
     /// when the source has ended for good: a serial stream's end, a replayed file's end.
     pub async fn recv(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         match self {
-            Link::Udp { socket, .. } => socket.recv(buf).await,
+            Link::Udp {
+                socket, from: None, ..
+            } => socket.recv(buf).await,
+            Link::Udp {
+                socket,
+                from: Some(from),
+                foreign,
+                name,
+                ..
+            } => loop {
+                let (n, sender) = socket.recv_from(buf).await?;
+                if sender == *from {
+                    return Ok(n);
+                }
+                *foreign += 1;
+                if foreign.is_power_of_two() {
+                    tracing::warn!(
+                        "{name}: {foreign} datagram(s) from {sender}, not {from}: dropped"
+                    );
+                }
+            },
             Link::Serial { port, .. } => port.read(buf).await,
             Link::Incoming {
                 rx, pending, at, ..

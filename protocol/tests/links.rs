@@ -245,3 +245,26 @@ async fn a_log_replays_at_its_own_pace_or_at_once_and_then_ends() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[tokio::test]
+async fn a_udp_link_with_from_takes_only_that_sender_and_counts_the_rest() {
+    let port = free_udp_port();
+    let legit_port = free_udp_port();
+    let mut rx = open(
+        &format!("udp://127.0.0.1:{port}?from=127.0.0.1:{legit_port}"),
+        Role::Receive,
+    )
+    .await;
+    let mut legit = open(
+        &format!("udp://127.0.0.1:{port}?bind=127.0.0.1:{legit_port}"),
+        Role::Send,
+    )
+    .await;
+    let mut other = open(&format!("udp://127.0.0.1:{port}"), Role::Send).await;
+    for _ in 0..3 {
+        other.send(b"spoof\n").await.unwrap();
+    }
+    legit.send(b"real\n").await.unwrap();
+    assert_eq!(recv_exactly(&mut rx, 5).await, b"real\n");
+    assert_eq!(rx.foreign(), 3);
+}

@@ -254,12 +254,16 @@ async fn run_once(
     let faults_file = write_toml(&scratch.0, "faults.toml", &opts.noise.faults)?;
     let (bridge_in, controller_in, commands) =
         (free_udp_port()?, free_udp_port()?, free_udp_port()?);
+    // Each link's sender binds a known port and its receiver takes datagrams from that port
+    // only: nothing else on the machine can steer the jets or feed the controller fixes.
+    let (plant_out, bridge_out, controller_out) =
+        (free_udp_port()?, free_udp_port()?, free_udp_port()?);
     let lossy = opts.noise.faults.may_lose_fixes();
 
     let mut bridge_cmd = program("hil-bridge")?;
     bridge_cmd.args([
         "--from",
-        &format!("udp://127.0.0.1:{bridge_in}"),
+        &format!("udp://127.0.0.1:{bridge_in}?from=127.0.0.1:{plant_out}"),
         "--seed",
         &opts.noise.seed.to_string(),
     ]);
@@ -280,7 +284,7 @@ async fn run_once(
         "--config",
         controller_file.to_str().unwrap_or_default(),
         "--jets",
-        &format!("udp://127.0.0.1:{commands}"),
+        &format!("udp://127.0.0.1:{commands}?bind=127.0.0.1:{controller_out}"),
     ]);
     if let Some(l) = &opts.controller_log {
         controller_cmd.args(["--log", l.to_str().unwrap_or_default()]);
@@ -297,9 +301,15 @@ async fn run_once(
     let result = async {
         match opts.transport {
             Transport::Udp => {
-                controller_cmd.args(["--position", &format!("udp://127.0.0.1:{controller_in}")]);
+                controller_cmd.args([
+                    "--position",
+                    &format!("udp://127.0.0.1:{controller_in}?from=127.0.0.1:{bridge_out}"),
+                ]);
                 children.push(start_controller(controller_cmd, &scratch.0, opts.quiet).await?);
-                bridge_cmd.args(["--to", &format!("udp://127.0.0.1:{controller_in}")]);
+                bridge_cmd.args([
+                    "--to",
+                    &format!("udp://127.0.0.1:{controller_in}?bind=127.0.0.1:{bridge_out}"),
+                ]);
                 children.push(start_bridge(bridge_cmd, &scratch.0, opts.quiet).await?.0);
             }
             Transport::Serial => {
@@ -319,9 +329,9 @@ async fn run_once(
         plant_cmd.arg("--summary-file").arg(&plant_summary);
         plant_cmd.args([
             "--gps",
-            &format!("udp://127.0.0.1:{bridge_in}"),
+            &format!("udp://127.0.0.1:{bridge_in}?bind=127.0.0.1:{plant_out}"),
             "--commands",
-            &format!("udp://127.0.0.1:{commands}"),
+            &format!("udp://127.0.0.1:{commands}?from=127.0.0.1:{controller_out}"),
         ]);
         plant_cmd.args([
             "--clock",
