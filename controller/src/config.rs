@@ -163,6 +163,50 @@ impl EstimatorConfig {
     }
 }
 
+/// What a receiver may say before it is believed. Each refusal is counted and logged; a run of
+/// [`Plausibility::resync_after`] refusals of one kind in a row means the world, not the
+/// sentence, changed (the receiver's clock jumped, the platform really moved while fixes were
+/// away, the dual-antenna heading really is the other way): the next fix or heading is then
+/// taken and the estimator starts again from it, so no lie can lock the controller out.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Plausibility {
+    /// Fixes farther than this from the site (the origin of {I}) are refused, m. 10 km: a DP
+    /// platform keeps station within metres of its site; a fix at 90° N is 5 900 km away.
+    pub site_radius_m: f64,
+    /// A fix farther than this from where the estimator puts the platform (last pose + rate ×
+    /// elapsed time) is refused, m. 25 m is 18 σ of the ZED-F9P's 1.42 m, above the drift of a
+    /// 10 s outage in set B (≤ 5 m), far below a 1 km lie.
+    pub position_gate_m: f64,
+    /// A fix dated more than this after the last one, beyond the wall-clock time between them,
+    /// is refused, s. 30 s: three times the longest outage the rig's scenarios inject, while a
+    /// receiver's clock gone wrong is off by hours, a day or a GPS week rollover.
+    pub max_fix_lead_s: f64,
+    /// The platform's fastest yaw rate, °/s; a heading that moved faster (plus
+    /// `heading_noise_margin_deg`) is refused. 5 °/s: the jets' largest yaw moment, 3 × 20 kN at
+    /// the vertices' 24.2 m, gives I_zz = 2.49e8 kg m² at most 0.33 °/s² (less with added
+    /// inertia and drag), so 5 °/s takes 15 s of full moment unopposed.
+    pub max_yaw_rate_dps: f64,
+    /// Allowance for heading noise in that check, °: 10 σ of the 0.46 ° heading noise.
+    pub heading_noise_margin_deg: f64,
+    /// Refusals of one kind in a row after which the next is taken as the new truth. 5: one
+    /// second of fixes at 5 Hz; a single lying sentence never reaches it.
+    pub resync_after: u32,
+}
+
+impl Default for Plausibility {
+    fn default() -> Self {
+        Self {
+            site_radius_m: 10_000.0,
+            position_gate_m: 25.0,
+            max_fix_lead_s: 30.0,
+            max_yaw_rate_dps: 5.0,
+            heading_noise_margin_deg: 5.0,
+            resync_after: 5,
+        }
+    }
+}
+
 /// Which sentence is the position fix (one command frame per such fix).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum PositionSentence {
@@ -204,6 +248,7 @@ pub struct ControllerConfig {
     pub target: Target,
     pub antenna: LeverArm,
     pub estimator: EstimatorConfig,
+    pub plausibility: Plausibility,
     /// The controller's own nominal platform model.
     pub model: PlatformParams,
     pub jets: JetParams,
@@ -225,6 +270,7 @@ impl Default for ControllerConfig {
             target: Target::default(),
             antenna: LeverArm::default(),
             estimator: EstimatorConfig::default(),
+            plausibility: Plausibility::default(),
             model: PlatformParams::default(),
             jets: JetParams::default(),
         }
@@ -315,6 +361,21 @@ impl ControllerConfig {
             return Err(ConfigError::Invalid(format!(
                 "max_sentence_chars {} is not within 12..=128",
                 self.max_sentence_chars
+            )));
+        }
+        let pl = &self.plausibility;
+        pos("plausibility.site_radius_m", pl.site_radius_m)?;
+        pos("plausibility.position_gate_m", pl.position_gate_m)?;
+        pos("plausibility.max_fix_lead_s", pl.max_fix_lead_s)?;
+        pos("plausibility.max_yaw_rate_dps", pl.max_yaw_rate_dps)?;
+        pos(
+            "plausibility.heading_noise_margin_deg",
+            pl.heading_noise_margin_deg,
+        )?;
+        if !(1..=1000).contains(&pl.resync_after) {
+            return Err(ConfigError::Invalid(format!(
+                "plausibility.resync_after {} is not within 1..=1000",
+                pl.resync_after
             )));
         }
         platform::Geometry::new(&self.model)

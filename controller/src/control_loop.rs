@@ -26,7 +26,8 @@ pub enum Input {
 }
 
 /// Why sentences and fixes were refused; every refusal is counted, none is fatal.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct Counters {
     pub sentences: u64,
     pub bad_checksum: u64,
@@ -42,6 +43,17 @@ pub struct Counters {
     pub other_sentences: u64,
     pub no_fix: u64,
     pub duplicate_or_old_fix: u64,
+    /// Fixes dated too far after the last one (`plausibility.max_fix_lead_s`).
+    pub future_fix: u64,
+    /// Fixes farther than `plausibility.site_radius_m` from the site.
+    pub outside_site: u64,
+    /// Fixes outside the gate around the estimator's prediction.
+    pub implausible_position: u64,
+    /// Headings that moved faster than the platform can turn (a 180° dual-antenna flip).
+    pub implausible_heading: u64,
+    /// Times a run of such refusals was ended by believing the receiver again: the time base,
+    /// the position or the heading re-anchored and the estimator restarted.
+    pub resyncs: u64,
     pub gaps: u64,
     pub fixes: u64,
     pub headings: u64,
@@ -127,6 +139,10 @@ pub struct ControlLoop {
     /// UTC time of day (that of the next timed sentence).
     heading: Option<HeadingSample>,
     refusals: RefusalLog,
+    /// Refusals in a row, per plausibility check: the fix time, the position gate, the heading.
+    time_run: u32,
+    gate_run: u32,
+    heading_run: u32,
     /// Time of the last accepted fix: unwrapped UTC seconds, and UTC ms of day.
     last_fix: Option<(f64, u32)>,
     last_fix_mono_s: Option<f64>,
@@ -167,6 +183,9 @@ impl ControlLoop {
             law: LawState::default(),
             heading: None,
             refusals: RefusalLog::default(),
+            time_run: 0,
+            gate_run: 0,
+            heading_run: 0,
             last_fix: None,
             last_fix_mono_s: None,
             started_s: None,
@@ -372,6 +391,10 @@ impl ControlLoop {
             Refusal::NoHeading => &mut c.no_heading,
             Refusal::NoFix => &mut c.no_fix,
             Refusal::DuplicateOrOldFix => &mut c.duplicate_or_old_fix,
+            Refusal::FutureFix => &mut c.future_fix,
+            Refusal::OutsideSite => &mut c.outside_site,
+            Refusal::ImplausiblePosition => &mut c.implausible_position,
+            Refusal::ImplausibleHeading => &mut c.implausible_heading,
         } += 1;
         let cfg = &self.cfg;
         if let Some(line) = self.refusals.note(kind, now_s, || detail(cfg)) {
@@ -389,9 +412,47 @@ impl ControlLoop {
         }
     }
 
+    /// Whether a run of `run` refusals has reached `resync_after`: then the caller believes
+    /// the receiver again (counted, logged).
+    fn resync_due(&mut self, run: u32, what: &str) -> bool {
+        if run < self.cfg.plausibility.resync_after {
+            return false;
+        }
+        self.counters.resyncs += 1;
+        tracing::warn!(
+            "{run} {what} refusals in a row: believing the receiver again, estimator restarted"
+        );
+        true
+    }
+
     fn on_heading(&mut self, heading_deg: f64, now_s: f64) {
         // NMEA true heading is clockwise from north; ψ is counter-clockwise from east.
         let psi = wrap_pi(std::f64::consts::FRAC_PI_2 - heading_deg.to_radians());
+        if let Some(prev) = self.heading {
+            let pl = &self.cfg.plausibility;
+            // At least one fix interval: in lockstep or a replay the wall clock barely moves.
+            let dt = (now_s - prev.mono_s).max(1.0 / self.cfg.estimator.fix_rate_hz);
+            let allowed = (pl.max_yaw_rate_dps * dt + pl.heading_noise_margin_deg).to_radians();
+            let jump = wrap_pi(psi - prev.psi_unwrapped).abs();
+            if jump > allowed {
+                self.heading_run += 1;
+                if !self.resync_due(self.heading_run, "heading") {
+                    self.refuse(Refusal::ImplausibleHeading, now_s, |cfg| {
+                        format!(
+                            "a heading {:.1}° from the last within {dt:.2} s (max_yaw_rate_dps = {})",
+                            jump.to_degrees(),
+                            cfg.plausibility.max_yaw_rate_dps
+                        )
+                    });
+                    return;
+                }
+                // Re-anchored: the unwrap goes on from here, the ψ estimate starts again.
+                self.heading_run = 0;
+                self.estimators[2].restart();
+            } else {
+                self.heading_run = 0;
+            }
+        }
         let unwrapped = match self.heading {
             Some(prev) => prev.psi_unwrapped + wrap_pi(psi - prev.psi_unwrapped),
             None => psi,
@@ -493,14 +554,55 @@ impl ControlLoop {
     }
 
     fn on_fix(&mut self, time_of_day_s: f64, time_ms: u32, lat: f64, lon: f64, now_s: f64) {
-        let t = self.day_clock.unwrap(time_of_day_s);
-        if let Some((prev, _)) = self.last_fix
-            && t <= prev
-        {
-            self.refuse(Refusal::DuplicateOrOldFix, now_s, |_| {
-                format!("a fix at {time_of_day_s:.2} s of day, after one at {prev:.2} s")
+        let [east, north, _] = self.local.to_local(lat, lon, self.cfg.site.height_m);
+        let off_site = east.hypot(north);
+        // NaN (an absurd latitude) is off the site too.
+        if off_site.is_nan() || off_site > self.cfg.plausibility.site_radius_m {
+            self.refuse(Refusal::OutsideSite, now_s, |cfg| {
+                format!(
+                    "a fix at {lat:.5}, {lon:.5}: {:.0} m from the site (site_radius_m = {})",
+                    off_site, cfg.plausibility.site_radius_m
+                )
             });
             return;
+        }
+        // Judged before it is believed: the day clock takes the time in only once it is.
+        let t = self.day_clock.peek(time_of_day_s);
+        let mut resync = false;
+        if let Some((prev, _)) = self.last_fix {
+            // The shell's clock is monotonic; a caller's that is not cannot make a fix early.
+            let wall = (now_s - self.last_fix_mono_s.unwrap_or(now_s)).max(0.0);
+            let lead = t - prev - wall;
+            let verdict = if t == prev {
+                // A repeat is never a new time base (a frozen receiver must time out).
+                self.refuse(Refusal::DuplicateOrOldFix, now_s, |_| {
+                    format!("a second fix at {time_of_day_s:.2} s of day")
+                });
+                return;
+            } else if t < prev {
+                Some(Refusal::DuplicateOrOldFix)
+            } else if lead > self.cfg.plausibility.max_fix_lead_s {
+                Some(Refusal::FutureFix)
+            } else {
+                None
+            };
+            match verdict {
+                Some(kind) => {
+                    self.time_run += 1;
+                    if !self.resync_due(self.time_run, "fix time") {
+                        self.refuse(kind, now_s, |cfg| {
+                            format!(
+                                "a fix at {t:.2} s after one at {prev:.2} s, {wall:.2} s of wall \
+                                 clock later (max_fix_lead_s = {})",
+                                cfg.plausibility.max_fix_lead_s
+                            )
+                        });
+                        return;
+                    }
+                    resync = true;
+                }
+                None => self.time_run = 0,
+            }
         }
         let Some(heading) = self.heading else {
             self.refuse(Refusal::NoHeading, now_s, |_| {
@@ -521,16 +623,58 @@ impl ControlLoop {
             return;
         }
         let psi_meas = heading.psi_unwrapped;
+        // The antenna sits at the lever arm from G: p_G = p_antenna − R(ψ) r.
+        let (s, c) = psi_meas.sin_cos();
+        let arm = Vector2::new(
+            c * self.lever_arm.x - s * self.lever_arm.y,
+            s * self.lever_arm.x + c * self.lever_arm.y,
+        );
+        let measured = Vector3::new(east - arm.x, north - arm.y, psi_meas);
+        // Only along a continuous track: after a break longer than fix_timeout_s there is no
+        // prediction worth gating with (the platform drifted as it would), so the fix is taken.
+        if let (false, Some(r), Some((prev, _))) = (resync, self.last_record, self.last_fix)
+            && t - prev <= self.cfg.fix_timeout_s
+        {
+            let predicted = r.filtered.xy() + r.rate.xy() * (t - prev);
+            let miss = (measured.xy() - predicted).norm();
+            if miss > self.cfg.plausibility.position_gate_m {
+                self.gate_run += 1;
+                if !self.resync_due(self.gate_run, "position") {
+                    self.refuse(Refusal::ImplausiblePosition, now_s, |cfg| {
+                        format!(
+                            "a fix {miss:.1} m from where the platform should be \
+                             (position_gate_m = {})",
+                            cfg.plausibility.position_gate_m
+                        )
+                    });
+                    return;
+                }
+                resync = true;
+            } else {
+                self.gate_run = 0;
+            }
+        }
+        if resync {
+            self.time_run = 0;
+            self.gate_run = 0;
+        }
+        let t = self.day_clock.unwrap(time_of_day_s);
         let dt = self.last_fix.map(|(prev, _)| t - prev);
-        let gap = dt.is_none_or(|d| d > self.cfg.gap_s);
-        if gap && dt.is_some() {
+        let gap = resync || dt.is_none_or(|d| d > self.cfg.gap_s);
+        if gap && dt.is_some() && !resync {
             self.counters.gaps += 1;
             tracing::warn!(
                 "fix gap of {:.2} s: differentiator reset",
                 dt.unwrap_or_default()
             );
         }
-        if gap {
+        if resync {
+            // A new time base or a position believed again: the estimates start from here
+            // (the heading's too: its filter's clock is the fixes').
+            for e in &mut self.estimators {
+                e.restart();
+            }
+        } else if gap {
             for e in &mut self.estimators {
                 e.reset();
             }
@@ -542,14 +686,6 @@ impl ControlLoop {
         }
         self.counters.fixes += 1;
 
-        let [east, north, _] = self.local.to_local(lat, lon, self.cfg.site.height_m);
-        // The antenna sits at the lever arm from G: p_G = p_antenna − R(ψ) r.
-        let (s, c) = psi_meas.sin_cos();
-        let arm = Vector2::new(
-            c * self.lever_arm.x - s * self.lever_arm.y,
-            s * self.lever_arm.x + c * self.lever_arm.y,
-        );
-        let measured = Vector3::new(east - arm.x, north - arm.y, psi_meas);
         let mut filtered = Vector3::zeros();
         let mut rate = Vector3::zeros();
         for i in 0..3 {

@@ -162,6 +162,12 @@ impl KalmanAxis {
         (self.x[0], self.x[1])
     }
 
+    /// Forget the state: the next fix starts the filter again from itself (a re-synchronised
+    /// time base, a position or heading believed again after a run of refusals).
+    pub fn restart(&mut self) {
+        self.last_t = None;
+    }
+
     /// After a gap: keep the state (the model carries it), but let the next fix pull harder.
     pub fn reset(&mut self) {
         if self.last_t.is_some() {
@@ -224,6 +230,14 @@ impl AxisEstimator {
         match self {
             Self::Differencing(c) => c.reset(),
             Self::Kalman(k) => k.reset(),
+        }
+    }
+
+    /// Starts again from the next fix, whatever the estimator (see [`KalmanAxis::restart`]).
+    pub fn restart(&mut self) {
+        match self {
+            Self::Differencing(c) => c.reset(),
+            Self::Kalman(k) => k.restart(),
         }
     }
 

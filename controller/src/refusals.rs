@@ -23,10 +23,14 @@ pub enum Refusal {
     NoHeading,
     NoFix,
     DuplicateOrOldFix,
+    FutureFix,
+    OutsideSite,
+    ImplausiblePosition,
+    ImplausibleHeading,
 }
 
 impl Refusal {
-    const ALL: [Refusal; 7] = [
+    const ALL: [Refusal; 11] = [
         Refusal::BadChecksum,
         Refusal::TooLong,
         Refusal::Malformed,
@@ -34,6 +38,10 @@ impl Refusal {
         Refusal::NoHeading,
         Refusal::NoFix,
         Refusal::DuplicateOrOldFix,
+        Refusal::FutureFix,
+        Refusal::OutsideSite,
+        Refusal::ImplausiblePosition,
+        Refusal::ImplausibleHeading,
     ];
 
     /// The counter's name in the summary.
@@ -46,6 +54,10 @@ impl Refusal {
             Refusal::NoHeading => "no_heading",
             Refusal::NoFix => "no_fix",
             Refusal::DuplicateOrOldFix => "duplicate_or_old_fix",
+            Refusal::FutureFix => "future_fix",
+            Refusal::OutsideSite => "outside_site",
+            Refusal::ImplausiblePosition => "implausible_position",
+            Refusal::ImplausibleHeading => "implausible_heading",
         }
     }
 }

@@ -74,7 +74,22 @@ fn real_receivers_sentences_are_taken_by_default_and_counted() {
     // digits. Taken by default, counted as longer than NMEA's 82, refused under strict_nmea.
     let long = "$GPGGA,235942.00,4742.4458616,N,01617.9735217,E,2,20,0.8,623.5201,M,43.2110,M,2.2,0123*40\r\n";
     assert!(long.len() > 82);
-    let feed = |cfg: ControllerConfig| {
+    // The receiver is in Austria: the default site (NESTOR, off Greece) refuses it as 1 400 km
+    // away; the site where it is takes it.
+    let vienna = protocol::Site {
+        lat_deg: 47.707,
+        lon_deg: 16.300,
+        ..Default::default()
+    };
+    let mut at_nestor = ControlLoop::new(ControllerConfig::default()).unwrap();
+    at_nestor.on_bytes(Input::Position, write_hdt("GP", 10.0).as_bytes(), 0.0);
+    at_nestor.on_bytes(Input::Position, long.as_bytes(), 0.0);
+    assert_eq!(
+        (at_nestor.counters.fixes, at_nestor.counters.outside_site),
+        (0, 1)
+    );
+    let feed = |mut cfg: ControllerConfig| {
+        cfg.site = vienna;
         let mut core = ControlLoop::new(cfg).unwrap();
         core.on_bytes(Input::Position, write_hdt("GP", 10.0).as_bytes(), 0.0);
         core.on_bytes(Input::Position, long.as_bytes(), 0.0);
@@ -100,7 +115,11 @@ fn real_receivers_sentences_are_taken_by_default_and_counted() {
         assert_eq!(core.counters.refused_quality, 1 - fixes, "quality {q}");
     }
     // A fix before any heading is counted as that, not as "no fix".
-    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    let mut core = ControlLoop::new(ControllerConfig {
+        site: vienna,
+        ..Default::default()
+    })
+    .unwrap();
     core.on_bytes(Input::Position, long.as_bytes(), 0.0);
     assert_eq!((core.counters.no_heading, core.counters.no_fix), (1, 0));
 }
@@ -335,4 +354,147 @@ fn the_counters_read_as_one_line_with_only_what_happened() {
         c.human(),
         "3 fixes answered with 4 frames (0 safe-state entries); bad_checksum 2, no_heading 1"
     );
+}
+
+/// Feeds a GGA alone (no heading) at `t`, wall clock `now`.
+fn gga_at(core: &mut ControlLoop, t: f64, x: f64, y: f64, now: f64) -> usize {
+    core.on_bytes(Input::Position, gga(t, x, y).as_bytes(), now);
+    frames(core).len()
+}
+
+#[test]
+fn one_future_dated_gga_is_refused_and_a_real_time_jump_is_believed_after_five() {
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    for k in 0..10 {
+        let t = 43_200.0 + 0.2 * k as f64;
+        assert_eq!(epoch(&mut core, t, 1.0, 1.0, 90.0).len(), 1);
+    }
+    // One sentence an hour ahead (a spoofer, a receiver glitch): refused, nothing else lost.
+    assert_eq!(gga_at(&mut core, 46_802.0, 1.0, 1.0, 202.0), 0);
+    for k in 10..20 {
+        let t = 43_200.0 + 0.2 * k as f64;
+        assert_eq!(
+            epoch(&mut core, t, 1.0, 1.0, 90.0).len(),
+            1,
+            "fix {k} after the lie"
+        );
+    }
+    assert_eq!((core.counters.future_fix, core.counters.resyncs), (1, 0));
+    // The receiver's clock really jumps by an hour (the wall clock does not): five refused,
+    // then believed.
+    let mut answered = vec![];
+    for k in 20..30 {
+        let t = 43_200.0 + 3_600.0 + 0.2 * k as f64;
+        let mut s = write_hdt("GP", 90.0);
+        s.push_str(&gga(t, 1.0, 1.0));
+        core.on_bytes(Input::Position, s.as_bytes(), 200.0 + 0.2 * k as f64);
+        answered.push(frames(&mut core).len());
+    }
+    assert_eq!(
+        answered,
+        [0, 0, 0, 0, 1, 1, 1, 1, 1, 1],
+        "{:?}",
+        core.counters
+    );
+    assert_eq!(
+        (core.counters.future_fix, core.counters.resyncs),
+        (5, 1),
+        "{:?}",
+        core.counters
+    );
+}
+
+#[test]
+fn a_lying_first_fix_cannot_lock_out_the_real_ones() {
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    core.on_bytes(Input::Position, write_hdt("GP", 90.0).as_bytes(), 0.0);
+    // The first fix of the run is a day-old replay... then the real ones, "older".
+    assert_eq!(gga_at(&mut core, 80_000.0, 1.0, 1.0, 0.0), 1);
+    let answered: Vec<usize> = (0..8)
+        .map(|k| epoch(&mut core, 43_200.0 + 0.2 * k as f64, 1.0, 1.0, 90.0).len())
+        .collect();
+    assert_eq!(answered, [0, 0, 0, 0, 1, 1, 1, 1]);
+    assert_eq!(
+        (core.counters.duplicate_or_old_fix, core.counters.resyncs),
+        (4, 1)
+    );
+    // A frozen receiver repeating one sentence is never believed as a new time base.
+    for _ in 0..20 {
+        gga_at(&mut core, 43_201.4, 1.0, 1.0, 1.0);
+    }
+    assert_eq!(core.counters.resyncs, 1);
+}
+
+#[test]
+fn a_fix_far_from_the_prediction_or_off_the_site_is_refused() {
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    let mut k = 0;
+    let mut next = |core: &mut ControlLoop, x: f64, y: f64| {
+        let t = 43_200.0 + 0.2 * k as f64;
+        k += 1;
+        epoch(core, t, x, y, 90.0).len()
+    };
+    for _ in 0..20 {
+        assert_eq!(next(&mut core, 2.0, -1.0), 1);
+    }
+    // One GGA 1 km off: refused; the next good one is answered.
+    assert_eq!(next(&mut core, 1002.0, -1.0), 0);
+    assert_eq!(next(&mut core, 2.0, -1.0), 1);
+    assert_eq!(core.counters.implausible_position, 1);
+    // A fix at 90° N (5 900 km away): refused before anything else.
+    let pole = write_gga(
+        "GP",
+        &GgaFields {
+            time: TimeOfDay(43_300.0),
+            lat_deg: 90.0,
+            lon_deg: 0.0,
+            quality: 1,
+            satellites: 10,
+            hdop: 0.9,
+            altitude_m: 0.0,
+            geoid_separation_m: 0.0,
+        },
+    );
+    core.on_bytes(Input::Position, pole.as_bytes(), 300.0);
+    assert_eq!(core.counters.outside_site, 1);
+    // The platform really is 40 m away (fixes were lost while it drifted): believed after five.
+    let answered: Vec<usize> = (0..7).map(|_| next(&mut core, 42.0, -1.0)).collect();
+    assert_eq!(answered, [0, 0, 0, 0, 1, 1, 1]);
+    assert_eq!(
+        (core.counters.implausible_position, core.counters.resyncs),
+        (5, 1)
+    );
+    let r = core.last_record.unwrap();
+    assert!(
+        (r.filtered.x - 42.0).abs() < 1.0,
+        "the estimator restarted there: {r:?}"
+    );
+}
+
+#[test]
+fn a_180_degree_heading_flip_is_refused_and_carries_no_two_pi() {
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    let mut psi = vec![];
+    for k in 0..40 {
+        let t = 43_200.0 + 0.2 * k as f64;
+        // HDT 90° is ψ = 0; once, at k = 20, the dual-antenna ambiguity says 270°.
+        let h = if k == 20 { 270.0 } else { 90.0 };
+        epoch(&mut core, t, 0.0, 0.0, h);
+        psi.push(core.last_record.unwrap().measured.z);
+    }
+    assert_eq!(core.counters.implausible_heading, 1);
+    assert!(
+        psi.iter().all(|p| p.abs() < 1e-9),
+        "no flip, no 2π: {psi:?}"
+    );
+    // The heading really is the other way now (antennas swapped): re-anchored after five.
+    for k in 40..50 {
+        epoch(&mut core, 43_200.0 + 0.2 * k as f64, 0.0, 0.0, 270.0);
+    }
+    assert_eq!(
+        (core.counters.implausible_heading, core.counters.resyncs),
+        (5, 1)
+    );
+    let z = core.last_record.unwrap().measured.z;
+    assert!((z.abs() - std::f64::consts::PI).abs() < 1e-9, "{z}");
 }

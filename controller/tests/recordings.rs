@@ -3,7 +3,9 @@
 //! independent count finds: lines whose text from their last `$` has a valid checksum, fits
 //! gpsd's 102 characters, is a GGA of quality 1–5 (or, with `position_sentence = "RMC"`, an RMC
 //! with status A and a steerable mode) with a time later than the last one counted, through
-//! midnight. A fresh HDT goes in before each line, so only the position sentences decide.
+//! midnight. A fresh HDT goes in before each line, so only the position sentences decide. The
+//! one setting changed is the site: each recording's own place (the default, NESTOR, is
+//! thousands of km from all of them, and fixes that far are refused: `outside_site`).
 
 use std::path::{Path, PathBuf};
 
@@ -95,6 +97,27 @@ fn independent_count(bytes: &[u8], kind: PositionSentence) -> u64 {
     n
 }
 
+/// Where a recording was made: its first GGA or RMC position (the controller refuses fixes
+/// more than `plausibility.site_radius_m` from its site, and the default site is NESTOR).
+fn site_of(bytes: &[u8]) -> protocol::Site {
+    let mut site = protocol::Site::default();
+    let mut found = false;
+    protocol::nmea::LineFramer::new().push(bytes, |l| {
+        if found {
+            return;
+        }
+        let at = match protocol::nmea::parse_sentence_with_limit(l, 102) {
+            Ok(protocol::nmea::Sentence::Gga { gga, .. }) => gga.lat_deg.zip(gga.lon_deg),
+            Ok(protocol::nmea::Sentence::Rmc { rmc, .. }) => rmc.lat_deg.zip(rmc.lon_deg),
+            _ => None,
+        };
+        if let Some((lat, lon)) = at {
+            (site.lat_deg, site.lon_deg, found) = (lat, lon, true);
+        }
+    });
+    site
+}
+
 #[test]
 fn every_recordings_valid_fixes_are_taken_with_the_default_config() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -109,6 +132,7 @@ fn every_recordings_valid_fixes_are_taken_with_the_default_config() {
         for kind in [PositionSentence::Gga, PositionSentence::Rmc] {
             let cfg = ControllerConfig {
                 position_sentence: kind,
+                site: site_of(&bytes),
                 ..Default::default()
             };
             let mut core = ControlLoop::new(cfg).unwrap();

@@ -13,6 +13,7 @@ use platform::wrap_pi;
 use crate::actuator::JetCommand;
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct CommandCounters {
     pub applied: u64,
     pub bad_crc: u64,

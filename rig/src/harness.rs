@@ -107,6 +107,7 @@ pub struct RigResult {
     /// The GPS path's noise and counters, as the bridge process would report them.
     pub bridge: BridgeSummary,
     pub estimator: &'static str,
+    pub controller: controller::Counters,
 }
 
 impl RigResult {
@@ -119,6 +120,7 @@ impl RigResult {
             plant: self.summary.clone(),
             estimator: self.estimator.into(),
             bridge: self.bridge.clone(),
+            controller: self.controller,
         }
     }
 }
@@ -176,6 +178,7 @@ pub fn simulate(
         rows,
         bridge,
         estimator,
+        controller: core.counters,
     })
 }
 

@@ -292,6 +292,10 @@ async fn run_once(
 
     let bridge_summary = scratch.0.join("hil-bridge.json");
     let plant_summary = scratch.0.join("plant.json");
+    let controller_summary = scratch.0.join("controller.json");
+    controller_cmd
+        .arg("--summary-file")
+        .arg(&controller_summary);
     // --json: the summary goes to the (discarded) stdout rather than the user's terminal.
     bridge_cmd
         .arg("--json")
@@ -393,6 +397,15 @@ async fn run_once(
         .with_context(|| format!("reading the bridge's summary {}", bridge_summary.display()))?;
     let bridge = serde_json::from_str(&text)
         .with_context(|| format!("the bridge's summary is not one: {text:?}"))?;
+    // Written by the controller as it stops.
+    let text = std::fs::read_to_string(&controller_summary).with_context(|| {
+        format!(
+            "reading the controller's summary {}",
+            controller_summary.display()
+        )
+    })?;
+    let controller_counters = serde_json::from_str(&text)
+        .with_context(|| format!("the controller's summary is not one: {text:?}"))?;
     Ok(RunSummary {
         mode: "processes".into(),
         // The plant sees only its own UDP link to the bridge; the rig's transport is the
@@ -402,5 +415,6 @@ async fn run_once(
         plant,
         estimator: controller.estimator.kind.name().into(),
         bridge,
+        controller: controller_counters,
     })
 }

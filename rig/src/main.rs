@@ -359,7 +359,10 @@ fn main() -> Result<()> {
         Some(Cmd::Controller(p)) => return controller::cli::main_from(p.with_name("controller")),
         Some(Cmd::HilBridge(p)) => return hil_bridge::cli::main_from(p.with_name("hil-bridge")),
     };
-    protocol::shell::init_tracing("warn");
+    // The in-process controller's refusal warnings come at simulated time, thousands of
+    // times faster than a person reads: its counters are in the summary's `controller`
+    // instead (RUST_LOG=controller=warn brings them back).
+    protocol::shell::init_tracing("warn,controller::control_loop=error");
     rig::fixtures::init(cli.fixtures.as_deref())?;
     match cmd {
         RigCmd::Analyze(a) => analyze_command(&a)?,

@@ -20,6 +20,9 @@ pub struct RunSummary {
     /// The controller's estimator (`kalman`, `butterworth`, `none`).
     pub estimator: String,
     pub bridge: BridgeSummary,
+    /// The controller's counters: what it took and refused, and why.
+    #[serde(default)]
+    pub controller: controller::Counters,
 }
 
 pub use plant::metrics::significant3;
@@ -52,13 +55,14 @@ impl RunSummary {
     /// A few lines for the terminal: the rig's, then the plant's own rendering.
     pub fn human(&self) -> String {
         format!(
-            "{}, {}, ω_n {} rad/s, estimator {}\n{}\n{}",
+            "{}, {}, ω_n {} rad/s, estimator {}\n{}\n{}\ncontroller: {}",
             self.mode,
             self.transport,
             self.omega_n,
             self.estimator,
             self.plant.human(),
-            self.noise()
+            self.noise(),
+            self.controller.human()
         )
     }
 
@@ -78,6 +82,7 @@ impl RunSummary {
              | max position / heading error in the second half | {:.2} m / {:.1}° |\n\
              | jets' thrust σ in the second half | {} N |\n\
              | {} |  |\n\
+             | controller | {} |\n\
              | trajectory SHA-256 | `{}` |\n\n\
              ![path](path.png)\n\n![pose and velocities](pose_velocities.png)\n\n![jets](jets.png)\n\n![disturbances](disturbances.png)\n",
             p.scenario,
@@ -100,6 +105,7 @@ impl RunSummary {
             m.max_heading_error_second_half_deg,
             significant3(m.jet_thrust_std_n),
             self.noise(),
+            self.controller.human(),
             p.trajectory_sha256
         )
     }

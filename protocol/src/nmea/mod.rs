@@ -70,6 +70,13 @@ impl DayClock {
         t
     }
 
+    /// What [`DayClock::unwrap`] would return, without taking the time in: for judging a
+    /// sentence before believing it.
+    pub fn peek(&self, time_of_day_s: f64) -> f64 {
+        let mut c = *self;
+        c.unwrap(time_of_day_s)
+    }
+
     /// The last time returned.
     pub fn last(&self) -> Option<f64> {
         self.last_s
