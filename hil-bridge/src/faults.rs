@@ -64,13 +64,15 @@ impl FaultConfig {
                 return Err(format!("{name} must be a probability in 0..1, got {p}"));
             }
         }
-        for (name, v) in [
-            ("latency_ms", self.latency_ms),
-            ("jump_m", self.jump_m),
-            ("jump_for_s", self.jump_for_s),
+        // Upper bounds: 10 s of latency is 5 × the controller's fix_timeout_s (everything
+        // later is lost anyway); a 100 km jump is past any site; 10⁶ s is the longest run.
+        for (name, v, max) in [
+            ("latency_ms", self.latency_ms, 10_000.0),
+            ("jump_m", self.jump_m, 100_000.0),
+            ("jump_for_s", self.jump_for_s, 1e6),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{name} must be finite and not negative, got {v}"));
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(format!("{name} must be within 0..={max}, got {v}"));
             }
         }
         if self

@@ -77,10 +77,7 @@ where
     let cli = Cli::parse_from(args);
     let mut scenario = Scenario::load(&cli.scenario)?;
     if let Some(d) = cli.duration {
-        anyhow::ensure!(
-            d.is_finite() && d > 0.0,
-            "--duration must be positive, got {d}"
-        );
+        crate::scenario::check_duration("--duration", d).map_err(anyhow::Error::msg)?;
         scenario.duration_s = d;
     }
     let opts = Options {

@@ -121,6 +121,22 @@ pub struct Scenario {
 /// these.
 pub const RIG_KEYS: [&str; 2] = ["omega_n", "faults"];
 
+/// The longest run accepted, s: 10⁶ s (11.6 days of platform time) takes about 80 s in one
+/// process and a few minutes as processes on this kind of machine (3 600 s: 0.3 s), memory
+/// flat; anything longer is a typo (`1e12` was once taken, and ran until stopped).
+pub const MAX_DURATION_S: f64 = 1e6;
+
+/// Checks a duration against (0, [`MAX_DURATION_S`]]; the error names `what`.
+pub fn check_duration(what: &str, d: f64) -> Result<(), String> {
+    if d.is_finite() && d > 0.0 && d <= MAX_DURATION_S {
+        Ok(())
+    } else {
+        Err(format!(
+            "{what} must be within 0 < d ≤ {MAX_DURATION_S:e} s, got {d}"
+        ))
+    }
+}
+
 impl Scenario {
     pub fn from_toml_str(text: &str, path: &str) -> Result<Self, ScenarioError> {
         let parse = |source| ScenarioError::Parse {
@@ -178,11 +194,8 @@ impl Scenario {
                 what,
             })
         };
-        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
-            return bad(format!(
-                "duration_s must be positive, got {}",
-                self.duration_s
-            ));
+        if let Err(e) = check_duration("duration_s", self.duration_s) {
+            return bad(e);
         }
         let h = self.plant.step_s;
         let m = SAMPLE_TIME_S / h;

@@ -227,12 +227,14 @@ fn prepare(a: &CommonArgs) -> Result<(Scenario, NoiseOptions)> {
         s.omega_n = w;
     }
     if let Some(d) = a.duration {
-        anyhow::ensure!(
-            d.is_finite() && d > 0.0,
-            "--duration must be positive, got {d}"
-        );
+        plant::scenario::check_duration("--duration", d).map_err(anyhow::Error::msg)?;
         s.duration_s = d;
     }
+    anyhow::ensure!(
+        a.heading_noise_scale.is_finite() && (0.0..=100.0).contains(&a.heading_noise_scale),
+        "--heading-noise-scale must be within 0..=100, got {}",
+        a.heading_noise_scale
+    );
     let noise = match a.noise.as_deref() {
         None => Some(default_noise()),
         Some("none") => None,

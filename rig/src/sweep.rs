@@ -12,14 +12,22 @@ use controller::config::EstimatorKind;
 use crate::harness::{NoiseOptions, controller_config_for, simulate};
 use crate::report::SweepRow;
 
+/// The most ω_n values a grid may have: 1 000 × 3 sets × 900 s is ~15 minutes in one process
+/// on two cores (the paper's grid has 10); more is a typo such as `0.01:100:1e-9`.
+pub const MAX_GRID_POINTS: usize = 1000;
+
 /// "START:END:STEP" (inclusive) or a comma list.
 pub fn parse_grid(s: &str) -> Result<Vec<f64>> {
     let parts: Vec<&str> = s.split(':').collect();
     let v = match parts.as_slice() {
         [a, b, c] => {
             let (a, b, c): (f64, f64, f64) = (a.parse()?, b.parse()?, c.parse()?);
-            if !(c > 0.0 && b >= a) {
+            if !(c > 0.0 && b >= a && a.is_finite() && b.is_finite()) {
                 bail!("ω_n grid {s:?}: need START ≤ END and STEP > 0");
+            }
+            let points = (b - a) / c + 1.0;
+            if points > MAX_GRID_POINTS as f64 {
+                bail!("ω_n grid {s:?} has {points:.0} points; at most {MAX_GRID_POINTS} are run");
             }
             let n = ((b - a) / c).round() as usize;
             (0..=n)
@@ -35,6 +43,12 @@ pub fn parse_grid(s: &str) -> Result<Vec<f64>> {
             })
             .collect::<Result<Vec<_>>>()?,
     };
+    if v.len() > MAX_GRID_POINTS {
+        bail!(
+            "ω_n grid has {} values; at most {MAX_GRID_POINTS} are run",
+            v.len()
+        );
+    }
     if v.is_empty() || v.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
         bail!("ω_n grid {s:?}: every value must be positive");
     }
