@@ -61,6 +61,7 @@ where
 {
     protocol::shell::init_tracing("info");
     let cli = Cli::parse_from(args);
+    protocol::shell::exit_with_parent();
     let mut cfg = match &cli.config {
         Some(p) => ControllerConfig::load(p)?,
         None => ControllerConfig::default(),
@@ -84,7 +85,7 @@ where
                 .with_context(|| format!("writing {}", p.display()))?;
         }
         if cli.json {
-            println!("{json}");
+            protocol::shell::print_out(&(json + "\n")).context("writing the counters to stdout")?;
         }
         Ok(())
     })

@@ -121,6 +121,7 @@ where
 {
     protocol::shell::init_tracing("info");
     let cli = Cli::parse_from(args);
+    protocol::shell::exit_with_parent();
     let mut faults: FaultConfig = match &cli.faults {
         Some(p) => {
             let text =
@@ -190,9 +191,13 @@ where
             .with_context(|| format!("writing {}", p.display()))?;
     }
     if cli.json {
-        println!("{}", serde_json::to_string(&summary)?);
+        protocol::shell::print_out(&(serde_json::to_string(&summary)? + "\n"))
+            .context("writing the summary to stdout")?;
     } else {
-        eprintln!("hil-bridge: {}", serde_json::to_string_pretty(&summary)?);
+        protocol::shell::say(&format!(
+            "hil-bridge: {}",
+            serde_json::to_string_pretty(&summary)?
+        ));
     }
     Ok(())
 }

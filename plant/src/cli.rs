@@ -75,6 +75,7 @@ where
 {
     protocol::shell::init_tracing("info");
     let cli = Cli::parse_from(args);
+    protocol::shell::exit_with_parent();
     let mut scenario = Scenario::load(&cli.scenario)?;
     if let Some(d) = cli.duration {
         crate::scenario::check_duration("--duration", d).map_err(anyhow::Error::msg)?;
@@ -101,10 +102,11 @@ where
         protocol::shell::write_file_atomically(p, &serde_json::to_string(&summary)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }
-    if cli.json {
-        println!("{}", serde_json::to_string(&summary)?);
+    let text = if cli.json {
+        serde_json::to_string(&summary)?
     } else {
-        println!("{}", summary.human());
-    }
+        summary.human()
+    };
+    protocol::shell::print_out(&(text + "\n")).context("writing the summary to stdout")?;
     Ok(())
 }

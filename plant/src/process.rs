@@ -142,6 +142,7 @@ pub async fn run(
     let mut jitter_ms = vec![];
     let mut last_command = Instant::now();
     let mut idled = false;
+    let mut interrupted = false;
     tracing::info!(scenario = %scenario.name, clock = opts.clock.name(), gps = links.gps.name(), commands = links.commands.name(), "plant running");
     'outer: while !run.done() {
         match opts.clock {
@@ -166,7 +167,10 @@ pub async fn run(
                                 ),
                                 Unanswered::Hold => run.give_up(),
                             },
-                            _ = &mut shutdown => break 'outer,
+                            _ = &mut shutdown => {
+                                interrupted = true;
+                                break 'outer;
+                            }
                         }
                     }
                 }
@@ -203,7 +207,10 @@ pub async fn run(
                             idled = false;
                         }
                     }
-                    _ = &mut shutdown => break 'outer,
+                    _ = &mut shutdown => {
+                                interrupted = true;
+                                break 'outer;
+                            }
                 }
             }
         }
@@ -212,6 +219,7 @@ pub async fn run(
         .finish(opts.clock.name(), wall.elapsed().as_secs_f64())
         .context("closing the truth log")?;
     summary.commands.foreign = links.commands.foreign();
+    summary.interrupted = interrupted;
     if opts.clock == Clock::Realtime {
         jitter_ms.sort_by(f64::total_cmp);
         summary.publish_jitter_p50_ms = percentile(&jitter_ms, 0.5);

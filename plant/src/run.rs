@@ -30,6 +30,9 @@ pub struct Summary {
     #[serde(flatten)]
     pub metrics: MetricSummary,
     pub trajectory_sha256: String,
+    /// Stopped by a signal (Ctrl-C, SIGTERM) before the scenario's end.
+    #[serde(default)]
+    pub interrupted: bool,
     pub commands: CommandCounters,
     pub commands_clamped: u64,
     pub fixes_unanswered: u64,
@@ -69,8 +72,13 @@ impl Summary {
             _ => String::new(),
         };
         let settled = self.settled();
+        let stopped = if self.interrupted {
+            ", INTERRUPTED before the scenario's end"
+        } else {
+            ""
+        };
         format!(
-            "{} ({}), seed {}\n\
+            "{} ({}), seed {}{stopped}\n\
              {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}\n\
              Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half\n\
              {settled}; second half within {:.2} m and {:.1}°\n\
@@ -339,6 +347,7 @@ impl PlantRun {
             commands_rejected: c.rejected(),
             metrics: m,
             trajectory_sha256: self.recorder.finish()?,
+            interrupted: false,
             commands: c,
             commands_clamped: c.clamped,
             fixes_unanswered: self.fixes_unanswered + u64::from(self.pending_fix_ms.is_some()),

@@ -2,7 +2,46 @@
 //! a supervisor (the `hil` launcher, or a script) that it is ready and what it did, through
 //! files rather than log text, so neither depends on `RUST_LOG` nor on what stdout carries.
 
+use std::io::Write;
 use std::path::Path;
+
+/// Set by a supervisor (the `hil` launcher) to its own pid in its children's environment.
+pub const PARENT_PID_ENV: &str = "DP_HIL_PARENT_PID";
+
+#[cfg(feature = "shell")]
+/// A supervised child (see [`PARENT_PID_ENV`]) asks the kernel for SIGTERM when its parent
+/// dies, so a `kill -9` of `hil` leaves nothing running: the child stops as on Ctrl-C, its
+/// summary written. If the parent is already gone (it died before this call), it exits now.
+/// Without the variable (a program started by hand) it does nothing.
+pub fn exit_with_parent() {
+    let Some(parent) = std::env::var(PARENT_PID_ENV)
+        .ok()
+        .and_then(|v| v.parse::<i32>().ok())
+    else {
+        return;
+    };
+    #[cfg(target_os = "linux")]
+    if let Err(e) = nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM) {
+        say(&format!("cannot ask to end with the parent: {e}"));
+    }
+    if nix::unistd::getppid().as_raw() != parent {
+        say("the supervising process is gone: exiting");
+        std::process::exit(1);
+    }
+}
+
+/// Writes to stdout, returning the error when it is closed (a pipe whose reader left) rather
+/// than panicking as `println!` does.
+pub fn print_out(text: &str) -> std::io::Result<()> {
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes())?;
+    out.flush()
+}
+
+/// A line on stderr; a closed stderr is no reason to die, so its error is dropped.
+pub fn say(line: &str) {
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
 
 #[cfg(feature = "shell")]
 /// Logs to stderr through `tracing`, filtered by `RUST_LOG` (default `default_filter`),

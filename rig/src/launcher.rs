@@ -71,6 +71,14 @@ impl Managed {
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
+            // Its own process group: a Ctrl-C at the terminal reaches hil alone, which stops
+            // the children in order (the plant first, so its summary is whole).
+            .process_group(0)
+            // And it ends with hil, whatever kills hil (see protocol::shell::exit_with_parent).
+            .env(
+                protocol::shell::PARENT_PID_ENV,
+                std::process::id().to_string(),
+            )
             .kill_on_drop(true);
         let mut child = cmd.spawn().with_context(|| format!("starting {name}"))?;
         let stderr = child
@@ -83,7 +91,8 @@ impl Managed {
             let mut lines = BufReader::new(stderr).lines();
             while let Ok(Some(l)) = lines.next_line().await {
                 if !quiet {
-                    eprintln!("[{name}] {l}");
+                    // Drained whether or not hil's own stderr is still open.
+                    protocol::shell::say(&format!("[{name}] {l}"));
                 }
                 let mut t = t2.lock().unwrap_or_else(|e| e.into_inner());
                 t.push_back(l);
@@ -189,7 +198,10 @@ pub struct RunOptions {
 /// A scratch directory removed when dropped.
 pub struct Scratch(pub PathBuf);
 impl Scratch {
+    /// A fresh folder `hil-PID-NANOS` in the temporary directory. Those of `hil` processes that
+    /// no longer exist (a `kill -9` leaves its folder) are removed first.
     pub fn new() -> Result<Self> {
+        Self::remove_orphans();
         let p = std::env::temp_dir().join(format!(
             "hil-{}-{}",
             std::process::id(),
@@ -202,6 +214,28 @@ impl Scratch {
         Ok(Self(p))
     }
 }
+impl Scratch {
+    fn remove_orphans() {
+        let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name();
+            let Some(pid) = name
+                .to_str()
+                .and_then(|n| n.strip_prefix("hil-"))
+                .and_then(|n| n.split_once('-'))
+                .and_then(|(pid, nanos)| nanos.parse::<u128>().ok().and(pid.parse::<u32>().ok()))
+            else {
+                continue;
+            };
+            if !Path::new(&format!("/proc/{pid}")).exists() {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+}
+
 impl Drop for Scratch {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
@@ -302,6 +336,7 @@ async fn run_once(
         .arg("--summary-file")
         .arg(&bridge_summary);
     let mut children: Vec<Managed> = vec![];
+    let mut interrupted = false;
     let result = async {
         match opts.transport {
             Transport::Udp => {
@@ -362,15 +397,29 @@ async fn run_once(
         children.push(plant);
         let plant_idx = children.len() - 1;
         tokio::pin!(shutdown);
-        let status = tokio::select! {
-            s = children[plant_idx].child.wait() => s.context("waiting for the plant")?,
-            _ = &mut shutdown => {
-                children[plant_idx].stop().await;
-                children[plant_idx].child.wait().await.context("waiting for the plant")?
+        let (others, rest) = children.split_at_mut(plant_idx);
+        let plant = &mut rest[0];
+        let status = loop {
+            tokio::select! {
+                s = plant.child.wait() => break s.context("waiting for the plant")?,
+                _ = &mut shutdown => {
+                    interrupted = true;
+                    plant.stop().await;
+                    break plant.child.wait().await.context("waiting for the plant")?;
+                }
+                // A dead controller or bridge is a failed run, found within 0.2 s (in real
+                // time the plant would otherwise run on to its end with idle jets).
+                _ = tokio::time::sleep(Duration::from_millis(200)) => {
+                    for c in others.iter_mut() {
+                        if let Ok(Some(s)) = c.child.try_wait() {
+                            plant.stop().await;
+                            bail!("{} exited early ({s}): {}", c.name, c.tail_text());
+                        }
+                    }
+                }
             }
         };
-        // The others must still be alive: a dead controller or bridge is a failed run.
-        for c in children.iter_mut().take(plant_idx) {
+        for c in others.iter_mut() {
             if let Ok(Some(s)) = c.child.try_wait() {
                 bail!("{} exited early ({s}): {}", c.name, c.tail_text());
             }
@@ -391,7 +440,8 @@ async fn run_once(
     for c in children.iter_mut().rev() {
         c.stop().await;
     }
-    let plant = result?;
+    let mut plant = result?;
+    plant.interrupted |= interrupted;
     // Written by the bridge as it stops (SIGTERM above).
     let text = std::fs::read_to_string(&bridge_summary)
         .with_context(|| format!("reading the bridge's summary {}", bridge_summary.display()))?;

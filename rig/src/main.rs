@@ -1,6 +1,6 @@
 //! `hil`: the whole rig with one command. Wiring only; the program is the library.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -23,6 +23,21 @@ use rig::sweep::{findings, load_sets, parse_grid, sweep};
 /// With no arguments: `hil run` of the paper's HIL case (paper-fig16: disturbance set B,
 /// 3600 s, start (5 m, 5 m, 10°)) with the ZED-F9P recording's real GPS noise, lockstep, UDP:
 /// plant, hil-bridge and controller as three processes.
+/// `println!` that returns an error when stdout is closed (`hil … | head`), not a panic.
+macro_rules! outln {
+    ($($t:tt)*) => {
+        protocol::shell::print_out(&format!("{}\n", format_args!($($t)*)))
+            .context("writing to stdout")?
+    };
+}
+
+/// `print!`, likewise.
+macro_rules! out {
+    ($($t:tt)*) => {
+        protocol::shell::print_out(&format!($($t)*)).context("writing to stdout")?
+    };
+}
+
 #[derive(Parser, Debug)]
 #[command(name = "hil", version, about, long_about)]
 struct Cli {
@@ -213,7 +228,42 @@ impl Default for RunArgs {
     }
 }
 
+/// Fails now, not after an hour's run, if `dir` cannot take the report's files.
+fn check_report_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("--report {}: cannot create the folder", dir.display()))?;
+    let probe = dir.join(".hil-write-test");
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("--report {}: cannot write there", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// Likewise for a file the run will write (the truth log): its folder must take a file.
+fn check_output_file(what: &str, path: &Path) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let probe = dir.join(format!(".hil-write-test-{}", std::process::id()));
+    std::fs::write(&probe, b"").with_context(|| {
+        format!(
+            "{what} {}: cannot write in {}",
+            path.display(),
+            dir.display()
+        )
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
 fn prepare(a: &CommonArgs) -> Result<(Scenario, NoiseOptions)> {
+    if let Some(dir) = &a.report {
+        check_report_dir(dir)?;
+    }
+    if let Some(p) = &a.truth_log {
+        check_output_file("--truth-log", p)?;
+    }
     let path = a
         .scenario
         .clone()
@@ -308,6 +358,9 @@ fn analyze_command(a: &AnalyzeArgs) -> Result<()> {
         force_body: nalgebra::Vector3::new(f[0], f[1], f[2]),
         current_mps: a.current_mps,
     };
+    if let Some(dir) = &a.report {
+        check_report_dir(dir)?;
+    }
     let rows = analyze(&cfg, &grid, op)?;
     if let Some(dir) = &a.report {
         let mut c = cfg.clone();
@@ -316,9 +369,9 @@ fn analyze_command(a: &AnalyzeArgs) -> Result<()> {
         rig::report::analysis_report(dir, &rows, &l)?;
     }
     if a.json {
-        println!("{}", serde_json::json!({ "rows": rows }));
+        outln!("{}", serde_json::json!({ "rows": rows }));
     } else {
-        print!("{}", rig::report::analysis_table(&rows));
+        out!("{}", rig::report::analysis_table(&rows));
     }
     Ok(())
 }
@@ -344,9 +397,9 @@ fn read_truth(path: &std::path::Path, every: usize) -> Result<Vec<TruthRow>> {
 
 fn print_summary(v: &RunSummary, json: bool) -> Result<()> {
     if json {
-        println!("{}", serde_json::to_string(v)?);
+        outln!("{}", serde_json::to_string(v)?);
     } else {
-        println!("{}", v.human());
+        outln!("{}", v.human());
     }
     Ok(())
 }
@@ -416,9 +469,18 @@ fn main() -> Result<()> {
                 )?;
             }
             print_summary(&v, a.json)?;
+            if v.plant.interrupted {
+                // As a shell expects of a program stopped by Ctrl-C; the summary says so too.
+                // (exit skips destructors: the scratch folder goes first.)
+                drop(scratch);
+                std::process::exit(130);
+            }
         }
         RigCmd::Sweep(a) => {
             let grid = parse_grid(&a.omega_n)?;
+            if let Some(dir) = &a.report {
+                check_report_dir(dir)?;
+            }
             let dir = a
                 .scenarios
                 .clone()
@@ -450,14 +512,14 @@ fn main() -> Result<()> {
                 sweep_report(dir, &rows, &text)?;
             }
             if a.json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::json!({ "rows": rows, "wall_s": wall.elapsed().as_secs_f64() })
                 );
             } else {
-                println!("set  ω_n    Ē (kJ)      ē (m)   PI      2nd-half max (m)  thrust σ (N)");
+                outln!("set  ω_n    Ē (kJ)      ē (m)   PI      2nd-half max (m)  thrust σ (N)");
                 for r in &rows {
-                    println!(
+                    outln!(
                         "{:>3}  {:.2}  {:>10.0}  {:>6.3}  {:.4}  {:>16.3}  {:>12.0}",
                         r.set,
                         r.omega_n(),
@@ -468,7 +530,7 @@ fn main() -> Result<()> {
                         r.run.plant.metrics.jet_thrust_std_n
                     );
                 }
-                println!(
+                outln!(
                     "{text}{} runs in {:.2} s",
                     rows.len(),
                     wall.elapsed().as_secs_f64()

@@ -394,3 +394,112 @@ fn a_faulty_gps_path_is_survived_in_one_process_and_as_processes() {
         );
     }
 }
+
+/// Starts `hil run` in real time for a minute and waits until its three children are up.
+fn start_realtime_run() -> std::process::Child {
+    let child = Command::new(bin_dir().join("hil"))
+        .args(["run", "--quiet", "--json", "--clock", "realtime"])
+        .args(["--duration", "60"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while leftovers(child.id()).lines().count() < 3 {
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(20),
+            "the children did not start"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    // A few fixes in.
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    child
+}
+
+fn signal(pid: u32, sig: &str) {
+    Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap();
+}
+
+fn scratch_of(pid: u32) -> Vec<PathBuf> {
+    std::fs::read_dir(std::env::temp_dir())
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(&format!("hil-{pid}-")))
+        })
+        .collect()
+}
+
+#[test]
+fn ctrl_c_stops_every_child_prints_an_interrupted_summary_and_exits_130() {
+    let child = start_realtime_run();
+    let pid = child.id();
+    // What a terminal's Ctrl-C sends to the foreground process (hil's children are in their
+    // own process group, so it reaches hil alone, which stops them in order).
+    signal(pid, "-INT");
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["interrupted"], true, "{v}");
+    assert!(v["sim_s"].as_f64().unwrap() < 60.0 && v["fixes_sent"].as_u64().unwrap() > 5);
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert_eq!(leftovers(pid), "", "processes left behind");
+    assert!(scratch_of(pid).is_empty(), "{:?}", scratch_of(pid));
+}
+
+#[test]
+fn kill_9_of_hil_leaves_no_child_alive_3_s_later() {
+    let child = start_realtime_run();
+    let pid = child.id();
+    signal(pid, "-KILL");
+    let _ = child.wait_with_output();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    assert_eq!(leftovers(pid), "", "children outlived hil");
+    // The next run clears the dead run's scratch folders.
+    let _ = hil(&["run", "--quiet", "--duration", "1"]);
+    assert!(scratch_of(pid).is_empty(), "{:?}", scratch_of(pid));
+}
+
+#[test]
+fn a_controller_killed_in_real_time_stops_the_run_within_a_second_naming_it() {
+    let child = start_realtime_run();
+    let pid = child.id();
+    let line = leftovers(pid)
+        .lines()
+        .find(|l| l.contains(" controller "))
+        .expect("the controller's process")
+        .to_string();
+    let controller: u32 = line.split_whitespace().next().unwrap().parse().unwrap();
+    let t0 = std::time::Instant::now();
+    signal(controller, "-KILL");
+    let out = child.wait_with_output().unwrap();
+    let took = t0.elapsed();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("controller exited early"), "{err}");
+    assert!(took < std::time::Duration::from_secs(2), "{took:?}");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert_eq!(leftovers(pid), "");
+}
+
+#[test]
+fn an_unwritable_report_folder_is_refused_before_the_run() {
+    let t0 = std::time::Instant::now();
+    let out = hil(&["run", "--report", "/proc/no-such-folder"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--report /proc/no-such-folder"), "{err}");
+    assert!(t0.elapsed() < std::time::Duration::from_secs(5));
+}
