@@ -20,6 +20,8 @@ pub enum Stream {
     CommandFaults = 11,
     /// The bridge: where in each recording playback starts.
     NoiseOffsets = 20,
+    /// `dp-fuzz`: the mutations of its campaign.
+    Fuzz = 90,
 }
 
 /// The stream for `purpose` under `seed`.
