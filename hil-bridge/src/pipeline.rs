@@ -224,6 +224,12 @@ impl TimedChunks {
     }
 }
 
+/// The most line time a baud-limited queue holds, s: what cannot be sent within it is
+/// dropped (counted), so the lag stays bounded when the load exceeds the line. 1 s costs
+/// 7° of phase margin at the loop's crossover (ω_c = 3.06 ω_n = 0.12 rad/s at ω_n 0.04) and
+/// stays within the controller's 2 s fix timeout; a longer queue only delivers older fixes.
+pub const MAX_QUEUE_LAG_S: f64 = 1.0;
+
 /// A serial line of limited rate with a bounded send queue (8N1: 10 bits a byte).
 #[derive(Debug)]
 pub struct BaudQueue {
@@ -236,10 +242,13 @@ pub struct BaudQueue {
 }
 
 impl BaudQueue {
+    /// A line of `baud` (8N1: 10 bits a byte) whose queue holds at most `capacity_bytes` and
+    /// at most [`MAX_QUEUE_LAG_S`] of line time.
     pub fn new(baud: u32, capacity_bytes: usize) -> Self {
+        let bytes_per_s = baud as f64 / 10.0;
         Self {
-            bytes_per_s: baud as f64 / 10.0,
-            capacity: capacity_bytes,
+            bytes_per_s,
+            capacity: capacity_bytes.min((bytes_per_s * MAX_QUEUE_LAG_S).ceil() as usize),
             queue: TimedChunks::default(),
             line_free_at: 0.0,
             dropped_chunks: 0,
@@ -363,6 +372,31 @@ mod tests {
 
 #[cfg(test)]
 mod chunk_fault_tests {
+    #[test]
+    fn a_line_that_cannot_carry_the_load_drops_and_its_lag_stays_under_a_second() {
+        use super::{BaudQueue, MAX_QUEUE_LAG_S};
+        // GGA + RMC + HDT at 5 Hz (170 B an epoch, 850 B/s) on a 2400-baud line (240 B/s).
+        let mut q = BaudQueue::new(2400, 2048);
+        let mut worst_lag: f64 = 0.0;
+        for k in 0..300 {
+            let now = 0.2 * k as f64;
+            while q.pop_ready(now).is_some() {}
+            for _ in 0..3 {
+                q.push(now, vec![b'x'; 57]);
+            }
+            worst_lag = worst_lag.max(
+                q.next_ready_at()
+                    .map_or(0.0, |_| q.queued_bytes() as f64 / q.bytes_per_s()),
+            );
+        }
+        assert!(worst_lag <= MAX_QUEUE_LAG_S + 0.25, "lag {worst_lag} s");
+        assert!(
+            q.dropped_chunks > 500,
+            "{} chunks dropped",
+            q.dropped_chunks
+        );
+    }
+
     use super::*;
     use crate::noise_injector::NoiseInjector;
 

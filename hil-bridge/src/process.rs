@@ -142,6 +142,23 @@ async fn wake_at(t: Option<Instant>) {
 
 /// Runs the bridge until `shutdown`; `on_ready` is told, once every link is open, the pty's
 /// path when one was made.
+/// Unread bytes a pty may hold when the next input comes: two epochs of GGA + RMC + HDT
+/// (≈ 230 B each). More means nobody is reading, or the reader is seconds behind: what it
+/// would get when it (re)opens the pty is a backlog of old fixes (a fix 40 s old was once
+/// answered), so it is discarded and counted; the reader gets the next epoch.
+pub const PTY_BACKLOG_BYTES: u32 = 512;
+
+/// Discards a pty's backlog (see [`PTY_BACKLOG_BYTES`]); returns the bytes dropped.
+fn drop_pty_backlog(slave: &tokio_serial::SerialStream) -> u64 {
+    use tokio_serial::SerialPort;
+    match slave.bytes_to_read() {
+        Ok(n) if n > PTY_BACKLOG_BYTES && slave.clear(tokio_serial::ClearBuffer::Input).is_ok() => {
+            u64::from(n)
+        }
+        _ => 0,
+    }
+}
+
 pub async fn run(
     opts: Options,
     on_ready: impl FnOnce(Option<&str>) -> Result<()>,
@@ -208,6 +225,7 @@ pub async fn run(
     tokio::pin!(shutdown);
     let (mut buf, mut cbuf) = (vec![0u8; 4096], vec![0u8; 4096]);
     let mut chunks = Vec::new();
+    let (mut pty_backlog_dropped, mut pty_discards) = (0, 0u64);
     loop {
         let wake_gps = outlet.next_wake();
         let wake_cmd = cmd_out.as_ref().and_then(|o| o.next_wake());
@@ -217,6 +235,16 @@ pub async fn run(
                 if n == 0 {
                     tracing::info!("{} closed", input.name());
                     break;
+                }
+                if let Some(slave) = &_pty_slave {
+                    let n = drop_pty_backlog(slave);
+                    if n > 0 {
+                        pty_backlog_dropped += n;
+                        pty_discards += 1u64;
+                        if pty_discards.is_power_of_two() {
+                            tracing::warn!("{pty_discards} time(s) the pty held more than {PTY_BACKLOG_BYTES} unread bytes: discarded, so a reader gets new fixes, not old ones");
+                        }
+                    }
                 }
                 gps.on_input(&buf[..n], &mut chunks);
                 for c in chunks.drain(..) {
@@ -253,6 +281,7 @@ pub async fn run(
         queue_dropped_chunks: qc,
         queue_dropped_bytes: qb,
         latency_dropped_chunks: outlet.delay_dropped(),
+        pty_backlog_dropped_bytes: pty_backlog_dropped,
         injector: gps.injector.counters,
     })
 }

@@ -39,6 +39,9 @@ pub struct BridgeSummary {
     pub queue_dropped_bytes: u64,
     /// Chunks dropped because the latency queue was full.
     pub latency_dropped_chunks: u64,
+    /// Bytes a pty held for a reader that was not there, discarded (see `PTY_BACKLOG_BYTES`).
+    #[serde(default)]
+    pub pty_backlog_dropped_bytes: u64,
     pub injector: crate::noise_injector::InjectorCounters,
 }
 

@@ -382,3 +382,92 @@ fn a_log_replayed_through_the_bridge_comes_out_with_noise_and_the_bridge_stops_a
     assert_eq!(gga, 50, "every fix of the log; summary {summary}");
     assert_eq!(moved, 50, "each moved by the recorded noise");
 }
+
+#[tokio::test(flavor = "current_thread")]
+async fn a_reader_that_opens_the_pty_late_gets_new_fixes_not_a_backlog() {
+    let port = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let ready = std::env::temp_dir().join(format!("bridge-late-{}.ready", std::process::id()));
+    let _ = std::fs::remove_file(&ready);
+    let child = Command::new(BIN)
+        .args([
+            "--from",
+            &format!("udp://127.0.0.1:{port}"),
+            "--pty",
+            "--json",
+        ])
+        .arg("--ready-file")
+        .arg(&ready)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let info: serde_json::Value = loop {
+        if let Ok(t) = std::fs::read_to_string(&ready) {
+            break serde_json::from_str(&t).unwrap();
+        }
+        assert!(std::time::Instant::now() < deadline, "no ready file");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let _ = std::fs::remove_file(&ready);
+    let path = info["pty"].as_str().unwrap().to_string();
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let s = Scenario::load(&root.join("fixtures/scenarios/paper-fig14.toml")).unwrap();
+    let mut run = PlantRun::new(&s, None).unwrap();
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let send = |run: &mut PlantRun| {
+        let e = run.next_fix().unwrap().unwrap();
+        tx.send_to(&GpsEmulator::combined(&e), ("127.0.0.1", port))
+            .unwrap();
+        run.on_command_bytes(&[]);
+        e.fix_time_ms
+    };
+    // 40 epochs (8 s of fixes) while nobody has the pty open.
+    for _ in 0..40 {
+        send(&mut run);
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let mut serial = tokio_serial::new(&path, 115_200)
+        .open_native_async()
+        .unwrap();
+    let newest = send(&mut run);
+    let mut got = Vec::new();
+    let mut buf = [0u8; 4096];
+    while let Ok(Ok(n)) =
+        tokio::time::timeout(Duration::from_millis(300), serial.read(&mut buf)).await
+    {
+        got.extend_from_slice(&buf[..n]);
+    }
+    let mut times = vec![];
+    LineFramer::new().push(&got, |l| {
+        if let Ok(Sentence::Gga { gga, .. }) = parse_sentence(l) {
+            times.push(gga.time.unwrap().millis());
+        }
+    });
+    assert!(times.contains(&newest), "the new fix arrives: {times:?}");
+    // At most the two epochs PTY_BACKLOG_BYTES allows, not the 40 sent while away.
+    assert!(
+        times.len() <= 3,
+        "a backlog of {} fixes: {times:?}",
+        times.len()
+    );
+    signal_term(&child);
+    let out = child.wait_with_output().unwrap();
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(
+        summary["pty_backlog_dropped_bytes"].as_u64().unwrap() > 5_000,
+        "{summary}"
+    );
+}
+
+fn signal_term(child: &std::process::Child) {
+    Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+}
