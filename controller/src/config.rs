@@ -244,6 +244,10 @@ pub struct ControllerConfig {
     /// Keep every jet at or above its idle thrust through the null space of J (see
     /// [`crate::allocation`]); off = plain minimum norm.
     pub idle_null_space: bool,
+    /// A file holding the key shared with the jets' side (at least 16 bytes): every command
+    /// frame then carries an HMAC-SHA-256 tag (frame version 2) and the plant or jet controller
+    /// applies nothing it cannot verify. Without it, frames are version 1 (CRC only).
+    pub auth_key_file: Option<std::path::PathBuf>,
     pub site: Site,
     pub target: Target,
     pub antenna: LeverArm,
@@ -266,6 +270,7 @@ impl Default for ControllerConfig {
             position_sentence: PositionSentence::Gga,
             paper_rdot_term: false,
             idle_null_space: true,
+            auth_key_file: None,
             site: Site::default(),
             target: Target::default(),
             antenna: LeverArm::default(),

@@ -156,6 +156,7 @@ pub struct ControlLoop {
     other_side_cheaper_since: Option<f64>,
     safe: Option<SafeReason>,
     seq: u32,
+    frame_key: Option<protocol::frame::FrameKey>,
     out: Vec<u8>,
     pub counters: Counters,
     pub last_record: Option<FixRecord>,
@@ -196,6 +197,7 @@ impl ControlLoop {
             other_side_cheaper_since: None,
             safe: None,
             seq: 0,
+            frame_key: None,
             out: Vec::with_capacity(256),
             counters: Counters::default(),
             last_record: None,
@@ -209,6 +211,11 @@ impl ControlLoop {
 
     pub fn allocator(&self) -> &Allocator {
         &self.allocator
+    }
+
+    /// Tags every frame from now on with `key` (frame version 2), or not (`None`).
+    pub fn set_frame_key(&mut self, key: Option<protocol::frame::FrameKey>) {
+        self.frame_key = key;
     }
 
     pub fn safe_state(&self) -> Option<SafeReason> {
@@ -519,7 +526,7 @@ impl ControlLoop {
             azimuth_rad: self.last_azimuth,
         };
         self.seq = self.seq.wrapping_add(1);
-        frame.encode_into(&mut self.out);
+        frame.encode_keyed_into(self.frame_key.as_ref(), &mut self.out);
         self.counters.frames += 1;
         // The Kalman filter's input is what the jets are told: idle on held azimuths now, so
         // its prediction across the outage is not driven by the last active command.
@@ -733,7 +740,7 @@ impl ControlLoop {
             azimuth_rad: allocation.azimuth_rad,
         };
         self.seq = self.seq.wrapping_add(1);
-        frame.encode_into(&mut self.out);
+        frame.encode_keyed_into(self.frame_key.as_ref(), &mut self.out);
         self.counters.frames += 1;
         self.last_record = Some(FixRecord {
             fix_time_s: t,

@@ -104,7 +104,12 @@ pub async fn run(
     log: Option<PathBuf>,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<Counters> {
+    let key = match &cfg.auth_key_file {
+        Some(p) => Some(protocol::shell::load_frame_key(p).map_err(anyhow::Error::msg)?),
+        None => None,
+    };
     let mut core = ControlLoop::new(cfg)?;
+    core.set_frame_key(key);
     let mut log = match log {
         Some(p) => {
             let f = std::fs::File::create(&p)

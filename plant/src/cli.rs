@@ -57,6 +57,10 @@ struct Cli {
     /// At the end, also write the summary (JSON) here.
     #[arg(long)]
     summary_file: Option<PathBuf>,
+    /// The key shared with the controller (its `auth_key_file`): only command frames tagged
+    /// under it (HMAC-SHA-256, frame version 2) are applied.
+    #[arg(long)]
+    auth_key_file: Option<PathBuf>,
 }
 
 fn seconds(name: &str, v: f64) -> Result<Duration> {
@@ -87,6 +91,10 @@ where
         command_timeout: seconds("command-timeout", cli.command_timeout)?,
         unanswered: cli.unanswered,
         truth_log: cli.log.clone(),
+        frame_key: match &cli.auth_key_file {
+            Some(p) => Some(protocol::shell::load_frame_key(p).map_err(anyhow::Error::msg)?),
+            None => None,
+        },
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -25,6 +25,8 @@ pub struct CommandCounters {
     /// Frames for the fix already applied whose sequence number does not advance: re-sent or
     /// replayed copies. Dropped.
     pub repeated: u64,
+    /// Frames whose HMAC tag is wrong or missing where a key is set (or keyed where none is).
+    pub unauthenticated: u64,
     /// Datagrams with bytes after their last frame delimiter (garbage, a truncated frame).
     pub partial_datagrams: u64,
     /// Bytes that made no frame (garbage on a serial line, overlong blocks, partial tails).
@@ -42,6 +44,7 @@ impl CommandCounters {
             + self.stale
             + self.unknown_fix
             + self.repeated
+            + self.unauthenticated
     }
 }
 
@@ -84,6 +87,11 @@ impl CommandIntake {
         }
     }
 
+    /// Takes only frames tagged under `key` from now on (`None`: untagged ones).
+    pub fn set_key(&mut self, key: Option<protocol::frame::FrameKey>) {
+        self.decoder = FrameDecoder::with_key(key);
+    }
+
     /// The plant has published the fix of `fix_time_ms`; frames may answer it from now on.
     pub fn published(&mut self, fix_time_ms: u32) {
         self.latest_published_ms = Some(fix_time_ms);
@@ -111,6 +119,7 @@ impl CommandIntake {
             }
             Err(FrameError::Crc { .. } | FrameError::Cobs) => self.counters.bad_crc += 1,
             Err(FrameError::NonFinite) => self.counters.non_finite += 1,
+            Err(FrameError::Auth(_)) => self.counters.unauthenticated += 1,
             Err(e) => {
                 tracing::debug!("refused command frame: {e}");
                 self.counters.bad_layout += 1;

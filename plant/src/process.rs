@@ -41,6 +41,8 @@ pub enum Unanswered {
 }
 
 pub struct Options {
+    /// Apply only frames tagged under this key.
+    pub frame_key: Option<protocol::frame::FrameKey>,
     pub clock: Clock,
     pub lockstep_timeout: Duration,
     pub command_timeout: Duration,
@@ -136,6 +138,7 @@ pub async fn run(
         })
         .transpose()?;
     let mut run = PlantRun::new(scenario, sink).context("building the plant")?;
+    run.set_frame_key(opts.frame_key.clone());
     tokio::pin!(shutdown);
     let mut buf = vec![0u8; 2048];
     let wall = Instant::now();

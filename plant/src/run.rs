@@ -278,6 +278,11 @@ impl PlantRun {
 
     /// Decodes command bytes and applies what is accepted; returns true when one of them
     /// answered the pending fix.
+    /// Applies only command frames tagged under `key` (see `protocol::frame::FrameKey`).
+    pub fn set_frame_key(&mut self, key: Option<protocol::frame::FrameKey>) {
+        self.intake.set_key(key);
+    }
+
     pub fn on_command_bytes(&mut self, bytes: &[u8]) -> bool {
         self.on_commands(bytes, false)
     }

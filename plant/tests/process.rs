@@ -479,3 +479,46 @@ fn spoofed_poisoned_and_repeated_frames_change_nothing() {
         "{c}"
     );
 }
+
+#[test]
+fn with_a_shared_key_only_frames_tagged_under_it_are_applied() {
+    use protocol::frame::FrameKey;
+    let dir = std::env::temp_dir().join(format!("plant-key-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let key_file = dir.join("jets.key");
+    std::fs::write(&key_file, b"a key of thirty-two bytes, 256 b").unwrap();
+    let key = FrameKey::from_file_bytes(b"a key of thirty-two bytes, 256 b").unwrap();
+    let forger = FrameKey::from_file_bytes(b"not the key, but just as long!!!").unwrap();
+    let args = [
+        "--scenario",
+        &scenario("paper-fig14"),
+        "--duration",
+        "60",
+        "--json",
+        "--auth-key-file",
+        key_file.to_str().unwrap(),
+    ];
+    let tagged = move |k: &FrameKey, ms: u32| {
+        let mut v = vec![];
+        let f = frame(ms, 2000.0 + (ms % 7000) as f64, -1.0);
+        f.encode_keyed_into(Some(k), &mut v);
+        v
+    };
+    let (k1, k2) = (key.clone(), key.clone());
+    let quiet = summary(&run_plant(&args, move |_, ms| vec![tagged(&k1, ms)]));
+    // From the same port: a 20 kN frame under another key, an untagged one, then the answer.
+    let attacked = summary(&run_plant(&args, move |_, ms| {
+        let mut evil = vec![];
+        frame(ms, 20_000.0, 1.0).encode_keyed_into(Some(&forger), &mut evil);
+        vec![evil, frame(ms, 20_000.0, 1.0).encode(), tagged(&k2, ms)]
+    }));
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(quiet["trajectory_sha256"], attacked["trajectory_sha256"]);
+    assert_eq!(quiet["commands"]["applied"], 300);
+    let c = &attacked["commands"];
+    assert_eq!(
+        (&c["applied"], &c["unauthenticated"]),
+        (&300.into(), &600.into()),
+        "{c}"
+    );
+}

@@ -3,12 +3,60 @@
 //! COBS-encoded and terminated by 0x00 — so one frame is one UDP datagram or a run of serial
 //! bytes alike, and a decoder resynchronises on the next 0x00 after garbage. COBS alone does
 //! not catch a flipped byte; the CRC does. The first field is a layout version.
+//!
+//! Version 2 is the authenticated frame, for a shared key ([`FrameKey`]): postcard(frame) ‖
+//! tag ‖ CRC-32, the tag the first 16 bytes of HMAC-SHA-256(key, postcard(frame)). HMAC-SHA-256
+//! rather than a keyed BLAKE3: it is the standard one (RFC 2104, FIPS 198-1) that a jet
+//! controller's firmware already has (mbedTLS, OpenSSL, wolfSSL); at 5 frames a second its
+//! cost (≈ 1 µs) is nothing, so BLAKE3's speed buys nothing here. 128 bits of tag are what NIST
+//! SP 800-107 allows for truncation and leave a forger 2⁻¹²⁸ a try; the sequence number and
+//! fix time it covers make a replayed frame stale.
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// Layout version written in every frame.
+/// Layout version written in every frame without a key.
 pub const FRAME_VERSION: u8 = 1;
+/// Layout version of the authenticated frame (with a [`FrameKey`]).
+pub const FRAME_VERSION_KEYED: u8 = 2;
+/// Bytes of the truncated HMAC-SHA-256 tag of a version-2 frame.
+pub const TAG_BYTES: usize = 16;
+/// The shortest key taken, bytes: 128 bits, the tag's strength.
+pub const MIN_KEY_BYTES: usize = 16;
+
+type HmacSha256 = hmac::Hmac<sha2::Sha256>;
+
+/// The key the controller and the plant (or a real jet controller) share. Its bytes are never
+/// printed.
+#[derive(Clone, PartialEq, Eq)]
+pub struct FrameKey(Vec<u8>);
+
+impl std::fmt::Debug for FrameKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "FrameKey({} bytes)", self.0.len())
+    }
+}
+
+impl FrameKey {
+    /// A key from a key file's contents: its bytes, a trailing line end dropped, at least
+    /// [`MIN_KEY_BYTES`] (e.g. `head -c 32 /dev/urandom > jets.key`).
+    pub fn from_file_bytes(bytes: &[u8]) -> Result<Self, FrameError> {
+        let mut b = bytes;
+        while let [rest @ .., b'\n' | b'\r'] = b {
+            b = rest;
+        }
+        if b.len() < MIN_KEY_BYTES {
+            return Err(FrameError::Key(b.len()));
+        }
+        Ok(Self(b.to_vec()))
+    }
+
+    fn mac(&self) -> HmacSha256 {
+        use hmac::Mac;
+        // HMAC takes a key of any length; this cannot fail.
+        <HmacSha256 as Mac>::new_from_slice(&self.0).expect("HMAC accepts any key length")
+    }
+}
 /// Largest encoded frame, delimiter included (a frame is ~70 bytes).
 pub const MAX_FRAME_BYTES: usize = 128;
 
@@ -47,16 +95,42 @@ pub enum FrameError {
     Version(u8),
     #[error("non-finite value in a command frame")]
     NonFinite,
+    #[error("frame authentication: {0}")]
+    Auth(&'static str),
+    #[error("a frame key needs at least {MIN_KEY_BYTES} bytes, got {0}")]
+    Key(usize),
 }
 
 impl JetCommandFrame {
     /// Appends the encoded frame (with its 0x00 delimiter) to `out`.
     pub fn encode_into(&self, out: &mut Vec<u8>) {
+        self.encode_keyed_into(None, out);
+    }
+
+    /// Appends the frame as version 1, or with a key as version 2 (tagged; its `version` field
+    /// is written as 2 whatever it says).
+    pub fn encode_keyed_into(&self, key: Option<&FrameKey>, out: &mut Vec<u8>) {
         let mut raw = [0u8; MAX_FRAME_BYTES];
+        let frame = JetCommandFrame {
+            version: if key.is_some() {
+                FRAME_VERSION_KEYED
+            } else {
+                self.version
+            },
+            ..*self
+        };
         // A frame of fixed-size fields always fits; postcard errors only on a full buffer.
-        let used = postcard::to_slice(self, &mut raw)
+        let mut used = postcard::to_slice(&frame, &mut raw)
             .map(|s| s.len())
             .unwrap_or(0);
+        if let Some(k) = key {
+            use hmac::Mac;
+            let mut m = k.mac();
+            m.update(&raw[..used]);
+            let tag = m.finalize().into_bytes();
+            raw[used..used + TAG_BYTES].copy_from_slice(&tag[..TAG_BYTES]);
+            used += TAG_BYTES;
+        }
         let crc = CRC.checksum(&raw[..used]).to_le_bytes();
         raw[used..used + 4].copy_from_slice(&crc);
         let start = out.len();
@@ -72,8 +146,14 @@ impl JetCommandFrame {
         v
     }
 
-    /// Decodes one COBS block (without its 0x00 delimiter).
+    /// Decodes one COBS block (without its 0x00 delimiter), version 1 only.
     pub fn decode_block(block: &[u8]) -> Result<Self, FrameError> {
+        Self::decode_block_keyed(block, None)
+    }
+
+    /// Decodes one block: version 1 without a key; with one, version 2 only, its tag checked
+    /// (in constant time) before anything of it is used.
+    pub fn decode_block_keyed(block: &[u8], key: Option<&FrameKey>) -> Result<Self, FrameError> {
         if block.len() > MAX_FRAME_BYTES {
             return Err(FrameError::TooLong);
         }
@@ -90,9 +170,32 @@ impl JetCommandFrame {
         if computed != found {
             return Err(FrameError::Crc { computed, found });
         }
-        if payload[0] != FRAME_VERSION {
-            return Err(FrameError::Version(payload[0]));
-        }
+        let payload = match (payload[0], key) {
+            (FRAME_VERSION, None) => payload,
+            (FRAME_VERSION_KEYED, Some(k)) => {
+                use hmac::Mac;
+                if payload.len() < TAG_BYTES + 1 {
+                    return Err(FrameError::TooShort(n));
+                }
+                let (body, tag) = payload.split_at(payload.len() - TAG_BYTES);
+                let mut m = k.mac();
+                m.update(body);
+                m.verify_truncated_left(tag)
+                    .map_err(|_| FrameError::Auth("wrong tag (another key, or forged)"))?;
+                body
+            }
+            (FRAME_VERSION, Some(_)) => {
+                return Err(FrameError::Auth(
+                    "an unauthenticated frame where a key is set",
+                ));
+            }
+            (FRAME_VERSION_KEYED, None) => {
+                return Err(FrameError::Auth(
+                    "an authenticated frame, and no key to check it",
+                ));
+            }
+            (v, _) => return Err(FrameError::Version(v)),
+        };
         let (frame, rest): (Self, &[u8]) =
             postcard::take_from_bytes(payload).map_err(|e| FrameError::Layout(e.to_string()))?;
         if !rest.is_empty() {
@@ -117,6 +220,7 @@ impl JetCommandFrame {
 pub struct FrameDecoder {
     buf: Vec<u8>,
     overflow: bool,
+    key: Option<FrameKey>,
     /// Bytes thrown away without making a frame: an overlong block's, or a datagram's tail
     /// with no 0x00 after it.
     pub skipped_bytes: u64,
@@ -127,8 +231,14 @@ impl FrameDecoder {
         Self {
             buf: Vec::with_capacity(MAX_FRAME_BYTES),
             overflow: false,
+            key: None,
             skipped_bytes: 0,
         }
+    }
+
+    /// A decoder that takes only version-2 frames under `key` (with `None`, as [`Self::new`]).
+    pub fn with_key(key: Option<FrameKey>) -> Self {
+        Self { key, ..Self::new() }
     }
 
     pub fn push(
@@ -141,7 +251,10 @@ impl FrameDecoder {
                 if self.overflow {
                     on_frame(Err(FrameError::TooLong));
                 } else if !self.buf.is_empty() {
-                    on_frame(JetCommandFrame::decode_block(&self.buf));
+                    on_frame(JetCommandFrame::decode_block_keyed(
+                        &self.buf,
+                        self.key.as_ref(),
+                    ));
                 }
                 self.buf.clear();
                 self.overflow = false;
@@ -276,5 +389,47 @@ mod tests {
         assert!(!dgrams.push_datagram(&real, |r| got.push(r)));
         assert_eq!(got, vec![Ok(frame())]);
         assert_eq!(dgrams.skipped_bytes, 1);
+    }
+
+    #[test]
+    fn keyed_frames_authenticate_and_nothing_else_passes_a_keyed_decoder() {
+        let k = FrameKey::from_file_bytes(b"0123456789abcdef0123456789abcdef\n").unwrap();
+        let other = FrameKey::from_file_bytes(b"another key of sixteen+ bytes").unwrap();
+        assert!(FrameKey::from_file_bytes(b"short\n").is_err());
+        assert_eq!(
+            format!("{k:?}"),
+            "FrameKey(32 bytes)",
+            "a key is never printed"
+        );
+        let mut keyed = vec![];
+        frame().encode_keyed_into(Some(&k), &mut keyed);
+        assert!(keyed.len() <= MAX_FRAME_BYTES && keyed.len() > frame().encode().len());
+        let block = &keyed[..keyed.len() - 1];
+        let back = JetCommandFrame::decode_block_keyed(block, Some(&k)).unwrap();
+        assert_eq!(
+            back,
+            JetCommandFrame {
+                version: FRAME_VERSION_KEYED,
+                ..frame()
+            }
+        );
+        for (bytes, key) in [
+            (block, Some(&other)),
+            (block, None),
+            (&frame().encode()[..frame().encode().len() - 1], Some(&k)),
+        ] {
+            assert!(
+                matches!(
+                    JetCommandFrame::decode_block_keyed(bytes, key),
+                    Err(FrameError::Auth(_))
+                ),
+                "{key:?}"
+            );
+        }
+        let mut d = FrameDecoder::with_key(Some(k));
+        let mut got = vec![];
+        d.push(&keyed, |r| got.push(r));
+        d.push(&frame().encode(), |r| got.push(r));
+        assert!(got[0].is_ok() && matches!(got[1], Err(FrameError::Auth(_))));
     }
 }

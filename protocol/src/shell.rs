@@ -30,6 +30,14 @@ pub fn exit_with_parent() {
     }
 }
 
+/// Reads a shared frame key (see [`crate::frame::FrameKey::from_file_bytes`]); the error names
+/// the file.
+pub fn load_frame_key(path: &Path) -> Result<crate::frame::FrameKey, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("the key file {}: {e}", path.display()))?;
+    crate::frame::FrameKey::from_file_bytes(&bytes)
+        .map_err(|e| format!("the key file {}: {e}", path.display()))
+}
+
 /// Writes to stdout, returning the error when it is closed (a pipe whose reader left) rather
 /// than panicking as `println!` does.
 pub fn print_out(text: &str) -> std::io::Result<()> {

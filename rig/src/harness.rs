@@ -145,7 +145,13 @@ pub fn simulate(
         &noise.faults,
     )?;
     let estimator = controller.estimator.kind.name();
+    let key = match &controller.auth_key_file {
+        Some(p) => Some(protocol::shell::load_frame_key(p).map_err(anyhow::Error::msg)?),
+        None => None,
+    };
     let mut core = ControlLoop::new(controller)?;
+    core.set_frame_key(key.clone());
+    run.set_frame_key(key);
     let wall = std::time::Instant::now();
     let mut chunks = Vec::new();
     let mut rows = Vec::new();

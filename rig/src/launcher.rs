@@ -366,6 +366,9 @@ async fn run_once(
         let mut plant_cmd = program("plant")?;
         plant_cmd.args(["--scenario", scenario_file.to_str().unwrap_or_default()]);
         plant_cmd.arg("--summary-file").arg(&plant_summary);
+        if let Some(k) = &controller.auth_key_file {
+            plant_cmd.arg("--auth-key-file").arg(k);
+        }
         plant_cmd.args([
             "--gps",
             &format!("udp://127.0.0.1:{bridge_in}?bind=127.0.0.1:{plant_out}"),

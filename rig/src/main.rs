@@ -165,6 +165,10 @@ struct CommonArgs {
     /// fixes, differenced).
     #[arg(long)]
     estimator: Option<EstimatorKind>,
+    /// A key file (≥ 16 bytes) the controller and the plant share: every command frame is
+    /// tagged with HMAC-SHA-256 (frame version 2) and the plant applies only what it verifies.
+    #[arg(long)]
+    auth_key_file: Option<PathBuf>,
     /// The controller's configuration (TOML, as `controller --config`). The scenario's target,
     /// site, antenna lever arm and ω_n apply where the file does not set them; --omega-n and
     /// --estimator win over both.
@@ -324,6 +328,11 @@ fn controller_for(a: &CommonArgs, s: &Scenario) -> Result<ControllerConfig> {
     };
     if let Some(k) = a.estimator {
         c.estimator.kind = k;
+    }
+    if let Some(p) = &a.auth_key_file {
+        // Checked now, and absolute: the children run wherever hil does, but say it plainly.
+        protocol::shell::load_frame_key(p).map_err(anyhow::Error::msg)?;
+        c.auth_key_file = Some(std::path::absolute(p).unwrap_or_else(|_| p.clone()));
     }
     c.validate()?;
     Ok(c)

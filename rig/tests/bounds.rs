@@ -16,6 +16,10 @@ fn absurd_requests_are_refused_at_once_with_the_range() {
         (vec!["sweep", "--omega-n", "0.01:100:1e-9"], "at most 1000"),
         (vec!["sim", "--heading-noise-scale=-1"], "0..=100"),
         (
+            vec!["run", "--auth-key-file", "/no/such.key"],
+            "the key file /no/such.key",
+        ),
+        (
             vec!["sim", "--faults", faults.to_str().unwrap()],
             "latency_ms must be within 0..=10000",
         ),
