@@ -62,6 +62,14 @@ struct Cli {
     /// Direction of the jump in the local frame, degrees from east counter-clockwise.
     #[arg(long)]
     jump_direction_deg: Option<f64>,
+    /// A lie: GGA/RMC times moved by SECONDS@START+DURATION (e.g. 3600@300+0.2: one fix an
+    /// hour ahead), as a receiver's clock gone wrong or a spoofer would.
+    #[arg(long, value_parser = parse_jump)]
+    time_shift: Option<[f64; 3]>,
+    /// A lie: headings turned by 180° (the dual-antenna ambiguity) within START:END s of GPS
+    /// time; may be repeated.
+    #[arg(long, value_parser = parse_window)]
+    heading_flip: Vec<[f64; 2]>,
     /// Probability that a datagram is duplicated.
     #[arg(long)]
     duplicate: Option<f64>,
@@ -149,6 +157,16 @@ where
     if let Some(v) = cli.jump_direction_deg {
         faults.jump_direction_deg = v;
     }
+    if let Some([s, a, d]) = cli.time_shift {
+        (
+            faults.time_shift_s,
+            faults.time_shift_at_s,
+            faults.time_shift_for_s,
+        ) = (s, a, d);
+    }
+    faults
+        .heading_flip_windows
+        .extend(cli.heading_flip.iter().copied());
     if let Some(v) = cli.duplicate {
         faults.duplicate_probability = v;
     }

@@ -23,6 +23,14 @@ pub struct FaultConfig {
     pub jump_at_s: f64,
     pub jump_for_s: f64,
     pub jump_direction_deg: f64,
+    /// Lies, for testing what the controller believes: headings turned by 180° (the
+    /// dual-antenna ambiguity) within these [start, end) windows of GPS time.
+    pub heading_flip_windows: Vec<[f64; 2]>,
+    /// GGA and RMC times moved by `time_shift_s` (a receiver's clock gone wrong, or a
+    /// spoofer's future-dated sentence) from `time_shift_at_s` for `time_shift_for_s`.
+    pub time_shift_s: f64,
+    pub time_shift_at_s: f64,
+    pub time_shift_for_s: f64,
     /// Probability that a datagram is sent twice.
     pub duplicate_probability: f64,
     /// Probability that a datagram is held back and sent after the next one.
@@ -44,6 +52,10 @@ impl Default for FaultConfig {
             jump_at_s: 0.0,
             jump_for_s: 0.0,
             jump_direction_deg: 0.0,
+            heading_flip_windows: vec![],
+            time_shift_s: 0.0,
+            time_shift_at_s: 0.0,
+            time_shift_for_s: 0.0,
             duplicate_probability: 0.0,
             reorder_probability: 0.0,
             baud: None,
@@ -65,22 +77,36 @@ impl FaultConfig {
             }
         }
         // Upper bounds: 10 s of latency is 5 × the controller's fix_timeout_s (everything
-        // later is lost anyway); a 100 km jump is past any site; 10⁶ s is the longest run.
+        // later is lost anyway); 20 000 km is half the Earth round, a fix anywhere; 10⁶ s is
+        // the longest run, and a time shift of a day is a date's worth.
         for (name, v, max) in [
             ("latency_ms", self.latency_ms, 10_000.0),
-            ("jump_m", self.jump_m, 100_000.0),
+            ("jump_m", self.jump_m, 2e7),
             ("jump_for_s", self.jump_for_s, 1e6),
+            ("time_shift_for_s", self.time_shift_for_s, 1e6),
         ] {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
                 return Err(format!("{name} must be within 0..={max}, got {v}"));
             }
         }
-        if self
-            .dropout_windows
-            .iter()
-            .any(|w| !(w[0].is_finite() && w[1] > w[0]))
-        {
-            return Err("dropout_windows must be [start, end] pairs with end > start".into());
+        for (name, windows) in [
+            ("dropout_windows", &self.dropout_windows),
+            ("heading_flip_windows", &self.heading_flip_windows),
+        ] {
+            if windows
+                .iter()
+                .any(|w| !(w[0].is_finite() && w[1] > w[0] && w[1].is_finite()))
+            {
+                return Err(format!(
+                    "{name} must be [start, end] pairs with end > start"
+                ));
+            }
+        }
+        if !(self.time_shift_s.is_finite() && self.time_shift_s.abs() <= 86_400.0) {
+            return Err(format!(
+                "time_shift_s must be within ±86400, got {}",
+                self.time_shift_s
+            ));
         }
         if self.baud == Some(0) || self.queue_bytes == 0 {
             return Err("baud and queue_bytes must be positive".into());
@@ -95,6 +121,10 @@ impl FaultConfig {
             || self.corrupt_byte_rate > 0.0
             || self.baud.is_some()
             || self.reorder_probability > 0.0
+            // Lies the controller refuses leave their fixes unanswered.
+            || (self.jump_m > 0.0 && self.jump_for_s > 0.0)
+            || !self.heading_flip_windows.is_empty()
+            || (self.time_shift_s != 0.0 && self.time_shift_for_s > 0.0)
     }
 
     pub fn in_window(&self, t: f64) -> bool {

@@ -4,8 +4,8 @@
 
 use protocol::LocalFrame;
 use protocol::nmea::{
-    DayClock, Sentence, TimeOfDay, format_lat, format_lon, parse_sentence_with_limit, push_heading,
-    rewrite_fields,
+    DayClock, Sentence, TimeOfDay, format_lat, format_lon, format_time, parse_sentence_with_limit,
+    push_heading, rewrite_fields,
 };
 
 use crate::recorded_noise::{EastNorth, Series};
@@ -16,6 +16,28 @@ pub struct Jump {
     pub at_s: f64,
     pub for_s: f64,
     pub offset: EastNorth,
+}
+
+/// The time of day a GGA or RMC sentence (with or without its CRLF) carries.
+fn parse_time_field(sentence: &str) -> Option<f64> {
+    match parse_sentence_with_limit(
+        sentence.trim_end().as_bytes(),
+        protocol::nmea::MAX_LINE_BYTES,
+    )
+    .ok()?
+    {
+        Sentence::Gga { gga, .. } => gga.time.map(|t| t.0),
+        Sentence::Rmc { rmc, .. } => rmc.time.map(|t| t.0),
+        _ => None,
+    }
+}
+
+/// Deliberate lies (see `FaultConfig`): heading flips by 180° in windows of noise time, and
+/// GGA/RMC times shifted by `time_shift.0` s within [`.1`, `.1 + .2`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Lies {
+    pub heading_flips: Vec<[f64; 2]>,
+    pub time_shift: Option<(f64, f64, f64)>,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -34,6 +56,7 @@ pub struct NoiseInjector {
     position_offset_s: f64,
     heading_offset_s: f64,
     jump: Option<Jump>,
+    lies: Lies,
     first_time: Option<f64>,
     clock: DayClock,
     pub counters: InjectorCounters,
@@ -76,10 +99,17 @@ impl NoiseInjector {
             position_offset_s,
             heading_offset_s,
             jump,
+            lies: Lies::default(),
             first_time: None,
             clock: DayClock::default(),
             counters: InjectorCounters::default(),
         }
+    }
+
+    /// Adds the lies to tell (none by default).
+    pub fn with_lies(mut self, lies: Lies) -> Self {
+        self.lies = lies;
+        self
     }
 
     /// Noise time of the latest position sentence (0 before the first).
@@ -160,13 +190,32 @@ impl NoiseInjector {
                 let o = self.position_offset(t);
                 let (nlat, nlon, _) =
                     LocalFrame::new(lat_deg, lon_deg, 0.0).to_geodetic(o.east, o.north, 0.0);
-                let s = rewrite_fields(line, lat_field, &[&format_lat(nlat), &format_lon(nlon)]);
+                let mut s =
+                    rewrite_fields(line, lat_field, &[&format_lat(nlat), &format_lon(nlon)]);
+                if let (Some((shift, at, dur)), Some(text)) = (self.lies.time_shift, &s)
+                    && t >= at
+                    && t < at + dur
+                {
+                    // The time of day is field 1 of GGA and RMC alike.
+                    let tod = parse_time_field(text).map(|x| x + shift);
+                    if let Some(tod) = tod {
+                        let body = text.trim_end();
+                        s = rewrite_fields(body.as_bytes(), 1, &[&format_time(TimeOfDay(tod))]);
+                    }
+                }
                 self.counters.positions_rewritten += u64::from(s.is_some());
                 s
             }
             Kind::Heading { heading_deg } => {
                 let mut text = String::with_capacity(8);
-                push_heading(&mut text, heading_deg + self.heading_offset(self.now_s()));
+                let now = self.now_s();
+                let flip = self
+                    .lies
+                    .heading_flips
+                    .iter()
+                    .any(|w| now >= w[0] && now < w[1]);
+                let lie = if flip { 180.0 } else { 0.0 };
+                push_heading(&mut text, heading_deg + lie + self.heading_offset(now));
                 let s = rewrite_fields(line, 1, &[&text]);
                 self.counters.headings_rewritten += u64::from(s.is_some());
                 s

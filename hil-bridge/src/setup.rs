@@ -138,6 +138,14 @@ pub fn build_injector(
         summary.position_offset_s,
         summary.heading_offset_s,
         jump,
-    );
+    )
+    .with_lies(crate::noise_injector::Lies {
+        heading_flips: faults.heading_flip_windows.clone(),
+        time_shift: (faults.time_shift_s != 0.0 && faults.time_shift_for_s > 0.0).then_some((
+            faults.time_shift_s,
+            faults.time_shift_at_s,
+            faults.time_shift_for_s,
+        )),
+    });
     Ok((injector, summary))
 }

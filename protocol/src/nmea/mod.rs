@@ -17,8 +17,8 @@ pub use parse::{
     parse_sentence_with_limit,
 };
 pub use write::{
-    GgaFields, RmcFields, format_lat, format_lon, push_heading, rewrite_fields, sentence,
-    write_gga, write_hdt, write_rmc, write_ths,
+    GgaFields, RmcFields, format_lat, format_lon, format_time, push_heading, rewrite_fields,
+    sentence, write_gga, write_hdt, write_rmc, write_ths,
 };
 
 #[cfg(test)]

@@ -61,6 +61,13 @@ fn push_fixed(out: &mut String, x: f64, decimals: u32) {
     }
 }
 
+/// hhmmss.ss of a time of day (wrapped into the day), as GGA and RMC write it.
+pub fn format_time(t: TimeOfDay) -> String {
+    let mut s = String::with_capacity(9);
+    time_field(&mut s, TimeOfDay(t.0.rem_euclid(86_400.0)));
+    s
+}
+
 fn time_field(out: &mut String, t: TimeOfDay) {
     // Round to centiseconds first so 59.999 s never prints as "60.00".
     let cs = (t.0 * 100.0).round() as u64 % (86_400 * 100);
