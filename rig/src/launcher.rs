@@ -65,6 +65,7 @@ impl Managed {
         mut cmd: Command,
         ready_file: &Path,
         quiet: bool,
+        cpu: Option<usize>,
     ) -> Result<(Self, serde_json::Value)> {
         cmd.arg("--ready-file")
             .arg(ready_file)
@@ -81,6 +82,9 @@ impl Managed {
             )
             .kill_on_drop(true);
         let mut child = cmd.spawn().with_context(|| format!("starting {name}"))?;
+        if let Some(cpu) = cpu {
+            pin(child.id(), cpu, name);
+        }
         let stderr = child
             .stderr
             .take()
@@ -169,9 +173,10 @@ impl Managed {
     }
 }
 
-async fn start_controller(cmd: Command, dir: &Path, quiet: bool) -> Result<Managed> {
+async fn start_controller(cmd: Command, dir: &Path, opts: &RunOptions) -> Result<Managed> {
+    let ready = dir.join("controller.ready");
     Ok(
-        Managed::start("controller", cmd, &dir.join("controller.ready"), quiet)
+        Managed::start("controller", cmd, &ready, opts.quiet, opts.cpu)
             .await?
             .0,
     )
@@ -181,18 +186,47 @@ async fn start_controller(cmd: Command, dir: &Path, quiet: bool) -> Result<Manag
 async fn start_bridge(
     cmd: Command,
     dir: &Path,
-    quiet: bool,
+    opts: &RunOptions,
 ) -> Result<(Managed, serde_json::Value)> {
-    Managed::start("hil-bridge", cmd, &dir.join("hil-bridge.ready"), quiet).await
+    let ready = dir.join("hil-bridge.ready");
+    Managed::start("hil-bridge", cmd, &ready, opts.quiet, opts.cpu).await
 }
 
 pub struct RunOptions {
+    /// The CPU every child is pinned to (see [`lockstep_cpu`]); none: the OS places them.
+    pub cpu: Option<usize>,
     pub transport: Transport,
     pub realtime: bool,
     pub noise: NoiseOptions,
     pub truth_log: Option<PathBuf>,
     pub controller_log: Option<PathBuf>,
     pub quiet: bool,
+}
+
+/// The CPU for a lockstep run's children: the last one this process may run on. A lockstep
+/// loop is one sequential chain (plant → bridge → controller → plant), so it gains nothing
+/// from a second core and pays for every hand-over between cores (≈ 80 µs a hop pair on this
+/// kind of machine, against ≈ 10 µs for the hops themselves: issue 12's measurement); on one
+/// CPU the hand-overs are plain context switches. The last CPU, because the first is where
+/// the kernel's and other work tends to run.
+pub fn lockstep_cpu() -> Option<usize> {
+    let set = nix::sched::sched_getaffinity(nix::unistd::Pid::from_raw(0)).ok()?;
+    (0..nix::sched::CpuSet::count())
+        .rev()
+        .find(|&c| set.is_set(c).unwrap_or(false))
+}
+
+/// Pins process `pid` to `cpu`; a failure (a CPU not allowed here) is logged, not fatal: the
+/// run is as correct, only slower.
+fn pin(pid: Option<u32>, cpu: usize, name: &str) {
+    let Some(pid) = pid else { return };
+    let mut set = nix::sched::CpuSet::new();
+    let r = set
+        .set(cpu)
+        .and_then(|_| nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(pid as i32), &set));
+    if let Err(e) = r {
+        tracing::warn!("cannot pin {name} to CPU {cpu}: {e}");
+    }
 }
 
 /// A scratch directory removed when dropped.
@@ -344,23 +378,23 @@ async fn run_once(
                     "--position",
                     &format!("udp://127.0.0.1:{controller_in}?from=127.0.0.1:{bridge_out}"),
                 ]);
-                children.push(start_controller(controller_cmd, &scratch.0, opts.quiet).await?);
+                children.push(start_controller(controller_cmd, &scratch.0, opts).await?);
                 bridge_cmd.args([
                     "--to",
                     &format!("udp://127.0.0.1:{controller_in}?bind=127.0.0.1:{bridge_out}"),
                 ]);
-                children.push(start_bridge(bridge_cmd, &scratch.0, opts.quiet).await?.0);
+                children.push(start_bridge(bridge_cmd, &scratch.0, opts).await?.0);
             }
             Transport::Serial => {
                 bridge_cmd.arg("--pty");
-                let (b, info) = start_bridge(bridge_cmd, &scratch.0, opts.quiet).await?;
+                let (b, info) = start_bridge(bridge_cmd, &scratch.0, opts).await?;
                 children.push(b);
                 let pty = info["pty"]
                     .as_str()
                     .ok_or_else(|| anyhow!("hil-bridge's ready file names no pty: {info}"))?
                     .to_string();
                 controller_cmd.args(["--position", &format!("serial://{pty}?baud=115200")]);
-                children.push(start_controller(controller_cmd, &scratch.0, opts.quiet).await?);
+                children.push(start_controller(controller_cmd, &scratch.0, opts).await?);
             }
         }
         let mut plant_cmd = program("plant")?;
@@ -395,6 +429,7 @@ async fn run_once(
             plant_cmd,
             &scratch.0.join("plant.ready"),
             opts.quiet,
+            opts.cpu,
         )
         .await?;
         children.push(plant);

@@ -134,6 +134,14 @@ struct RunArgs {
     /// Do not forward the children's logs.
     #[arg(long)]
     quiet: bool,
+    /// Pin the three children to this CPU. Default: in lockstep, the last CPU hil may use (the
+    /// loop is one chain; crossing cores costs more than the hops, README "Measured speeds");
+    /// in real time, none (the OS places them).
+    #[arg(long, conflicts_with = "no_pin")]
+    cpu: Option<usize>,
+    /// Leave the children's placement to the OS, in lockstep too.
+    #[arg(long)]
+    no_pin: bool,
 }
 
 #[derive(Args, Debug, Clone, Default)]
@@ -228,6 +236,8 @@ impl Default for RunArgs {
             transport: Transport::Udp,
             clock: "lockstep".into(),
             quiet: false,
+            cpu: None,
+            no_pin: false,
         }
     }
 }
@@ -449,7 +459,14 @@ fn main() -> Result<()> {
                 (None, Some(_)) => Some(scratch.0.join("truth.csv")),
                 (None, None) => None,
             };
+            let realtime = run.clock == "realtime";
+            let cpu = match (run.cpu, run.no_pin, realtime) {
+                (Some(c), _, _) => Some(c),
+                (None, true, _) | (None, false, true) => None,
+                (None, false, false) => rig::launcher::lockstep_cpu(),
+            };
             let opts = RunOptions {
+                cpu,
                 transport: run.transport,
                 realtime: run.clock == "realtime",
                 noise,

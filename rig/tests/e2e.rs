@@ -503,3 +503,52 @@ fn an_unwritable_report_folder_is_refused_before_the_run() {
     assert!(err.contains("--report /proc/no-such-folder"), "{err}");
     assert!(t0.elapsed() < std::time::Duration::from_secs(5));
 }
+
+#[test]
+fn cpu_pins_every_child_and_placement_does_not_change_the_trajectory() {
+    let child = Command::new(bin_dir().join("hil"))
+        .args([
+            "run",
+            "--quiet",
+            "--clock",
+            "realtime",
+            "--duration",
+            "30",
+            "--cpu",
+            "0",
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let t0 = std::time::Instant::now();
+    while leftovers(pid).lines().count() < 3 {
+        assert!(t0.elapsed() < std::time::Duration::from_secs(20));
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    for line in leftovers(pid).lines() {
+        let p = line.split_whitespace().next().unwrap();
+        let status = std::fs::read_to_string(format!("/proc/{p}/status")).unwrap_or_default();
+        let cpus = status
+            .lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .map(str::trim)
+            .unwrap_or_default()
+            .to_string();
+        assert_eq!(cpus, "0", "{line}");
+    }
+    signal(pid, "-INT");
+    let _ = child.wait_with_output();
+    // Lockstep: pinned (the default) or not, one trajectory.
+    let pinned = json(&hil(&["run", "--quiet", "--json", "--duration", "60"]));
+    let free = json(&hil(&[
+        "run",
+        "--quiet",
+        "--json",
+        "--duration",
+        "60",
+        "--no-pin",
+    ]));
+    assert_eq!(pinned["trajectory_sha256"], free["trajectory_sha256"]);
+}
