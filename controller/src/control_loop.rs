@@ -26,7 +26,7 @@ pub enum Input {
 }
 
 /// Why sentences and fixes were refused; every refusal is counted, none is fatal.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct Counters {
     pub sentences: u64,
@@ -61,6 +61,8 @@ pub struct Counters {
     pub safe_state_entries: u64,
     pub saturated: u64,
     pub bytes_skipped: u64,
+    /// The controller process's peak resident memory, MB (filled by its shell at the end).
+    pub peak_rss_mb: Option<f64>,
 }
 
 impl Counters {

@@ -178,6 +178,7 @@ pub async fn run(
     if let Some(mut w) = log {
         w.flush().context("flushing the log")?;
     }
+    core.counters.peak_rss_mb = protocol::shell::peak_rss_mb();
     tracing::info!("controller stopped: {}", core.counters.human());
     Ok(core.counters)
 }

@@ -282,6 +282,7 @@ pub async fn run(
         queue_dropped_bytes: qb,
         latency_dropped_chunks: outlet.delay_dropped(),
         pty_backlog_dropped_bytes: pty_backlog_dropped,
+        peak_rss_mb: protocol::shell::peak_rss_mb(),
         injector: gps.injector.counters,
     })
 }

@@ -42,6 +42,9 @@ pub struct BridgeSummary {
     /// Bytes a pty held for a reader that was not there, discarded (see `PTY_BACKLOG_BYTES`).
     #[serde(default)]
     pub pty_backlog_dropped_bytes: u64,
+    /// The bridge process's peak resident memory, MB.
+    #[serde(default)]
+    pub peak_rss_mb: Option<f64>,
     pub injector: crate::noise_injector::InjectorCounters,
 }
 

@@ -223,6 +223,7 @@ pub async fn run(
         .context("closing the truth log")?;
     summary.commands.foreign = links.commands.foreign();
     summary.interrupted = interrupted;
+    summary.peak_rss_mb = protocol::shell::peak_rss_mb();
     if opts.clock == Clock::Realtime {
         jitter_ms.sort_by(f64::total_cmp);
         summary.publish_jitter_p50_ms = percentile(&jitter_ms, 0.5);

@@ -39,6 +39,9 @@ pub struct Summary {
     /// Publication jitter in real time, ms (p50, p99); absent in lockstep.
     pub publish_jitter_p50_ms: Option<f64>,
     pub publish_jitter_p99_ms: Option<f64>,
+    /// The plant process's peak resident memory, MB (filled by its shell).
+    #[serde(default)]
+    pub peak_rss_mb: Option<f64>,
 }
 
 impl Summary {
@@ -358,6 +361,7 @@ impl PlantRun {
             fixes_unanswered: self.fixes_unanswered + u64::from(self.pending_fix_ms.is_some()),
             publish_jitter_p50_ms: None,
             publish_jitter_p99_ms: None,
+            peak_rss_mb: None,
         })
     }
 }

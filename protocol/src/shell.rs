@@ -38,6 +38,20 @@ pub fn load_frame_key(path: &Path) -> Result<crate::frame::FrameKey, String> {
         .map_err(|e| format!("the key file {}: {e}", path.display()))
 }
 
+/// This process's peak resident memory so far, MB (Linux's VmHWM); none elsewhere.
+pub fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb: f64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kb / 1024.0)
+}
+
 /// Writes to stdout, returning the error when it is closed (a pipe whose reader left) rather
 /// than panicking as `println!` does.
 pub fn print_out(text: &str) -> std::io::Result<()> {

@@ -171,7 +171,8 @@ pub fn simulate(
             }
         },
     )?;
-    let summary = run.finish("lockstep", wall.elapsed().as_secs_f64())?;
+    let mut summary = run.finish("lockstep", wall.elapsed().as_secs_f64())?;
+    summary.peak_rss_mb = protocol::shell::peak_rss_mb();
     let bridge = BridgeSummary {
         noise: noise_summary,
         gps: gps.counters,

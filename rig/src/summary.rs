@@ -52,17 +52,38 @@ impl RunSummary {
         )
     }
 
+    /// Peak resident memory of each process that reported it ("" when none did).
+    fn memory(&self) -> String {
+        let parts: Vec<String> = [
+            (
+                if self.mode == "sim" { "hil" } else { "plant" },
+                self.plant.peak_rss_mb,
+            ),
+            ("controller", self.controller.peak_rss_mb),
+            ("hil-bridge", self.bridge.peak_rss_mb),
+        ]
+        .iter()
+        .filter_map(|(n, m)| m.map(|m| format!("{n} {m:.1} MB")))
+        .collect();
+        if parts.is_empty() {
+            String::new()
+        } else {
+            format!("\npeak memory: {}", parts.join(", "))
+        }
+    }
+
     /// A few lines for the terminal: the rig's, then the plant's own rendering.
     pub fn human(&self) -> String {
         format!(
-            "{}, {}, ω_n {} rad/s, estimator {}\n{}\n{}\ncontroller: {}",
+            "{}, {}, ω_n {} rad/s, estimator {}\n{}\n{}\ncontroller: {}{}",
             self.mode,
             self.transport,
             self.omega_n,
             self.estimator,
             self.plant.human(),
             self.noise(),
-            self.controller.human()
+            self.controller.human(),
+            self.memory()
         )
     }
 

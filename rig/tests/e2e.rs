@@ -551,4 +551,12 @@ fn cpu_pins_every_child_and_placement_does_not_change_the_trajectory() {
         "--no-pin",
     ]));
     assert_eq!(pinned["trajectory_sha256"], free["trajectory_sha256"]);
+    // Each process says how much memory it took at most.
+    for mb in [
+        &pinned["peak_rss_mb"],
+        &pinned["controller"]["peak_rss_mb"],
+        &pinned["bridge"]["peak_rss_mb"],
+    ] {
+        assert!(mb.as_f64().is_some_and(|m| m > 1.0), "{pinned}");
+    }
 }
