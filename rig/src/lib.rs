@@ -1,8 +1,10 @@
 //! The `hil` bench: the rig around plant, hil-bridge and controller. [`harness`] runs the
 //! loop in one process through the same sans-IO code as the processes; [`launcher`] runs the
 //! three binaries with their links wired; [`sweep`] runs §5.1's sets over ω_n; [`report`]
-//! draws runs, sweeps and the closed-loop analysis.
+//! draws runs, sweeps and the closed-loop analysis; [`bench_ipc`] measures the IPC floor
+//! under `hil run`.
 
+pub mod bench_ipc;
 pub mod fixtures;
 pub mod harness;
 pub mod launcher;

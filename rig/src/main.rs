@@ -61,6 +61,13 @@ enum Cmd {
     /// The bridge process, as the `hil-bridge` binary (`hil hil-bridge --help`).
     #[command(name = "hil-bridge")]
     HilBridge(Passthrough),
+    /// One relay of `hil bench-ipc` (LISTEN_PORT TO_PORT REPLY_BYTES); started by it.
+    #[command(name = "bench-ipc-node", hide = true)]
+    BenchIpcNode {
+        listen: u16,
+        to: u16,
+        reply_bytes: usize,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -74,6 +81,26 @@ enum RigCmd {
     /// The linearised, sampled closed loop per ω_n: poles, damping, margins (the controller's
     /// own model, estimator, law and allocation).
     Analyze(AnalyzeArgs),
+    /// The IPC floor under `hil run`: three bare processes passing the rig's message sizes
+    /// round a loopback UDP ring, placed as `hil run` places its children.
+    #[command(name = "bench-ipc")]
+    BenchIpc(BenchIpcArgs),
+}
+
+#[derive(Args, Debug)]
+struct BenchIpcArgs {
+    /// Round trips (18 000: the fixes of paper-fig16's 3600 s).
+    #[arg(long, default_value_t = 18_000)]
+    round_trips: u64,
+    /// Pin the three processes to this CPU (default: the one `hil run` would use).
+    #[arg(long, conflicts_with = "no_pin")]
+    cpu: Option<usize>,
+    /// Leave placement to the OS.
+    #[arg(long)]
+    no_pin: bool,
+    /// One JSON object on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Every argument goes to the program as is.
@@ -432,6 +459,11 @@ fn main() -> Result<()> {
         Some(Cmd::Plant(p)) => return plant::cli::main_from(p.with_name("plant")),
         Some(Cmd::Controller(p)) => return controller::cli::main_from(p.with_name("controller")),
         Some(Cmd::HilBridge(p)) => return hil_bridge::cli::main_from(p.with_name("hil-bridge")),
+        Some(Cmd::BenchIpcNode {
+            listen,
+            to,
+            reply_bytes,
+        }) => return rig::bench_ipc::relay(listen, to, reply_bytes),
     };
     // The in-process controller's refusal warnings come at simulated time, thousands of
     // times faster than a person reads: its counters are in the summary's `controller`
@@ -440,6 +472,27 @@ fn main() -> Result<()> {
     rig::fixtures::init(cli.fixtures.as_deref())?;
     match cmd {
         RigCmd::Analyze(a) => analyze_command(&a)?,
+        RigCmd::BenchIpc(a) => {
+            let cpu = match (a.cpu, a.no_pin) {
+                (Some(c), _) => Some(c),
+                (None, true) => None,
+                (None, false) => rig::launcher::lockstep_cpu(),
+            };
+            let r = rig::bench_ipc::run(a.round_trips, cpu)?;
+            if a.json {
+                outln!("{}", serde_json::to_string(&r)?);
+            } else {
+                outln!(
+                    "{} round trips in {:.3} s: {:.1} µs each ({})",
+                    r.round_trips,
+                    r.wall_s,
+                    r.us_per_round_trip,
+                    cpu.map_or("placed by the OS".to_string(), |c| format!(
+                        "pinned to CPU {c}"
+                    ))
+                );
+            }
+        }
         RigCmd::Sim(a) => {
             let (s, noise) = prepare(&a)?;
             let cc = controller_for(&a, &s)?;

@@ -560,3 +560,25 @@ fn cpu_pins_every_child_and_placement_does_not_change_the_trajectory() {
         assert!(mb.as_f64().is_some_and(|m| m > 1.0), "{pinned}");
     }
 }
+
+#[test]
+fn bench_ipc_runs_its_ring_and_leaves_nothing_behind() {
+    for extra in [&[][..], &["--no-pin"][..]] {
+        let mut args = vec!["bench-ipc", "--json", "--round-trips", "500"];
+        args.extend_from_slice(extra);
+        let v = json(&hil(&args));
+        assert_eq!(v["round_trips"], 500, "{v}");
+        assert!(v["us_per_round_trip"].as_f64().unwrap() > 0.0);
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let nodes = Command::new("pgrep")
+        .args(["-af", "hil bench-ipc-node"])
+        .output()
+        .unwrap();
+    let left: Vec<String> = String::from_utf8_lossy(&nodes.stdout)
+        .lines()
+        .filter(|l| !l.contains("pgrep"))
+        .map(String::from)
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}

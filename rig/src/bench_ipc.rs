@@ -1,0 +1,126 @@
+//! `hil bench-ipc`: the floor under `hil run`'s lockstep speed, measured on the same machine
+//! and transport: three processes passing the rig's messages round a UDP ring as fast as
+//! they can (plant → bridge: one epoch of GGA + RMC + HDT, 230 B; bridge → controller, the
+//! same; controller → plant: one command frame, 70 B), with blocking std sockets and nothing
+//! else. `hil run`'s time over `hil sim`'s is the IPC's; this is the IPC with no work in it.
+//!
+//! Each node is this program again (`hil bench-ipc-node`), placed as `hil run` places its
+//! children (pinned to one CPU unless `--no-pin`).
+
+use std::net::UdpSocket;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+
+/// Bytes of one epoch (the plant's GGA + RMC + HDT) and of one command frame.
+pub const EPOCH_BYTES: usize = 230;
+pub const FRAME_BYTES: usize = 70;
+
+/// The result: round trips and their wall time.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BenchIpc {
+    pub round_trips: u64,
+    pub wall_s: f64,
+    pub us_per_round_trip: f64,
+    pub pinned_cpu: Option<usize>,
+}
+
+/// A relay node: receives on `listen`, sends `reply_bytes` to `to` for each datagram, until
+/// a zero-length datagram (passed on) or `idle` without traffic.
+pub fn relay(listen: u16, to: u16, reply_bytes: usize) -> Result<()> {
+    let sock = UdpSocket::bind(("127.0.0.1", listen)).context("binding a relay port")?;
+    sock.set_read_timeout(Some(Duration::from_secs(10)))?;
+    let out = vec![0x55u8; reply_bytes];
+    let mut buf = [0u8; 2048];
+    loop {
+        let n = sock
+            .recv(&mut buf)
+            .context("a relay waited 10 s for nothing")?;
+        if n == 0 {
+            sock.send_to(&[], ("127.0.0.1", to))?;
+            return Ok(());
+        }
+        sock.send_to(&out, ("127.0.0.1", to))?;
+    }
+}
+
+struct Reap(Child);
+impl Drop for Reap {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Runs `round_trips` round the ring of three processes (this one is the plant).
+pub fn run(round_trips: u64, cpu: Option<usize>) -> Result<BenchIpc> {
+    let ports: Vec<u16> = (0..3)
+        .map(|_| -> Result<u16> { Ok(UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port()) })
+        .collect::<Result<_>>()?;
+    let (plant_in, bridge_in, controller_in) = (ports[0], ports[1], ports[2]);
+    let plant = UdpSocket::bind(("127.0.0.1", plant_in)).context("binding the plant's port")?;
+    plant.set_read_timeout(Some(Duration::from_secs(10)))?;
+    let exe = std::env::current_exe().context("locating hil")?;
+    let spawn = |listen: u16, to: u16, bytes: usize| -> Result<Reap> {
+        let child = Command::new(&exe)
+            .args([
+                "bench-ipc-node",
+                &listen.to_string(),
+                &to.to_string(),
+                &bytes.to_string(),
+            ])
+            .stdin(Stdio::null())
+            .spawn()
+            .context("starting a bench node")?;
+        if let Some(c) = cpu {
+            let mut set = nix::sched::CpuSet::new();
+            let _ = set.set(c).and_then(|_| {
+                nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(child.id() as i32), &set)
+            });
+        }
+        Ok(Reap(child))
+    };
+    // The bridge forwards an epoch, the controller answers with a frame.
+    let _bridge = spawn(bridge_in, controller_in, EPOCH_BYTES)?;
+    let _controller = spawn(controller_in, plant_in, FRAME_BYTES)?;
+    if let Some(c) = cpu {
+        let mut set = nix::sched::CpuSet::new();
+        let _ = set
+            .set(c)
+            .and_then(|_| nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set));
+    }
+    let epoch = vec![0xAAu8; EPOCH_BYTES];
+    let mut buf = [0u8; 2048];
+    // Until the ring answers (the nodes are starting), then the measured round trips.
+    let started = Instant::now();
+    loop {
+        plant.send_to(&epoch, ("127.0.0.1", bridge_in))?;
+        plant.set_read_timeout(Some(Duration::from_millis(50)))?;
+        if plant.recv(&mut buf).is_ok() {
+            break;
+        }
+        if started.elapsed() > Duration::from_secs(10) {
+            bail!("the bench nodes did not answer within 10 s");
+        }
+    }
+    plant.set_read_timeout(Some(Duration::from_secs(10)))?;
+    let t0 = Instant::now();
+    for _ in 0..round_trips {
+        plant.send_to(&epoch, ("127.0.0.1", bridge_in))?;
+        let n = plant
+            .recv(&mut buf)
+            .context("a round trip took over 10 s")?;
+        if n != FRAME_BYTES {
+            bail!("a {n}-byte answer, not a frame's {FRAME_BYTES}");
+        }
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    plant.send_to(&[], ("127.0.0.1", bridge_in))?;
+    Ok(BenchIpc {
+        round_trips,
+        wall_s,
+        us_per_round_trip: wall_s * 1e6 / round_trips.max(1) as f64,
+        pinned_cpu: cpu,
+    })
+}
