@@ -8,7 +8,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use protocol::link::Role;
 use protocol::{Link, LinkAddress};
-use tokio::time::{Instant, sleep_until};
+use tokio::time::Instant;
 
 use crate::faults::FaultConfig;
 use crate::pipeline::{BaudQueue, CommandPath, LatencyQueue};
@@ -133,9 +133,11 @@ impl Outlet {
     }
 }
 
-async fn wake_at(t: Option<Instant>) {
+/// Waits for the queue's next due time with the kernel's high-resolution timer (a latency of
+/// 2 ms must not become 3 on tokio's 1 ms wheel).
+async fn wake_at(timer: &mut protocol::shell::PreciseTimer, t: Option<Instant>) -> Result<()> {
     match t {
-        Some(t) => sleep_until(t).await,
+        Some(t) => timer.sleep_until(t).await.context("the latency timer"),
         None => std::future::pending().await,
     }
 }
@@ -226,6 +228,8 @@ pub async fn run(
     let (mut buf, mut cbuf) = (vec![0u8; 4096], vec![0u8; 4096]);
     let mut chunks = Vec::new();
     let (mut pty_backlog_dropped, mut pty_discards) = (0, 0u64);
+    let mut gps_timer = protocol::shell::PreciseTimer::new().context("creating a timer")?;
+    let mut cmd_timer = protocol::shell::PreciseTimer::new().context("creating a timer")?;
     loop {
         let wake_gps = outlet.next_wake();
         let wake_cmd = cmd_out.as_ref().and_then(|o| o.next_wake());
@@ -265,8 +269,14 @@ pub async fn run(
                     }
                 }
             }
-            _ = wake_at(wake_gps) => outlet.wake().await?,
-            _ = wake_at(wake_cmd) => if let Some(o) = cmd_out.as_mut() { o.wake().await? },
+            r = wake_at(&mut gps_timer, wake_gps) => {
+                r?;
+                outlet.wake().await?
+            }
+            r = wake_at(&mut cmd_timer, wake_cmd) => {
+                r?;
+                if let Some(o) = cmd_out.as_mut() { o.wake().await? }
+            }
             _ = &mut shutdown => break,
         }
     }

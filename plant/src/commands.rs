@@ -92,6 +92,11 @@ impl CommandIntake {
         self.decoder = FrameDecoder::with_key(key);
     }
 
+    /// The fix the last applied frame answered.
+    pub fn last_applied_fix_ms(&self) -> Option<u32> {
+        self.last_fix_ms
+    }
+
     /// The plant has published the fix of `fix_time_ms`; frames may answer it from now on.
     pub fn published(&mut self, fix_time_ms: u32) {
         self.latest_published_ms = Some(fix_time_ms);

@@ -143,9 +143,13 @@ pub async fn run(
     let mut buf = vec![0u8; 2048];
     let wall = Instant::now();
     let mut jitter_ms = vec![];
+    let mut latency_ms = vec![];
+    let mut published: std::collections::VecDeque<(u32, Instant)> = Default::default();
     let mut last_command = Instant::now();
     let mut idled = false;
     let mut interrupted = false;
+    // Publications to tens of µs, not to tokio's 1 ms timer wheel (real time only).
+    let mut timer = protocol::shell::PreciseTimer::new().context("creating the timer")?;
     tracing::info!(scenario = %scenario.name, clock = opts.clock.name(), gps = links.gps.name(), commands = links.commands.name(), "plant running");
     'outer: while !run.done() {
         match opts.clock {
@@ -184,10 +188,18 @@ pub async fn run(
             Clock::Realtime => {
                 let due = wall + Duration::from_secs_f64(run.time());
                 tokio::select! {
-                    _ = sleep_until(due) => {
+                    r = timer.sleep_until(due) => {
+                        r.context("the publication timer")?;
                         if run.is_fix_time() {
                             jitter_ms.push((Instant::now() - due).as_secs_f64() * 1e3);
                             publish(&mut run, &mut links).await?;
+                            if let Some(ms) = run.pending_fix_ms() {
+                                published.push_back((ms, Instant::now()));
+                                // The answer to a fix 64 publications old is not coming.
+                                if published.len() > 64 {
+                                    published.pop_front();
+                                }
+                            }
                         }
                         if last_command.elapsed() > opts.command_timeout {
                             if !idled {
@@ -203,11 +215,21 @@ pub async fn run(
                         if n == 0 {
                             bail!("the command link {} closed", links.commands.name());
                         }
-                        let applied_before = run.command_counters().applied;
+                        let (applied_before, answered_before) =
+                            (run.command_counters().applied, run.last_applied_fix_ms());
                         take_commands(&mut run, links.commands.is_datagram(), &buf[..n]);
                         if run.command_counters().applied > applied_before {
                             last_command = Instant::now();
                             idled = false;
+                            let answered = run.last_applied_fix_ms();
+                            if answered != answered_before
+                                && let Some(at) = published
+                                    .iter()
+                                    .find(|(ms, _)| Some(*ms) == answered)
+                                    .map(|p| p.1)
+                            {
+                                latency_ms.push(at.elapsed().as_secs_f64() * 1e3);
+                            }
                         }
                     }
                     _ = &mut shutdown => {
@@ -228,6 +250,9 @@ pub async fn run(
         jitter_ms.sort_by(f64::total_cmp);
         summary.publish_jitter_p50_ms = percentile(&jitter_ms, 0.5);
         summary.publish_jitter_p99_ms = percentile(&jitter_ms, 0.99);
+        latency_ms.sort_by(f64::total_cmp);
+        summary.command_latency_p50_ms = percentile(&latency_ms, 0.5);
+        summary.command_latency_p99_ms = percentile(&latency_ms, 0.99);
     }
     Ok(summary)
 }

@@ -39,6 +39,11 @@ pub struct Summary {
     /// Publication jitter in real time, ms (p50, p99); absent in lockstep.
     pub publish_jitter_p50_ms: Option<f64>,
     pub publish_jitter_p99_ms: Option<f64>,
+    /// Real time: from a fix's publication to the plant applying the command answering it, ms.
+    #[serde(default)]
+    pub command_latency_p50_ms: Option<f64>,
+    #[serde(default)]
+    pub command_latency_p99_ms: Option<f64>,
     /// The plant process's peak resident memory, MB (filled by its shell).
     #[serde(default)]
     pub peak_rss_mb: Option<f64>,
@@ -74,6 +79,10 @@ impl Summary {
             (Some(a), Some(b)) => format!("; publication jitter p50 {a:.2} ms, p99 {b:.2} ms"),
             _ => String::new(),
         };
+        let latency = match (self.command_latency_p50_ms, self.command_latency_p99_ms) {
+            (Some(a), Some(b)) => format!("; fix to applied command p50 {a:.2} ms, p99 {b:.2} ms"),
+            _ => String::new(),
+        };
         let settled = self.settled();
         let stopped = if self.interrupted {
             ", INTERRUPTED before the scenario's end"
@@ -82,7 +91,7 @@ impl Summary {
         };
         format!(
             "{} ({}), seed {}{stopped}\n\
-             {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}\n\
+             {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}{latency}\n\
              Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half\n\
              {settled}; second half within {:.2} m and {:.1}°\n\
              trajectory sha256 {}",
@@ -281,6 +290,16 @@ impl PlantRun {
 
     /// Decodes command bytes and applies what is accepted; returns true when one of them
     /// answered the pending fix.
+    /// The fix published last and not answered yet (UTC ms of day).
+    pub fn pending_fix_ms(&self) -> Option<u32> {
+        self.pending_fix_ms
+    }
+
+    /// The fix the last applied command answered (UTC ms of day).
+    pub fn last_applied_fix_ms(&self) -> Option<u32> {
+        self.intake.last_applied_fix_ms()
+    }
+
     /// Applies only command frames tagged under `key` (see `protocol::frame::FrameKey`).
     pub fn set_frame_key(&mut self, key: Option<protocol::frame::FrameKey>) {
         self.intake.set_key(key);
@@ -361,6 +380,8 @@ impl PlantRun {
             fixes_unanswered: self.fixes_unanswered + u64::from(self.pending_fix_ms.is_some()),
             publish_jitter_p50_ms: None,
             publish_jitter_p99_ms: None,
+            command_latency_p50_ms: None,
+            command_latency_p99_ms: None,
             peak_rss_mb: None,
         })
     }

@@ -263,6 +263,12 @@ fn realtime_20_s_publishes_100_fixes_and_reports_jitter() {
             >= s["publish_jitter_p50_ms"].as_f64().unwrap()
     );
     assert_eq!(s["clock"], "realtime");
+    // From a fix's publication to the plant applying the answer (the test's responder).
+    let (l50, l99) = (
+        s["command_latency_p50_ms"].as_f64().unwrap(),
+        s["command_latency_p99_ms"].as_f64().unwrap(),
+    );
+    assert!(l50 > 0.0 && l99 >= l50, "{l50} {l99}");
 }
 
 #[test]

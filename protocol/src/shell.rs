@@ -30,6 +30,66 @@ pub fn exit_with_parent() {
     }
 }
 
+#[cfg(all(feature = "shell", target_os = "linux"))]
+/// A sleep to an absolute deadline with the kernel's high-resolution timer (a timerfd woken
+/// through tokio's reactor) instead of tokio's 1 ms timer wheel: the plant's publications and
+/// the bridge's latency queue are paced to tens of microseconds, not to the next millisecond.
+pub struct PreciseTimer {
+    fd: tokio::io::unix::AsyncFd<TimerFdHandle>,
+}
+
+#[cfg(all(feature = "shell", target_os = "linux"))]
+/// tokio's `AsyncFd` wants `AsRawFd`; nix's `TimerFd` offers `AsFd`.
+struct TimerFdHandle(nix::sys::timerfd::TimerFd);
+
+#[cfg(all(feature = "shell", target_os = "linux"))]
+impl std::os::fd::AsRawFd for TimerFdHandle {
+    fn as_raw_fd(&self) -> std::os::fd::RawFd {
+        use std::os::fd::AsFd;
+        self.0.as_fd().as_raw_fd()
+    }
+}
+
+#[cfg(all(feature = "shell", target_os = "linux"))]
+impl PreciseTimer {
+    pub fn new() -> std::io::Result<Self> {
+        use nix::sys::timerfd::{ClockId, TimerFd, TimerFlags};
+        let fd = TimerFd::new(
+            ClockId::CLOCK_MONOTONIC,
+            TimerFlags::TFD_NONBLOCK | TimerFlags::TFD_CLOEXEC,
+        )?;
+        // Deprecated because a borrowed fd could be closed while registered (tokio#8587);
+        // this handle owns its timerfd (an OwnedFd) for the AsyncFd's whole life, so it cannot.
+        // The sound replacement, AsyncFd::register, is `unsafe`, which the workspace forbids.
+        #[allow(deprecated)]
+        let fd = tokio::io::unix::AsyncFd::new(TimerFdHandle(fd))?;
+        Ok(Self { fd })
+    }
+
+    /// Returns at `deadline` (at once if it has passed).
+    pub async fn sleep_until(&mut self, deadline: tokio::time::Instant) -> std::io::Result<()> {
+        use nix::sys::time::TimeSpec;
+        use nix::sys::timerfd::{Expiration, TimerSetTimeFlags};
+        let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+        if left.is_zero() {
+            return Ok(());
+        }
+        self.fd.get_ref().0.set(
+            Expiration::OneShot(TimeSpec::from(left)),
+            TimerSetTimeFlags::empty(),
+        )?;
+        loop {
+            let mut guard = self.fd.readable().await?;
+            // Non-blocking: EAGAIN until it has fired.
+            match guard.get_inner().0.wait() {
+                Ok(()) => return Ok(()),
+                Err(nix::errno::Errno::EAGAIN) => guard.clear_ready(),
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+}
+
 /// Reads a shared frame key (see [`crate::frame::FrameKey::from_file_bytes`]); the error names
 /// the file.
 pub fn load_frame_key(path: &Path) -> Result<crate::frame::FrameKey, String> {
