@@ -253,6 +253,7 @@ pub async fn run(
         latency_ms.sort_by(f64::total_cmp);
         summary.command_latency_p50_ms = percentile(&latency_ms, 0.5);
         summary.command_latency_p99_ms = percentile(&latency_ms, 0.99);
+        summary.timing = Some(crate::run::TimingHistograms::of(&jitter_ms, &latency_ms));
     }
     Ok(summary)
 }

@@ -15,6 +15,37 @@ use crate::scenario::Scenario;
 use crate::simulation::{Plant, PlantError};
 use crate::truth::TruthRecorder;
 
+/// Counts per bin of [`TimingHistograms::BIN_MS`] from 0, the last bin holding everything
+/// beyond.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct TimingHistograms {
+    pub bin_ms: f64,
+    pub publish_jitter: Vec<u64>,
+    pub command_latency: Vec<u64>,
+}
+
+impl TimingHistograms {
+    /// 20 µs bins up to 2 ms: the aims are 0.2 ms of jitter and 1 ms of latency at p99.
+    pub const BIN_MS: f64 = 0.02;
+    pub const BINS: usize = 100;
+
+    pub fn of(jitter_ms: &[f64], latency_ms: &[f64]) -> Self {
+        let count = |v: &[f64]| {
+            let mut h = vec![0u64; Self::BINS + 1];
+            for &x in v {
+                let i = ((x.max(0.0) / Self::BIN_MS) as usize).min(Self::BINS);
+                h[i] += 1;
+            }
+            h
+        };
+        Self {
+            bin_ms: Self::BIN_MS,
+            publish_jitter: count(jitter_ms),
+            command_latency: count(latency_ms),
+        }
+    }
+}
+
 /// The end-of-run summary, printed by the plant (and by `hil`). Units: SI, Ē in kJ.
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct Summary {
@@ -44,6 +75,9 @@ pub struct Summary {
     pub command_latency_p50_ms: Option<f64>,
     #[serde(default)]
     pub command_latency_p99_ms: Option<f64>,
+    /// Real time: both as histograms, for the report.
+    #[serde(default)]
+    pub timing: Option<TimingHistograms>,
     /// The plant process's peak resident memory, MB (filled by its shell).
     #[serde(default)]
     pub peak_rss_mb: Option<f64>,
@@ -382,6 +416,7 @@ impl PlantRun {
             publish_jitter_p99_ms: None,
             command_latency_p50_ms: None,
             command_latency_p99_ms: None,
+            timing: None,
             peak_rss_mb: None,
         })
     }

@@ -205,6 +205,40 @@ fn grid(file: &Path, rows_cols: (usize, usize), panels: Vec<Panel>) -> Result<()
     Ok(())
 }
 
+/// A real-time run's timing: the publication jitter and the fix-to-applied-command latency,
+/// as histograms (counts per bin; the last bin is everything beyond).
+fn timing_plot(file: &Path, h: &plant::run::TimingHistograms) -> Result<()> {
+    let root = BitMapBackend::new(file, (1200, 400)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let areas = root.split_evenly((1, 2));
+    let steps = |counts: &[u64]| -> Curve {
+        counts
+            .iter()
+            .enumerate()
+            .flat_map(|(i, &c)| {
+                let (x0, x1) = (i as f64 * h.bin_ms, (i + 1) as f64 * h.bin_ms);
+                [(x0, c as f64), (x1, c as f64)]
+            })
+            .collect()
+    };
+    panel(
+        &areas[0],
+        "publication jitter (late by)",
+        "ms",
+        "fixes",
+        &[("", steps(&h.publish_jitter))],
+    )?;
+    panel(
+        &areas[1],
+        "fix published → its command applied",
+        "ms",
+        "fixes",
+        &[("", steps(&h.command_latency))],
+    )?;
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
+
 /// Plots of one run, and `summary.md` with the summary's figures.
 pub fn run_report(
     dir: &Path,
@@ -313,7 +347,11 @@ pub fn run_report(
             ),
         ],
     )?;
-    let md = summary.markdown();
+    let mut md = summary.markdown();
+    if let Some(h) = &summary.plant.timing {
+        timing_plot(&dir.join("timing.png"), h)?;
+        md.push_str("\n![real-time timing](timing.png)\n");
+    }
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
     Ok(())
 }

@@ -582,3 +582,34 @@ fn bench_ipc_runs_its_ring_and_leaves_nothing_behind() {
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
+
+#[test]
+fn a_real_time_report_draws_the_jitter_and_latency_histograms() {
+    let dir = std::env::temp_dir().join(format!("rt-report-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let v = json(&hil(&[
+        "run",
+        "--quiet",
+        "--json",
+        "--clock",
+        "realtime",
+        "--duration",
+        "3",
+        "--report",
+        dir.to_str().unwrap(),
+    ]));
+    let h = &v["timing"];
+    let fixes: u64 = h["publish_jitter"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_u64().unwrap())
+        .sum();
+    assert_eq!(fixes, v["fixes_sent"].as_u64().unwrap(), "{h}");
+    assert!(v["command_latency_p99_ms"].as_f64().is_some());
+    let png = std::fs::metadata(dir.join("timing.png")).unwrap();
+    assert!(png.len() > 5_000);
+    let md = std::fs::read_to_string(dir.join("summary.md")).unwrap();
+    assert!(md.contains("timing.png"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
