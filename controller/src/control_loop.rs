@@ -109,6 +109,16 @@ struct HeadingSample {
     receiver_time_of_day: Option<f64>,
 }
 
+/// A sentence's time and position, when it has all three.
+fn timed_fix(
+    time: Option<protocol::nmea::TimeOfDay>,
+    lat: Option<f64>,
+    lon: Option<f64>,
+) -> Option<(f64, u32, f64, f64)> {
+    let (t, lat, lon) = (time?, lat?, lon?);
+    Some((t.0, t.millis(), lat, lon))
+}
+
 /// A sentence for a log line: printable, and short.
 fn quoted(line: &[u8]) -> String {
     let text: String = String::from_utf8_lossy(&line[..line.len().min(100)])
@@ -116,6 +126,16 @@ fn quoted(line: &[u8]) -> String {
         .map(|c| if c.is_control() { '.' } else { c })
         .collect();
     format!("{text:?}")
+}
+
+/// The plausibility checks that count their refusals in a row (see [`Plausibility`]).
+///
+/// [`Plausibility`]: crate::config::Plausibility
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Check {
+    FixTime,
+    Position,
+    Heading,
 }
 
 /// Safe-state reasons.
@@ -141,10 +161,8 @@ pub struct ControlLoop {
     /// UTC time of day (that of the next timed sentence).
     heading: Option<HeadingSample>,
     refusals: RefusalLog,
-    /// Refusals in a row, per plausibility check: the fix time, the position gate, the heading.
-    time_run: u32,
-    gate_run: u32,
-    heading_run: u32,
+    /// Refusals in a row, per plausibility [`Check`].
+    runs: [u32; 3],
     /// Time of the last accepted fix: unwrapped UTC seconds, and UTC ms of day.
     last_fix: Option<(f64, u32)>,
     last_fix_mono_s: Option<f64>,
@@ -186,9 +204,7 @@ impl ControlLoop {
             law: LawState::default(),
             heading: None,
             refusals: RefusalLog::default(),
-            time_run: 0,
-            gate_run: 0,
-            heading_run: 0,
+            runs: [0; 3],
             last_fix: None,
             last_fix_mono_s: None,
             started_s: None,
@@ -276,21 +292,11 @@ impl ControlLoop {
             Ok(GpsdReport::Heading(h)) => self.on_heading(h, now_s),
             Ok(GpsdReport::Fix(f)) if input == Input::Position => {
                 self.note_receiver_time(Some(protocol::nmea::TimeOfDay(f.time_of_day_s)));
-                if self.cfg.accepted_gga_qualities.contains(&f.quality) {
-                    self.on_fix(f.time_of_day_s, f.time_ms, f.lat_deg, f.lon_deg, now_s);
-                } else {
-                    self.refuse(Refusal::RefusedQuality, now_s, |cfg| {
-                        format!(
-                            "gpsd TPV as quality {} is not in accepted_gga_qualities {:?}",
-                            f.quality, cfg.accepted_gga_qualities
-                        )
-                    });
-                }
+                let fix = (f.time_of_day_s, f.time_ms, f.lat_deg, f.lon_deg);
+                self.on_position(true, f.quality, Some(fix), now_s, || "gpsd's TPV".into());
             }
             Ok(GpsdReport::NoFix) if input == Input::Position => {
-                self.refuse(Refusal::NoFix, now_s, |_| {
-                    "gpsd reports no fix (TPV mode < 2)".into()
-                })
+                self.on_position(false, 0, None, now_s, || "gpsd's TPV (mode < 2)".into())
             }
             Ok(_) => self.counters.other_sentences += 1,
         }
@@ -337,50 +343,57 @@ impl ControlLoop {
                 if input == Input::Position
                     && self.cfg.position_sentence == PositionSentence::Gga =>
             {
-                match (gga.has_fix(), gga.time, gga.lat_deg, gga.lon_deg) {
-                    (true, ..) if !self.cfg.accepted_gga_qualities.contains(&gga.quality) => self
-                        .refuse(Refusal::RefusedQuality, now_s, |cfg| {
-                            format!(
-                                "GGA quality {} is not in accepted_gga_qualities {:?}: {}",
-                                gga.quality,
-                                cfg.accepted_gga_qualities,
-                                quoted(line)
-                            )
-                        }),
-                    (true, Some(t), Some(lat), Some(lon)) => {
-                        self.on_fix(t.0, t.millis(), lat, lon, now_s)
-                    }
-                    _ => self.refuse(Refusal::NoFix, now_s, |_| {
-                        format!("the receiver reports no fix: {}", quoted(line))
-                    }),
-                }
+                let fix = timed_fix(gga.time, gga.lat_deg, gga.lon_deg);
+                self.on_position(gga.has_fix(), gga.quality, fix, now_s, || {
+                    format!("GGA {}", quoted(line))
+                })
             }
             Ok(Sentence::Rmc { rmc, .. })
                 if input == Input::Position
                     && self.cfg.position_sentence == PositionSentence::Rmc =>
             {
-                match (rmc.valid, rmc.time, rmc.lat_deg, rmc.lon_deg) {
-                    // The RMC's mode judged by the same list as GGA's quality (E → 6, S → 8…).
-                    (true, ..) if !self.cfg.accepted_gga_qualities.contains(&rmc.quality()) => {
-                        self.refuse(Refusal::RefusedQuality, now_s, |cfg| {
-                            format!(
-                                "RMC mode {} (quality {}) is not in accepted_gga_qualities {:?}: {}",
-                                rmc.mode.map_or('-', char::from),
-                                rmc.quality(),
-                                cfg.accepted_gga_qualities,
-                                quoted(line)
-                            )
-                        })
-                    }
-                    (true, Some(t), Some(lat), Some(lon)) => {
-                        self.on_fix(t.0, t.millis(), lat, lon, now_s)
-                    }
-                    _ => self.refuse(Refusal::NoFix, now_s, |_| {
-                        format!("the receiver reports no fix: {}", quoted(line))
-                    }),
-                }
+                // The RMC's mode judged by the same list as GGA's quality (E → 6, S → 8…).
+                let fix = timed_fix(rmc.time, rmc.lat_deg, rmc.lon_deg);
+                self.on_position(rmc.valid, rmc.quality(), fix, now_s, || {
+                    format!(
+                        "RMC with mode {}: {}",
+                        rmc.mode.map_or('-', char::from),
+                        quoted(line)
+                    )
+                })
             }
             Ok(_) => self.counters.other_sentences += 1,
+        }
+    }
+
+    /// A position report from any source (GGA, RMC, gpsd's TPV), judged one way: no fix, a
+    /// fix of a quality not steered by, or a fix (time of day, its ms, lat, lon) for
+    /// [`Self::on_fix`]. `what` names the report in the first warning of each kind.
+    fn on_position(
+        &mut self,
+        has_fix: bool,
+        quality: u8,
+        fix: Option<(f64, u32, f64, f64)>,
+        now_s: f64,
+        what: impl FnOnce() -> String,
+    ) {
+        match fix {
+            _ if !has_fix => self.refuse(Refusal::NoFix, now_s, |_| {
+                format!("the receiver reports no fix: {}", what())
+            }),
+            _ if !self.cfg.accepted_gga_qualities.contains(&quality) => {
+                self.refuse(Refusal::RefusedQuality, now_s, |cfg| {
+                    format!(
+                        "{} as quality {quality} is not in accepted_gga_qualities {:?}",
+                        what(),
+                        cfg.accepted_gga_qualities
+                    )
+                })
+            }
+            Some((tod, ms, lat, lon)) => self.on_fix(tod, ms, lat, lon, now_s),
+            None => self.refuse(Refusal::NoFix, now_s, |_| {
+                format!("the receiver reports no fix: {}", what())
+            }),
         }
     }
 
@@ -421,17 +434,26 @@ impl ControlLoop {
         }
     }
 
-    /// Whether a run of `run` refusals has reached `resync_after`: then the caller believes
-    /// the receiver again (counted, logged).
-    fn resync_due(&mut self, run: u32, what: &str) -> bool {
-        if run < self.cfg.plausibility.resync_after {
+    /// One more refusal in a row by `check`. Returns whether the run has reached
+    /// `resync_after`: then the caller believes the receiver instead (counted, logged) and the
+    /// run starts again.
+    fn refused_in_a_row(&mut self, check: Check) -> bool {
+        let run = &mut self.runs[check as usize];
+        *run += 1;
+        if *run < self.cfg.plausibility.resync_after {
             return false;
         }
-        self.counters.resyncs += 1;
         tracing::warn!(
-            "{run} {what} refusals in a row: believing the receiver again, estimator restarted"
+            "{run} {check:?} refusals in a row: believing the receiver again, estimator restarted"
         );
+        *run = 0;
+        self.counters.resyncs += 1;
         true
+    }
+
+    /// `check` passed: its run of refusals is over.
+    fn passed(&mut self, check: Check) {
+        self.runs[check as usize] = 0;
     }
 
     fn on_heading(&mut self, heading_deg: f64, now_s: f64) {
@@ -444,8 +466,7 @@ impl ControlLoop {
             let allowed = (pl.max_yaw_rate_dps * dt + pl.heading_noise_margin_deg).to_radians();
             let jump = wrap_pi(psi - prev.psi_unwrapped).abs();
             if jump > allowed {
-                self.heading_run += 1;
-                if !self.resync_due(self.heading_run, "heading") {
+                if !self.refused_in_a_row(Check::Heading) {
                     self.refuse(Refusal::ImplausibleHeading, now_s, |cfg| {
                         format!(
                             "a heading {:.1}° from the last within {dt:.2} s (max_yaw_rate_dps = {})",
@@ -456,10 +477,9 @@ impl ControlLoop {
                     return;
                 }
                 // Re-anchored: the unwrap goes on from here, the ψ estimate starts again.
-                self.heading_run = 0;
                 self.estimators[2].restart();
             } else {
-                self.heading_run = 0;
+                self.passed(Check::Heading);
             }
         }
         let unwrapped = match self.heading {
@@ -597,8 +617,7 @@ impl ControlLoop {
             };
             match verdict {
                 Some(kind) => {
-                    self.time_run += 1;
-                    if !self.resync_due(self.time_run, "fix time") {
+                    if !self.refused_in_a_row(Check::FixTime) {
                         self.refuse(kind, now_s, |cfg| {
                             format!(
                                 "a fix at {t:.2} s after one at {prev:.2} s, {wall:.2} s of wall \
@@ -610,7 +629,7 @@ impl ControlLoop {
                     }
                     resync = true;
                 }
-                None => self.time_run = 0,
+                None => self.passed(Check::FixTime),
             }
         }
         let Some(heading) = self.heading else {
@@ -647,8 +666,7 @@ impl ControlLoop {
             let predicted = r.filtered.xy() + r.rate.xy() * (t - prev);
             let miss = (measured.xy() - predicted).norm();
             if miss > self.cfg.plausibility.position_gate_m {
-                self.gate_run += 1;
-                if !self.resync_due(self.gate_run, "position") {
+                if !self.refused_in_a_row(Check::Position) {
                     self.refuse(Refusal::ImplausiblePosition, now_s, |cfg| {
                         format!(
                             "a fix {miss:.1} m from where the platform should be \
@@ -660,23 +678,17 @@ impl ControlLoop {
                 }
                 resync = true;
             } else {
-                self.gate_run = 0;
+                self.passed(Check::Position);
             }
         }
         if resync {
-            self.time_run = 0;
-            self.gate_run = 0;
+            // Believed again at one check: a new start for both position checks.
+            self.passed(Check::FixTime);
+            self.passed(Check::Position);
         }
         let t = self.day_clock.unwrap(time_of_day_s);
         let dt = self.last_fix.map(|(prev, _)| t - prev);
-        let gap = resync || dt.is_none_or(|d| d > self.cfg.gap_s);
-        if gap && dt.is_some() && !resync {
-            self.counters.gaps += 1;
-            tracing::warn!(
-                "fix gap of {:.2} s: differentiator reset",
-                dt.unwrap_or_default()
-            );
-        }
+        let gap = dt.is_none_or(|d| d > self.cfg.gap_s);
         if resync {
             // A new time base or a position believed again: the estimates start from here
             // (the heading's too: its filter's clock is the fixes').
@@ -684,10 +696,16 @@ impl ControlLoop {
                 e.restart();
             }
         } else if gap {
+            if let Some(d) = dt {
+                self.counters.gaps += 1;
+                tracing::warn!("fix gap of {d:.2} s: differentiator reset");
+            }
             for e in &mut self.estimators {
                 e.reset();
             }
         }
+        // The first fix, the first after a gap and the first believed again integrate nothing.
+        let fresh_start = gap || resync;
         self.last_fix = Some((t, time_ms));
         self.last_fix_mono_s = Some(now_s);
         if self.safe.take().is_some() {
@@ -706,8 +724,7 @@ impl ControlLoop {
             pose: filtered,
             pose_rate: rate,
             target: self.target,
-            // The first fix (and the first after a gap) integrates nothing.
-            dt_s: if gap { 0.0 } else { dt.unwrap_or(0.0) },
+            dt_s: if fresh_start { 0.0 } else { dt.unwrap_or(0.0) },
             saturated: self.last_saturated,
         };
         let demand = control_law(

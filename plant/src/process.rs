@@ -104,16 +104,6 @@ async fn publish(run: &mut PlantRun, links: &mut Links) -> Result<()> {
     Ok(())
 }
 
-/// A datagram is decoded on its own (nothing kept for the next: see
-/// [`protocol::FrameDecoder::push_datagram`]); a stream's bytes continue the last call's.
-fn take_commands(run: &mut PlantRun, datagram: bool, bytes: &[u8]) {
-    if datagram {
-        run.on_command_datagram(bytes);
-    } else {
-        run.on_command_bytes(bytes);
-    }
-}
-
 fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
     if sorted.is_empty() {
         return None;
@@ -165,7 +155,7 @@ pub async fn run(
                                 if n == 0 {
                                     bail!("the command link {} closed", links.commands.name());
                                 }
-                                take_commands(&mut run, links.commands.is_datagram(), &buf[..n]);
+                                run.on_commands(&buf[..n], links.commands.is_datagram());
                             }
                             _ = sleep_until(deadline) => match opts.unanswered {
                                 Unanswered::Fail => bail!(
@@ -217,7 +207,7 @@ pub async fn run(
                         }
                         let (applied_before, answered_before) =
                             (run.command_counters().applied, run.last_applied_fix_ms());
-                        take_commands(&mut run, links.commands.is_datagram(), &buf[..n]);
+                        run.on_commands(&buf[..n], links.commands.is_datagram());
                         if run.command_counters().applied > applied_before {
                             last_command = Instant::now();
                             idled = false;

@@ -343,12 +343,10 @@ impl PlantRun {
         self.on_commands(bytes, false)
     }
 
-    /// As [`PlantRun::on_command_bytes`], for one datagram (nothing carried to the next).
-    pub fn on_command_datagram(&mut self, datagram: &[u8]) -> bool {
-        self.on_commands(datagram, true)
-    }
-
-    fn on_commands(&mut self, bytes: &[u8], datagram: bool) -> bool {
+    /// As [`PlantRun::on_command_bytes`], for bytes of a link of either kind: a datagram
+    /// (`datagram`: decoded on its own, nothing carried to the next; see
+    /// `protocol::FrameDecoder::push_datagram`) or a stream's next bytes.
+    pub fn on_commands(&mut self, bytes: &[u8], datagram: bool) -> bool {
         let mut answered = false;
         let (plant, pending) = (&mut self.plant, &mut self.pending_fix_ms);
         let on_accepted = |a: crate::commands::Accepted| {

@@ -10,9 +10,6 @@
 use serde::Deserialize;
 use thiserror::Error;
 
-/// What a client asks gpsd for on connecting: JSON reports from every device.
-pub const WATCH_JSON: &str = "?WATCH={\"enable\":true,\"json\":true}\n";
-
 /// gpsd's own reports stay well under this (a SKY with 64 satellites is ≈ 7 KiB).
 pub const MAX_REPORT_BYTES: usize = 16 * 1024;
 
@@ -241,7 +238,10 @@ mod tests {
 
     #[test]
     fn the_watch_command_asks_for_what_the_link_carries() {
-        assert_eq!(watch_command(false, None), WATCH_JSON);
+        assert_eq!(
+            watch_command(false, None),
+            "?WATCH={\"enable\":true,\"json\":true}\n"
+        );
         let w = watch_command(true, Some("/dev/ttyUSB0"));
         let v: serde_json::Value =
             serde_json::from_str(w.trim().strip_prefix("?WATCH=").unwrap()).unwrap();

@@ -366,6 +366,20 @@ async fn accept_writers(
     }
 }
 
+/// Sends `batch` (if any) when `due_s` after `start` comes; false once the reader is gone.
+async fn send_when_due(
+    tx: &mpsc::Sender<std::io::Result<Vec<u8>>>,
+    start: tokio::time::Instant,
+    due_s: f64,
+    batch: &mut Vec<u8>,
+) -> bool {
+    if batch.is_empty() {
+        return true;
+    }
+    tokio::time::sleep_until(start + Duration::from_secs_f64(due_s)).await;
+    tx.send(Ok(std::mem::take(batch))).await.is_ok()
+}
+
 /// Replays a log at its own pace ([`LogReplay`]), then ends.
 async fn replay_file(
     mut file: tokio::fs::File,
@@ -376,6 +390,8 @@ async fn replay_file(
     let mut replay = LogReplay::new(rate);
     let start = tokio::time::Instant::now();
     let mut buf = vec![0u8; 64 * 1024];
+    // The lines of one read, end to end, and where each ends and is due.
+    let (mut text, mut ends) = (Vec::new(), Vec::<(usize, f64)>::new());
     // Lines due at the same time go out as one chunk.
     let mut batch: Vec<u8> = Vec::new();
     let mut batch_due = 0.0;
@@ -387,36 +403,35 @@ async fn replay_file(
                 return;
             }
         };
-        let mut lines: Vec<(Vec<u8>, f64)> = Vec::new();
+        let mut take = |l: &[u8], due: f64| {
+            text.extend_from_slice(l);
+            ends.push((text.len(), due));
+        };
         if n == 0 {
-            replay.finish(|l, due| lines.push((l.to_vec(), due)));
+            replay.finish(&mut take);
         } else {
-            replay.push(&buf[..n], |l, due| lines.push((l.to_vec(), due)));
+            replay.push(&buf[..n], &mut take);
         }
-        for (line, due) in lines {
-            if due > batch_due && !batch.is_empty() {
-                tokio::time::sleep_until(start + Duration::from_secs_f64(batch_due)).await;
-                if tx.send(Ok(std::mem::take(&mut batch))).await.is_err() {
-                    return;
-                }
+        let mut from = 0;
+        for &(end, due) in &ends {
+            if due > batch_due && !send_when_due(&tx, start, batch_due, &mut batch).await {
+                return;
             }
             batch_due = due;
-            batch.extend_from_slice(&line);
-            if batch.len() >= READ_CHUNK {
-                tokio::time::sleep_until(start + Duration::from_secs_f64(batch_due)).await;
-                if tx.send(Ok(std::mem::take(&mut batch))).await.is_err() {
-                    return;
-                }
+            batch.extend_from_slice(&text[from..end]);
+            from = end;
+            if batch.len() >= READ_CHUNK && !send_when_due(&tx, start, batch_due, &mut batch).await
+            {
+                return;
             }
         }
+        text.clear();
+        ends.clear();
         if n == 0 {
             break;
         }
     }
-    if !batch.is_empty() {
-        tokio::time::sleep_until(start + Duration::from_secs_f64(batch_due)).await;
-        let _ = tx.send(Ok(batch)).await;
-    }
+    let _ = send_when_due(&tx, start, batch_due, &mut batch).await;
     let s = replay.stats;
     tracing::info!(
         lines = s.lines,

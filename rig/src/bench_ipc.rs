@@ -74,10 +74,7 @@ pub fn run(round_trips: u64, cpu: Option<usize>) -> Result<BenchIpc> {
             .spawn()
             .context("starting a bench node")?;
         if let Some(c) = cpu {
-            let mut set = nix::sched::CpuSet::new();
-            let _ = set.set(c).and_then(|_| {
-                nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(child.id() as i32), &set)
-            });
+            crate::launcher::pin(Some(child.id()), c, "a bench node");
         }
         Ok(Reap(child))
     };
@@ -85,10 +82,7 @@ pub fn run(round_trips: u64, cpu: Option<usize>) -> Result<BenchIpc> {
     let _bridge = spawn(bridge_in, controller_in, EPOCH_BYTES)?;
     let _controller = spawn(controller_in, plant_in, FRAME_BYTES)?;
     if let Some(c) = cpu {
-        let mut set = nix::sched::CpuSet::new();
-        let _ = set
-            .set(c)
-            .and_then(|_| nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set));
+        crate::launcher::pin(Some(0), c, "hil bench-ipc");
     }
     let epoch = vec![0xAAu8; EPOCH_BYTES];
     let mut buf = [0u8; 2048];

@@ -216,9 +216,9 @@ pub fn lockstep_cpu() -> Option<usize> {
         .find(|&c| set.is_set(c).unwrap_or(false))
 }
 
-/// Pins process `pid` to `cpu`; a failure (a CPU not allowed here) is logged, not fatal: the
-/// run is as correct, only slower.
-fn pin(pid: Option<u32>, cpu: usize, name: &str) {
+/// Pins process `pid` (0: this one) to `cpu`; a failure (a CPU not allowed here) is logged,
+/// not fatal: the run is as correct, only slower.
+pub fn pin(pid: Option<u32>, cpu: usize, name: &str) {
     let Some(pid) = pid else { return };
     let mut set = nix::sched::CpuSet::new();
     let r = set
