@@ -7,7 +7,7 @@ use crate::ControllerConfig;
 use crate::process::{Links, run_logged};
 use anyhow::{Context, Result};
 use clap::Parser;
-use protocol::LinkAddress;
+use links::LinkAddress;
 
 /// The platform's dynamic-positioning controller (Vlachos & Papadopoulos 2015, §4 and §6.1).
 ///
@@ -17,7 +17,7 @@ use protocol::LinkAddress;
 /// It takes its time from the GPS sentences only, so it runs the same against the simulated
 /// plant, recorded data, or real receivers.
 #[derive(Parser, Debug)]
-#[command(name = "controller", version, about, long_about, after_help = protocol::address::LINKS_HELP)]
+#[command(name = "controller", version, about, long_about, after_help = links::address::LINKS_HELP)]
 struct Cli {
     /// Position input (a link: see below): udp://HOST:PORT (bound and listened on),
     /// serial:///dev/PATH?baud=N, tcp://HOST:10110, tcp-server://HOST:PORT, gpsd://HOST (TPV
@@ -83,9 +83,9 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    protocol::shell::init_tracing("info");
+    links::supervision::init_tracing("info");
     let cli = Cli::parse_from(args);
-    protocol::shell::exit_with_parent();
+    links::supervision::exit_with_parent();
     let mut cfg = match &cli.config {
         Some(p) => ControllerConfig::load(p)?,
         None => ControllerConfig::default(),
@@ -140,23 +140,23 @@ where
         if let Some((_, p)) = pty.first() {
             let _ = writeln!(std::io::stderr(), "jets pty: {p}");
         }
-        protocol::shell::announce_ready(cli.ready_file.as_deref(), &pty)
+        links::supervision::announce_ready(cli.ready_file.as_deref(), &pty)
             .context("writing --ready-file")?;
         let counters = run_logged(
             cfg,
             links,
             cli.log,
             cli.mcap,
-            protocol::shell::shutdown_signal(),
+            links::supervision::shutdown_signal(),
         )
         .await?;
         let json = serde_json::to_string(&counters)?;
         if let Some(p) = &cli.summary_file {
-            protocol::shell::write_file_atomically(p, &json)
+            links::supervision::write_file_atomically(p, &json)
                 .with_context(|| format!("writing {}", p.display()))?;
         }
         if cli.json {
-            protocol::shell::print_out(&(json + "\n")).context("writing the counters to stdout")?;
+            links::supervision::print_out(&(json + "\n")).context("writing the counters to stdout")?;
         }
         Ok(())
     })

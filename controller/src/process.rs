@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use protocol::address::Carries;
-use protocol::link::Role;
-use protocol::{Link, LinkAddress};
+use links::address::Carries;
+use links::link::Role;
+use links::{Link, LinkAddress};
 use tokio::time::Instant;
 
 use crate::config::ControllerConfig;
@@ -139,7 +139,7 @@ pub async fn run_logged(
         None => None,
     };
     let key = match &cfg.auth_key_file {
-        Some(p) => Some(protocol::shell::load_frame_key(p).map_err(anyhow::Error::msg)?),
+        Some(p) => Some(links::supervision::load_frame_key(p).map_err(anyhow::Error::msg)?),
         None => None,
     };
     let mut core = ControlLoop::new(cfg)?;
@@ -240,7 +240,7 @@ pub async fn run_logged(
         let n = m.finish()?;
         tracing::info!("MCAP log: {n} messages");
     }
-    core.counters.peak_rss_mb = protocol::shell::peak_rss_mb();
+    core.counters.peak_rss_mb = links::supervision::peak_rss_mb();
     tracing::info!("controller stopped: {}", core.counters.human());
     Ok(core.counters)
 }

@@ -1,11 +1,11 @@
-//! The controller's part of a run's MCAP log (see `protocol::mcap_log`): the sentences as it
+//! The controller's part of a run's MCAP log (see `record::mcap_log`): the sentences as it
 //! received them, each fix's estimate, demand and allocation with the fix itself for the Map
 //! panel, and every command as it was written. Log times are the fixes' UTC (the receivers'
 //! clock, on the last RMC's date), so the controller's log and the plant's share one timeline.
 
 use std::path::Path;
 
-use protocol::mcap_log::{
+use record::mcap_log::{
     COMMAND_SENT, CONTROLLER, GPS_RECEIVED, GPS_RECEIVED_FIX, McapLog, McapLogError, location_fix,
 };
 use protocol::nmea::LineFramer;

@@ -8,8 +8,8 @@
 use std::time::{Duration, Instant};
 
 use controller::{ControlLoop, ControllerConfig, Input};
-use protocol::link::Role;
-use protocol::{Link, LinkAddress};
+use links::link::Role;
+use links::{Link, LinkAddress};
 
 fn address(var: &str) -> Option<LinkAddress> {
     let v = std::env::var(var).ok()?;

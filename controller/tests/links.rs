@@ -6,7 +6,8 @@ use std::time::Duration;
 use controller::ControllerConfig;
 use controller::process::{Links, run};
 use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
-use protocol::{Link, LocalFrame};
+use links::Link;
+use protocol::LocalFrame;
 use tokio::io::AsyncWriteExt;
 use tokio::net::UdpSocket;
 use tokio_serial::SerialStream;
@@ -55,8 +56,8 @@ where
         heading: None,
         jets,
         jets_pty: None,
-        position_carries: protocol::address::Carries::Bytes,
-        heading_carries: protocol::address::Carries::Bytes,
+        position_carries: links::address::Carries::Bytes,
+        heading_carries: links::address::Carries::Bytes,
     };
     let task = tokio::spawn(run(ControllerConfig::default(), links, None, async {
         let _ = stop_rx.await;
@@ -132,7 +133,7 @@ async fn frames_via(addr: &str, feed_to: impl FnOnce(u16) -> Feed) -> Vec<Vec<u8
         .and_then(|(_, p)| p.parse().ok())
         .unwrap_or(0);
     let feed = feed_to(port);
-    let position = Link::open(&addr.parse().unwrap(), protocol::link::Role::Receive)
+    let position = Link::open(&addr.parse().unwrap(), links::link::Role::Receive)
         .await
         .unwrap();
     frames_through(position, move |e| feed.send(e)).await

@@ -18,10 +18,10 @@ use rand::RngExt;
 use rand::rngs::ChaCha8Rng;
 
 use controller::{ControlLoop, ControllerConfig, Input};
-use protocol::address::Carries;
+use links::address::Carries;
+use links::replay::{LogReplay, MAX_REPLAY_LINE_BYTES};
 use protocol::nmea::{
     GgaFields, LineFramer, MAX_LINE_BYTES, RmcFields, TimeOfDay, parse_sentence_with_limit,
-    replay::{LogReplay, MAX_REPLAY_LINE_BYTES},
     write_gga, write_hdt, write_rmc, write_ths,
 };
 use protocol::{FrameDecoder, JetCommandFrame};
@@ -396,7 +396,7 @@ fn main() {
             std::process::exit(2);
         }
         let mut campaign = Campaign {
-            rng: protocol::seeds::rng_for(cli.seed, protocol::seeds::Stream::Fuzz),
+            rng: record::seeds::rng_for(cli.seed, record::seeds::Stream::Fuzz),
             controller: ControlLoop::new(ControllerConfig::default()).expect("defaults"),
             now: 0.0,
         };

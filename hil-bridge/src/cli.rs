@@ -6,7 +6,7 @@ use crate::faults::FaultConfig;
 use crate::process::{Options, announce_ready, run};
 use anyhow::{Context, Result};
 use clap::Parser;
-use protocol::LinkAddress;
+use links::LinkAddress;
 
 /// Sits on the GPS path of the rig (the paper's §6.2): adds to each position (GGA, RMC) the
 /// noise of a real stationary receiver's recording at that time, and to each heading (HDT,
@@ -16,7 +16,7 @@ use protocol::LinkAddress;
 /// pseudo-terminal, prints "pty: /dev/pts/N" on stderr and writes there, for the controller to open as
 /// a serial port.
 #[derive(Parser, Debug)]
-#[command(name = "hil-bridge", version, about, long_about, after_help = protocol::address::LINKS_HELP)]
+#[command(name = "hil-bridge", version, about, long_about, after_help = links::address::LINKS_HELP)]
 struct Cli {
     /// Where sentences come from (a link: see below), e.g. udp://HOST:PORT (bound),
     /// serial:///dev/PATH?baud=N, tcp://HOST:10110, gpsd://HOST?nmea or file://LOG?rate=1.
@@ -131,9 +131,9 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    protocol::shell::init_tracing("info");
+    links::supervision::init_tracing("info");
     let cli = Cli::parse_from(args);
-    protocol::shell::exit_with_parent();
+    links::supervision::exit_with_parent();
     let mut faults: FaultConfig = match &cli.faults {
         Some(p) => {
             let text =
@@ -207,17 +207,17 @@ where
     let summary = rt.block_on(run(
         opts,
         |pty| announce_ready(ready_file.as_deref(), pty),
-        protocol::shell::shutdown_signal(),
+        links::supervision::shutdown_signal(),
     ))?;
     if let Some(p) = &cli.summary_file {
-        protocol::shell::write_file_atomically(p, &serde_json::to_string(&summary)?)
+        links::supervision::write_file_atomically(p, &serde_json::to_string(&summary)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }
     if cli.json {
-        protocol::shell::print_out(&(serde_json::to_string(&summary)? + "\n"))
+        links::supervision::print_out(&(serde_json::to_string(&summary)? + "\n"))
             .context("writing the summary to stdout")?;
     } else {
-        protocol::shell::say(&format!(
+        links::supervision::say(&format!(
             "hil-bridge: {}",
             serde_json::to_string_pretty(&summary)?
         ));

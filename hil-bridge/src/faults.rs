@@ -1,7 +1,7 @@
 //! Faults on the GPS path (and, optionally, the command path), decided by a seeded RNG so a
 //! run is reproducible: dropouts (a probability per epoch, or scheduled windows), corrupted
 //! bytes at a rate, duplicated and reordered datagrams. Latency and the baud-rate limit are
-//! applied by the shell ([`crate::pipeline::BaudQueue`] holds the sans-IO part of the latter).
+//! applied by the shell (`links::SerialLine` holds the sans-IO part of the latter).
 
 use serde::{Deserialize, Serialize};
 

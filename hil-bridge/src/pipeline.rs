@@ -27,7 +27,7 @@ pub struct PathCounters {
     pub reordered: u64,
 }
 
-pub use protocol::seeds::{Stream, rng_for};
+pub use record::seeds::{Stream, rng_for};
 
 /// Byte- and chunk-level faults shared by both paths.
 #[derive(Debug)]
@@ -195,8 +195,7 @@ impl CommandPath {
     }
 }
 
-/// Chunks each due at a time, in order, with their total size: what the baud and latency
-/// queues both hold.
+/// Chunks each due at a time, in order, with their total size: what the latency queue holds.
 #[derive(Debug, Default)]
 struct TimedChunks {
     queue: VecDeque<(f64, Vec<u8>)>,
@@ -221,71 +220,6 @@ impl TimedChunks {
         } else {
             None
         }
-    }
-}
-
-/// The most line time a baud-limited queue holds, s: what cannot be sent within it is
-/// dropped (counted), so the lag stays bounded when the load exceeds the line. 1 s costs
-/// 7° of phase margin at the loop's crossover (ω_c = 3.06 ω_n = 0.12 rad/s at ω_n 0.04) and
-/// stays within the controller's 2 s fix timeout; a longer queue only delivers older fixes.
-pub const MAX_QUEUE_LAG_S: f64 = 1.0;
-
-/// A serial line of limited rate with a bounded send queue (8N1: 10 bits a byte).
-#[derive(Debug)]
-pub struct BaudQueue {
-    bytes_per_s: f64,
-    capacity: usize,
-    queue: TimedChunks,
-    line_free_at: f64,
-    pub dropped_chunks: u64,
-    pub dropped_bytes: u64,
-}
-
-impl BaudQueue {
-    /// A line of `baud` (8N1: 10 bits a byte) whose queue holds at most `capacity_bytes` and
-    /// at most [`MAX_QUEUE_LAG_S`] of line time.
-    pub fn new(baud: u32, capacity_bytes: usize) -> Self {
-        let bytes_per_s = baud as f64 / 10.0;
-        Self {
-            bytes_per_s,
-            capacity: capacity_bytes.min((bytes_per_s * MAX_QUEUE_LAG_S).ceil() as usize),
-            queue: TimedChunks::default(),
-            line_free_at: 0.0,
-            dropped_chunks: 0,
-            dropped_bytes: 0,
-        }
-    }
-
-    pub fn bytes_per_s(&self) -> f64 {
-        self.bytes_per_s
-    }
-
-    pub fn queued_bytes(&self) -> usize {
-        self.queue.bytes
-    }
-
-    /// Queues a chunk at time `now_s`; false (and counted) when it does not fit.
-    pub fn push(&mut self, now_s: f64, chunk: Vec<u8>) -> bool {
-        if self.queue.bytes + chunk.len() > self.capacity {
-            self.dropped_chunks += 1;
-            self.dropped_bytes += chunk.len() as u64;
-            return false;
-        }
-        let start = self.line_free_at.max(now_s);
-        let done = start + chunk.len() as f64 / self.bytes_per_s;
-        self.line_free_at = done;
-        self.queue.push(done, chunk);
-        true
-    }
-
-    /// When the head chunk has finished crossing the wire.
-    pub fn next_ready_at(&self) -> Option<f64> {
-        self.queue.next_due()
-    }
-
-    /// The head chunk if it has crossed the wire by `now_s`.
-    pub fn pop_ready(&mut self, now_s: f64) -> Option<Vec<u8>> {
-        self.queue.pop_due(now_s)
     }
 }
 
@@ -351,52 +285,10 @@ mod tests {
         assert_eq!(q.pop_ready(2.0), Some(vec![4; 40]));
         assert_eq!(q.next_ready_at(), None);
     }
-
-    #[test]
-    fn baud_queue_paces_and_bounds() {
-        let mut q = BaudQueue::new(9600, 1000);
-        assert!(q.push(0.0, vec![b'x'; 480]));
-        assert!(q.push(0.0, vec![b'y'; 480]));
-        assert!(!q.push(0.0, vec![b'z'; 100]), "over the 1000-byte bound");
-        assert_eq!(q.dropped_chunks, 1);
-        assert!(q.pop_ready(0.49).is_none());
-        assert_eq!(
-            q.pop_ready(0.5).unwrap().len(),
-            480,
-            "480 bytes take 0.5 s at 960 B/s"
-        );
-        assert_eq!(q.next_ready_at(), Some(1.0));
-        assert!(q.queued_bytes() <= 1000);
-    }
 }
 
 #[cfg(test)]
 mod chunk_fault_tests {
-    #[test]
-    fn a_line_that_cannot_carry_the_load_drops_and_its_lag_stays_under_a_second() {
-        use super::{BaudQueue, MAX_QUEUE_LAG_S};
-        // GGA + RMC + HDT at 5 Hz (170 B an epoch, 850 B/s) on a 2400-baud line (240 B/s).
-        let mut q = BaudQueue::new(2400, 2048);
-        let mut worst_lag: f64 = 0.0;
-        for k in 0..300 {
-            let now = 0.2 * k as f64;
-            while q.pop_ready(now).is_some() {}
-            for _ in 0..3 {
-                q.push(now, vec![b'x'; 57]);
-            }
-            worst_lag = worst_lag.max(
-                q.next_ready_at()
-                    .map_or(0.0, |_| q.queued_bytes() as f64 / q.bytes_per_s()),
-            );
-        }
-        assert!(worst_lag <= MAX_QUEUE_LAG_S + 0.25, "lag {worst_lag} s");
-        assert!(
-            q.dropped_chunks > 500,
-            "{} chunks dropped",
-            q.dropped_chunks
-        );
-    }
-
     use super::*;
     use crate::noise_injector::NoiseInjector;
 

@@ -6,12 +6,14 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use protocol::link::Role;
-use protocol::{Link, LinkAddress};
+use links::link::Role;
+use links::{Link, LinkAddress};
 use tokio::time::Instant;
 
 use crate::faults::FaultConfig;
-use crate::pipeline::{BaudQueue, CommandPath, LatencyQueue};
+use links::SerialLine;
+
+use crate::pipeline::{CommandPath, LatencyQueue};
 
 pub use crate::setup::{BridgeSummary, HEADING_FALLBACK, NoiseSummary, build_injector};
 
@@ -34,11 +36,11 @@ pub struct Options {
 const MAX_DELAYED_BYTES: usize = 1 << 20;
 
 /// Writes delayed and rate-limited chunks to one link: the IO around the sans-IO
-/// [`LatencyQueue`] and [`BaudQueue`], on one clock (seconds since `epoch`).
+/// [`LatencyQueue`] and [`SerialLine`], on one clock (seconds since `epoch`).
 struct Outlet {
     link: Link,
     delay: Option<LatencyQueue>,
-    baud: Option<BaudQueue>,
+    baud: Option<SerialLine>,
     epoch: Instant,
     warned_overload: bool,
     /// Bytes offered to the line, for the load warning.
@@ -52,7 +54,9 @@ impl Outlet {
             link,
             delay: (faults.latency_ms > 0.0)
                 .then(|| LatencyQueue::new(faults.latency_ms / 1e3, MAX_DELAYED_BYTES)),
-            baud: faults.baud.map(|b| BaudQueue::new(b, faults.queue_bytes)),
+            baud: faults
+                .baud
+                .map(|b| SerialLine::new(b).with_capacity(faults.queue_bytes)),
             epoch,
             warned_overload: false,
             offered_bytes: 0,
@@ -97,7 +101,7 @@ impl Outlet {
                     );
                     self.warned_load = true;
                 }
-                if !q.push(now, chunk) && !self.warned_overload {
+                if !q.send(now, chunk) && !self.warned_overload {
                     tracing::warn!(
                         "the sentence load exceeds the line's capacity ({:.0} B/s): queue full, chunks dropped",
                         q.bytes_per_s()
@@ -111,7 +115,7 @@ impl Outlet {
 
     fn next_wake(&self) -> Option<Instant> {
         let d = self.delay.as_ref().and_then(|q| q.next_ready_at());
-        let b = self.baud.as_ref().and_then(|q| q.next_ready_at());
+        let b = self.baud.as_ref().and_then(|q| q.next_due());
         let due = match (d, b) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
@@ -125,7 +129,7 @@ impl Outlet {
             self.enqueue(c).await?;
         }
         let t = self.now();
-        while let Some(c) = self.baud.as_mut().and_then(|q| q.pop_ready(t)) {
+        while let Some(c) = self.baud.as_mut().and_then(|q| q.pop_due(t)) {
             self.link
                 .send(&c)
                 .await
@@ -172,7 +176,7 @@ pub async fn run(
         opts.seed,
         &opts.faults,
     )?;
-    if opts.from.carries() == protocol::address::Carries::GpsdJson {
+    if opts.from.carries() == links::address::Carries::GpsdJson {
         anyhow::bail!(
             "--from {}: the bridge passes NMEA sentences, and gpsd's default stream is JSON; \
              ask gpsd for its NMEA with {}?nmea",
@@ -223,15 +227,15 @@ pub async fn run(
     let (mut buf, mut cbuf) = (vec![0u8; 4096], vec![0u8; 4096]);
     let mut chunks = Vec::new();
     let (mut pty_backlog_dropped, mut pty_discards) = (0, 0u64);
-    let mut gps_timer = protocol::shell::PreciseTimer::new().context("creating a timer")?;
+    let mut gps_timer = links::supervision::PreciseTimer::new().context("creating a timer")?;
     let mut mcap = match &opts.mcap {
-        Some(p) => Some(protocol::mcap_log::SentenceLog::create(
+        Some(p) => Some(record::mcap_log::SentenceLog::create(
             p,
-            protocol::mcap_log::GPS_BRIDGED,
+            record::mcap_log::GPS_BRIDGED,
         )?),
         None => None,
     };
-    let mut cmd_timer = protocol::shell::PreciseTimer::new().context("creating a timer")?;
+    let mut cmd_timer = links::supervision::PreciseTimer::new().context("creating a timer")?;
     loop {
         let wake_gps = outlet.next_wake();
         let wake_cmd = cmd_out.as_ref().and_then(|o| o.next_wake());
@@ -301,7 +305,7 @@ pub async fn run(
         queue_dropped_bytes: qb,
         latency_dropped_chunks: outlet.delay_dropped(),
         pty_backlog_dropped_bytes: pty_backlog_dropped,
-        peak_rss_mb: protocol::shell::peak_rss_mb(),
+        peak_rss_mb: links::supervision::peak_rss_mb(),
         injector: gps.injector.counters,
     })
 }
@@ -315,5 +319,5 @@ pub fn announce_ready(ready_file: Option<&std::path::Path>, pty: Option<&str>) -
         let _ = err.flush();
     }
     let extra: Vec<(&str, &str)> = pty.map(|p| ("pty", p)).into_iter().collect();
-    protocol::shell::announce_ready(ready_file, &extra).context("writing --ready-file")
+    links::supervision::announce_ready(ready_file, &extra).context("writing --ready-file")
 }

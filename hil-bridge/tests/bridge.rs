@@ -279,10 +279,10 @@ fn load_of_gga_rmc_hdt_at_5_hz_against_9600_baud() {
     );
     assert!((0.75..0.95).contains(&fraction), "{fraction}");
     // And a queue bounded at 2 kB under 4800 baud (twice the capacity) drops, never grows.
-    let mut q = hil_bridge::pipeline::BaudQueue::new(4800, 2048);
+    let mut q = links::SerialLine::new(4800).with_capacity(2048);
     for k in 0..500 {
-        q.push(k as f64 * 0.2, vec![b'x'; (load / 5.0) as usize]);
-        while q.pop_ready(k as f64 * 0.2).is_some() {}
+        q.send(k as f64 * 0.2, vec![b'x'; (load / 5.0) as usize]);
+        while q.pop_due(k as f64 * 0.2).is_some() {}
         assert!(q.queued_bytes() <= 2048);
     }
     assert!(q.dropped_chunks > 100);

@@ -7,14 +7,14 @@ use crate::Scenario;
 use crate::process::{Clock, Links, Options, Unanswered, run};
 use anyhow::{Context, Result};
 use clap::Parser;
-use protocol::LinkAddress;
+use links::LinkAddress;
 
 /// The plant of the HIL rig: integrates the platform, its three pump-jets and the sea, wind
 /// and waves of a scenario, publishes what the GPS receivers would (NMEA GGA, RMC, HDT at
 /// 5 Hz) and applies the jet-command frames it receives through the actuator dynamics.
 /// At the end (or on SIGINT/SIGTERM) the truth log is flushed and a summary printed.
 #[derive(Parser, Debug)]
-#[command(name = "plant", version, about, long_about, after_help = protocol::address::LINKS_HELP)]
+#[command(name = "plant", version, about, long_about, after_help = links::address::LINKS_HELP)]
 struct Cli {
     /// Scenario file (TOML), e.g. fixtures/scenarios/paper-fig16.toml.
     #[arg(long)]
@@ -86,9 +86,9 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    protocol::shell::init_tracing("info");
+    links::supervision::init_tracing("info");
     let cli = Cli::parse_from(args);
-    protocol::shell::exit_with_parent();
+    links::supervision::exit_with_parent();
     let mut scenario = Scenario::load(&cli.scenario)?;
     if let Some(d) = cli.duration {
         crate::scenario::check_duration("--duration", d).map_err(anyhow::Error::msg)?;
@@ -103,7 +103,7 @@ where
         commands_format: cli.commands_format,
         mcap: cli.mcap.clone(),
         frame_key: match &cli.auth_key_file {
-            Some(p) => Some(protocol::shell::load_frame_key(p).map_err(anyhow::Error::msg)?),
+            Some(p) => Some(links::supervision::load_frame_key(p).map_err(anyhow::Error::msg)?),
             None => None,
         },
     };
@@ -113,12 +113,12 @@ where
         .context("starting the runtime")?;
     let summary = rt.block_on(async {
         let links = Links::open(&cli.gps, cli.heading_gps.as_ref(), &cli.commands).await?;
-        protocol::shell::announce_ready(cli.ready_file.as_deref(), &[])
+        links::supervision::announce_ready(cli.ready_file.as_deref(), &[])
             .context("writing --ready-file")?;
-        run(&scenario, opts, links, protocol::shell::shutdown_signal()).await
+        run(&scenario, opts, links, links::supervision::shutdown_signal()).await
     })?;
     if let Some(p) = &cli.summary_file {
-        protocol::shell::write_file_atomically(p, &serde_json::to_string(&summary)?)
+        links::supervision::write_file_atomically(p, &serde_json::to_string(&summary)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }
     let text = if cli.json {
@@ -126,6 +126,6 @@ where
     } else {
         summary.human()
     };
-    protocol::shell::print_out(&(text + "\n")).context("writing the summary to stdout")?;
+    links::supervision::print_out(&(text + "\n")).context("writing the summary to stdout")?;
     Ok(())
 }

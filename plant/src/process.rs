@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use protocol::link::Role;
-use protocol::{Link, LinkAddress};
+use links::link::Role;
+use links::{Link, LinkAddress};
 use tokio::time::{Instant, sleep_until};
 
 use crate::gps::GpsEmulator;
@@ -217,10 +217,10 @@ pub async fn run(
     let mut pacer = (opts.clock == Clock::Realtime
         && opts.commands_format == protocol::adam4024::JetsFormat::Adam4024
         && scenario.adam4024.pace_line)
-        .then(|| protocol::adam4024::LinePacer::new(scenario.adam4024.baud));
-    let mut line_timer = protocol::shell::PreciseTimer::new().context("creating the timer")?;
+        .then(|| links::SerialLine::new(scenario.adam4024.baud));
+    let mut line_timer = links::supervision::PreciseTimer::new().context("creating the timer")?;
     // Publications to tens of µs, not to tokio's 1 ms timer wheel (real time only).
-    let mut timer = protocol::shell::PreciseTimer::new().context("creating the timer")?;
+    let mut timer = links::supervision::PreciseTimer::new().context("creating the timer")?;
     tracing::info!(scenario = %scenario.name, clock = opts.clock.name(), gps = links.gps.name(), commands = links.commands.name(), "plant running");
     'outer: while !run.done() {
         match opts.clock {
@@ -298,7 +298,12 @@ pub async fn run(
                             bail!("the command link {} closed", links.commands.name());
                         }
                         match pacer.as_mut() {
-                            Some(p) => p.push(wall.elapsed().as_secs_f64(), &buf[..n]),
+                            Some(p) => p.write_lines(
+                                wall.elapsed().as_secs_f64(),
+                                &buf[..n],
+                                b'\r',
+                                4 * protocol::adam4024::MAX_LINE,
+                            ),
                             None => {
                                 let datagram = links.commands.is_datagram();
                                 intake.take(&mut run, &mut links.commands, &buf[..n], datagram).await?;
@@ -332,7 +337,7 @@ pub async fn run(
         .context("closing the truth log")?;
     summary.commands.foreign = links.commands.foreign();
     summary.interrupted = interrupted;
-    summary.peak_rss_mb = protocol::shell::peak_rss_mb();
+    summary.peak_rss_mb = links::supervision::peak_rss_mb();
     if opts.clock == Clock::Realtime {
         jitter_ms.sort_by(f64::total_cmp);
         summary.publish_jitter_p50_ms = percentile(&jitter_ms, 0.5);
@@ -343,7 +348,7 @@ pub async fn run(
         summary.command_latency_p99_ms = percentile(latency_ms, 0.99);
         summary.timing = Some(crate::run::TimingHistograms::of(&jitter_ms, latency_ms));
         if let (Some(p), Some(a)) = (&pacer, summary.adam4024.as_mut()) {
-            a.paced_lines_dropped = p.dropped_lines;
+            a.paced_lines_dropped = p.dropped_chunks;
         }
     }
     Ok(summary)

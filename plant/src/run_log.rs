@@ -1,10 +1,10 @@
-//! The plant's part of a run's MCAP log (see `protocol::mcap_log`): every integration step's
+//! The plant's part of a run's MCAP log (see `record::mcap_log`): every integration step's
 //! truth and pose, the sentences as published with the antenna's true position, and every
 //! command as applied. Log times: the scenario's UTC date and time plus simulated time.
 
 use std::path::Path;
 
-use protocol::mcap_log::{
+use record::mcap_log::{
     COMMAND_APPLIED, GPS_PUBLISHED, GPS_PUBLISHED_FIX, McapLog, McapLogError, TRUTH, TRUTH_POSE,
     location_fix, planar_pose,
 };

@@ -28,7 +28,7 @@ pub enum PlantError {
     Config(String),
 }
 
-pub use protocol::seeds::{Stream, rng_for};
+pub use record::seeds::{Stream, rng_for};
 /// How often the wave phasors are recomputed from sines and cosines rather than rotated.
 const REANCHOR_STEPS: u64 = 200;
 

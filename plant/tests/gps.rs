@@ -105,7 +105,7 @@ fn need(tool: &str) {
 /// a network).
 enum Feed {
     Pty(tokio_serial::SerialStream),
-    Link(protocol::Link),
+    Link(links::Link),
 }
 
 impl Feed {
@@ -136,7 +136,7 @@ async fn gpsd_reads_the_plants_sentences_from_a_tcp_server_link() {
         .unwrap()
         .port();
     let addr = format!("tcp-server://127.0.0.1:{port}").parse().unwrap();
-    let link = protocol::Link::open(&addr, protocol::link::Role::Send)
+    let link = links::Link::open(&addr, links::link::Role::Send)
         .await
         .unwrap();
     gpsd_reports_match_the_published_epochs(&format!("tcp://127.0.0.1:{port}"), Feed::Link(link))

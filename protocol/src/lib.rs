@@ -1,27 +1,21 @@
-//! What crosses the rig's wires, and nothing of physics: NMEA 0183 sentences (parsing with
-//! checksums and limits, writing, line framing), WGS84 lat/lon ⇄ local metres, the jet-command
-//! frame, the ADAM-4024 analog-output modules' ASCII protocol, gpsd's JSON reports, the named random streams every part of the rig seeds from, and
-//! link addresses (`udp://`, `serial://`, `tcp://`, `tcp-server://`, `gpsd://`, `file://`) with
-//! their async opening.
+//! What crosses the rig's wires, and nothing of how it travels: NMEA 0183 sentences (parsing
+//! with checksums and limits, writing, line framing), gpsd's JSON reports, WGS84 lat/lon ⇄
+//! local metres (the one unit conversion at the wire's edge that needs a model), the
+//! jet-command frame, and the ADAM-4024 analog-output modules' ASCII protocol.
 //!
-//! Everything but `link` and half of [`shell`] is sans-IO: functions and state machines fed
-//! bytes. Those two are the `shell` feature (on by default); without it the crate has no tokio.
+//! Everything here is sans-IO, by construction: the crate depends on no async runtime and
+//! opens nothing; its parsers are fed bytes, never panic and hold a bounded number of them
+//! (`dp-fuzz` runs each). How bytes travel (addresses, links, a serial line's timing, a log's
+//! replay) is the `links` crate's; what a run leaves behind (MCAP, the random streams that
+//! identify it) is `record`'s.
+
+#![warn(missing_docs)]
 
 pub mod adam4024;
-pub mod address;
 pub mod frame;
 pub mod geodesy;
 pub mod gpsd;
-#[cfg(feature = "shell")]
-pub mod link;
-#[cfg(feature = "shell")]
-pub mod mcap_log;
 pub mod nmea;
-pub mod seeds;
-pub mod shell;
 
-pub use address::{AddressError, LinkAddress};
 pub use frame::{FrameDecoder, FrameError, JetCommandFrame};
 pub use geodesy::{LocalFrame, Site};
-#[cfg(feature = "shell")]
-pub use link::{Link, LinkError};

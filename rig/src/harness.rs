@@ -167,7 +167,7 @@ pub fn simulate_logged(
     )?;
     let estimator = controller.estimator.kind.name();
     let key = match &controller.auth_key_file {
-        Some(p) => Some(protocol::shell::load_frame_key(p).map_err(anyhow::Error::msg)?),
+        Some(p) => Some(links::supervision::load_frame_key(p).map_err(anyhow::Error::msg)?),
         None => None,
     };
     let jets_format = controller.jets_format;
@@ -188,9 +188,9 @@ pub fn simulate_logged(
         ))),
         None => None,
     };
-    let mut log_error: Option<protocol::mcap_log::McapLogError> = None;
+    let mut log_error: Option<record::mcap_log::McapLogError> = None;
     let failed = std::cell::RefCell::new(&mut log_error);
-    let note = |r: Result<(), protocol::mcap_log::McapLogError>| {
+    let note = |r: Result<(), record::mcap_log::McapLogError>| {
         if let Err(e) = r {
             failed.borrow_mut().get_or_insert(e);
         }
@@ -250,13 +250,13 @@ pub fn simulate_logged(
         controller_log.finish()?;
         let parts = [p.to_path_buf(), p.with_extension("controller.mcap")];
         let merged = p.with_extension("merged.mcap");
-        protocol::mcap_log::merge(&parts, &merged)?;
+        record::mcap_log::merge(&parts, &merged)?;
         std::fs::rename(&merged, p).with_context(|| format!("writing {}", p.display()))?;
         let _ = std::fs::remove_file(&parts[1]);
     }
     let core = core.into_inner();
     let mut summary = run.finish("lockstep", wall.elapsed().as_secs_f64())?;
-    summary.peak_rss_mb = protocol::shell::peak_rss_mb();
+    summary.peak_rss_mb = links::supervision::peak_rss_mb();
     let bridge = BridgeSummary {
         noise: noise_summary,
         gps: gps.counters,

@@ -75,9 +75,9 @@ impl Managed {
             // Its own process group: a Ctrl-C at the terminal reaches hil alone, which stops
             // the children in order (the plant first, so its summary is whole).
             .process_group(0)
-            // And it ends with hil, whatever kills hil (see protocol::shell::exit_with_parent).
+            // And it ends with hil, whatever kills hil (see links::supervision::exit_with_parent).
             .env(
-                protocol::shell::PARENT_PID_ENV,
+                links::supervision::PARENT_PID_ENV,
                 std::process::id().to_string(),
             )
             .kill_on_drop(true);
@@ -96,7 +96,7 @@ impl Managed {
             while let Ok(Some(l)) = lines.next_line().await {
                 if !quiet {
                     // Drained whether or not hil's own stderr is still open.
-                    protocol::shell::say(&format!("[{name}] {l}"));
+                    links::supervision::say(&format!("[{name}] {l}"));
                 }
                 let mut t = t2.lock().unwrap_or_else(|e| e.into_inner());
                 t.push_back(l);
@@ -532,7 +532,7 @@ async fn run_once(
     let controller_counters = serde_json::from_str(&text)
         .with_context(|| format!("the controller's summary is not one: {text:?}"))?;
     if let Some(out) = &opts.mcap {
-        protocol::mcap_log::merge(&mcap_parts, out)
+        record::mcap_log::merge(&mcap_parts, out)
             .with_context(|| format!("merging the processes' MCAP logs into {}", out.display()))?;
     }
     Ok(RunSummary {

@@ -26,7 +26,7 @@ use rig::sweep::{findings, load_sets, parse_grid};
 /// `println!` that returns an error when stdout is closed (`hil … | head`), not a panic.
 macro_rules! outln {
     ($($t:tt)*) => {
-        protocol::shell::print_out(&format!("{}\n", format_args!($($t)*)))
+        links::supervision::print_out(&format!("{}\n", format_args!($($t)*)))
             .context("writing to stdout")?
     };
 }
@@ -34,7 +34,7 @@ macro_rules! outln {
 /// `print!`, likewise.
 macro_rules! out {
     ($($t:tt)*) => {
-        protocol::shell::print_out(&format!($($t)*)).context("writing to stdout")?
+        links::supervision::print_out(&format!($($t)*)).context("writing to stdout")?
     };
 }
 
@@ -490,7 +490,7 @@ fn controller_for(a: &CommonArgs, s: &Scenario) -> Result<ControllerConfig> {
     c.adam4024 = s.plant.adam4024.clone();
     if let Some(p) = &a.auth_key_file {
         // Checked now, and absolute: the children run wherever hil does, but say it plainly.
-        protocol::shell::load_frame_key(p).map_err(anyhow::Error::msg)?;
+        links::supervision::load_frame_key(p).map_err(anyhow::Error::msg)?;
         c.auth_key_file = Some(std::path::absolute(p).unwrap_or_else(|_| p.clone()));
     }
     c.validate()?;
@@ -599,7 +599,7 @@ fn main() -> Result<()> {
     // The in-process controller's refusal warnings come at simulated time, thousands of
     // times faster than a person reads: its counters are in the summary's `controller`
     // instead (RUST_LOG=controller=warn brings them back).
-    protocol::shell::init_tracing("warn,controller::control_loop=error");
+    links::supervision::init_tracing("warn,controller::control_loop=error");
     rig::fixtures::init(cli.fixtures.as_deref())?;
     match cmd {
         RigCmd::Analyze(a) => analyze_command(&a)?,
@@ -770,7 +770,7 @@ fn main() -> Result<()> {
                 &s,
                 &cc,
                 &opts,
-                protocol::shell::shutdown_signal(),
+                links::supervision::shutdown_signal(),
             ))?;
             if let (Some(dir), Some(t)) = (&a.report, &truth) {
                 let every = s.steps_per_fix() as usize;

@@ -8,7 +8,6 @@
 
 mod framer;
 mod parse;
-pub mod replay;
 mod write;
 
 pub use framer::{LineFramer, MAX_LINE_BYTES};

@@ -21,7 +21,7 @@ use tokio::task::JoinHandle;
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
 pub use crate::address::{AddressError, Carries, DEFAULT_BAUD, LinkAddress};
-use crate::nmea::replay::LogReplay;
+use crate::replay::LogReplay;
 
 /// First reconnection delay; doubled after each failure up to [`BACKOFF_MAX`].
 pub const BACKOFF_MIN: Duration = Duration::from_millis(100);
@@ -544,7 +544,7 @@ impl Link {
                     });
                 }
                 let target = resolve(host, *port).await.map_err(tcp_err)?;
-                let hello = crate::gpsd::watch_command(*nmea, device.as_deref());
+                let hello = protocol::gpsd::watch_command(*nmea, device.as_deref());
                 let (tx, link) = incoming(name.clone());
                 Ok(link(Tasks(vec![tokio::spawn(read_reconnecting(
                     target,

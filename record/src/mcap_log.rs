@@ -197,9 +197,9 @@ pub fn planar_pose(ns: u64, frame: &str, x: f64, y: f64, yaw: f64) -> serde_json
 }
 
 /// UTC nanoseconds since 1970 of a civil date plus `seconds` (see
-/// [`crate::nmea::Date::unix_ns`]).
+/// [`protocol::nmea::Date::unix_ns`]).
 pub fn utc_ns(year: u16, month: u8, day: u8, seconds: f64) -> u64 {
-    crate::nmea::Date { year, month, day }.unix_ns(seconds)
+    protocol::nmea::Date { year, month, day }.unix_ns(seconds)
 }
 
 /// The receivers' own clock read off a stream of sentences, for a log's times where nothing
@@ -207,15 +207,15 @@ pub fn utc_ns(year: u16, month: u8, day: u8, seconds: f64) -> u64 {
 /// (1970-01-01 before one).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SentenceClock {
-    date: Option<(crate::nmea::Date, f64)>,
+    date: Option<(protocol::nmea::Date, f64)>,
     time_of_day_s: Option<f64>,
 }
 
 impl SentenceClock {
     /// Takes a sentence's time (and an RMC's date) in.
     pub fn observe(&mut self, line: &[u8]) {
-        use crate::nmea::Sentence;
-        match crate::nmea::parse_sentence(line) {
+        use protocol::nmea::Sentence;
+        match protocol::nmea::parse_sentence(line) {
             Ok(Sentence::Gga { gga, .. }) => {
                 if let Some(t) = gga.time {
                     self.time_of_day_s = Some(t.0);
@@ -236,7 +236,7 @@ impl SentenceClock {
     /// UTC nanoseconds of the last time seen (0 before any).
     pub fn utc_ns(&self) -> u64 {
         self.time_of_day_s
-            .map_or(0, |t| crate::nmea::Date::unix_ns_near(self.date, t))
+            .map_or(0, |t| protocol::nmea::Date::unix_ns_near(self.date, t))
     }
 }
 
@@ -247,7 +247,7 @@ impl SentenceClock {
 pub struct SentenceLog {
     log: McapLog,
     topic: Topic,
-    framer: crate::nmea::LineFramer,
+    framer: protocol::nmea::LineFramer,
     clock: SentenceClock,
     lines: Vec<String>,
 }
@@ -257,7 +257,7 @@ impl SentenceLog {
         Ok(Self {
             log: McapLog::create(path)?,
             topic,
-            framer: crate::nmea::LineFramer::new(),
+            framer: protocol::nmea::LineFramer::new(),
             clock: SentenceClock::default(),
             lines: Vec::new(),
         })
@@ -455,9 +455,9 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("s.mcap");
         let mut log = SentenceLog::create(&p, GPS_BRIDGED).unwrap();
-        let rmc = crate::nmea::sentence("GPRMC,120000.00,A,3637.2,N,02134.8,E,0.1,90.0,010626,,,A");
+        let rmc = protocol::nmea::sentence("GPRMC,120000.00,A,3637.2,N,02134.8,E,0.1,90.0,010626,,,A");
         let gga =
-            crate::nmea::sentence("GPGGA,120000.20,3637.2,N,02134.8,E,1,12,0.8,3.0,M,26.7,M,,");
+            protocol::nmea::sentence("GPGGA,120000.20,3637.2,N,02134.8,E,1,12,0.8,3.0,M,26.7,M,,");
         let bytes = format!("{rmc}{gga}$GPHDT,80.0,T*0B\r\n");
         // Split mid-sentence: lines span calls.
         let (a, b) = bytes.as_bytes().split_at(30);

@@ -8,7 +8,7 @@ use std::path::Path;
 /// Set by a supervisor (the `hil` launcher) to its own pid in its children's environment.
 pub const PARENT_PID_ENV: &str = "DP_HIL_PARENT_PID";
 
-#[cfg(feature = "shell")]
+#[cfg(feature = "io")]
 /// A supervised child (see [`PARENT_PID_ENV`]) asks the kernel for SIGTERM when its parent
 /// dies, so a `kill -9` of `hil` leaves nothing running: the child stops as on Ctrl-C, its
 /// summary written. If the parent is already gone (it died before this call), it exits now.
@@ -30,7 +30,7 @@ pub fn exit_with_parent() {
     }
 }
 
-#[cfg(all(feature = "shell", target_os = "linux"))]
+#[cfg(all(feature = "io", target_os = "linux"))]
 /// A sleep to an absolute deadline with the kernel's high-resolution timer (a timerfd woken
 /// through tokio's reactor) instead of tokio's 1 ms timer wheel: the plant's publications and
 /// the bridge's latency queue are paced to tens of microseconds, not to the next millisecond.
@@ -38,11 +38,11 @@ pub struct PreciseTimer {
     fd: tokio::io::unix::AsyncFd<TimerFdHandle>,
 }
 
-#[cfg(all(feature = "shell", target_os = "linux"))]
+#[cfg(all(feature = "io", target_os = "linux"))]
 /// tokio's `AsyncFd` wants `AsRawFd`; nix's `TimerFd` offers `AsFd`.
 struct TimerFdHandle(nix::sys::timerfd::TimerFd);
 
-#[cfg(all(feature = "shell", target_os = "linux"))]
+#[cfg(all(feature = "io", target_os = "linux"))]
 impl std::os::fd::AsRawFd for TimerFdHandle {
     fn as_raw_fd(&self) -> std::os::fd::RawFd {
         use std::os::fd::AsFd;
@@ -50,7 +50,7 @@ impl std::os::fd::AsRawFd for TimerFdHandle {
     }
 }
 
-#[cfg(all(feature = "shell", target_os = "linux"))]
+#[cfg(all(feature = "io", target_os = "linux"))]
 impl PreciseTimer {
     pub fn new() -> std::io::Result<Self> {
         use nix::sys::timerfd::{ClockId, TimerFd, TimerFlags};
@@ -102,12 +102,37 @@ impl PreciseTimer {
     }
 }
 
-/// Reads a shared frame key (see [`crate::frame::FrameKey::from_file_bytes`]); the error names
-/// the file.
-pub fn load_frame_key(path: &Path) -> Result<crate::frame::FrameKey, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("the key file {}: {e}", path.display()))?;
-    crate::frame::FrameKey::from_file_bytes(&bytes)
-        .map_err(|e| format!("the key file {}: {e}", path.display()))
+/// Why a shared frame key could not be loaded; both name the file.
+#[derive(Debug, thiserror::Error)]
+pub enum KeyFileError {
+    /// The file could not be read.
+    #[error("the key file {}: {source}", path.display())]
+    Read {
+        /// The file asked for.
+        path: std::path::PathBuf,
+        /// Why it could not be read.
+        source: std::io::Error,
+    },
+    /// The file was read but holds no usable key (too short).
+    #[error("the key file {}: {source}", path.display())]
+    Invalid {
+        /// The file asked for.
+        path: std::path::PathBuf,
+        /// What is wrong with its bytes.
+        source: protocol::FrameError,
+    },
+}
+
+/// Reads a shared frame key (see [`protocol::frame::FrameKey::from_file_bytes`]).
+pub fn load_frame_key(path: &Path) -> Result<protocol::frame::FrameKey, KeyFileError> {
+    let bytes = std::fs::read(path).map_err(|source| KeyFileError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    protocol::frame::FrameKey::from_file_bytes(&bytes).map_err(|source| KeyFileError::Invalid {
+        path: path.to_owned(),
+        source,
+    })
 }
 
 /// This process's peak resident memory so far, MB (Linux's VmHWM); none elsewhere.
@@ -137,7 +162,7 @@ pub fn say(line: &str) {
     let _ = writeln!(std::io::stderr().lock(), "{line}");
 }
 
-#[cfg(feature = "shell")]
+#[cfg(feature = "io")]
 /// Logs to stderr through `tracing`, filtered by `RUST_LOG` (default `default_filter`),
 /// coloured only on a terminal.
 pub fn init_tracing(default_filter: &str) {
@@ -151,7 +176,7 @@ pub fn init_tracing(default_filter: &str) {
         .init();
 }
 
-#[cfg(feature = "shell")]
+#[cfg(feature = "io")]
 /// Resolves on SIGINT or SIGTERM.
 pub async fn shutdown_signal() {
     let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {

@@ -7,7 +7,7 @@
 //! log's time of more than [`MAX_WAIT_S`] (a log spliced from two sessions, a receiver reset) or
 //! backwards is replayed without waiting, and counted.
 
-use super::{DayClock, Sentence, parse_sentence_with_limit};
+use protocol::nmea::{DayClock, Sentence, parse_sentence_with_limit};
 
 /// Longest line kept; longer ones (a binary blob without a newline) are dropped, counted.
 pub const MAX_REPLAY_LINE_BYTES: usize = 4096;
@@ -135,7 +135,7 @@ fn sentence_time(line: &[u8]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
+    use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
 
     fn gga(t: f64) -> String {
         write_gga(

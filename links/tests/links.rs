@@ -4,9 +4,9 @@
 
 use std::time::{Duration, Instant};
 
-use protocol::Link;
-use protocol::address::LinkAddress;
-use protocol::link::Role;
+use links::Link;
+use links::address::LinkAddress;
+use links::link::Role;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::time::timeout;
