@@ -156,7 +156,8 @@ where
                 .with_context(|| format!("writing {}", p.display()))?;
         }
         if cli.json {
-            links::supervision::print_out(&(json + "\n")).context("writing the counters to stdout")?;
+            links::supervision::print_out(&(json + "\n"))
+                .context("writing the counters to stdout")?;
         }
         Ok(())
     })

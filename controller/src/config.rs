@@ -384,7 +384,9 @@ impl ControllerConfig {
         pos("omega_n", self.omega_n)?;
         pos("fix_timeout_s", self.fix_timeout_s)?;
         if self.jets_format == JetsFormat::Adam4024 {
-            self.adam4024.validate().map_err(ConfigError::Invalid)?;
+            self.adam4024
+                .validate()
+                .map_err(|e| ConfigError::Invalid(e.to_string()))?;
             // The modules' watchdog is for a dead controller; a live one without fixes goes
             // safe after fix_timeout_s and keeps writing idle every 0.1 s tick.
             if self.adam4024.watchdog_s <= self.fix_timeout_s + 0.1 {

@@ -6,9 +6,9 @@
 
 use nalgebra::{Vector2, Vector3};
 
+use links::address::Carries;
 use platform::wrap_pi;
 use protocol::adam4024::{Adam4024Host, JetSignals};
-use links::address::Carries;
 use protocol::frame::{FLAG_SAFE_STATE, FLAG_SATURATED, FRAME_VERSION};
 use protocol::gpsd::{GpsdDecoder, GpsdReport};
 use protocol::nmea::{DayClock, LineFramer, NmeaError, Sentence, parse_sentence_with_limit};

@@ -5,10 +5,10 @@
 
 use std::path::Path;
 
+use protocol::nmea::LineFramer;
 use record::mcap_log::{
     COMMAND_SENT, CONTROLLER, GPS_RECEIVED, GPS_RECEIVED_FIX, McapLog, McapLogError, location_fix,
 };
-use protocol::nmea::LineFramer;
 
 use crate::control_loop::ControlLoop;
 

@@ -7,9 +7,9 @@ use std::time::{Duration, Instant};
 
 use controller::ControllerConfig;
 use controller::process::{Links, run};
+use links::Link;
 use links::address::Carries;
 use protocol::nmea::{Date, GgaFields, RmcFields, TimeOfDay, write_gga, write_hdt, write_rmc};
-use links::Link;
 use protocol::{FrameDecoder, LocalFrame};
 use tokio::io::AsyncWriteExt;
 use tokio::net::UdpSocket;
@@ -89,9 +89,7 @@ async fn the_controller_steers_by_a_real_gpsds_reports() {
     );
     // The controller connects (retrying while gpsd starts) and asks for JSON.
     let addr = format!("gpsd://127.0.0.1:{port}").parse().unwrap();
-    let position = Link::open(&addr, links::link::Role::Receive)
-        .await
-        .unwrap();
+    let position = Link::open(&addr, links::link::Role::Receive).await.unwrap();
     let jets_rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let jets_tx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let links = Links {

@@ -5,9 +5,9 @@ use std::time::Duration;
 
 use controller::ControllerConfig;
 use controller::process::{Links, run};
-use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
 use links::Link;
 use protocol::LocalFrame;
+use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
 use tokio::io::AsyncWriteExt;
 use tokio::net::UdpSocket;
 use tokio_serial::SerialStream;

@@ -64,8 +64,45 @@ impl Default for FaultConfig {
     }
 }
 
+/// A fault configuration refused by [`FaultConfig::validate`]; each names the key.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FaultConfigError {
+    /// A probability outside 0…1 (or not a number).
+    #[error("{name} must be a probability in 0..1, got {value}")]
+    NotAProbability {
+        /// The key.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A magnitude negative, not finite, or beyond its bound.
+    #[error("{name} must be within 0..={max}, got {value}")]
+    OutOfRange {
+        /// The key.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// The largest accepted.
+        max: f64,
+    },
+    /// A window list with a pair not `[start, end]`, end after start, both finite.
+    #[error("{name} must be [start, end] pairs with end > start")]
+    Windows {
+        /// The key.
+        name: &'static str,
+    },
+    /// A time shift beyond a day either way.
+    #[error("time_shift_s must be within ±86400, got {0}")]
+    TimeShift(f64),
+    /// A line of zero baud, or a queue of zero bytes.
+    #[error("baud and queue_bytes must be positive")]
+    ZeroLine,
+}
+
 impl FaultConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    /// Refuses values no fault can have: a probability outside 0…1, a latency, jump or
+    /// window that is negative, not a number or beyond its bound, a zero baud or queue.
+    pub fn validate(&self) -> Result<(), FaultConfigError> {
         for (name, p) in [
             ("dropout_probability", self.dropout_probability),
             ("corrupt_byte_rate", self.corrupt_byte_rate),
@@ -73,7 +110,7 @@ impl FaultConfig {
             ("reorder_probability", self.reorder_probability),
         ] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(format!("{name} must be a probability in 0..1, got {p}"));
+                return Err(FaultConfigError::NotAProbability { name, value: p });
             }
         }
         // Upper bounds: 10 s of latency is 5 × the controller's fix_timeout_s (everything
@@ -86,7 +123,11 @@ impl FaultConfig {
             ("time_shift_for_s", self.time_shift_for_s, 1e6),
         ] {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
-                return Err(format!("{name} must be within 0..={max}, got {v}"));
+                return Err(FaultConfigError::OutOfRange {
+                    name,
+                    value: v,
+                    max,
+                });
             }
         }
         for (name, windows) in [
@@ -97,19 +138,14 @@ impl FaultConfig {
                 .iter()
                 .any(|w| !(w[0].is_finite() && w[1] > w[0] && w[1].is_finite()))
             {
-                return Err(format!(
-                    "{name} must be [start, end] pairs with end > start"
-                ));
+                return Err(FaultConfigError::Windows { name });
             }
         }
         if !(self.time_shift_s.is_finite() && self.time_shift_s.abs() <= 86_400.0) {
-            return Err(format!(
-                "time_shift_s must be within ±86400, got {}",
-                self.time_shift_s
-            ));
+            return Err(FaultConfigError::TimeShift(self.time_shift_s));
         }
         if self.baud == Some(0) || self.queue_bytes == 0 {
-            return Err("baud and queue_bytes must be positive".into());
+            return Err(FaultConfigError::ZeroLine);
         }
         Ok(())
     }

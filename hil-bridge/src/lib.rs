@@ -7,6 +7,8 @@
 //! [`recorded_noise`], [`noise_injector`], [`faults`] and [`pipeline`] are sans-IO;
 //! [`process`] is the `hil-bridge` binary's shell.
 
+#![warn(missing_docs)]
+
 #[cfg(feature = "shell")]
 pub mod cli;
 pub mod faults;

@@ -165,10 +165,7 @@ pub async fn run(
     on_ready: impl FnOnce(Option<&str>) -> Result<()>,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<BridgeSummary> {
-    opts.faults
-        .validate()
-        .map_err(anyhow::Error::msg)
-        .context("fault options")?;
+    opts.faults.validate().context("fault options")?;
     let (mut gps, noise) = crate::setup::gps_path(
         opts.noise.as_deref(),
         opts.heading_noise.as_deref(),

@@ -151,12 +151,17 @@ mod tests {
             for _ in 0..3 {
                 q.send(now, vec![b'x'; 57]);
             }
-            worst_lag = worst_lag.max(q.next_due().map_or(0.0, |_| {
-                q.queued_bytes() as f64 / q.bytes_per_s()
-            }));
+            worst_lag = worst_lag.max(
+                q.next_due()
+                    .map_or(0.0, |_| q.queued_bytes() as f64 / q.bytes_per_s()),
+            );
         }
         assert!(worst_lag <= MAX_LAG_S + 0.25, "lag {worst_lag} s");
-        assert!(q.dropped_chunks > 500, "{} chunks dropped", q.dropped_chunks);
+        assert!(
+            q.dropped_chunks > 500,
+            "{} chunks dropped",
+            q.dropped_chunks
+        );
     }
 
     #[test]

@@ -91,7 +91,7 @@ where
     links::supervision::exit_with_parent();
     let mut scenario = Scenario::load(&cli.scenario)?;
     if let Some(d) = cli.duration {
-        crate::scenario::check_duration("--duration", d).map_err(anyhow::Error::msg)?;
+        crate::scenario::check_duration("--duration", d)?;
         scenario.duration_s = d;
     }
     let opts = Options {
@@ -103,7 +103,7 @@ where
         commands_format: cli.commands_format,
         mcap: cli.mcap.clone(),
         frame_key: match &cli.auth_key_file {
-            Some(p) => Some(links::supervision::load_frame_key(p).map_err(anyhow::Error::msg)?),
+            Some(p) => Some(links::supervision::load_frame_key(p)?),
             None => None,
         },
     };
@@ -115,7 +115,13 @@ where
         let links = Links::open(&cli.gps, cli.heading_gps.as_ref(), &cli.commands).await?;
         links::supervision::announce_ready(cli.ready_file.as_deref(), &[])
             .context("writing --ready-file")?;
-        run(&scenario, opts, links, links::supervision::shutdown_signal()).await
+        run(
+            &scenario,
+            opts,
+            links,
+            links::supervision::shutdown_signal(),
+        )
+        .await
     })?;
     if let Some(p) = &cli.summary_file {
         links::supervision::write_file_atomically(p, &serde_json::to_string(&summary)?)

@@ -5,6 +5,8 @@
 //! No I/O and no clock: [`simulation::Plant`] is advanced by simulated time only; the plant
 //! process (a later shell) moves bytes and passes times in.
 
+#![warn(missing_docs)]
+
 pub mod actuator;
 #[cfg(feature = "shell")]
 pub mod cli;

@@ -412,7 +412,7 @@ impl PlantRun {
             JetsFormat::Frame => None,
             JetsFormat::Adam4024 => {
                 let cfg = &self.scenario.adam4024;
-                cfg.validate().map_err(PlantError::Config)?;
+                cfg.validate()?;
                 Some(AdamIntake {
                     bus: Adam4024Bus::new(cfg),
                     replies: Vec::new(),

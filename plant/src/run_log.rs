@@ -4,11 +4,11 @@
 
 use std::path::Path;
 
+use protocol::nmea::LineFramer;
 use record::mcap_log::{
     COMMAND_APPLIED, GPS_PUBLISHED, GPS_PUBLISHED_FIX, McapLog, McapLogError, TRUTH, TRUTH_POSE,
     location_fix, planar_pose,
 };
-use protocol::nmea::LineFramer;
 
 use crate::gps::Epoch;
 use crate::run::PlantRun;

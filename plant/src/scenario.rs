@@ -160,14 +160,25 @@ pub const RIG_KEYS: [&str; 2] = ["omega_n", "faults"];
 /// flat; anything longer is a typo (`1e12` was once taken, and ran until stopped).
 pub const MAX_DURATION_S: f64 = 1e6;
 
+/// A duration outside (0, [`MAX_DURATION_S`]], named by the key or flag that gave it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{what} must be within 0 < d ≤ {MAX_DURATION_S:e} s, got {value}")]
+pub struct DurationError {
+    /// The key or flag (`duration_s`, `--duration`).
+    pub what: String,
+    /// What it held.
+    pub value: f64,
+}
+
 /// Checks a duration against (0, [`MAX_DURATION_S`]]; the error names `what`.
-pub fn check_duration(what: &str, d: f64) -> Result<(), String> {
+pub fn check_duration(what: &str, d: f64) -> Result<(), DurationError> {
     if d.is_finite() && d > 0.0 && d <= MAX_DURATION_S {
         Ok(())
     } else {
-        Err(format!(
-            "{what} must be within 0 < d ≤ {MAX_DURATION_S:e} s, got {d}"
-        ))
+        Err(DurationError {
+            what: what.into(),
+            value: d,
+        })
     }
 }
 
@@ -237,7 +248,7 @@ impl Scenario {
             ));
         }
         if let Err(e) = check_duration("duration_s", self.duration_s) {
-            return bad(e);
+            return bad(e.to_string());
         }
         let h = self.plant.step_s;
         let m = SAMPLE_TIME_S / h;

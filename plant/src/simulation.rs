@@ -26,6 +26,9 @@ pub enum PlantError {
     Io(#[from] std::io::Error),
     #[error("scenario: {0}")]
     Config(String),
+    /// The scenario's `[adam4024]` table cannot be a bench's.
+    #[error("scenario: {0}")]
+    Adam4024(#[from] protocol::adam4024::Adam4024ConfigError),
 }
 
 pub use record::seeds::{Stream, rng_for};

@@ -7,6 +7,8 @@
 //! symmetry axis, y_b parallel to BC (toward B), z_b up. Inertial frame {I}: x east, y north,
 //! z up; ψ is measured counter-clockwise from east. SI units and radians throughout.
 
+#![warn(missing_docs)]
+
 pub mod allocation_matrix;
 pub mod geometry;
 pub mod kinematics;

@@ -455,7 +455,8 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("s.mcap");
         let mut log = SentenceLog::create(&p, GPS_BRIDGED).unwrap();
-        let rmc = protocol::nmea::sentence("GPRMC,120000.00,A,3637.2,N,02134.8,E,0.1,90.0,010626,,,A");
+        let rmc =
+            protocol::nmea::sentence("GPRMC,120000.00,A,3637.2,N,02134.8,E,0.1,90.0,010626,,,A");
         let gga =
             protocol::nmea::sentence("GPGGA,120000.20,3637.2,N,02134.8,E,1,12,0.8,3.0,M,26.7,M,,");
         let bytes = format!("{rmc}{gga}$GPHDT,80.0,T*0B\r\n");

@@ -4,6 +4,29 @@
 
 use super::*;
 
+/// A channel table no bench could have, as [`Adam4024Config::validate`] finds it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Adam4024ConfigError {
+    /// Two signals on one channel.
+    #[error("[adam4024]: a channel carries two signals")]
+    ChannelUsedTwice,
+    /// `thrust_full_scale_n` zero, negative or not a number.
+    #[error("[adam4024] thrust_full_scale_n must be positive, got {0}")]
+    ThrustFullScale(f64),
+    /// `watchdog_s` outside what the modules' `$AAX0nnnn` can hold.
+    #[error("[adam4024] watchdog_s {0} is outside the modules' 0.1-999.9 s")]
+    Watchdog(f64),
+    /// `reply_timeout_s` outside (0, 1] s.
+    #[error("[adam4024] reply_timeout_s must be in (0, 1] s, got {0}")]
+    ReplyTimeout(f64),
+    /// `baud` zero.
+    #[error("[adam4024] baud must be positive")]
+    Baud,
+    /// An `emergency_azimuth_deg` that is not a number.
+    #[error("[adam4024] emergency_azimuth_deg must be finite")]
+    EmergencyAzimuth,
+}
+
 /// A channel: the module's address (00–FF, hex in the text) and its output (0–3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct ChannelRef {
@@ -196,33 +219,32 @@ impl Adam4024Config {
 
     /// Refuses a table no bench could have: a channel used twice, a non-positive full scale,
     /// a watchdog outside 0.1…999.9 s.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Adam4024ConfigError> {
         let ch = self.channels();
         let mut seen = ch.clone();
         seen.sort_unstable();
         seen.dedup();
         if seen.len() != ch.len() {
-            return Err("[adam4024]: a channel carries two signals".into());
+            return Err(Adam4024ConfigError::ChannelUsedTwice);
         }
         if !(self.thrust_full_scale_n.is_finite() && self.thrust_full_scale_n > 0.0) {
-            return Err("[adam4024] thrust_full_scale_n must be positive".into());
-        }
-        if !(0.1..=999.9).contains(&self.watchdog_s) {
-            return Err(format!(
-                "[adam4024] watchdog_s {} is outside the modules' 0.1-999.9 s",
-                self.watchdog_s
+            return Err(Adam4024ConfigError::ThrustFullScale(
+                self.thrust_full_scale_n,
             ));
         }
+        if !(0.1..=999.9).contains(&self.watchdog_s) {
+            return Err(Adam4024ConfigError::Watchdog(self.watchdog_s));
+        }
         if !(self.reply_timeout_s > 0.0 && self.reply_timeout_s <= 1.0) {
-            return Err("[adam4024] reply_timeout_s must be in (0, 1] s".into());
+            return Err(Adam4024ConfigError::ReplyTimeout(self.reply_timeout_s));
         }
         if self.baud == 0 {
-            return Err("[adam4024] baud must be positive".into());
+            return Err(Adam4024ConfigError::Baud);
         }
         if let Some(a) = self.emergency_azimuth_deg
             && a.iter().any(|x| !x.is_finite())
         {
-            return Err("[adam4024] emergency_azimuth_deg must be finite".into());
+            return Err(Adam4024ConfigError::EmergencyAzimuth);
         }
         Ok(())
     }

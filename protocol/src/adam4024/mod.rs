@@ -38,7 +38,9 @@ mod host;
 mod tests;
 
 pub use bus::{Adam4024Bus, BusCounters, BusEvent};
-pub use config::{Adam4024Config, AzimuthSignal, ChannelRef, JetSignals, OutputRange};
+pub use config::{
+    Adam4024Config, Adam4024ConfigError, AzimuthSignal, ChannelRef, JetSignals, OutputRange,
+};
 pub use host::{Adam4024Host, HostCounters};
 
 /// What a jets link carries: the rig's command frames, or ADAM-4024 channel writes. One
@@ -162,4 +164,3 @@ fn parse_value(s: &str) -> Option<f64> {
         && digits.bytes().any(|b| b.is_ascii_digit());
     ok.then(|| s.parse().ok()).flatten()
 }
-

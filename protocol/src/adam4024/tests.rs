@@ -99,9 +99,7 @@ fn the_watchdog_sends_every_channel_to_its_emergency_value_until_the_next_write(
     let j = b.jets();
     for i in 0..3 {
         assert!((j.thrust_n[i] - cmd.thrust_n[i]).abs() <= 20_000.0 / 4095.0);
-        assert!(
-            (j.azimuth_rad[i] - cmd.azimuth_rad[i]).abs() <= std::f64::consts::TAU / 4095.0
-        );
+        assert!((j.azimuth_rad[i] - cmd.azimuth_rad[i]).abs() <= std::f64::consts::TAU / 4095.0);
     }
     let mut trips = 0;
     b.tick(3.9, |_| trips += 1);
@@ -198,7 +196,7 @@ fn channel_tables_parse_and_bad_ones_are_refused() {
         azimuth_channels: t.thrust_channels,
         ..t.clone()
     };
-    assert!(dup.validate().is_err());
+    assert_eq!(dup.validate(), Err(Adam4024ConfigError::ChannelUsedTwice));
     for bad in ["1:0", "01:4", "0x:1", "01"] {
         assert!(bad.parse::<ChannelRef>().is_err(), "{bad}");
     }
