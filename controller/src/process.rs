@@ -127,6 +127,8 @@ pub async fn run(
 }
 
 /// [`run`], also writing the controller's part of an MCAP log to `mcap`.
+// The fix watchdog (the safe state when fixes stop) runs on the shell's monotonic clock.
+#[allow(clippy::disallowed_methods)]
 pub async fn run_logged(
     cfg: ControllerConfig,
     mut links: Links,

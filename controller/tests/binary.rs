@@ -1,6 +1,9 @@
 //! The `controller` binary as a process: --help, clear errors for bad addresses and files,
 //! one frame per fix over UDP, and a clean exit on SIGTERM with its log flushed.
 
+// Tests bound their own wall time (a deadline on a real process or socket).
+#![allow(clippy::disallowed_methods)]
+
 use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -2,6 +2,9 @@
 //! NMEA on a pty and the controller steers by its TPV and ATT reports, one frame per fix,
 //! each echoing the time of a fix that was published.
 
+// Tests bound their own wall time (a deadline on a real process or socket).
+#![allow(clippy::disallowed_methods)]
+
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 

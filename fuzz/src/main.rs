@@ -368,6 +368,8 @@ fn corpus_for(target: &str, fixtures: &Path) -> Vec<Vec<u8>> {
     c
 }
 
+// The campaign's length is wall time (--seconds).
+#[allow(clippy::disallowed_methods)]
 fn main() {
     let cli = Cli::parse();
     let targets: Vec<String> = if cli.targets.is_empty() {

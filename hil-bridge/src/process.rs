@@ -160,6 +160,8 @@ fn drop_pty_backlog(slave: &tokio_serial::SerialStream) -> u64 {
     }
 }
 
+// The latency and baud queues run on the shell's monotonic clock (real time).
+#[allow(clippy::disallowed_methods)]
 pub async fn run(
     opts: Options,
     on_ready: impl FnOnce(Option<&str>) -> Result<()>,

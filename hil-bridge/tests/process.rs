@@ -2,6 +2,9 @@
 //! side as a serial port; garbage on the input never stops it; SIGTERM ends it cleanly with
 //! its summary.
 
+// Tests bound their own wall time (a deadline on a real process or socket).
+#![allow(clippy::disallowed_methods)]
+
 use std::io::BufReader;
 use std::net::UdpSocket;
 use std::process::{Command, Stdio};

@@ -384,6 +384,8 @@ async fn send_when_due(
 }
 
 /// Replays a log at its own pace ([`LogReplay`]), then ends.
+// A replay is paced on the monotonic clock: the log's own timing, in real time.
+#[allow(clippy::disallowed_methods)]
 async fn replay_file(
     mut file: tokio::fs::File,
     rate: f64,

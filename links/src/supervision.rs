@@ -79,6 +79,8 @@ impl PreciseTimer {
         }
     }
 
+    // The timerfd is armed for the time left until a monotonic deadline.
+    #[allow(clippy::disallowed_methods)]
     pub async fn sleep_until(&mut self, deadline: tokio::time::Instant) -> std::io::Result<()> {
         use nix::sys::time::TimeSpec;
         use nix::sys::timerfd::{Expiration, TimerSetTimeFlags};

@@ -2,6 +2,9 @@
 //! fanned out, a slow one dropped without blocking the sender, reconnection after the server
 //! goes away), UDP broadcast and multicast, and log files replayed at their own pace or at once.
 
+// Tests bound their own wall time (a deadline on a real process or socket).
+#![allow(clippy::disallowed_methods)]
+
 use std::time::{Duration, Instant};
 
 use links::Link;

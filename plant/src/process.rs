@@ -141,6 +141,8 @@ struct RealtimeIntake {
 
 impl RealtimeIntake {
     /// Feeds command bytes to the run, sends the replies back; returns the reply bytes.
+    // The ADAM-4024 watchdog counts real time since the last command.
+    #[allow(clippy::disallowed_methods)]
     async fn take(
         &mut self,
         run: &mut PlantRun,
@@ -179,6 +181,8 @@ fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
 }
 
 /// Runs the scenario to its end (or until `shutdown`); returns the summary.
+// Real-time pacing, the modules' watchdog and the lockstep timeout run on the monotonic clock.
+#[allow(clippy::disallowed_methods)]
 pub async fn run(
     scenario: &Scenario,
     opts: Options,

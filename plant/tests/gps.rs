@@ -3,6 +3,9 @@
 //! `tcp-server://` link, reports the same latitude, longitude, time, heading, fix status and
 //! altitude; pynmea2 reads the same fix claim in GGA and RMC.
 
+// Tests bound their own wall time (a deadline on a real process or socket).
+#![allow(clippy::disallowed_methods)]
+
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

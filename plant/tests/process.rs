@@ -2,6 +2,9 @@
 //! hand-made frames (good, corrupted, stale, NaN, out of range, unknown layout), the lockstep
 //! timeout, lockstep determinism, and real-time pacing.
 
+// Tests bound their own wall time (a deadline on a real process or socket).
+#![allow(clippy::disallowed_methods)]
+
 use std::net::UdpSocket;
 use std::process::{Command, Output, Stdio};
 use std::sync::Arc;
