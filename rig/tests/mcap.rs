@@ -155,8 +155,15 @@ fn processes_write_the_same_log_and_pythons_mcap_reader_opens_it() {
         "one log, in one process or three"
     );
     let fixes = v["fixes_sent"].as_u64().unwrap();
-    // The python3 on PATH: scripts/setup installs the mcap package for it.
-    let py = Command::new("python3")
+    // scripts/setup installs the mcap package into target/python, a virtual environment (the
+    // system Python of Debian 12 and 13 takes no pip installs).
+    let python = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/python/bin/python3");
+    assert!(
+        python.exists(),
+        "no {}: run ./scripts/setup (it makes the virtual environment with the mcap reader)",
+        python.display()
+    );
+    let py = Command::new(&python)
         .args([
             "-c",
             "import json, sys\nfrom collections import Counter\nfrom mcap.reader import make_reader\n\
@@ -172,7 +179,7 @@ fn processes_write_the_same_log_and_pythons_mcap_reader_opens_it() {
         .expect("python3");
     assert!(
         py.status.success(),
-        "the Python mcap reader (pip install mcap; scripts/setup does): {}",
+        "the Python mcap reader in target/python (./scripts/setup installs it): {}",
         String::from_utf8_lossy(&py.stderr)
     );
     let c: BTreeMap<String, u64> = serde_json::from_slice(&py.stdout).unwrap();
