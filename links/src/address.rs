@@ -16,6 +16,8 @@ use std::str::FromStr;
 
 use thiserror::Error;
 
+/// Baud rate of a `serial://` address without `?baud=`: 9600, the ADAM-4000 modules' factory
+/// rate and a common receiver port rate (NMEA 0183's own is 4800).
 pub const DEFAULT_BAUD: u32 = 9600;
 /// gpsd's registered port.
 pub const GPSD_PORT: u16 = 2947;
@@ -46,21 +48,40 @@ Links (any input or output above):
   file://PATH?rate=R         receive: replay a log at R times its own timing (default 1; 0: as
                              fast as it can be read), ending at its end; send: write a log";
 
+/// Why a string is not a link address; both variants name the address as given.
 #[derive(Debug, Error, Clone, PartialEq, Eq)]
 pub enum AddressError {
+    /// No `SCHEME://`, or a scheme not in [`SCHEMES`].
     #[error("link address {addr:?}: unknown scheme (use one of {SCHEMES})")]
-    UnknownScheme { addr: String },
+    UnknownScheme {
+        /// The address as given.
+        addr: String,
+    },
+    /// A known scheme whose host, port, path or options are wrong.
     #[error("link address {addr:?}: {what}")]
-    Malformed { addr: String, what: String },
+    Malformed {
+        /// The address as given.
+        addr: String,
+        /// What is wrong with it, e.g. `"missing :PORT"`.
+        what: String,
+    },
 }
 
+/// Where a link's bytes go or come from, parsed from (and printed back as) a `SCHEME://`
+/// address; `crate::link` opens it (with the `io` feature).
 #[derive(Debug, Clone, PartialEq)]
 pub enum LinkAddress {
     /// Unicast, broadcast (`255.255.255.255`, or a subnet's) or multicast (the host is a
     /// group; `iface` is the local address of the interface to join it on and send it from).
     Udp {
+        /// Receiving: the local address to bind, or the multicast group to join; sending: the
+        /// destination (unicast, broadcast or group). A name, an IPv4 or an IPv6 address
+        /// (printed in brackets).
         host: String,
+        /// UDP port: the one bound when receiving, the destination's when sending.
         port: u16,
+        /// Multicast only: the IP address of the local interface to join the group on and
+        /// send from; `None` leaves the choice to the kernel.
         iface: Option<String>,
         /// Sending: the local address to send from (so a receiver can name it in `from`).
         bind: Option<std::net::SocketAddr>,
@@ -68,30 +89,48 @@ pub enum LinkAddress {
         /// (`foreign`) and dropped.
         from: Option<std::net::SocketAddr>,
     },
+    /// A serial device (a real port, a USB adapter or a pty), read and written directly.
     Serial {
+        /// Absolute path of the device, e.g. `/dev/ttyUSB0` or `/dev/pts/3`.
         path: PathBuf,
+        /// Line rate, bit/s (> 0; [`DEFAULT_BAUD`] unless given). A pty ignores it, so any
+        /// wire-time realism is paced by [`crate::serial_line`].
         baud: u32,
     },
+    /// A TCP client: connects to a server, and reconnects with back-off when it goes away.
     Tcp {
+        /// The server's host name or IP address.
         host: String,
+        /// The server's port.
         port: u16,
     },
+    /// A TCP server: listens; sending, every connected reader gets the stream; receiving,
+    /// what every connected writer sends is merged.
     TcpServer {
+        /// The local address to listen on (`0.0.0.0` or `[::]` for every interface).
         host: String,
+        /// The port to listen on (NMEA over TCP usually 10110).
         port: u16,
     },
     /// A running gpsd: its JSON reports (TPV as fixes, ATT as heading), or with `nmea` the
     /// NMEA it relays from its devices; `device` picks one of them.
     Gpsd {
+        /// The host gpsd runs on.
         host: String,
+        /// gpsd's port, [`GPSD_PORT`] unless given.
         port: u16,
+        /// `?nmea`: watch the devices' NMEA as gpsd relays it, instead of its JSON reports.
         nmea: bool,
+        /// `device=PATH`: the one gpsd device to watch; `None` watches all.
         device: Option<String>,
     },
     /// A log file: replayed at `rate` times its own timing (0: as fast as it can be read)
     /// when received from, written when sent to.
     File {
+        /// The log's path, as given (relative to the working directory unless absolute).
         path: PathBuf,
+        /// Replay speed as a multiple of the log's own timing, 0–1e6 (default 1; 0: as fast
+        /// as it can be read); unused when writing.
         rate: f64,
     },
 }
@@ -106,6 +145,8 @@ pub enum Carries {
 }
 
 impl LinkAddress {
+    /// What the link's bytes are: gpsd's JSON for a `gpsd://` address without `?nmea`, raw
+    /// bytes for every other.
     pub fn carries(&self) -> Carries {
         match self {
             LinkAddress::Gpsd { nmea: false, .. } => Carries::GpsdJson,

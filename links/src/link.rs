@@ -35,29 +35,65 @@ pub const WRITER_QUEUE_CHUNKS: usize = 256;
 const READER_QUEUE_CHUNKS: usize = 64;
 const READ_CHUNK: usize = 4096;
 
+/// Why a link could not be opened; every variant but `Address` names the link's address.
 #[derive(Debug, Error)]
 pub enum LinkError {
+    /// The address itself does not parse.
     #[error(transparent)]
     Address(#[from] AddressError),
+    /// A `udp://` host that does not resolve, or a socket that cannot be made, bound, joined
+    /// to its group or set for broadcast.
     #[error("link {addr}: cannot resolve or bind: {error}")]
-    Udp { addr: String, error: std::io::Error },
+    Udp {
+        /// The link's address, as printed.
+        addr: String,
+        /// The resolver's or the socket call's error.
+        error: std::io::Error,
+    },
+    /// A `tcp://`, `tcp-server://` or `gpsd://` host that does not resolve, or a server
+    /// address that cannot be listened on. (A client's failed connection is no error: it
+    /// retries in the background.)
     #[error("link {addr}: cannot resolve or listen: {error}")]
-    Tcp { addr: String, error: std::io::Error },
+    Tcp {
+        /// The link's address, as printed.
+        addr: String,
+        /// The resolver's or the listener's error.
+        error: std::io::Error,
+    },
+    /// A serial device that cannot be opened (missing, busy, not a tty, no permission).
     #[error("link {addr}: cannot open the serial device: {error}")]
     Serial {
+        /// The link's address, as printed.
         addr: String,
+        /// The serial port library's error.
         error: tokio_serial::Error,
     },
+    /// A log file that cannot be opened for replay or created for writing.
     #[error("link {addr}: {error}")]
-    File { addr: String, error: std::io::Error },
+    File {
+        /// The link's address, as printed.
+        addr: String,
+        /// The file system's error.
+        error: std::io::Error,
+    },
+    /// A scheme opened the way it cannot work, e.g. `gpsd://` for sending.
     #[error("link {addr}: {what}")]
-    Unsupported { addr: String, what: &'static str },
+    Unsupported {
+        /// The link's address, as printed.
+        addr: String,
+        /// Why the scheme cannot be opened this way.
+        what: &'static str,
+    },
 }
 
 /// Which way a link faces.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {
+    /// The process reads from the link: UDP binds (or joins), a TCP server accepts writers,
+    /// a file is replayed.
     Receive,
+    /// The process writes to the link: UDP sends to the address, a TCP server accepts
+    /// readers, a file is created.
     Send,
 }
 
@@ -85,6 +121,8 @@ pub enum Sink {
     File(std::fs::File),
 }
 
+/// One connected reader of a sending `tcp-server://` link: its address and its queue, which
+/// a writer task drains into its connection.
 pub struct Reader {
     peer: SocketAddr,
     tx: mpsc::Sender<Chunk>,
@@ -92,8 +130,12 @@ pub struct Reader {
 
 /// An open link.
 pub enum Link {
+    /// A UDP socket, read and written directly: one `send` is one datagram.
     Udp {
+        /// The bound socket.
         socket: UdpSocket,
+        /// Sending: where every datagram goes; `None` for a receiving link, which answers
+        /// `last_sender` instead.
         peer: Option<SocketAddr>,
         /// The only sender accepted (`?from=`).
         from: Option<SocketAddr>,
@@ -102,26 +144,39 @@ pub enum Link {
         /// Who sent the last datagram taken: where a receiving link's replies go (the
         /// ADAM-4024 modules answer the host that wrote).
         last_sender: Option<SocketAddr>,
+        /// The link's name for logs (its address as printed).
         name: String,
     },
+    /// A serial device or pty, read and written directly.
     Serial {
+        /// The open port.
         port: SerialStream,
+        /// The link's name for logs (its address as printed).
         name: String,
     },
     /// Bytes from background tasks (TCP, gpsd, a replayed file).
     Incoming {
+        /// Chunks from the tasks, or the error that ended them; closed when the source has
+        /// ended (`recv` then returns 0).
         rx: mpsc::Receiver<std::io::Result<Vec<u8>>>,
+        /// The chunk being handed out, when a caller's buffer was smaller than it.
         pending: Vec<u8>,
+        /// How much of `pending` has been handed out, bytes.
         at: usize,
+        /// The link's name for logs (its address as printed).
         name: String,
+        /// The reading tasks, stopped when the link is dropped.
         tasks: Tasks,
     },
     /// Bytes to background writers or a file.
     Outgoing {
+        /// Where sent bytes go.
         sink: Sink,
+        /// The link's name for logs (its address as printed).
         name: String,
         /// Chunks not delivered (no connection, a full queue), for the logs.
         dropped: u64,
+        /// The writing or accepting tasks, stopped when the link is dropped.
         tasks: Tasks,
     },
 }
@@ -449,6 +504,10 @@ async fn replay_file(
 }
 
 impl Link {
+    /// Opens `addr` facing `role`. UDP, serial and a file to write are ready on return; the
+    /// other schemes start background tasks (connecting, accepting, replaying) that the link
+    /// stops when dropped. A TCP client does not wait for its server: it connects, and
+    /// reconnects, in the background.
     pub async fn open(addr: &LinkAddress, role: Role) -> Result<Link, LinkError> {
         let name = addr.to_string();
         let tcp_err = |error| LinkError::Tcp {
@@ -610,6 +669,8 @@ impl Link {
         }
     }
 
+    /// The link's name for logs and errors: its address as printed, or the name it was wrapped
+    /// with.
     pub fn name(&self) -> &str {
         match self {
             Link::Udp { name, .. }

@@ -14,15 +14,24 @@ pub const MAX_REPLAY_LINE_BYTES: usize = 4096;
 /// The longest wait between two timed sentences honoured, s.
 pub const MAX_WAIT_S: f64 = 60.0;
 
+/// What a replay has passed on, skipped and dropped so far (logged at the log's end).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ReplayStats {
+    /// Lines passed on (everything but comments and overlong lines), timed or not.
     pub lines: u64,
+    /// Of those, GGA and RMC sentences with a good checksum and a time: the ones that set the
+    /// pace.
     pub timed: u64,
+    /// gpsd `#` comment lines, dropped (no receiver wrote them).
     pub comments: u64,
+    /// Lines dropped for reaching [`MAX_REPLAY_LINE_BYTES`] without a line feed.
     pub overlong: u64,
+    /// Steps of the log's time backwards or of more than [`MAX_WAIT_S`], replayed without
+    /// waiting.
     pub jumps: u64,
 }
 
+/// A log's replay pacing: bytes in, lines out with the time each is due.
 #[derive(Debug, Clone)]
 pub struct LogReplay {
     rate: f64,
@@ -32,6 +41,7 @@ pub struct LogReplay {
     last_time_s: Option<f64>,
     /// Log time elapsed since the first timed sentence, jumps left out.
     elapsed_s: f64,
+    /// Counts since the replay began.
     pub stats: ReplayStats,
 }
 

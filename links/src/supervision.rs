@@ -52,6 +52,8 @@ impl std::os::fd::AsRawFd for TimerFdHandle {
 
 #[cfg(all(feature = "io", target_os = "linux"))]
 impl PreciseTimer {
+    /// A timer on CLOCK_MONOTONIC (tokio's `Instant` clock), non-blocking and close-on-exec,
+    /// registered with the current tokio reactor (so it must be made inside a runtime).
     pub fn new() -> std::io::Result<Self> {
         use nix::sys::timerfd::{ClockId, TimerFd, TimerFlags};
         let fd = TimerFd::new(
@@ -66,7 +68,6 @@ impl PreciseTimer {
         Ok(Self { fd })
     }
 
-    /// Returns at `deadline` (at once if it has passed).
     /// [`Self::sleep_until`] a deadline if there is one; never returns without one (for a
     /// `select!` branch that waits on a queue's next due time).
     pub async fn sleep_until_some(
@@ -79,6 +80,7 @@ impl PreciseTimer {
         }
     }
 
+    /// Returns at `deadline` (at once if it has passed).
     // The timerfd is armed for the time left until a monotonic deadline.
     #[allow(clippy::disallowed_methods)]
     pub async fn sleep_until(&mut self, deadline: tokio::time::Instant) -> std::io::Result<()> {

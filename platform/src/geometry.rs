@@ -13,12 +13,16 @@ pub const JETS: [&str; 3] = ["A", "B", "C"];
 /// One of the jets, by the paper's name (in TOML and on command lines: "A", "B", "C").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum Jet {
+    /// Jet A, under the cylinder at vertex A, the apex on the symmetry axis ahead of G, (2a).
     A,
+    /// Jet B, under the cylinder at the base vertex B, on the +y_b side, (2b).
     B,
+    /// Jet C, under the cylinder at the base vertex C, on the −y_b side, (2c).
     C,
 }
 
 impl Jet {
+    /// The three jets in the paper's order, the order of every per-jet array.
     pub const ALL: [Jet; 3] = [Jet::A, Jet::B, Jet::C];
 
     /// Its index in every per-jet array (A 0, B 1, C 2).
@@ -26,6 +30,7 @@ impl Jet {
         self as usize
     }
 
+    /// Its name as the paper and the configuration files write it: "A", "B" or "C".
     pub fn name(self) -> &'static str {
         JETS[self.index()]
     }
@@ -43,24 +48,54 @@ impl std::str::FromStr for Jet {
     }
 }
 
+/// Why a [`PlatformParams`] set does not describe a platform that [`Geometry::new`] can model.
 #[derive(Debug, Error, PartialEq)]
 pub enum GeometryError {
+    /// A parameter that must be a finite, positive number is not (NaN, ∞, zero or negative).
     #[error("parameter {name} must be finite and positive, got {value}")]
-    NotPositive { name: &'static str, value: f64 },
+    NotPositive {
+        /// The parameter's field name in [`PlatformParams`] (as in TOML), e.g. `"mass_kg"`.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// The two equal sides cannot meet above the base: L_AB ≤ L_BC/2 leaves no height d_AD.
     #[error("L_AB = {l_ab} m is too short for a base L_BC = {l_bc} m (need L_AB > L_BC/2)")]
-    NotATriangle { l_ab: f64, l_bc: f64 },
+    NotATriangle {
+        /// Side length L_AB = L_AC given, m.
+        l_ab: f64,
+        /// Base length L_BC given, m.
+        l_bc: f64,
+    },
+    /// The CM G given by d_AE and d_BF does not lie strictly inside the triangle ABC.
     #[error("the CM (d_AE = {d_ae} m, d_BF = {d_bf} m) is outside the triangle")]
-    CmOutsideTriangle { d_ae: f64, d_bf: f64 },
+    CmOutsideTriangle {
+        /// Distance of G from A along the symmetry axis, m (given or the centroid's 2/3 d_AD).
+        d_ae: f64,
+        /// Distance from B to F, the foot of G on BC, m (given or the centroid's L_BC/2).
+        d_bf: f64,
+    },
+    /// The equilibrium draft (4) puts the waterline outside the upper cylinder: the platform
+    /// would sink past the top (wet length ≥ H_uc) or ride on the lower cylinders alone
+    /// (wet length ≤ 0), where (4) and the brackets of (5a) no longer hold.
     #[error(
         "a platform of {mass_kg} kg does not float on these cylinders: the upper cylinder's wet \
          length would be {wet_m} m, outside 0..{h_uc} m"
     )]
-    DoesNotFloat { mass_kg: f64, wet_m: f64, h_uc: f64 },
+    DoesNotFloat {
+        /// Total mass m given, kg.
+        mass_kg: f64,
+        /// Wet length of the upper cylinder H_uc − h that (4) gives, m.
+        wet_m: f64,
+        /// Height H_uc of the upper cylinder, m.
+        h_uc: f64,
+    },
 }
 
 /// Everything derived from [`PlatformParams`] once; all lengths in m.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Geometry {
+    /// The parameter set this geometry was derived from.
     pub params: PlatformParams,
     /// Height of the triangle from A to the base midpoint D.
     pub d_ad: f64,
@@ -95,6 +130,11 @@ fn positive(name: &'static str, value: f64) -> Result<f64, GeometryError> {
 }
 
 impl Geometry {
+    /// Derives the geometry (2), the freeboard (4), the added mass m_a and I_zz from `params`.
+    ///
+    /// Refuses a parameter that is not finite and positive, a triangle that cannot close
+    /// (L_AB ≤ L_BC/2), a CM outside the triangle, and a mass the cylinders cannot float
+    /// (the wet length of the upper cylinder outside 0..H_uc).
     pub fn new(params: &PlatformParams) -> Result<Self, GeometryError> {
         let p = params;
         for (name, v) in [

@@ -11,18 +11,33 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlatformParams {
+    /// Total mass m of the structure, kg (Table 1: 425 000); it sets the draft (4) and M (8f).
     pub mass_kg: f64,
+    /// Length L_AB = L_AC of the two equal sides of the triangle, m (Table 1: 45).
     pub l_ab_m: f64,
+    /// Length L_BC of the base, the side between jets B and C, m (Table 1: 35).
     pub l_bc_m: f64,
+    /// d_AE, distance of the CM G from vertex A along the symmetry axis AD, m; `None` is the
+    /// centroid's (2/3) d_AD (9).
     pub d_ae_m: Option<f64>,
+    /// d_BF, distance from vertex B to F (the foot of the perpendicular from G on BC), m; `None`
+    /// is the centroid's L_BC/2 (9).
     pub d_bf_m: Option<f64>,
+    /// Radius R_uc of each upper cylinder, the one that pierces the surface, m (Table 1: 2.2).
     pub r_uc_m: f64,
+    /// Radius R_lc of each lower, fully submerged cylinder, m (Table 1: 3.5).
     pub r_lc_m: f64,
+    /// Height H_uc of each upper cylinder, m (Table 1: 6.5); the waterline must fall on it (4).
     pub h_uc_m: f64,
+    /// Height H_lc of each lower cylinder, m (Table 1: 3.0).
     pub h_lc_m: f64,
+    /// Added mass coefficient C_a of (5a), dimensionless (Table 1: 0.8); sets m_a.
     pub added_mass_coefficient: f64,
+    /// Drag coefficient C_d of the cylinders in (5a), dimensionless (Table 1: 0.8).
     pub drag_coefficient: f64,
+    /// Air density ρ of the wind loads (15), kg/m³ (Table 1: 1.22).
     pub air_density_kgm3: f64,
+    /// Sea water density ρ_w of (4), (5a) and m_a, kg/m³ (Table 1: 1024).
     pub water_density_kgm3: f64,
     /// Yaw moment of inertia about z_b through G. Not in Table 1: when left out it is derived
     /// by [`crate::Geometry::new`] with the platform's mass lumped in equal thirds on the three
@@ -125,7 +140,11 @@ impl Default for JetParams {
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct StationPose {
+    /// x of the CM in {I} (east of the origin, (1b)), m; the paper's station is (0, 0) (§5).
     pub x_m: f64,
+    /// y of the CM in {I} (north of the origin, (1b)), m.
     pub y_m: f64,
+    /// Heading ψ, degrees counter-clockwise from east (not NMEA's clockwise-from-north), the
+    /// configuration files' unit; the paper keeps 0° ± 10° (§5).
     pub psi_deg: f64,
 }

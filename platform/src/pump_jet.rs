@@ -31,15 +31,21 @@ const RPM_TO_RADPS: f64 = 2.0 * PI / 60.0;
 /// The static characteristics of one pump-jet, precomputed from [`JetParams`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PumpJet {
+    /// n_sh,min (idle) as a shaft speed, rad/s: the lowest speed a running engine turns at.
     pub min_shaft_speed_radps: f64,
+    /// n_sh,max as a shaft speed, rad/s: the governor's upper limit (Fig. 4).
     pub max_shaft_speed_radps: f64,
+    /// Bollard (zero-inflow) thrust at n_sh,max, N: the most the jet pushes.
     pub max_thrust_n: f64,
+    /// Jet (nozzle) velocity V_j at n_sh,max, m/s; V_j scales with shaft speed and sets the
+    /// inflow loss T = T_bollard (1 − V_a / V_j).
     pub jet_velocity_at_max_mps: f64,
     /// b of T_f = b ω, N m s/rad.
     pub load_coefficient: f64,
 }
 
 impl PumpJet {
+    /// Precomputes the curves from `p`, converting its rpm to rad/s.
     pub fn new(p: &JetParams) -> Self {
         let max_shaft_speed_radps = p.max_shaft_speed_rpm * RPM_TO_RADPS;
         Self {
@@ -51,6 +57,7 @@ impl PumpJet {
         }
     }
 
+    /// The default jet: Table 1's engine data with this module's curve assumptions.
     pub fn paper() -> Self {
         Self::new(&JetParams::default())
     }

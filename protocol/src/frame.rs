@@ -67,36 +67,65 @@ pub const FLAG_SAFE_STATE: u8 = 1;
 /// Flag bit: the demand exceeded the jets and was scaled down.
 pub const FLAG_SATURATED: u8 = 2;
 
+/// One jet command, controller → plant (or jet controller): the thrust and azimuth demand of
+/// each jet, f and φ of (24), and which fix it answers (how the plant pairs a command with
+/// its fix in lockstep).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct JetCommandFrame {
+    /// Layout version, the first byte on the wire: [`FRAME_VERSION`], or [`FRAME_VERSION_KEYED`]
+    /// for a frame sent with a key.
     pub version: u8,
     /// The controller's frame counter.
     pub seq: u32,
     /// UTC time of day of the position fix this frame answers, ms since midnight.
     pub fix_time_ms: u32,
+    /// Bit set of [`FLAG_SAFE_STATE`] and [`FLAG_SATURATED`]; other bits are unassigned.
     pub flags: u8,
+    /// Demanded thrust f_i,des of (24) per jet, order A, B, C, N: a magnitude, ≥ 0 (a diesel
+    /// jet cannot reverse; the azimuth turns the thrust instead, §1.4).
     pub thrust_n: [f64; 3],
+    /// Demanded azimuth φ_i,des of (24) per jet, order A, B, C, rad: a jet at φ pushes
+    /// (f sin φ, −f cos φ) in {B} (7c), so φ = 0 pushes along −y_b.
     pub azimuth_rad: [f64; 3],
 }
 
+/// Why a block of bytes is not a jet-command frame (normal traffic on a noisy line: count it,
+/// do not stop).
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum FrameError {
+    /// The block (or the bytes before a 0x00) exceeds [`MAX_FRAME_BYTES`].
     #[error("frame longer than {MAX_FRAME_BYTES} bytes")]
     TooLong,
+    /// The block is not valid COBS.
     #[error("COBS decoding failed")]
     Cobs,
+    /// The decoded block (its length in bytes given) cannot hold a layout byte and the CRC-32,
+    /// or a version-2 tag.
     #[error("frame too short for its CRC ({0} bytes)")]
     TooShort(usize),
+    /// The CRC-32 over the payload does not match the one sent: a corrupted byte.
     #[error("CRC mismatch: computed {computed:08x}, found {found:08x}")]
-    Crc { computed: u32, found: u32 },
+    Crc {
+        /// CRC-32 (ISO-HDLC) computed over the received payload.
+        computed: u32,
+        /// CRC-32 found in the frame's last four bytes (little-endian).
+        found: u32,
+    },
+    /// The payload is not a postcard [`JetCommandFrame`], or has bytes left after one.
     #[error("unknown frame layout: {0}")]
     Layout(String),
+    /// The layout byte is neither [`FRAME_VERSION`] nor [`FRAME_VERSION_KEYED`].
     #[error("unknown frame version {0} (this build reads {FRAME_VERSION})")]
     Version(u8),
+    /// A thrust or azimuth is NaN or infinite.
     #[error("non-finite value in a command frame")]
     NonFinite,
+    /// The frame's authentication does not fit the decoder's key: a wrong or forged tag, or a
+    /// frame of the other version (keyed where no key is set, or unkeyed where one is).
     #[error("frame authentication: {0}")]
     Auth(&'static str),
+    /// A frame key file holds fewer than [`MIN_KEY_BYTES`] bytes (the count given, line end
+    /// dropped).
     #[error("a frame key needs at least {MIN_KEY_BYTES} bytes, got {0}")]
     Key(usize),
 }
@@ -140,6 +169,8 @@ impl JetCommandFrame {
         out.push(0);
     }
 
+    /// The encoded frame as a new vector, its 0x00 delimiter included; as
+    /// [`Self::encode_into`].
     pub fn encode(&self) -> Vec<u8> {
         let mut v = Vec::with_capacity(80);
         self.encode_into(&mut v);
@@ -227,6 +258,7 @@ pub struct FrameDecoder {
 }
 
 impl FrameDecoder {
+    /// An empty decoder without a key: takes version-1 frames only.
     pub fn new() -> Self {
         Self {
             buf: Vec::with_capacity(MAX_FRAME_BYTES),
@@ -241,6 +273,10 @@ impl FrameDecoder {
         Self { key, ..Self::new() }
     }
 
+    /// Feeds bytes of a stream (serial, TCP) and calls `on_frame` once per 0x00-terminated block
+    /// (empty blocks are skipped). A block longer than [`MAX_FRAME_BYTES`] gives
+    /// [`FrameError::TooLong`] at its 0x00; bytes of an unfinished block are kept for the next
+    /// call.
     pub fn push(
         &mut self,
         bytes: &[u8],
@@ -288,6 +324,7 @@ impl FrameDecoder {
         self.overflow = false;
     }
 
+    /// Bytes held of a block whose 0x00 has not arrived yet (at most [`MAX_FRAME_BYTES`]).
     pub fn pending(&self) -> usize {
         self.buf.len()
     }

@@ -12,8 +12,11 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Site {
+    /// Latitude of the origin, degrees north (WGS84, negative south); default 36.62.
     pub lat_deg: f64,
+    /// Longitude of the origin, degrees east (WGS84, negative west); default 21.58.
     pub lon_deg: f64,
+    /// Height of the origin above the WGS84 ellipsoid (not MSL), m; default 0.
     pub height_m: f64,
     /// The geoid's height above the WGS84 ellipsoid here, m: what a receiver writes in GGA's
     /// separation field (MSL altitude + separation = ellipsoidal height). The default, 26.7 m, is
@@ -38,6 +41,7 @@ impl Default for Site {
 pub const NESTOR_GEOID_SEPARATION_M: f64 = 26.7;
 
 impl Site {
+    /// The ENU tangent plane at this site's origin: the rig's {I}.
     pub fn frame(&self) -> LocalFrame {
         LocalFrame::new(self.lat_deg, self.lon_deg, self.height_m)
     }
@@ -95,6 +99,8 @@ pub struct LocalFrame {
 }
 
 impl LocalFrame {
+    /// The ENU frame at a geodetic origin: latitude and longitude in degrees (WGS84), height
+    /// above the ellipsoid in m.
     pub fn new(lat_deg: f64, lon_deg: f64, height_m: f64) -> Self {
         let (sl, cl) = lat_deg.to_radians().sin_cos();
         let (so, co) = lon_deg.to_radians().sin_cos();

@@ -23,17 +23,23 @@ pub fn watch_command(nmea: bool, device: Option<&str>) -> String {
     format!("?WATCH={v}\n")
 }
 
+/// A position fix from a TPV report, reduced to what the controller's GGA intake also takes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GpsdFix {
     /// UTC time of day, s, and the same in whole ms (what a command frame echoes).
     pub time_of_day_s: f64,
+    /// The same time of day in whole ms since UTC midnight, rounded (wrapped below 86 400 000): the
+    /// value a command frame's `fix_time_ms` echoes.
     pub time_ms: u32,
+    /// TPV `lat`: latitude, degrees north (WGS84), within ±90.
     pub lat_deg: f64,
+    /// TPV `lon`: longitude, degrees east (WGS84), within ±180.
     pub lon_deg: f64,
     /// The GGA fix quality this TPV stands for (0: no fix).
     pub quality: u8,
 }
 
+/// What one gpsd report line says, as far as the rig cares.
 #[derive(Debug, Clone, PartialEq)]
 pub enum GpsdReport {
     /// A TPV with a 2D or 3D fix, a time and a position.
@@ -46,14 +52,21 @@ pub enum GpsdReport {
     Other(String),
 }
 
+/// Why a gpsd report line was refused; the caller counts it and reads on.
 #[derive(Debug, Error, PartialEq)]
 pub enum GpsdError {
+    /// The line is not JSON, or not an object with a string `class` and the known fields'
+    /// types (serde_json's message given).
     #[error("gpsd report is not JSON: {0}")]
     NotJson(String),
+    /// The line exceeds [`MAX_REPORT_BYTES`].
     #[error("gpsd report of more than {MAX_REPORT_BYTES} bytes")]
     TooLong,
+    /// A TPV's `time` (given) is not `YYYY-MM-DDThh:mm:ss[.fff]Z`.
     #[error("gpsd TPV time {0:?} is not ISO 8601 UTC")]
     BadTime(String),
+    /// A TPV's `lat` or `lon`, or an ATT's `heading` (the field named), is not finite or out of
+    /// its range (±90°, ±180°, 0–360°).
     #[error("gpsd report field {0} is out of range")]
     OutOfRange(&'static str),
 }
@@ -142,10 +155,13 @@ pub struct GpsdDecoder {
 }
 
 impl GpsdDecoder {
+    /// A decoder holding no partial line.
     pub fn new() -> Self {
         Self::default()
     }
 
+    /// Feeds bytes of gpsd's stream and calls `on_report` once per complete non-blank line (its
+    /// trailing whitespace and CR dropped); a partial line is kept for the next call.
     pub fn push(&mut self, bytes: &[u8], mut on_report: impl FnMut(Result<GpsdReport, GpsdError>)) {
         for &b in bytes {
             match b {

@@ -15,18 +15,27 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use thiserror::Error;
 
+/// Why an MCAP log could not be written, read or merged; file errors name the file.
 #[derive(Debug, Error)]
 pub enum McapLogError {
+    /// The file could not be created or read; also a merge part with a topic that is not
+    /// one of [`TOPICS`].
     #[error("MCAP log {path}: {source}")]
     Io {
+        /// The log file.
         path: PathBuf,
+        /// The file system's error (or the unknown topic, for a merge).
         source: std::io::Error,
     },
+    /// The MCAP library refused to write, or could not read, the file.
     #[error("MCAP log {path}: {source}")]
     Mcap {
+        /// The log file.
         path: PathBuf,
+        /// The `mcap` crate's error.
         source: mcap::McapError,
     },
+    /// A message could not be serialised as JSON.
     #[error("MCAP log: {0}")]
     Json(#[from] serde_json::Error),
 }
@@ -34,8 +43,12 @@ pub enum McapLogError {
 /// A topic: its name, and its schema's name and JSON Schema text.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Topic {
+    /// The channel's topic, e.g. `/truth/state`.
     pub name: &'static str,
+    /// The schema's name, e.g. `foxglove.LocationFix` or `dp_hil.TruthState`: what Foxglove
+    /// picks a panel by.
     pub schema_name: &'static str,
+    /// The schema itself, JSON Schema text (encoding `jsonschema`; the messages are `json`).
     pub schema: &'static str,
 }
 
@@ -137,6 +150,7 @@ pub const COMMAND_APPLIED: Topic = Topic {
     schema: COMMAND,
 };
 
+/// Every topic the rig writes: the names [`topic`] knows, and all that a merge accepts.
 pub const TOPICS: [Topic; 10] = [
     TRUTH,
     TRUTH_POSE,
@@ -253,6 +267,7 @@ pub struct SentenceLog {
 }
 
 impl SentenceLog {
+    /// Creates (or truncates) the MCAP file at `path` for sentences on `topic`.
     pub fn create(path: &Path, topic: Topic) -> Result<Self, McapLogError> {
         Ok(Self {
             log: McapLog::create(path)?,
@@ -263,6 +278,8 @@ impl SentenceLog {
         })
     }
 
+    /// Feeds bytes of the sentence stream: each line they complete is logged as one message,
+    /// `{"text": …}` without its CR LF, at the stream's own time after these bytes.
     pub fn on_bytes(&mut self, bytes: &[u8]) -> Result<(), McapLogError> {
         let (clock, lines) = (&mut self.clock, &mut self.lines);
         self.framer.push(bytes, |line| {
@@ -277,6 +294,7 @@ impl SentenceLog {
         Ok(())
     }
 
+    /// Writes the summary and index and closes the file; returns the messages written.
     pub fn finish(self) -> Result<u64, McapLogError> {
         self.log.finish()
     }
@@ -288,6 +306,7 @@ pub struct McapLog<W: Write + Seek = BufWriter<std::fs::File>> {
     channels: HashMap<&'static str, u16>,
     path: PathBuf,
     sequence: u32,
+    /// Messages written so far.
     pub messages: u64,
 }
 

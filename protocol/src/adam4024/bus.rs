@@ -25,6 +25,7 @@ pub struct BusCounters {
     pub watchdog_trips: u64,
     /// Bytes on the line: received, and sent back (the load's two halves).
     pub bytes_in: u64,
+    /// Bytes the modules sent back: their replies, checksum and CR included.
     pub bytes_out: u64,
     /// Real time with `pace_line`: command lines dropped because the line was more than
     /// `links::serial_line::MAX_LAG_S` behind.
@@ -61,6 +62,7 @@ pub struct Adam4024Bus {
     cfg: Adam4024Config,
     modules: Vec<Module>,
     framer: CrFramer,
+    /// What the modules have counted since power-up.
     pub counters: BusCounters,
 }
 
@@ -89,6 +91,7 @@ impl Adam4024Bus {
         }
     }
 
+    /// The modules' configuration: addresses, channels, output range, checksum.
     pub fn config(&self) -> &Adam4024Config {
         &self.cfg
     }

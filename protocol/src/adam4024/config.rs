@@ -30,7 +30,9 @@ pub enum Adam4024ConfigError {
 /// A channel: the module's address (00–FF, hex in the text) and its output (0–3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct ChannelRef {
+    /// The module's RS-485 address, the `AA` of its commands (two hex digits in the text).
     pub address: u8,
+    /// The module's analog output, the `n` of `#AACn`: 0–3.
     pub channel: u8,
 }
 
@@ -71,10 +73,13 @@ impl<'de> Deserialize<'de> for ChannelRef {
 /// The output range a channel is configured for (`$AA7CnRxx`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum OutputRange {
+    /// 4–20 mA: a live zero, so a cut wire (0 mA) reads as a fault, not as the range's bottom.
     #[serde(rename = "4-20mA")]
     Current4To20,
+    /// 0–20 mA.
     #[serde(rename = "0-20mA")]
     Current0To20,
+    /// −10 to +10 V.
     #[serde(rename = "+-10V")]
     Voltage10,
 }
@@ -134,6 +139,7 @@ pub struct Adam4024Config {
     pub azimuth_channels: [ChannelRef; 3],
     /// With `sin-cos`: the sine of each azimuth.
     pub azimuth_sin_channels: [ChannelRef; 3],
+    /// Whether an azimuth is one angle channel or a cos/sin pair of channels.
     pub azimuth_signal: AzimuthSignal,
     /// Every channel's range. 4–20 mA by default: a live zero, so a cut wire (0 mA) is seen by
     /// the drive as a fault, not as "no thrust".
@@ -189,7 +195,11 @@ impl Default for Adam4024Config {
 /// A jet command as the channels carry it: thrust N, azimuth rad.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JetSignals {
+    /// Thrust demand per jet, order A, B, C, N: 0 at the range's bottom, `thrust_full_scale_n`
+    /// at its top.
     pub thrust_n: [f64; 3],
+    /// Azimuth demand φ per jet, order A, B, C, rad, as in [`crate::JetCommandFrame`]; decoded
+    /// into (−π, π].
     pub azimuth_rad: [f64; 3],
 }
 

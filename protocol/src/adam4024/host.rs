@@ -19,7 +19,9 @@ pub struct HostCounters {
     pub timeouts: u64,
     /// Replies that match no command or fail their checksum.
     pub unexpected: u64,
+    /// Bytes the host wrote on the line: commands, checksums and CRs.
     pub bytes_written: u64,
+    /// Bytes the host read from the line: replies and anything else on it.
     pub bytes_read: u64,
 }
 
@@ -34,6 +36,7 @@ pub struct Adam4024Host {
     /// written behind others goes out only then, so its reply's deadline counts from there.
     line_free_at_s: f64,
     framer: CrFramer,
+    /// What the host has counted since it was made.
     pub counters: HostCounters,
 }
 
@@ -42,6 +45,7 @@ pub struct Adam4024Host {
 const MAX_WAITING: usize = 32;
 
 impl Adam4024Host {
+    /// A host for the modules of `cfg`, nothing written yet and nothing waiting.
     pub fn new(cfg: &Adam4024Config) -> Self {
         Self {
             cfg: cfg.clone(),
@@ -52,6 +56,7 @@ impl Adam4024Host {
         }
     }
 
+    /// The channel table and line settings it writes by.
     pub fn config(&self) -> &Adam4024Config {
         &self.cfg
     }

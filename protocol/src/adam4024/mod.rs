@@ -25,8 +25,8 @@
 //! next data command.
 //!
 //! This file is the codec both sides share (command and reply text, the checksum, the CR
-//! framer); [`config`] maps three jets onto channels, [`bus`] is the modules (the plant's
-//! side), [`host`] the controller's. The line's timing is `links::serial_line`'s.
+//! framer); `config.rs` maps three jets onto channels ([`Adam4024Config`]), `bus.rs` is the
+//! modules (the plant's side, [`Adam4024Bus`]), `host.rs` the controller's ([`Adam4024Host`]). The line's timing is `links::serial_line`'s.
 
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -74,7 +74,7 @@ pub const MAX_LINE: usize = 32;
 /// The DAC's resolution: 12 bits over the output range.
 pub const DAC_CODES: f64 = 4095.0;
 
-/// "#AA<kind>n+dd.ddd" (kind "C" for data out, "EC" for the emergency-stop value), without
+/// `#AA<kind>n+dd.ddd` (kind "C" for data out, "EC" for the emergency-stop value), without
 /// checksum or CR.
 pub fn data_command(kind: &str, c: ChannelRef, value: f64) -> String {
     let mut s = String::with_capacity(16);
@@ -130,10 +130,13 @@ fn strip_checksum(line: &[u8], with_checksum: bool) -> Option<&[u8]> {
 pub struct CrFramer {
     line: Vec<u8>,
     overlong: bool,
+    /// Lines dropped at their CR for exceeding [`MAX_LINE`] bytes.
     pub overlong_lines: u64,
 }
 
 impl CrFramer {
+    /// Feeds bytes; calls `on_line` with each CR-terminated line (without the CR; an empty line
+    /// too); an unfinished line is kept for the next call.
     pub fn push(&mut self, bytes: &[u8], mut on_line: impl FnMut(&[u8])) {
         for &b in bytes {
             match b {

@@ -22,10 +22,12 @@ pub struct LineFramer {
     buf: Vec<u8>,
     in_line: bool,
     discarding: bool,
+    /// Counts of what was skipped, dropped or cut since the framer was made.
     pub stats: FramerStats,
 }
 
 impl LineFramer {
+    /// A framer outside any line, its counters at zero.
     pub fn new() -> Self {
         Self {
             buf: Vec::with_capacity(MAX_LINE_BYTES),

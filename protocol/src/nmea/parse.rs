@@ -11,31 +11,64 @@ use thiserror::Error;
 
 use super::{MAX_SENTENCE_CHARS, checksum};
 
+/// Why a line is not a sentence the rig takes. Normal traffic on a real line: the caller
+/// counts it by kind and logs it at debug, and a bad checksum is never accepted.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum NmeaError {
+    /// The line is longer than the limit in force ([`super::MAX_SENTENCE_CHARS`] unless the
+    /// caller gives another).
     #[error("sentence of {len} characters (with CRLF) exceeds the limit")]
-    TooLong { len: usize },
+    TooLong {
+        /// The line's length counted as the standard does, from `$` through CRLF, characters.
+        len: usize,
+    },
+    /// The first byte is neither `$` (a sentence) nor `!` (encapsulated data), or the line is
+    /// empty.
     #[error("not a sentence: it does not start with '$' or '!'")]
     NoStart,
+    /// A byte after the start is outside printable ASCII (0x20–0x7E): binary noise, or a line
+    /// of another protocol.
     #[error("non-ASCII or control byte in sentence")]
     NotAscii,
+    /// No `*hh` checksum field: the rig takes no sentence unchecked.
     #[error("no checksum")]
     MissingChecksum,
+    /// The XOR checksum of the bytes between the start and `*` is not the `*hh` given.
     #[error("checksum mismatch: computed {computed:02X}, found {found}")]
-    ChecksumMismatch { computed: u8, found: String },
+    ChecksumMismatch {
+        /// XOR of the bytes between `$` (or `!`) and `*`.
+        computed: u8,
+        /// The text after `*` as received (not necessarily two hex digits).
+        found: String,
+    },
+    /// The address field (given) is not three or more letters and digits, e.g. `GPGGA`,
+    /// `PTNL`.
     #[error("address field {0:?} is not a talker and sentence type")]
     BadAddress(String),
+    /// A field has a value its sentence does not allow (an unparsable number, minutes ≥ 60, a
+    /// hemisphere other than N/S or E/W, an unknown status or mode letter…).
     #[error("{sentence}: field {field} ({name}) = {value:?} is malformed")]
     BadField {
+        /// Sentence type, e.g. `"GGA"`.
         sentence: &'static str,
+        /// Index of the field after the address, counted from 0: one less than the
+        /// standard's field number (GGA field 6, the fix quality, is 5 here).
         field: usize,
+        /// What the field is, e.g. `"quality"`, `"latitude"`, `"hemisphere"`.
         name: &'static str,
+        /// The field's text as received.
         value: String,
     },
+    /// The sentence has fewer fields than its type needs (a truncated line whose checksum
+    /// still matched, or another talker's shorter layout).
     #[error("{sentence}: {found} fields, at least {needed} needed")]
     TooFewFields {
+        /// Sentence type, e.g. `"RMC"`.
         sentence: &'static str,
+        /// Fields after the address in the line (at most 24 are looked at).
         found: usize,
+        /// Fields its type needs: GGA 9 (through the altitude), RMC 9 (through the date),
+        /// HDT 1, THS 2.
         needed: usize,
     },
 }
@@ -51,10 +84,14 @@ impl TimeOfDay {
     }
 }
 
+/// A UTC calendar date: RMC field 9 (ddmmyy), its two-digit year read as 1980–2079.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Date {
+    /// Four-digit year: 80–99 are 1980–1999 (GPS began in 1980), 00–79 are 2000–2079.
     pub year: u16,
+    /// Month, 1–12.
     pub month: u8,
+    /// Day of the month, 1–31 (not checked against the month's length).
     pub day: u8,
 }
 
@@ -97,15 +134,27 @@ impl Date {
     }
 }
 
+/// GGA, the position fix: time, position, fix quality and accuracy, fields 1–9 (the
+/// geoid separation, DGPS age and station, fields 11–14, are not read).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Gga {
+    /// UTC time of the fix (GGA field 1, hhmmss.ss); `None` when the field is empty.
     pub time: Option<TimeOfDay>,
+    /// Latitude, degrees, negative south (GGA fields 2–3, ddmm.mmmm and N/S); `None` when
+    /// empty.
     pub lat_deg: Option<f64>,
+    /// Longitude, degrees, negative west (GGA fields 4–5, dddmm.mmmm and E/W); `None` when
+    /// empty.
     pub lon_deg: Option<f64>,
-    /// 0 = no fix.
+    /// Fix quality (GGA field 6): 0 = no fix; 1 GPS, 2 DGPS, 3 PPS, 4 RTK fixed, 5 RTK float,
+    /// 6 dead reckoning, 7 manual input, 8 simulator (6–8 are no fix to steer by). An empty
+    /// field reads as 0.
     pub quality: u8,
+    /// Satellites in use (GGA field 7).
     pub satellites: Option<u8>,
+    /// Horizontal dilution of precision (GGA field 8), dimensionless.
     pub hdop: Option<f64>,
+    /// Antenna altitude above mean sea level (GGA field 9), m; the unit field 10 is not checked.
     pub altitude_m: Option<f64>,
 }
 
@@ -116,15 +165,23 @@ impl Gga {
     }
 }
 
+/// RMC, the recommended minimum: time, status, position, speed and course over ground, date
+/// and (from NMEA 2.3) the mode (fields 1–9 and 12; the magnetic variation is not read).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rmc {
+    /// UTC time of the fix (RMC field 1, hhmmss.ss); `None` when the field is empty.
     pub time: Option<TimeOfDay>,
-    /// Status A (valid); V is a warning (no fix).
+    /// Status A (valid); V is a warning (no fix). RMC field 2; an empty field reads as V.
     pub valid: bool,
+    /// Latitude, degrees, negative south (RMC fields 3–4); `None` when empty.
     pub lat_deg: Option<f64>,
+    /// Longitude, degrees, negative west (RMC fields 5–6); `None` when empty.
     pub lon_deg: Option<f64>,
+    /// Speed over ground (RMC field 7), knots as on the wire.
     pub sog_kn: Option<f64>,
+    /// Course over ground (RMC field 8), degrees clockwise from true north, as on the wire.
     pub cog_deg: Option<f64>,
+    /// UTC date (RMC field 9); `None` when the field is empty.
     pub date: Option<Date>,
     /// NMEA 2.3's mode indicator (field 12), when present: A autonomous, D differential,
     /// R RTK fixed, F RTK float, P precise; E estimated (dead reckoning), M manual, S simulator,
@@ -157,37 +214,57 @@ impl Rmc {
 /// True heading from HDT, or THS with its mode indicator.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Heading {
+    /// True heading, degrees clockwise from north, 0–360 (HDT or THS field 1); `None` when the
+    /// field is empty.
     pub heading_deg: Option<f64>,
-    /// THS's mode; HDT has none ('A' is assumed).
+    /// THS's mode (field 2: A, E, M, S or V; an empty field reads as V); HDT has none ('A' is
+    /// assumed).
     pub mode: u8,
 }
 
 impl Heading {
+    /// A value is present and the mode is A (autonomous), E (estimated), M (manual) or S
+    /// (simulator): anything but V (invalid).
     pub fn is_valid(&self) -> bool {
         self.heading_deg.is_some() && matches!(self.mode, b'A' | b'E' | b'M' | b'S')
     }
 }
 
+/// One checked sentence, borrowing from the line.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Sentence<'a> {
+    /// A GGA position fix.
     Gga {
+        /// Two-character talker ID (`GP`, `GN`, `GL`…): any talker is taken.
         talker: &'a str,
+        /// What it says: time, position, fix quality, HDOP, altitude.
         gga: Gga,
     },
+    /// An RMC recommended minimum (position, speed, course, date).
     Rmc {
+        /// Two-character talker ID (`GP`, `GN`…).
         talker: &'a str,
+        /// What it says: time, status, position, speed and course, date, mode.
         rmc: Rmc,
     },
+    /// An HDT true heading (a gyro's `HE`, or a two-antenna receiver's); it has no mode, so
+    /// its `heading.mode` is A.
     Hdt {
+        /// Two-character talker ID (`HE` gyro, `GP`/`GN` receiver…).
         talker: &'a str,
+        /// The heading, mode A.
         heading: Heading,
     },
+    /// A THS true heading with its mode indicator (field 2).
     Ths {
+        /// Two-character talker ID.
         talker: &'a str,
+        /// The heading and THS field 2's mode.
         heading: Heading,
     },
     /// A well-formed sentence of another type (or proprietary), passed over.
     Other {
+        /// The address field as received, e.g. `GPGSV` or `PTNL`.
         address: &'a str,
     },
 }

@@ -108,16 +108,28 @@ pub fn format_lon(lon_deg: f64) -> String {
 /// What a GGA carries.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GgaFields {
+    /// UTC time of the fix (GGA field 1), written hhmmss.ss.
     pub time: TimeOfDay,
+    /// Latitude of the antenna, degrees, negative south (GGA fields 2–3), written ddmm.mmmmmm.
     pub lat_deg: f64,
+    /// Longitude of the antenna, degrees, negative west (GGA fields 4–5), written dddmm.mmmmmm.
     pub lon_deg: f64,
+    /// Fix quality (GGA field 6): 0 no fix, 1 GPS, 2 DGPS, 3 PPS, 4 RTK fixed, 5 RTK float,
+    /// 6 dead reckoning, 7 manual input, 8 simulator.
     pub quality: u8,
+    /// Satellites in use (GGA field 7), written with two digits.
     pub satellites: u8,
+    /// Horizontal dilution of precision (GGA field 8), written with one decimal.
     pub hdop: f64,
+    /// Antenna altitude above mean sea level (GGA field 9, unit M in field 10), m, two decimals.
     pub altitude_m: f64,
+    /// Geoid height above the WGS84 ellipsoid (GGA field 11, unit M in field 12), m, one decimal:
+    /// altitude + separation is the ellipsoidal height. Fields 13–14 (DGPS age, station) stay
+    /// empty.
     pub geoid_separation_m: f64,
 }
 
+/// A whole GGA sentence from talker `talker` (e.g. `"GP"`), checksummed and CRLF-ended.
 pub fn write_gga(talker: &str, g: &GgaFields) -> String {
     let mut b = String::with_capacity(80);
     b.push_str(talker);
@@ -144,17 +156,28 @@ pub fn write_gga(talker: &str, g: &GgaFields) -> String {
 /// What an RMC carries.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RmcFields {
+    /// UTC time of the fix (RMC field 1), written hhmmss.ss.
     pub time: TimeOfDay,
+    /// RMC field 2: `true` writes status A (valid), `false` V (warning) and mode N.
     pub valid: bool,
+    /// Latitude, degrees, negative south (RMC fields 3–4).
     pub lat_deg: f64,
+    /// Longitude, degrees, negative west (RMC fields 5–6).
     pub lon_deg: f64,
+    /// Speed over ground (RMC field 7), knots (the wire's unit), three decimals; negative
+    /// writes 0.
     pub sog_kn: f64,
+    /// Course over ground (RMC field 8), degrees clockwise from true north, wrapped into
+    /// 0–360 and written with two decimals.
     pub cog_deg: f64,
+    /// UTC date (RMC field 9), written ddmmyy. Fields 10–11 (magnetic variation) stay empty.
     pub date: Date,
     /// The mode indicator (A, D, R, F, …): the same claim as the GGA's quality.
     pub mode: char,
 }
 
+/// A whole RMC sentence (NMEA 2.3, with the mode in field 12) from talker `talker`,
+/// checksummed and CRLF-ended.
 pub fn write_rmc(talker: &str, r: &RmcFields) -> String {
     let mut b = String::with_capacity(80);
     b.push_str(talker);
@@ -195,10 +218,14 @@ fn write_heading(talker: &str, kind: &str, heading_deg: f64, last: char) -> Stri
     sentence(&b)
 }
 
+/// `$--HDT,h.hhh,T`: true heading in degrees clockwise from north, checksummed and
+/// CRLF-ended (a gyro writes talker `HE`).
 pub fn write_hdt(talker: &str, heading_deg: f64) -> String {
     write_heading(talker, "HDT", heading_deg, 'T')
 }
 
+/// `$--THS,h.hhh,m`: true heading in degrees clockwise from north with THS field 2's mode
+/// (A autonomous, E estimated, M manual, S simulator, V invalid), checksummed and CRLF-ended.
 pub fn write_ths(talker: &str, heading_deg: f64, mode: char) -> String {
     write_heading(talker, "THS", heading_deg, mode)
 }
