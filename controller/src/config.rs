@@ -253,8 +253,8 @@ impl std::str::FromStr for AllocationKind {
     }
 }
 
-/// What the controller writes on its jets link (see `protocol::adam4024::JetsFormat`).
-pub use protocol::adam4024::JetsFormat;
+/// What the controller writes on its jets link (see `protocol::jets::JetsFormat`).
+pub use protocol::jets::JetsFormat;
 
 /// Which sentence is the position fix (one command frame per such fix).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -83,7 +83,7 @@ impl ControllerLog {
             && let Some(f) = core.last_command
         {
             let t = core.last_fix_utc_ns();
-            let adam = core.config().jets_format == protocol::adam4024::JetsFormat::Adam4024;
+            let adam = core.config().jets_format == protocol::jets::JetsFormat::Adam4024;
             let text = if adam {
                 String::from_utf8_lossy(wire).into_owned()
             } else {

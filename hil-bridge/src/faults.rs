@@ -20,8 +20,11 @@ pub struct FaultConfig {
     /// A position jump of `jump_m` metres toward `jump_direction_deg` (in {I}, from east,
     /// counter-clockwise) from `jump_at_s` for `jump_for_s` seconds of GPS time.
     pub jump_m: f64,
+    /// GPS time the jump starts, s from the first fix.
     pub jump_at_s: f64,
+    /// How long it lasts, s (0: no jump).
     pub jump_for_s: f64,
+    /// Direction of the jump, degrees from east, counter-clockwise (in {I}).
     pub jump_direction_deg: f64,
     /// Lies, for testing what the controller believes: headings turned by 180° (the
     /// dual-antenna ambiguity) within these [start, end) windows of GPS time.
@@ -29,7 +32,9 @@ pub struct FaultConfig {
     /// GGA and RMC times moved by `time_shift_s` (a receiver's clock gone wrong, or a
     /// spoofer's future-dated sentence) from `time_shift_at_s` for `time_shift_for_s`.
     pub time_shift_s: f64,
+    /// GPS time the shift starts, s from the first fix.
     pub time_shift_at_s: f64,
+    /// How long it lasts, s (0: no shift).
     pub time_shift_for_s: f64,
     /// Probability that a datagram is sent twice.
     pub duplicate_probability: f64,
@@ -163,6 +168,7 @@ impl FaultConfig {
             || (self.time_shift_s != 0.0 && self.time_shift_for_s > 0.0)
     }
 
+    /// True when GPS time `t` (s from the first fix) is within a scheduled dropout window.
     pub fn in_window(&self, t: f64) -> bool {
         self.dropout_windows.iter().any(|w| t >= w[0] && t < w[1])
     }

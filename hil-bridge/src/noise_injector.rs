@@ -13,8 +13,11 @@ use crate::recorded_noise::{EastNorth, Series};
 /// A deliberate position jump: `offset` added while the noise time is within [at, at + for).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Jump {
+    /// Noise time the jump starts, s since the first position sentence.
     pub at_s: f64,
+    /// How long it lasts, s.
     pub for_s: f64,
+    /// The offset added to the position meanwhile, m east and north.
     pub offset: EastNorth,
 }
 
@@ -36,14 +39,21 @@ fn parse_time_field(sentence: &str) -> Option<f64> {
 /// GGA/RMC times shifted by `time_shift.0` s within [`.1`, `.1 + .2`).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Lies {
+    /// [start, end) windows of noise time, s, in which headings are sent turned by 180°.
     pub heading_flips: Vec<[f64; 2]>,
+    /// (shift, at, for), s: GGA/RMC times moved by `shift` while the noise time is within
+    /// [at, at + for); None for no shift.
     pub time_shift: Option<(f64, f64, f64)>,
 }
 
+/// What the injector did to the lines it saw.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct InjectorCounters {
+    /// GGA and RMC sentences sent with a noisy position.
     pub positions_rewritten: u64,
+    /// HDT and THS sentences sent with a noisy heading.
     pub headings_rewritten: u64,
+    /// Lines passed on as they came (other sentences, or ones that could not be rewritten).
     pub passed_unchanged: u64,
 }
 
@@ -59,6 +69,7 @@ pub struct NoiseInjector {
     lies: Lies,
     first_time: Option<f64>,
     clock: DayClock,
+    /// What the injector did so far.
     pub counters: InjectorCounters,
 }
 
@@ -67,14 +78,22 @@ pub enum Kind {
     /// A GGA or RMC: its noise time (s since the first position sentence), its position,
     /// and the index of its latitude field.
     Position {
+        /// Noise time, s since the first position sentence (time of day unwrapped past midnight).
         t: f64,
+        /// Latitude the sentence carries, degrees (north positive).
         lat_deg: f64,
+        /// Longitude the sentence carries, degrees (east positive).
         lon_deg: f64,
+        /// Index of the latitude field (2 in GGA, 3 in RMC), where the rewrite of the position
+        /// starts.
         lat_field: usize,
     },
+    /// An HDT or THS with a heading, degrees true (clockwise from north, as NMEA gives it).
     Heading {
+        /// The heading, degrees true.
         heading_deg: f64,
     },
+    /// Anything else (passed on unchanged).
     Other,
 }
 
@@ -84,6 +103,9 @@ impl NoiseInjector {
         Self::new(None, None, 1.0, 0.0, 0.0, None)
     }
 
+    /// An injector of position noise `position` (m) and heading noise `heading` (degrees,
+    /// multiplied by `heading_scale`), played from `position_offset_s` and `heading_offset_s`
+    /// into their recordings, s, with an optional deliberate jump.
     pub fn new(
         position: Option<Series<EastNorth>>,
         heading: Option<Series<f64>>,

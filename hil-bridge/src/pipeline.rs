@@ -3,27 +3,37 @@
 //! reorders chunks. The command path applies the byte- and chunk-level faults to COBS frames.
 //! The baud queue models a serial line's capacity with a bounded buffer.
 
-use std::collections::VecDeque;
-
 use rand::RngExt;
 use rand::rngs::ChaCha8Rng;
 use serde::Serialize;
 
+use links::timed_chunks::TimedChunks;
 use protocol::nmea::LineFramer;
 
 use crate::faults::FaultConfig;
 use crate::noise_injector::{Kind, NoiseInjector};
 
+/// What one path ([`GpsPath`] or [`CommandPath`]) did to its traffic since the start; in the
+/// bridge's summary. On the command path a "line" is one COBS frame.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct PathCounters {
+    /// Whole lines (or frames) received.
     pub lines_in: u64,
+    /// Lines (or frames) forwarded, possibly corrupted.
     pub lines_out: u64,
+    /// GPS epochs dropped by a dropout (a window or the per-epoch probability).
     pub epochs_dropped: u64,
+    /// Lines (or frames) dropped: all lines of dropped epochs, or command frames lost.
     pub lines_dropped: u64,
+    /// Chunks sent on, duplicates and released reordered chunks included.
     pub chunks_out: u64,
+    /// Bytes with a bit flipped.
     pub bytes_corrupted: u64,
+    /// Lines (or frames) with at least one flipped bit.
     pub lines_corrupted: u64,
+    /// Chunks sent twice.
     pub duplicated: u64,
+    /// Chunks held back to go out after the next one.
     pub reordered: u64,
 }
 
@@ -93,16 +103,20 @@ impl ChunkFaults {
 #[derive(Debug)]
 pub struct GpsPath {
     framer: LineFramer,
+    /// Adds the recorded noise (and any jump or lie) to the sentences; public for its counters.
     pub injector: NoiseInjector,
     faults: FaultConfig,
     chunk: ChunkFaults,
     dropping: bool,
     /// GPS time of the last dropout decision: GGA and RMC of one epoch share it.
     decided_at: Option<f64>,
+    /// What this path did so far.
     pub counters: PathCounters,
 }
 
 impl GpsPath {
+    /// A path with its injector and faults; the fault draws come from `seed`'s GPS-faults stream,
+    /// apart from the noise's, so a seed gives the same faults whatever noise is added.
     pub fn new(injector: NoiseInjector, faults: &FaultConfig, seed: u64) -> Self {
         Self {
             framer: LineFramer::new(),
@@ -164,10 +178,12 @@ impl GpsPath {
 pub struct CommandPath {
     dropout_probability: f64,
     chunk: ChunkFaults,
+    /// What this path did so far.
     pub counters: PathCounters,
 }
 
 impl CommandPath {
+    /// A path with the command-link faults; draws from `seed`'s command-faults stream.
     pub fn new(faults: &FaultConfig, seed: u64) -> Self {
         Self {
             dropout_probability: faults.dropout_probability,
@@ -176,6 +192,8 @@ impl CommandPath {
         }
     }
 
+    /// Takes one COBS frame (or a datagram's bytes): drops it with the dropout probability, or
+    /// corrupts its bytes at the configured rate and appends it (duplicated or reordered) to `out`.
     pub fn on_input(&mut self, bytes: &[u8], out: &mut Vec<Vec<u8>>) {
         self.counters.lines_in += 1;
         if self.dropout_probability > 0.0
@@ -195,34 +213,6 @@ impl CommandPath {
     }
 }
 
-/// Chunks each due at a time, in order, with their total size: what the latency queue holds.
-#[derive(Debug, Default)]
-struct TimedChunks {
-    queue: VecDeque<(f64, Vec<u8>)>,
-    bytes: usize,
-}
-
-impl TimedChunks {
-    fn push(&mut self, due_s: f64, chunk: Vec<u8>) {
-        self.bytes += chunk.len();
-        self.queue.push_back((due_s, chunk));
-    }
-
-    fn next_due(&self) -> Option<f64> {
-        self.queue.front().map(|c| c.0)
-    }
-
-    fn pop_due(&mut self, now_s: f64) -> Option<Vec<u8>> {
-        if self.queue.front().is_some_and(|c| c.0 <= now_s) {
-            let (_, c) = self.queue.pop_front()?;
-            self.bytes -= c.len();
-            Some(c)
-        } else {
-            None
-        }
-    }
-}
-
 /// A link's latency: every chunk leaves `latency_s` after it arrived, in order, and the queue
 /// holds at most `capacity` bytes (a flood into a long latency drops, counted, rather than
 /// growing memory). Times are seconds on the caller's clock.
@@ -231,10 +221,12 @@ pub struct LatencyQueue {
     latency_s: f64,
     capacity: usize,
     queue: TimedChunks,
+    /// Chunks refused because the queue was full (`capacity` bytes).
     pub dropped_chunks: u64,
 }
 
 impl LatencyQueue {
+    /// A queue delaying each chunk by `latency_s`, s, and holding at most `capacity_bytes`.
     pub fn new(latency_s: f64, capacity_bytes: usize) -> Self {
         Self {
             latency_s,
@@ -246,7 +238,7 @@ impl LatencyQueue {
 
     /// Takes a chunk that arrived at `now_s`; false (and counted) when it does not fit.
     pub fn push(&mut self, now_s: f64, chunk: Vec<u8>) -> bool {
-        if self.queue.bytes + chunk.len() > self.capacity {
+        if self.queue.bytes() + chunk.len() > self.capacity {
             self.dropped_chunks += 1;
             return false;
         }

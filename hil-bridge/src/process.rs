@@ -17,16 +17,26 @@ use crate::pipeline::{CommandPath, LatencyQueue};
 
 pub use crate::setup::{BridgeSummary, HEADING_FALLBACK, NoiseSummary, build_injector};
 
+/// The bridge's options (from its command line): the links, the noise, the faults.
 pub struct Options {
+    /// Where the GPS sentences come from (the plant, a receiver, a replay).
     pub from: LinkAddress,
     /// None: create a pty.
     pub to: Option<LinkAddress>,
+    /// Recording for the position noise; None for no position noise.
     pub noise: Option<PathBuf>,
+    /// Recording for the heading noise; None to take the position recording's own (or the
+    /// [`HEADING_FALLBACK`] next to it).
     pub heading_noise: Option<PathBuf>,
+    /// Multiplies the heading noise (1 = the recording's own).
     pub heading_scale: f64,
+    /// Seeds the noise offsets and the faults' draws (a run is reproducible from it).
     pub seed: u64,
+    /// The faults to inject on the paths.
     pub faults: FaultConfig,
+    /// Where the controller's command frames come from; given with `commands_to`.
     pub commands_from: Option<LinkAddress>,
+    /// Where the command frames are sent on (the plant); given with `commands_from`.
     pub commands_to: Option<LinkAddress>,
     /// Log the sentences passed on (after noise and faults) to this MCAP file.
     pub mcap: Option<PathBuf>,
@@ -160,6 +170,9 @@ fn drop_pty_backlog(slave: &tokio_serial::SerialStream) -> u64 {
     }
 }
 
+/// Runs the bridge until `shutdown` or until `from` closes: the GPS path from `from` to `to`
+/// (or a pty), and the command path when both its links are given. `on_ready` is told, once
+/// every link is open, the pty's path when one was made. Returns what the paths counted.
 // The latency and baud queues run on the shell's monotonic clock (real time).
 #[allow(clippy::disallowed_methods)]
 pub async fn run(

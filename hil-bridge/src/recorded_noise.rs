@@ -23,17 +23,25 @@ use protocol::nmea::{
 };
 use thiserror::Error;
 
+/// Why a recording gives no noise.
 #[derive(Debug, Error)]
 pub enum NoiseError {
+    /// The recording could not be read.
     #[error("cannot read the recording {path}: {source}")]
     Io {
+        /// The path as given.
         path: String,
+        /// The read error.
         source: std::io::Error,
     },
+    /// The recording has fewer than 2 usable samples of what was asked for.
     #[error("the recording {path} has {found} usable {what}; at least 2 are needed")]
     TooFew {
+        /// The path as given.
         path: String,
+        /// What was missing (`position fixes`, `headings`).
         what: &'static str,
+        /// How many were usable.
         found: usize,
     },
 }
@@ -41,7 +49,9 @@ pub enum NoiseError {
 /// A series of samples (t in s from the record's first sample, value).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Series<T> {
+    /// Sample times, s from the first sample, increasing (duplicate epochs removed).
     pub t: Vec<f64>,
+    /// The samples, one per time (m east/north for positions, degrees for headings).
     pub v: Vec<T>,
 }
 
@@ -49,6 +59,7 @@ impl<
     T: Copy + std::ops::Sub<Output = T> + std::ops::Add<Output = T> + std::ops::Mul<f64, Output = T>,
 > Series<T>
 {
+    /// Length of the record, s (its last sample's time).
     pub fn duration(&self) -> f64 {
         self.t.last().copied().unwrap_or(0.0)
     }
@@ -82,7 +93,9 @@ impl<
 /// East/north offset in metres.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EastNorth {
+    /// Offset toward east, m.
     pub east: f64,
+    /// Offset toward north, m.
     pub north: f64,
 }
 
@@ -117,14 +130,18 @@ impl std::ops::Mul<f64> for EastNorth {
 /// The noise of one recording.
 #[derive(Debug, Clone)]
 pub struct RecordedNoise {
+    /// Where the noise came from (the recording's path as given).
     pub source: String,
+    /// Position noise, m east/north from the reference; None with fewer than 2 fixes.
     pub position: Option<Series<EastNorth>>,
+    /// Heading noise, degrees, unwrapped and minus its mean; None with fewer than 2 headings.
     pub heading_deg: Option<Series<f64>>,
     /// Reference (mean) position of the record, degrees.
     pub reference: (f64, f64),
 }
 
 impl RecordedNoise {
+    /// Reads the recording at `path` and takes its noise (see [`RecordedNoise::from_bytes`]).
     pub fn load(path: &Path) -> Result<Self, NoiseError> {
         let shown = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|source| NoiseError::Io {
@@ -134,6 +151,10 @@ impl RecordedNoise {
         Ok(Self::from_bytes(&bytes, &shown))
     }
 
+    /// Takes the noise from a recording's bytes (NMEA, possibly mixed with binary): position noise
+    /// from GGA (or RMC when it has fewer than 2 GGA fixes), heading noise from HDT/THS or
+    /// `$PTNL,AVR`. `source` names it in the result; a record with too few samples gives None
+    /// for that part.
     pub fn from_bytes(bytes: &[u8], source: &str) -> Self {
         let (mut gga, mut rmc, mut heading) = (vec![], vec![], vec![]);
         let (mut clock_g, mut clock_r, mut clock_h) = (
@@ -223,6 +244,7 @@ impl RecordedNoise {
         noise
     }
 
+    /// The position noise, or [`NoiseError::TooFew`] when the recording has none.
     pub fn require_position(&self) -> Result<&Series<EastNorth>, NoiseError> {
         self.position.as_ref().ok_or(NoiseError::TooFew {
             path: self.source.clone(),
@@ -231,6 +253,7 @@ impl RecordedNoise {
         })
     }
 
+    /// The heading noise, or [`NoiseError::TooFew`] when the recording has none.
     pub fn require_heading(&self) -> Result<&Series<f64>, NoiseError> {
         self.heading_deg.as_ref().ok_or(NoiseError::TooFew {
             path: self.source.clone(),

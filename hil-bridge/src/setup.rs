@@ -20,22 +20,36 @@ pub const HEADING_FALLBACK: &str = "bosch_nmea_navsat_driver_trimble.log";
 /// Where the noise comes from, for the summary.
 #[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
 pub struct NoiseSummary {
+    /// The position recording's path; None for no position noise.
     pub position_source: Option<String>,
+    /// Horizontal standard deviation of the position noise, √(σ_E² + σ_N²), m.
     pub position_std_m: Option<f64>,
+    /// Where in the position recording playback starts, s (drawn from the seed; the record
+    /// plays ping-pong, so within twice its length).
     pub position_offset_s: f64,
+    /// The heading recording's path; None for no heading noise.
     pub heading_source: Option<String>,
+    /// RMS of the heading noise as sent (scaled), degrees.
     pub heading_std_deg: Option<f64>,
     /// Heading noise scale factor (1 = the recording's own noise, unscaled).
     pub heading_scale: f64,
+    /// Where in the heading recording playback starts, s (drawn from the seed).
     pub heading_offset_s: f64,
 }
 
+/// What the bridge did during a run: the JSON it prints on stdout at the end and the rig
+/// reads back.
 #[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
 pub struct BridgeSummary {
+    /// Where the noise came from.
     pub noise: NoiseSummary,
+    /// What the GPS path did.
     pub gps: PathCounters,
+    /// What the command path did; None without a command pass-through.
     pub commands: Option<PathCounters>,
+    /// Chunks the baud-rate-limited queue of the GPS line dropped because it was full.
     pub queue_dropped_chunks: u64,
+    /// Bytes in those chunks.
     pub queue_dropped_bytes: u64,
     /// Chunks dropped because the latency queue was full.
     pub latency_dropped_chunks: u64,
@@ -45,6 +59,7 @@ pub struct BridgeSummary {
     /// The bridge process's peak resident memory, MB.
     #[serde(default)]
     pub peak_rss_mb: Option<f64>,
+    /// What the noise injector did.
     pub injector: crate::noise_injector::InjectorCounters,
 }
 

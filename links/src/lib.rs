@@ -16,6 +16,7 @@ pub mod link;
 pub mod replay;
 pub mod serial_line;
 pub mod supervision;
+pub mod timed_chunks;
 
 pub use address::{AddressError, Carries, LinkAddress};
 #[cfg(feature = "io")]

@@ -5,7 +5,7 @@
 //!
 //! Times are seconds on the caller's clock; the shell sleeps until [`SerialLine::next_due`].
 
-use std::collections::VecDeque;
+use crate::timed_chunks::TimedChunks;
 
 /// The most line time a line holds, s: what would wait longer is dropped (counted), as a real
 /// line loses it in the adapter's buffer, so the lag stays bounded when the load exceeds the
@@ -22,8 +22,7 @@ pub struct SerialLine {
     /// When the line has carried everything written or occupied so far.
     free_at_s: f64,
     /// Each unit (a chunk, or a line) with when its last byte has crossed.
-    queue: VecDeque<(f64, Vec<u8>)>,
-    queued_bytes: usize,
+    queue: TimedChunks,
     /// [`SerialLine::write_lines`]'s line so far.
     partial: Vec<u8>,
     /// Chunks (or lines) dropped because they did not fit the backlog.
@@ -40,8 +39,7 @@ impl SerialLine {
             seconds_per_byte,
             capacity_bytes: (MAX_LAG_S / seconds_per_byte).ceil() as usize,
             free_at_s: 0.0,
-            queue: VecDeque::new(),
-            queued_bytes: 0,
+            queue: TimedChunks::default(),
             partial: Vec::new(),
             dropped_chunks: 0,
             dropped_bytes: 0,
@@ -62,21 +60,20 @@ impl SerialLine {
 
     /// Bytes written and not yet taken with [`SerialLine::pop_due`].
     pub fn queued_bytes(&self) -> usize {
-        self.queued_bytes
+        self.queue.bytes()
     }
 
     /// A chunk written at `now_s`, delivered whole when its last byte has crossed, after
     /// everything before it; false (and counted) when it does not fit the backlog.
     pub fn send(&mut self, now_s: f64, chunk: Vec<u8>) -> bool {
         let start = self.free_at_s.max(now_s);
-        if self.queued_bytes + chunk.len() > self.capacity_bytes || start - now_s > MAX_LAG_S {
+        if self.queue.bytes() + chunk.len() > self.capacity_bytes || start - now_s > MAX_LAG_S {
             self.dropped_chunks += 1;
             self.dropped_bytes += chunk.len() as u64;
             return false;
         }
         self.free_at_s = start + chunk.len() as f64 * self.seconds_per_byte;
-        self.queued_bytes += chunk.len();
-        self.queue.push_back((self.free_at_s, chunk));
+        self.queue.push(self.free_at_s, chunk);
         true
     }
 
@@ -104,18 +101,12 @@ impl SerialLine {
 
     /// When the head chunk (or line) has finished crossing.
     pub fn next_due(&self) -> Option<f64> {
-        self.queue.front().map(|(t, _)| *t)
+        self.queue.next_due()
     }
 
     /// The head chunk (or line) if it has crossed by `now_s`.
     pub fn pop_due(&mut self, now_s: f64) -> Option<Vec<u8>> {
-        if self.next_due().is_some_and(|t| t <= now_s) {
-            let (_, c) = self.queue.pop_front()?;
-            self.queued_bytes -= c.len();
-            Some(c)
-        } else {
-            None
-        }
+        self.queue.pop_due(now_s)
     }
 }
 
@@ -180,7 +171,7 @@ mod tests {
         p.write_lines(1.0 + 2.0 * per, b"#01C2+", b'\r', 128);
         assert_eq!(p.queue.len(), 1, "half a line is not sent");
         p.write_lines(1.0 + 2.0 * per, b"12.000\r", b'\r', 128);
-        let third = p.queue.back().unwrap().0;
+        let third = p.queue.last_due().unwrap();
         assert!((third - (1.0 + 3.0 * per + 2.0 * 10.0 / 9600.0)).abs() < 1e-12);
     }
 

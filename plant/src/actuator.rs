@@ -10,7 +10,9 @@ use platform::{JetParams, PumpJet, wrap_pi};
 /// paper's φ of (7c)).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct JetCommand {
+    /// Desired thrust f_des per jet A, B, C, N (jets push only forward: 0 or more).
     pub thrust_n: [f64; 3],
+    /// Desired azimuth φ_des per jet A, B, C, rad, in {B} as in (7c).
     pub azimuth_rad: [f64; 3],
 }
 
@@ -38,16 +40,24 @@ pub struct JetState {
 /// Limits and lags of one jet, precomputed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JetModel {
+    /// The pump-jet's static curves (thrust against shaft speed and inflow, load torque T_f).
     pub pump: PumpJet,
+    /// φ̇_max of (10), rad/s (Table 1: 0.84).
     pub max_azimuth_rate: f64,
+    /// τ_φ of (10), s (Table 1: 1).
     pub azimuth_time_constant: f64,
+    /// τ_d, the diesel engine's torque lag of Fig. 4, s (Table 1: 0.25).
     pub engine_time_constant: f64,
+    /// T_eng,max, the engine torque limit of Fig. 4, N m (Table 1: 1323).
     pub max_engine_torque: f64,
+    /// I_r, inertia of the pump-jet's rotating parts, kg m² (Table 1: 150).
     pub rotor_inertia: f64,
+    /// K_m, the governor's gain of Fig. 4, N m per rad/s of shaft speed error.
     pub governor_gain: f64,
 }
 
 impl JetModel {
+    /// The model of one jet from its parameters (Table 1 and the pump-jet curves).
     pub fn new(p: &JetParams) -> Self {
         Self {
             pump: PumpJet::new(p),

@@ -34,7 +34,7 @@ struct Cli {
     /// commands to emulated ADAM-4024 analog-output modules, laid out by the scenario's
     /// `[adam4024]`; their replies go back on the same link).
     #[arg(long, default_value = "frame")]
-    commands_format: protocol::adam4024::JetsFormat,
+    commands_format: protocol::jets::JetsFormat,
     /// lockstep: deterministic, as fast as the loop goes; realtime: paced by the wall clock.
     #[arg(long, value_enum, default_value = "lockstep")]
     clock: Clock,

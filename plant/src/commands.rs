@@ -12,15 +12,28 @@ use platform::wrap_pi;
 
 use crate::actuator::JetCommand;
 
+/// What the command intake did with what it got since the start (in the summary). A frame
+/// counts once, as applied or under the first reason it was refused for; the last three
+/// counters count datagrams and bytes, not frames.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct CommandCounters {
+    /// Frames applied to the jets (clamped ones included); ADAM-4024 writes completing a command
+    /// too.
     pub applied: u64,
+    /// Frames refused for a bad CRC or a COBS error.
     pub bad_crc: u64,
+    /// Frames refused for any other decoding error: too long or too short a block, an unknown
+    /// version byte, a payload that is not a command frame.
     pub bad_layout: u64,
+    /// Frames refused for a non-finite thrust or azimuth.
     pub non_finite: u64,
+    /// Frames refused for answering a fix older than the one last applied.
     pub stale: u64,
+    /// Frames refused for answering no fix published yet (e.g. a controller's start-up idles).
     pub unknown_fix: u64,
+    /// Applied frames that had a thrust outside 0..max or an azimuth outside ±π (clamped or
+    /// wrapped before use).
     pub clamped: u64,
     /// Frames for the fix already applied whose sequence number does not advance: re-sent or
     /// replayed copies. Dropped.
@@ -37,6 +50,8 @@ pub struct CommandCounters {
 }
 
 impl CommandCounters {
+    /// All refused frames: bad CRC, bad layout, non-finite, stale, unknown fix, repeated,
+    /// unauthenticated (not partial datagrams, skipped bytes or foreign datagrams).
     pub fn rejected(&self) -> u64 {
         self.bad_crc
             + self.bad_layout
@@ -51,9 +66,13 @@ impl CommandCounters {
 /// A command accepted for the actuators.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Accepted {
+    /// The command to hold, thrusts clamped to 0..max and azimuths wrapped to ±π.
     pub command: JetCommand,
+    /// The fix it answers, UTC ms of day (as in the frame).
     pub fix_time_ms: u32,
+    /// The controller's sequence number of the frame.
     pub seq: u32,
+    /// Sent by a controller in its safe state (a watchdog's idles): it does not answer a fix.
     pub safe_state: bool,
 }
 
@@ -65,6 +84,8 @@ fn older(a: u32, b: u32) -> bool {
     behind > 0 && behind < DAY_MS as i64 / 2
 }
 
+/// The plant's side of the command link: decodes [`JetCommandFrame`]s, refuses and clamps as
+/// the module says, and keeps the last fix answered and the last fix published.
 #[derive(Debug)]
 pub struct CommandIntake {
     decoder: FrameDecoder,
@@ -72,10 +93,12 @@ pub struct CommandIntake {
     last_fix_ms: Option<u32>,
     last_seq: Option<u32>,
     latest_published_ms: Option<u32>,
+    /// What it did so far.
     pub counters: CommandCounters,
 }
 
 impl CommandIntake {
+    /// An intake for jets of at most `max_thrust_n`, N, before any fix is published.
     pub fn new(max_thrust_n: f64) -> Self {
         Self {
             decoder: FrameDecoder::new(),

@@ -19,13 +19,19 @@ pub const STATE_LEN: usize = 18;
 /// ν = (u, v, r), the jets, and each jet's ∫|p_i| dt in J (for (25)).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct State {
+    /// (x, y, ψ) of the CM G in {I}: m, m, rad (ψ not wrapped, so it can be integrated).
     pub pose: Vector3<f64>,
+    /// Body velocity ν = (u, v, r) of (1c): surge and sway in m/s, yaw rate in rad/s.
     pub nu: Vector3<f64>,
+    /// The pump-jets A, B, C (azimuth, engine torque, shaft speed), in that order.
     pub jets: [JetState; 3],
+    /// ∫|p_i| dt per jet since the start, J: the integrand of Ē in (25).
     pub energy_j: [f64; 3],
 }
 
 impl State {
+    /// The state as the flat vector RK4 integrates: pose, ν, then (azimuth, torque, shaft speed)
+    /// per jet, then the three energies.
     pub fn to_array(&self) -> [f64; STATE_LEN] {
         let mut a = [0.0; STATE_LEN];
         a[0..3].copy_from_slice(self.pose.as_slice());
@@ -39,6 +45,7 @@ impl State {
         a
     }
 
+    /// The state from the flat vector of [`State::to_array`].
     pub fn from_array(a: &[f64; STATE_LEN]) -> Self {
         Self {
             pose: Vector3::new(a[0], a[1], a[2]),
@@ -56,13 +63,18 @@ impl State {
 /// The loads on the platform at one instant, in {B} (N, N, N m), and what produced them.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Loads {
+    /// q_wind of (8d) from (15), on the wind relative to the moving platform.
     pub wind: Vector3<f64>,
+    /// q_wat of (8a): the water's drag and inertia on the three cylinders by (5)–(6), summed.
     pub water: Vector3<f64>,
+    /// q_c of (7a): the jets' actual thrusts resolved at the CM.
     pub control: Vector3<f64>,
     /// q(r) of (8b); the transport term −M S(r) ν ([`Geometry::transport_q`]) enters ν̇ as
     /// −S(r) ν directly, see [`PlantModel::derivative`].
     pub inertial: Vector3<f64>,
+    /// Each jet's developed thrust f, N (after the Fig. 4 chain; 0 for a lost jet).
     pub jet_thrust_n: [f64; 3],
+    /// Each jet's input (engine) power p_i, W (the p_i of (25); 0 for a lost jet).
     pub jet_power_w: [f64; 3],
     /// Water speed into each jet along its thrust axis, m/s (what the thrust curve sees).
     pub jet_inflow_mps: [f64; 3],
@@ -71,10 +83,15 @@ pub struct Loads {
 /// Everything fixed during a run.
 #[derive(Debug, Clone)]
 pub struct PlantModel {
+    /// Table 1's platform as built: cylinder positions (2), wet lengths (4), M (8f), q(r) (8b).
     pub geometry: Geometry,
+    /// M⁻¹ of (8f), inverted once when the plant is built.
     pub mass_matrix_inv: Matrix3<f64>,
+    /// The pump-jet model of §1.4 and Fig. 4 (the same for all three jets).
     pub jet: JetModel,
+    /// The wind force coefficients and projected areas of (15).
     pub wind: WindCoefficients,
+    /// The wave components of (14) and their water kinematics at the cylinders.
     pub waves: WaveField,
     /// A jet lost (`[failure]`, from its time on): it gives no thrust, draws no power, and its
     /// azimuth and shaft stay where they were.

@@ -24,8 +24,11 @@ pub const SAMPLE_TIME_S: f64 = 0.2;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseChannel {
+    /// Value at t = 0, in the channel's unit (kn or deg); Table 2's "initial value".
     pub initial: f64,
+    /// Lower limit, same unit (Table 2); the bottom of the wrap range for a direction.
     pub lower: f64,
+    /// Upper limit, same unit (Table 2: 1 kn current, 15 kn wind, 360° for directions).
     pub upper: f64,
     /// Variance of the white noise (the rate), Table 2.
     pub variance: f64,
@@ -38,9 +41,13 @@ pub struct NoiseChannel {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EnvironmentConfig {
+    /// Sea current speed, kn (Table 2: up to 1 kn, the NESTOR site's maximum).
     pub current_speed_kn: NoiseChannel,
+    /// Direction the current flows toward, deg from east counter-clockwise (wraps at 360°).
     pub current_direction_deg: NoiseChannel,
+    /// Wind speed, kn (Table 2: up to 15 kn, 4 Beaufort).
     pub wind_speed_kn: NoiseChannel,
+    /// Direction the wind blows toward, deg from east counter-clockwise (wraps at 360°).
     pub wind_direction_deg: NoiseChannel,
     /// Waves: the fully developed sea of the initial wind, travelling with it; 0 = no waves.
     pub wave_components: usize,
@@ -160,17 +167,23 @@ impl Channel {
 /// Current and wind at one instant, SI, in {I}.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Weather {
+    /// Current speed, m/s (0 to the channel's upper limit, 0.514 m/s in Table 2).
     pub current_speed_mps: f64,
+    /// Direction the current flows toward, rad from east counter-clockwise, in [0, 2π).
     pub current_direction_rad: f64,
+    /// Wind speed, m/s (0 to 7.9 m/s in Table 2).
     pub wind_speed_mps: f64,
+    /// Direction the wind blows toward, rad from east counter-clockwise, in [0, 2π).
     pub wind_direction_rad: f64,
 }
 
 impl Weather {
+    /// Current velocity in {I}, m/s (the v_cur of (5b), before rotating into {B}).
     pub fn current_velocity(&self) -> Vector2<f64> {
         let (s, c) = self.current_direction_rad.sin_cos();
         Vector2::new(c, s) * self.current_speed_mps
     }
+    /// True wind velocity in {I}, m/s (before subtracting the platform's velocity for (15)).
     pub fn wind_velocity(&self) -> Vector2<f64> {
         let (s, c) = self.wind_direction_rad.sin_cos();
         Vector2::new(c, s) * self.wind_speed_mps
@@ -185,6 +198,8 @@ pub struct Environment {
 }
 
 impl Environment {
+    /// The four processes at their initial values, with the first interval's rates drawn from
+    /// `rng` (the environment stream of the scenario's disturbance seed).
     pub fn new(cfg: &EnvironmentConfig, rng: &mut impl Rng) -> Self {
         let mut e = Self {
             channels: [

@@ -70,11 +70,17 @@ fn add_days(mut d: Date, mut n: u64) -> Date {
 /// UTC time of day in ms (what the answering command frame must echo).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Epoch {
+    /// The position receiver's sentences (GGA, RMC as configured), CRLF-ended.
     pub position: Vec<u8>,
+    /// The heading receiver's sentences (HDT, THS as configured), CRLF-ended.
     pub heading: Vec<u8>,
+    /// UTC time of day of the fix, ms (centisecond resolution, as the sentences carry it).
     pub fix_time_ms: u32,
+    /// The position antenna's true latitude, degrees WGS84 (before the bridge adds noise).
     pub lat_deg: f64,
+    /// The position antenna's true longitude, degrees WGS84.
     pub lon_deg: f64,
+    /// True heading sent, degrees clockwise from north (90° − ψ, in [0, 360)).
     pub heading_deg: f64,
 }
 
@@ -102,6 +108,7 @@ pub enum FixQuality {
 }
 
 impl FixQuality {
+    /// GGA's fix quality field (1, 2, 4 or 5).
     pub fn gga_quality(self) -> u8 {
         match self {
             FixQuality::Gps => 1,
@@ -111,6 +118,7 @@ impl FixQuality {
         }
     }
 
+    /// RMC's mode indicator (A, D, R or F).
     pub fn rmc_mode(self) -> char {
         match self {
             FixQuality::Gps => 'A',
@@ -130,17 +138,21 @@ pub struct GpsSettings {
     /// Sentences of each epoch, in order: any of "HDT", "THS", "GGA", "RMC". The heading
     /// comes first so the controller has it when the position fix arrives.
     pub sentences: Vec<String>,
+    /// Talker of the position receiver's sentences (two capital letters, e.g. "GP", "GN").
     pub talker: String,
     /// Talker of the heading receiver's sentences.
     pub heading_talker: String,
     /// Position antenna in {B} relative to G, m (the lever arm the controller must know).
     pub antenna_x_m: f64,
+    /// y of the position antenna in {B}, m (x is `antenna_x_m`).
     pub antenna_y_m: f64,
     /// UTC date of t = 0, "YYYY-MM-DD".
     pub start_date: String,
     /// UTC time of day of t = 0, s.
     pub start_time_s: f64,
+    /// Satellites in use, GGA's field 7.
     pub satellites: u8,
+    /// Horizontal dilution of precision, GGA's field 8.
     pub hdop: f64,
     /// The fix the receiver claims (GGA quality and RMC mode agree): "gps", "dgps", "rtk-fixed"
     /// or "rtk-float".
@@ -173,6 +185,8 @@ impl Default for GpsSettings {
     }
 }
 
+/// The emulated position and heading receivers: turn the state into an [`Epoch`] of sentences
+/// at the site's latitude/longitude and on the scenario's UTC calendar.
 #[derive(Debug, Clone)]
 pub struct GpsEmulator {
     settings: GpsSettings,
@@ -182,6 +196,7 @@ pub struct GpsEmulator {
 }
 
 impl GpsEmulator {
+    /// Receivers of `settings` at `site` (the origin of {I}: x east, y north).
     pub fn new(settings: &GpsSettings, site: &Site) -> Self {
         Self {
             local: LocalFrame::new(site.lat_deg, site.lon_deg, site.height_m),

@@ -11,7 +11,11 @@ use platform::{Geometry, point_velocity};
 /// acceleration at one cylinder, both in {B}.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct WaterAtCylinder {
+    /// v_wat⊥ of (5b): current plus the waves' orbital velocity averaged over the wet column,
+    /// m/s, in {B}.
     pub velocity: Vector2<f64>,
+    /// dv_wat⊥/dt: the waves' orbital acceleration averaged over the wet column, m/s², in {B}
+    /// (the current's own rate of change is not included).
     pub acceleration: Vector2<f64>,
 }
 

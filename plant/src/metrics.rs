@@ -12,7 +12,9 @@ use platform::wrap_pi;
 
 use crate::truth::TruthRow;
 
+/// Station keeping's position bound, m: within 5 m of the target (the paper's §5).
 pub const STATION_RADIUS_M: f64 = 5.0;
+/// Station keeping's heading bound, degrees: within ±10° of the target heading (the paper's §5).
 pub const STATION_HEADING_DEG: f64 = 10.0;
 
 /// `x` to three significant digits, as a plain number (no exponent): 193053.4 → "193000".
@@ -30,6 +32,9 @@ pub fn significant3(x: f64) -> String {
     format!("{rounded:.decimals$}")
 }
 
+/// The metrics of one run, accumulated from its truth rows: the position error's integral for
+/// ē and the jets' energies for Ē (25), when the platform last left the station, and the
+/// second half's maxima and thrust statistics.
 #[derive(Debug, Clone)]
 pub struct Metrics {
     target: (f64, f64, f64),
@@ -51,16 +56,22 @@ pub struct Metrics {
 /// The end-of-run figures.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct MetricSummary {
+    /// Ē of (25): the mean over the three jets of ∫|p_i| dt, kJ.
     pub energy_avg_kj: f64,
+    /// ē of (25): the time average of the distance from the target position, m.
     pub pos_error_avg_m: f64,
+    /// PI of (26) = Ē/2·10⁵ + ē/8, with Ē in kJ and ē in m.
     pub pi: f64,
     /// None when the run ends outside the station.
     pub settle_s: Option<f64>,
+    /// Largest distance from the target after `settle_s`, m; None when not settled.
     pub max_pos_error_after_settle_m: Option<f64>,
+    /// Largest heading error after `settle_s`, degrees; None when not settled.
     pub max_heading_error_after_settle_deg: Option<f64>,
     /// Over the second half of the run: the steady state, which `…_after_settle` is not
     /// (it starts at the moment the platform crosses 5 m inward, so it is ≈ 5 m by design).
     pub max_pos_error_second_half_m: f64,
+    /// Largest heading error over the second half of the run, degrees.
     pub max_heading_error_second_half_deg: f64,
     /// The mean over the three jets of the standard deviation of the thrust they developed
     /// in the second half, N: how busy the jets are holding station (noise and waves chased).
@@ -124,6 +135,7 @@ impl Metrics {
         self.energy_kj = row.jets.map(|j| j.energy_kj);
     }
 
+    /// The figures so far (the end-of-run ones once the last row is recorded).
     pub fn summary(&self) -> MetricSummary {
         let energy_avg_kj = self.energy_kj.iter().sum::<f64>() / 3.0;
         let pos_error_avg_m = if self.duration > 0.0 {

@@ -14,6 +14,7 @@ use crate::gps::GpsEmulator;
 use crate::run::{Next, PlantRun, Summary};
 use crate::scenario::Scenario;
 
+/// How the plant's simulated time is paced (DESIGN.md, "Two clocks, one controller").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Clock {
     /// Publish the fix for t, wait for the command answering it, integrate to the next fix.
@@ -23,6 +24,7 @@ pub enum Clock {
 }
 
 impl Clock {
+    /// The clock's name as the summary and the logs give it ("lockstep", "realtime").
     pub fn name(self) -> &'static str {
         match self {
             Clock::Lockstep => "lockstep",
@@ -40,26 +42,39 @@ pub enum Unanswered {
     Hold,
 }
 
+/// The plant process's options (from its command line).
 pub struct Options {
     /// Apply only frames tagged under this key.
     pub frame_key: Option<protocol::frame::FrameKey>,
+    /// Lockstep (deterministic, as fast as the loop allows) or real time.
     pub clock: Clock,
+    /// Lockstep: how long the plant waits, in wall-clock time, for the command answering a fix.
     pub lockstep_timeout: Duration,
+    /// Real time: the command watchdog; with no valid command for this long the jets are idled
+    /// (azimuths kept).
     pub command_timeout: Duration,
+    /// Lockstep: what a fix with no answer within `lockstep_timeout` does to the run.
     pub unanswered: Unanswered,
+    /// Write the truth record's CSV here (it is hashed whether or not it is written).
     pub truth_log: Option<PathBuf>,
-    pub commands_format: protocol::adam4024::JetsFormat,
+    /// The jets' command format on the command link: frames, or ADAM-4024 lines.
+    pub commands_format: protocol::jets::JetsFormat,
     /// Write the plant's part of an MCAP log here.
     pub mcap: Option<PathBuf>,
 }
 
+/// The plant's open links.
 pub struct Links {
+    /// Where the position receiver's sentences go (and the heading's too when `heading` is None).
     pub gps: Link,
+    /// A separate link for the heading receiver's sentences (the paper's separate receivers).
     pub heading: Option<Link>,
+    /// Where the jet commands come from (and the ADAM-4024 replies go back).
     pub commands: Link,
 }
 
 impl Links {
+    /// Opens the links: `commands` to receive on, `gps` and `heading` to send on.
     pub async fn open(
         gps: &LinkAddress,
         heading: Option<&LinkAddress>,
@@ -219,7 +234,7 @@ pub async fn run(
     let mut interrupted = false;
     // The ADAM-4024 line in real time: commands taken when they have crossed it.
     let mut pacer = (opts.clock == Clock::Realtime
-        && opts.commands_format == protocol::adam4024::JetsFormat::Adam4024
+        && opts.commands_format == protocol::jets::JetsFormat::Adam4024
         && scenario.adam4024.pace_line)
         .then(|| links::SerialLine::new(scenario.adam4024.baud));
     let mut line_timer = links::supervision::PreciseTimer::new().context("creating the timer")?;

@@ -14,22 +14,28 @@ use crate::metrics::{MetricSummary, Metrics};
 use crate::scenario::Scenario;
 use crate::simulation::{Plant, PlantError};
 use crate::truth::TruthRecorder;
-use protocol::adam4024::{Adam4024Bus, BusCounters, BusEvent, ChannelRef, JetsFormat};
+use protocol::adam4024::{Adam4024Bus, BusCounters, BusEvent, ChannelRef};
+use protocol::jets::JetsFormat;
 
 /// Counts per bin of [`TimingHistograms::BIN_MS`] from 0, the last bin holding everything
 /// beyond.
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct TimingHistograms {
+    /// Width of each bin, ms ([`TimingHistograms::BIN_MS`]).
     pub bin_ms: f64,
+    /// Publications by how late they went out after their due time (real-time pacing's jitter).
     pub publish_jitter: Vec<u64>,
+    /// Fixes by their latency from publication to the command answering them being applied.
     pub command_latency: Vec<u64>,
 }
 
 impl TimingHistograms {
     /// 20 µs bins up to 2 ms: the aims are 0.2 ms of jitter and 1 ms of latency at p99.
     pub const BIN_MS: f64 = 0.02;
+    /// Bins before the overflow bin (each histogram holds `BINS + 1` counts).
     pub const BINS: usize = 100;
 
+    /// The histograms of jitter and latency samples, ms; negative samples count in bin 0.
     pub fn of(jitter_ms: &[f64], latency_ms: &[f64]) -> Self {
         let count = |v: &[f64]| {
             let mut h = vec![0u64; Self::BINS + 1];
@@ -50,30 +56,45 @@ impl TimingHistograms {
 /// The end-of-run summary, printed by the plant (and by `hil`). Units: SI, Ē in kJ.
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct Summary {
+    /// The scenario's name.
     pub scenario: String,
+    /// The plant's clock: "lockstep" or "realtime".
     pub clock: String,
+    /// The scenario's seed.
     pub seed: u64,
+    /// Simulated time at the end, s.
     pub sim_s: f64,
+    /// Wall-clock time the run took, s (0 when the caller does not measure it).
     pub wall_s: f64,
+    /// Epochs of sentences published.
     pub fixes_sent: u64,
+    /// Command frames (or ADAM-4024 commands) applied to the jets.
     pub commands_applied: u64,
+    /// Command frames refused ([`CommandCounters::rejected`]).
     pub commands_rejected: u64,
     /// Ē, ē, PI, settling and the errors after it, as top-level keys.
     #[serde(flatten)]
     pub metrics: MetricSummary,
+    /// SHA-256 of the truth record (header and every row's bits): equal hashes, equal
+    /// trajectories.
     pub trajectory_sha256: String,
     /// Stopped by a signal (Ctrl-C, SIGTERM) before the scenario's end.
     #[serde(default)]
     pub interrupted: bool,
+    /// Every counter of the command intake.
     pub commands: CommandCounters,
+    /// Applied frames that had a thrust or azimuth out of range (see [`CommandCounters`]).
     pub commands_clamped: u64,
+    /// Published fixes no command answered before the next publication or the end.
     pub fixes_unanswered: u64,
     /// Publication jitter in real time, ms (p50, p99); absent in lockstep.
     pub publish_jitter_p50_ms: Option<f64>,
+    /// p99 of the publication jitter, ms (with p50 above).
     pub publish_jitter_p99_ms: Option<f64>,
     /// Real time: from a fix's publication to the plant applying the command answering it, ms.
     #[serde(default)]
     pub command_latency_p50_ms: Option<f64>,
+    /// p99 of the command latency, ms (with p50 above).
     #[serde(default)]
     pub command_latency_p99_ms: Option<f64>,
     /// Real time: both as histograms, for the report.
@@ -181,10 +202,12 @@ pub enum Next {
     /// The published fix `fix_time_ms` awaits its command ([`PlantRun::on_command_bytes`]),
     /// or the driver gives up on it ([`PlantRun::give_up`]: the last command holds).
     AwaitCommand {
+        /// UTC time of day of that fix, ms: what the answering frame echoes.
         fix_time_ms: u32,
     },
     /// Integrate one step ([`PlantRun::step`]).
     Step,
+    /// The run has reached its duration.
     Done,
 }
 
@@ -196,7 +219,12 @@ struct AdamIntake {
     last_channel: ChannelRef,
 }
 
+/// A whole plant run, sans-IO: the [`Plant`], the emulated receivers, the command intake
+/// (frames or the ADAM-4024 modules), the truth record and the metrics, and the lockstep
+/// schedule of [`Next`]. Driven by the plant process's shell, `hil sim`, the sweep and the
+/// tests alike, so all of them give the same trajectory for one scenario and seed.
 pub struct PlantRun {
+    /// The scenario being run (read by the shells for its name, `[adam4024]` table…).
     pub scenario: Scenario,
     plant: Plant,
     gps: GpsEmulator,
@@ -211,11 +239,16 @@ pub struct PlantRun {
     /// The step at which the last epoch was published, and whether its wait was given up.
     published_at_step: Option<u64>,
     gave_up: bool,
+    /// Epochs published so far.
     pub fixes_sent: u64,
+    /// Published fixes superseded by the next publication with no command answering them
+    /// (the one still pending at the end is added by [`PlantRun::finish`]).
     pub fixes_unanswered: u64,
 }
 
 impl PlantRun {
+    /// Builds the run at the scenario's start; `truth_csv` receives the truth record's CSV when
+    /// given (it is hashed in any case).
     pub fn new(
         scenario: &Scenario,
         truth_csv: Option<Box<dyn Write + Send>>,
@@ -248,6 +281,7 @@ impl PlantRun {
         })
     }
 
+    /// The plant being run (its state, command, model).
     pub fn plant(&self) -> &Plant {
         &self.plant
     }
@@ -257,10 +291,12 @@ impl PlantRun {
         self.gps.utc_ns(t_s)
     }
 
+    /// Simulated time, s.
     pub fn time(&self) -> f64 {
         self.plant.time()
     }
 
+    /// True once the scenario's duration has been integrated.
     pub fn done(&self) -> bool {
         self.steps >= self.total_steps
     }
@@ -270,6 +306,7 @@ impl PlantRun {
         self.steps.is_multiple_of(self.steps_per_fix)
     }
 
+    /// Plant steps between fixes (e.g. 4 for 0.05 s steps and 5 Hz fixes).
     pub fn steps_per_fix(&self) -> u64 {
         self.steps_per_fix
     }
@@ -397,6 +434,8 @@ impl PlantRun {
         self.intake.set_key(key);
     }
 
+    /// Decodes command bytes of a stream and applies what is accepted; returns true when one of
+    /// them answered the pending fix (see [`PlantRun::on_commands`]).
     pub fn on_command_bytes(&mut self, bytes: &[u8]) -> bool {
         self.on_commands(bytes, false)
     }
@@ -527,10 +566,12 @@ impl PlantRun {
         Ok(row)
     }
 
+    /// The metrics (25)–(26) and station-keeping figures so far.
     pub fn metrics(&self) -> MetricSummary {
         self.metrics.summary()
     }
 
+    /// What the command intake has counted so far.
     pub fn command_counters(&self) -> CommandCounters {
         self.intake.counters
     }

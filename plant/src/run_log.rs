@@ -14,6 +14,8 @@ use crate::gps::Epoch;
 use crate::run::PlantRun;
 use crate::truth::TruthRow;
 
+/// The MCAP log of one plant run, being written: truth rows, published sentences and applied
+/// commands on the topics of `record::mcap_log`.
 pub struct PlantLog {
     log: McapLog,
     applied: u64,
@@ -59,6 +61,7 @@ pub fn truth_message(r: &TruthRow) -> serde_json::Value {
 }
 
 impl PlantLog {
+    /// Creates the MCAP file at `path` (replacing one there).
     pub fn create(path: &Path) -> Result<Self, McapLogError> {
         Ok(Self {
             log: McapLog::create(path)?,
@@ -125,6 +128,7 @@ impl PlantLog {
         )
     }
 
+    /// Writes the summary and index and closes the file; returns the number of messages written.
     pub fn finish(self) -> Result<u64, McapLogError> {
         self.log.finish()
     }

@@ -11,32 +11,49 @@ pub use protocol::Site;
 use crate::environment::{EnvironmentConfig, SAMPLE_TIME_S};
 pub use crate::gps::GpsSettings;
 
+/// Why a scenario file could not be taken. Each variant names the file.
 #[derive(Debug, Error)]
 pub enum ScenarioError {
+    /// The file could not be read.
     #[error("cannot read scenario {path}: {source}")]
     Io {
+        /// The path as given.
         path: String,
+        /// The read error.
         source: std::io::Error,
     },
+    /// The text is not TOML, or not a scenario's keys and types.
     #[error("scenario {path} is not valid TOML for a scenario: {source}")]
     Parse {
+        /// The path as given.
         path: String,
+        /// The parser's error, with the line.
         source: toml::de::Error,
     },
+    /// A key's value the plant cannot run with (a duration, step, rate, talker, date, site…).
     #[error("scenario {path}: {what}")]
-    Invalid { path: String, what: String },
+    Invalid {
+        /// The path as given.
+        path: String,
+        /// What is wrong, in words.
+        what: String,
+    },
 }
 
 /// Disturbance set of Fig. 11 and Table 2, or none.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Disturbance {
+    /// Set A: current and wind starting toward 135° (Table 2).
     A,
+    /// Set B: current and wind starting toward 230° (Table 2).
     B,
+    /// No current, wind or waves: for calm-water tests.
     #[serde(rename = "calm")]
     Calm,
 }
 
 impl Disturbance {
+    /// Table 2's current and wind processes for this set (waves from the wind), or calm.
     pub fn environment(self) -> EnvironmentConfig {
         match self {
             Disturbance::A => EnvironmentConfig::table2(135.0),
@@ -50,13 +67,19 @@ impl Disturbance {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StartPose {
+    /// x of the CM in {I}, m (Table 1: 5).
     pub x_m: f64,
+    /// y of the CM in {I}, m (Table 1: 5).
     pub y_m: f64,
+    /// ψ, degrees in the file (Table 1: 10°); radians inside the plant.
     pub psi_deg: f64,
+    /// Surge velocity u, m/s (Table 1: 0.1; 0 when absent).
     #[serde(default)]
     pub u_mps: f64,
+    /// Sway velocity v, m/s (Table 1: −0.1; 0 when absent).
     #[serde(default)]
     pub v_mps: f64,
+    /// Yaw rate r, rad/s (Table 1: 0.01; 0 when absent).
     #[serde(default)]
     pub r_radps: f64,
 }
@@ -83,12 +106,19 @@ impl Default for PlantSettings {
     }
 }
 
+/// One run of the rig as read from `fixtures/scenarios/*.toml`: disturbance set and seeds,
+/// duration, start and target pose, and the plant's, platform's, jets', site's and receivers'
+/// settings. The plant, the bridge and the rig read the same file; the keys of [`RIG_KEYS`]
+/// are theirs and are skipped here. One scenario and seed give one trajectory.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    /// Name of the scenario, shown in the summary.
     pub name: String,
+    /// Free text saying what the scenario is for.
     #[serde(default)]
     pub description: String,
+    /// The disturbance set of Fig. 11 (`A`, `B`, `calm`); see also `environment`.
     pub disturbance: Disturbance,
     /// Seeds the GPS noise offsets and faults, and the disturbances unless
     /// `disturbance_seed` is given.
@@ -97,21 +127,29 @@ pub struct Scenario {
     /// share it (the paper's sets 1 and 2 run "under the same disturbance A").
     #[serde(default)]
     pub disturbance_seed: Option<u64>,
+    /// Simulated length of the run, s; within (0, [`MAX_DURATION_S`]] (the paper: 900 s per
+    /// ω_n run, 3600 s for Fig. 16).
     pub duration_s: f64,
+    /// Start pose and body velocities.
     pub start: StartPose,
+    /// The station to keep: the metrics' error (25) is measured from it.
     pub target: TargetPose,
+    /// The plant's numerical settings (RK4 step, wind model's deck height).
     #[serde(default)]
     pub plant: PlantSettings,
     /// The plant's "true" platform; the controller has its own.
     #[serde(default)]
     pub platform: PlatformParams,
+    /// The plant's "true" jets (Table 1's actuator data and the pump-jet curves).
     #[serde(default)]
     pub jets: JetParams,
     /// Replaces the disturbance set's current, wind and waves when given.
     #[serde(default)]
     pub environment: Option<EnvironmentConfig>,
+    /// The site's latitude, longitude and geoid separation: where {I}'s origin is on the globe.
     #[serde(default)]
     pub site: Site,
+    /// The emulated receivers: sentences, rate, talkers, antenna, UTC start.
     #[serde(default)]
     pub gps: GpsSettings,
     /// One jet lost during the run (none by default).
@@ -128,6 +166,7 @@ pub struct Scenario {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Failure {
+    /// The jet lost (A, B or C).
     pub jet: platform::Jet,
     /// Simulated time of the loss, s (0: lost from the start).
     #[serde(default)]
@@ -137,11 +176,14 @@ pub struct Failure {
 /// A failure with its jet as an index.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ResolvedFailure {
+    /// The lost jet's index (0 = A, 1 = B, 2 = C).
     pub jet: usize,
+    /// Simulated time of the loss, s.
     pub at_s: f64,
 }
 
 impl Failure {
+    /// The failure with its jet as an index into the plant's arrays.
     pub fn resolved(self) -> ResolvedFailure {
         ResolvedFailure {
             jet: self.jet.index(),
@@ -183,6 +225,8 @@ pub fn check_duration(what: &str, d: f64) -> Result<(), DurationError> {
 }
 
 impl Scenario {
+    /// Parses a scenario from TOML text (passing over [`RIG_KEYS`]) and validates it; `path`
+    /// only names the source in errors.
     pub fn from_toml_str(text: &str, path: &str) -> Result<Self, ScenarioError> {
         let parse = |source| ScenarioError::Parse {
             path: path.into(),
@@ -197,6 +241,7 @@ impl Scenario {
         Ok(s)
     }
 
+    /// Reads and parses the scenario file at `path`.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let shown = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {

@@ -16,16 +16,19 @@ use crate::truth::{JetRow, TruthRow};
 use crate::waves::{SeaState, WaveField, WavePhasors, WetColumn};
 use crate::wind::WindCoefficients;
 
+/// Why a [`Plant`] (or a [`crate::PlantRun`]) could not be built or could not write its record.
 #[derive(Debug, Error)]
 pub enum PlantError {
+    /// The scenario's platform parameters give no valid geometry (Table 1, (2)–(4)).
     #[error("invalid platform: {0}")]
     Geometry(#[from] GeometryError),
+    /// The mass and added-mass matrix M of (8f) has no inverse, so (8e) cannot be solved for the
+    /// accelerations.
     #[error("the mass matrix is singular")]
     SingularMassMatrix,
+    /// Writing the truth record failed.
     #[error("truth record: {0}")]
     Io(#[from] std::io::Error),
-    #[error("scenario: {0}")]
-    Config(String),
     /// The scenario's `[adam4024]` table cannot be a bench's.
     #[error("scenario: {0}")]
     Adam4024(#[from] protocol::adam4024::Adam4024ConfigError),
@@ -35,6 +38,10 @@ pub use record::seeds::{Stream, rng_for};
 /// How often the wave phasors are recomputed from sines and cosines rather than rotated.
 const REANCHOR_STEPS: u64 = 200;
 
+/// The simulated platform of one scenario: its "true" model (geometry, M⁻¹, jets, wind
+/// coefficients, waves), the current/wind processes and their RNG, the state (pose, body
+/// velocities, jets, energy) and the jet command held since it last arrived (zero-order hold).
+/// Advanced by simulated time only, one fixed RK4 step of `plant.step_s` at a time.
 pub struct Plant {
     model: PlantModel,
     env: Environment,
@@ -51,6 +58,9 @@ pub struct Plant {
 }
 
 impl Plant {
+    /// Builds the plant at the scenario's start pose, jets idle, simulated time 0. The environment
+    /// and the wave field are drawn from the scenario's disturbance seed, so one scenario gives one
+    /// realisation of the sea.
     pub fn new(scenario: &Scenario) -> Result<Self, PlantError> {
         let geometry = Geometry::new(&scenario.platform)?;
         let mass_matrix_inv = geometry
@@ -110,14 +120,17 @@ impl Plant {
         })
     }
 
+    /// The plant's true model, which computes ẋ = f(x, u, d) ((8e) with (5)–(6), (10), (15)).
     pub fn model(&self) -> &PlantModel {
         &self.model
     }
 
+    /// The state at [`Plant::time`]: pose in {I}, body velocities, jets, energy per jet.
     pub fn state(&self) -> &State {
         &self.state
     }
 
+    /// The jet command held now (thrust, N; azimuth, rad; per jet A, B, C).
     pub fn command(&self) -> &JetCommand {
         &self.command
     }
@@ -127,10 +140,12 @@ impl Plant {
         self.step_index as f64 * self.step_s
     }
 
+    /// The fixed RK4 step, s (the scenario's `plant.step_s`).
     pub fn step_s(&self) -> f64 {
         self.step_s
     }
 
+    /// The current and wind at [`Plant::time`] (speeds m/s, directions rad).
     pub fn weather(&self) -> Weather {
         self.env.weather(self.time())
     }

@@ -11,37 +11,62 @@ use std::io::{self, Write};
 /// One jet's columns.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct JetRow {
+    /// Thrust commanded f_des, N (the command held during the step).
     pub thrust_cmd_n: f64,
+    /// Thrust developed f, N (after the Fig. 4 chain and the inflow; 0 for a lost jet).
     pub thrust_n: f64,
+    /// Azimuth commanded φ_des, rad (the command held during the step).
     pub azimuth_cmd_rad: f64,
+    /// Azimuth φ reached, rad, wrapped to (−π, π].
     pub azimuth_rad: f64,
+    /// Shaft speed n_sh, rpm (the edge unit of Table 1; the state holds rad/s).
     pub shaft_speed_rpm: f64,
+    /// Diesel engine torque T_eng, N m.
     pub engine_torque_nm: f64,
+    /// Input (engine) power p_i, kW.
     pub power_kw: f64,
+    /// ∫|p_i| dt since the start, kJ (the jet's share of Ē, (25)).
     pub energy_kj: f64,
 }
 
 /// One row of the truth record. Pose in {I}, velocities in {B}, loads in {B}.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct TruthRow {
+    /// Simulated time, s.
     pub t_s: f64,
+    /// x of the CM G in {I}, m.
     pub x_m: f64,
+    /// y of the CM G in {I}, m.
     pub y_m: f64,
     /// ψ wrapped to (−π, π].
     pub psi_rad: f64,
+    /// Surge velocity u, m/s.
     pub u_mps: f64,
+    /// Sway velocity v, m/s.
     pub v_mps: f64,
+    /// Yaw rate r, rad/s.
     pub r_radps: f64,
+    /// The jets A, B, C.
     pub jets: [JetRow; 3],
+    /// q_wind of (8d) from (15), in {B}: (f_x N, f_y N, n_z N m).
     pub wind_load: [f64; 3],
+    /// q_wat of (8a) from (5)–(6), in {B}: (f_x N, f_y N, n_z N m).
     pub water_load: [f64; 3],
+    /// True wind speed, m/s.
     pub wind_speed_mps: f64,
+    /// Direction the wind blows toward, rad from east counter-clockwise, in {I}.
     pub wind_direction_rad: f64,
+    /// Sea current speed, m/s.
     pub current_speed_mps: f64,
+    /// Direction the current flows toward, rad from east counter-clockwise, in {I}.
     pub current_direction_rad: f64,
+    /// Wave elevation ζ of (14) at the CM's position, m.
     pub wave_elevation_m: f64,
 }
 
+/// The CSV header line (with its newline): the columns of [`TruthRow::values`] in order, the
+/// jets' columns prefixed `A_`, `B_`, `C_`. It is hashed first, so a change of columns changes
+/// every trajectory hash.
 pub fn csv_header() -> String {
     let mut h = String::from("t_s,x_m,y_m,psi_rad,u_mps,v_mps,r_radps");
     for j in platform::JETS {
@@ -141,6 +166,7 @@ impl TruthRow {
         })
     }
 
+    /// Appends the row to `out` as one CSV line, floats in shortest round-trip form.
     pub fn write_csv(&self, out: &mut String) {
         for (i, v) in self.values().iter().enumerate() {
             let _ = write!(out, "{}{v}", if i == 0 { "" } else { "," });
@@ -158,6 +184,7 @@ pub struct TruthRecorder {
 }
 
 impl TruthRecorder {
+    /// Starts a record: hashes the header and, with a `sink`, writes it there.
     pub fn new(sink: Option<Box<dyn Write + Send>>) -> io::Result<Self> {
         let mut r = Self {
             hasher: Sha256::new(),
@@ -173,6 +200,7 @@ impl TruthRecorder {
         Ok(r)
     }
 
+    /// Adds one row to the hash and, with a sink, writes it as CSV.
     pub fn record(&mut self, row: &TruthRow) -> io::Result<()> {
         let mut bytes = [0u8; COLUMNS * 8];
         for (chunk, v) in bytes.chunks_exact_mut(8).zip(row.values()) {
@@ -188,6 +216,7 @@ impl TruthRecorder {
         Ok(())
     }
 
+    /// Rows recorded so far (the header not counted).
     pub fn rows(&self) -> u64 {
         self.rows
     }

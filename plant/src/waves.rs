@@ -13,8 +13,11 @@ use platform::GRAVITY;
 /// waves travel toward (angle in {I} from east, counter-clockwise).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SeaState {
+    /// H_s, significant wave height, m.
     pub significant_height_m: f64,
+    /// T_z, mean zero-crossing period, s (T_z = T_p / 1.408 for this spectrum).
     pub zero_crossing_period_s: f64,
+    /// Direction the waves travel toward, rad in {I} from east, counter-clockwise.
     pub direction_rad: f64,
 }
 
@@ -63,9 +66,13 @@ pub fn modified_pm_spectrum(omega: f64, sea: &SeaState) -> f64 {
 /// The wet column of a double cylinder, for depth-averaging the particle kinematics.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WetColumn {
+    /// R_uc, radius of the upper cylinder, m (Table 1: 2.2).
     pub upper_radius_m: f64,
+    /// Wet length of the upper cylinder, H_uc − h of (4), m (1.5056 m for Table 1).
     pub upper_wet_length_m: f64,
+    /// R_lc, radius of the lower cylinder, m (Table 1: 3.5).
     pub lower_radius_m: f64,
+    /// H_lc, length of the lower cylinder (all of it wet), m (Table 1: 3).
     pub lower_length_m: f64,
 }
 
@@ -85,7 +92,9 @@ impl WetColumn {
 /// Horizontal water kinematics at one cylinder in {I}, m/s and m/s².
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct WaterKinematics {
+    /// Horizontal particle velocity averaged over the wet column, m/s.
     pub velocity: Vector2<f64>,
+    /// Horizontal particle acceleration averaged over the wet column, m/s².
     pub acceleration: Vector2<f64>,
 }
 

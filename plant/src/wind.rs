@@ -44,8 +44,11 @@ struct Member {
 pub struct WindCoefficients {
     /// γ_R grid, rad, from −π to π inclusive.
     pub gamma: Vec<f64>,
+    /// C_X of (15a) at each γ_R of `gamma`, normalised by A_T.
     pub c_x: Vec<f64>,
+    /// C_Y of (15b) at each γ_R of `gamma`, normalised by A_L.
     pub c_y: Vec<f64>,
+    /// C_T of (15c) at each γ_R of `gamma`, normalised by A_L L.
     pub c_t: Vec<f64>,
     /// Transverse (frontal) projected area A_T, m².
     pub a_t: f64,
@@ -53,6 +56,7 @@ pub struct WindCoefficients {
     pub a_l: f64,
     /// Overall length L, m.
     pub length: f64,
+    /// ρ, air density, kg/m³ (Table 1: 1.22).
     pub air_density: f64,
 }
 
@@ -109,6 +113,8 @@ fn projected_area(members: &[Member], gamma: f64) -> f64 {
 }
 
 impl WindCoefficients {
+    /// The tables for `geometry` by the member build-up of the module's text, every 5° of γ_R,
+    /// with deck girders `deck_girder_height_m` tall, m.
     pub fn for_platform(geometry: &Geometry, deck_girder_height_m: f64) -> Self {
         let ms = members(geometry, deck_girder_height_m);
         let a_t = projected_area(&ms, 0.0);

@@ -15,6 +15,7 @@ pub mod adam4024;
 pub mod frame;
 pub mod geodesy;
 pub mod gpsd;
+pub mod jets;
 pub mod nmea;
 
 pub use frame::{FrameDecoder, FrameError, JetCommandFrame};

@@ -157,7 +157,8 @@ fn processes_write_the_same_log_and_pythons_mcap_reader_opens_it() {
     let fixes = v["fixes_sent"].as_u64().unwrap();
     // scripts/setup installs the mcap package into target/python, a virtual environment (the
     // system Python of Debian 12 and 13 takes no pip installs).
-    let python = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/python/bin/python3");
+    let python =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/python/bin/python3");
     assert!(
         python.exists(),
         "no {}: run ./scripts/setup (it makes the virtual environment with the mcap reader)",
