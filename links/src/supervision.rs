@@ -161,6 +161,20 @@ pub fn print_out(text: &str) -> std::io::Result<()> {
     out.flush()
 }
 
+/// A binary's end: on error its message and causes on one line (`error: a: b: c`, anyhow's
+/// alternate form) and exit status 1. Never a backtrace (what `fn main() -> Result` prints
+/// under `RUST_BACKTRACE=1`): a wrong address or a missing file is the user's to fix, and the
+/// chain says how; a backtrace is for a panic, which is a bug.
+pub fn exit_status<E: std::fmt::Display>(result: Result<(), E>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            say(&format!("error: {e:#}"));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// A line on stderr; a closed stderr is no reason to die, so its error is dropped.
 pub fn say(line: &str) {
     let _ = writeln!(std::io::stderr().lock(), "{line}");

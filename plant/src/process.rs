@@ -10,7 +10,7 @@ use links::link::Role;
 use links::{Link, LinkAddress};
 use tokio::time::{Instant, sleep_until};
 
-use crate::gps::GpsEmulator;
+use crate::gps::{Epoch, GpsEmulator};
 use crate::run::{Next, PlantRun, Summary};
 use crate::scenario::Scenario;
 
@@ -102,11 +102,17 @@ async fn publish(
     run: &mut PlantRun,
     links: &mut Links,
     mcap: &mut Option<crate::run_log::PlantLog>,
-) -> Result<()> {
+) -> Result<Epoch> {
     let e = run.publish();
     if let Some(m) = mcap.as_mut() {
         m.on_publish(run.utc_ns(run.time()), &e)?;
     }
+    send_epoch(links, &e).await?;
+    Ok(e)
+}
+
+/// An epoch's sentences on the GPS link (and the heading link, if there is one).
+async fn send_epoch(links: &mut Links, e: &Epoch) -> Result<()> {
     match links.heading.as_mut() {
         Some(h) => {
             h.send(&e.heading)
@@ -119,7 +125,7 @@ async fn publish(
                 .with_context(|| format!("sending GPS on {}", links.gps.name()))?;
         }
         None => {
-            let both = GpsEmulator::combined(&e);
+            let both = GpsEmulator::combined(e);
             links
                 .gps
                 .send(&both)
@@ -129,6 +135,18 @@ async fn publish(
     }
     Ok(())
 }
+
+/// Lockstep, until the first answer: how often the pending fix is sent again. Started by hand
+/// (README, "The three processes by hand"), the plant's first fix may leave before the bridge
+/// or the controller listens, and UDP keeps nothing for a socket not yet bound. Resending the
+/// same epoch (same bytes, same UTC) until the first answer makes the start order not matter;
+/// a controller that got two copies takes the second as `duplicate_or_old_fix` and answers
+/// once. 0.5 s: ten times the processes' start-up skew seen here (tens of ms), and ten resends
+/// within the default 5 s `--lockstep-timeout`. After the first answer the peers are up and
+/// nothing is resent, so a run's bytes are those of `hil run`. Only with `--unanswered fail`:
+/// with `hold` a lossy path loses fixes by design, and a resend would draw the bridge's fault
+/// dice again.
+const STARTUP_RESEND: Duration = Duration::from_millis(500);
 
 /// The emulated modules' replies, back on the link the commands came on; returns their
 /// length.
@@ -241,15 +259,25 @@ pub async fn run(
     // Publications to tens of µs, not to tokio's 1 ms timer wheel (real time only).
     let mut timer = links::supervision::PreciseTimer::new().context("creating the timer")?;
     tracing::info!(scenario = %scenario.name, clock = opts.clock.name(), gps = links.gps.name(), commands = links.commands.name(), "plant running");
+    // Lockstep: the epoch awaiting its answer, and whether any fix has been answered yet.
+    let (mut pending, mut answered_once): (Option<Epoch>, bool) = (None, false);
     'outer: while !run.done() {
         match opts.clock {
             Clock::Lockstep => match run.next() {
                 Next::Done => break,
-                Next::Publish => publish(&mut run, &mut links, &mut mcap).await?,
+                Next::Publish => pending = Some(publish(&mut run, &mut links, &mut mcap).await?),
                 Next::AwaitCommand { .. } => {
                     let deadline = Instant::now() + opts.lockstep_timeout;
+                    let mut resend_at = Instant::now() + STARTUP_RESEND;
                     while run.next() != Next::Step {
                         tokio::select! {
+                            _ = sleep_until(resend_at), if !answered_once && opts.unanswered == Unanswered::Fail => {
+                                if let Some(e) = pending.as_ref() {
+                                    tracing::info!("no answer yet to the fix at t = {:.1} s: sending it again (are the bridge and the controller up?)", run.time());
+                                    send_epoch(&mut links, e).await?;
+                                }
+                                resend_at += STARTUP_RESEND;
+                            }
                             r = links.commands.recv(&mut buf) => {
                                 let n = r.with_context(|| format!("reading {}", links.commands.name()))?;
                                 if n == 0 {
@@ -273,6 +301,7 @@ pub async fn run(
                     }
                 }
                 Next::Step => {
+                    answered_once = true;
                     let row = run.step().context("writing the truth log")?;
                     if let Some(m) = mcap.as_mut() {
                         m.on_run_step(&run, &row)?;

@@ -262,6 +262,61 @@ fn lockstep_without_an_answer_ends_with_an_error_naming_the_link() {
     );
 }
 
+#[test]
+fn a_first_fix_nobody_answers_is_sent_again_until_the_peers_are_up() {
+    // The README's by-hand start: the first fix leaves before the bridge listens. Here the
+    // stand-in ignores what it gets in the first 0.6 s, then answers; the plant resends its
+    // t = 0 fix (the same UTC) until then, and the run goes through.
+    let started = std::time::Instant::now();
+    let seen = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let seen2 = seen.clone();
+    let out = run_plant(
+        &["--scenario", &scenario("calm-short"), "--json"],
+        move |k, ms| {
+            seen2.lock().unwrap().push(ms);
+            if started.elapsed() < Duration::from_millis(600) {
+                vec![]
+            } else {
+                fixed_responder(k, ms)
+            }
+        },
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let seen = seen.lock().unwrap();
+    let first = seen[0];
+    assert!(
+        seen.iter().take_while(|&&m| m == first).count() >= 2,
+        "the first fix was sent {} time(s)",
+        seen.iter().take_while(|&&m| m == first).count()
+    );
+    // Once answered, nothing is sent twice.
+    let later = &seen[seen.iter().take_while(|&&m| m == first).count()..];
+    assert!(
+        later.windows(2).all(|w| w[0] != w[1]),
+        "a later fix was resent"
+    );
+}
+
+#[test]
+fn a_user_error_is_one_line_of_causes_and_no_backtrace() {
+    let out = Command::new(BIN)
+        .args(["--scenario", "/nonexistent/scenario.toml"])
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("error:") && err.contains("/nonexistent/scenario.toml"),
+        "{err}"
+    );
+    assert!(!err.to_lowercase().contains("backtrace"), "{err}");
+}
+
 /// A deterministic stand-in for a controller: the answer is a fixed function of the fix time.
 fn fixed_responder(_: usize, ms: u32) -> Vec<Vec<u8>> {
     vec![frame(ms, 2000.0 + (ms % 7000) as f64, -1.0).encode()]

@@ -1,5 +1,5 @@
 //! `controller`: see [`controller::cli`]; the program is the library.
 
-fn main() -> anyhow::Result<()> {
-    controller::cli::main_from(std::env::args_os())
+fn main() -> std::process::ExitCode {
+    links::supervision::exit_status(controller::cli::main_from(std::env::args_os()))
 }

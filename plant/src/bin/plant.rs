@@ -1,5 +1,5 @@
 //! `plant`: see [`plant::cli`]; the program is the library.
 
-fn main() -> anyhow::Result<()> {
-    plant::cli::main_from(std::env::args_os())
+fn main() -> std::process::ExitCode {
+    links::supervision::exit_status(plant::cli::main_from(std::env::args_os()))
 }
