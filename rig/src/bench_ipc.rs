@@ -20,14 +20,19 @@ use anyhow::{Context, Result, bail};
 
 /// Bytes of one epoch (the plant's GGA + RMC + HDT) and of one command frame.
 pub const EPOCH_BYTES: usize = 230;
+/// One command frame's bytes (the controller's answer to a fix).
 pub const FRAME_BYTES: usize = 70;
 
 /// The result: round trips and their wall time.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BenchIpc {
+    /// Round trips made.
     pub round_trips: u64,
+    /// Their wall time, s.
     pub wall_s: f64,
+    /// Wall time per round trip, µs: the floor under one lockstep fix of `hil run`.
     pub us_per_round_trip: f64,
+    /// The CPU the three relays shared, if pinned.
     pub pinned_cpu: Option<usize>,
     /// "udp", or "serial" (the bridge → controller hop over a pty).
     pub transport: &'static str,
@@ -114,6 +119,8 @@ impl Drop for Reap {
 
 /// Runs `round_trips` round the ring of three processes (this one is the plant); `serial`
 /// puts a pty between bridge and controller.
+// reason: timing the ring on the wall clock is what the bench is for.
+#[allow(clippy::disallowed_methods)]
 pub fn run(round_trips: u64, cpu: Option<usize>, serial: bool) -> Result<BenchIpc> {
     let ports: Vec<u16> = (0..3)
         .map(|_| -> Result<u16> { Ok(UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port()) })

@@ -21,12 +21,14 @@ pub const MAX_SEEDS: u64 = 10_000;
 /// One metric over the runs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Stat {
+    /// The mean over the runs.
     pub mean: f64,
     /// Sample standard deviation (n − 1); 0 for one run.
     pub std: f64,
     /// mean ∓ t₀.₉₇₅,ₙ₋₁ · std / √n (Student's t: the runs are few and their spread unknown);
     /// the mean itself for one run.
     pub ci95_low: f64,
+    /// See `ci95_low`.
     pub ci95_high: f64,
 }
 
@@ -46,6 +48,7 @@ pub fn t975(df: u64) -> f64 {
 }
 
 impl Stat {
+    /// The statistics of `values` (one per run; not empty).
     pub fn of(values: &[f64]) -> Self {
         let n = values.len() as f64;
         let mean = values.iter().sum::<f64>() / n;
@@ -72,14 +75,23 @@ impl Stat {
 /// A campaign's (or one group's) figures.
 #[derive(Debug, Clone, Serialize)]
 pub struct CampaignStats {
+    /// How many runs.
     pub runs: usize,
+    /// The group's controller ω_n, rad/s.
     pub omega_n: f64,
+    /// The group's estimator (`kalman`, `butterworth`, `none`).
     pub estimator: &'static str,
+    /// ē, the mean position error, m (the paper's (33)).
     pub pos_error_avg_m: Stat,
+    /// Ē, the mean jet energy, kJ.
     pub energy_avg_kj: Stat,
+    /// The performance index PI, as the plant's metrics compute it.
     pub pi: Stat,
+    /// The largest position error over the run's second half, m.
     pub max_pos_error_second_half_m: Stat,
+    /// The largest heading error over the run's second half, °.
     pub max_heading_error_second_half_deg: Stat,
+    /// The jets' thrust standard deviation, N (how busy the jets are).
     pub jet_thrust_std_n: Stat,
     /// Runs that settled for good (within 5 m and ±10° to their end).
     pub settled: usize,
@@ -89,6 +101,7 @@ pub struct CampaignStats {
 }
 
 impl CampaignStats {
+    /// The figures of one group's runs (in seed order).
     pub fn of(omega_n: f64, estimator: &'static str, runs: Vec<MetricSummary>) -> Self {
         let stat =
             |f: &dyn Fn(&MetricSummary) -> f64| Stat::of(&runs.iter().map(f).collect::<Vec<f64>>());

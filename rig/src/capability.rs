@@ -37,6 +37,7 @@ pub struct CapabilityOptions {
     pub current_kn: f64,
     /// The bisection's bracket top and its resolution, kn.
     pub max_wind_kn: f64,
+    /// The bisection's resolution, kn.
     pub resolution_kn: f64,
     /// Directions: every `step_deg` from 0.
     pub step_deg: f64,
@@ -68,16 +69,19 @@ impl Default for CapabilityOptions {
 /// One direction's envelope.
 #[derive(Debug, Clone, Serialize)]
 pub struct CapabilityRow {
+    /// The environment's direction, ° (where wind, sea and current come from).
     pub heading_deg: f64,
     /// Time domain, intact: the largest wind held, kn.
     pub max_wind_kn: f64,
     /// Time domain, the worst single jet lost.
     pub max_wind_kn_one_jet_failed: f64,
+    /// Which jet's loss that was (A, B or C).
     pub failed_jet_worst: &'static str,
     /// Each jet lost, A, B, C.
     pub max_wind_kn_jet_failed: [f64; 3],
     /// Quasi-static (level 1): intact, and the worst single jet lost.
     pub quasi_static_max_wind_kn: f64,
+    /// See `quasi_static_max_wind_kn`.
     pub quasi_static_max_wind_kn_one_jet_failed: f64,
 }
 

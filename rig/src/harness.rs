@@ -85,16 +85,24 @@ pub fn controller_config_from_file(
     Ok(c)
 }
 
+/// What the bridge's GPS path does to the fixes: noise recordings, their seed, the faults.
+/// The same options drive the in-process GPS path and the `hil-bridge` process.
 #[derive(Debug, Clone)]
 pub struct NoiseOptions {
+    /// A stationary receiver's recording for position noise; none: exact fixes.
     pub noise: Option<PathBuf>,
+    /// A recording with heading for the heading noise (none: the bridge's fallback).
     pub heading_noise: Option<PathBuf>,
+    /// Scale of the heading noise (1: the recording's own).
     pub heading_scale: f64,
+    /// Seed of the recording's start offset and of the faults.
     pub seed: u64,
+    /// What goes wrong on the path (dropouts, latency, corruption…).
     pub faults: FaultConfig,
 }
 
 impl NoiseOptions {
+    /// Exact fixes, no faults (seed 1).
     pub fn none() -> Self {
         Self {
             noise: None,
@@ -109,12 +117,17 @@ impl NoiseOptions {
 /// What a rig run gives back: the plant's summary, the rows at fix times (for plots), what
 /// noise was used.
 pub struct RigResult {
+    /// The plant's summary.
     pub summary: Summary,
+    /// The controller's ω_n, rad/s.
     pub omega_n: f64,
+    /// The truth rows at fix times, if kept.
     pub rows: Vec<TruthRow>,
     /// The GPS path's noise and counters, as the bridge process would report them.
     pub bridge: BridgeSummary,
+    /// The controller's estimator.
     pub estimator: &'static str,
+    /// The controller's counters.
     pub controller: controller::Counters,
 }
 
@@ -154,123 +167,291 @@ pub fn simulate_logged(
     keep_rows: bool,
     mcap: Option<&Path>,
 ) -> Result<RigResult> {
-    let sink = truth_csv
-        .map(|p| plant::truth::csv_file(p).with_context(|| format!("creating {}", p.display())))
-        .transpose()?;
-    let mut run = PlantRun::new(&scenario.plant, sink)?;
-    let (mut gps, noise_summary) = hil_bridge::setup::gps_path(
-        noise.noise.as_deref(),
-        noise.heading_noise.as_deref(),
-        noise.heading_scale,
-        noise.seed,
-        &noise.faults,
-    )?;
-    let estimator = controller.estimator.kind.name();
-    let key = match &controller.auth_key_file {
-        Some(p) => Some(protocol::shell::load_frame_key(p).map_err(anyhow::Error::msg)?),
-        None => None,
+    let outputs = RigOutputs {
+        truth_csv: truth_csv.map(Path::to_path_buf),
+        keep_rows,
+        mcap: mcap.map(Path::to_path_buf),
     };
-    let jets_format = controller.jets_format;
-    let core = std::cell::RefCell::new(ControlLoop::new(controller)?);
-    core.borrow_mut().set_frame_key(key.clone());
-    run.set_frame_key(key);
-    // The plant's intake reads what the controller writes.
-    run.set_commands_format(jets_format)?;
-    let wall = std::time::Instant::now();
-    let mut chunks = Vec::new();
-    let mut rows = Vec::new();
-    // The logs' clock, the receivers' calendar: the plant's own GPS emulator's.
-    let clock = plant::gps::GpsEmulator::new(&scenario.plant.gps, &scenario.plant.site);
-    let logs = match mcap {
-        Some(p) => Some(std::cell::RefCell::new((
-            plant::run_log::PlantLog::create(p)?,
-            controller::run_log::ControllerLog::create(&p.with_extension("controller.mcap"))?,
-        ))),
-        None => None,
-    };
-    let mut log_error: Option<protocol::mcap_log::McapLogError> = None;
-    let failed = std::cell::RefCell::new(&mut log_error);
-    let note = |r: Result<(), protocol::mcap_log::McapLogError>| {
+    InProcessRig::new(scenario, controller, noise, outputs)?.run_to_end()
+}
+
+/// What an in-process run keeps besides its summary.
+#[derive(Debug, Clone, Default)]
+pub struct RigOutputs {
+    /// The plant's truth record (CSV), every step.
+    pub truth_csv: Option<PathBuf>,
+    /// Keep the truth rows at fix times in [`RigResult::rows`] (for a report's plots).
+    pub keep_rows: bool,
+    /// The run's MCAP log, the plant's and the controller's parts merged.
+    pub mcap: Option<PathBuf>,
+}
+
+/// The two halves of an in-process run's MCAP log, written as the run goes and merged at its
+/// end (as `hil run` merges the processes' files).
+struct Logs {
+    plant: plant::run_log::PlantLog,
+    controller: controller::run_log::ControllerLog,
+    /// The merged file; the plant's part is written here first.
+    path: PathBuf,
+    /// The first write that failed: the run goes on (a log is not the run) and fails at its end.
+    error: Option<protocol::mcap_log::McapLogError>,
+}
+
+impl Logs {
+    fn note(&mut self, r: Result<(), protocol::mcap_log::McapLogError>) {
         if let Err(e) = r {
-            failed.borrow_mut().get_or_insert(e);
+            self.error.get_or_insert(e);
         }
-    };
-    let answered = std::cell::Cell::new(None::<u32>);
-    run.run_lockstep_replying(
-        |t, epoch, frames| {
-            let mut core = core.borrow_mut();
-            let mut logs = logs.as_ref().map(|l| l.borrow_mut());
-            if let Some(l) = logs.as_mut() {
-                note(l.0.on_publish(clock.utc_ns(t), epoch));
-            }
-            chunks.clear();
-            gps.on_input(&plant::gps::GpsEmulator::combined(epoch), &mut chunks);
-            for c in &chunks {
-                core.on_bytes(Input::Position, c, t);
-                if let Some(l) = logs.as_mut() {
-                    note(l.1.on_received(&core, 0, c));
-                }
-            }
-            core.on_tick(t);
-            let from = frames.len();
-            core.drain_output_into(frames);
-            if let Some(l) = logs.as_mut() {
-                note(l.1.after(&core, &frames[from..]));
-            }
-            if frames.len() > from {
-                answered.set(Some(epoch.fix_time_ms));
-            }
-        },
-        |t, replies| core.borrow_mut().on_jets_replies(replies, t),
-        |row, at_fix| {
-            if keep_rows && at_fix {
-                rows.push(*row);
-            }
-            if let Some(l) = logs.as_ref() {
-                // A command written at this fix is applied before its first step.
-                let applied = if at_fix {
-                    answered.take().map(Some)
-                } else {
-                    None
-                };
-                note(
-                    l.borrow_mut()
-                        .0
-                        .on_step(clock.utc_ns(row.t_s), row, applied),
-                );
-            }
-        },
-    )?;
-    if let Some(e) = log_error {
-        return Err(e).context("writing the MCAP log");
     }
-    if let (Some(l), Some(p)) = (logs, mcap) {
-        let (plant_log, controller_log) = l.into_inner();
-        plant_log.finish()?;
-        controller_log.finish()?;
-        let parts = [p.to_path_buf(), p.with_extension("controller.mcap")];
+
+    fn finish(self) -> Result<()> {
+        if let Some(e) = self.error {
+            return Err(e).context("writing the MCAP log");
+        }
+        self.plant.finish()?;
+        self.controller.finish()?;
+        let p = &self.path;
+        let parts = [p.clone(), p.with_extension("controller.mcap")];
         let merged = p.with_extension("merged.mcap");
         protocol::mcap_log::merge(&parts, &merged)?;
         std::fs::rename(&merged, p).with_context(|| format!("writing {}", p.display()))?;
         let _ = std::fs::remove_file(&parts[1]);
+        Ok(())
     }
-    let core = core.into_inner();
-    let mut summary = run.finish("lockstep", wall.elapsed().as_secs_f64())?;
-    summary.peak_rss_mb = protocol::shell::peak_rss_mb();
-    let bridge = BridgeSummary {
-        noise: noise_summary,
-        gps: gps.counters,
-        injector: gps.injector.counters,
-        ..Default::default()
-    };
-    Ok(RigResult {
-        summary,
-        omega_n: scenario.omega_n,
-        rows,
-        bridge,
-        estimator,
-        controller: core.counters,
-    })
+}
+
+/// The whole loop in one process, driven one fix at a time (as quinn's test `Pair` drives a
+/// connection pair): the plant publishes a fix, its sentences go through the bridge's GPS
+/// path into the controller, the controller's command bytes (and, with ADAM-4024 modules,
+/// their replies) go straight back, and the plant integrates to the next fix. The links are
+/// in memory and the clock is the plant's, so a run is the same whatever the machine does,
+/// and a test can look at every part between two fixes.
+pub struct InProcessRig {
+    run: PlantRun,
+    gps: hil_bridge::pipeline::GpsPath,
+    noise_summary: hil_bridge::process::NoiseSummary,
+    core: ControlLoop,
+    /// The plant's intake takes ADAM-4024 writes rather than frames.
+    adam: bool,
+    /// The receivers' calendar for the logs: the plant's own GPS emulator's.
+    clock: plant::gps::GpsEmulator,
+    logs: Option<Logs>,
+    keep_rows: bool,
+    rows: Vec<TruthRow>,
+    /// The fix the controller answered at the last publish: its command is applied before the
+    /// step that follows, which the plant's log records.
+    answered: Option<u32>,
+    /// The next step begins at a fix (one was just published).
+    at_fix: bool,
+    omega_n: f64,
+    // Buffers reused from fix to fix.
+    chunks: Vec<Vec<u8>>,
+    commands: Vec<u8>,
+    replies: Vec<u8>,
+    /// Wall time of the run so far, s (the summary reports it).
+    wall_s: f64,
+}
+
+impl InProcessRig {
+    /// Sets the rig up at the scenario's start: nothing is published yet.
+    pub fn new(
+        scenario: &Scenario,
+        controller: ControllerConfig,
+        noise: &NoiseOptions,
+        outputs: RigOutputs,
+    ) -> Result<Self> {
+        let sink = outputs
+            .truth_csv
+            .as_deref()
+            .map(|p| plant::truth::csv_file(p).with_context(|| format!("creating {}", p.display())))
+            .transpose()?;
+        let mut run = PlantRun::new(&scenario.plant, sink)?;
+        let (gps, noise_summary) = hil_bridge::setup::gps_path(
+            noise.noise.as_deref(),
+            noise.heading_noise.as_deref(),
+            noise.heading_scale,
+            noise.seed,
+            &noise.faults,
+        )?;
+        let key = match &controller.auth_key_file {
+            Some(p) => Some(protocol::shell::load_frame_key(p).map_err(anyhow::Error::msg)?),
+            None => None,
+        };
+        let jets_format = controller.jets_format;
+        let mut core = ControlLoop::new(controller)?;
+        core.set_frame_key(key.clone());
+        run.set_frame_key(key);
+        // The plant's intake reads what the controller writes.
+        run.set_commands_format(jets_format)?;
+        let clock = plant::gps::GpsEmulator::new(&scenario.plant.gps, &scenario.plant.site);
+        let logs = match outputs.mcap {
+            Some(p) => Some(Logs {
+                plant: plant::run_log::PlantLog::create(&p)?,
+                controller: controller::run_log::ControllerLog::create(
+                    &p.with_extension("controller.mcap"),
+                )?,
+                path: p,
+                error: None,
+            }),
+            None => None,
+        };
+        Ok(Self {
+            run,
+            gps,
+            noise_summary,
+            core,
+            adam: jets_format == controller::config::JetsFormat::Adam4024,
+            clock,
+            logs,
+            keep_rows: outputs.keep_rows,
+            rows: Vec::new(),
+            answered: None,
+            at_fix: false,
+            omega_n: scenario.omega_n,
+            chunks: Vec::new(),
+            commands: Vec::new(),
+            replies: Vec::new(),
+            wall_s: 0.0,
+        })
+    }
+
+    /// The plant's side: its state, time and counters.
+    pub fn plant(&self) -> &PlantRun {
+        &self.run
+    }
+
+    /// The controller's loop as it stands.
+    pub fn controller(&self) -> &ControlLoop {
+        &self.core
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.run.time()
+    }
+
+    /// True once the scenario's duration is run.
+    pub fn done(&self) -> bool {
+        self.run.done()
+    }
+
+    /// One fix: publishes it, passes it through the bridge to the controller, applies what
+    /// the controller answers, and integrates up to the next fix (or the end). Returns false
+    /// once the run is at its end (nothing was done).
+    // reason: the wall time of the run is reported in its summary; nothing is controlled by it.
+    #[allow(clippy::disallowed_methods)]
+    pub fn step(&mut self) -> Result<bool> {
+        let wall = std::time::Instant::now();
+        let mut published = false;
+        loop {
+            match self.run.next() {
+                plant::run::Next::Done => break,
+                plant::run::Next::Publish if published => break,
+                plant::run::Next::Publish => {
+                    self.publish();
+                    published = true;
+                }
+                plant::run::Next::AwaitCommand { .. } => self.run.give_up(),
+                plant::run::Next::Step => self.integrate()?,
+            }
+        }
+        self.wall_s += wall.elapsed().as_secs_f64();
+        Ok(published)
+    }
+
+    /// Steps to the end and gives the run's result.
+    pub fn run_to_end(mut self) -> Result<RigResult> {
+        while self.step()? {}
+        self.finish()
+    }
+
+    /// The fix now: sentences through the bridge into the controller, its bytes back.
+    fn publish(&mut self) {
+        let t = self.run.time();
+        let epoch = self.run.publish();
+        self.at_fix = true;
+        if let Some(l) = self.logs.as_mut() {
+            let r = l.plant.on_publish(self.clock.utc_ns(t), &epoch);
+            l.note(r);
+        }
+        self.chunks.clear();
+        self.gps
+            .on_input(&plant::gps::GpsEmulator::combined(&epoch), &mut self.chunks);
+        for c in &self.chunks {
+            self.core.on_bytes(Input::Position, c, t);
+            if let Some(l) = self.logs.as_mut() {
+                let r = l.controller.on_received(&self.core, 0, c);
+                l.note(r);
+            }
+        }
+        self.core.on_tick(t);
+        self.commands.clear();
+        self.core.drain_output_into(&mut self.commands);
+        if let Some(l) = self.logs.as_mut() {
+            let r = l.controller.after(&self.core, &self.commands);
+            l.note(r);
+        }
+        if !self.commands.is_empty() {
+            self.answered = Some(epoch.fix_time_ms);
+        }
+        if self.adam {
+            self.run.on_command_bytes(&self.commands);
+            self.run.take_replies(&mut self.replies);
+            if !self.replies.is_empty() {
+                self.core.on_jets_replies(&self.replies, t);
+                self.replies.clear();
+            }
+        } else {
+            // Frames arrive one datagram at a time, as over UDP.
+            for frame in self.commands.split_inclusive(|&b| b == 0) {
+                self.run.on_command_bytes(frame);
+            }
+        }
+    }
+
+    /// One integration step of the plant.
+    fn integrate(&mut self) -> Result<()> {
+        let at_fix = std::mem::take(&mut self.at_fix);
+        let row = self.run.step()?;
+        if self.keep_rows && at_fix {
+            self.rows.push(row);
+        }
+        if let Some(l) = self.logs.as_mut() {
+            // A command written at this fix is applied before its first step.
+            let applied = if at_fix {
+                self.answered.take().map(Some)
+            } else {
+                None
+            };
+            let r = l.plant.on_step(self.clock.utc_ns(row.t_s), &row, applied);
+            l.note(r);
+        }
+        Ok(())
+    }
+
+    /// Ends the run where it is: closes the logs and gives the summaries.
+    pub fn finish(self) -> Result<RigResult> {
+        if let Some(l) = self.logs {
+            l.finish()?;
+        }
+        let estimator = self.core.config().estimator.kind.name();
+        let mut summary = self.run.finish("lockstep", self.wall_s)?;
+        summary.peak_rss_mb = protocol::shell::peak_rss_mb();
+        let bridge = BridgeSummary {
+            noise: self.noise_summary,
+            gps: self.gps.counters,
+            injector: self.gps.injector.counters,
+            ..Default::default()
+        };
+        Ok(RigResult {
+            summary,
+            omega_n: self.omega_n,
+            rows: self.rows,
+            bridge,
+            estimator,
+            controller: self.core.counters,
+        })
+    }
 }
 
 #[cfg(test)]

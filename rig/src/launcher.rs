@@ -2,7 +2,8 @@
 //! started in the order that lets each find its peer listening, stopped together. A child
 //! that fails stops the others, and its error is the launcher's.
 
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
+use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::sync::{Arc, Mutex};
@@ -17,6 +18,7 @@ use tokio::process::{Child, Command};
 use crate::harness::NoiseOptions;
 use crate::summary::RunSummary;
 
+/// How the controller gets its GPS in `hil run`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Transport {
     /// Every link on loopback UDP.
@@ -26,6 +28,7 @@ pub enum Transport {
 }
 
 impl Transport {
+    /// Its name in summaries and on the command line.
     pub fn name(self) -> &'static str {
         match self {
             Transport::Udp => "udp",
@@ -173,36 +176,24 @@ impl Managed {
     }
 }
 
-/// The controller, and what its ready file says (its jets pty under `--jets-pty`).
-async fn start_controller(
-    cmd: Command,
-    dir: &Path,
-    opts: &RunOptions,
-) -> Result<(Managed, serde_json::Value)> {
-    let ready = dir.join("controller.ready");
-    Managed::start("controller", cmd, &ready, opts.quiet, opts.cpu).await
-}
-
-/// The bridge, and what its ready file says (its pty under `--pty`).
-async fn start_bridge(
-    cmd: Command,
-    dir: &Path,
-    opts: &RunOptions,
-) -> Result<(Managed, serde_json::Value)> {
-    let ready = dir.join("hil-bridge.ready");
-    Managed::start("hil-bridge", cmd, &ready, opts.quiet, opts.cpu).await
-}
-
+/// How `hil run` runs the three: the CPU they share, the links, the clock, the bridge's
+/// noise and the files the run keeps.
 pub struct RunOptions {
     /// The CPU every child is pinned to (see [`lockstep_cpu`]); none: the OS places them.
     pub cpu: Option<usize>,
+    /// How the controller gets its GPS.
     pub transport: Transport,
+    /// Paced by the wall clock (else lockstep).
     pub realtime: bool,
+    /// The bridge's noise, seed and faults.
     pub noise: NoiseOptions,
+    /// The plant's truth record (CSV).
     pub truth_log: Option<PathBuf>,
+    /// The controller's own log (its `--log`).
     pub controller_log: Option<PathBuf>,
     /// The run's MCAP log: the plant's and the controller's parts, merged here at the end.
     pub mcap: Option<PathBuf>,
+    /// Do not forward the children's logs.
     pub quiet: bool,
 }
 
@@ -279,16 +270,6 @@ impl Drop for Scratch {
     }
 }
 
-fn write_toml<T: serde::Serialize>(dir: &Path, name: &str, v: &T) -> Result<PathBuf> {
-    let p = dir.join(name);
-    std::fs::write(
-        &p,
-        toml::to_string(v).context("serialising a configuration")?,
-    )
-    .with_context(|| format!("writing {}", p.display()))?;
-    Ok(p)
-}
-
 /// Runs the rig as processes; returns the run's summary (mode "processes").
 ///
 /// The ports are picked free just before the children bind them; should another program take
@@ -313,163 +294,348 @@ pub async fn run_processes(
     }
 }
 
-async fn run_once(
+/// One of the three programs `hil run` starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ChildKind {
+    /// The plant (`hil plant`).
+    Plant,
+    /// The bridge (`hil hil-bridge`).
+    Bridge,
+    /// The controller (`hil controller`).
+    Controller,
+}
+
+impl ChildKind {
+    /// Its subcommand of `hil`, and its name in logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            ChildKind::Plant => "plant",
+            ChildKind::Bridge => "hil-bridge",
+            ChildKind::Controller => "controller",
+        }
+    }
+}
+
+/// An argument only known once another child is ready: the pty that child opened, named in
+/// its ready file, as a serial link `serial://PTY?baud=115200`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PtyInput {
+    /// The flag that takes the link.
+    pub flag: &'static str,
+    /// The child whose ready file names the pty (started before this one).
+    pub from: ChildKind,
+    /// The ready file's key for it.
+    pub key: &'static str,
+}
+
+/// One child as data: what it is started with, where it says it is ready.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChildPlan {
+    /// Which program.
+    pub kind: ChildKind,
+    /// Its arguments after the program's name, but for `pty_input` and `--ready-file`.
+    pub args: Vec<OsString>,
+    /// A pty another child opens, passed once that one is ready.
+    pub pty_input: Option<PtyInput>,
+    /// Where it writes its ready file (with `--ready-file`).
+    pub ready_file: PathBuf,
+}
+
+impl ChildPlan {
+    /// The value that follows `flag` in the arguments, if the flag is there.
+    pub fn arg(&self, flag: &str) -> Option<&OsString> {
+        let i = self.args.iter().position(|a| a == flag)?;
+        self.args.get(i + 1)
+    }
+
+    /// True when `flag` is among the arguments.
+    pub fn has(&self, flag: &str) -> bool {
+        self.args.iter().any(|a| a == flag)
+    }
+}
+
+/// The loopback ports of one attempt: each link's receiver and the sender's bound port (each
+/// link's receiver takes datagrams from that port only: nothing else on the machine can steer
+/// the jets or feed the controller fixes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ports {
+    /// The bridge's input (the plant's sentences).
+    pub bridge_in: u16,
+    /// The controller's position input (UDP transport).
+    pub controller_in: u16,
+    /// The plant's command input.
+    pub commands: u16,
+    /// The plant's sending port.
+    pub plant_out: u16,
+    /// The bridge's sending port.
+    pub bridge_out: u16,
+    /// The controller's sending port.
+    pub controller_out: u16,
+}
+
+impl Ports {
+    /// Six ports free now (taken again by the children a moment later; see
+    /// [`run_processes`] for the race).
+    pub fn free() -> Result<Self> {
+        Ok(Self {
+            bridge_in: free_udp_port()?,
+            controller_in: free_udp_port()?,
+            commands: free_udp_port()?,
+            plant_out: free_udp_port()?,
+            bridge_out: free_udp_port()?,
+            controller_out: free_udp_port()?,
+        })
+    }
+}
+
+/// A whole `hil run` as data: the files to write, the children in the order they start, the
+/// files they leave. Built by [`plan`] without touching anything.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LaunchPlan {
+    /// Configuration files the children read, with their contents.
+    pub files: Vec<(PathBuf, String)>,
+    /// In start order: each child's peer is listening, or its pty open, before it starts; the
+    /// plant, which drives the loop, last.
+    pub children: Vec<ChildPlan>,
+    /// Where each child writes its summary as it stops.
+    pub plant_summary: PathBuf,
+    /// The bridge's summary.
+    pub bridge_summary: PathBuf,
+    /// The controller's summary.
+    pub controller_summary: PathBuf,
+    /// The plant's and the controller's MCAP parts, merged into `--mcap` at the end.
+    pub mcap_parts: Option<[PathBuf; 2]>,
+}
+
+impl LaunchPlan {
+    /// The plan of one child.
+    pub fn child(&self, kind: ChildKind) -> &ChildPlan {
+        self.children
+            .iter()
+            .find(|c| c.kind == kind)
+            .expect("a plan has all three children")
+    }
+}
+
+/// Arguments from string literals and paths alike.
+fn args<const N: usize>(a: [&dyn AsRef<std::ffi::OsStr>; N]) -> Vec<OsString> {
+    a.iter().map(|x| x.as_ref().to_os_string()).collect()
+}
+
+/// The plan of a `hil run` in scratch folder `dir` on `ports`.
+pub fn plan(
     scenario: &Scenario,
     controller: &ControllerConfig,
     opts: &RunOptions,
-    shutdown: impl std::future::Future<Output = ()>,
-) -> Result<RunSummary> {
-    let scratch = Scratch::new()?;
-    let scenario_file = write_toml(&scratch.0, "scenario.toml", &scenario.plant)?;
-    let controller_file = write_toml(&scratch.0, "controller.toml", controller)?;
-    let faults_file = write_toml(&scratch.0, "faults.toml", &opts.noise.faults)?;
-    let (bridge_in, controller_in, commands) =
-        (free_udp_port()?, free_udp_port()?, free_udp_port()?);
-    // Each link's sender binds a known port and its receiver takes datagrams from that port
-    // only: nothing else on the machine can steer the jets or feed the controller fixes.
-    let (plant_out, bridge_out, controller_out) =
-        (free_udp_port()?, free_udp_port()?, free_udp_port()?);
-    let lossy = opts.noise.faults.may_lose_fixes();
-
-    let mut bridge_cmd = program("hil-bridge")?;
-    bridge_cmd.args([
-        "--from",
-        &format!("udp://127.0.0.1:{bridge_in}?from=127.0.0.1:{plant_out}"),
-        "--seed",
-        &opts.noise.seed.to_string(),
-    ]);
-    bridge_cmd.args(["--faults", faults_file.to_str().unwrap_or_default()]);
-    bridge_cmd.args([
-        "--heading-noise-scale",
-        &opts.noise.heading_scale.to_string(),
-    ]);
-    match &opts.noise.noise {
-        Some(n) => bridge_cmd.args(["--noise", n.to_str().unwrap_or_default()]),
-        None => bridge_cmd.args(["--noise", "none"]),
+    ports: &Ports,
+    dir: &Path,
+) -> Result<LaunchPlan> {
+    let toml_file = |name: &str, text: Result<String, toml::ser::Error>| -> Result<_> {
+        Ok((dir.join(name), text.context("serialising a configuration")?))
     };
-    if let Some(h) = &opts.noise.heading_noise {
-        bridge_cmd.args(["--heading-noise", h.to_str().unwrap_or_default()]);
-    }
+    let files = vec![
+        toml_file("scenario.toml", toml::to_string(&scenario.plant))?,
+        toml_file("controller.toml", toml::to_string(controller))?,
+        toml_file("faults.toml", toml::to_string(&opts.noise.faults))?,
+    ];
+    let [scenario_file, controller_file, faults_file] =
+        [0, 1, 2].map(|i| files[i].0.clone().into_os_string());
+    let p = ports;
+    let udp = |s: String| OsString::from(format!("udp://127.0.0.1:{s}"));
+    let serial = opts.transport == Transport::Serial;
     let adam = controller.jets_format == controller::config::JetsFormat::Adam4024;
     // The ADAM-4024 line over serial is a second pty pair: the controller's (a real bench has
     // the RS-485 adapter there), which the plant's emulated modules open.
-    let jets_pty = adam && opts.transport == Transport::Serial;
-    let mut controller_cmd = program("controller")?;
-    controller_cmd.args(["--config", controller_file.to_str().unwrap_or_default()]);
-    if jets_pty {
-        controller_cmd.arg("--jets-pty");
+    let jets_pty = adam && serial;
+    let mcap_parts = opts
+        .mcap
+        .as_ref()
+        .map(|_| [dir.join("plant.mcap"), dir.join("controller.mcap")]);
+    let plant_summary = dir.join("plant.json");
+    let bridge_summary = dir.join("hil-bridge.json");
+    let controller_summary = dir.join("controller.json");
+
+    let mut bridge = args([
+        &"--from",
+        &udp(format!("{}?from=127.0.0.1:{}", p.bridge_in, p.plant_out)),
+        &"--seed",
+        &opts.noise.seed.to_string(),
+        &"--faults",
+        &faults_file,
+        &"--heading-noise-scale",
+        &opts.noise.heading_scale.to_string(),
+        &"--noise",
+    ]);
+    bridge.push(match &opts.noise.noise {
+        Some(n) => n.clone().into_os_string(),
+        None => "none".into(),
+    });
+    if let Some(h) = &opts.noise.heading_noise {
+        bridge.extend(args([&"--heading-noise", h]));
+    }
+    // --json: the summary goes to the (discarded) stdout rather than the user's terminal.
+    bridge.extend(args([&"--json", &"--summary-file", &bridge_summary]));
+    if serial {
+        bridge.push("--pty".into());
     } else {
-        controller_cmd.args([
-            "--jets",
-            &format!("udp://127.0.0.1:{commands}?bind=127.0.0.1:{controller_out}"),
-        ]);
-    }
-    if let Some(l) = &opts.controller_log {
-        controller_cmd.args(["--log", l.to_str().unwrap_or_default()]);
-    }
-    let mcap_parts = [
-        scratch.0.join("plant.mcap"),
-        scratch.0.join("controller.mcap"),
-    ];
-    if opts.mcap.is_some() {
-        controller_cmd.arg("--mcap").arg(&mcap_parts[1]);
+        bridge.extend(args([
+            &"--to",
+            &udp(format!(
+                "{}?bind=127.0.0.1:{}",
+                p.controller_in, p.bridge_out
+            )),
+        ]));
     }
 
-    let bridge_summary = scratch.0.join("hil-bridge.json");
-    let plant_summary = scratch.0.join("plant.json");
-    let controller_summary = scratch.0.join("controller.json");
-    controller_cmd
-        .arg("--summary-file")
-        .arg(&controller_summary);
-    // --json: the summary goes to the (discarded) stdout rather than the user's terminal.
-    bridge_cmd
-        .arg("--json")
-        .arg("--summary-file")
-        .arg(&bridge_summary);
+    let mut control = args([&"--config", &controller_file]);
+    if jets_pty {
+        control.push("--jets-pty".into());
+    } else {
+        control.extend(args([
+            &"--jets",
+            &udp(format!(
+                "{}?bind=127.0.0.1:{}",
+                p.commands, p.controller_out
+            )),
+        ]));
+    }
+    if let Some(l) = &opts.controller_log {
+        control.extend(args([&"--log", l]));
+    }
+    if let Some(parts) = &mcap_parts {
+        control.extend(args([&"--mcap", &parts[1]]));
+    }
+    control.extend(args([&"--summary-file", &controller_summary]));
+    if !serial {
+        control.extend(args([
+            &"--position",
+            &udp(format!(
+                "{}?from=127.0.0.1:{}",
+                p.controller_in, p.bridge_out
+            )),
+        ]));
+    }
+
+    let mut plant = args([
+        &"--scenario",
+        &scenario_file,
+        &"--summary-file",
+        &plant_summary,
+    ]);
+    if let Some(k) = &controller.auth_key_file {
+        plant.extend(args([&"--auth-key-file", k]));
+    }
+    plant.extend(args([
+        &"--gps",
+        &udp(format!("{}?bind=127.0.0.1:{}", p.bridge_in, p.plant_out)),
+    ]));
+    if !jets_pty {
+        plant.extend(args([
+            &"--commands",
+            &udp(format!(
+                "{}?from=127.0.0.1:{}",
+                p.commands, p.controller_out
+            )),
+        ]));
+    }
+    if adam {
+        plant.extend(args([&"--commands-format", &"adam4024"]));
+    }
+    let clock = if opts.realtime {
+        "realtime"
+    } else {
+        "lockstep"
+    };
+    plant.extend(args([&"--clock", &clock]));
+    if opts.noise.faults.may_lose_fixes() {
+        // A lossy GPS path loses fixes: lockstep keeps the last command and goes on.
+        plant.extend(args([
+            &"--unanswered",
+            &"hold",
+            &"--lockstep-timeout",
+            &"0.1",
+        ]));
+    }
+    if let Some(l) = &opts.truth_log {
+        plant.extend(args([&"--log", l]));
+    }
+    if let Some(parts) = &mcap_parts {
+        plant.extend(args([&"--mcap", &parts[0]]));
+    }
+
+    let child = |kind: ChildKind, args, pty_input| ChildPlan {
+        kind,
+        args,
+        pty_input,
+        ready_file: dir.join(format!("{}.ready", kind.name())),
+    };
+    let bridge = child(ChildKind::Bridge, bridge, None);
+    let controller_pty = serial.then_some(PtyInput {
+        flag: "--position",
+        from: ChildKind::Bridge,
+        key: "pty",
+    });
+    let control = child(ChildKind::Controller, control, controller_pty);
+    let plant_pty = jets_pty.then_some(PtyInput {
+        flag: "--commands",
+        from: ChildKind::Controller,
+        key: "jets_pty",
+    });
+    let plant = child(ChildKind::Plant, plant, plant_pty);
+    // Over UDP the controller listens first so the bridge's first sentence finds it; over
+    // serial the bridge's pty must exist before the controller opens it.
+    let children = if serial {
+        vec![bridge, control, plant]
+    } else {
+        vec![control, bridge, plant]
+    };
+    Ok(LaunchPlan {
+        files,
+        children,
+        plant_summary,
+        bridge_summary,
+        controller_summary,
+        mcap_parts,
+    })
+}
+
+/// A child's ready file's `key`, as a pty path.
+fn pty_of(ready: &HashMap<ChildKind, serde_json::Value>, input: &PtyInput) -> Result<String> {
+    let info = ready.get(&input.from).unwrap_or(&serde_json::Value::Null);
+    let pty = info[input.key].as_str().ok_or_else(|| {
+        anyhow!(
+            "{}'s ready file names no {}: {info}",
+            input.from.name(),
+            input.key
+        )
+    })?;
+    Ok(pty.to_string())
+}
+
+/// Starts a plan's children in order, waits for the plant (or a shutdown, or a child that
+/// dies), stops them all; returns the plant's summary and whether the run was interrupted.
+async fn spawn(
+    plan: &LaunchPlan,
+    opts: &RunOptions,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<(plant::Summary, bool)> {
     let mut children: Vec<Managed> = vec![];
     let mut interrupted = false;
-    let mut controller_ready = serde_json::Value::Null;
     let result = async {
-        match opts.transport {
-            Transport::Udp => {
-                controller_cmd.args([
-                    "--position",
-                    &format!("udp://127.0.0.1:{controller_in}?from=127.0.0.1:{bridge_out}"),
-                ]);
-                let (c, info) = start_controller(controller_cmd, &scratch.0, opts).await?;
-                children.push(c);
-                controller_ready = info;
-                bridge_cmd.args([
-                    "--to",
-                    &format!("udp://127.0.0.1:{controller_in}?bind=127.0.0.1:{bridge_out}"),
-                ]);
-                children.push(start_bridge(bridge_cmd, &scratch.0, opts).await?.0);
+        let mut ready = HashMap::new();
+        for c in &plan.children {
+            let mut cmd = program(c.kind.name())?;
+            cmd.args(&c.args);
+            if let Some(input) = &c.pty_input {
+                let pty = pty_of(&ready, input)?;
+                cmd.arg(input.flag)
+                    .arg(format!("serial://{pty}?baud=115200"));
             }
-            Transport::Serial => {
-                bridge_cmd.arg("--pty");
-                let (b, info) = start_bridge(bridge_cmd, &scratch.0, opts).await?;
-                children.push(b);
-                let pty = info["pty"]
-                    .as_str()
-                    .ok_or_else(|| anyhow!("hil-bridge's ready file names no pty: {info}"))?
-                    .to_string();
-                controller_cmd.args(["--position", &format!("serial://{pty}?baud=115200")]);
-                let (c, info) = start_controller(controller_cmd, &scratch.0, opts).await?;
-                children.push(c);
-                controller_ready = info;
-            }
+            let (m, info) =
+                Managed::start(c.kind.name(), cmd, &c.ready_file, opts.quiet, opts.cpu).await?;
+            children.push(m);
+            ready.insert(c.kind, info);
         }
-        let mut plant_cmd = program("plant")?;
-        plant_cmd.args(["--scenario", scenario_file.to_str().unwrap_or_default()]);
-        plant_cmd.arg("--summary-file").arg(&plant_summary);
-        if let Some(k) = &controller.auth_key_file {
-            plant_cmd.arg("--auth-key-file").arg(k);
-        }
-        plant_cmd.args([
-            "--gps",
-            &format!("udp://127.0.0.1:{bridge_in}?bind=127.0.0.1:{plant_out}"),
-        ]);
-        if jets_pty {
-            let pty = controller_ready["jets_pty"].as_str().ok_or_else(|| {
-                anyhow!("the controller's ready file names no jets pty: {controller_ready}")
-            })?;
-            plant_cmd.args(["--commands", &format!("serial://{pty}?baud=115200")]);
-        } else {
-            plant_cmd.args([
-                "--commands",
-                &format!("udp://127.0.0.1:{commands}?from=127.0.0.1:{controller_out}"),
-            ]);
-        }
-        if adam {
-            plant_cmd.args(["--commands-format", "adam4024"]);
-        }
-        plant_cmd.args([
-            "--clock",
-            if opts.realtime {
-                "realtime"
-            } else {
-                "lockstep"
-            },
-        ]);
-        if lossy {
-            // A lossy GPS path loses fixes: lockstep keeps the last command and goes on.
-            plant_cmd.args(["--unanswered", "hold", "--lockstep-timeout", "0.1"]);
-        }
-        if let Some(l) = &opts.truth_log {
-            plant_cmd.args(["--log", l.to_str().unwrap_or_default()]);
-        }
-        if opts.mcap.is_some() {
-            plant_cmd.arg("--mcap").arg(&mcap_parts[0]);
-        }
-        let (plant, _) = Managed::start(
-            "plant",
-            plant_cmd,
-            &scratch.0.join("plant.ready"),
-            opts.quiet,
-            opts.cpu,
-        )
-        .await?;
-        children.push(plant);
         let plant_idx = children.len() - 1;
         tokio::pin!(shutdown);
         let (others, rest) = children.split_at_mut(plant_idx);
@@ -505,34 +671,41 @@ async fn run_once(
                 children[plant_idx].tail_text()
             );
         }
-        let out = std::fs::read_to_string(&plant_summary)
-            .with_context(|| format!("reading the plant's summary {}", plant_summary.display()))?;
-        let v: plant::Summary = serde_json::from_str(&out)
-            .with_context(|| format!("the plant's summary is not one: {out:?}"))?;
-        Ok(v)
+        read_json(&plan.plant_summary, "the plant's summary")
     }
     .await;
     for c in children.iter_mut().rev() {
         c.stop().await;
     }
-    let mut plant = result?;
+    Ok((result?, interrupted))
+}
+
+/// A JSON file a child wrote.
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading {what} {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{what} is not one: {text:?}"))
+}
+
+/// One attempt of [`run_processes`]: a plan on ports free now, run.
+async fn run_once(
+    scenario: &Scenario,
+    controller: &ControllerConfig,
+    opts: &RunOptions,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<RunSummary> {
+    let scratch = Scratch::new()?;
+    let plan = plan(scenario, controller, opts, &Ports::free()?, &scratch.0)?;
+    for (p, text) in &plan.files {
+        std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    let (mut plant, interrupted) = spawn(&plan, opts, shutdown).await?;
     plant.interrupted |= interrupted;
-    // Written by the bridge as it stops (SIGTERM above).
-    let text = std::fs::read_to_string(&bridge_summary)
-        .with_context(|| format!("reading the bridge's summary {}", bridge_summary.display()))?;
-    let bridge = serde_json::from_str(&text)
-        .with_context(|| format!("the bridge's summary is not one: {text:?}"))?;
-    // Written by the controller as it stops.
-    let text = std::fs::read_to_string(&controller_summary).with_context(|| {
-        format!(
-            "reading the controller's summary {}",
-            controller_summary.display()
-        )
-    })?;
-    let controller_counters = serde_json::from_str(&text)
-        .with_context(|| format!("the controller's summary is not one: {text:?}"))?;
-    if let Some(out) = &opts.mcap {
-        protocol::mcap_log::merge(&mcap_parts, out)
+    // Written by the bridge and the controller as they stop (SIGTERM in `spawn`).
+    let bridge = read_json(&plan.bridge_summary, "the bridge's summary")?;
+    let controller_counters = read_json(&plan.controller_summary, "the controller's summary")?;
+    if let (Some(out), Some(parts)) = (&opts.mcap, &plan.mcap_parts) {
+        protocol::mcap_log::merge(parts, out)
             .with_context(|| format!("merging the processes' MCAP logs into {}", out.display()))?;
     }
     Ok(RunSummary {
@@ -546,4 +719,177 @@ async fn run_once(
         bridge,
         controller: controller_counters,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::harness::{controller_config_for, fixtures_dir};
+
+    fn scenario() -> Scenario {
+        Scenario::load(&fixtures_dir().join("scenarios/calm-short.toml")).unwrap()
+    }
+
+    fn options(transport: Transport) -> RunOptions {
+        RunOptions {
+            cpu: None,
+            transport,
+            realtime: false,
+            noise: NoiseOptions::none(),
+            truth_log: None,
+            controller_log: None,
+            mcap: None,
+            quiet: true,
+        }
+    }
+
+    const PORTS: Ports = Ports {
+        bridge_in: 1001,
+        controller_in: 1002,
+        commands: 1003,
+        plant_out: 1004,
+        bridge_out: 1005,
+        controller_out: 1006,
+    };
+
+    fn plan_of(c: &ControllerConfig, o: &RunOptions) -> LaunchPlan {
+        plan(&scenario(), c, o, &PORTS, Path::new("/scratch")).unwrap()
+    }
+
+    fn order(p: &LaunchPlan) -> Vec<ChildKind> {
+        p.children.iter().map(|c| c.kind).collect()
+    }
+
+    #[test]
+    fn over_udp_each_link_is_a_port_pair_and_the_controller_listens_first() {
+        let p = plan_of(
+            &controller_config_for(&scenario()),
+            &options(Transport::Udp),
+        );
+        use ChildKind::*;
+        assert_eq!(order(&p), [Controller, Bridge, Plant]);
+        let c = p.child(Controller);
+        assert_eq!(
+            c.arg("--position").unwrap(),
+            "udp://127.0.0.1:1002?from=127.0.0.1:1005"
+        );
+        assert_eq!(
+            p.child(Bridge).arg("--to").unwrap(),
+            "udp://127.0.0.1:1002?bind=127.0.0.1:1005"
+        );
+        assert_eq!(
+            p.child(Plant).arg("--commands").unwrap(),
+            "udp://127.0.0.1:1003?from=127.0.0.1:1006"
+        );
+        assert!(p.children.iter().all(|c| c.pty_input.is_none()));
+        assert_eq!(c.ready_file, Path::new("/scratch/controller.ready"));
+    }
+
+    #[test]
+    fn with_serial_the_controllers_input_is_the_bridges_pty() {
+        let p = plan_of(
+            &controller_config_for(&scenario()),
+            &options(Transport::Serial),
+        );
+        use ChildKind::*;
+        assert_eq!(order(&p), [Bridge, Controller, Plant]);
+        assert!(p.child(Bridge).has("--pty"));
+        let c = p.child(Controller);
+        assert!(!c.has("--position"));
+        assert_eq!(
+            c.pty_input,
+            Some(PtyInput {
+                flag: "--position",
+                from: Bridge,
+                key: "pty"
+            })
+        );
+        // Frames still go over UDP: only ADAM-4024 takes a second pty.
+        assert!(p.child(Plant).pty_input.is_none());
+    }
+
+    #[test]
+    fn adam4024_over_serial_gives_the_plant_the_controllers_jets_pty() {
+        let mut c = controller_config_for(&scenario());
+        c.jets_format = controller::config::JetsFormat::Adam4024;
+        let p = plan_of(&c, &options(Transport::Serial));
+        assert!(p.child(ChildKind::Controller).has("--jets-pty"));
+        let plant = p.child(ChildKind::Plant);
+        assert_eq!(
+            plant.pty_input.as_ref().unwrap().from,
+            ChildKind::Controller
+        );
+        assert_eq!(plant.arg("--commands-format").unwrap(), "adam4024");
+        assert!(!plant.has("--commands"));
+    }
+
+    #[test]
+    fn lockstep_or_realtime_is_the_plants_clock() {
+        let c = controller_config_for(&scenario());
+        let mut o = options(Transport::Udp);
+        let p = plan_of(&c, &o);
+        assert_eq!(
+            p.child(ChildKind::Plant).arg("--clock").unwrap(),
+            "lockstep"
+        );
+        assert!(!p.child(ChildKind::Plant).has("--unanswered"));
+        o.realtime = true;
+        let p = plan_of(&c, &o);
+        assert_eq!(
+            p.child(ChildKind::Plant).arg("--clock").unwrap(),
+            "realtime"
+        );
+    }
+
+    #[test]
+    fn a_frame_key_reaches_both_plant_and_controller() {
+        let mut c = controller_config_for(&scenario());
+        c.auth_key_file = Some(PathBuf::from("/keys/frame.key"));
+        let p = plan_of(&c, &options(Transport::Udp));
+        assert_eq!(
+            p.child(ChildKind::Plant).arg("--auth-key-file").unwrap(),
+            "/keys/frame.key"
+        );
+        // The controller's is in its configuration file.
+        let config = p.child(ChildKind::Controller).arg("--config").unwrap();
+        let (_, text) = p.files.iter().find(|(f, _)| f == config).unwrap();
+        assert!(text.contains("/keys/frame.key"), "{text}");
+    }
+
+    #[test]
+    fn the_noise_seed_and_recording_go_to_the_bridge_and_mcap_to_both_logs() {
+        let mut o = options(Transport::Udp);
+        o.noise.seed = 42;
+        o.mcap = Some(PathBuf::from("/out/run.mcap"));
+        let p = plan_of(&controller_config_for(&scenario()), &o);
+        let b = p.child(ChildKind::Bridge);
+        assert_eq!(b.arg("--seed").unwrap(), "42");
+        assert_eq!(b.arg("--noise").unwrap(), "none");
+        let parts = p.mcap_parts.clone().unwrap();
+        assert_eq!(
+            p.child(ChildKind::Plant).arg("--mcap").unwrap(),
+            parts[0].as_os_str()
+        );
+        assert_eq!(
+            p.child(ChildKind::Controller).arg("--mcap").unwrap(),
+            parts[1].as_os_str()
+        );
+    }
+
+    #[test]
+    fn a_lossy_path_lets_lockstep_hold_the_last_command() {
+        let mut o = options(Transport::Udp);
+        o.noise.faults = scenario_with_faults();
+        let p = plan_of(&controller_config_for(&scenario()), &o);
+        assert_eq!(
+            p.child(ChildKind::Plant).arg("--unanswered").unwrap(),
+            "hold"
+        );
+    }
+
+    fn scenario_with_faults() -> hil_bridge::faults::FaultConfig {
+        Scenario::load(&fixtures_dir().join("scenarios/faults-dropout.toml"))
+            .unwrap()
+            .faults
+    }
 }

@@ -3,11 +3,14 @@
 //! three binaries with their links wired; [`sweep`] runs §5.1's sets over ω_n; [`report`]
 //! draws runs, sweeps and the closed-loop analysis; [`bench_ipc`] measures the IPC floor
 //! under `hil run`; [`capability`] finds the DP capability envelope, intact and after a jet's
-//! loss.
+//! loss. [`cmd`] holds the `hil` commands themselves.
+
+#![warn(missing_docs)]
 
 pub mod bench_ipc;
 pub mod campaign;
 pub mod capability;
+pub mod cmd;
 pub mod fixtures;
 pub mod harness;
 pub mod launcher;

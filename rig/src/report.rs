@@ -362,8 +362,10 @@ pub fn run_report(
 /// `estimator`, `energy_avg_kj`, `settle_s`, `jet_thrust_std_n`, … are keys of the row).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct SweepRow {
+    /// Which of §5.1's sets (1, 2, 3).
     pub set: u32,
     #[serde(flatten)]
+    /// The run (seed 0's with `--seeds`).
     pub run: crate::summary::RunSummary,
     /// With `--seeds N` (N > 1): the metrics over the N seeds (the row's run is seed 0).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -371,15 +373,19 @@ pub struct SweepRow {
 }
 
 impl SweepRow {
+    /// The controller's ω_n, rad/s.
     pub fn omega_n(&self) -> f64 {
         self.run.omega_n
     }
+    /// Ē, kJ.
     pub fn energy_avg_kj(&self) -> f64 {
         self.run.plant.metrics.energy_avg_kj
     }
+    /// ē, m.
     pub fn pos_error_avg_m(&self) -> f64 {
         self.run.plant.metrics.pos_error_avg_m
     }
+    /// The performance index.
     pub fn pi(&self) -> f64 {
         self.run.plant.metrics.pi
     }

@@ -8,8 +8,11 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use hil_bridge::faults::FaultConfig;
 
+/// A scenario file as the rig reads it: the plant's scenario with what the rig adds (the
+/// controller's ω_n, the bridge's faults), so one file describes a whole run.
 #[derive(Debug, Clone)]
 pub struct RigScenario {
+    /// The plant's part, as the plant binary reads the same file.
     pub plant: plant::Scenario,
     /// The controller's ω_n of (22), rad/s.
     pub omega_n: f64,
@@ -18,6 +21,7 @@ pub struct RigScenario {
 }
 
 impl RigScenario {
+    /// Parses a scenario's text; `path` names it in errors.
     pub fn from_toml_str(text: &str, path: &str) -> Result<Self> {
         let plant = plant::Scenario::from_toml_str(text, path)?;
         let table: toml::Table =
@@ -52,6 +56,7 @@ impl RigScenario {
         })
     }
 
+    /// Reads and parses the scenario file at `path`.
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read scenario {}", path.display()))?;

@@ -7,6 +7,8 @@
 use hil_bridge::process::BridgeSummary;
 use serde::{Deserialize, Serialize};
 
+/// A run's one summary, whichever way it ran (`hil sim` or `hil run`): what `--json` prints
+/// and the report's table, so the two modes compare key for key.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunSummary {
     /// `sim` (one process) or `processes`.
@@ -15,10 +17,12 @@ pub struct RunSummary {
     pub transport: String,
     /// The controller's ω_n, rad/s.
     pub omega_n: f64,
+    /// The plant's summary: the metrics, counters and the trajectory's hash.
     #[serde(flatten)]
     pub plant: plant::Summary,
     /// The controller's estimator (`kalman`, `butterworth`, `none`).
     pub estimator: String,
+    /// The GPS path's noise and counters.
     pub bridge: BridgeSummary,
     /// The controller's counters: what it took and refused, and why.
     #[serde(default)]

@@ -1,6 +1,9 @@
 //! Every numeric request is checked against a stated range before anything runs: the
 //! requests that once allocated 800 GB, ran until stopped, or reached a child as a bad flag.
 
+// reason: tests bound their own wall time.
+#![allow(clippy::disallowed_methods)]
+
 use std::process::Command;
 use std::time::{Duration, Instant};
 

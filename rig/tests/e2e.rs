@@ -5,6 +5,9 @@
 //! Cargo gives a test no path to other packages' binaries, so the harness builds them once
 //! (`cargo build --bins` in this profile) and fails with a clear message if that fails.
 
+// reason: tests bound their own wall time.
+#![allow(clippy::disallowed_methods)]
+
 use std::path::PathBuf;
 use std::process::{Command, Output};
 use std::sync::OnceLock;

@@ -1,0 +1,73 @@
+//! `hil campaign`: one scenario over N seeds, optionally over ω_n and estimators.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use controller::config::EstimatorKind;
+
+use super::{NoiseChoice, OutputArgs, load_scenario, out, outln, override_duration, with_progress};
+use crate::harness::NoiseOptions;
+use crate::sweep::parse_grid;
+
+/// `hil campaign`'s options.
+#[derive(Args, Debug)]
+pub struct CampaignArgs {
+    /// Scenario file; default fixtures/scenarios/paper-fig16.toml.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Runs per group: seeds 0 … N − 1 past the scenario's own.
+    #[arg(long, default_value_t = 20)]
+    pub seeds: u64,
+    /// A grid of ω_n (START:END:STEP or a comma list); default the scenario's.
+    #[arg(long)]
+    pub omega_n: Option<String>,
+    /// Estimators to compare, comma-separated (none, butterworth, kalman); default the
+    /// controller's.
+    #[arg(long, value_delimiter = ',')]
+    pub estimators: Vec<EstimatorKind>,
+    /// A stationary receiver's recording for the GPS noise, or "none"; default the ZED-F9P's,
+    /// as `hil sim`.
+    #[arg(long)]
+    pub noise: Option<NoiseChoice>,
+    /// Override the scenario's duration, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// `--report` and `--json`.
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+/// `hil campaign`.
+pub fn run(a: &CampaignArgs) -> Result<()> {
+    a.output.check()?;
+    let mut s = load_scenario(a.scenario.as_deref())?;
+    override_duration(&mut s, a.duration)?;
+    let omegas = match &a.omega_n {
+        Some(g) => parse_grid(g)?,
+        None => vec![],
+    };
+    let noise = NoiseOptions {
+        noise: NoiseChoice::recording(a.noise.as_ref()),
+        faults: s.faults.clone(),
+        ..NoiseOptions::none()
+    };
+    let groups = omegas.len().max(1) * a.estimators.len().max(1);
+    let runs = groups as u64 * a.seeds;
+    let (stats, wall_s) = with_progress(runs, "runs", |tick| {
+        crate::campaign::campaign(&s, a.seeds, &omegas, &a.estimators, &noise, tick)
+    });
+    let stats = stats?;
+    if let Some(dir) = &a.output.report {
+        crate::report::campaign_report(dir, &s.name, &stats, wall_s)?;
+    }
+    if a.output.json {
+        let v = match stats.as_slice() {
+            [one] => serde_json::to_value(one)?,
+            many => serde_json::json!({ "groups": many }),
+        };
+        return outln(&v.to_string());
+    }
+    out(&crate::report::campaign_table(&stats))?;
+    outln(&format!("{runs} runs in {wall_s:.1} s"))
+}

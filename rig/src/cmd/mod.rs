@@ -1,0 +1,220 @@
+//! The `hil` commands, one module each, and the argument groups they share: `main` parses
+//! and dispatches, each command's `run` is the program.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+
+use crate::harness::default_noise;
+use crate::scenario::RigScenario as Scenario;
+
+pub mod analyze;
+pub mod bench_ipc;
+pub mod campaign;
+pub mod capability;
+pub mod run;
+pub mod sim;
+pub mod sweep;
+
+/// `--json`'s help where it prints a run's summary.
+const SUMMARY_JSON: &str = "Print the summary as one JSON object";
+/// `--json`'s help where it prints a table's rows.
+const ROWS_JSON: &str = "Print {\"rows\": [...]} as JSON";
+
+/// The rig's own commands (beside the passthroughs to the three programs, which `main`
+/// owns because they bypass the rig's logging and fixtures).
+#[derive(Subcommand, Debug)]
+pub enum RigCommand {
+    /// Plant, hil-bridge and controller as three OS processes with their links wired.
+    #[command(mut_arg("json", |a| a.help(SUMMARY_JSON)))]
+    Run(run::RunArgs),
+    /// The same loop in one process through the same sans-IO code (no sockets, lockstep).
+    #[command(mut_arg("json", |a| a.help(SUMMARY_JSON)))]
+    Sim(sim::SimArgs),
+    /// §5.1: the three sets over a grid of ω_n, in-process, in parallel (Figs. 12–13).
+    #[command(mut_arg("report", |a| a.help("Write Figs. 12–13 and summary.md here")))]
+    #[command(mut_arg("json", |a| a.help(ROWS_JSON)))]
+    Sweep(sweep::SweepArgs),
+    /// The linearised, sampled closed loop per ω_n: poles, damping, margins (the controller's
+    /// own model, estimator, law and allocation).
+    #[command(mut_arg("report", |a| a.help(
+        "Write poles.png (poles against ω_n), bode.png (the loop at --bode-omega-n) and \
+         summary.md here"
+    )))]
+    #[command(mut_arg("json", |a| a.help(ROWS_JSON)))]
+    Analyze(analyze::AnalyzeArgs),
+    /// The IPC floor under `hil run`: three bare processes passing the rig's message sizes
+    /// round a loopback UDP ring, placed as `hil run` places its children.
+    #[command(name = "bench-ipc")]
+    BenchIpc(bench_ipc::BenchIpcArgs),
+    /// The DP capability envelope (DNV-ST-0111 style): for each environment direction the
+    /// largest wind (with its fully developed sea and a steady current, co-linear) held within
+    /// 5 m and ±10°, intact and with each single jet lost, by bisection on in-process runs of
+    /// the real controller, beside the quasi-static envelope of the allocation's limits.
+    #[command(mut_arg("report", |a| a.help(
+        "Write capability.png (the polar plot) and summary.md here"
+    )))]
+    #[command(mut_arg("json", |a| a.help(ROWS_JSON)))]
+    Capability(capability::CapabilityArgs),
+    /// One scenario over N seeds (each another sea and another stretch of the GPS recording),
+    /// optionally over a grid of ω_n and estimators, in process and in parallel: each metric's
+    /// mean, standard deviation and 95 % confidence interval.
+    #[command(mut_arg("report", |a| a.help("Write histograms.png and summary.md here")))]
+    #[command(mut_arg("json", |a| a.help(
+        "Print the figures as JSON: one group's object, or {\"groups\": [...]}"
+    )))]
+    Campaign(campaign::CampaignArgs),
+}
+
+impl RigCommand {
+    /// Runs the command (the fixtures and logging already set up by `main`).
+    pub fn run(self) -> Result<()> {
+        match self {
+            RigCommand::Run(a) => run::run(&a),
+            RigCommand::Sim(a) => sim::run(&a),
+            RigCommand::Sweep(a) => sweep::run(&a),
+            RigCommand::Analyze(a) => analyze::run(&a),
+            RigCommand::BenchIpc(a) => bench_ipc::run(&a),
+            RigCommand::Capability(a) => capability::run(&a),
+            RigCommand::Campaign(a) => campaign::run(&a),
+        }
+    }
+}
+
+/// `--noise`'s value: a stationary receiver's recording, or "none" (exact fixes).
+#[derive(Debug, Clone, PartialEq)]
+pub enum NoiseChoice {
+    /// No GPS noise.
+    None,
+    /// The recording at this path.
+    Recording(PathBuf),
+}
+
+impl std::str::FromStr for NoiseChoice {
+    type Err = std::convert::Infallible;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Ok(match s {
+            "none" => NoiseChoice::None,
+            p => NoiseChoice::Recording(PathBuf::from(p)),
+        })
+    }
+}
+
+impl NoiseChoice {
+    /// The recording to use; an absent `--noise` means the ZED-F9P's (the commands whose
+    /// default is "none" give clap that default instead).
+    pub fn recording(choice: Option<&NoiseChoice>) -> Option<PathBuf> {
+        match choice {
+            None => Some(default_noise()),
+            Some(NoiseChoice::None) => None,
+            Some(NoiseChoice::Recording(p)) => Some(p.clone()),
+        }
+    }
+}
+
+/// What a command writes besides stdout: `--report`'s folder and `--json` for stdout. The
+/// `--report` help is each command's own (`mut_arg` on the command): what it draws differs.
+#[derive(Args, Debug, Clone, Default)]
+pub struct OutputArgs {
+    /// Write plots and summary.md here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Print the result as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl OutputArgs {
+    /// Fails now, not after an hour's run, if `--report` cannot take the report's files.
+    pub fn check(&self) -> Result<()> {
+        match &self.report {
+            Some(dir) => check_report_dir(dir),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Fails now, not after an hour's run, if `dir` cannot take the report's files.
+pub fn check_report_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("--report {}: cannot create the folder", dir.display()))?;
+    let probe = dir.join(".hil-write-test");
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("--report {}: cannot write there", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// Likewise for a file the run will write (the truth log): its folder must take a file.
+pub fn check_output_file(what: &str, path: &Path) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let probe = dir.join(format!(".hil-write-test-{}", std::process::id()));
+    std::fs::write(&probe, b"").with_context(|| {
+        format!(
+            "{what} {}: cannot write in {}",
+            path.display(),
+            dir.display()
+        )
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// `--scenario`, or the paper's HIL case (paper-fig16).
+pub fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
+    match path {
+        Some(p) => Scenario::load(p),
+        None => Scenario::load(&crate::harness::fixtures_dir().join("scenarios/paper-fig16.toml")),
+    }
+}
+
+/// `--duration` over the scenario's, checked as the plant checks it.
+pub fn override_duration(s: &mut Scenario, duration_s: Option<f64>) -> Result<()> {
+    if let Some(d) = duration_s {
+        plant::scenario::check_duration("--duration", d).map_err(anyhow::Error::msg)?;
+        s.duration_s = d;
+    }
+    Ok(())
+}
+
+/// A line on stdout that is an error when stdout is closed (`hil … | head`), not a panic.
+pub fn outln(text: &str) -> Result<()> {
+    out(&format!("{text}\n"))
+}
+
+/// [`outln`] without the newline.
+pub fn out(text: &str) -> Result<()> {
+    protocol::shell::print_out(text).context("writing to stdout")
+}
+
+/// Runs `work` under a progress bar of `len` `unit`s (ticked by the closure it is given) and
+/// returns its result with the wall time it took, s.
+pub fn with_progress<T>(
+    len: u64,
+    unit: &str,
+    work: impl FnOnce(&(dyn Fn() + Sync)) -> T,
+) -> (T, f64) {
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{bar:40}} {{pos}}/{{len}} {unit} {{elapsed_precise}}"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let (r, wall_s) = timed(|| work(&|| bar.inc(1)));
+    bar.finish_and_clear();
+    (r, wall_s)
+}
+
+/// `work`'s result and its wall time, s: the summaries report how long a run took.
+// reason: the wall time of a whole command is what the user is told; nothing is controlled by it.
+#[allow(clippy::disallowed_methods)]
+pub fn timed<T>(work: impl FnOnce() -> T) -> (T, f64) {
+    let start = std::time::Instant::now();
+    let r = work();
+    (r, start.elapsed().as_secs_f64())
+}

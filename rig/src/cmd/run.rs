@@ -1,0 +1,128 @@
+//! `hil run`: the three programs as processes, with what `hil run` adds to `hil sim`'s
+//! options (how the processes are linked, paced and placed).
+
+use anyhow::Result;
+use clap::{Args, FromArgMatches};
+
+use super::sim::{SimArgs, print_summary};
+use crate::launcher::{RunOptions, Scratch, Transport, run_processes};
+use crate::report::run_report;
+
+/// What `hil run` adds to `hil sim`'s options: how the processes are linked and paced.
+#[derive(Args, Debug, Clone)]
+pub struct RunArgs {
+    /// Everything `hil sim` takes.
+    #[command(flatten)]
+    pub common: SimArgs,
+    /// udp: every link on loopback UDP; serial: the controller reads the bridge's pty.
+    #[arg(long, value_enum, default_value = "udp")]
+    pub transport: Transport,
+    /// lockstep (deterministic, fast) or realtime (paced by the wall clock).
+    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
+    pub clock: String,
+    /// Do not forward the children's logs.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Pin the three children to this CPU. Default: in lockstep, the last CPU hil may use (the
+    /// loop is one chain; crossing cores costs more than the hops, README "Measured speeds");
+    /// in real time, none (the OS places them).
+    #[arg(long, conflicts_with = "no_pin")]
+    pub cpu: Option<usize>,
+    /// Leave the children's placement to the OS, in lockstep too.
+    #[arg(long)]
+    pub no_pin: bool,
+}
+
+impl Default for RunArgs {
+    /// `hil run` with no options (what a bare `hil` runs): clap's own defaults, so they are
+    /// written once.
+    fn default() -> Self {
+        let cmd = <Self as Args>::augment_args(clap::Command::new("run"));
+        let m = cmd.get_matches_from(["run"]);
+        Self::from_arg_matches(&m).expect("the defaults parse")
+    }
+}
+
+impl RunArgs {
+    /// The CPU the children are pinned to, if any.
+    pub fn cpu(&self) -> Option<usize> {
+        let realtime = self.clock == "realtime";
+        match (self.cpu, self.no_pin, realtime) {
+            (Some(c), _, _) => Some(c),
+            (None, true, _) | (None, false, true) => None,
+            (None, false, false) => crate::launcher::lockstep_cpu(),
+        }
+    }
+}
+
+/// Reads a truth record (CSV) back, every `every`-th row (the report draws fixes, not steps).
+fn read_truth(path: &std::path::Path, every: usize) -> Result<Vec<plant::truth::TruthRow>> {
+    use anyhow::Context;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut rows = vec![];
+    for (i, line) in text.lines().skip(1).enumerate() {
+        if i % every != 0 {
+            continue;
+        }
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|x| x.parse().unwrap_or(f64::NAN))
+            .collect();
+        rows.push(plant::truth::TruthRow::from_values(&v).with_context(|| {
+            format!("{}: line {} has {} columns", path.display(), i + 2, v.len())
+        })?);
+    }
+    Ok(rows)
+}
+
+/// `hil run`.
+pub fn run(run: &RunArgs) -> Result<()> {
+    let a = &run.common;
+    let (s, noise) = a.prepare()?;
+    let scratch = Scratch::new()?;
+    // The report draws from the truth record: a scratch one when none is kept.
+    let truth = match (&a.logs.truth_log, &a.output.report) {
+        (Some(p), _) => Some(p.clone()),
+        (None, Some(_)) => Some(scratch.0.join("truth.csv")),
+        (None, None) => None,
+    };
+    let opts = RunOptions {
+        cpu: run.cpu(),
+        transport: run.transport,
+        realtime: run.clock == "realtime",
+        noise,
+        truth_log: truth.clone(),
+        controller_log: None,
+        mcap: a.logs.mcap.clone(),
+        quiet: run.quiet,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let cc = a.controller.config(&s)?;
+    let v = rt.block_on(run_processes(
+        &s,
+        &cc,
+        &opts,
+        protocol::shell::shutdown_signal(),
+    ))?;
+    if let (Some(dir), Some(t)) = (&a.output.report, &truth) {
+        let every = s.steps_per_fix() as usize;
+        run_report(
+            dir,
+            &v,
+            &read_truth(t, every)?,
+            (s.target.x_m, s.target.y_m),
+        )?;
+    }
+    print_summary(&v, a.output.json)?;
+    if v.plant.interrupted {
+        // As a shell expects of a program stopped by Ctrl-C; the summary says so too.
+        // (exit skips destructors: the scratch folder goes first.)
+        drop(scratch);
+        std::process::exit(130);
+    }
+    Ok(())
+}

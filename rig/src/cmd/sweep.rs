@@ -1,0 +1,103 @@
+//! `hil sweep`: §5.1's sets over a grid of ω_n, in process and in parallel.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use controller::config::{AllocationKind, EstimatorKind};
+
+use super::{NoiseChoice, OutputArgs, outln, with_progress};
+use crate::harness::{NoiseOptions, fixtures_dir};
+use crate::report::sweep_report;
+use crate::sweep::{findings, load_sets, parse_grid, sweep_seeds};
+
+/// `hil sweep`'s options.
+#[derive(Args, Debug)]
+pub struct SweepArgs {
+    /// Which of §5.1's sets (fixtures/scenarios/paper-sweep-setN.toml).
+    #[arg(long, default_value = "1,2,3", value_delimiter = ',')]
+    pub sets: Vec<u32>,
+    /// ω_n values: START:END:STEP (inclusive) or a comma list.
+    #[arg(long, default_value = "0.02:0.11:0.01")]
+    pub omega_n: String,
+    /// GPS noise recording for every run, or "none" (the default, as the paper's §5.1).
+    #[arg(long, default_value = "none")]
+    pub noise: NoiseChoice,
+    /// The controller's estimator. Default none: exact fixes, differenced, as §5's
+    /// noise-free simulations were run.
+    #[arg(long, default_value = "none")]
+    pub estimator: EstimatorKind,
+    /// Keep the sets' current and wind but no waves: the control experiment that shows what
+    /// the waves cost at each ω_n.
+    #[arg(long)]
+    pub no_waves: bool,
+    /// Directory holding the set scenarios.
+    #[arg(long)]
+    pub scenarios: Option<PathBuf>,
+    /// The controller's allocation: pinv (the default) or qp.
+    #[arg(long, default_value = "pinv")]
+    pub allocation: AllocationKind,
+    /// Each (set, ω_n) over this many seeds (each another sea, and noise stretch): the rows
+    /// gain `seeds` (every metric's mean, spread and 95 % interval) and the figures draw the
+    /// means with their intervals.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
+    /// `--report` and `--json`.
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+/// `hil sweep`.
+pub fn run(a: &SweepArgs) -> Result<()> {
+    let grid = parse_grid(&a.omega_n)?;
+    a.output.check()?;
+    let dir = a
+        .scenarios
+        .clone()
+        .unwrap_or_else(|| fixtures_dir().join("scenarios"));
+    let mut sets = load_sets(&dir, &a.sets)?;
+    if a.no_waves {
+        for (_, s) in &mut sets {
+            let mut e = s.environment();
+            e.wave_components = 0;
+            s.environment = Some(e);
+        }
+    }
+    let noise = NoiseOptions {
+        noise: NoiseChoice::recording(Some(&a.noise)),
+        ..NoiseOptions::none()
+    };
+    let runs = (sets.len() * grid.len()) as u64 * a.seeds;
+    let (rows, wall_s) = with_progress(runs, "runs", |tick| {
+        sweep_seeds(
+            &sets,
+            &grid,
+            &noise,
+            (a.estimator, a.allocation),
+            a.seeds,
+            tick,
+        )
+    });
+    let rows = rows?;
+    let text = findings(&rows);
+    if let Some(dir) = &a.output.report {
+        sweep_report(dir, &rows, &text)?;
+    }
+    if a.output.json {
+        return outln(&serde_json::json!({ "rows": rows, "wall_s": wall_s }).to_string());
+    }
+    outln("set  ω_n    Ē (kJ)      ē (m)   PI      2nd-half max (m)  thrust σ (N)")?;
+    for r in &rows {
+        outln(&format!(
+            "{:>3}  {:.2}  {:>10.0}  {:>6.3}  {:.4}  {:>16.3}  {:>12.0}",
+            r.set,
+            r.omega_n(),
+            r.energy_avg_kj(),
+            r.pos_error_avg_m(),
+            r.pi(),
+            r.run.plant.metrics.max_pos_error_second_half_m,
+            r.run.plant.metrics.jet_thrust_std_n
+        ))?;
+    }
+    outln(&format!("{text}{} runs in {wall_s:.2} s", rows.len()))
+}
