@@ -459,6 +459,42 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_step_is_one_fix_and_stepping_by_hand_is_the_run() {
+        let s = Scenario::load(&fixtures_dir().join("scenarios/calm-short.toml")).unwrap();
+        let rig = || {
+            InProcessRig::new(
+                &s,
+                controller_config_for(&s),
+                &NoiseOptions::none(),
+                RigOutputs::default(),
+            )
+            .unwrap()
+        };
+        let whole = rig().run_to_end().unwrap();
+        let mut r = rig();
+        let period_s = 1.0 / s.gps.rate_hz;
+        let mut fixes = 0;
+        while !r.done() {
+            let before = r.time();
+            assert!(r.step().unwrap());
+            fixes += 1;
+            assert!(
+                (r.time() - before - period_s).abs() < 1e-9 || r.done(),
+                "a step runs one fix period: {before} → {}",
+                r.time()
+            );
+        }
+        assert!(!r.step().unwrap(), "nothing is left after the end");
+        let by_hand = r.finish().unwrap();
+        assert_eq!(
+            by_hand.summary.trajectory_sha256,
+            whole.summary.trajectory_sha256
+        );
+        assert_eq!(fixes, by_hand.summary.fixes_sent);
+        assert_eq!(by_hand.summary.fixes_sent, whole.summary.fixes_sent);
+    }
+
+    #[test]
     fn a_controller_file_keeps_what_it_sets_and_the_scenario_gives_the_rest() {
         let s = Scenario::load(&fixtures_dir().join("scenarios/paper-fig16.toml")).unwrap();
         let dir = std::env::temp_dir().join(format!("cc-{}", std::process::id()));
