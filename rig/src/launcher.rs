@@ -422,6 +422,16 @@ fn args<const N: usize>(a: [&dyn AsRef<std::ffi::OsStr>; N]) -> Vec<OsString> {
     a.iter().map(|x| x.as_ref().to_os_string()).collect()
 }
 
+/// A link's sending end: to loopback port `to`, from port `bind` (which the receiver checks).
+fn sender(to: u16, bind: u16) -> OsString {
+    format!("udp://127.0.0.1:{to}?bind=127.0.0.1:{bind}").into()
+}
+
+/// A link's receiving end: on loopback port `on`, taking datagrams from port `from` only.
+fn receiver(on: u16, from: u16) -> OsString {
+    format!("udp://127.0.0.1:{on}?from=127.0.0.1:{from}").into()
+}
+
 /// The plan of a `hil run` in scratch folder `dir` on `ports`.
 pub fn plan(
     scenario: &Scenario,
@@ -441,7 +451,6 @@ pub fn plan(
     let [scenario_file, controller_file, faults_file] =
         [0, 1, 2].map(|i| files[i].0.clone().into_os_string());
     let p = ports;
-    let udp = |s: String| OsString::from(format!("udp://127.0.0.1:{s}"));
     let serial = opts.transport == Transport::Serial;
     let adam = controller.jets_format == controller::config::JetsFormat::Adam4024;
     // The ADAM-4024 line over serial is a second pty pair: the controller's (a real bench has
@@ -457,7 +466,7 @@ pub fn plan(
 
     let mut bridge = args([
         &"--from",
-        &udp(format!("{}?from=127.0.0.1:{}", p.bridge_in, p.plant_out)),
+        &receiver(p.bridge_in, p.plant_out),
         &"--seed",
         &opts.noise.seed.to_string(),
         &"--faults",
@@ -478,26 +487,14 @@ pub fn plan(
     if serial {
         bridge.push("--pty".into());
     } else {
-        bridge.extend(args([
-            &"--to",
-            &udp(format!(
-                "{}?bind=127.0.0.1:{}",
-                p.controller_in, p.bridge_out
-            )),
-        ]));
+        bridge.extend(args([&"--to", &sender(p.controller_in, p.bridge_out)]));
     }
 
     let mut control = args([&"--config", &controller_file]);
     if jets_pty {
         control.push("--jets-pty".into());
     } else {
-        control.extend(args([
-            &"--jets",
-            &udp(format!(
-                "{}?bind=127.0.0.1:{}",
-                p.commands, p.controller_out
-            )),
-        ]));
+        control.extend(args([&"--jets", &sender(p.commands, p.controller_out)]));
     }
     if let Some(l) = &opts.controller_log {
         control.extend(args([&"--log", l]));
@@ -509,10 +506,7 @@ pub fn plan(
     if !serial {
         control.extend(args([
             &"--position",
-            &udp(format!(
-                "{}?from=127.0.0.1:{}",
-                p.controller_in, p.bridge_out
-            )),
+            &receiver(p.controller_in, p.bridge_out),
         ]));
     }
 
@@ -525,17 +519,11 @@ pub fn plan(
     if let Some(k) = &controller.auth_key_file {
         plant.extend(args([&"--auth-key-file", k]));
     }
-    plant.extend(args([
-        &"--gps",
-        &udp(format!("{}?bind=127.0.0.1:{}", p.bridge_in, p.plant_out)),
-    ]));
+    plant.extend(args([&"--gps", &sender(p.bridge_in, p.plant_out)]));
     if !jets_pty {
         plant.extend(args([
             &"--commands",
-            &udp(format!(
-                "{}?from=127.0.0.1:{}",
-                p.commands, p.controller_out
-            )),
+            &receiver(p.commands, p.controller_out),
         ]));
     }
     if adam {
@@ -756,16 +744,18 @@ mod tests {
         plan(&scenario(), c, o, &PORTS, Path::new("/scratch")).unwrap()
     }
 
+    /// The default run's plan over `transport`.
+    fn plan_for(transport: Transport) -> LaunchPlan {
+        plan_of(&controller_config_for(&scenario()), &options(transport))
+    }
+
     fn order(p: &LaunchPlan) -> Vec<ChildKind> {
         p.children.iter().map(|c| c.kind).collect()
     }
 
     #[test]
     fn over_udp_each_link_is_a_port_pair_and_the_controller_listens_first() {
-        let p = plan_of(
-            &controller_config_for(&scenario()),
-            &options(Transport::Udp),
-        );
+        let p = plan_for(Transport::Udp);
         use ChildKind::*;
         assert_eq!(order(&p), [Controller, Bridge, Plant]);
         let c = p.child(Controller);
@@ -787,10 +777,7 @@ mod tests {
 
     #[test]
     fn with_serial_the_controllers_input_is_the_bridges_pty() {
-        let p = plan_of(
-            &controller_config_for(&scenario()),
-            &options(Transport::Serial),
-        );
+        let p = plan_for(Transport::Serial);
         use ChildKind::*;
         assert_eq!(order(&p), [Bridge, Controller, Plant]);
         assert!(p.child(Bridge).has("--pty"));

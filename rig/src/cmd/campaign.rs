@@ -1,21 +1,19 @@
 //! `hil campaign`: one scenario over N seeds, optionally over ω_n and estimators.
 
-use std::path::PathBuf;
-
 use anyhow::Result;
 use clap::Args;
 use controller::config::EstimatorKind;
 
-use super::{NoiseChoice, OutputArgs, load_scenario, out, outln, override_duration, with_progress};
+use super::{NoiseChoice, OutputArgs, ScenarioArgs, out, outln, with_progress};
 use crate::harness::NoiseOptions;
 use crate::sweep::parse_grid;
 
 /// `hil campaign`'s options.
 #[derive(Args, Debug)]
 pub struct CampaignArgs {
-    /// Scenario file; default fixtures/scenarios/paper-fig16.toml.
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
+    /// The scenario and its duration.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
     /// Runs per group: seeds 0 … N − 1 past the scenario's own.
     #[arg(long, default_value_t = 20)]
     pub seeds: u64,
@@ -30,9 +28,6 @@ pub struct CampaignArgs {
     /// as `hil sim`.
     #[arg(long)]
     pub noise: Option<NoiseChoice>,
-    /// Override the scenario's duration, s.
-    #[arg(long)]
-    pub duration: Option<f64>,
     /// `--report` and `--json`.
     #[command(flatten)]
     pub output: OutputArgs,
@@ -41,8 +36,7 @@ pub struct CampaignArgs {
 /// `hil campaign`.
 pub fn run(a: &CampaignArgs) -> Result<()> {
     a.output.check()?;
-    let mut s = load_scenario(a.scenario.as_deref())?;
-    override_duration(&mut s, a.duration)?;
+    let s = a.scenario.load()?;
     let omegas = match &a.omega_n {
         Some(g) => parse_grid(g)?,
         None => vec![],

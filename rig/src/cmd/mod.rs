@@ -172,13 +172,27 @@ pub fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
     }
 }
 
-/// `--duration` over the scenario's, checked as the plant checks it.
-pub fn override_duration(s: &mut Scenario, duration_s: Option<f64>) -> Result<()> {
-    if let Some(d) = duration_s {
-        plant::scenario::check_duration("--duration", d).map_err(anyhow::Error::msg)?;
-        s.duration_s = d;
+/// The scenario a one-scenario command runs, and how long.
+#[derive(Args, Debug, Clone)]
+pub struct ScenarioArgs {
+    /// Scenario file; default fixtures/scenarios/paper-fig16.toml.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Override the scenario's duration, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
+impl ScenarioArgs {
+    /// The scenario, with `--duration` over its own (checked as the plant checks it).
+    pub fn load(&self) -> Result<Scenario> {
+        let mut s = load_scenario(self.scenario.as_deref())?;
+        if let Some(d) = self.duration {
+            plant::scenario::check_duration("--duration", d).map_err(anyhow::Error::msg)?;
+            s.duration_s = d;
+        }
+        Ok(s)
     }
-    Ok(())
 }
 
 /// A line on stdout that is an error when stdout is closed (`hil … | head`), not a panic.

@@ -9,7 +9,7 @@ use controller::ControllerConfig;
 use controller::config::{AllocationKind, EstimatorKind, JetsFormat};
 use hil_bridge::faults::FaultConfig;
 
-use super::{NoiseChoice, OutputArgs, check_output_file, load_scenario, outln, override_duration};
+use super::{NoiseChoice, OutputArgs, ScenarioArgs, check_output_file, outln};
 use crate::harness::{
     InProcessRig, NoiseOptions, RigOutputs, controller_config_from, controller_config_from_file,
 };
@@ -145,18 +145,15 @@ pub struct RunLogArgs {
 /// `hil sim`'s options, which `hil run` shares.
 #[derive(Args, Debug, Clone)]
 pub struct SimArgs {
-    /// Scenario file; default fixtures/scenarios/paper-fig16.toml.
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
+    /// The scenario and its duration.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
     /// The GPS path's noise and faults.
     #[command(flatten)]
     pub noise: NoiseArgs,
     /// The controller's overrides.
     #[command(flatten)]
     pub controller: ControllerArgs,
-    /// Override the scenario's duration, s.
-    #[arg(long)]
-    pub duration: Option<f64>,
     /// `--report` and `--json`.
     #[command(flatten)]
     pub output: OutputArgs,
@@ -176,7 +173,7 @@ impl SimArgs {
         if let Some(p) = &self.logs.mcap {
             check_output_file("--mcap", p)?;
         }
-        let mut s = load_scenario(self.scenario.as_deref())?;
+        let mut s = self.scenario.load()?;
         if let Some(w) = self.controller.omega_n {
             anyhow::ensure!(
                 w.is_finite() && w > 0.0,
@@ -184,7 +181,6 @@ impl SimArgs {
             );
             s.omega_n = w;
         }
-        override_duration(&mut s, self.duration)?;
         let noise = self.noise.options(&s)?;
         Ok((s, noise))
     }
