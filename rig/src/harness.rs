@@ -2,6 +2,8 @@
 //! sentence bytes go through the bridge's GPS path into the controller's loop, whose frame
 //! bytes go back to the plant. No sockets, no wall clock: the controller's watchdog is fed
 //! simulated time. In lockstep without faults this is byte for byte what `hil run` does.
+//! [`InProcessRig`] is that loop as a value, stepped one fix at a time; [`simulate`] runs one
+//! to its end.
 
 use std::path::{Path, PathBuf};
 

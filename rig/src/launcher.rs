@@ -1,6 +1,8 @@
 //! `hil run`: plant, bridge and controller as three OS processes with their links wired,
 //! started in the order that lets each find its peer listening, stopped together. A child
 //! that fails stops the others, and its error is the launcher's.
+//! What each child is started with is data first ([`plan`]: a [`LaunchPlan`], tested without
+//! starting anything); a spawner then runs the plan.
 
 use std::collections::{HashMap, VecDeque};
 use std::ffi::OsString;
