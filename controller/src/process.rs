@@ -141,7 +141,7 @@ pub async fn run_logged(
         None => None,
     };
     let key = match &cfg.auth_key_file {
-        Some(p) => Some(links::supervision::load_frame_key(p).map_err(anyhow::Error::msg)?),
+        Some(p) => Some(links::supervision::load_frame_key(p)?),
         None => None,
     };
     let mut core = ControlLoop::new(cfg)?;

@@ -5,6 +5,7 @@ use std::process::Command;
 pub const HIL: &str = env!("CARGO_BIN_EXE_hil");
 
 /// Runs `hil ARGS`, which must succeed, and parses its stdout as one JSON object.
+#[allow(dead_code)] // not every test file runs hil for its JSON
 pub fn hil(args: &[&str]) -> serde_json::Value {
     let out = Command::new(HIL).args(args).output().unwrap();
     assert!(
