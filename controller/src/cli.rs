@@ -76,6 +76,17 @@ struct Cli {
     json: bool,
 }
 
+/// Parses `args` (the program name first) as the `controller` program would, and does nothing
+/// else: a supervisor that writes this program's command line as text (the `hil` launcher's
+/// plan) checks it against the program's own parser, so the two cannot drift apart.
+pub fn check_args<I, T>(args: I) -> Result<(), clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    Cli::try_parse_from(args).map(|_| ())
+}
+
 /// Runs the `controller` program with `args` (the program name first), as its binary does and as
 /// `hil controller …` does.
 pub fn main_from<I, T>(args: I) -> Result<()>

@@ -124,6 +124,17 @@ fn parse_jump(s: &str) -> Result<[f64; 3], String> {
     Ok([num(m)?, num(a)?, num(d)?])
 }
 
+/// Parses `args` (the program name first) as the `hil-bridge` program would, and does nothing else:
+/// a supervisor that writes this program's command line as text (the `hil` launcher's plan)
+/// checks it against the program's own parser, so the two cannot drift apart.
+pub fn check_args<I, T>(args: I) -> Result<(), clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    Cli::try_parse_from(args).map(|_| ())
+}
+
 /// Runs the `hil-bridge` program with `args` (the program name first), as its binary does and as
 /// `hil hil-bridge …` does.
 pub fn main_from<I, T>(args: I) -> Result<()>

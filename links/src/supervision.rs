@@ -161,18 +161,37 @@ pub fn print_out(text: &str) -> std::io::Result<()> {
     out.flush()
 }
 
-/// A binary's end: on error its message and causes on one line (`error: a: b: c`, anyhow's
-/// alternate form) and exit status 1. Never a backtrace (what `fn main() -> Result` prints
-/// under `RUST_BACKTRACE=1`): a wrong address or a missing file is the user's to fix, and the
-/// chain says how; a backtrace is for a panic, which is a bug.
-pub fn exit_status<E: std::fmt::Display>(result: Result<(), E>) -> std::process::ExitCode {
+/// A binary's end: on error its message and its causes on one line (`error: a: b: c`) and
+/// exit status 1. Never a backtrace (what `fn main() -> Result` prints under
+/// `RUST_BACKTRACE=1`): a wrong address or a missing file is the user's to fix, and the chain
+/// says how; a backtrace is for a panic, which is a bug.
+pub fn exit_status<E>(result: Result<(), E>) -> std::process::ExitCode
+where
+    E: Into<Box<dyn std::error::Error + Send + Sync>>,
+{
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            say(&format!("error: {e:#}"));
+            say(&format!("error: {}", error_chain(e.into().as_ref())));
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// An error and its causes, `: `-joined; a cause whose text its error already ends with (an
+/// error that both names its source in its message and returns it as `source()`) is said once.
+pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let t = c.to_string();
+        if !text.ends_with(&t) {
+            text.push_str(": ");
+            text.push_str(&t);
+        }
+        cause = c.source();
+    }
+    text
 }
 
 /// A line on stderr; a closed stderr is no reason to die, so its error is dropped.
@@ -246,6 +265,23 @@ fn quote(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("cannot read scenario x.toml: {0}")]
+    struct Outer(#[source] std::io::Error);
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("loading the run")]
+    struct Top(#[source] Outer);
+
+    #[test]
+    fn a_cause_already_in_its_errors_text_is_said_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file");
+        assert_eq!(
+            error_chain(&Top(Outer(io))),
+            "loading the run: cannot read scenario x.toml: No such file"
+        );
+    }
 
     #[test]
     fn the_ready_file_is_one_json_object_with_its_fields_escaped() {

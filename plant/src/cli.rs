@@ -79,6 +79,17 @@ fn seconds(name: &str, v: f64) -> Result<Duration> {
         .with_context(|| format!("--{name} must be a positive number of seconds, got {v}"))
 }
 
+/// Parses `args` (the program name first) as the `plant` program would, and does nothing else:
+/// a supervisor that writes this program's command line as text (the `hil` launcher's plan)
+/// checks it against the program's own parser, so the two cannot drift apart.
+pub fn check_args<I, T>(args: I) -> Result<(), clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    Cli::try_parse_from(args).map(|_| ())
+}
+
 /// Runs the `plant` program with `args` (the program name first), as its binary does and as
 /// `hil plant …` does.
 pub fn main_from<I, T>(args: I) -> Result<()>

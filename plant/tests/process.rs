@@ -305,6 +305,12 @@ fn a_first_fix_nobody_answers_is_sent_again_until_the_peers_are_up() {
 fn a_user_error_is_one_line_of_causes_and_no_backtrace() {
     let out = Command::new(BIN)
         .args(["--scenario", "/nonexistent/scenario.toml"])
+        .args([
+            "--gps",
+            "udp://127.0.0.1:9",
+            "--commands",
+            "udp://127.0.0.1:0",
+        ])
         .env("RUST_BACKTRACE", "1")
         .output()
         .unwrap();
@@ -315,6 +321,12 @@ fn a_user_error_is_one_line_of_causes_and_no_backtrace() {
         "{err}"
     );
     assert!(!err.to_lowercase().contains("backtrace"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert_eq!(
+        err.matches("No such file").count(),
+        1,
+        "each cause once: {err}"
+    );
 }
 
 /// A deterministic stand-in for a controller: the answer is a fixed function of the fix time.

@@ -876,6 +876,55 @@ mod tests {
         );
     }
 
+    /// The arguments a child is started with, as `spawn` assembles them.
+    fn argv(c: &ChildPlan) -> Vec<OsString> {
+        let mut v = vec![OsString::from(c.kind.name())];
+        v.extend(c.args.iter().cloned());
+        if let Some(input) = &c.pty_input {
+            v.push(input.flag.into());
+            v.push("serial:///dev/pts/99?baud=115200".into());
+        }
+        v.push("--ready-file".into());
+        v.push(c.ready_file.clone().into());
+        v
+    }
+
+    #[test]
+    fn every_childs_planned_command_line_is_one_its_own_parser_takes() {
+        let mut adam = controller_config_for(&scenario());
+        adam.jets_format = controller::config::JetsFormat::Adam4024;
+        adam.auth_key_file = Some(PathBuf::from("/keys/frame.key"));
+        let mut lossy = options(Transport::Udp);
+        lossy.noise.faults = scenario_with_faults();
+        lossy.noise.seed = 7;
+        lossy.mcap = Some(PathBuf::from("/out/run.mcap"));
+        lossy.truth_log = Some(PathBuf::from("/out/truth.csv"));
+        lossy.controller_log = Some(PathBuf::from("/out/fixes.csv"));
+        let mut realtime = options(Transport::Serial);
+        realtime.realtime = true;
+        let plans = [
+            plan_for(Transport::Udp),
+            plan_for(Transport::Serial),
+            plan_of(&adam, &options(Transport::Serial)),
+            plan_of(&adam, &options(Transport::Udp)),
+            plan_of(&controller_config_for(&scenario()), &lossy),
+            plan_of(&controller_config_for(&scenario()), &realtime),
+        ];
+        for (i, p) in plans.iter().enumerate() {
+            for c in &p.children {
+                let args = argv(c);
+                let parsed = match c.kind {
+                    ChildKind::Plant => plant::cli::check_args(&args),
+                    ChildKind::Bridge => hil_bridge::cli::check_args(&args),
+                    ChildKind::Controller => controller::cli::check_args(&args),
+                };
+                if let Err(e) = parsed {
+                    panic!("plan {i}: {} {args:?}:\n{e}", c.kind.name());
+                }
+            }
+        }
+    }
+
     fn scenario_with_faults() -> hil_bridge::faults::FaultConfig {
         Scenario::load(&fixtures_dir().join("scenarios/faults-dropout.toml"))
             .unwrap()
