@@ -17,13 +17,59 @@ pub enum JetsFormat {
     Adam4024,
 }
 
+impl JetsFormat {
+    /// Every format, in the order `--help` lists them.
+    pub const ALL: [JetsFormat; 2] = [JetsFormat::Frame, JetsFormat::Adam4024];
+
+    /// Its name in configurations and on command lines (`jets_format`, `--commands-format`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Frame => "frame",
+            Self::Adam4024 => "adam4024",
+        }
+    }
+
+    /// Whether the far end answers on the same line (the ADAM-4024 modules' replies on their
+    /// half-duplex bus): the plant then writes back on the link it reads, and over serial the
+    /// rig gives the line its own pty pair, opened by the plant's emulated devices.
+    pub fn answers(self) -> bool {
+        match self {
+            Self::Frame => false,
+            Self::Adam4024 => true,
+        }
+    }
+}
+
+impl std::fmt::Display for JetsFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl std::str::FromStr for JetsFormat {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "frame" => Ok(Self::Frame),
-            "adam4024" => Ok(Self::Adam4024),
-            _ => Err(format!("unknown jets format {s:?}: frame or adam4024")),
+        Self::ALL
+            .into_iter()
+            .find(|f| f.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<_> = Self::ALL.iter().map(|f| f.name()).collect();
+                format!("unknown jets format {s:?}: {}", names.join(" or "))
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_format_is_read_back_from_its_name_and_nothing_else_is() {
+        for f in JetsFormat::ALL {
+            assert_eq!(f.name().parse::<JetsFormat>(), Ok(f));
+            assert_eq!(f.to_string(), f.name());
         }
+        let e = "trc".parse::<JetsFormat>().unwrap_err();
+        assert_eq!(e, "unknown jets format \"trc\": frame or adam4024");
     }
 }

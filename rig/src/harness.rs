@@ -233,8 +233,9 @@ pub struct InProcessRig {
     gps: hil_bridge::pipeline::GpsPath,
     noise_summary: hil_bridge::process::NoiseSummary,
     core: ControlLoop,
-    /// The plant's intake takes ADAM-4024 writes rather than frames.
-    adam: bool,
+    /// The jets line answers (ADAM-4024 writes and the modules' replies) rather than carrying
+    /// one frame a datagram.
+    answers: bool,
     /// The receivers' calendar for the logs: the plant's own GPS emulator's.
     clock: plant::gps::GpsEmulator,
     logs: Option<Logs>,
@@ -302,7 +303,7 @@ impl InProcessRig {
             gps,
             noise_summary,
             core,
-            adam: jets_format == controller::config::JetsFormat::Adam4024,
+            answers: jets_format.answers(),
             clock,
             logs,
             keep_rows: outputs.keep_rows,
@@ -396,7 +397,7 @@ impl InProcessRig {
         if !self.commands.is_empty() {
             self.answered = Some(epoch.fix_time_ms);
         }
-        if self.adam {
+        if self.answers {
             self.run.on_command_bytes(&self.commands);
             self.run.take_replies(&mut self.replies);
             if !self.replies.is_empty() {

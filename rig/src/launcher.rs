@@ -454,10 +454,11 @@ pub fn plan(
         [0, 1, 2].map(|i| files[i].0.clone().into_os_string());
     let p = ports;
     let serial = opts.transport == Transport::Serial;
-    let adam = controller.jets_format == controller::config::JetsFormat::Adam4024;
-    // The ADAM-4024 line over serial is a second pty pair: the controller's (a real bench has
-    // the RS-485 adapter there), which the plant's emulated modules open.
-    let jets_pty = adam && serial;
+    // A jets line that answers (the ADAM-4024 bus) over serial is a second pty pair: the
+    // controller's (a real bench has the RS-485 adapter there), which the plant's emulated
+    // devices open.
+    let jets_format = controller.jets_format;
+    let jets_pty = jets_format.answers() && serial;
     let mcap_parts = opts
         .mcap
         .as_ref()
@@ -528,8 +529,8 @@ pub fn plan(
             &receiver(p.commands, p.controller_out),
         ]));
     }
-    if adam {
-        plant.extend(args([&"--commands-format", &"adam4024"]));
+    if jets_format != controller::config::JetsFormat::default() {
+        plant.extend(args([&"--commands-format", &jets_format.name()]));
     }
     let clock = if opts.realtime {
         "realtime"
