@@ -7,17 +7,19 @@
 use nalgebra::{Vector2, Vector3};
 
 use platform::wrap_pi;
-use protocol::adam4024::{Adam4024Host, JetSignals};
 use protocol::address::Carries;
 use protocol::frame::{FLAG_SAFE_STATE, FLAG_SATURATED, FRAME_VERSION};
 use protocol::gpsd::{GpsdDecoder, GpsdReport};
 use protocol::nmea::{DayClock, LineFramer, NmeaError, Sentence, parse_sentence_with_limit};
 use protocol::{JetCommandFrame, LocalFrame};
 
-use crate::allocation::{Allocation, Allocator, IdleSide};
-use crate::config::{ConfigError, ControllerConfig, JetsFormat, PositionSentence};
-use crate::estimator::{self, AxisEstimator};
-use crate::law::{Gains, LawInput, LawState, NominalModel, commanded_acceleration, control_law};
+use crate::allocation::{Allocation, Allocator};
+use crate::allocation_stage::AllocationStage;
+use crate::config::{ConfigError, ControllerConfig, PositionSentence};
+use crate::control_step::{ControlStep, StepInput};
+use crate::jets_writer::JetsWriter;
+use crate::law::LawState;
+use crate::pose_estimator::{self, PoseEstimator};
 use crate::refusals::{Refusal, RefusalLog};
 
 /// Which input a chunk of bytes came from.
@@ -159,16 +161,16 @@ pub enum SafeReason {
 
 pub struct ControlLoop {
     cfg: ControllerConfig,
-    model: NominalModel,
-    gains: Gains,
-    allocator: Allocator,
     local: LocalFrame,
-    target: Vector3<f64>,
     lever_arm: Vector2<f64>,
     framers: [LineFramer; 2],
     gpsd: [GpsdDecoder; 2],
-    estimators: [AxisEstimator; 3],
+    /// The estimator → law → allocation composition, shared with the loop analysis.
+    step: ControlStep,
+    estimator: Box<dyn PoseEstimator>,
     law: LawState,
+    allocation: AllocationStage,
+    jets: JetsWriter,
     /// Last measured ψ, unwrapped, and when it arrived: monotonic time, and the receivers'
     /// UTC time of day (that of the next timed sentence).
     heading: Option<HeadingSample>,
@@ -181,24 +183,8 @@ pub struct ControlLoop {
     /// The first monotonic time seen: the watchdog's reference before any fix.
     started_s: Option<f64>,
     day_clock: DayClock,
-    last_azimuth: [f64; 3],
-    last_saturated: bool,
-    idle_side: IdleSide,
-    /// Since when (fix time) the other idle side has saved more than one idle thrust.
-    other_side_cheaper_since: Option<f64>,
     safe: Option<SafeReason>,
     seq: u32,
-    frame_key: Option<protocol::frame::FrameKey>,
-    /// With `jets_format = "adam4024"`: the modules' host side (set up before its first write).
-    adam: Option<Adam4024Host>,
-    /// Idle thrust on each jet's emergency azimuth: the modules' emergency-stop values.
-    adam_idle: JetSignals,
-    /// With `failed_jet`: the allocator for the two jets left, until it takes over (at the
-    /// failure's time), and the lost jet.
-    allocator_without: Option<(Allocator, usize, f64)>,
-    /// The cylinders' largest distance from the CM: the QP's scale of moments.
-    lever_m: f64,
-    out: Vec<u8>,
     /// The last RMC's date and time of day: the calendar the fixes' times of day belong to.
     rmc_date: Option<(protocol::nmea::Date, f64)>,
     /// The last command written (a frame, or the same values as ADAM-4024 writes).
@@ -209,41 +195,35 @@ pub struct ControlLoop {
 
 impl ControlLoop {
     pub fn new(cfg: ControllerConfig) -> Result<Self, ConfigError> {
+        let estimator = pose_estimator::build(&cfg.estimator, cfg.omega_n, cfg.jets.thrust_lag_s());
+        Self::with_estimator(cfg, estimator)
+    }
+
+    /// The loop of `cfg` steering by `estimator` instead of the one `cfg.estimator` names
+    /// (a coupled 3-DOF estimator, or a test's).
+    pub fn with_estimator(
+        cfg: ControllerConfig,
+        estimator: Box<dyn PoseEstimator>,
+    ) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let (geometry, allocator) = Allocator::for_config(&cfg)?;
-        // Radially out from the centre: three idle jets then cancel (see `[adam4024]`).
-        let outward: [f64; 3] = std::array::from_fn(|i| {
-            let p = geometry.cylinder_positions[i];
-            p.y.atan2(p.x)
-        });
-        let adam_idle = JetSignals {
-            thrust_n: [allocator.idle_thrust_n; 3],
-            azimuth_rad: cfg
-                .adam4024
-                .emergency_azimuth_deg
-                .map_or(outward, |d| d.map(f64::to_radians)),
-        };
-        let lever_m = geometry.max_cylinder_distance();
-        let allocator_without = cfg.failed_jet.map(|f| {
-            let lost = f.jet.index();
-            (allocator.without_jet(&geometry, lost), lost, f.from_time_s)
-        });
-        let estimators = estimator::build(&cfg.estimator, cfg.omega_n, cfg.jets.thrust_lag_s());
+        let jets = JetsWriter::new(&cfg, &geometry, allocator.idle_thrust_n);
+        let allocation = AllocationStage::new(&cfg, &geometry, allocator);
+        let target = Vector3::new(
+            cfg.target.x_m,
+            cfg.target.y_m,
+            cfg.target.psi_deg.to_radians(),
+        );
         Ok(Self {
-            model: NominalModel::new(geometry),
-            gains: Gains::from_omega_n(cfg.omega_n),
-            allocator,
+            step: ControlStep::new(&cfg, geometry, target),
             local: LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, cfg.site.height_m),
-            target: Vector3::new(
-                cfg.target.x_m,
-                cfg.target.y_m,
-                cfg.target.psi_deg.to_radians(),
-            ),
             lever_arm: Vector2::new(cfg.antenna.x_m, cfg.antenna.y_m),
             framers: [LineFramer::new(), LineFramer::new()],
             gpsd: [GpsdDecoder::new(), GpsdDecoder::new()],
-            estimators,
+            estimator,
             law: LawState::default(),
+            allocation,
+            jets,
             heading: None,
             refusals: RefusalLog::default(),
             runs: [0; 3],
@@ -251,19 +231,8 @@ impl ControlLoop {
             last_fix_mono_s: None,
             started_s: None,
             day_clock: DayClock::default(),
-            last_azimuth: [0.0; 3],
-            last_saturated: false,
-            idle_side: IdleSide::default(),
-            other_side_cheaper_since: None,
             safe: None,
             seq: 0,
-            frame_key: None,
-            adam: (cfg.jets_format == JetsFormat::Adam4024)
-                .then(|| Adam4024Host::new(&cfg.adam4024)),
-            adam_idle,
-            allocator_without,
-            lever_m,
-            out: Vec::with_capacity(256),
             rmc_date: None,
             last_command: None,
             counters: Counters::default(),
@@ -277,12 +246,12 @@ impl ControlLoop {
     }
 
     pub fn allocator(&self) -> &Allocator {
-        &self.allocator
+        self.allocation.allocator()
     }
 
     /// Tags every frame from now on with `key` (frame version 2), or not (`None`).
     pub fn set_frame_key(&mut self, key: Option<protocol::frame::FrameKey>) {
-        self.frame_key = key;
+        self.jets.set_frame_key(key);
     }
 
     pub fn safe_state(&self) -> Option<SafeReason> {
@@ -291,13 +260,12 @@ impl ControlLoop {
 
     /// Encoded frames produced so far and not yet taken (each ends with 0x00).
     pub fn take_output(&mut self) -> Vec<u8> {
-        std::mem::take(&mut self.out)
+        self.jets.take()
     }
 
     /// Appends the pending output to `buf` and clears it (no allocation on the hot path).
     pub fn drain_output_into(&mut self, buf: &mut Vec<u8>) {
-        buf.extend_from_slice(&self.out);
-        self.out.clear();
+        self.jets.drain_into(buf);
     }
 
     /// Feeds bytes from one input, received at monotonic time `now_s`.
@@ -532,7 +500,7 @@ impl ControlLoop {
                     return;
                 }
                 // Re-anchored: the unwrap goes on from here, the ψ estimate starts again.
-                self.estimators[2].restart();
+                self.estimator.restart_heading();
             } else {
                 self.passed(Check::Heading);
             }
@@ -591,34 +559,15 @@ impl ControlLoop {
             (Some(_), Some(_)) => self.emit_safe(now_s),
             _ => {}
         }
-        if let Some(h) = self.adam.as_mut()
-            && h.expire(now_s) > 0
-        {
-            self.sync_jets_counters();
-        }
+        self.jets.expire(now_s, &mut self.counters);
     }
 
-    /// Writes one command: a frame, or the modules' channel writes (after their set-up, the
-    /// first time).
+    /// Writes one command on the jets line, in its format (see [`crate::jets_writer`]).
     fn emit(&mut self, frame: &JetCommandFrame, now_s: f64) {
         self.last_command = Some(*frame);
         self.seq = self.seq.wrapping_add(1);
         self.counters.frames += 1;
-        match self.adam.as_mut() {
-            None => frame.encode_keyed_into(self.frame_key.as_ref(), &mut self.out),
-            Some(host) => {
-                // Nothing written yet: the modules' watchdog and emergency values first.
-                if host.counters.commands == 0 {
-                    host.setup(&self.adam_idle, now_s, &mut self.out);
-                }
-                let jets = JetSignals {
-                    thrust_n: frame.thrust_n,
-                    azimuth_rad: frame.azimuth_rad,
-                };
-                host.write(&jets, now_s, &mut self.out);
-                self.sync_jets_counters();
-            }
-        }
+        self.jets.write(frame, now_s, &mut self.counters);
     }
 
     /// UTC nanoseconds of a time of day (s) of the receivers, on the calendar of the last RMC
@@ -636,35 +585,13 @@ impl ControlLoop {
     /// Replies from the ADAM-4024 modules on the jets link, received at `now_s`. Refusals
     /// are logged (the first of a kind at once, then counted; see [`RefusalLog`]).
     pub fn on_jets_replies(&mut self, bytes: &[u8], now_s: f64) {
-        let Some(host) = self.adam.as_mut() else {
-            return;
-        };
-        let refused = host.on_replies(bytes, now_s);
+        let refused = self.jets.on_replies(bytes, now_s);
         for (cmd, reply) in refused {
             self.refuse(Refusal::JetsRefused, now_s, |_| {
                 format!("the jets' module answered {reply:?} to {cmd:?}")
             });
         }
-        self.sync_jets_counters();
-    }
-
-    fn sync_jets_counters(&mut self) {
-        if let Some(h) = &self.adam {
-            let c = h.counters;
-            let timed_out = c.timeouts > self.counters.jets_timeouts;
-            self.counters.jets_commands = c.commands;
-            self.counters.jets_acknowledged = c.acknowledged;
-            self.counters.jets_refused = c.refused;
-            self.counters.jets_timeouts = c.timeouts;
-            self.counters.jets_unexpected_replies = c.unexpected;
-            if timed_out && c.timeouts.is_power_of_two() {
-                tracing::warn!(
-                    "{} command(s) to the jets' modules unanswered within {} s (a wrong checksum, a dead module or a cut line)",
-                    c.timeouts,
-                    h.config().reply_timeout_s
-                );
-            }
-        }
+        self.jets.sync_counters(&mut self.counters);
     }
 
     fn emit_safe(&mut self, now_s: f64) {
@@ -673,48 +600,19 @@ impl ControlLoop {
             seq: self.seq,
             fix_time_ms: self.last_fix.map_or(0, |f| f.1),
             flags: FLAG_SAFE_STATE,
-            thrust_n: [self.allocator.idle_thrust_n; 3],
-            azimuth_rad: self.last_azimuth,
+            thrust_n: [self.allocator().idle_thrust_n; 3],
+            azimuth_rad: self.allocation.last_azimuth,
         };
         self.emit(&frame, now_s);
         // The Kalman filter's input is what the jets are told: idle on held azimuths now, so
         // its prediction across the outage is not driven by the last active command.
-        if let Some(r) = self.last_record
-            && self.estimators[0].uses_input()
-        {
-            let achieved = self.allocator.force_of(&frame.thrust_n, &frame.azimuth_rad);
-            let a = commanded_acceleration(&self.model, &r.filtered, &r.rate, &achieved);
-            for i in 0..3 {
-                self.estimators[i].set_input(a[i]);
-            }
+        if let Some(r) = self.last_record {
+            let achieved = self
+                .allocator()
+                .force_of(&frame.thrust_n, &frame.azimuth_rad);
+            self.step
+                .feed_back(self.estimator.as_mut(), &r.filtered, &r.rate, &achieved);
         }
-    }
-
-    /// The idle lift stays on its side until the other has saved more than one idle thrust
-    /// for as long as a jet takes to turn round (π / φ̇_max, 3.7 s): a shorter saving costs
-    /// less than the turn, during which the jets push the wrong way (see [`crate::allocation`]).
-    fn allocate_holding_side(&mut self, demand: &Vector3<f64>, t: f64) -> Allocation {
-        if self.cfg.allocation == crate::config::AllocationKind::Qp {
-            let ctx = crate::qp_allocation::QpContext {
-                azimuth_rad: (self.counters.frames > 0).then_some(self.last_azimuth),
-                max_turn_rad: self.cfg.jets.max_azimuth_rate_radps / self.cfg.estimator.fix_rate_hz,
-                lever_m: self.lever_m,
-            };
-            return crate::qp_allocation::allocate_qp(&self.allocator, demand, &ctx);
-        }
-        let a = self.allocator.allocate_on(demand, self.idle_side);
-        if a.other_side_saving_n <= self.allocator.idle_thrust_n {
-            self.other_side_cheaper_since = None;
-            return a;
-        }
-        let since = *self.other_side_cheaper_since.get_or_insert(t);
-        let turn_s = std::f64::consts::PI / self.cfg.jets.max_azimuth_rate_radps.max(1e-6);
-        if t - since < turn_s {
-            return a;
-        }
-        self.other_side_cheaper_since = None;
-        self.idle_side = self.idle_side.other();
-        self.allocator.allocate_on(demand, self.idle_side)
     }
 
     fn on_fix(&mut self, time_of_day_s: f64, time_ms: u32, lat: f64, lon: f64, now_s: f64) {
@@ -827,17 +725,13 @@ impl ControlLoop {
         if resync {
             // A new time base or a position believed again: the estimates start from here
             // (the heading's too: its filter's clock is the fixes').
-            for e in &mut self.estimators {
-                e.restart();
-            }
+            self.estimator.restart();
         } else if gap {
             if let Some(d) = dt {
                 self.counters.gaps += 1;
                 tracing::warn!("fix gap of {d:.2} s: differentiator reset");
             }
-            for e in &mut self.estimators {
-                e.reset();
-            }
+            self.estimator.reset();
         }
         // The first fix, the first after a gap and the first believed again integrate nothing.
         let fresh_start = gap || resync;
@@ -848,52 +742,24 @@ impl ControlLoop {
         }
         self.counters.fixes += 1;
 
-        let mut filtered = Vector3::zeros();
-        let mut rate = Vector3::zeros();
-        for i in 0..3 {
-            let (y, r) = self.estimators[i].update(t, measured[i]);
-            filtered[i] = y;
-            rate[i] = r;
-        }
-        let input = LawInput {
-            pose: filtered,
-            pose_rate: rate,
-            target: self.target,
+        self.allocation.lose_jet_at(t);
+        let input = StepInput {
+            t_s: t,
+            measured,
             dt_s: if fresh_start { 0.0 } else { dt.unwrap_or(0.0) },
-            saturated: self.last_saturated,
+            saturated: self.allocation.last_saturated,
         };
-        let demand = control_law(
-            &self.model,
-            &self.gains,
-            &mut self.law,
-            &input,
-            self.cfg.paper_rdot_term,
-        );
-        if let Some((_, lost, from)) = self.allocator_without
-            && t >= from
-            && let Some((a, _, _)) = self.allocator_without.take()
-        {
-            tracing::warn!(
-                "jet {} lost from t = {from} s: allocating over the two others",
-                platform::JETS[lost]
-            );
-            self.allocator = a;
-        }
-        let mut allocation = self.allocate_holding_side(&demand, t);
-        if let Some(lost) = self.allocator.failed_jet {
-            // A lost jet's azimuth stays where it was.
-            allocation.azimuth_rad[lost] = self.last_azimuth[lost];
-        }
-        self.last_saturated = allocation.saturated();
+        let commanded_before = self.counters.frames > 0;
+        let stage = &mut self.allocation;
+        let out = self
+            .step
+            .run(self.estimator.as_mut(), &mut self.law, &input, |demand| {
+                stage.allocate(demand, t, commanded_before)
+            });
+        let (filtered, rate, allocation) = (out.pose, out.pose_rate, out.allocation);
+        self.allocation.commanded(&allocation);
         if allocation.saturated() {
             self.counters.saturated += 1;
-        }
-        self.last_azimuth = allocation.azimuth_rad;
-        if self.estimators[0].uses_input() {
-            let a = commanded_acceleration(&self.model, &filtered, &rate, &allocation.achieved);
-            for i in 0..3 {
-                self.estimators[i].set_input(a[i]);
-            }
         }
         let frame = JetCommandFrame {
             version: FRAME_VERSION,

@@ -7,13 +7,17 @@
 //! the `controller` binary.
 
 pub mod allocation;
+pub mod allocation_stage;
 #[cfg(feature = "shell")]
 pub mod cli;
 pub mod config;
 pub mod control_loop;
+pub mod control_step;
 pub mod estimator;
+pub mod jets_writer;
 pub mod law;
 pub mod loop_analysis;
+pub mod pose_estimator;
 pub mod position_filter;
 #[cfg(feature = "shell")]
 pub mod process;

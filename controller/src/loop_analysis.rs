@@ -8,9 +8,9 @@
 //!   (10) and the thrust chain of Fig. 4 (governor → engine torque lag → shaft inertia against
 //!   the load torque → thrust ∝ n²), linearised at the operating thrust and azimuth;
 //! - all of that held over each fix interval (zero-order hold) and discretised exactly;
-//! - the controller side is *the controller's own code*: its estimator, [`control_law`] and
-//!   [`Allocator`], linearised by central differences about the equilibrium. So the analysis
-//!   cannot drift from what runs.
+//! - the controller side is *the controller's own code*: the loop's [`ControlStep`] (its pose
+//!   estimator, the law and the [`Allocator`], joined as the loop joins them), linearised by
+//!   central differences about the equilibrium. So the analysis cannot drift from what runs.
 //!
 //! Damping is read from the continuous equivalents s = ln(z)/T of the closed-loop poles z;
 //! margins from the loop broken at the law's output q_c, one axis at a time (the other two
@@ -23,8 +23,9 @@ use platform::{Geometry, PumpJet, allocation_matrix, wrap_pi};
 
 use crate::allocation::{Allocator, IdleSide};
 use crate::config::{ConfigError, ControllerConfig};
-use crate::estimator::{self, AxisEstimator};
-use crate::law::{Gains, LawInput, LawState, NominalModel, commanded_acceleration, control_law};
+use crate::control_step::{ControlStep, StepInput};
+use crate::law::{LawState, commanded_acceleration};
+use crate::pose_estimator::{self, PoseEstimator};
 
 /// Platform states: x, y, ψ, then ν (u, v, r), then per jet (T_eng, ω_sh, φ).
 const PLANT_STATES: usize = 15;
@@ -64,17 +65,17 @@ pub struct LinearLoop {
     pub sample_s: f64,
     /// z_{k+1} = A z_k, z = (plant states, estimator states, integral of the error).
     pub a: DMatrix<f64>,
-    est_len: usize,
     eq: Equilibrium,
 }
 
 struct Equilibrium {
     cfg: ControllerConfig,
-    model: NominalModel,
-    gains: Gains,
+    /// The loop's own step, steering to the origin (z is the perturbation from the target).
+    step: ControlStep,
     allocator: Allocator,
-    estimators: [AxisEstimator; 3],
-    est_eq: [Vec<f64>; 3],
+    estimator: Box<dyn PoseEstimator>,
+    /// The estimator's state at the equilibrium.
+    est_eq: Vec<f64>,
     integral: Vector3<f64>,
     thrust: [f64; 3],
     azimuth: [f64; 3],
@@ -102,29 +103,18 @@ impl Equilibrium {
         cfg.validate()?;
         let (geometry, allocator) = Allocator::for_config(cfg)?;
         let pump = PumpJet::new(&cfg.jets);
-        let model = NominalModel::new(geometry.clone());
-        let gains = Gains::from_omega_n(cfg.omega_n);
+        let step = ControlStep::new(cfg, geometry.clone(), Vector3::zeros());
+        let (model, gains) = (&step.model, &step.gains);
         let sample_s = 1.0 / cfg.estimator.fix_rate_hz;
         let q0 = op.force_body;
         let a0 = allocator.allocate(&q0);
         // At rest on target the law's output is M f_fb = M k_i ∫e: the integral holds q0.
         let integral = model.mass_matrix_inverse * q0 / gains.ki;
         let accel0 =
-            commanded_acceleration(&model, &Vector3::zeros(), &Vector3::zeros(), &a0.achieved);
-        let mut estimators = estimator::build(&cfg.estimator, cfg.omega_n, cfg.jets.thrust_lag_s());
-        let mut est_eq: [Vec<f64>; 3] = Default::default();
-        for (i, e) in estimators.iter_mut().enumerate() {
-            e.update(T0 - sample_s, 0.0);
-            e.settle(sample_s);
-            let mut s = e.state();
-            if e.uses_input() {
-                // (p, v, b, a_eff, a_cmd): the commanded acceleration balanced by the bias.
-                s[2] = -accel0[i];
-                s[3] = accel0[i];
-                s[4] = accel0[i];
-            }
-            est_eq[i] = s;
-        }
+            commanded_acceleration(model, &Vector3::zeros(), &Vector3::zeros(), &a0.achieved);
+        let mut estimator =
+            pose_estimator::build(&cfg.estimator, cfg.omega_n, cfg.jets.thrust_lag_s());
+        let est_eq = estimator.equilibrium(T0 - sample_s, sample_s, &accel0);
         let (phi, gamma) = plant_discrete(
             cfg,
             &geometry,
@@ -135,10 +125,9 @@ impl Equilibrium {
         );
         Ok(Self {
             cfg: cfg.clone(),
-            model,
-            gains,
+            step,
             allocator,
-            estimators,
+            estimator,
             est_eq,
             integral,
             thrust: a0.thrust_n,
@@ -153,56 +142,40 @@ impl Equilibrium {
     /// q0_j + w and returns the law's own q_c_j − q0_j alongside.
     fn step(&self, z: &DVector<f64>, broken: Option<(usize, f64)>) -> (DVector<f64>, f64) {
         let t = 1.0 / self.cfg.estimator.fix_rate_hz;
-        let n = self.est_eq[0].len();
+        let n = self.est_eq.len();
         let x = z.rows(0, PLANT_STATES);
-        let mut pose = Vector3::zeros();
-        let mut rate = Vector3::zeros();
-        let mut est = self.estimators.clone();
-        for i in 0..3 {
-            let s: Vec<f64> = (0..n)
-                .map(|k| self.est_eq[i][k] + z[PLANT_STATES + i * n + k])
-                .collect();
-            est[i].set_state(&s, T0 - t);
-            let (p, r) = est[i].update(T0, x[i]);
-            pose[i] = p;
-            rate[i] = r;
-        }
+        let mut est = self.estimator.boxed_clone();
+        let s: Vec<f64> = (0..n)
+            .map(|k| self.est_eq[k] + z[PLANT_STATES + k])
+            .collect();
+        est.set_state(&s, T0 - t);
         let mut law = LawState {
             error_integral: self.integral
                 + Vector3::new(
-                    z[PLANT_STATES + 3 * n],
-                    z[PLANT_STATES + 3 * n + 1],
-                    z[PLANT_STATES + 3 * n + 2],
+                    z[PLANT_STATES + n],
+                    z[PLANT_STATES + n + 1],
+                    z[PLANT_STATES + n + 2],
                 ),
         };
-        let input = LawInput {
-            pose,
-            pose_rate: rate,
-            target: Vector3::zeros(),
+        let input = StepInput {
+            t_s: T0,
+            measured: Vector3::new(x[0], x[1], x[2]),
             dt_s: t,
             saturated: false,
         };
-        let q_c = control_law(
-            &self.model,
-            &self.gains,
-            &mut law,
-            &input,
-            self.cfg.paper_rdot_term,
-        );
         let q0 = self.q0();
-        let mut demand = q_c;
         let mut returned = 0.0;
-        if let Some((j, w)) = broken {
-            returned = q_c[j] - q0[j];
-            demand[j] = q0[j] + w;
-        }
-        let alloc = self.allocator.allocate_on(&demand, self.side);
-        if est[0].uses_input() {
-            let a = commanded_acceleration(&self.model, &pose, &rate, &alloc.achieved);
-            for i in 0..3 {
-                est[i].set_input(a[i]);
-            }
-        }
+        let alloc = self
+            .step
+            .run(est.as_mut(), &mut law, &input, |q_c| {
+                let mut demand = *q_c;
+                if let Some((j, w)) = broken {
+                    returned = q_c[j] - q0[j];
+                    demand[j] = q0[j] + w;
+                }
+                self.allocator.allocate_on(&demand, self.side)
+            })
+            .allocation;
         let mut u = DVector::zeros(6);
         for i in 0..3 {
             u[i] = alloc.thrust_n[i] - self.thrust[i];
@@ -211,20 +184,18 @@ impl Equilibrium {
         let mut out = DVector::zeros(z.len());
         out.rows_mut(0, PLANT_STATES)
             .copy_from(&(&self.phi * x + &self.gamma * u));
-        for i in 0..3 {
-            let s = est[i].state();
-            for k in 0..n {
-                out[PLANT_STATES + i * n + k] = s[k] - self.est_eq[i][k];
-            }
+        let s = est.state();
+        for k in 0..n {
+            out[PLANT_STATES + k] = s[k] - self.est_eq[k];
         }
         for i in 0..3 {
-            out[PLANT_STATES + 3 * n + i] = law.error_integral[i] - self.integral[i];
+            out[PLANT_STATES + n + i] = law.error_integral[i] - self.integral[i];
         }
         (out, returned)
     }
 
     fn q0(&self) -> Vector3<f64> {
-        self.model.mass_matrix * self.integral * self.gains.ki
+        self.step.model.mass_matrix * self.integral * self.step.gains.ki
     }
 }
 
@@ -326,8 +297,7 @@ fn probe_size(k: usize) -> f64 {
 impl LinearLoop {
     pub fn new(cfg: &ControllerConfig, op: OperatingPoint) -> Result<Self, ConfigError> {
         let eq = Equilibrium::new(cfg, op)?;
-        let est_len = eq.est_eq[0].len();
-        let dim = PLANT_STATES + 3 * est_len + 3;
+        let dim = PLANT_STATES + eq.est_eq.len() + 3;
         let mut a = DMatrix::zeros(dim, dim);
         for k in 0..dim {
             let h = probe_size(k);
@@ -341,7 +311,6 @@ impl LinearLoop {
             omega_n: cfg.omega_n,
             sample_s: 1.0 / cfg.estimator.fix_rate_hz,
             a,
-            est_len,
             eq,
         })
     }
@@ -359,14 +328,15 @@ impl LinearLoop {
     /// leaves: the platform there, the estimators initialised by that one fix.
     pub fn initial_state(&self, start: Vector3<f64>) -> DVector<f64> {
         let cfg = &self.eq.cfg;
-        let mut fresh = estimator::build(&cfg.estimator, self.omega_n, cfg.jets.thrust_lag_s());
+        let mut fresh =
+            pose_estimator::build(&cfg.estimator, self.omega_n, cfg.jets.thrust_lag_s());
         let mut z = DVector::zeros(self.dimension());
-        for (i, e) in fresh.iter_mut().enumerate() {
+        for i in 0..3 {
             z[i] = start[i];
-            e.update(T0 - self.sample_s, start[i]);
-            for (k, v) in e.state().iter().enumerate() {
-                z[PLANT_STATES + i * self.est_len + k] = v - self.eq.est_eq[i][k];
-            }
+        }
+        fresh.update(T0 - self.sample_s, &start);
+        for (k, v) in fresh.state().iter().enumerate() {
+            z[PLANT_STATES + k] = v - self.eq.est_eq[k];
         }
         z
     }
@@ -564,7 +534,7 @@ mod tests {
                     },
                 )
                 .unwrap();
-                let dim = PLANT_STATES + 3 * eq.est_eq[0].len() + 3;
+                let dim = PLANT_STATES + eq.est_eq.len() + 3;
                 let (z, _) = eq.step(&DVector::zeros(dim), None);
                 assert!(z.amax() < 1e-9, "{kind:?} {q0}: {}", z.amax());
             }
@@ -606,7 +576,7 @@ mod tests {
         );
         let w_c = row.crossover_radps.unwrap();
         assert!(
-            (w_c / 0.04 - estimator::CROSSOVER_PER_OMEGA_N).abs() < 0.05,
+            (w_c / 0.04 - crate::estimator::CROSSOVER_PER_OMEGA_N).abs() < 0.05,
             "{w_c}"
         );
     }

@@ -1,0 +1,127 @@
+//! The loop's allocation stage: the allocation (23)–(24) or the QP with what the loop
+//! remembers between fixes (the idle side held against short savings, the last azimuths, a
+//! lost jet's two-jet allocator from its time).
+
+use nalgebra::Vector3;
+
+use platform::Geometry;
+
+use crate::allocation::{Allocation, Allocator, IdleSide};
+use crate::config::{AllocationKind, ControllerConfig};
+use crate::qp_allocation::{QpContext, allocate_qp};
+
+/// The allocation as the loop runs it, fix after fix.
+#[derive(Debug, Clone)]
+pub struct AllocationStage {
+    allocator: Allocator,
+    /// With `failed_jet`: the allocator for the two jets left, until it takes over (at the
+    /// failure's time), and the lost jet.
+    without: Option<(Allocator, usize, f64)>,
+    kind: AllocationKind,
+    max_azimuth_rate_radps: f64,
+    fix_rate_hz: f64,
+    /// The cylinders' largest distance from the CM: the QP's scale of moments.
+    lever_m: f64,
+    idle_side: IdleSide,
+    /// Since when (fix time) the other idle side has saved more than one idle thrust.
+    other_side_cheaper_since: Option<f64>,
+    /// The azimuths last commanded (held by the safe state and by a lost jet).
+    pub last_azimuth: [f64; 3],
+    /// The last allocation scaled its demand down (the law's anti-windup).
+    pub last_saturated: bool,
+}
+
+impl AllocationStage {
+    /// The stage `cfg` configures, around `allocator` on `geometry`.
+    pub fn new(cfg: &ControllerConfig, geometry: &Geometry, allocator: Allocator) -> Self {
+        let without = cfg.failed_jet.map(|f| {
+            let lost = f.jet.index();
+            (allocator.without_jet(geometry, lost), lost, f.from_time_s)
+        });
+        Self {
+            allocator,
+            without,
+            kind: cfg.allocation,
+            max_azimuth_rate_radps: cfg.jets.max_azimuth_rate_radps,
+            fix_rate_hz: cfg.estimator.fix_rate_hz,
+            lever_m: geometry.max_cylinder_distance(),
+            idle_side: IdleSide::default(),
+            other_side_cheaper_since: None,
+            last_azimuth: [0.0; 3],
+            last_saturated: false,
+        }
+    }
+
+    /// The allocator of the moment (the two-jet one once a lost jet is lost).
+    pub fn allocator(&self) -> &Allocator {
+        &self.allocator
+    }
+
+    /// At fix time `t_s`: a lost jet is lost from its time on (the two others take its share).
+    pub fn lose_jet_at(&mut self, t_s: f64) {
+        if let Some((_, lost, from)) = self.without
+            && t_s >= from
+            && let Some((a, _, _)) = self.without.take()
+        {
+            tracing::warn!(
+                "jet {} lost from t = {from} s: allocating over the two others",
+                platform::JETS[lost]
+            );
+            self.allocator = a;
+        }
+    }
+
+    /// The jets for `demand` at fix time `t_s`; `commanded_before` says whether the jets have
+    /// been told an azimuth yet (the QP limits the turn from it). A lost jet's azimuth stays
+    /// where it was.
+    pub fn allocate(
+        &mut self,
+        demand: &Vector3<f64>,
+        t_s: f64,
+        commanded_before: bool,
+    ) -> Allocation {
+        let mut allocation = self.allocate_holding_side(demand, t_s, commanded_before);
+        if let Some(lost) = self.allocator.failed_jet {
+            allocation.azimuth_rad[lost] = self.last_azimuth[lost];
+        }
+        allocation
+    }
+
+    /// Remembers what was commanded: the azimuths and whether the demand was scaled down.
+    pub fn commanded(&mut self, allocation: &Allocation) {
+        self.last_saturated = allocation.saturated();
+        self.last_azimuth = allocation.azimuth_rad;
+    }
+
+    /// The idle lift stays on its side until the other has saved more than one idle thrust
+    /// for as long as a jet takes to turn round (π / φ̇_max, 3.7 s): a shorter saving costs
+    /// less than the turn, during which the jets push the wrong way (see [`crate::allocation`]).
+    fn allocate_holding_side(
+        &mut self,
+        demand: &Vector3<f64>,
+        t: f64,
+        commanded_before: bool,
+    ) -> Allocation {
+        if self.kind == AllocationKind::Qp {
+            let ctx = QpContext {
+                azimuth_rad: commanded_before.then_some(self.last_azimuth),
+                max_turn_rad: self.max_azimuth_rate_radps / self.fix_rate_hz,
+                lever_m: self.lever_m,
+            };
+            return allocate_qp(&self.allocator, demand, &ctx);
+        }
+        let a = self.allocator.allocate_on(demand, self.idle_side);
+        if a.other_side_saving_n <= self.allocator.idle_thrust_n {
+            self.other_side_cheaper_since = None;
+            return a;
+        }
+        let since = *self.other_side_cheaper_since.get_or_insert(t);
+        let turn_s = std::f64::consts::PI / self.max_azimuth_rate_radps.max(1e-6);
+        if t - since < turn_s {
+            return a;
+        }
+        self.other_side_cheaper_since = None;
+        self.idle_side = self.idle_side.other();
+        self.allocator.allocate_on(demand, self.idle_side)
+    }
+}

@@ -1,0 +1,612 @@
+//! The intake stage: bytes from the position and heading links in, believed fixes out. It
+//! frames lines and gpsd reports, keeps the receivers' day clock, pairs each fix with its
+//! heading, and judges each by the plausibility rules; what it refuses it counts (and logs,
+//! rate-limited), what it believes it hands to a [`MeasurementSink`]. Sans-IO: fed bytes and
+//! the shell's monotonic times.
+
+use nalgebra::{Vector2, Vector3};
+
+use platform::wrap_pi;
+use protocol::LocalFrame;
+use protocol::address::Carries;
+use protocol::gpsd::{GpsdDecoder, GpsdReport};
+use protocol::nmea::{DayClock, LineFramer, Sentence, parse_sentence_with_limit};
+
+use crate::config::{ControllerConfig, PositionSentence};
+use crate::control_loop::{Counters, Input, SafeReason};
+use crate::refusals::{Refusal, RefusalLog};
+
+/// How a believed fix stands to the ones before it: what the estimator is to make of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Start {
+    /// Along the track: within `gap_s` of the last fix.
+    Continuing,
+    /// The first fix, or the first after a gap longer than `gap_s`: the estimator resets
+    /// (see [`crate::pose_estimator::PoseEstimator::reset`]) and the law integrates nothing.
+    AfterGap,
+    /// Believed again after a run of refusals (a new time base, or a position): the estimator
+    /// starts again from this fix, and the law integrates nothing.
+    Resync,
+}
+
+/// A believed fix: the platform's pose as measured, and when.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    /// The fix's UTC time of day, s.
+    pub time_of_day_s: f64,
+    /// The same, in ms of day (echoed in the jets command).
+    pub time_ms: u32,
+    /// The fix's time on the fixes' unwrapped clock (across midnight), s.
+    pub t_s: f64,
+    /// The fix as received (the antenna's, before the lever arm), degrees.
+    pub lat_deg: f64,
+    /// The fix's longitude, degrees.
+    pub lon_deg: f64,
+    /// The pose of G: the antenna's position less the lever arm R(ψ) r, and the unwrapped ψ
+    /// (counter-clockwise from east), in the site's local frame.
+    pub measured: Vector3<f64>,
+    /// Time since the last fix taken, s (None for the first).
+    pub dt_s: Option<f64>,
+    /// How the fix continues the track.
+    pub start: Start,
+}
+
+impl Measurement {
+    /// The interval the law integrates over: none at a fresh start.
+    pub fn law_dt_s(&self) -> f64 {
+        match self.start {
+            Start::Continuing => self.dt_s.unwrap_or(0.0),
+            Start::AfterGap | Start::Resync => 0.0,
+        }
+    }
+}
+
+/// Where the intake's believed fixes go: the rest of the loop.
+pub trait MeasurementSink {
+    /// The loop's counters: the intake counts sentences, refusals and fixes in them.
+    fn counters(&mut self) -> &mut Counters;
+
+    /// A fix believed at monotonic time `now_s`. Returns the estimated pose and pose rate
+    /// after it: the prediction the next fix's position is gated by.
+    fn on_measurement(&mut self, fix: &Measurement, now_s: f64) -> (Vector3<f64>, Vector3<f64>);
+
+    /// The heading was re-anchored after a run of implausible jumps: the heading's estimate
+    /// is to start again.
+    fn on_heading_reanchored(&mut self);
+}
+
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct HeadingSample {
+    psi_unwrapped: f64,
+    mono_s: f64,
+    receiver_time_of_day: Option<f64>,
+}
+
+/// A sentence's time and position, when it has all three.
+fn timed_fix(
+    time: Option<protocol::nmea::TimeOfDay>,
+    lat: Option<f64>,
+    lon: Option<f64>,
+) -> Option<(f64, u32, f64, f64)> {
+    let (t, lat, lon) = (time?, lat?, lon?);
+    Some((t.0, t.millis(), lat, lon))
+}
+
+/// A sentence for a log line: printable, and short.
+fn quoted(line: &[u8]) -> String {
+    let text: String = String::from_utf8_lossy(&line[..line.len().min(100)])
+        .chars()
+        .map(|c| if c.is_control() { '.' } else { c })
+        .collect();
+    format!("{text:?}")
+}
+
+
+/// The plausibility checks that count their refusals in a row (see [`Plausibility`]).
+///
+/// [`Plausibility`]: crate::config::Plausibility
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Check {
+    FixTime,
+    Position,
+    Heading,
+}
+
+
+
+
+/// The intake stage's state: the framers, the receivers' clocks, the last heading, and the
+/// plausibility checks' memory.
+pub struct Intake {
+    cfg: ControllerConfig,
+    local: LocalFrame,
+    lever_arm: Vector2<f64>,
+    framers: [LineFramer; 2],
+    gpsd: [GpsdDecoder; 2],
+    /// Last measured ψ, unwrapped, and when it arrived: monotonic time, and the receivers'
+    /// UTC time of day (that of the next timed sentence).
+    heading: Option<HeadingSample>,
+    refusals: RefusalLog,
+    /// Refusals in a row, per plausibility [`Check`].
+    runs: [u32; 3],
+    /// Time of the last accepted fix: unwrapped UTC seconds, and UTC ms of day.
+    last_fix: Option<(f64, u32)>,
+    last_fix_mono_s: Option<f64>,
+    /// The first monotonic time seen: the watchdog's reference before any fix.
+    started_s: Option<f64>,
+    day_clock: DayClock,
+    /// The last RMC's date and time of day: the calendar the fixes' times of day belong to.
+    rmc_date: Option<(protocol::nmea::Date, f64)>,
+    /// The estimate (pose, pose rate) after the last fix: what the next one is gated by.
+    estimate: Option<(Vector3<f64>, Vector3<f64>)>,
+}
+
+impl Intake {
+    /// The intake `cfg` configures (its site, antenna lever arm, sentences and plausibility).
+    pub fn new(cfg: &ControllerConfig) -> Self {
+        Self {
+            local: LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, cfg.site.height_m),
+            lever_arm: Vector2::new(cfg.antenna.x_m, cfg.antenna.y_m),
+            framers: [LineFramer::new(), LineFramer::new()],
+            gpsd: [GpsdDecoder::new(), GpsdDecoder::new()],
+            heading: None,
+            refusals: RefusalLog::default(),
+            runs: [0; 3],
+            last_fix: None,
+            last_fix_mono_s: None,
+            started_s: None,
+            day_clock: DayClock::default(),
+            rmc_date: None,
+            estimate: None,
+            cfg: cfg.clone(),
+        }
+    }
+
+    /// The watchdog's view at monotonic time `now_s`: what has been missing for longer than
+    /// `fix_timeout_s` (counted from the first call before any fix), if anything. Flushes the
+    /// refusals' pending log lines.
+    pub fn silence(&mut self, now_s: f64) -> Option<SafeReason> {
+        let timeout = self.cfg.fix_timeout_s;
+        let started = *self.started_s.get_or_insert(now_s);
+        let stale = |t: Option<f64>| now_s - t.unwrap_or(started) > timeout;
+        for line in self.refusals.flush(now_s) {
+            tracing::warn!("{line}");
+        }
+        if stale(self.last_fix_mono_s) {
+            Some(SafeReason::NoFix)
+        } else if stale(self.heading.map(|h| h.mono_s)) {
+            Some(SafeReason::NoHeading)
+        } else {
+            None
+        }
+    }
+
+    /// The last fix taken: unwrapped time (s) and UTC ms of day.
+    pub fn last_fix(&self) -> Option<(f64, u32)> {
+        self.last_fix
+    }
+
+    /// UTC nanoseconds of a time of day (s) of the receivers, on the calendar of the last RMC
+    /// (the day within 12 h of it); 1970-01-01 before any RMC with a date. For logs.
+    pub fn utc_ns(&self, time_of_day_s: f64) -> u64 {
+        protocol::nmea::Date::unix_ns_near(self.rmc_date, time_of_day_s)
+    }
+
+    /// Feeds bytes from one input, received at monotonic time `now_s`.
+    pub fn on_bytes(&mut self, input: Input, bytes: &[u8], now_s: f64, sink: &mut dyn MeasurementSink) {
+        self.started_s.get_or_insert(now_s);
+        let idx = input as usize;
+        let mut framer = std::mem::take(&mut self.framers[idx]);
+        let before = framer.stats.bytes_skipped;
+        framer.push(bytes, |line| self.on_line(input, line, now_s, sink));
+        sink.counters().bytes_skipped += framer.stats.bytes_skipped - before;
+        self.framers[idx] = framer;
+    }
+
+    /// Feeds bytes of what the link carries: NMEA, or gpsd's JSON reports.
+    pub fn on_input(
+        &mut self,
+        input: Input,
+        carries: Carries,
+        bytes: &[u8],
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) {
+        match carries {
+            Carries::Bytes => self.on_bytes(input, bytes, now_s, sink),
+            Carries::GpsdJson => self.on_gpsd_bytes(input, bytes, now_s, sink),
+        }
+    }
+
+    /// Feeds gpsd's JSON reports (a `gpsd://` link): TPV as fixes, ATT as headings, judged
+    /// by the same rules as the sentences (its status as a GGA quality, the heading's age).
+    pub fn on_gpsd_bytes(&mut self, input: Input, bytes: &[u8], now_s: f64, sink: &mut dyn MeasurementSink) {
+        self.started_s.get_or_insert(now_s);
+        let idx = input as usize;
+        let mut decoder = std::mem::take(&mut self.gpsd[idx]);
+        decoder.push(bytes, |r| self.on_gpsd_report(input, r, now_s, sink));
+        self.gpsd[idx] = decoder;
+    }
+
+    fn on_gpsd_report(
+        &mut self,
+        input: Input,
+        report: Result<GpsdReport, protocol::gpsd::GpsdError>,
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) {
+        sink.counters().sentences += 1;
+        match report {
+            Err(e) => self.refuse(sink.counters(), Refusal::Malformed, now_s, |_| format!("gpsd: {e}")),
+            Ok(GpsdReport::Heading(h)) => self.on_heading(h, now_s, sink),
+            Ok(GpsdReport::Fix(f)) if input == Input::Position => {
+                self.note_receiver_time(Some(protocol::nmea::TimeOfDay(f.time_of_day_s)));
+                let fix = (f.time_of_day_s, f.time_ms, f.lat_deg, f.lon_deg);
+                let what = || String::from("gpsd's TPV");
+                self.on_position(true, f.quality, Some(fix), now_s, what, sink);
+            }
+            Ok(GpsdReport::NoFix) if input == Input::Position => {
+                let what = || String::from("gpsd's TPV (mode < 2)");
+                self.on_position(false, 0, None, now_s, what, sink)
+            }
+            Ok(_) => sink.counters().other_sentences += 1,
+        }
+    }
+
+    fn on_line(&mut self, input: Input, line: &[u8], now_s: f64, sink: &mut dyn MeasurementSink) {
+        sink.counters().sentences += 1;
+        let parsed = parse_sentence_with_limit(line, self.cfg.sentence_limit());
+        if parsed.is_ok() && line.len() + 2 > protocol::nmea::MAX_SENTENCE_CHARS {
+            sink.counters().longer_than_82 += 1;
+        }
+        match &parsed {
+            Ok(Sentence::Gga { gga, .. }) => self.note_receiver_time(gga.time),
+            Ok(Sentence::Rmc { rmc, .. }) => {
+                self.note_receiver_time(rmc.time);
+                if let (Some(d), Some(t)) = (rmc.date, rmc.time) {
+                    self.rmc_date = Some((d, t.0));
+                }
+            }
+            _ => {}
+        }
+        match parsed {
+            Err(e @ (NmeaError::ChecksumMismatch { .. } | NmeaError::MissingChecksum)) => self
+                .refuse(Refusal::BadChecksum, now_s, |_| {
+                    format!("{e}: {}", quoted(line))
+                }),
+            Err(e @ NmeaError::TooLong { .. }) => self.refuse(sink.counters(), Refusal::TooLong, now_s, |cfg| {
+                format!(
+                    "{e} of {} (max_sentence_chars, strict_nmea): {}",
+                    cfg.sentence_limit(),
+                    quoted(line)
+                )
+            }),
+            Err(e) => self.refuse(sink.counters(), Refusal::Malformed, now_s, |_| {
+                format!("{e}: {}", quoted(line))
+            }),
+            Ok(Sentence::Hdt { heading, .. } | Sentence::Ths { heading, .. }) => {
+                match heading.heading_deg {
+                    Some(h) if heading.is_valid() => self.on_heading(h, now_s, sink),
+                    _ => self.refuse(sink.counters(), Refusal::NoFix, now_s, |_| {
+                        format!(
+                            "a heading sentence without a valid heading: {}",
+                            quoted(line)
+                        )
+                    }),
+                }
+            }
+            Ok(Sentence::Gga { gga, .. })
+                if input == Input::Position
+                    && self.cfg.position_sentence == PositionSentence::Gga =>
+            {
+                let fix = timed_fix(gga.time, gga.lat_deg, gga.lon_deg);
+                let what = || format!("GGA {}", quoted(line));
+                self.on_position(gga.has_fix(), gga.quality, fix, now_s, what, sink)
+            }
+            Ok(Sentence::Rmc { rmc, .. })
+                if input == Input::Position
+                    && self.cfg.position_sentence == PositionSentence::Rmc =>
+            {
+                // The RMC's mode judged by the same list as GGA's quality (E → 6, S → 8…).
+                let fix = timed_fix(rmc.time, rmc.lat_deg, rmc.lon_deg);
+                let what = || {
+                    format!(
+                        "RMC with mode {}: {}",
+                        rmc.mode.map_or('-', char::from),
+                        quoted(line)
+                    )
+                };
+                self.on_position(rmc.valid, rmc.quality(), fix, now_s, what, sink)
+            }
+            Ok(_) => sink.counters().other_sentences += 1,
+        }
+    }
+
+    /// A position report from any source (GGA, RMC, gpsd's TPV), judged one way: no fix, a
+    /// fix of a quality not steered by, or a fix (time of day, its ms, lat, lon) for
+    /// [`Self::on_fix`]. `what` names the report in the first warning of each kind.
+    fn on_position(
+        &mut self,
+        has_fix: bool,
+        quality: u8,
+        fix: Option<(f64, u32, f64, f64)>,
+        now_s: f64,
+        what: impl FnOnce() -> String,
+        sink: &mut dyn MeasurementSink,
+    ) {
+        match fix {
+            _ if !has_fix => self.refuse(sink.counters(), Refusal::NoFix, now_s, |_| {
+                format!("the receiver reports no fix: {}", what())
+            }),
+            _ if !self.cfg.accepted_gga_qualities.contains(&quality) => {
+                self.refuse(sink.counters(), Refusal::RefusedQuality, now_s, |cfg| {
+                    format!(
+                        "{} as quality {quality} is not in accepted_gga_qualities {:?}",
+                        what(),
+                        cfg.accepted_gga_qualities
+                    )
+                })
+            }
+            Some((tod, ms, lat, lon)) => self.on_fix(tod, ms, lat, lon, now_s, sink),
+            None => self.refuse(sink.counters(), Refusal::NoFix, now_s, |_| {
+                format!("the receiver reports no fix: {}", what())
+            }),
+        }
+    }
+
+    /// Counts a refusal and logs it, rate-limited ([`crate::refusals`]).
+    pub fn refuse(
+        &mut self,
+        counters: &mut Counters,
+        kind: Refusal,
+        now_s: f64,
+        detail: impl FnOnce(&ControllerConfig) -> String,
+    ) {
+        let c = counters;
+        *match kind {
+            Refusal::BadChecksum => &mut c.bad_checksum,
+            Refusal::TooLong => &mut c.too_long,
+            Refusal::Malformed => &mut c.malformed,
+            Refusal::RefusedQuality => &mut c.refused_quality,
+            Refusal::NoHeading => &mut c.no_heading,
+            Refusal::NoFix => &mut c.no_fix,
+            Refusal::DuplicateOrOldFix => &mut c.duplicate_or_old_fix,
+            Refusal::FutureFix => &mut c.future_fix,
+            Refusal::OutsideSite => &mut c.outside_site,
+            Refusal::ImplausiblePosition => &mut c.implausible_position,
+            Refusal::ImplausibleHeading => &mut c.implausible_heading,
+            Refusal::JetsRefused => &mut c.jets_refused,
+        } += 1;
+        let cfg = &self.cfg;
+        if let Some(line) = self.refusals.note(kind, now_s, || detail(cfg)) {
+            tracing::warn!("{line}");
+        }
+    }
+
+    /// HDT carries no time: a heading takes the time of the first timed sentence (GGA or RMC,
+    /// taken or not) after it, the epoch it belongs to whichever order the receiver writes.
+    fn note_receiver_time(&mut self, time: Option<protocol::nmea::TimeOfDay>) {
+        if let (Some(t), Some(h)) = (time, self.heading.as_mut())
+            && h.receiver_time_of_day.is_none()
+        {
+            h.receiver_time_of_day = Some(t.0);
+        }
+    }
+
+    /// One more refusal in a row by `check`. Returns whether the run has reached
+    /// `resync_after`: then the caller believes the receiver instead (counted, logged) and the
+    /// run starts again.
+    fn refused_in_a_row(&mut self, counters: &mut Counters, check: Check) -> bool {
+        let run = &mut self.runs[check as usize];
+        *run += 1;
+        if *run < self.cfg.plausibility.resync_after {
+            return false;
+        }
+        tracing::warn!(
+            "{run} {check:?} refusals in a row: believing the receiver again, estimator restarted"
+        );
+        *run = 0;
+        counters.resyncs += 1;
+        true
+    }
+
+    /// `check` passed: its run of refusals is over.
+    fn passed(&mut self, check: Check) {
+        self.runs[check as usize] = 0;
+    }
+
+    fn on_heading(&mut self, heading_deg: f64, now_s: f64, sink: &mut dyn MeasurementSink) {
+        // NMEA true heading is clockwise from north; ψ is counter-clockwise from east.
+        let psi = wrap_pi(std::f64::consts::FRAC_PI_2 - heading_deg.to_radians());
+        if let Some(prev) = self.heading {
+            let pl = &self.cfg.plausibility;
+            // At least one fix interval: in lockstep or a replay the wall clock barely moves.
+            let dt = (now_s - prev.mono_s).max(1.0 / self.cfg.estimator.fix_rate_hz);
+            let allowed = (pl.max_yaw_rate_dps * dt + pl.heading_noise_margin_deg).to_radians();
+            let jump = wrap_pi(psi - prev.psi_unwrapped).abs();
+            if jump > allowed {
+                if !self.refused_in_a_row(sink.counters(), Check::Heading) {
+                    self.refuse(sink.counters(), Refusal::ImplausibleHeading, now_s, |cfg| {
+                        format!(
+                            "a heading {:.1}° from the last within {dt:.2} s (max_yaw_rate_dps = {})",
+                            jump.to_degrees(),
+                            cfg.plausibility.max_yaw_rate_dps
+                        )
+                    });
+                    return;
+                }
+                // Re-anchored: the unwrap goes on from here, the ψ estimate starts again.
+                sink.on_heading_reanchored();
+            } else {
+                self.passed(Check::Heading);
+            }
+        }
+        let unwrapped = match self.heading {
+            Some(prev) => prev.psi_unwrapped + wrap_pi(psi - prev.psi_unwrapped),
+            None => psi,
+        };
+        self.heading = Some(HeadingSample {
+            psi_unwrapped: unwrapped,
+            mono_s: now_s,
+            receiver_time_of_day: None,
+        });
+        sink.counters().headings += 1;
+    }
+
+    /// How old the heading is at a fix of time of day `fix_time_of_day_s`, s: by the monotonic
+    /// clock, and by the receivers' clock (the fix's time against the heading's epoch),
+    /// whichever is older. The second is what catches a replayed log, fed
+    /// faster than real time, reusing one old HDT for many later fixes.
+    fn heading_age_s(&self, h: &HeadingSample, fix_time_of_day_s: f64, now_s: f64) -> f64 {
+        let by_receiver = h.receiver_time_of_day.map_or(0.0, |at| {
+            let d = (fix_time_of_day_s - at).rem_euclid(86_400.0);
+            // A heading stamped "after" the fix (d near a day) is fresh, not a day old.
+            if d > 43_200.0 { 0.0 } else { d }
+        });
+        (now_s - h.mono_s).max(by_receiver)
+    }
+
+
+    fn on_fix(
+        &mut self,
+        time_of_day_s: f64,
+        time_ms: u32,
+        lat: f64,
+        lon: f64,
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) {
+        let [east, north, _] = self.local.to_local(lat, lon, self.cfg.site.height_m);
+        let off_site = east.hypot(north);
+        // NaN (an absurd latitude) is off the site too.
+        if off_site.is_nan() || off_site > self.cfg.plausibility.site_radius_m {
+            self.refuse(sink.counters(), Refusal::OutsideSite, now_s, |cfg| {
+                format!(
+                    "a fix at {lat:.5}, {lon:.5}: {:.0} m from the site (site_radius_m = {})",
+                    off_site, cfg.plausibility.site_radius_m
+                )
+            });
+            return;
+        }
+        // Judged before it is believed: the day clock takes the time in only once it is.
+        let t = self.day_clock.peek(time_of_day_s);
+        let mut resync = false;
+        if let Some((prev, _)) = self.last_fix {
+            // The shell's clock is monotonic; a caller's that is not cannot make a fix early.
+            let wall = (now_s - self.last_fix_mono_s.unwrap_or(now_s)).max(0.0);
+            let lead = t - prev - wall;
+            let verdict = if t == prev {
+                // A repeat is never a new time base (a frozen receiver must time out).
+                self.refuse(sink.counters(), Refusal::DuplicateOrOldFix, now_s, |_| {
+                    format!("a second fix at {time_of_day_s:.2} s of day")
+                });
+                return;
+            } else if t < prev {
+                Some(Refusal::DuplicateOrOldFix)
+            } else if lead > self.cfg.plausibility.max_fix_lead_s {
+                Some(Refusal::FutureFix)
+            } else {
+                None
+            };
+            match verdict {
+                Some(kind) => {
+                    if !self.refused_in_a_row(sink.counters(), Check::FixTime) {
+                        self.refuse(sink.counters(), kind, now_s, |cfg| {
+                            format!(
+                                "a fix at {t:.2} s after one at {prev:.2} s, {wall:.2} s of wall \
+                                 clock later (max_fix_lead_s = {})",
+                                cfg.plausibility.max_fix_lead_s
+                            )
+                        });
+                        return;
+                    }
+                    resync = true;
+                }
+                None => self.passed(Check::FixTime),
+            }
+        }
+        let Some(heading) = self.heading else {
+            self.refuse(sink.counters(), Refusal::NoHeading, now_s, |_| {
+                format!("a fix at {time_of_day_s:.2} s of day before any heading (HDT or THS)")
+            });
+            return;
+        };
+        let age_s = self.heading_age_s(&heading, time_of_day_s, now_s);
+        if age_s > self.cfg.fix_timeout_s {
+            // A stale heading is no heading: stay (or go) safe, answer nothing.
+            self.refuse(sink.counters(), Refusal::NoHeading, now_s, |cfg| {
+                format!(
+                    "a fix at {time_of_day_s:.2} s of day with a heading {age_s:.1} s old \
+                     (fix_timeout_s = {})",
+                    cfg.fix_timeout_s
+                )
+            });
+            return;
+        }
+        let psi_meas = heading.psi_unwrapped;
+        // The antenna sits at the lever arm from G: p_G = p_antenna − R(ψ) r.
+        let (s, c) = psi_meas.sin_cos();
+        let arm = Vector2::new(
+            c * self.lever_arm.x - s * self.lever_arm.y,
+            s * self.lever_arm.x + c * self.lever_arm.y,
+        );
+        let measured = Vector3::new(east - arm.x, north - arm.y, psi_meas);
+        // Only along a continuous track: after a break longer than fix_timeout_s there is no
+        // prediction worth gating with (the platform drifted as it would), so the fix is taken.
+        if let (false, Some(r), Some((prev, _))) = (resync, self.estimate, self.last_fix)
+            && t - prev <= self.cfg.fix_timeout_s
+        {
+            let predicted = r.0.xy() + r.1.xy() * (t - prev);
+            let miss = (measured.xy() - predicted).norm();
+            if miss > self.cfg.plausibility.position_gate_m {
+                if !self.refused_in_a_row(sink.counters(), Check::Position) {
+                    self.refuse(sink.counters(), Refusal::ImplausiblePosition, now_s, |cfg| {
+                        format!(
+                            "a fix {miss:.1} m from where the platform should be \
+                             (position_gate_m = {})",
+                            cfg.plausibility.position_gate_m
+                        )
+                    });
+                    return;
+                }
+                resync = true;
+            } else {
+                self.passed(Check::Position);
+            }
+        }
+        if resync {
+            // Believed again at one check: a new start for both position checks.
+            self.passed(Check::FixTime);
+            self.passed(Check::Position);
+        }
+        let t = self.day_clock.unwrap(time_of_day_s);
+        let dt = self.last_fix.map(|(prev, _)| t - prev);
+        let gap = dt.is_none_or(|d| d > self.cfg.gap_s);
+        let start = if resync {
+            Start::Resync
+        } else if gap {
+            if let Some(d) = dt {
+                sink.counters().gaps += 1;
+                tracing::warn!("fix gap of {d:.2} s: differentiator reset");
+            }
+            Start::AfterGap
+        } else {
+            Start::Continuing
+        };
+        self.last_fix = Some((t, time_ms));
+        self.last_fix_mono_s = Some(now_s);
+        sink.counters().fixes += 1;
+        let fix = Measurement {
+            time_of_day_s,
+            time_ms,
+            t_s: t,
+            lat_deg: lat,
+            lon_deg: lon,
+            measured,
+            dt_s: dt,
+            start,
+        };
+        self.estimate = Some(sink.on_measurement(&fix, now_s));
+    }
+}

@@ -1,0 +1,154 @@
+//! What goes on the jets line for each command: the rig's postcard frame, or the ADAM-4024
+//! modules' channel writes with the host's reply bookkeeping; one [`JetsLine`] variant per
+//! format.
+//!
+//! A format to come (an NMEA TRC thruster-control sentence, Modbus registers) is one more
+//! [`JetsLine`] variant here, its arm in each `match` below, and its case in [`JetsWriter::new`]:
+//! the loop hands every format the same [`JetCommandFrame`] and reads the same counters.
+
+use platform::Geometry;
+use protocol::JetCommandFrame;
+use protocol::adam4024::{Adam4024Host, JetSignals};
+use protocol::frame::FrameKey;
+
+use crate::config::{ControllerConfig, JetsFormat};
+use crate::control_loop::Counters;
+
+/// The jets line's format and its state.
+pub enum JetsLine {
+    /// One postcard + CRC frame per command, tagged with the key when there is one (frame
+    /// version 2).
+    Frame {
+        /// The key every frame is tagged with, if any.
+        key: Option<FrameKey>,
+    },
+    /// The paper's bench: ADAM-4024 analog outputs on RS-485, one write per channel.
+    Adam4024 {
+        /// The modules' host side: the writes in flight and how they were answered.
+        host: Box<Adam4024Host>,
+        /// Idle thrust on each jet's emergency azimuth: the modules' emergency-stop values,
+        /// written in their set-up before the first command.
+        idle: JetSignals,
+    },
+}
+
+/// Turns each jet command into the bytes of the configured format, kept until taken.
+pub struct JetsWriter {
+    /// The format in use.
+    pub line: JetsLine,
+    out: Vec<u8>,
+}
+
+impl JetsWriter {
+    /// The writer `cfg.jets_format` asks for; `idle_thrust_n` and `geometry` give the ADAM
+    /// modules' emergency values.
+    pub fn new(cfg: &ControllerConfig, geometry: &Geometry, idle_thrust_n: f64) -> Self {
+        let line = match cfg.jets_format {
+            JetsFormat::Frame => JetsLine::Frame { key: None },
+            JetsFormat::Adam4024 => {
+                // Radially out from the centre: three idle jets then cancel (see `[adam4024]`).
+                let outward: [f64; 3] = std::array::from_fn(|i| {
+                    let p = geometry.cylinder_positions[i];
+                    p.y.atan2(p.x)
+                });
+                JetsLine::Adam4024 {
+                    host: Box::new(Adam4024Host::new(&cfg.adam4024)),
+                    idle: JetSignals {
+                        thrust_n: [idle_thrust_n; 3],
+                        azimuth_rad: cfg
+                            .adam4024
+                            .emergency_azimuth_deg
+                            .map_or(outward, |d| d.map(f64::to_radians)),
+                    },
+                }
+            }
+        };
+        Self {
+            line,
+            out: Vec::with_capacity(256),
+        }
+    }
+
+    /// Tags every frame from now on with `key`, or not (`None`). Formats without frames
+    /// ignore it.
+    pub fn set_frame_key(&mut self, new_key: Option<FrameKey>) {
+        if let JetsLine::Frame { key } = &mut self.line {
+            *key = new_key;
+        }
+    }
+
+    /// Writes one command at monotonic time `now_s` (the ADAM modules' set-up first, while
+    /// nothing has been written to them), and brings the jets counters up to date.
+    pub fn write(&mut self, frame: &JetCommandFrame, now_s: f64, counters: &mut Counters) {
+        match &mut self.line {
+            JetsLine::Frame { key } => frame.encode_keyed_into(key.as_ref(), &mut self.out),
+            JetsLine::Adam4024 { host, idle } => {
+                if host.counters.commands == 0 {
+                    host.setup(idle, now_s, &mut self.out);
+                }
+                let jets = JetSignals {
+                    thrust_n: frame.thrust_n,
+                    azimuth_rad: frame.azimuth_rad,
+                };
+                host.write(&jets, now_s, &mut self.out);
+                self.sync_counters(counters);
+            }
+        }
+    }
+
+    /// Replies read back from the jets line at `now_s`; returns the commands refused, each
+    /// with its reply. A format that is not answered returns none. The caller counts the
+    /// refusals, then [`Self::sync_counters`].
+    pub fn on_replies(&mut self, bytes: &[u8], now_s: f64) -> Vec<(String, String)> {
+        match &mut self.line {
+            JetsLine::Frame { .. } => Vec::new(),
+            JetsLine::Adam4024 { host, .. } => host.on_replies(bytes, now_s),
+        }
+    }
+
+    /// Counts the commands left unanswered past their reply timeout at `now_s`.
+    pub fn expire(&mut self, now_s: f64, counters: &mut Counters) {
+        if let JetsLine::Adam4024 { host, .. } = &mut self.line
+            && host.expire(now_s) > 0
+        {
+            self.sync_counters(counters);
+        }
+    }
+
+    /// Whether the line answers (its replies are to be read and fed to [`Self::on_replies`]).
+    pub fn answers(&self) -> bool {
+        matches!(self.line, JetsLine::Adam4024 { .. })
+    }
+
+    /// The bytes written and not yet taken.
+    pub fn take(&mut self) -> Vec<u8> {
+        std::mem::take(&mut self.out)
+    }
+
+    /// Appends the bytes written to `buf` and clears them (no allocation on the hot path).
+    pub fn drain_into(&mut self, buf: &mut Vec<u8>) {
+        buf.extend_from_slice(&self.out);
+        self.out.clear();
+    }
+
+    /// The modules' counters into the loop's (theirs are the count), warning as the unanswered
+    /// ones double.
+    pub fn sync_counters(&self, counters: &mut Counters) {
+        if let JetsLine::Adam4024 { host, .. } = &self.line {
+            let c = host.counters;
+            let timed_out = c.timeouts > counters.jets_timeouts;
+            counters.jets_commands = c.commands;
+            counters.jets_acknowledged = c.acknowledged;
+            counters.jets_refused = c.refused;
+            counters.jets_timeouts = c.timeouts;
+            counters.jets_unexpected_replies = c.unexpected;
+            if timed_out && c.timeouts.is_power_of_two() {
+                tracing::warn!(
+                    "{} command(s) to the jets' modules unanswered within {} s (a wrong checksum, a dead module or a cut line)",
+                    c.timeouts,
+                    host.config().reply_timeout_s
+                );
+            }
+        }
+    }
+}
