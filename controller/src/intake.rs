@@ -10,7 +10,7 @@ use platform::wrap_pi;
 use protocol::LocalFrame;
 use protocol::address::Carries;
 use protocol::gpsd::{GpsdDecoder, GpsdReport};
-use protocol::nmea::{DayClock, LineFramer, Sentence, parse_sentence_with_limit};
+use protocol::nmea::{DayClock, LineFramer, NmeaError, Sentence, parse_sentence_with_limit};
 
 use crate::config::{ControllerConfig, PositionSentence};
 use crate::control_loop::{Counters, Input, SafeReason};
@@ -75,7 +75,6 @@ pub trait MeasurementSink {
     fn on_heading_reanchored(&mut self);
 }
 
-
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct HeadingSample {
     psi_unwrapped: f64,
@@ -102,7 +101,6 @@ fn quoted(line: &[u8]) -> String {
     format!("{text:?}")
 }
 
-
 /// The plausibility checks that count their refusals in a row (see [`Plausibility`]).
 ///
 /// [`Plausibility`]: crate::config::Plausibility
@@ -112,9 +110,6 @@ enum Check {
     Position,
     Heading,
 }
-
-
-
 
 /// The intake stage's state: the framers, the receivers' clocks, the last heading, and the
 /// plausibility checks' memory.
@@ -194,7 +189,13 @@ impl Intake {
     }
 
     /// Feeds bytes from one input, received at monotonic time `now_s`.
-    pub fn on_bytes(&mut self, input: Input, bytes: &[u8], now_s: f64, sink: &mut dyn MeasurementSink) {
+    pub fn on_bytes(
+        &mut self,
+        input: Input,
+        bytes: &[u8],
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) {
         self.started_s.get_or_insert(now_s);
         let idx = input as usize;
         let mut framer = std::mem::take(&mut self.framers[idx]);
@@ -221,7 +222,13 @@ impl Intake {
 
     /// Feeds gpsd's JSON reports (a `gpsd://` link): TPV as fixes, ATT as headings, judged
     /// by the same rules as the sentences (its status as a GGA quality, the heading's age).
-    pub fn on_gpsd_bytes(&mut self, input: Input, bytes: &[u8], now_s: f64, sink: &mut dyn MeasurementSink) {
+    pub fn on_gpsd_bytes(
+        &mut self,
+        input: Input,
+        bytes: &[u8],
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) {
         self.started_s.get_or_insert(now_s);
         let idx = input as usize;
         let mut decoder = std::mem::take(&mut self.gpsd[idx]);
@@ -238,7 +245,9 @@ impl Intake {
     ) {
         sink.counters().sentences += 1;
         match report {
-            Err(e) => self.refuse(sink.counters(), Refusal::Malformed, now_s, |_| format!("gpsd: {e}")),
+            Err(e) => self.refuse(sink.counters(), Refusal::Malformed, now_s, |_| {
+                format!("gpsd: {e}")
+            }),
             Ok(GpsdReport::Heading(h)) => self.on_heading(h, now_s, sink),
             Ok(GpsdReport::Fix(f)) if input == Input::Position => {
                 self.note_receiver_time(Some(protocol::nmea::TimeOfDay(f.time_of_day_s)));
@@ -272,16 +281,18 @@ impl Intake {
         }
         match parsed {
             Err(e @ (NmeaError::ChecksumMismatch { .. } | NmeaError::MissingChecksum)) => self
-                .refuse(Refusal::BadChecksum, now_s, |_| {
+                .refuse(sink.counters(), Refusal::BadChecksum, now_s, |_| {
                     format!("{e}: {}", quoted(line))
                 }),
-            Err(e @ NmeaError::TooLong { .. }) => self.refuse(sink.counters(), Refusal::TooLong, now_s, |cfg| {
-                format!(
-                    "{e} of {} (max_sentence_chars, strict_nmea): {}",
-                    cfg.sentence_limit(),
-                    quoted(line)
-                )
-            }),
+            Err(e @ NmeaError::TooLong { .. }) => {
+                self.refuse(sink.counters(), Refusal::TooLong, now_s, |cfg| {
+                    format!(
+                        "{e} of {} (max_sentence_chars, strict_nmea): {}",
+                        cfg.sentence_limit(),
+                        quoted(line)
+                    )
+                })
+            }
             Err(e) => self.refuse(sink.counters(), Refusal::Malformed, now_s, |_| {
                 format!("{e}: {}", quoted(line))
             }),
@@ -467,7 +478,6 @@ impl Intake {
         (now_s - h.mono_s).max(by_receiver)
     }
 
-
     fn on_fix(
         &mut self,
         time_of_day_s: f64,
@@ -561,13 +571,18 @@ impl Intake {
             let miss = (measured.xy() - predicted).norm();
             if miss > self.cfg.plausibility.position_gate_m {
                 if !self.refused_in_a_row(sink.counters(), Check::Position) {
-                    self.refuse(sink.counters(), Refusal::ImplausiblePosition, now_s, |cfg| {
-                        format!(
-                            "a fix {miss:.1} m from where the platform should be \
+                    self.refuse(
+                        sink.counters(),
+                        Refusal::ImplausiblePosition,
+                        now_s,
+                        |cfg| {
+                            format!(
+                                "a fix {miss:.1} m from where the platform should be \
                              (position_gate_m = {})",
-                            cfg.plausibility.position_gate_m
-                        )
-                    });
+                                cfg.plausibility.position_gate_m
+                            )
+                        },
+                    );
                     return;
                 }
                 resync = true;
@@ -608,5 +623,175 @@ impl Intake {
             start,
         };
         self.estimate = Some(sink.on_measurement(&fix, now_s));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
+
+    use super::*;
+
+    /// Collects what the intake hands on; its estimate is the measurement itself.
+    #[derive(Default)]
+    struct Collect {
+        counters: Counters,
+        fixes: Vec<Measurement>,
+        reanchored: u32,
+    }
+
+    impl MeasurementSink for Collect {
+        fn counters(&mut self) -> &mut Counters {
+            &mut self.counters
+        }
+        fn on_measurement(&mut self, fix: &Measurement, _: f64) -> (Vector3<f64>, Vector3<f64>) {
+            self.fixes.push(*fix);
+            (fix.measured, Vector3::zeros())
+        }
+        fn on_heading_reanchored(&mut self) {
+            self.reanchored += 1;
+        }
+    }
+
+    fn gga(cfg: &ControllerConfig, t: f64, x: f64, y: f64, quality: u8) -> String {
+        let (lat, lon, _) =
+            LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0).to_geodetic(x, y, 0.0);
+        write_gga(
+            "GN",
+            &GgaFields {
+                time: TimeOfDay(t),
+                lat_deg: lat,
+                lon_deg: lon,
+                quality,
+                satellites: 10,
+                hdop: 0.9,
+                altitude_m: 0.0,
+                geoid_separation_m: 0.0,
+            },
+        )
+    }
+
+    fn feed(intake: &mut Intake, sink: &mut Collect, text: &str, now_s: f64) {
+        intake.on_bytes(Input::Position, text.as_bytes(), now_s, sink);
+    }
+
+    #[test]
+    fn a_good_gga_and_hdt_pair_is_a_measurement_of_g() {
+        let cfg = ControllerConfig::default();
+        let mut intake = Intake::new(&cfg);
+        let mut sink = Collect::default();
+        let text = write_hdt("GP", 30.0) + &gga(&cfg, 43_200.2, 12.0, -7.0, 4);
+        feed(&mut intake, &mut sink, &text, 1.0);
+        assert_eq!(sink.fixes.len(), 1, "{:?}", sink.counters);
+        let m = sink.fixes[0];
+        assert_eq!(
+            (m.time_ms, m.start, m.dt_s),
+            (43_200_200, Start::AfterGap, None)
+        );
+        // ψ counter-clockwise from east: a true heading of 30° is 60°.
+        assert!((m.measured.z - 60f64.to_radians()).abs() < 1e-12);
+        // G is the antenna less the lever arm turned by ψ.
+        let (s, c) = m.measured.z.sin_cos();
+        let (ax, ay) = (cfg.antenna.x_m, cfg.antenna.y_m);
+        assert!((m.measured.x - (12.0 - (c * ax - s * ay))).abs() < 1e-3);
+        assert!((m.measured.y - (-7.0 - (s * ax + c * ay))).abs() < 1e-3);
+        assert_eq!((sink.counters.fixes, sink.counters.headings), (1, 1));
+        // The next epoch continues the track, 0.2 s on.
+        let text = write_hdt("GP", 30.0) + &gga(&cfg, 43_200.4, 12.0, -7.0, 4);
+        feed(&mut intake, &mut sink, &text, 1.2);
+        let m = sink.fixes[1];
+        assert_eq!(m.start, Start::Continuing);
+        assert!((m.dt_s.unwrap() - 0.2).abs() < 1e-9 && (m.law_dt_s() - 0.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn each_refusal_is_counted_by_its_kind_and_hands_nothing_on() {
+        let cfg = ControllerConfig::default();
+        let mut intake = Intake::new(&cfg);
+        let mut sink = Collect::default();
+        // A fix before any heading.
+        feed(
+            &mut intake,
+            &mut sink,
+            &gga(&cfg, 43_200.0, 0.0, 0.0, 4),
+            0.0,
+        );
+        assert_eq!(sink.counters.no_heading, 1);
+        // A corrupted checksum.
+        let bad = gga(&cfg, 43_200.2, 0.0, 0.0, 4).replacen("GNGGA", "GNGGB", 1);
+        feed(&mut intake, &mut sink, &bad, 0.2);
+        assert_eq!(sink.counters.bad_checksum, 1);
+        feed(&mut intake, &mut sink, &write_hdt("GP", 90.0), 0.3);
+        // No fix (quality 0), and a quality not steered by (6 is not in the default list).
+        feed(
+            &mut intake,
+            &mut sink,
+            &gga(&cfg, 43_200.4, 0.0, 0.0, 0),
+            0.4,
+        );
+        assert_eq!(sink.counters.no_fix, 1);
+        feed(
+            &mut intake,
+            &mut sink,
+            &gga(&cfg, 43_200.6, 0.0, 0.0, 6),
+            0.6,
+        );
+        assert_eq!(sink.counters.refused_quality, 1);
+        // Off the site.
+        let far = cfg.plausibility.site_radius_m + 1000.0;
+        feed(
+            &mut intake,
+            &mut sink,
+            &gga(&cfg, 43_200.8, far, 0.0, 4),
+            0.8,
+        );
+        assert_eq!(sink.counters.outside_site, 1);
+        assert!(sink.fixes.is_empty());
+        // One taken, then the same time again, then one 40 m from where it should be.
+        feed(
+            &mut intake,
+            &mut sink,
+            &gga(&cfg, 43_201.0, 0.0, 0.0, 4),
+            1.0,
+        );
+        feed(
+            &mut intake,
+            &mut sink,
+            &gga(&cfg, 43_201.0, 0.0, 0.0, 4),
+            1.1,
+        );
+        assert_eq!(sink.counters.duplicate_or_old_fix, 1);
+        feed(
+            &mut intake,
+            &mut sink,
+            &gga(&cfg, 43_201.2, 40.0, 0.0, 4),
+            1.2,
+        );
+        assert_eq!(sink.counters.implausible_position, 1);
+        // A dual-antenna flip: 180° within one fix interval.
+        feed(&mut intake, &mut sink, &write_hdt("GP", 270.0), 1.3);
+        assert_eq!(sink.counters.implausible_heading, 1);
+        assert_eq!(sink.fixes.len(), 1);
+        assert_eq!((sink.counters.fixes, sink.counters.resyncs), (1, 0));
+    }
+
+    #[test]
+    fn a_heading_kept_against_the_rule_is_re_anchored_and_said() {
+        let cfg = ControllerConfig::default();
+        let mut intake = Intake::new(&cfg);
+        let mut sink = Collect::default();
+        feed(&mut intake, &mut sink, &write_hdt("GP", 90.0), 0.0);
+        let runs = cfg.plausibility.resync_after;
+        for k in 1..=runs {
+            feed(
+                &mut intake,
+                &mut sink,
+                &write_hdt("GP", 270.0),
+                0.2 * f64::from(k),
+            );
+        }
+        // resync_after − 1 refused, the last believed: the heading's estimate restarts.
+        assert_eq!(sink.counters.implausible_heading, u64::from(runs - 1));
+        assert_eq!((sink.counters.resyncs, sink.reanchored), (1, 1));
     }
 }

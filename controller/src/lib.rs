@@ -14,6 +14,7 @@ pub mod config;
 pub mod control_loop;
 pub mod control_step;
 pub mod estimator;
+pub mod intake;
 pub mod jets_writer;
 pub mod law;
 pub mod loop_analysis;
