@@ -21,14 +21,21 @@ use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
 use platform::{AllocationMatrix, Geometry, allocation_matrix};
 
+/// The allocation of §4.2 for one platform: J of (7a) and its pseudo-inverse J⁺ (23), the jets'
+/// limits, and the idle floor's null-space pattern.
 #[derive(Debug, Clone)]
 pub struct Allocator {
+    /// J of (7a): body force and torque from the six jet-force components.
     pub j: AllocationMatrix,
+    /// J⁺ = Jᵀ(JJᵀ)⁻¹ of (23): the minimum-norm jet forces for a demand.
     pub j_pinv: SMatrix<f64, 6, 3>,
     /// The radial null-space pattern, one 2-vector (f sin φ, f cos φ) per jet.
     radial: [Vector2<f64>; 3],
+    /// Each jet's idle thrust (its diesel at 400 rpm), N: the floor no jet is told to go under.
     pub idle_thrust_n: f64,
+    /// Each jet's maximum thrust, N: the ceiling of the saturation policy.
     pub max_thrust_n: f64,
+    /// Whether the idle floor is met through the null space of J (off: plain minimum norm).
     pub idle_null_space: bool,
     /// A jet lost: it is given no thrust, and the others meet the demand alone.
     pub failed_jet: Option<usize>,
@@ -37,8 +44,11 @@ pub struct Allocator {
 /// The allocation of one demand.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Allocation {
+    /// Each jet's thrust f_i of (24), N (jets A, B, C).
     pub thrust_n: [f64; 3],
+    /// Each jet's azimuth φ_i of (24), rad.
     pub azimuth_rad: [f64; 3],
+    /// The demand q_c allocated (body force x, y, N, and torque, N m).
     pub demanded: Vector3<f64>,
     /// J·f of the thrusts and azimuths returned, with every thrust at least idle.
     pub achieved: Vector3<f64>,
@@ -53,12 +63,15 @@ pub struct Allocation {
 /// The sign of the idle floor's radial lift.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum IdleSide {
+    /// The lift pushes each jet outward, from G through its cylinder.
     #[default]
     Outward,
+    /// The lift pushes each jet inward, toward G.
     Inward,
 }
 
 impl IdleSide {
+    /// The opposite side.
     pub fn other(self) -> Self {
         match self {
             Self::Outward => Self::Inward,
@@ -68,6 +81,7 @@ impl IdleSide {
 }
 
 impl Allocation {
+    /// Whether the demand was scaled down to bring every jet within its maximum (s < 1).
     pub fn saturated(&self) -> bool {
         self.scale < 1.0
     }
@@ -96,6 +110,8 @@ impl Allocator {
         Ok((geometry, allocator))
     }
 
+    /// The allocator for `geometry`'s J with the jets' idle and maximum thrust; `idle_null_space`
+    /// keeps every jet at or above idle through the null space of J.
     pub fn new(
         geometry: &Geometry,
         idle_thrust_n: f64,

@@ -9,18 +9,26 @@ use thiserror::Error;
 use platform::{JetParams, PlatformParams};
 pub use protocol::Site;
 
+/// Why a controller configuration could not be had.
 #[derive(Debug, Error)]
 pub enum ConfigError {
+    /// The file could not be read.
     #[error("cannot read controller config {path}: {source}")]
     Io {
+        /// The file's path.
         path: String,
+        /// What reading it said.
         source: std::io::Error,
     },
+    /// The file is not a valid controller configuration (TOML, or its fields).
     #[error("controller config {path}: {source}")]
     Parse {
+        /// The file's path.
         path: String,
+        /// What the TOML parser said.
         source: toml::de::Error,
     },
+    /// A value out of its range, or values that contradict each other.
     #[error("controller config: {0}")]
     Invalid(String),
 }
@@ -32,7 +40,9 @@ pub use platform::StationPose as Target;
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LeverArm {
+    /// Forward of the CM (x of {B}), m.
     pub x_m: f64,
+    /// Sideways of the CM (y of {B}), m.
     pub y_m: f64,
 }
 
@@ -49,6 +59,7 @@ pub enum EstimatorKind {
 }
 
 impl EstimatorKind {
+    /// Its name in configurations and reports (`none`, `butterworth`, `kalman`).
     pub fn name(self) -> &'static str {
         match self {
             Self::None => "none",
@@ -130,13 +141,17 @@ impl Default for KalmanConfig {
     }
 }
 
+/// The estimator between the receivers and the law (`[estimator]`), and its tuning.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
+    /// Which estimator (the Kalman filter by default).
     pub kind: EstimatorKind,
     /// The fix rate the estimators are designed for (the receivers' 5 Hz).
     pub fix_rate_hz: f64,
+    /// §6.1's Butterworth, when `kind = "butterworth"`.
     pub butterworth: ButterworthConfig,
+    /// The Kalman filter's tuning, when `kind = "kalman"`.
     pub kalman: KalmanConfig,
 }
 
@@ -214,6 +229,7 @@ impl Default for Plausibility {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FailedJet {
+    /// The jet lost (A, B or C).
     pub jet: platform::Jet,
     /// The receivers' time from which it is lost, s after midnight of the first fix's day (UTC
     /// time of day, and beyond it across midnight); 0: lost from the start.
@@ -234,6 +250,7 @@ pub enum AllocationKind {
 }
 
 impl AllocationKind {
+    /// Its name in configurations and reports (`pinv`, `qp`).
     pub fn name(self) -> &'static str {
         match self {
             Self::Pinv => "pinv",
@@ -259,12 +276,17 @@ pub use protocol::adam4024::JetsFormat;
 /// Which sentence is the position fix (one command frame per such fix).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum PositionSentence {
+    /// GGA: time, position and fix quality.
     #[serde(rename = "GGA")]
     Gga,
+    /// RMC: time, position, date and mode (its mode judged as a GGA quality).
     #[serde(rename = "RMC")]
     Rmc,
 }
 
+/// The controller's whole configuration (its TOML file): the law's ω_n (22), the sentences
+/// steered by and their plausibility, the estimator, the allocation, the jets line, and the
+/// controller's own nominal model of the platform and its jets.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControllerConfig {
@@ -285,6 +307,7 @@ pub struct ControllerConfig {
     /// `position_sentence = "RMC"` the RMC's mode is judged by the same list (A 1, D 2, P 3,
     /// R 4, F 5, E 6, M 7, S 8).
     pub accepted_gga_qualities: Vec<u8>,
+    /// Which sentence is the position fix (GGA by default).
     pub position_sentence: PositionSentence,
     /// Add (19)'s −M Rᵀ Ṙ Rᵀ ẋ term as the paper writes it. Off by default: for the plant's
     /// rigid-body equations, which keep the transport term (3) leaves out, that term is already
@@ -303,14 +326,22 @@ pub struct ControllerConfig {
     pub failed_jet: Option<FailedJet>,
     /// `pinv` (the paper's (23), the default) or `qp`.
     pub allocation: AllocationKind,
+    /// The ADAM-4024 modules' channels and scaling, with `jets_format = "adam4024"`.
     pub adam4024: protocol::adam4024::Adam4024Config,
+    /// The site's origin (latitude, longitude, height): the local frame {I} fixes are taken to.
     pub site: Site,
+    /// The station to keep, η_d in {I}.
     pub target: Target,
+    /// Where the GPS antenna sits relative to the CM, in {B}: its lever arm r.
     pub antenna: LeverArm,
+    /// The estimator turning fixes into the pose and rate the law feeds back.
     pub estimator: EstimatorConfig,
+    /// The rules a fix or heading is judged by before it is believed.
     pub plausibility: Plausibility,
     /// The controller's own nominal platform model.
     pub model: PlatformParams,
+    /// The controller's model of its jets (limits, lags): the allocation's limits, the Kalman
+    /// filter's thrust lag and the analysis's jet dynamics.
     pub jets: JetParams,
 }
 
@@ -353,6 +384,7 @@ impl ControllerConfig {
         }
     }
 
+    /// Parses and validates a configuration; `path` names it in errors.
     pub fn from_toml_str(text: &str, path: &str) -> Result<Self, ConfigError> {
         let c: Self = toml::from_str(text).map_err(|source| ConfigError::Parse {
             path: path.into(),
@@ -362,6 +394,7 @@ impl ControllerConfig {
         Ok(c)
     }
 
+    /// Reads, parses and validates the configuration file at `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let shown = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
@@ -371,6 +404,7 @@ impl ControllerConfig {
         Self::from_toml_str(&text, &shown)
     }
 
+    /// Checks every value is in its range and the values agree with each other.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let pos = |name: &str, v: f64| {
             if v.is_finite() && v > 0.0 {

@@ -25,7 +25,9 @@ use crate::refusals::Refusal;
 /// Which input a chunk of bytes came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Input {
+    /// The position link (GGA or RMC, or gpsd's TPV); it may carry the headings too.
     Position,
+    /// The heading link (HDT or THS, or gpsd's ATT), when the heading has its own.
     Heading,
 }
 
@@ -33,8 +35,11 @@ pub enum Input {
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct Counters {
+    /// Sentences (and gpsd reports) read, whatever became of them.
     pub sentences: u64,
+    /// Sentences with a wrong or missing checksum.
     pub bad_checksum: u64,
+    /// Sentences longer than `max_sentence_chars` (82 with `strict_nmea`).
     pub too_long: u64,
     /// Taken, but longer than NMEA 0183's 82 characters (high-precision receivers).
     pub longer_than_82: u64,
@@ -43,9 +48,13 @@ pub struct Counters {
     /// Fixes that came with no heading, or one older than `fix_timeout_s` (by the monotonic
     /// clock, or by the receivers' own time: see [`crate::intake`]).
     pub no_heading: u64,
+    /// Sentences (or gpsd reports) that could not be parsed.
     pub malformed: u64,
+    /// Well-formed sentences the controller does not steer by (GSV, VTG…).
     pub other_sentences: u64,
+    /// Position reports saying there is no fix, and heading sentences with no valid heading.
     pub no_fix: u64,
+    /// Fixes at the time of the last one or before it.
     pub duplicate_or_old_fix: u64,
     /// Fixes dated too far after the last one (`plausibility.max_fix_lead_s`).
     pub future_fix: u64,
@@ -58,19 +67,30 @@ pub struct Counters {
     /// Times a run of such refusals was ended by believing the receiver again: the time base,
     /// the position or the heading re-anchored and the estimator restarted.
     pub resyncs: u64,
+    /// Fix intervals longer than `gap_s`: the estimator reset.
     pub gaps: u64,
+    /// Fixes believed: each answered with one command.
     pub fixes: u64,
+    /// Headings taken.
     pub headings: u64,
+    /// Commands written (the active ones and the safe state's).
     pub frames: u64,
+    /// Times the safe state was entered (no fix or no heading for `fix_timeout_s`).
     pub safe_state_entries: u64,
+    /// Fixes whose demand was scaled down to the jets' maximum.
     pub saturated: u64,
+    /// Bytes outside any sentence line (binary protocols, line noise).
     pub bytes_skipped: u64,
     /// With `jets_format = "adam4024"`: commands written to the modules, and how they were
     /// answered (`>`/`!`, `?AA`, nothing within `reply_timeout_s`, a reply matching nothing).
     pub jets_commands: u64,
+    /// Commands the modules acknowledged.
     pub jets_acknowledged: u64,
+    /// Commands the modules refused (`?AA`).
     pub jets_refused: u64,
+    /// Commands not answered within `reply_timeout_s`.
     pub jets_timeouts: u64,
+    /// Replies that matched no command, or failed their checksum.
     pub jets_unexpected_replies: u64,
     /// The controller process's peak resident memory, MB (filled by its shell at the end).
     pub peak_rss_mb: Option<f64>,
@@ -106,20 +126,28 @@ impl Counters {
 /// One fix's worth of controller internals, for the log.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FixRecord {
+    /// The fix's time on the fixes' unwrapped clock, s.
     pub fix_time_s: f64,
     /// The fix as received (the antenna's, before the lever arm), degrees.
     pub lat_deg: f64,
+    /// The fix's longitude as received, degrees.
     pub lon_deg: f64,
+    /// The measured pose of G (x, y in {I}, m; unwrapped ψ, rad).
     pub measured: Vector3<f64>,
+    /// The estimated pose η the law fed back.
     pub filtered: Vector3<f64>,
+    /// The estimated pose rate η̇ the law fed back.
     pub rate: Vector3<f64>,
+    /// The jets' thrusts and azimuths commanded, with the demand and what they achieve.
     pub allocation: Allocation,
 }
 
 /// Safe-state reasons.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SafeReason {
+    /// No valid fix for `fix_timeout_s`.
     NoFix,
+    /// No valid heading for `fix_timeout_s` (fixes without one are not answered).
     NoHeading,
 }
 
@@ -245,11 +273,11 @@ impl ControlLoop {
 
     /// Feeds bytes from one input, received at monotonic time `now_s`.
     pub fn on_bytes(&mut self, input: Input, bytes: &[u8], now_s: f64) {
-        let (intake, mut answer) = self.split();
-        intake.on_bytes(input, bytes, now_s, &mut answer);
+        self.on_input(input, Carries::Bytes, bytes, now_s);
     }
 
-    /// Feeds bytes of what the link carries: NMEA, or gpsd's JSON reports.
+    /// Feeds bytes of what the link carries: NMEA, or gpsd's JSON reports. Stage 1, the
+    /// intake, hands each fix it believes on to the stages after it, in the order received.
     pub fn on_input(&mut self, input: Input, carries: Carries, bytes: &[u8], now_s: f64) {
         let (intake, mut answer) = self.split();
         intake.on_input(input, carries, bytes, now_s, &mut answer);
@@ -258,8 +286,7 @@ impl ControlLoop {
     /// Feeds gpsd's JSON reports (a `gpsd://` link): TPV as fixes, ATT as headings, judged
     /// by the same rules as the sentences (its status as a GGA quality, the heading's age).
     pub fn on_gpsd_bytes(&mut self, input: Input, bytes: &[u8], now_s: f64) {
-        let (intake, mut answer) = self.split();
-        intake.on_gpsd_bytes(input, bytes, now_s, &mut answer);
+        self.on_input(input, Carries::GpsdJson, bytes, now_s);
     }
 
     /// Monotonic watchdog: call periodically (the shell does, at 10 Hz). Enters the safe state

@@ -122,33 +122,17 @@ mod tests {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicUsize, Ordering};
 
-    use protocol::LocalFrame;
-    use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
+    use protocol::nmea::write_hdt;
 
     use super::*;
     use crate::allocation::{Allocator, IdleSide};
+    use crate::intake::tests::gga;
     use crate::pose_estimator::{self, PerAxis};
     use crate::{ControlLoop, Input};
 
     /// One epoch of a receiver pair: HDT then GGA at time of day `t`, G at (x, y) m.
     fn epoch(core: &mut ControlLoop, t: f64, x: f64, y: f64, heading_deg: f64) {
-        let cfg = core.config();
-        let (lat, lon, _) =
-            LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0).to_geodetic(x, y, 0.0);
-        let mut s = write_hdt("GP", heading_deg);
-        s.push_str(&write_gga(
-            "GN",
-            &GgaFields {
-                time: TimeOfDay(t),
-                lat_deg: lat,
-                lon_deg: lon,
-                quality: 4,
-                satellites: 10,
-                hdop: 0.9,
-                altitude_m: 0.0,
-                geoid_separation_m: 0.0,
-            },
-        ));
+        let s = write_hdt("GP", heading_deg) + &gga(core.config(), t, x, y, 4);
         core.on_bytes(Input::Position, s.as_bytes(), t - 43_000.0);
     }
 

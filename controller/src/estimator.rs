@@ -45,6 +45,8 @@ pub struct KalmanAxis {
 }
 
 impl KalmanAxis {
+    /// A filter with process-noise densities `q_accel` (white acceleration) and `q_bias` (the
+    /// bias's random walk), measurement variance `r`, and the jets' first-order lag.
     pub fn new(q_accel: f64, q_bias: f64, r: f64, actuator_lag_s: f64) -> Self {
         Self {
             x: [0.0; 3],
@@ -215,10 +217,12 @@ impl KalmanAxis {
 pub enum AxisEstimator {
     /// `none` is a Butterworth of order 0: the differencing of the fixes.
     Differencing(Channel),
+    /// The Kalman filter on position, velocity and acceleration bias.
     Kalman(KalmanAxis),
 }
 
 impl AxisEstimator {
+    /// Feeds a fix's value `y` at `t_s`; returns (estimate, rate).
     pub fn update(&mut self, t_s: f64, y: f64) -> (f64, f64) {
         match self {
             Self::Differencing(c) => c.update(t_s, y),
@@ -226,6 +230,7 @@ impl AxisEstimator {
         }
     }
 
+    /// After a gap of fixes (see [`KalmanAxis::reset`], [`Channel::reset`]).
     pub fn reset(&mut self) {
         match self {
             Self::Differencing(c) => c.reset(),

@@ -188,24 +188,9 @@ impl Intake {
         protocol::nmea::Date::unix_ns_near(self.rmc_date, time_of_day_s)
     }
 
-    /// Feeds bytes from one input, received at monotonic time `now_s`.
-    pub fn on_bytes(
-        &mut self,
-        input: Input,
-        bytes: &[u8],
-        now_s: f64,
-        sink: &mut dyn MeasurementSink,
-    ) {
-        self.started_s.get_or_insert(now_s);
-        let idx = input as usize;
-        let mut framer = std::mem::take(&mut self.framers[idx]);
-        let before = framer.stats.bytes_skipped;
-        framer.push(bytes, |line| self.on_line(input, line, now_s, sink));
-        sink.counters().bytes_skipped += framer.stats.bytes_skipped - before;
-        self.framers[idx] = framer;
-    }
-
-    /// Feeds bytes of what the link carries: NMEA, or gpsd's JSON reports.
+    /// Feeds bytes from one input, received at monotonic time `now_s`, of what the link
+    /// carries: NMEA sentences, or gpsd's JSON reports (TPV as fixes, ATT as headings, judged
+    /// by the same rules as the sentences: its status as a GGA quality, the heading's age).
     pub fn on_input(
         &mut self,
         input: Input,
@@ -214,26 +199,22 @@ impl Intake {
         now_s: f64,
         sink: &mut dyn MeasurementSink,
     ) {
-        match carries {
-            Carries::Bytes => self.on_bytes(input, bytes, now_s, sink),
-            Carries::GpsdJson => self.on_gpsd_bytes(input, bytes, now_s, sink),
-        }
-    }
-
-    /// Feeds gpsd's JSON reports (a `gpsd://` link): TPV as fixes, ATT as headings, judged
-    /// by the same rules as the sentences (its status as a GGA quality, the heading's age).
-    pub fn on_gpsd_bytes(
-        &mut self,
-        input: Input,
-        bytes: &[u8],
-        now_s: f64,
-        sink: &mut dyn MeasurementSink,
-    ) {
         self.started_s.get_or_insert(now_s);
         let idx = input as usize;
-        let mut decoder = std::mem::take(&mut self.gpsd[idx]);
-        decoder.push(bytes, |r| self.on_gpsd_report(input, r, now_s, sink));
-        self.gpsd[idx] = decoder;
+        match carries {
+            Carries::Bytes => {
+                let mut framer = std::mem::take(&mut self.framers[idx]);
+                let before = framer.stats.bytes_skipped;
+                framer.push(bytes, |line| self.on_line(input, line, now_s, sink));
+                sink.counters().bytes_skipped += framer.stats.bytes_skipped - before;
+                self.framers[idx] = framer;
+            }
+            Carries::GpsdJson => {
+                let mut decoder = std::mem::take(&mut self.gpsd[idx]);
+                decoder.push(bytes, |r| self.on_gpsd_report(input, r, now_s, sink));
+                self.gpsd[idx] = decoder;
+            }
+        }
     }
 
     fn on_gpsd_report(
@@ -627,7 +608,7 @@ impl Intake {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
 
     use super::*;
@@ -653,7 +634,8 @@ mod tests {
         }
     }
 
-    fn gga(cfg: &ControllerConfig, t: f64, x: f64, y: f64, quality: u8) -> String {
+    /// A GGA of quality `quality` at time of day `t` with G at (x, y) m from `cfg`'s site.
+    pub(crate) fn gga(cfg: &ControllerConfig, t: f64, x: f64, y: f64, quality: u8) -> String {
         let (lat, lon, _) =
             LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0).to_geodetic(x, y, 0.0);
         write_gga(
@@ -671,19 +653,73 @@ mod tests {
         )
     }
 
-    fn feed(intake: &mut Intake, sink: &mut Collect, text: &str, now_s: f64) {
-        intake.on_bytes(Input::Position, text.as_bytes(), now_s, sink);
+    /// An intake fed by hand, its sink at hand.
+    struct Fed {
+        cfg: ControllerConfig,
+        intake: Intake,
+        sink: Collect,
+    }
+
+    impl Fed {
+        fn new() -> Self {
+            let cfg = ControllerConfig::default();
+            Self {
+                intake: Intake::new(&cfg),
+                sink: Collect::default(),
+                cfg,
+            }
+        }
+        fn text(&mut self, text: &str, now_s: f64) -> &Counters {
+            self.intake.on_input(
+                Input::Position,
+                Carries::Bytes,
+                text.as_bytes(),
+                now_s,
+                &mut self.sink,
+            );
+            &self.sink.counters
+        }
+        /// A GGA at time of day `t` with G at (x, 0) m, received at `now_s`.
+        fn gga(&mut self, t: f64, x: f64, quality: u8, now_s: f64) -> &Counters {
+            let text = gga(&self.cfg, t, x, 0.0, quality);
+            self.text(&text, now_s)
+        }
+    }
+
+    #[test]
+    fn each_refusal_is_counted_by_its_kind_and_hands_nothing_on() {
+        let mut f = Fed::new();
+        assert_eq!(
+            f.gga(43_200.0, 0.0, 4, 0.0).no_heading,
+            1,
+            "a fix before any heading"
+        );
+        let bad = gga(&f.cfg, 43_200.2, 0.0, 0.0, 4).replacen("GNGGA", "GNGGB", 1);
+        assert_eq!(f.text(&bad, 0.2).bad_checksum, 1);
+        f.text(&write_hdt("GP", 90.0), 0.3);
+        assert_eq!(f.gga(43_200.4, 0.0, 0, 0.4).no_fix, 1);
+        // 6 (dead reckoning) is not in the default list.
+        assert_eq!(f.gga(43_200.6, 0.0, 6, 0.6).refused_quality, 1);
+        let far = f.cfg.plausibility.site_radius_m + 1000.0;
+        assert_eq!(f.gga(43_200.8, far, 4, 0.8).outside_site, 1);
+        assert!(f.sink.fixes.is_empty());
+        // One taken, then the same time again, then one 40 m from where it should be.
+        f.gga(43_201.0, 0.0, 4, 1.0);
+        assert_eq!(f.gga(43_201.0, 0.0, 4, 1.1).duplicate_or_old_fix, 1);
+        assert_eq!(f.gga(43_201.2, 40.0, 4, 1.2).implausible_position, 1);
+        // A dual-antenna flip: 180° within one fix interval.
+        assert_eq!(f.text(&write_hdt("GP", 270.0), 1.3).implausible_heading, 1);
+        assert_eq!(f.sink.fixes.len(), 1);
+        assert_eq!((f.sink.counters.fixes, f.sink.counters.resyncs), (1, 0));
     }
 
     #[test]
     fn a_good_gga_and_hdt_pair_is_a_measurement_of_g() {
-        let cfg = ControllerConfig::default();
-        let mut intake = Intake::new(&cfg);
-        let mut sink = Collect::default();
-        let text = write_hdt("GP", 30.0) + &gga(&cfg, 43_200.2, 12.0, -7.0, 4);
-        feed(&mut intake, &mut sink, &text, 1.0);
-        assert_eq!(sink.fixes.len(), 1, "{:?}", sink.counters);
-        let m = sink.fixes[0];
+        let mut f = Fed::new();
+        let text = write_hdt("GP", 30.0) + &gga(&f.cfg, 43_200.2, 12.0, -7.0, 4);
+        f.text(&text, 1.0);
+        assert_eq!(f.sink.fixes.len(), 1, "{:?}", f.sink.counters);
+        let m = f.sink.fixes[0];
         assert_eq!(
             (m.time_ms, m.start, m.dt_s),
             (43_200_200, Start::AfterGap, None)
@@ -692,106 +728,28 @@ mod tests {
         assert!((m.measured.z - 60f64.to_radians()).abs() < 1e-12);
         // G is the antenna less the lever arm turned by ψ.
         let (s, c) = m.measured.z.sin_cos();
-        let (ax, ay) = (cfg.antenna.x_m, cfg.antenna.y_m);
+        let (ax, ay) = (f.cfg.antenna.x_m, f.cfg.antenna.y_m);
         assert!((m.measured.x - (12.0 - (c * ax - s * ay))).abs() < 1e-3);
         assert!((m.measured.y - (-7.0 - (s * ax + c * ay))).abs() < 1e-3);
-        assert_eq!((sink.counters.fixes, sink.counters.headings), (1, 1));
+        assert_eq!((f.sink.counters.fixes, f.sink.counters.headings), (1, 1));
         // The next epoch continues the track, 0.2 s on.
-        let text = write_hdt("GP", 30.0) + &gga(&cfg, 43_200.4, 12.0, -7.0, 4);
-        feed(&mut intake, &mut sink, &text, 1.2);
-        let m = sink.fixes[1];
+        let text = write_hdt("GP", 30.0) + &gga(&f.cfg, 43_200.4, 12.0, -7.0, 4);
+        f.text(&text, 1.2);
+        let m = f.sink.fixes[1];
         assert_eq!(m.start, Start::Continuing);
         assert!((m.dt_s.unwrap() - 0.2).abs() < 1e-9 && (m.law_dt_s() - 0.2).abs() < 1e-9);
     }
 
     #[test]
-    fn each_refusal_is_counted_by_its_kind_and_hands_nothing_on() {
-        let cfg = ControllerConfig::default();
-        let mut intake = Intake::new(&cfg);
-        let mut sink = Collect::default();
-        // A fix before any heading.
-        feed(
-            &mut intake,
-            &mut sink,
-            &gga(&cfg, 43_200.0, 0.0, 0.0, 4),
-            0.0,
-        );
-        assert_eq!(sink.counters.no_heading, 1);
-        // A corrupted checksum.
-        let bad = gga(&cfg, 43_200.2, 0.0, 0.0, 4).replacen("GNGGA", "GNGGB", 1);
-        feed(&mut intake, &mut sink, &bad, 0.2);
-        assert_eq!(sink.counters.bad_checksum, 1);
-        feed(&mut intake, &mut sink, &write_hdt("GP", 90.0), 0.3);
-        // No fix (quality 0), and a quality not steered by (6 is not in the default list).
-        feed(
-            &mut intake,
-            &mut sink,
-            &gga(&cfg, 43_200.4, 0.0, 0.0, 0),
-            0.4,
-        );
-        assert_eq!(sink.counters.no_fix, 1);
-        feed(
-            &mut intake,
-            &mut sink,
-            &gga(&cfg, 43_200.6, 0.0, 0.0, 6),
-            0.6,
-        );
-        assert_eq!(sink.counters.refused_quality, 1);
-        // Off the site.
-        let far = cfg.plausibility.site_radius_m + 1000.0;
-        feed(
-            &mut intake,
-            &mut sink,
-            &gga(&cfg, 43_200.8, far, 0.0, 4),
-            0.8,
-        );
-        assert_eq!(sink.counters.outside_site, 1);
-        assert!(sink.fixes.is_empty());
-        // One taken, then the same time again, then one 40 m from where it should be.
-        feed(
-            &mut intake,
-            &mut sink,
-            &gga(&cfg, 43_201.0, 0.0, 0.0, 4),
-            1.0,
-        );
-        feed(
-            &mut intake,
-            &mut sink,
-            &gga(&cfg, 43_201.0, 0.0, 0.0, 4),
-            1.1,
-        );
-        assert_eq!(sink.counters.duplicate_or_old_fix, 1);
-        feed(
-            &mut intake,
-            &mut sink,
-            &gga(&cfg, 43_201.2, 40.0, 0.0, 4),
-            1.2,
-        );
-        assert_eq!(sink.counters.implausible_position, 1);
-        // A dual-antenna flip: 180° within one fix interval.
-        feed(&mut intake, &mut sink, &write_hdt("GP", 270.0), 1.3);
-        assert_eq!(sink.counters.implausible_heading, 1);
-        assert_eq!(sink.fixes.len(), 1);
-        assert_eq!((sink.counters.fixes, sink.counters.resyncs), (1, 0));
-    }
-
-    #[test]
     fn a_heading_kept_against_the_rule_is_re_anchored_and_said() {
-        let cfg = ControllerConfig::default();
-        let mut intake = Intake::new(&cfg);
-        let mut sink = Collect::default();
-        feed(&mut intake, &mut sink, &write_hdt("GP", 90.0), 0.0);
-        let runs = cfg.plausibility.resync_after;
+        let mut f = Fed::new();
+        f.text(&write_hdt("GP", 90.0), 0.0);
+        let runs = f.cfg.plausibility.resync_after;
         for k in 1..=runs {
-            feed(
-                &mut intake,
-                &mut sink,
-                &write_hdt("GP", 270.0),
-                0.2 * f64::from(k),
-            );
+            f.text(&write_hdt("GP", 270.0), 0.2 * f64::from(k));
         }
         // resync_after − 1 refused, the last believed: the heading's estimate restarts.
-        assert_eq!(sink.counters.implausible_heading, u64::from(runs - 1));
-        assert_eq!((sink.counters.resyncs, sink.reanchored), (1, 1));
+        assert_eq!(f.sink.counters.implausible_heading, u64::from(runs - 1));
+        assert_eq!((f.sink.counters.resyncs, f.sink.reanchored), (1, 1));
     }
 }

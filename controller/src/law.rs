@@ -8,8 +8,11 @@ use platform::{Geometry, rotation, wrap_pi};
 /// Diagonal gains of (22), equal on x, y and ψ.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Gains {
+    /// k_p = 3ω_n², s⁻².
     pub kp: f64,
+    /// k_d = 3ω_n, s⁻¹.
     pub kd: f64,
+    /// k_i = ω_n³, s⁻³.
     pub ki: f64,
 }
 
@@ -28,12 +31,16 @@ impl Gains {
 /// The controller's nominal model: M (8f) and q(r) (8b) from its own platform parameters.
 #[derive(Debug, Clone)]
 pub struct NominalModel {
+    /// The platform's geometry: cylinders, CM, masses.
     pub geometry: Geometry,
+    /// M of (8f).
     pub mass_matrix: Matrix3<f64>,
+    /// M⁻¹.
     pub mass_matrix_inverse: Matrix3<f64>,
 }
 
 impl NominalModel {
+    /// The model of `geometry`.
     pub fn new(geometry: Geometry) -> Self {
         let mass_matrix = geometry.mass_matrix();
         // M is symmetric positive definite for any CM inside the triangle (tested in platform).
@@ -49,15 +56,20 @@ impl NominalModel {
 /// The law's state: the integral of the error.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct LawState {
+    /// ∫e dt of (20), held while the allocation saturates (anti-windup).
     pub error_integral: Vector3<f64>,
 }
 
 /// What the law needs at one fix: pose and its rate in {I} (filtered), the target, and dt.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LawInput {
+    /// The estimated pose η (x, y, ψ).
     pub pose: Vector3<f64>,
+    /// The estimated pose rate η̇.
     pub pose_rate: Vector3<f64>,
+    /// The target pose η_d.
     pub target: Vector3<f64>,
+    /// The interval the error is integrated over, s (0 at a fresh start).
     pub dt_s: f64,
     /// The last allocation had to scale the demand down.
     pub saturated: bool,

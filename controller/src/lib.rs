@@ -6,6 +6,8 @@
 //! [`control_loop::ControlLoop`] is the sans-IO core; [`process`] is the thin tokio shell of
 //! the `controller` binary.
 
+#![warn(missing_docs)]
+
 pub mod allocation;
 pub mod allocation_stage;
 #[cfg(feature = "shell")]

@@ -34,16 +34,22 @@ const AXES: [&str; 3] = ["surge", "sway", "yaw"];
 /// One axis's loop broken at the law's output.
 #[derive(Debug, Clone, Serialize)]
 pub struct AxisMargins {
+    /// `surge`, `sway` or `yaw`.
     pub axis: &'static str,
+    /// The gain crossover, rad/s (none if |L| never falls through 1).
     pub crossover_radps: Option<f64>,
+    /// The phase margin at the crossover, degrees.
     pub phase_margin_deg: Option<f64>,
+    /// The gain margin at the first phase crossing of −180° above the crossover, dB.
     pub gain_margin_db: Option<f64>,
 }
 
 /// The analysis at one ω_n.
 #[derive(Debug, Clone, Serialize)]
 pub struct AnalysisRow {
+    /// ω_n of (22), rad/s.
     pub omega_n: f64,
+    /// The estimator's name.
     pub estimator: &'static str,
     /// Every closed-loop pole inside the unit circle.
     pub stable: bool,
@@ -51,17 +57,21 @@ pub struct AnalysisRow {
     pub damping: f64,
     /// The smallest over the three axes.
     pub phase_margin_deg: Option<f64>,
+    /// The smallest over the three axes.
     pub gain_margin_db: Option<f64>,
     /// The surge loop's gain crossover (the three axes share the gains).
     pub crossover_radps: Option<f64>,
     /// Continuous equivalents (re, im) of the closed-loop poles with im ≥ 0, slowest first.
     pub poles: Vec<[f64; 2]>,
+    /// Each axis's margins.
     pub axes: Vec<AxisMargins>,
 }
 
 /// The linearised closed loop at one ω_n.
 pub struct LinearLoop {
+    /// ω_n of (22), rad/s.
     pub omega_n: f64,
+    /// The fix interval T, s: the loop's sample time.
     pub sample_s: f64,
     /// z_{k+1} = A z_k, z = (plant states, estimator states, integral of the error).
     pub a: DMatrix<f64>,
@@ -89,6 +99,7 @@ struct Equilibrium {
 /// calm water.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct OperatingPoint {
+    /// The mean body force and torque the jets hold (N, N, N m).
     pub force_body: Vector3<f64>,
     /// Relative current speed, m/s: the quadratic drag of (5a) linearised about it gives the
     /// platform damping (the cross-flow value C_d ρ D' w₀ per cylinder, the smaller of the
@@ -295,6 +306,8 @@ fn probe_size(k: usize) -> f64 {
 }
 
 impl LinearLoop {
+    /// The loop of `cfg` linearised about `op`: A by central differences of one fix interval
+    /// of the controller's own [`ControlStep`] against the plant's exact discretisation.
     pub fn new(cfg: &ControllerConfig, op: OperatingPoint) -> Result<Self, ConfigError> {
         let eq = Equilibrium::new(cfg, op)?;
         let dim = PLANT_STATES + eq.est_eq.len() + 3;
@@ -315,6 +328,7 @@ impl LinearLoop {
         })
     }
 
+    /// The number of states z: the plant's, the estimator's and the law's integral.
     pub fn dimension(&self) -> usize {
         self.a.nrows()
     }
@@ -455,6 +469,7 @@ impl LinearLoop {
         }
     }
 
+    /// Stability, damping, poles and margins at this ω_n.
     pub fn row(&self) -> AnalysisRow {
         let t = self.sample_s;
         let z = self.poles();

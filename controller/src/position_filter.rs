@@ -38,6 +38,8 @@ pub struct Butterworth {
 }
 
 impl Butterworth {
+    /// A Butterworth of `order` with its cutoff at `cutoff_hz`, for samples at `sample_rate_hz`
+    /// (bilinear transform with the cutoff prewarped), as cascaded second-order sections.
     pub fn new(order: usize, cutoff_hz: f64, sample_rate_hz: f64) -> Self {
         let k = (PI * cutoff_hz / sample_rate_hz).tan();
         let mut sections = vec![];
@@ -63,10 +65,12 @@ impl Butterworth {
         Self { sections }
     }
 
+    /// Filters one sample.
     pub fn step(&mut self, x: f64) -> f64 {
         self.sections.iter_mut().fold(x, |v, s| s.step(v))
     }
 
+    /// Sets every section's state as if `v` had always been the input: no start transient.
     pub fn settle(&mut self, v: f64) {
         for s in &mut self.sections {
             s.settle(v);
@@ -78,6 +82,7 @@ impl Butterworth {
         self.sections.iter().flat_map(|s| s.s).collect()
     }
 
+    /// Sets the delay states from [`Self::state`]'s layout.
     pub fn set_state(&mut self, v: &[f64]) {
         for (s, pair) in self.sections.iter_mut().zip(v.chunks(2)) {
             s.s = [pair[0], pair[1]];
@@ -94,6 +99,7 @@ pub struct Channel {
 }
 
 impl Channel {
+    /// A channel filtering with `filter`, then differencing the filtered values.
     pub fn new(filter: Butterworth) -> Self {
         Self {
             filter,
@@ -127,6 +133,7 @@ impl Channel {
         self.last = None;
     }
 
+    /// The last rate estimate (the backward difference of the filtered values).
     pub fn rate(&self) -> f64 {
         self.rate
     }

@@ -17,15 +17,20 @@ use crate::control_loop::{ControlLoop, Counters, FixRecord, Input};
 /// The watchdog period.
 const TICK: Duration = Duration::from_millis(100);
 
+/// The controller process's links, opened by the shell.
 pub struct Links {
+    /// The position receiver's link.
     pub position: Link,
+    /// The heading receiver's link, when the headings do not come on the position link.
     pub heading: Option<Link>,
+    /// The jets line.
     pub jets: Link,
     /// With `--jets-pty`: the pty's slave (held open, so the pty lasts until the jets' side
     /// opens it) and its path.
     pub jets_pty: Option<(tokio_serial::SerialStream, String)>,
     /// What the position and heading links carry (NMEA, or gpsd's JSON reports).
     pub position_carries: Carries,
+    /// What the heading link carries.
     pub heading_carries: Carries,
 }
 
@@ -75,10 +80,12 @@ impl Links {
     }
 }
 
+/// The per-fix CSV log's header: one column per [`log_line`] value.
 pub const LOG_HEADER: &str = "fix_time_s,x_meas_m,y_meas_m,psi_meas_rad,x_m,y_m,psi_rad,x_rate_mps,y_rate_mps,psi_rate_radps,\
 demand_fx_n,demand_fy_n,demand_nz_nm,achieved_fx_n,achieved_fy_n,achieved_nz_nm,scale,\
 A_thrust_n,B_thrust_n,C_thrust_n,A_azimuth_rad,B_azimuth_rad,C_azimuth_rad\n";
 
+/// One fix's CSV line of the per-fix log (see [`LOG_HEADER`]).
 pub fn log_line(r: &FixRecord) -> String {
     let a = &r.allocation;
     let v: Vec<String> = [r.fix_time_s]

@@ -16,16 +16,27 @@ pub const WARNING_PERIOD_S: f64 = 10.0;
 /// Why a sentence or a fix was refused (each is also a counter of the same name).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Refusal {
+    /// A sentence with a wrong or missing checksum.
     BadChecksum,
+    /// A sentence over the configured length.
     TooLong,
+    /// A sentence or gpsd report that does not parse.
     Malformed,
+    /// A fix of a quality not in `accepted_gga_qualities`.
     RefusedQuality,
+    /// A fix with no heading, or a stale one.
     NoHeading,
+    /// A report of no fix, or a heading sentence with no valid heading.
     NoFix,
+    /// A fix at or before the last one's time.
     DuplicateOrOldFix,
+    /// A fix dated further after the last than the wall clock allows.
     FutureFix,
+    /// A fix farther from the site than `site_radius_m`.
     OutsideSite,
+    /// A fix outside the gate around the estimator's prediction.
     ImplausiblePosition,
+    /// A heading that turned faster than the platform can.
     ImplausibleHeading,
     /// A jets' module answered `?AA` (an ADAM-4024 command it would not do).
     JetsRefused,
@@ -80,6 +91,8 @@ struct KindState {
     said_at_s: f64,
 }
 
+/// Rate-limits the refusals' log lines: the first of a kind at once, then a count per
+/// period.
 #[derive(Debug, Clone)]
 pub struct RefusalLog {
     period_s: f64,
@@ -93,6 +106,7 @@ impl Default for RefusalLog {
 }
 
 impl RefusalLog {
+    /// A log saying each kind's count at most every `period_s`.
     pub fn new(period_s: f64) -> Self {
         Self {
             period_s,

@@ -12,6 +12,8 @@ use protocol::nmea::LineFramer;
 
 use crate::control_loop::ControlLoop;
 
+/// The controller's MCAP run log: the sentences received, each fix's internals and each
+/// command sent, on the receivers' UTC clock.
 pub struct ControllerLog {
     log: McapLog,
     framers: [LineFramer; 2],
@@ -20,6 +22,7 @@ pub struct ControllerLog {
 }
 
 impl ControllerLog {
+    /// Creates the log file at `path`.
     pub fn create(path: &Path) -> Result<Self, McapLogError> {
         Ok(Self {
             log: McapLog::create(path)?,
@@ -106,6 +109,7 @@ impl ControllerLog {
         Ok(())
     }
 
+    /// Writes the log's summary and closes it; returns the messages written.
     pub fn finish(self) -> Result<u64, McapLogError> {
         self.log.finish()
     }
