@@ -6,14 +6,21 @@
 //! [`control_loop::ControlLoop`] is the sans-IO core; [`process`] is the thin tokio shell of
 //! the `controller` binary.
 
+#![warn(missing_docs)]
+
 pub mod allocation;
+pub mod allocation_stage;
 #[cfg(feature = "shell")]
 pub mod cli;
 pub mod config;
 pub mod control_loop;
+pub mod control_step;
 pub mod estimator;
+pub mod intake;
+pub mod jets_writer;
 pub mod law;
 pub mod loop_analysis;
+pub mod pose_estimator;
 pub mod position_filter;
 #[cfg(feature = "shell")]
 pub mod process;
