@@ -223,7 +223,11 @@ mod tests {
         let updates = Arc::new(AtomicUsize::new(0));
         let shift = Vector3::new(5.0, -4.0, 0.1);
         let shifted = Shifted {
-            inner: PerAxis::new(&cfg.estimator, cfg.omega_n, cfg.jets.thrust_lag_s()),
+            inner: PerAxis(crate::estimator::kalman(
+                &cfg.estimator,
+                cfg.omega_n,
+                cfg.jets.thrust_lag_s(),
+            )),
             shift,
             updates: updates.clone(),
         };

@@ -13,7 +13,7 @@
 //! known input. Their state is also exposed as a flat vector ([`AxisEstimator::state`]) so the
 //! loop analysis linearises the very code the controller runs.
 
-use crate::config::{EstimatorConfig, EstimatorKind, KalmanConfig};
+use crate::config::{EstimatorConfig, KalmanConfig};
 use crate::position_filter::{Butterworth, Channel};
 
 /// Crossover of the open loop of (21) with the gains (22) on an ideal double integrator, in
@@ -305,28 +305,31 @@ pub fn kalman_noise(k: &KalmanConfig, omega_n: f64) -> [(f64, f64, f64); 3] {
     ]
 }
 
-/// The three axes' estimators (x, y, unwrapped ψ) a configuration asks for.
-pub fn build(cfg: &EstimatorConfig, omega_n: f64, actuator_lag_s: f64) -> [AxisEstimator; 3] {
-    match cfg.kind {
-        EstimatorKind::None => std::array::from_fn(|_| {
-            AxisEstimator::Differencing(Channel::new(Butterworth::new(0, 1.0, cfg.fix_rate_hz)))
-        }),
-        EstimatorKind::Butterworth => {
-            let cutoff = cfg.butterworth_cutoff_hz(omega_n);
-            std::array::from_fn(|_| {
-                AxisEstimator::Differencing(Channel::new(Butterworth::new(
-                    cfg.butterworth.order,
-                    cutoff,
-                    cfg.fix_rate_hz,
-                )))
-            })
-        }
-        EstimatorKind::Kalman => {
-            let lag = cfg.kalman.actuator_lag_s.unwrap_or(actuator_lag_s);
-            kalman_noise(&cfg.kalman, omega_n)
-                .map(|(qa, qb, r)| AxisEstimator::Kalman(KalmanAxis::new(qa, qb, r, lag)))
-        }
-    }
+/// Pure differencing on each axis (x, y, unwrapped ψ): `estimator.kind = "none"`.
+pub fn differencing(cfg: &EstimatorConfig) -> [AxisEstimator; 3] {
+    std::array::from_fn(|_| {
+        AxisEstimator::Differencing(Channel::new(Butterworth::new(0, 1.0, cfg.fix_rate_hz)))
+    })
+}
+
+/// The Butterworth low-pass and differencing of §6.1 on each axis, its cut-off from ω_n.
+pub fn butterworth(cfg: &EstimatorConfig, omega_n: f64) -> [AxisEstimator; 3] {
+    let cutoff = cfg.butterworth_cutoff_hz(omega_n);
+    std::array::from_fn(|_| {
+        AxisEstimator::Differencing(Channel::new(Butterworth::new(
+            cfg.butterworth.order,
+            cutoff,
+            cfg.fix_rate_hz,
+        )))
+    })
+}
+
+/// The per-axis Kalman filter on each axis, its input the thrust with `actuator_lag_s` (or the
+/// configured lag).
+pub fn kalman(cfg: &EstimatorConfig, omega_n: f64, actuator_lag_s: f64) -> [AxisEstimator; 3] {
+    let lag = cfg.kalman.actuator_lag_s.unwrap_or(actuator_lag_s);
+    kalman_noise(&cfg.kalman, omega_n)
+        .map(|(qa, qb, r)| AxisEstimator::Kalman(KalmanAxis::new(qa, qb, r, lag)))
 }
 
 #[cfg(test)]

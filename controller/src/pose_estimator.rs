@@ -10,7 +10,7 @@
 
 use nalgebra::Vector3;
 
-use crate::config::EstimatorConfig;
+use crate::config::{EstimatorConfig, EstimatorKind};
 use crate::estimator::{self, AxisEstimator};
 
 /// A 3-DOF pose estimator as the control step uses it (see [`crate::control_step`]).
@@ -67,11 +67,6 @@ pub trait PoseEstimator: Send {
 pub struct PerAxis(pub [AxisEstimator; 3]);
 
 impl PerAxis {
-    /// The estimators `cfg` asks for, at the loop's ω_n and the jets' thrust lag.
-    pub fn new(cfg: &EstimatorConfig, omega_n: f64, actuator_lag_s: f64) -> Self {
-        Self(estimator::build(cfg, omega_n, actuator_lag_s))
-    }
-
     /// The length of one axis's state in [`PoseEstimator::state`].
     fn axis_len(&self) -> usize {
         self.0[0].state().len()
@@ -156,9 +151,16 @@ impl PoseEstimator for PerAxis {
     }
 }
 
-/// The pose estimator a configuration asks for (today always [`PerAxis`]).
+/// The pose estimator a configuration asks for, at the loop's ω_n and the jets' thrust lag:
+/// the one place an [`EstimatorKind`] is matched. Today every kind is [`PerAxis`]; a coupled
+/// estimator's kind gets its arm here (`return Box::new(…)`), and nothing else changes.
 pub fn build(cfg: &EstimatorConfig, omega_n: f64, actuator_lag_s: f64) -> Box<dyn PoseEstimator> {
-    Box::new(PerAxis::new(cfg, omega_n, actuator_lag_s))
+    let axes = match cfg.kind {
+        EstimatorKind::None => estimator::differencing(cfg),
+        EstimatorKind::Butterworth => estimator::butterworth(cfg, omega_n),
+        EstimatorKind::Kalman => estimator::kalman(cfg, omega_n, actuator_lag_s),
+    };
+    Box::new(PerAxis(axes))
 }
 
 #[cfg(test)]
@@ -172,7 +174,7 @@ mod tests {
             kind: EstimatorKind::Kalman,
             ..Default::default()
         };
-        let mut e = PerAxis::new(&cfg, 0.04, 1.0);
+        let mut e = PerAxis(estimator::kalman(&cfg, 0.04, 1.0));
         e.update(0.0, &Vector3::new(1.0, 2.0, 0.5));
         e.update(0.2, &Vector3::new(1.1, 2.1, 0.6));
         e.restart_heading();
@@ -185,11 +187,11 @@ mod tests {
     #[test]
     fn the_flat_state_round_trips() {
         let cfg = EstimatorConfig::default();
-        let mut e = PerAxis::new(&cfg, 0.04, 1.0);
+        let mut e = PerAxis(estimator::kalman(&cfg, 0.04, 1.0));
         e.update(0.0, &Vector3::new(1.0, 2.0, 0.5));
         e.set_input(&Vector3::new(0.01, -0.02, 0.001));
         e.update(0.2, &Vector3::new(1.1, 2.1, 0.6));
-        let mut other = PerAxis::new(&cfg, 0.04, 1.0);
+        let mut other = PerAxis(estimator::kalman(&cfg, 0.04, 1.0));
         other.update(0.0, &Vector3::zeros());
         other.set_state(&e.state(), 0.2);
         // Axis by axis: the flat layout is x's state, then y's, then ψ's.

@@ -83,27 +83,21 @@ fn the_readmes_by_hand_block_succeeds_twenty_times_in_twenty_whatever_starts_fir
         // Every other try the plant goes first and its first fix surely finds nobody; the
         // others start the way the README lists them, with no wait in between.
         let plant_first = attempt % 2 == 0;
-        let plant_child = plant_first.then(|| {
+        let start_plant = || {
             Command::new(HIL)
                 .args(&plant)
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped())
                 .spawn()
                 .unwrap()
-        });
+        };
+        let plant_child = plant_first.then(start_plant);
         if plant_first {
             std::thread::sleep(Duration::from_millis(150));
         }
         let _c = spawn(&controller);
         let _b = spawn(&bridge);
-        let mut plant_child = plant_child.unwrap_or_else(|| {
-            Command::new(HIL)
-                .args(&plant)
-                .stdout(Stdio::piped())
-                .stderr(Stdio::piped())
-                .spawn()
-                .unwrap()
-        });
+        let mut plant_child = plant_child.unwrap_or_else(start_plant);
         let deadline = Instant::now() + Duration::from_secs(30);
         while plant_child.try_wait().unwrap().is_none() {
             if Instant::now() > deadline {
