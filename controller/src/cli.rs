@@ -49,6 +49,11 @@ struct Cli {
     /// Closed-loop natural frequency ω_n of (22), rad/s; overrides the config.
     #[arg(long)]
     omega_n: Option<f64>,
+    /// Where the platform keeps station, `LAT,LON[,HEIGHT]` (degrees WGS84, north and east
+    /// positive; height above the ellipsoid, m): the origin of the local frame the target is
+    /// given in, and the centre of the `site_radius_m` check; overrides the config's `[site]`.
+    #[arg(long, value_name = "LAT,LON[,HEIGHT]")]
+    site: Option<SiteArg>,
     /// Write a CSV line per fix (measured, filtered, demanded and achieved force, commands).
     #[arg(long)]
     log: Option<PathBuf>,
@@ -74,6 +79,64 @@ struct Cli {
     /// on stdout.
     #[arg(long)]
     json: bool,
+}
+
+/// `--site LAT,LON[,HEIGHT]`: a station-keeping site given on the command line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SiteArg {
+    /// Latitude, degrees north (WGS84).
+    pub lat_deg: f64,
+    /// Longitude, degrees east (WGS84).
+    pub lon_deg: f64,
+    /// Height above the ellipsoid, m; the config's when not given.
+    pub height_m: Option<f64>,
+}
+
+impl SiteArg {
+    /// Moves `site` here (the geoid separation stays the config's).
+    pub fn apply(self, site: &mut crate::config::Site) {
+        site.lat_deg = self.lat_deg;
+        site.lon_deg = self.lon_deg;
+        if let Some(h) = self.height_m {
+            site.height_m = h;
+        }
+    }
+}
+
+impl std::str::FromStr for SiteArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        let num = |what: &str, t: &str| -> Result<f64, String> {
+            t.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("{what} {t:?} is not a number"))
+        };
+        let (lat, lon, h) = match parts.as_slice() {
+            [lat, lon] => (num("latitude", lat)?, num("longitude", lon)?, None),
+            [lat, lon, h] => (
+                num("latitude", lat)?,
+                num("longitude", lon)?,
+                Some(num("height", h)?),
+            ),
+            _ => return Err(format!("{s:?}: expected LAT,LON or LAT,LON,HEIGHT")),
+        };
+        if lat.abs() > 90.0 || lon.abs() > 180.0 {
+            return Err(format!(
+                "{s:?}: latitude within ±90° and longitude within ±180°, degrees"
+            ));
+        }
+        // Higher than aircraft fly or deeper than the sea goes is a typo.
+        if h.is_some_and(|h| h.abs() > 20_000.0) {
+            return Err(format!("{s:?}: height within ±20 km of the ellipsoid"));
+        }
+        Ok(Self {
+            lat_deg: lat,
+            lon_deg: lon,
+            height_m: h,
+        })
+    }
 }
 
 /// Parses `args` (the program name first) as the `controller` program would, and does nothing
@@ -103,6 +166,9 @@ where
     };
     if let Some(w) = cli.omega_n {
         cfg.omega_n = w;
+    }
+    if let Some(site) = cli.site {
+        site.apply(&mut cfg.site);
     }
     if let Some(f) = cli.jets_format {
         cfg.jets_format = f;
@@ -172,4 +238,27 @@ where
         }
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SiteArg;
+
+    #[test]
+    fn a_site_is_lat_lon_and_maybe_height_and_nothing_off_the_earth() {
+        let s: SiteArg = "48.2, 16.37".parse().unwrap();
+        assert_eq!((s.lat_deg, s.lon_deg, s.height_m), (48.2, 16.37, None));
+        let s: SiteArg = "-45.88,170.5,12".parse().unwrap();
+        assert_eq!(s.height_m, Some(12.0));
+        for bad in ["95,0", "0,181", "NaN,1", "1", "1,2,3,4", "a,b", "1,2,1e9"] {
+            assert!(bad.parse::<SiteArg>().is_err(), "{bad}");
+        }
+        let mut site = crate::config::Site::default();
+        let sep = site.geoid_separation_m;
+        "48.2,16.37".parse::<SiteArg>().unwrap().apply(&mut site);
+        assert_eq!(
+            (site.lat_deg, site.lon_deg, site.geoid_separation_m),
+            (48.2, 16.37, sep)
+        );
+    }
 }

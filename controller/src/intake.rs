@@ -468,15 +468,14 @@ impl Intake {
         now_s: f64,
         sink: &mut dyn MeasurementSink,
     ) {
-        let [east, north, _] = self.local.to_local(lat, lon, self.cfg.site.height_m);
-        let off_site = east.hypot(north);
+        // By the straight line (ECEF), not the plane's east and north: a fix near the antipode
+        // is a few hundred metres "south" in the plane and 12 742 km away through the Earth.
+        let [east, north, up] = self.local.to_local(lat, lon, self.cfg.site.height_m);
+        let off_site = east.hypot(north).hypot(up);
         // NaN (an absurd latitude) is off the site too.
         if off_site.is_nan() || off_site > self.cfg.plausibility.site_radius_m {
             self.refuse(sink.counters(), Refusal::OutsideSite, now_s, |cfg| {
-                format!(
-                    "a fix at {lat:.5}, {lon:.5}: {:.0} m from the site (site_radius_m = {})",
-                    off_site, cfg.plausibility.site_radius_m
-                )
+                outside_site_advice(cfg, lat, lon, off_site)
             });
             return;
         }
@@ -607,6 +606,26 @@ impl Intake {
     }
 }
 
+/// What the `outside_site` warning says: where the fix is and how far (along the surface, and
+/// the straight line the check uses), where the configured site is, and the ways to move it,
+/// so that raising `site_radius_m` does not look like the fix.
+pub fn outside_site_advice(cfg: &ControllerConfig, lat: f64, lon: f64, straight_m: f64) -> String {
+    use protocol::geodesy::{human_distance, surface_distance_m};
+    let site = &cfg.site;
+    let along = surface_distance_m(site.lat_deg, site.lon_deg, lat, lon);
+    format!(
+        "a fix at {lat:.5}, {lon:.5} is {} from the configured site at {:.5}, {:.5} along the \
+         surface ({} in a straight line; site_radius_m = {}). If the receiver is where the \
+         platform is, the site is wrong: set [site] lat_deg and lon_deg in the controller's \
+         configuration (--config FILE), or give --site LAT,LON[,HEIGHT]",
+        human_distance(along),
+        site.lat_deg,
+        site.lon_deg,
+        human_distance(straight_m),
+        cfg.plausibility.site_radius_m
+    )
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
@@ -702,6 +721,32 @@ pub(crate) mod tests {
         assert_eq!(f.gga(43_200.6, 0.0, 6, 0.6).refused_quality, 1);
         let far = f.cfg.plausibility.site_radius_m + 1000.0;
         assert_eq!(f.gga(43_200.8, far, 4, 0.8).outside_site, 1);
+        // 1 km off the antipode: in the plane a few hundred metres south of the site.
+        let s = f.cfg.site;
+        let antipode = write_gga(
+            "GN",
+            &GgaFields {
+                time: TimeOfDay(43_200.9),
+                lat_deg: -s.lat_deg + 0.009,
+                lon_deg: s.lon_deg - 180.0,
+                quality: 4,
+                satellites: 10,
+                hdop: 0.9,
+                altitude_m: 0.0,
+                geoid_separation_m: 0.0,
+            },
+        );
+        assert_eq!(f.text(&antipode, 0.9).outside_site, 2);
+        let advice = outside_site_advice(&f.cfg, -s.lat_deg + 0.009, s.lon_deg - 180.0, 12.7e6);
+        for says in [
+            "20014 km",
+            "36.62000, 21.58000",
+            "[site] lat_deg",
+            "--config",
+            "--site",
+        ] {
+            assert!(advice.contains(says), "{says}: {advice}");
+        }
         assert!(f.sink.fixes.is_empty());
         // One taken, then the same time again, then one 40 m from where it should be.
         f.gga(43_201.0, 0.0, 4, 1.0);

@@ -90,6 +90,32 @@ fn from_ecef(p: [f64; 3]) -> (f64, f64, f64) {
     (lat.to_degrees(), lon.to_degrees(), h)
 }
 
+/// The Earth's mean radius (IUGG R₁), m: the sphere surface distances are measured on.
+pub const MEAN_EARTH_RADIUS_M: f64 = 6_371_008.8;
+
+/// The distance between two points along the Earth's surface, m: the great circle on the
+/// mean-radius sphere (haversine), within 0.5 % of the WGS84 geodesic anywhere. What a person
+/// means by "how far away" (Dunedin is 17 242 km from NESTOR this way, 12 441 km through the
+/// Earth). Latitudes and longitudes in degrees.
+pub fn surface_distance_m(lat1_deg: f64, lon1_deg: f64, lat2_deg: f64, lon2_deg: f64) -> f64 {
+    let (p1, p2) = (lat1_deg.to_radians(), lat2_deg.to_radians());
+    let dp = p2 - p1;
+    let dl = (lon2_deg - lon1_deg).to_radians();
+    let h = (dp / 2.0).sin().powi(2) + p1.cos() * p2.cos() * (dl / 2.0).sin().powi(2);
+    2.0 * MEAN_EARTH_RADIUS_M * h.sqrt().min(1.0).asin()
+}
+
+/// A distance for a person: metres below 10 km, kilometres above.
+pub fn human_distance(m: f64) -> String {
+    if m.is_nan() {
+        "an unknown distance".into()
+    } else if m < 10_000.0 {
+        format!("{m:.0} m")
+    } else {
+        format!("{:.0} km", m / 1000.0)
+    }
+}
+
 /// A local ENU frame anchored at a geodetic origin.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LocalFrame {
@@ -125,6 +151,14 @@ impl LocalFrame {
         self.rot.map(|r| r[0] * d[0] + r[1] * d[1] + r[2] * d[2])
     }
 
+    /// The straight-line (3-D, ECEF) distance of a geodetic point from the origin, m: through
+    /// the Earth for a far point, so nothing on the far side of it is near (its east and north
+    /// alone can be small: a point near the antipode is a few hundred metres "south").
+    pub fn straight_line_m(&self, lat_deg: f64, lon_deg: f64, height_m: f64) -> f64 {
+        let [e, n, u] = self.to_local(lat_deg, lon_deg, height_m);
+        e.hypot(n).hypot(u)
+    }
+
     /// (lat°, lon°, height m) of a local point.
     pub fn to_geodetic(&self, east: f64, north: f64, up: f64) -> (f64, f64, f64) {
         let l = [east, north, up];
@@ -141,6 +175,25 @@ impl LocalFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn far_points_are_far_by_both_measures_and_the_antipode_is_not_near() {
+        let nestor = Site::default();
+        let f = nestor.frame();
+        // Dunedin, New Zealand: 17 242 km along the surface.
+        let d = surface_distance_m(nestor.lat_deg, nestor.lon_deg, -45.8788, 170.5028);
+        assert!((d / 17_242e3 - 1.0).abs() < 0.01, "{d}");
+        // The antipode, 1 km off it: half the Earth round, and a diameter through it.
+        let (alat, alon) = (-nestor.lat_deg + 0.009, nestor.lon_deg - 180.0);
+        assert!(f.straight_line_m(alat, alon, 0.0) > 12_700e3);
+        assert!(surface_distance_m(nestor.lat_deg, nestor.lon_deg, alat, alon) > 19_900e3);
+        // Near, both agree with the plane's metres.
+        let (lat, lon, _) = f.to_geodetic(300.0, -400.0, 0.0);
+        assert!((f.straight_line_m(lat, lon, 0.0) - 500.0).abs() < 0.1);
+        assert!((surface_distance_m(nestor.lat_deg, nestor.lon_deg, lat, lon) - 500.0).abs() < 2.0);
+        assert_eq!(human_distance(499.6), "500 m");
+        assert_eq!(human_distance(17_242_400.0), "17242 km");
+    }
 
     #[test]
     fn the_nestor_geoid_separation_is_gpsds_bilinear_egm2008_grid() {
