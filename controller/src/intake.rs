@@ -628,7 +628,7 @@ pub fn outside_site_advice(cfg: &ControllerConfig, lat: f64, lon: f64, straight_
 
 #[cfg(test)]
 pub(crate) mod tests {
-    use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
+    use protocol::nmea::{GgaFields, write_gga, write_hdt};
 
     use super::*;
 
@@ -660,14 +660,8 @@ pub(crate) mod tests {
         write_gga(
             "GN",
             &GgaFields {
-                time: TimeOfDay(t),
-                lat_deg: lat,
-                lon_deg: lon,
                 quality,
-                satellites: 10,
-                hdop: 0.9,
-                altitude_m: 0.0,
-                geoid_separation_m: 0.0,
+                ..GgaFields::fix(t, lat, lon)
             },
         )
     }
@@ -726,14 +720,8 @@ pub(crate) mod tests {
         let antipode = write_gga(
             "GN",
             &GgaFields {
-                time: TimeOfDay(43_200.9),
-                lat_deg: -s.lat_deg + 0.009,
-                lon_deg: s.lon_deg - 180.0,
                 quality: 4,
-                satellites: 10,
-                hdop: 0.9,
-                altitude_m: 0.0,
-                geoid_separation_m: 0.0,
+                ..GgaFields::fix(43_200.9, -s.lat_deg + 0.009, s.lon_deg - 180.0)
             },
         );
         assert_eq!(f.text(&antipode, 0.9).outside_site, 2);

@@ -12,19 +12,7 @@ fn gga(t: f64, x: f64, y: f64) -> String {
     let cfg = ControllerConfig::default();
     let (lat, lon, _) =
         LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0).to_geodetic(x, y, 0.0);
-    write_gga(
-        "GN",
-        &GgaFields {
-            time: TimeOfDay(t),
-            lat_deg: lat,
-            lon_deg: lon,
-            quality: 1,
-            satellites: 10,
-            hdop: 0.9,
-            altitude_m: 0.0,
-            geoid_separation_m: 0.0,
-        },
-    )
+    write_gga("GN", &GgaFields::fix(t, lat, lon))
 }
 
 fn frames(core: &mut ControlLoop) -> Vec<JetCommandFrame> {

@@ -145,22 +145,10 @@ fn sentence_time(line: &[u8]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
+    use protocol::nmea::{GgaFields, write_gga, write_hdt};
 
     fn gga(t: f64) -> String {
-        write_gga(
-            "GP",
-            &GgaFields {
-                time: TimeOfDay(t),
-                lat_deg: 36.62,
-                lon_deg: 21.58,
-                quality: 1,
-                satellites: 9,
-                hdop: 1.0,
-                altitude_m: 3.0,
-                geoid_separation_m: 26.7,
-            },
-        )
+        write_gga("GP", &GgaFields::fix(t, 36.62, 21.58))
     }
 
     fn replay(log: &str, rate: f64, chunk: usize) -> (Vec<(String, f64)>, ReplayStats) {

@@ -192,19 +192,7 @@ async fn udp_broadcast_and_multicast_reach_their_listeners() {
 }
 
 fn gga(t: f64) -> String {
-    protocol::nmea::write_gga(
-        "GP",
-        &protocol::nmea::GgaFields {
-            time: protocol::nmea::TimeOfDay(t),
-            lat_deg: 36.62,
-            lon_deg: 21.58,
-            quality: 1,
-            satellites: 9,
-            hdop: 1.0,
-            altitude_m: 3.0,
-            geoid_separation_m: 26.7,
-        },
-    )
+    protocol::nmea::write_gga("GP", &protocol::nmea::GgaFields::fix(t, 36.62, 21.58))
 }
 
 #[tokio::test]

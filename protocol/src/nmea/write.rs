@@ -129,6 +129,24 @@ pub struct GgaFields {
     pub geoid_separation_m: f64,
 }
 
+impl GgaFields {
+    /// A plain fix at `time_s` (seconds of the UTC day), `lat_deg`, `lon_deg`: quality 1 (GPS),
+    /// 10 satellites, HDOP 0.9, at the ellipsoid (altitude and separation 0). For the cases
+    /// that need other fields: `GgaFields { quality: 4, ..GgaFields::fix(t, lat, lon) }`.
+    pub fn fix(time_s: f64, lat_deg: f64, lon_deg: f64) -> Self {
+        Self {
+            time: TimeOfDay(time_s),
+            lat_deg,
+            lon_deg,
+            quality: 1,
+            satellites: 10,
+            hdop: 0.9,
+            altitude_m: 0.0,
+            geoid_separation_m: 0.0,
+        }
+    }
+}
+
 /// A whole GGA sentence from talker `talker` (e.g. `"GP"`), checksummed and CRLF-ended.
 pub fn write_gga(talker: &str, g: &GgaFields) -> String {
     let mut b = String::with_capacity(80);
