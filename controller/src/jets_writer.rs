@@ -46,10 +46,17 @@ impl JetsWriter {
         let line = match cfg.jets_format {
             JetsFormat::Frame => JetsLine::Frame { key: None },
             JetsFormat::Adam4024 => {
-                // Radially out from the centre: three idle jets then cancel (see `[adam4024]`).
+                // Out from the point the cylinders are seen 120° apart from: three equal pushes
+                // whose directions sum to zero and whose lines meet there, so three idle jets
+                // cancel, force and moment (see `[adam4024]`). The triangle is isosceles
+                // (45, 45, 35 m): pushes out from G or the centroid would leave 300 N. A jet at
+                // azimuth φ pushes (sin φ, −cos φ) (7c), so the push along bearing θ takes
+                // φ = θ + π/2 (θ itself pushes sideways: the three would turn the platform).
+                let s = &geometry.cylinder_positions;
+                let f = fermat_point(s);
                 let outward: [f64; 3] = std::array::from_fn(|i| {
-                    let p = geometry.cylinder_positions[i];
-                    p.y.atan2(p.x)
+                    let d = s[i] - f;
+                    platform::wrap_pi(d.y.atan2(d.x) + std::f64::consts::FRAC_PI_2)
                 });
                 JetsLine::Adam4024 {
                     host: Box::new(Adam4024Host::new(&cfg.adam4024)),
@@ -150,5 +157,58 @@ impl JetsWriter {
                 );
             }
         }
+    }
+}
+
+/// The Fermat point of a triangle with no angle of 120° or more: where the three vertices are
+/// seen 120° apart, the point of least total distance to them, found by Weiszfeld's iteration
+/// from the centroid (it converges linearly; 200 steps leave nanometres on a 45 m platform).
+fn fermat_point(v: &[nalgebra::Vector2<f64>; 3]) -> nalgebra::Vector2<f64> {
+    let mut p = (v[0] + v[1] + v[2]) / 3.0;
+    for _ in 0..200 {
+        let (mut num, mut den) = (nalgebra::Vector2::zeros(), 0.0);
+        for q in v {
+            let d = (q - p).norm();
+            if d < 1e-12 {
+                return p;
+            }
+            num += q / d;
+            den += 1.0 / d;
+        }
+        p = num / den;
+    }
+    p
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_modules_emergency_values_leave_the_platform_at_rest() {
+        let cfg = ControllerConfig {
+            jets_format: JetsFormat::Adam4024,
+            ..Default::default()
+        };
+        let geometry = Geometry::new(&cfg.model).unwrap();
+        let w = JetsWriter::new(&cfg, &geometry, 1250.0);
+        let JetsLine::Adam4024 { idle, .. } = &w.line else {
+            panic!("an ADAM-4024 line")
+        };
+        let (mut force, mut moment) = (nalgebra::Vector2::zeros(), 0.0);
+        let p = &geometry.cylinder_positions;
+        let centroid = (p[0] + p[1] + p[2]) / 3.0;
+        for i in 0..3 {
+            let f = platform::jet_force_body(idle.thrust_n[i], idle.azimuth_rad[i]);
+            let s = p[i];
+            // Each pushes away from the middle of the platform, within a few degrees of its
+            // bearing from the centroid.
+            let out = s - centroid;
+            assert!(f.dot(&out) > 0.98 * f.norm() * out.norm(), "jet {i}: {f}");
+            force += f;
+            moment += s.x * f.y - s.y * f.x;
+        }
+        assert!(force.norm() < 1e-6, "net force {force} N");
+        assert!(moment.abs() < 1e-6, "net moment {moment} N m");
     }
 }

@@ -166,9 +166,9 @@ pub struct Adam4024Config {
     /// replies occupy too: the jets then see the line's delay (94 ms for a fix's six writes
     /// and replies at 9600 baud), as on the bench. Lockstep is never paced.
     pub pace_line: bool,
-    /// Each jet's azimuth when the watchdog fires (or at emergency stop), degrees in {B}. None:
-    /// pointing radially out from the platform's centre, so that three jets at idle thrust
-    /// cancel (no net force, no net moment) whatever the platform is doing.
+    /// Each jet's azimuth when the watchdog fires (or at emergency stop), degrees in {B} (the
+    /// φ of (7c)). None: each pushing out from the cylinders' centroid, so that three jets at
+    /// idle thrust cancel (no net force, no net moment) whatever the platform is doing.
     pub emergency_azimuth_deg: Option<[f64; 3]>,
 }
 
