@@ -151,14 +151,6 @@ impl LocalFrame {
         self.rot.map(|r| r[0] * d[0] + r[1] * d[1] + r[2] * d[2])
     }
 
-    /// The straight-line (3-D, ECEF) distance of a geodetic point from the origin, m: through
-    /// the Earth for a far point, so nothing on the far side of it is near (its east and north
-    /// alone can be small: a point near the antipode is a few hundred metres "south").
-    pub fn straight_line_m(&self, lat_deg: f64, lon_deg: f64, height_m: f64) -> f64 {
-        let [e, n, u] = self.to_local(lat_deg, lon_deg, height_m);
-        e.hypot(n).hypot(u)
-    }
-
     /// (lat°, lon°, height m) of a local point.
     pub fn to_geodetic(&self, east: f64, north: f64, up: f64) -> (f64, f64, f64) {
         let l = [east, north, up];
@@ -180,16 +172,22 @@ mod tests {
     fn far_points_are_far_by_both_measures_and_the_antipode_is_not_near() {
         let nestor = Site::default();
         let f = nestor.frame();
+        // Through the Earth: the length of the local (east, north, up) vector, as the
+        // controller's site check takes it.
+        let straight = |lat, lon| {
+            let [e, n, u] = f.to_local(lat, lon, 0.0);
+            e.hypot(n).hypot(u)
+        };
         // Dunedin, New Zealand: 17 242 km along the surface.
         let d = surface_distance_m(nestor.lat_deg, nestor.lon_deg, -45.8788, 170.5028);
         assert!((d / 17_242e3 - 1.0).abs() < 0.01, "{d}");
         // The antipode, 1 km off it: half the Earth round, and a diameter through it.
         let (alat, alon) = (-nestor.lat_deg + 0.009, nestor.lon_deg - 180.0);
-        assert!(f.straight_line_m(alat, alon, 0.0) > 12_700e3);
+        assert!(straight(alat, alon) > 12_700e3);
         assert!(surface_distance_m(nestor.lat_deg, nestor.lon_deg, alat, alon) > 19_900e3);
         // Near, both agree with the plane's metres.
         let (lat, lon, _) = f.to_geodetic(300.0, -400.0, 0.0);
-        assert!((f.straight_line_m(lat, lon, 0.0) - 500.0).abs() < 0.1);
+        assert!((straight(lat, lon) - 500.0).abs() < 0.1);
         assert!((surface_distance_m(nestor.lat_deg, nestor.lon_deg, lat, lon) - 500.0).abs() < 2.0);
         assert_eq!(human_distance(499.6), "500 m");
         assert_eq!(human_distance(17_242_400.0), "17242 km");
