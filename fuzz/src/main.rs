@@ -234,7 +234,6 @@ impl Campaign {
                 for p in pieces(rng, input) {
                     f.push(p, |line| {
                         let _ = parse_sentence_with_limit(line, 102);
-                        let _ = protocol::nmea::parse_ptnl_avr(line);
                     });
                     check(f.pending() <= MAX_LINE_BYTES, "the NMEA framer's buffer");
                 }

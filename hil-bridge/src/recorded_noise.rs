@@ -19,7 +19,7 @@ use std::path::Path;
 
 use protocol::LocalFrame;
 use protocol::nmea::{
-    DayClock, LineFramer, MAX_LINE_BYTES, Sentence, parse_ptnl_avr, parse_sentence_with_limit,
+    DayClock, LineFramer, MAX_LINE_BYTES, Sentence, parse_sentence_with_limit,
 };
 use thiserror::Error;
 
@@ -185,9 +185,9 @@ impl RecordedNoise {
                         heading.push((t, v));
                     }
                 }
-                Ok(Sentence::Other { address: "PTNL" }) => {
-                    if let Some((tod, yaw)) = parse_ptnl_avr(line) {
-                        heading.push((clock_h.unwrap(tod), yaw));
+                Ok(Sentence::Avr(avr)) => {
+                    if let (Some(t), Some(yaw)) = (avr.time, avr.yaw_deg) {
+                        heading.push((clock_h.unwrap(t.0), yaw));
                     }
                 }
                 _ => {}

@@ -1,5 +1,5 @@
-//! NMEA 0183: line framing, checksums, parsing of GGA, RMC, HDT and THS from any talker, and
-//! fixed-precision writing.
+//! NMEA 0183: line framing, checksums, parsing of GGA, RMC, HDT and THS from any talker and of
+//! Trimble's `$PTNL,AVR` (HDG and HDM recognised as magnetic), and fixed-precision writing.
 //!
 //! Written here rather than taken from the `nmea` crate: that crate has no THS, caps sentences
 //! at 102 characters rather than the standard's 82, and keeps no count of why a sentence was
@@ -12,7 +12,7 @@ mod write;
 
 pub use framer::{LineFramer, MAX_LINE_BYTES};
 pub use parse::{
-    Date, Gga, Heading, NmeaError, Rmc, Sentence, TimeOfDay, parse_ptnl_avr, parse_sentence,
+    Avr, Date, Gga, Heading, NmeaError, Rmc, Sentence, TimeOfDay, parse_sentence,
     parse_sentence_with_limit,
 };
 pub use write::{

@@ -1,10 +1,16 @@
-//! Sentence parsing: checksum and length first, then the fields of GGA, RMC, HDT and THS.
+//! Sentence parsing: checksum and length first, then the fields of GGA, RMC, HDT, THS and
+//! Trimble's `$PTNL,AVR`; HDG and HDM are recognised as magnetic, so a caller can say why it
+//! refuses them.
 //!
 //! ```text
 //! $--GGA,hhmmss.ss,llll.ll,a,yyyyy.yy,a,q,nn,h.h,a.a,M,g.g,M,age,stn*hh
 //! $--RMC,hhmmss.ss,A,llll.ll,a,yyyyy.yy,a,sog,cog,ddmmyy,mv,e[,mode[,nav]]*hh
 //! $--HDT,h.h,T*hh
 //! $--THS,h.h,m*hh          (m: A autonomous, E estimated, M manual, S simulator, V invalid)
+//! $PTNL,AVR,hhmmss.ss,yaw,Yaw,tilt,Tilt,roll,Roll,range,q,pdop,nn*hh
+//!                          (q: 0 none, 1 autonomous, 2 RTK float, 3 RTK fixed, 4 DGPS)
+//! $--HDG,h.h,dev,E/W,var,E/W*hh   (magnetic: deviation and variation, either may be empty)
+//! $--HDM,h.h,M*hh          (magnetic)
 //! ```
 
 use thiserror::Error;
@@ -68,7 +74,7 @@ pub enum NmeaError {
         /// Fields after the address in the line (at most 24 are looked at).
         found: usize,
         /// Fields its type needs: GGA 9 (through the altitude), RMC 9 (through the date),
-        /// HDT 1, THS 2.
+        /// HDT 1, THS 2, `PTNL,AVR` 10 (through the quality), HDG and HDM 1.
         needed: usize,
     },
 }
@@ -224,10 +230,37 @@ pub struct Heading {
 
 impl Heading {
     /// A value is present and the mode is A (autonomous), E (estimated), M (manual) or S
-    /// (simulator): anything but V (invalid).
+    /// (simulator): anything but V (invalid). Whether a mode is good enough to steer by is the
+    /// caller's to judge (the controller takes A alone by default: `accepted_ths_modes`).
     pub fn is_valid(&self) -> bool {
         self.heading_deg.is_some() && matches!(self.mode, b'A' | b'E' | b'M' | b'S')
     }
+}
+
+/// Trimble's `$PTNL,AVR`: the attitude of a moving baseline between two antennas, of which
+/// the yaw is the true heading of the baseline (antenna 1 to antenna 2), degrees clockwise
+/// from north.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Avr {
+    /// UTC time of the attitude (field 1, hhmmss.ss); `None` when empty.
+    pub time: Option<TimeOfDay>,
+    /// Yaw, degrees true, clockwise from north (field 2), brought into 0–360 (Trimble writes
+    /// a sign, and may write −180–180); `None` when empty.
+    pub yaw_deg: Option<f64>,
+    /// Tilt of the baseline, degrees (field 4); `None` when empty.
+    pub tilt_deg: Option<f64>,
+    /// Length of the baseline, m (field 8); `None` when empty.
+    pub range_m: Option<f64>,
+    /// GPS quality (field 9): 0 no fix, 1 autonomous, 2 RTK float, 3 RTK fixed, 4 DGPS. An
+    /// empty field reads as 0.
+    pub quality: u8,
+}
+
+impl Avr {
+    /// The quality of a carrier-phase fixed (RTK fixed) baseline: the only one whose yaw a
+    /// sub-metre baseline gives to a fraction of a degree (float or code solutions err by
+    /// centimetres to metres along it, tens of degrees of yaw).
+    pub const RTK_FIXED: u8 = 3;
 }
 
 /// One checked sentence, borrowing from the line.
@@ -261,6 +294,17 @@ pub enum Sentence<'a> {
         talker: &'a str,
         /// The heading and THS field 2's mode.
         heading: Heading,
+    },
+    /// Trimble's `$PTNL,AVR` moving-baseline attitude, its yaw a true heading.
+    Avr(Avr),
+    /// A magnetic heading (HDG or HDM): a compass's, before deviation and variation.
+    Magnetic {
+        /// Two-character talker ID (`HC` magnetic compass…).
+        talker: &'a str,
+        /// `"HDG"` or `"HDM"`.
+        kind: &'static str,
+        /// The magnetic heading, degrees (field 1); `None` when empty.
+        heading_deg: Option<f64>,
     },
     /// A well-formed sentence of another type (or proprietary), passed over.
     Other {
@@ -311,6 +355,14 @@ pub fn parse_sentence_with_limit(line: &[u8], max_chars: usize) -> Result<Senten
     if address.len() < 3 || !address.bytes().all(|b| b.is_ascii_alphanumeric()) {
         return Err(NmeaError::BadAddress(address.to_string()));
     }
+    if address == "PTNL" {
+        let f: Fields = Fields::collect(fields);
+        return if f.get(0) == "AVR" {
+            Ok(Sentence::Avr(parse_avr(&f)?))
+        } else {
+            Ok(Sentence::Other { address })
+        };
+    }
     if address.starts_with('P') || address.len() != 5 {
         return Ok(Sentence::Other { address });
     }
@@ -333,6 +385,15 @@ pub fn parse_sentence_with_limit(line: &[u8], max_chars: usize) -> Result<Senten
             talker,
             heading: parse_ths(&f)?,
         }),
+        "HDG" | "HDM" => {
+            let kind = if kind == "HDG" { "HDG" } else { "HDM" };
+            f.need(kind, 1)?;
+            Ok(Sentence::Magnetic {
+                talker,
+                kind,
+                heading_deg: heading_value(kind, &f)?,
+            })
+        }
         _ => Ok(Sentence::Other { address }),
     }
 }
@@ -581,29 +642,35 @@ fn parse_ths(f: &Fields) -> Result<Heading, NmeaError> {
     })
 }
 
-/// Trimble's `$PTNL,AVR,hhmmss.ss,yaw,Yaw,tilt,Tilt,…` moving-baseline attitude: the UTC time
-/// of day (s) and the yaw (degrees true). Checks the checksum; None for anything else.
-pub fn parse_ptnl_avr(line: &[u8]) -> Option<(f64, f64)> {
-    if !matches!(
-        parse_sentence_with_limit(line, super::MAX_LINE_BYTES),
-        Ok(Sentence::Other { address: "PTNL" })
-    ) {
-        return None;
+/// `$PTNL,AVR`'s fields after the address, `AVR` first: the time, the yaw and its `Yaw`
+/// label, the tilt and its label, the roll (Trimble leaves it and its label empty), the
+/// baseline's length, the quality.
+fn parse_avr(f: &Fields) -> Result<Avr, NmeaError> {
+    const S: &str = "PTNL,AVR";
+    f.need(S, 10)?;
+    for (i, label) in [(3, "Yaw"), (5, "Tilt")] {
+        if !(f.get(i).is_empty() || f.get(i) == label) {
+            return Err(bad(S, i, "label", f.get(i)));
+        }
     }
-    let text = std::str::from_utf8(line).ok()?;
-    let (body, _) = text.strip_prefix("$PTNL,AVR,")?.rsplit_once('*')?;
-    let mut f = body.split(',');
-    let time = f.next()?;
-    let yaw: f64 = f.next()?.parse().ok().filter(|y: &f64| y.is_finite())?;
-    if f.next()? != "Yaw" {
-        return None;
-    }
-    let (h, m, s): (f64, f64, f64) = (
-        time.get(0..2)?.parse().ok()?,
-        time.get(2..4)?.parse().ok()?,
-        time.get(4..)?.parse().ok()?,
-    );
-    Some((h * 3600.0 + m * 60.0 + s, yaw))
+    let yaw_deg = match opt_f64(S, f, 2, "yaw")? {
+        Some(y) if (-360.0..=360.0).contains(&y) => Some(y.rem_euclid(360.0)),
+        Some(_) => return Err(bad(S, 2, "yaw", f.get(2))),
+        None => None,
+    };
+    let q = f.get(9);
+    let quality = if q.is_empty() {
+        0
+    } else {
+        q.parse::<u8>().map_err(|_| bad(S, 9, "quality", q))?
+    };
+    Ok(Avr {
+        time: time_of_day(S, f, 1)?,
+        yaw_deg,
+        tilt_deg: opt_f64(S, f, 4, "tilt")?,
+        range_m: opt_f64(S, f, 8, "range")?,
+        quality,
+    })
 }
 
 #[cfg(test)]
@@ -647,18 +714,84 @@ mod tests {
         assert!(!heading.is_valid(), "THS mode V is no heading");
     }
 
+    /// `body` between `$` and `*`, with its checksum.
+    fn with_checksum(body: &str) -> String {
+        format!("${body}*{:02X}", checksum(body.as_bytes()))
+    }
+
     #[test]
-    fn trimble_avr_yaw() {
+    fn trimble_avr_yaw_is_a_true_heading_with_its_quality() {
+        // From the Trimble recording in fixtures/gps-noise.
         let l = b"$PTNL,AVR,140143.00,+17.7861,Yaw,-0.6458,Tilt,,,0.314,3,2.0,12*07";
+        let Ok(Sentence::Avr(avr)) = parse_sentence(l) else {
+            panic!("{:?}", parse_sentence(l))
+        };
         assert_eq!(
-            parse_ptnl_avr(l),
-            Some((14.0 * 3600.0 + 60.0 + 43.0, 17.7861))
+            (avr.time, avr.yaw_deg, avr.tilt_deg, avr.range_m, avr.quality),
+            (
+                Some(TimeOfDay(14.0 * 3600.0 + 60.0 + 43.0)),
+                Some(17.7861),
+                Some(-0.6458),
+                Some(0.314),
+                Avr::RTK_FIXED
+            )
         );
+        assert!(matches!(
+            parse_sentence(b"$PTNL,AVR,140143.00,+17.7861,Yaw,-0.6458,Tilt,,,0.314,3,2.0,12*08"),
+            Err(NmeaError::ChecksumMismatch { .. })
+        ));
+        // A signed yaw west of north is the same heading clockwise from north.
+        let west = with_checksum("PTNL,AVR,140143.00,-12.5000,Yaw,,Tilt,,,0.31,2,2.0,9");
+        let Ok(Sentence::Avr(avr)) = parse_sentence(west.as_bytes()) else {
+            panic!()
+        };
+        assert_eq!((avr.yaw_deg, avr.quality), (Some(347.5), 2));
+        // Another Trimble sentence is passed over; a garbled AVR says which field.
+        let vhd = with_checksum("PTNL,VHD,140143.00,010626,17.8,0.0,-0.6,0.0,0.31,0.0,3,12,2.0");
         assert_eq!(
-            parse_ptnl_avr(b"$PTNL,AVR,140143.00,+17.7861,Yaw,-0.6458,Tilt,,,0.314,3,2.0,12*08"),
-            None
+            parse_sentence(vhd.as_bytes()),
+            Ok(Sentence::Other { address: "PTNL" })
         );
-        assert_eq!(parse_ptnl_avr(b"$GPHDT,1,T*00"), None);
+        let garbled = with_checksum("PTNL,AVR,140143.00,+17.7861,Roll,-0.6,Tilt,,,0.3,3,2.0,12");
+        assert!(matches!(
+            parse_sentence(garbled.as_bytes()),
+            Err(NmeaError::BadField { field: 3, .. })
+        ));
+        let short = with_checksum("PTNL,AVR,140143.00,+17.7861,Yaw");
+        assert!(matches!(
+            parse_sentence(short.as_bytes()),
+            Err(NmeaError::TooFewFields { needed: 10, .. })
+        ));
+    }
+
+    #[test]
+    fn hdt_and_ths_of_any_talker_are_headings_and_hdg_hdm_are_magnetic() {
+        for talker in ["HE", "HC", "GP", "GN", "IN", "TI", "II"] {
+            let hdt = with_checksum(&format!("{talker}HDT,4.0,T"));
+            assert!(
+                matches!(parse_sentence(hdt.as_bytes()), Ok(Sentence::Hdt { talker: t, heading }) if t == talker && heading.heading_deg == Some(4.0)),
+                "{hdt}"
+            );
+            let ths = with_checksum(&format!("{talker}THS,4.0,E"));
+            assert!(
+                matches!(parse_sentence(ths.as_bytes()), Ok(Sentence::Ths { heading, .. }) if heading.mode == b'E'),
+                "{ths}"
+            );
+        }
+        let hdg = with_checksum("HCHDG,82.9,,,3.1,E");
+        assert_eq!(
+            parse_sentence(hdg.as_bytes()),
+            Ok(Sentence::Magnetic {
+                talker: "HC",
+                kind: "HDG",
+                heading_deg: Some(82.9)
+            })
+        );
+        let hdm = with_checksum("HCHDM,82.9,M");
+        assert!(matches!(
+            parse_sentence(hdm.as_bytes()),
+            Ok(Sentence::Magnetic { kind: "HDM", .. })
+        ));
     }
 
     #[test]
