@@ -19,6 +19,7 @@ pub struct AllocationStage {
     without: Option<(Allocator, usize, f64)>,
     kind: AllocationKind,
     max_azimuth_rate_radps: f64,
+    /// The fix rate in force: the jets have its inverse to turn between two commands.
     fix_rate_hz: f64,
     /// The cylinders' largest distance from the CM: the QP's scale of moments.
     lever_m: f64,
@@ -50,6 +51,12 @@ impl AllocationStage {
             last_azimuth: [0.0; 3],
             last_saturated: false,
         }
+    }
+
+    /// The receivers' fix interval in force changed (see [`crate::fix_rate`]): a slower
+    /// receiver gives the jets longer to turn between commands.
+    pub fn set_fix_interval(&mut self, interval_s: f64) {
+        self.fix_rate_hz = 1.0 / interval_s;
     }
 
     /// The allocator of the moment (the two-jet one once a lost jet is lost).

@@ -147,7 +147,11 @@ impl Default for KalmanConfig {
 pub struct EstimatorConfig {
     /// Which estimator (the Kalman filter by default).
     pub kind: EstimatorKind,
-    /// The fix rate the estimators are designed for (the receivers' 5 Hz).
+    /// The fix rate expected of the receivers (the paper's 5 Hz): what the estimators are
+    /// designed for until the rate is measured. A receiver measured at another rate (more than
+    /// 5 % off, from three intervals on) is steered at its own: the Butterworth is designed
+    /// again for it, the gap, timeout and azimuth step follow it, and one warning says what it
+    /// costs (see [`crate::fix_rate`]).
     pub fix_rate_hz: f64,
     /// §6.1's Butterworth, when `kind = "butterworth"`.
     pub butterworth: ButterworthConfig,
@@ -292,9 +296,12 @@ pub enum PositionSentence {
 pub struct ControllerConfig {
     /// ω_n of (22), rad/s.
     pub omega_n: f64,
-    /// No valid fix (or heading) for this long → safe state, s.
+    /// No valid fix (or heading) for this long → safe state, s; the floor of the timeout: a
+    /// receiver measured slower than 0.8 Hz gets 2.5 of its intervals (see
+    /// [`crate::fix_rate`]; at 0.5 Hz, 5 s).
     pub fix_timeout_s: f64,
-    /// A fix interval longer than this resets the differentiator, s.
+    /// A fix interval longer than this resets the differentiator, s; the floor of the gap: a
+    /// receiver measured slower than 5 Hz gets 2.5 of its intervals (at 1 Hz, 2.5 s).
     pub gap_s: f64,
     /// Longest sentence accepted, characters with CRLF. Default 102, gpsd's limit, because the
     /// receivers a DP platform carries write up to 94 (NMEA 0183 says 82; those longer are

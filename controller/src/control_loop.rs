@@ -67,7 +67,8 @@ pub struct Counters {
     /// Times a run of such refusals was ended by believing the receiver again: the time base,
     /// the position or the heading re-anchored and the estimator restarted.
     pub resyncs: u64,
-    /// Fix intervals longer than `gap_s`: the estimator reset.
+    /// Fix intervals longer than the gap (`gap_s`, or 2.5 measured fix intervals): the
+    /// estimator reset.
     pub gaps: u64,
     /// Fixes believed: each answered with one command.
     pub fixes: u64,
@@ -94,6 +95,10 @@ pub struct Counters {
     pub jets_unexpected_replies: u64,
     /// The controller process's peak resident memory, MB (filled by its shell at the end).
     pub peak_rss_mb: Option<f64>,
+    /// The receivers' fix rate as measured (from the shortest recurring of the last 25
+    /// intervals between believed fixes, on their own clock; see [`crate::fix_rate`]), Hz;
+    /// None before three.
+    pub fix_rate_hz_measured: Option<f64>,
 }
 
 impl Counters {
@@ -293,14 +298,28 @@ impl ControlLoop {
     /// after `fix_timeout_s` without a valid fix or heading (counted from the first call before
     /// any fix), and sends one idle frame each call while in it.
     pub fn on_tick(&mut self, now_s: f64) {
-        let timeout = self.cfg.fix_timeout_s;
+        let timeout = self.intake.fix_timeout_s();
         let reason = self.intake.silence(now_s);
         let fix_time_ms = self.intake.last_fix().map_or(0, |f| f.1);
+        // Before three intervals, a receiver slower than the configuration expects looks
+        // silent between its first fixes: say so, or the user hunts a dead link.
+        let unmeasured =
+            self.intake.last_fix().is_some() && self.intake.fix_rate_hz_measured().is_none();
+        let configured_hz = self.cfg.estimator.fix_rate_hz;
         let (_, mut answer) = self.split();
         match (reason, answer.stages.safe) {
             (Some(r), None) => {
+                let why = if unmeasured {
+                    format!(
+                        " (the fix rate is not measured yet: a receiver slower than \
+                         [estimator] fix_rate_hz = {configured_hz} looks silent between its \
+                         first fixes)"
+                    )
+                } else {
+                    String::new()
+                };
                 tracing::error!(
-                    "safe state: {r:?} for more than {timeout} s; jets to idle, azimuths held"
+                    "safe state: {r:?} for more than {timeout} s; jets to idle, azimuths held{why}"
                 );
                 answer.stages.safe = Some(r);
                 answer.counters.safe_state_entries += 1;
@@ -441,5 +460,10 @@ impl MeasurementSink for Answer<'_> {
 
     fn on_heading_reanchored(&mut self) {
         self.stages.estimator.restart_heading();
+    }
+
+    fn on_fix_interval(&mut self, change: crate::fix_rate::IntervalChange) -> bool {
+        self.stages.allocation.set_fix_interval(change.to_s);
+        self.stages.estimator.follow_fix_interval(change.to_s)
     }
 }

@@ -253,6 +253,16 @@ impl AxisEstimator {
         }
     }
 
+    /// Redesigns what depends on the fix rate for fixes every `interval_s` (the Butterworth;
+    /// the differencing and the Kalman filter work on the fixes' own times). Returns whether
+    /// anything changed (the channel then starts again from the next fix).
+    pub fn follow_fix_interval(&mut self, interval_s: f64) -> bool {
+        match self {
+            Self::Differencing(c) => c.follow_sample_rate(1.0 / interval_s),
+            Self::Kalman(_) => false,
+        }
+    }
+
     /// Whether the estimator uses [`Self::set_input`].
     pub fn uses_input(&self) -> bool {
         matches!(self, Self::Kalman(_))

@@ -14,14 +14,17 @@ use protocol::nmea::{DayClock, LineFramer, NmeaError, Sentence, parse_sentence_w
 
 use crate::config::{ControllerConfig, PositionSentence};
 use crate::control_loop::{Counters, Input, SafeReason};
+use crate::fix_rate::{FixRate, IntervalChange, sampling_phase_deg};
 use crate::refusals::{Refusal, RefusalLog};
 
 /// How a believed fix stands to the ones before it: what the estimator is to make of it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Start {
-    /// Along the track: within `gap_s` of the last fix.
+    /// Along the track: within the gap (`gap_s`, or 2.5 measured fix intervals; see
+    /// [`crate::fix_rate`]) of the last fix.
     Continuing,
-    /// The first fix, or the first after a gap longer than `gap_s`: the estimator resets
+    /// The first fix, or the first after a gap, or the first after the estimator was redesigned
+    /// for a new fix rate: the estimator resets
     /// (see [`crate::pose_estimator::PoseEstimator::reset`]) and the law integrates nothing.
     AfterGap,
     /// Believed again after a run of refusals (a new time base, or a position): the estimator
@@ -73,6 +76,11 @@ pub trait MeasurementSink {
     /// The heading was re-anchored after a run of implausible jumps: the heading's estimate
     /// is to start again.
     fn on_heading_reanchored(&mut self);
+
+    /// The fix interval in force changed (measured, see [`crate::fix_rate`]): what is designed
+    /// for a rate is to follow it. Returns whether the estimator was built again (the next fix
+    /// then starts its track afresh).
+    fn on_fix_interval(&mut self, change: IntervalChange) -> bool;
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -135,6 +143,10 @@ pub struct Intake {
     rmc_date: Option<(protocol::nmea::Date, f64)>,
     /// The estimate (pose, pose rate) after the last fix: what the next one is gated by.
     estimate: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// The fix interval in force, measured from the believed fixes.
+    fix_rate: FixRate,
+    /// Whether the fix rate's warning has been given (once a run; later changes are info).
+    fix_rate_warned: bool,
 }
 
 impl Intake {
@@ -154,15 +166,17 @@ impl Intake {
             day_clock: DayClock::default(),
             rmc_date: None,
             estimate: None,
+            fix_rate: FixRate::new(cfg.estimator.fix_rate_hz),
+            fix_rate_warned: false,
             cfg: cfg.clone(),
         }
     }
 
     /// The watchdog's view at monotonic time `now_s`: what has been missing for longer than
-    /// `fix_timeout_s` (counted from the first call before any fix), if anything. Flushes the
-    /// refusals' pending log lines.
+    /// the timeout ([`Self::fix_timeout_s`]; counted from the first call before any fix), if
+    /// anything. Flushes the refusals' pending log lines.
     pub fn silence(&mut self, now_s: f64) -> Option<SafeReason> {
-        let timeout = self.cfg.fix_timeout_s;
+        let timeout = self.fix_timeout_s();
         let started = *self.started_s.get_or_insert(now_s);
         let stale = |t: Option<f64>| now_s - t.unwrap_or(started) > timeout;
         for line in self.refusals.flush(now_s) {
@@ -175,6 +189,17 @@ impl Intake {
         } else {
             None
         }
+    }
+
+    /// The silence after which a fix or heading is missing, s: `fix_timeout_s`, or 2.5 fix
+    /// intervals of a slower receiver (see [`crate::fix_rate`]).
+    pub fn fix_timeout_s(&self) -> f64 {
+        self.fix_rate.timeout_s(self.cfg.fix_timeout_s)
+    }
+
+    /// The fix rate measured from the believed fixes, Hz (None until three intervals).
+    pub fn fix_rate_hz_measured(&self) -> Option<f64> {
+        self.fix_rate.measured_hz()
     }
 
     /// The last fix taken: unwrapped time (s) and UTC ms of day.
@@ -414,7 +439,7 @@ impl Intake {
         if let Some(prev) = self.heading {
             let pl = &self.cfg.plausibility;
             // At least one fix interval: in lockstep or a replay the wall clock barely moves.
-            let dt = (now_s - prev.mono_s).max(1.0 / self.cfg.estimator.fix_rate_hz);
+            let dt = (now_s - prev.mono_s).max(self.fix_rate.interval_s());
             let allowed = (pl.max_yaw_rate_dps * dt + pl.heading_noise_margin_deg).to_radians();
             let jump = wrap_pi(psi - prev.psi_unwrapped).abs();
             if jump > allowed {
@@ -523,12 +548,13 @@ impl Intake {
             return;
         };
         let age_s = self.heading_age_s(&heading, time_of_day_s, now_s);
-        if age_s > self.cfg.fix_timeout_s {
+        let timeout_s = self.fix_timeout_s();
+        if age_s > timeout_s {
             // A stale heading is no heading: stay (or go) safe, answer nothing.
             self.refuse(sink.counters(), Refusal::NoHeading, now_s, |cfg| {
                 format!(
                     "a fix at {time_of_day_s:.2} s of day with a heading {age_s:.1} s old \
-                     (fix_timeout_s = {})",
+                     (timeout {timeout_s} s: fix_timeout_s = {}, or 2.5 fix intervals)",
                     cfg.fix_timeout_s
                 )
             });
@@ -542,10 +568,10 @@ impl Intake {
             s * self.lever_arm.x + c * self.lever_arm.y,
         );
         let measured = Vector3::new(east - arm.x, north - arm.y, psi_meas);
-        // Only along a continuous track: after a break longer than fix_timeout_s there is no
+        // Only along a continuous track: after a break longer than the timeout there is no
         // prediction worth gating with (the platform drifted as it would), so the fix is taken.
         if let (false, Some(r), Some((prev, _))) = (resync, self.estimate, self.last_fix)
-            && t - prev <= self.cfg.fix_timeout_s
+            && t - prev <= timeout_s
         {
             let predicted = r.0.xy() + r.1.xy() * (t - prev);
             let miss = (measured.xy() - predicted).norm();
@@ -577,14 +603,32 @@ impl Intake {
         }
         let t = self.day_clock.unwrap(time_of_day_s);
         let dt = self.last_fix.map(|(prev, _)| t - prev);
-        let gap = dt.is_none_or(|d| d > self.cfg.gap_s);
+        // The interval this fix ends is measured before it is judged: the third interval of a
+        // 1 Hz receiver under a 5 Hz configuration already continues the track.
+        let redesigned = match dt.and_then(|d| self.fix_rate.observe(d)) {
+            Some(change) => self.on_interval_change(change, sink),
+            None => false,
+        };
+        sink.counters().fix_rate_hz_measured = self.fix_rate.measured_hz();
+        let gap_s = self.fix_rate.gap_s(self.cfg.gap_s);
+        let gap = dt.is_none_or(|d| d > gap_s);
         let start = if resync {
             Start::Resync
         } else if gap {
             if let Some(d) = dt {
                 sink.counters().gaps += 1;
-                tracing::warn!("fix gap of {d:.2} s: differentiator reset");
+                if self.fix_rate.is_measured() {
+                    tracing::warn!("fix gap of {d:.2} s (over {gap_s:.2} s): estimator reset");
+                } else {
+                    // Before three intervals are seen, a slow receiver's first intervals look
+                    // like gaps against the configured rate: expected, not news.
+                    tracing::info!(
+                        "fix gap of {d:.2} s while the fix rate is being measured: estimator reset"
+                    );
+                }
             }
+            Start::AfterGap
+        } else if redesigned {
             Start::AfterGap
         } else {
             Start::Continuing
@@ -603,6 +647,64 @@ impl Intake {
             start,
         };
         self.estimate = Some(sink.on_measurement(&fix, now_s));
+    }
+}
+
+impl Intake {
+    /// The interval in force changed: say what it costs (a warning the first time, a steady
+    /// receiver's third interval; later changes, a receiver changing its rate or a line
+    /// losing almost all its fixes, at info), and let the stages that depend on it follow.
+    /// Returns whether the estimator was built again.
+    fn on_interval_change(
+        &mut self,
+        change: IntervalChange,
+        sink: &mut dyn MeasurementSink,
+    ) -> bool {
+        let cfg = &self.cfg;
+        let crossover = crate::estimator::CROSSOVER_PER_OMEGA_N * cfg.omega_n;
+        let configured_s = self.fix_rate.configured_s();
+        let to = change.to_s;
+        if to == configured_s {
+            tracing::info!(
+                "fixes arrive every {to:.2} s again, as configured ([estimator] fix_rate_hz = {})",
+                cfg.estimator.fix_rate_hz
+            );
+        } else {
+            let first = !std::mem::replace(&mut self.fix_rate_warned, true);
+            let message = format!(
+                "fixes arrive every {to:.2} s ({:.2} Hz), not at the configured {} Hz \
+                 ([estimator] fix_rate_hz): the loop's crossover of {crossover:.3} rad/s \
+                 (ω_n {}) loses {:.1}° of phase to the sampling against {:.1}° at the configured \
+                 rate; gap and safe-state timeout now {:.2} s and {:.2} s. Steering on at this \
+                 rate; `hil analyze --fix-rate-hz {:.2}` shows the loop's damping and margins \
+                 at it, and setting fix_rate_hz to it silences this warning",
+                1.0 / to,
+                cfg.estimator.fix_rate_hz,
+                cfg.omega_n,
+                sampling_phase_deg(crossover, to),
+                sampling_phase_deg(crossover, configured_s),
+                self.fix_rate.gap_s(cfg.gap_s),
+                self.fix_rate.timeout_s(cfg.fix_timeout_s),
+                1.0 / to,
+            );
+            if first {
+                tracing::warn!("{message}");
+            } else {
+                tracing::info!("{message}");
+            }
+        }
+        let asked_hz = cfg.estimator.butterworth_cutoff_hz(cfg.omega_n);
+        let most_hz = crate::position_filter::MAX_CUTOFF_PER_SAMPLE_RATE / to;
+        if cfg.estimator.kind == crate::config::EstimatorKind::Butterworth && asked_hz > most_hz {
+            tracing::warn!(
+                "the Butterworth's cutoff of {asked_hz:.3} Hz lies above what fixes every \
+                 {to:.2} s can carry (their Nyquist frequency is {:.3} Hz): it is designed at \
+                 {most_hz:.3} Hz for this rate; a lower ω_n or `[estimator] kind = \"kalman\"` \
+                 keeps the design asked for",
+                0.5 / to
+            );
+        }
+        sink.on_fix_interval(change)
     }
 }
 
@@ -650,6 +752,9 @@ pub(crate) mod tests {
         }
         fn on_heading_reanchored(&mut self) {
             self.reanchored += 1;
+        }
+        fn on_fix_interval(&mut self, _: IntervalChange) -> bool {
+            false
         }
     }
 

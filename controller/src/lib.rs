@@ -16,6 +16,7 @@ pub mod config;
 pub mod control_loop;
 pub mod control_step;
 pub mod estimator;
+pub mod fix_rate;
 pub mod intake;
 pub mod jets_writer;
 pub mod law;

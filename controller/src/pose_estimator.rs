@@ -35,6 +35,15 @@ pub trait PoseEstimator: Send {
     /// Whether [`Self::set_input`] is used (the loop computes the input only then).
     fn uses_input(&self) -> bool;
 
+    /// The receivers' fix interval in force changed to `interval_s` (see
+    /// [`crate::fix_rate`]): whatever is designed for a sample rate follows it. Returns whether
+    /// the estimator changed (the next fix then starts its track afresh). By default nothing
+    /// depends on the rate: an estimator working on the fixes' own times needs no redesign.
+    fn follow_fix_interval(&mut self, interval_s: f64) -> bool {
+        let _ = interval_s;
+        false
+    }
+
     /// The acceleration of {I} the command just sent asks for, held until the next fix: the
     /// thrust model fed back, (19) solved for η̈ with the allocation's achieved force.
     fn set_input(&mut self, commanded_acceleration: &Vector3<f64>);
@@ -103,6 +112,13 @@ impl PoseEstimator for PerAxis {
 
     fn uses_input(&self) -> bool {
         self.0[0].uses_input()
+    }
+
+    fn follow_fix_interval(&mut self, interval_s: f64) -> bool {
+        // Every axis, not the first that changes: `|` does not short-circuit.
+        self.0.iter_mut().fold(false, |changed, e| {
+            e.follow_fix_interval(interval_s) | changed
+        })
     }
 
     fn set_input(&mut self, commanded_acceleration: &Vector3<f64>) {

@@ -35,7 +35,20 @@ impl Section {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Butterworth {
     sections: Vec<Section>,
+    order: usize,
+    cutoff_hz: f64,
+    /// The cutoff asked for, which a redesign for a slower rate may have had to lower.
+    design_cutoff_hz: f64,
+    sample_rate_hz: f64,
 }
+
+/// Highest cutoff a redesign for a measured rate uses, as a fraction of that rate: 0.4, 80 %
+/// of the Nyquist frequency, where the prewarped design (tan(0.4π) = 3.1) is still well
+/// conditioned. It only binds for a slow receiver under a high ω_n (a 0.5 Hz receiver at
+/// ω_n 0.11: asked 0.43 Hz, given 0.2 Hz); the loop's crossover (0.054 Hz there) stays far
+/// below it, so its lag at crossover is still a few degrees, where keeping the 5 Hz design
+/// at 0.5 Hz would put its cutoff at a tenth of the asked one.
+pub const MAX_CUTOFF_PER_SAMPLE_RATE: f64 = 0.4;
 
 impl Butterworth {
     /// A Butterworth of `order` with its cutoff at `cutoff_hz`, for samples at `sample_rate_hz`
@@ -62,7 +75,36 @@ impl Butterworth {
                 s: [0.0; 2],
             });
         }
-        Self { sections }
+        Self {
+            sections,
+            order,
+            cutoff_hz,
+            design_cutoff_hz: cutoff_hz,
+            sample_rate_hz,
+        }
+    }
+
+    /// The cutoff this design has, Hz.
+    pub fn cutoff_hz(&self) -> f64 {
+        self.cutoff_hz
+    }
+
+    /// The same filter designed for samples at `sample_rate_hz`, if that rate changes its
+    /// design (None for the pass-through, order 0, which has none): the cutoff asked for is
+    /// kept where the new rate's Nyquist frequency allows, and lowered to
+    /// [`MAX_CUTOFF_PER_SAMPLE_RATE`] of the rate where it does not (no low-pass exists with its
+    /// cutoff at or above Nyquist); back at a faster rate, the asked cutoff returns.
+    pub fn for_sample_rate(&self, sample_rate_hz: f64) -> Option<Self> {
+        let designable = self.design_cutoff_hz > 0.0 && sample_rate_hz > 0.0;
+        (self.order > 0 && designable && sample_rate_hz != self.sample_rate_hz).then(|| {
+            let cutoff = self
+                .design_cutoff_hz
+                .min(MAX_CUTOFF_PER_SAMPLE_RATE * sample_rate_hz);
+            Self {
+                design_cutoff_hz: self.design_cutoff_hz,
+                ..Self::new(self.order, cutoff, sample_rate_hz)
+            }
+        })
     }
 
     /// Filters one sample.
@@ -125,6 +167,20 @@ impl Channel {
         }
         self.last = Some((t_s, y));
         (y, self.rate)
+    }
+
+    /// The channel's filter designed for samples at `sample_rate_hz` (see
+    /// [`Butterworth::for_sample_rate`]); the history is forgotten as after a gap. Returns
+    /// whether the design changed.
+    pub fn follow_sample_rate(&mut self, sample_rate_hz: f64) -> bool {
+        match self.filter.for_sample_rate(sample_rate_hz) {
+            Some(f) => {
+                self.filter = f;
+                self.reset();
+                true
+            }
+            None => false,
+        }
     }
 
     /// After a gap: the filter restarts settled at the next sample, and the rate keeps its last
@@ -205,5 +261,57 @@ mod tests {
             r = c.update(i as f64 * 0.2, 0.3 * i as f64 * 0.2).1;
         }
         assert!((r - 0.3).abs() < 1e-6, "ramp rate {r}");
+    }
+
+    #[test]
+    fn a_filter_redesigned_for_a_slower_rate_keeps_its_cutoff() {
+        let b = Butterworth::new(2, 0.05, 5.0);
+        let slow = b
+            .for_sample_rate(1.0)
+            .expect("0.05 Hz lies below 1 Hz's Nyquist");
+        assert_eq!(slow, Butterworth::new(2, 0.05, 1.0));
+        // At 1 Hz, the 5 Hz design would cut off at 0.01 Hz; the redesign at 0.05 Hz.
+        let gain = |mut f: Butterworth, fs: f64| {
+            let (mut s, mut c) = (0.0, 0.0);
+            let n = 4000;
+            for i in 0..2 * n {
+                let w = 2.0 * PI * 0.05 * i as f64 / fs;
+                let y = f.step(w.sin());
+                if i >= n {
+                    s += y * w.sin();
+                    c += y * w.cos();
+                }
+            }
+            2.0 * (s * s + c * c).sqrt() / n as f64
+        };
+        assert!((gain(slow, 1.0) - std::f64::consts::FRAC_1_SQRT_2).abs() < 0.02);
+        assert!(gain(b.clone(), 1.0) < 0.2);
+        // No design for the pass-through, nor for the same rate.
+        assert_eq!(Butterworth::new(0, 1.0, 5.0).for_sample_rate(1.0), None);
+        assert_eq!(b.for_sample_rate(5.0), None);
+    }
+
+    #[test]
+    fn a_rate_too_slow_for_the_cutoff_lowers_it_below_nyquist_and_a_faster_one_restores_it() {
+        // 0.43 Hz asked (ω_n 0.11 at 8 ω_c), a 0.5 Hz receiver: Nyquist 0.25 Hz.
+        let b = Butterworth::new(2, 0.43, 5.0);
+        let slow = b
+            .for_sample_rate(0.5)
+            .expect("a design exists below Nyquist");
+        assert!((slow.cutoff_hz() - MAX_CUTOFF_PER_SAMPLE_RATE * 0.5).abs() < 1e-12);
+        assert!(
+            slow.sections
+                .iter()
+                .all(|s| s.b.iter().chain(&s.a).all(|v| v.is_finite()))
+        );
+        let mut f = slow.clone();
+        f.settle(2.0);
+        assert!(
+            (f.step(2.0) - 2.0).abs() < 1e-9,
+            "unit DC gain at the lowered cutoff"
+        );
+        let back = slow.for_sample_rate(5.0).expect("5 Hz differs from 0.5 Hz");
+        assert_eq!(back.cutoff_hz(), 0.43);
+        assert_eq!(back, b);
     }
 }

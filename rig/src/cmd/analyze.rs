@@ -23,6 +23,12 @@ pub struct AnalyzeArgs {
     /// A controller configuration (TOML); default: the controller's defaults.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Analyse the loop sampled at this fix rate, Hz (default: the configuration's
+    /// `[estimator] fix_rate_hz`, 5): a slower receiver's loop, as the controller steers it
+    /// once it has measured the rate (the Butterworth designed for it, the azimuth step
+    /// longer).
+    #[arg(long)]
+    pub fix_rate_hz: Option<f64>,
     /// Linearise about this mean body force and moment the jets hold, "FX,FY,NZ" in N, N, N m
     /// (default 0,0,0: calm water).
     #[arg(long, default_value = "0,0,0")]
@@ -73,6 +79,15 @@ pub fn run(a: &AnalyzeArgs) -> Result<()> {
     };
     if let Some(k) = a.estimator {
         cfg.estimator.kind = k;
+    }
+    if let Some(r) = a.fix_rate_hz {
+        anyhow::ensure!(
+            r.is_finite() && r > 0.0 && r <= 50.0,
+            "--fix-rate-hz must lie in (0, 50], got {r}"
+        );
+        cfg.estimator.fix_rate_hz = r;
+        cfg.validate()
+            .with_context(|| format!("the configuration at --fix-rate-hz {r}"))?;
     }
     let op = a.operating_point()?;
     a.output.check()?;
