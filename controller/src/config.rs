@@ -337,7 +337,8 @@ pub struct ControllerConfig {
     pub adam4024: protocol::adam4024::Adam4024Config,
     /// The site's origin (latitude, longitude, height): the local frame {I} fixes are taken to.
     pub site: Site,
-    /// The station to keep, η_d in {I}.
+    /// The station to keep, η_d in {I}: its heading as a compass gives it (`heading_deg`), or
+    /// as the paper's ψ (`psi_deg`, counter-clockwise from east); see [`Target`].
     pub target: Target,
     /// Where the GPS antenna sits relative to the CM, in {B}: its lever arm r.
     pub antenna: LeverArm,

@@ -21,7 +21,9 @@ pub use allocation_matrix::{
 };
 pub use geometry::{Geometry, GeometryError, JETS, Jet};
 pub use kinematics::{point_acceleration, point_velocity, rotation, wrap_pi};
-pub use params::{JetParams, PlatformParams, StationPose};
+pub use params::{
+    JetParams, PlatformParams, StationPose, compass_from_psi_deg, psi_deg_from_compass,
+};
 pub use pump_jet::PumpJet;
 
 /// Standard gravity, m/s².

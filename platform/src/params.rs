@@ -135,16 +135,117 @@ impl Default for JetParams {
     }
 }
 
-/// A pose to keep in {I}: position (m) and heading ψ (degrees, counter-clockwise from east, as
-/// in the configuration files). The scenario's target and the controller's are this one type.
+/// A pose to keep in {I}: position (m) and heading ψ (degrees, the paper's angle: counter-clockwise
+/// from east). The scenario's target and the controller's are this one type.
+///
+/// In a file it is given either way a heading is written: `heading_deg`, the compass heading
+/// (0 = north, clockwise, as HDT and every chart give it), or `psi_deg`, the paper's ψ; not both.
+/// `heading_deg` is converted here, at the edge (ψ = 90° − heading, within ±180°); everything
+/// inside keeps ψ. Serialized back, it is `psi_deg`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(try_from = "StationPoseFile")]
 pub struct StationPose {
     /// x of the CM in {I} (east of the origin, (1b)), m; the paper's station is (0, 0) (§5).
     pub x_m: f64,
     /// y of the CM in {I} (north of the origin, (1b)), m.
     pub y_m: f64,
-    /// Heading ψ, degrees counter-clockwise from east (not NMEA's clockwise-from-north), the
-    /// configuration files' unit; the paper keeps 0° ± 10° (§5).
+    /// Heading ψ, degrees counter-clockwise from east (the paper's angle, not the compass's
+    /// clockwise from north); the paper keeps 0° ± 10° (§5), which is a compass heading of 090°.
     pub psi_deg: f64,
+}
+
+impl StationPose {
+    /// The heading as a compass gives it: degrees clockwise from north, 0–360.
+    pub fn heading_deg(&self) -> f64 {
+        compass_from_psi_deg(self.psi_deg)
+    }
+}
+
+/// ψ (degrees counter-clockwise from east) of a compass heading (degrees clockwise from north),
+/// within (−180°, 180°].
+pub fn psi_deg_from_compass(heading_deg: f64) -> f64 {
+    let p = (90.0 - heading_deg).rem_euclid(360.0);
+    if p > 180.0 { p - 360.0 } else { p }
+}
+
+/// The compass heading (degrees clockwise from north, within [0°, 360°)) of ψ (degrees
+/// counter-clockwise from east).
+pub fn compass_from_psi_deg(psi_deg: f64) -> f64 {
+    (90.0 - psi_deg).rem_euclid(360.0)
+}
+
+/// [`StationPose`] as a file writes it: the heading either way.
+#[derive(Debug, Clone, Copy, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct StationPoseFile {
+    x_m: f64,
+    y_m: f64,
+    psi_deg: Option<f64>,
+    heading_deg: Option<f64>,
+}
+
+impl TryFrom<StationPoseFile> for StationPose {
+    type Error = String;
+    fn try_from(f: StationPoseFile) -> Result<Self, String> {
+        let psi_deg = match (f.psi_deg, f.heading_deg) {
+            (Some(psi), Some(heading)) => {
+                return Err(format!(
+                    "heading_deg = {heading} and psi_deg = {psi} both given: give one. \
+                     heading_deg is the compass heading (0 = north, clockwise, as HDT); psi_deg \
+                     is the paper's ψ (0 = east, counter-clockwise): psi_deg = 90 − heading_deg"
+                ));
+            }
+            (Some(psi), None) => psi,
+            (None, Some(h)) if h.is_finite() && (0.0..=360.0).contains(&h) => {
+                psi_deg_from_compass(h)
+            }
+            (None, Some(h)) => {
+                return Err(format!(
+                    "heading_deg = {h}: a compass heading is 0 to 360 degrees (0 = north, \
+                     clockwise)"
+                ));
+            }
+            (None, None) => 0.0,
+        };
+        Ok(Self {
+            x_m: f.x_m,
+            y_m: f.y_m,
+            psi_deg,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose(text: &str) -> Result<StationPose, String> {
+        toml::from_str::<StationPose>(text).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn a_target_heading_is_a_compass_heading_or_the_papers_psi_never_both() {
+        // A ship's compass says 004°: 4° east of north, which is ψ = 86° from east.
+        assert_eq!(pose("heading_deg = 4.0").unwrap().psi_deg, 86.0);
+        // The paper's default, ψ = 0 (facing east), is a compass heading of 090°, exactly.
+        assert_eq!(pose("heading_deg = 90.0").unwrap(), StationPose::default());
+        for (compass, psi) in [(0.0, 90.0), (180.0, -90.0), (270.0, 180.0), (350.0, 100.0)] {
+            let p = pose(&format!("x_m = 1.0\nheading_deg = {compass:.1}")).unwrap();
+            assert_eq!((p.x_m, p.psi_deg), (1.0, psi), "{compass}");
+            assert_eq!(p.heading_deg(), compass % 360.0);
+        }
+        // psi_deg is taken as it is written, as before.
+        assert_eq!(pose("psi_deg = -190.0").unwrap().psi_deg, -190.0);
+        let both = pose("psi_deg = 86.0\nheading_deg = 4.0").unwrap_err();
+        assert!(
+            both.contains("both given") && both.contains("psi_deg = 90 − heading_deg"),
+            "{both}"
+        );
+        let off = pose("heading_deg = 400.0").unwrap_err();
+        assert!(off.contains("0 to 360"), "{off}");
+        assert!(pose("heading = 4.0").unwrap_err().contains("heading_deg"));
+        // Written back, it is ψ: what every file before heading_deg said.
+        let text = toml::to_string(&pose("heading_deg = 4.0").unwrap()).unwrap();
+        assert!(text.contains("psi_deg = 86.0"), "{text}");
+    }
 }
