@@ -4,28 +4,31 @@ use std::io::Write as _;
 use std::path::PathBuf;
 
 use crate::ControllerConfig;
-use crate::process::{Links, run_logged};
+use crate::process::{Links, run_to_end};
 use anyhow::{Context, Result};
 use clap::Parser;
 use links::LinkAddress;
 
 /// The platform's dynamic-positioning controller (Vlachos & Papadopoulos 2015, §4 and §6.1).
 ///
-/// Reads GPS position (GGA, or RMC) and true heading (HDT or THS) as NMEA 0183 from one or two
-/// links, filters and differentiates them, runs the model-based law and the thrust allocation,
-/// and sends one jet-command frame (thrust and azimuth of jets A, B, C) per position fix.
-/// It takes its time from the GPS sentences only, so it runs the same against the simulated
-/// plant, recorded data, or real receivers.
+/// Reads GPS position (GGA, or RMC) and true heading (HDT or THS of any talker, or Trimble's
+/// $PTNL,AVR; never a magnetic HDG/HDM) as NMEA 0183 from one or two links, filters and
+/// differentiates them, runs the model-based law and the thrust allocation, and sends one
+/// jet-command frame (thrust and azimuth of jets A, B, C) per position fix. It takes its time
+/// from the GPS sentences only, so it runs the same against the simulated plant, recorded data,
+/// or real receivers. It exits non-zero when a run steered no fix at all, saying why.
 #[derive(Parser, Debug)]
 #[command(name = "controller", version, about, long_about, after_help = links::address::LINKS_HELP)]
 struct Cli {
     /// Position input (a link: see below): udp://HOST:PORT (bound and listened on),
-    /// serial:///dev/PATH?baud=N, tcp://HOST:10110, tcp-server://HOST:PORT, gpsd://HOST (TPV
-    /// and ATT) or file://LOG?rate=R (a replay; the controller stops at its end).
+    /// serial:///dev/PATH?baud=N, tcp://HOST:10110, tcp-server://HOST:PORT, gpsd://HOST (TPV,
+    /// ATT, and the heading sentences gpsd relays) or file://LOG?rate=R (a replay; the
+    /// controller stops at its end).
     #[arg(long)]
     position: LinkAddress,
-    /// Heading input, when a second receiver sends it on its own port; default: the position
-    /// link carries HDT/THS too.
+    /// Heading input, when a second receiver (a gyrocompass, a GNSS compass) sends it on its
+    /// own port; default: the position link carries HDT, THS or $PTNL,AVR too. Give a
+    /// gyrocompass's $HEHDT here directly: gpsd 3.22 drops it.
     #[arg(long)]
     heading: Option<LinkAddress>,
     /// Jet-command output: udp://HOST:PORT (sent to), a serial device, or any link. With
@@ -183,6 +186,15 @@ where
         });
     }
     cfg.validate()?;
+    let t = &cfg.target;
+    tracing::info!(
+        "station: x {} m, y {} m from the site, heading {:.1}° (compass; the paper's ψ {}°, \
+         from east counter-clockwise)",
+        t.x_m,
+        t.y_m,
+        t.heading_deg(),
+        t.psi_deg
+    );
     if cfg.jets_format == crate::config::JetsFormat::Adam4024 {
         let a = &cfg.adam4024;
         let load = a.line_load(cfg.estimator.fix_rate_hz);
@@ -219,7 +231,7 @@ where
         }
         links::supervision::announce_ready(cli.ready_file.as_deref(), &pty)
             .context("writing --ready-file")?;
-        let counters = run_logged(
+        let end = run_to_end(
             cfg,
             links,
             cli.log,
@@ -227,7 +239,7 @@ where
             links::supervision::shutdown_signal(),
         )
         .await?;
-        let json = serde_json::to_string(&counters)?;
+        let json = serde_json::to_string(&end.counters)?;
         if let Some(p) = &cli.summary_file {
             links::supervision::write_file_atomically(p, &json)
                 .with_context(|| format!("writing {}", p.display()))?;
@@ -236,7 +248,12 @@ where
             links::supervision::print_out(&(json + "\n"))
                 .context("writing the counters to stdout")?;
         }
-        Ok(())
+        // A run that steered nothing failed, whatever stopped it: a supervisor or a script
+        // must not take it for one that kept station.
+        match end.no_fix_steered {
+            Some(why) => anyhow::bail!(why),
+            None => Ok(()),
+        }
     })
 }
 

@@ -314,6 +314,12 @@ pub struct ControllerConfig {
     /// `position_sentence = "RMC"` the RMC's mode is judged by the same list (A 1, D 2, P 3,
     /// R 4, F 5, E 6, M 7, S 8).
     pub accepted_gga_qualities: Vec<u8>,
+    /// Trimble `$PTNL,AVR` qualities whose yaw is steered by: 3 (RTK fixed) alone by default.
+    /// The yaw is the direction of a baseline of a metre or less between two antennas: only a
+    /// carrier-phase fixed solution gives it to a fraction of a degree (1 autonomous, 2 RTK
+    /// float and 4 DGPS err by centimetres to metres along it, tens of degrees of yaw). Others
+    /// are refused and counted (`refused_heading_quality`); an AVR without a yaw is `no_fix`.
+    pub accepted_avr_qualities: Vec<u8>,
     /// Which sentence is the position fix (GGA by default).
     pub position_sentence: PositionSentence,
     /// Add (19)'s −M Rᵀ Ṙ Rᵀ ẋ term as the paper writes it. Off by default: for the plant's
@@ -362,6 +368,7 @@ impl Default for ControllerConfig {
             max_sentence_chars: protocol::nmea::MAX_RECEIVER_SENTENCE_CHARS,
             strict_nmea: false,
             accepted_gga_qualities: vec![1, 2, 3, 4, 5],
+            accepted_avr_qualities: vec![protocol::nmea::Avr::RTK_FIXED],
             position_sentence: PositionSentence::Gga,
             paper_rdot_term: false,
             idle_null_space: true,

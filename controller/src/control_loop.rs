@@ -27,7 +27,7 @@ use crate::refusals::Refusal;
 pub enum Input {
     /// The position link (GGA or RMC, or gpsd's TPV); it may carry the headings too.
     Position,
-    /// The heading link (HDT or THS, or gpsd's ATT), when the heading has its own.
+    /// The heading link (HDT, THS or `$PTNL,AVR`, or gpsd's ATT), when the heading has its own.
     Heading,
 }
 
@@ -45,6 +45,12 @@ pub struct Counters {
     pub longer_than_82: u64,
     /// GGAs whose fix quality is not in `accepted_gga_qualities` (6, 7, 8 by default).
     pub refused_quality: u64,
+    /// `$PTNL,AVR` headings whose quality is not in `accepted_avr_qualities` (RTK fixed alone
+    /// by default).
+    pub refused_heading_quality: u64,
+    /// HDG and HDM sentences: a magnetic heading (a compass's, before deviation and
+    /// variation), never steered by.
+    pub magnetic_heading: u64,
     /// Fixes that came with no heading, or one older than `fix_timeout_s` (by the monotonic
     /// clock, or by the receivers' own time: see [`crate::intake`]).
     pub no_heading: u64,
@@ -152,7 +158,8 @@ pub struct FixRecord {
 pub enum SafeReason {
     /// No valid fix for `fix_timeout_s`.
     NoFix,
-    /// No valid heading for `fix_timeout_s` (fixes without one are not answered).
+    /// No valid heading for `fix_timeout_s`: fixes arrive, and are refused for want of one
+    /// (`no_heading`), or the heading went stale while they were taken.
     NoHeading,
 }
 
@@ -248,6 +255,19 @@ impl ControlLoop {
         self.stages.jets.set_frame_key(key);
     }
 
+    /// What the shell says of its input links (addresses, a serial link's baud): named in the
+    /// warnings and the advice ([`crate::advice`]).
+    pub fn describe_links(&mut self, links: crate::advice::InputLinks) {
+        self.intake.describe_links(links);
+    }
+
+    /// When no fix has been steered: why, and what to do (see
+    /// [`crate::advice::no_fix_steered`]); None once one has.
+    pub fn no_fix_steered(&self) -> Option<String> {
+        (self.counters.fixes == 0)
+            .then(|| crate::advice::no_fix_steered(&self.counters, &self.cfg, self.intake.links()))
+    }
+
     /// Why the loop is in the safe state, if it is.
     pub fn safe_state(&self) -> Option<SafeReason> {
         self.stages.safe
@@ -303,8 +323,17 @@ impl ControlLoop {
         let fix_time_ms = self.intake.last_fix().map_or(0, |f| f.1);
         // Before three intervals, a receiver slower than the configuration expects looks
         // silent between its first fixes: say so, or the user hunts a dead link.
-        let unmeasured =
-            self.intake.last_fix().is_some() && self.intake.fix_rate_hz_measured().is_none();
+        let unmeasured = reason == Some(SafeReason::NoFix)
+            && self.intake.last_fix().is_some()
+            && self.intake.fix_rate_hz_measured().is_none();
+        // Fixes without a heading: what is missing and how to give it, once a run (also when
+        // the safe state began for want of fixes, and fixes without a heading came after).
+        let advice = match (reason, self.stages.safe) {
+            (Some(SafeReason::NoHeading), s) if s != reason => {
+                self.intake.take_heading_advice(&self.counters)
+            }
+            _ => None,
+        };
         let configured_hz = self.cfg.estimator.fix_rate_hz;
         let (_, mut answer) = self.split();
         match (reason, answer.stages.safe) {
@@ -321,11 +350,23 @@ impl ControlLoop {
                 tracing::error!(
                     "safe state: {r:?} for more than {timeout} s; jets to idle, azimuths held{why}"
                 );
+                if let Some(a) = advice {
+                    tracing::warn!("{a}");
+                }
                 answer.stages.safe = Some(r);
                 answer.counters.safe_state_entries += 1;
                 answer.emit_safe(fix_time_ms, now_s);
             }
-            (Some(_), Some(_)) => answer.emit_safe(fix_time_ms, now_s),
+            (Some(r), Some(was)) => {
+                if r != was {
+                    tracing::error!("safe state goes on: {r:?} now, {was:?} before");
+                    if let Some(a) = advice {
+                        tracing::warn!("{a}");
+                    }
+                    answer.stages.safe = Some(r);
+                }
+                answer.emit_safe(fix_time_ms, now_s);
+            }
             _ => {}
         }
         self.stages.jets.expire(now_s, &mut self.counters);

@@ -9,9 +9,10 @@ use nalgebra::{Vector2, Vector3};
 use links::address::Carries;
 use platform::wrap_pi;
 use protocol::LocalFrame;
-use protocol::gpsd::{GpsdDecoder, GpsdReport};
-use protocol::nmea::{DayClock, LineFramer, NmeaError, Sentence, parse_sentence_with_limit};
+use protocol::gpsd::{GpsdDecoder, GpsdLine, GpsdReport};
+use protocol::nmea::{Avr, DayClock, LineFramer, NmeaError, Sentence, parse_sentence_with_limit};
 
+use crate::advice::{self, GARBLED_AFTER_BYTES, InputLinks};
 use crate::config::{ControllerConfig, PositionSentence};
 use crate::control_loop::{Counters, Input, SafeReason};
 use crate::fix_rate::{FixRate, IntervalChange, sampling_phase_deg};
@@ -119,6 +120,16 @@ enum Check {
     Heading,
 }
 
+/// What one input link's bytes have been, for the garbled-link warning.
+#[derive(Debug, Clone, Copy, Default)]
+struct LineHealth {
+    bytes: u64,
+    well_formed: u64,
+    refused_lines: u64,
+    /// The warning was given and no well-formed sentence has come since.
+    warned: bool,
+}
+
 /// The intake stage's state: the framers, the receivers' clocks, the last heading, and the
 /// plausibility checks' memory.
 pub struct Intake {
@@ -147,6 +158,18 @@ pub struct Intake {
     fix_rate: FixRate,
     /// Whether the fix rate's warning has been given (once a run; later changes are info).
     fix_rate_warned: bool,
+    /// What the shell says of the input links, for the advice ([`crate::advice`]).
+    links: InputLinks,
+    /// Per input, what its bytes have been (NMEA links only).
+    health: [LineHealth; 2],
+    /// Per input: whether gpsd relays heading sentences on it; its ATT reports (made from the
+    /// same sentences, without THS's mode or AVR's quality) are then passed over.
+    gpsd_relays_heading: [bool; 2],
+    /// When a fix was last refused for want of a fresh heading (monotonic): the safe state's
+    /// reason is then the heading, not the fixes.
+    last_no_heading_mono_s: Option<f64>,
+    /// Whether the missing heading's advice has been given (once a run).
+    heading_advised: bool,
 }
 
 impl Intake {
@@ -168,8 +191,31 @@ impl Intake {
             estimate: None,
             fix_rate: FixRate::new(cfg.estimator.fix_rate_hz),
             fix_rate_warned: false,
+            links: InputLinks::default(),
+            health: [LineHealth::default(); 2],
+            gpsd_relays_heading: [false; 2],
+            last_no_heading_mono_s: None,
+            heading_advised: false,
             cfg: cfg.clone(),
         }
+    }
+
+    /// What the shell says of its input links (addresses, a serial link's baud), named in the
+    /// warnings and the advice.
+    pub fn describe_links(&mut self, links: InputLinks) {
+        self.links = links;
+    }
+
+    /// The input links as described.
+    pub fn links(&self) -> &InputLinks {
+        &self.links
+    }
+
+    /// The advice for fixes that arrive without a heading ([`advice::missing_heading`]) the
+    /// first time it is asked for; None after (one warning a run, not one a fix).
+    pub fn take_heading_advice(&mut self, counters: &Counters) -> Option<String> {
+        (!std::mem::replace(&mut self.heading_advised, true))
+            .then(|| advice::missing_heading(counters, &self.cfg, &self.links))
     }
 
     /// The watchdog's view at monotonic time `now_s`: what has been missing for longer than
@@ -183,7 +229,16 @@ impl Intake {
             tracing::warn!("{line}");
         }
         if stale(self.last_fix_mono_s) {
-            Some(SafeReason::NoFix)
+            // Fixes that arrive and are refused for want of a heading are no heading, not no
+            // fix: the log says which is missing.
+            let for_heading = self
+                .last_no_heading_mono_s
+                .is_some_and(|t| now_s - t <= timeout);
+            Some(if for_heading {
+                SafeReason::NoHeading
+            } else {
+                SafeReason::NoFix
+            })
         } else if stale(self.heading.map(|h| h.mono_s)) {
             Some(SafeReason::NoHeading)
         } else {
@@ -215,7 +270,8 @@ impl Intake {
 
     /// Feeds bytes from one input, received at monotonic time `now_s`, of what the link
     /// carries: NMEA sentences, or gpsd's JSON reports (TPV as fixes, ATT as headings, judged
-    /// by the same rules as the sentences: its status as a GGA quality, the heading's age).
+    /// by the same rules as the sentences: its status as a GGA quality, the heading's age)
+    /// with the heading sentences gpsd relays between them.
     pub fn on_input(
         &mut self,
         input: Input,
@@ -230,31 +286,60 @@ impl Intake {
             Carries::Bytes => {
                 let mut framer = std::mem::take(&mut self.framers[idx]);
                 let before = framer.stats.bytes_skipped;
-                framer.push(bytes, |line| self.on_line(input, line, now_s, sink));
+                framer.push(bytes, |line| self.on_line(input, line, false, now_s, sink));
                 sink.counters().bytes_skipped += framer.stats.bytes_skipped - before;
                 self.framers[idx] = framer;
+                self.health[idx].bytes += bytes.len() as u64;
+                self.judge_health(input);
             }
             Carries::GpsdJson => {
                 let mut decoder = std::mem::take(&mut self.gpsd[idx]);
-                decoder.push(bytes, |r| self.on_gpsd_report(input, r, now_s, sink));
+                decoder.push(bytes, |l| self.on_gpsd_line(input, l, now_s, sink));
                 self.gpsd[idx] = decoder;
             }
         }
     }
 
-    fn on_gpsd_report(
+    /// A link that has sent [`GARBLED_AFTER_BYTES`] and not one well-formed sentence is said
+    /// once (at a wrong baud only the `malformed` count grows, which says nothing of why);
+    /// the sentences that come after it are said too.
+    fn judge_health(&mut self, input: Input) {
+        let h = &mut self.health[input as usize];
+        if h.well_formed == 0 && !h.warned && h.bytes >= GARBLED_AFTER_BYTES {
+            h.warned = true;
+            let (bytes, lines) = (h.bytes, h.refused_lines);
+            tracing::warn!("{}", advice::garbled_link(&self.links, input, bytes, lines));
+        } else if h.warned && h.well_formed > 0 {
+            h.warned = false;
+            tracing::info!(
+                "well-formed sentences arrive on the {input:?} link now, after {} bytes without",
+                h.bytes
+            );
+        }
+    }
+
+    fn on_gpsd_line(
         &mut self,
         input: Input,
-        report: Result<GpsdReport, protocol::gpsd::GpsdError>,
+        line: GpsdLine<'_>,
         now_s: f64,
         sink: &mut dyn MeasurementSink,
     ) {
+        let report = match line {
+            GpsdLine::Nmea(l) => return self.on_line(input, l, true, now_s, sink),
+            GpsdLine::Report(r) => r,
+        };
         sink.counters().sentences += 1;
         match report {
             Err(e) => self.refuse(sink.counters(), Refusal::Malformed, now_s, |_| {
                 format!("gpsd: {e}")
             }),
-            Ok(GpsdReport::Heading(h)) => self.on_heading(h, now_s, sink),
+            // The relayed sentence is first-hand (and carries THS's mode, AVR's quality);
+            // gpsd's ATT of the same heading would count it twice.
+            Ok(GpsdReport::Heading(_)) if self.gpsd_relays_heading[input as usize] => {
+                sink.counters().other_sentences += 1
+            }
+            Ok(GpsdReport::Heading(h)) => self.on_heading(h, None, now_s, sink),
             Ok(GpsdReport::Fix(f)) if input == Input::Position => {
                 self.note_receiver_time(Some(protocol::nmea::TimeOfDay(f.time_of_day_s)));
                 let fix = (f.time_of_day_s, f.time_ms, f.lat_deg, f.lon_deg);
@@ -269,9 +354,32 @@ impl Intake {
         }
     }
 
-    fn on_line(&mut self, input: Input, line: &[u8], now_s: f64, sink: &mut dyn MeasurementSink) {
+    /// One line of NMEA; `relayed`: by gpsd between its JSON reports, where the fixes are its
+    /// TPVs (a relayed GGA or RMC is the same fix again) and only the headings are taken.
+    fn on_line(
+        &mut self,
+        input: Input,
+        line: &[u8],
+        relayed: bool,
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) {
         sink.counters().sentences += 1;
         let parsed = parse_sentence_with_limit(line, self.cfg.sentence_limit());
+        let health = &mut self.health[input as usize];
+        if parsed.is_ok() {
+            health.well_formed += 1;
+        } else {
+            health.refused_lines += 1;
+        }
+        if relayed
+            && matches!(
+                parsed,
+                Ok(Sentence::Hdt { .. } | Sentence::Ths { .. } | Sentence::Avr(_))
+            )
+        {
+            self.gpsd_relays_heading[input as usize] = true;
+        }
         if parsed.is_ok() && line.len() + 2 > protocol::nmea::MAX_SENTENCE_CHARS {
             sink.counters().longer_than_82 += 1;
         }
@@ -304,7 +412,7 @@ impl Intake {
             }),
             Ok(Sentence::Hdt { heading, .. } | Sentence::Ths { heading, .. }) => {
                 match heading.heading_deg {
-                    Some(h) if heading.is_valid() => self.on_heading(h, now_s, sink),
+                    Some(h) if heading.is_valid() => self.on_heading(h, None, now_s, sink),
                     _ => self.refuse(sink.counters(), Refusal::NoFix, now_s, |_| {
                         format!(
                             "a heading sentence without a valid heading: {}",
@@ -313,8 +421,20 @@ impl Intake {
                     }),
                 }
             }
+            Ok(Sentence::Avr(avr)) => self.on_avr(&avr, line, now_s, sink),
+            Ok(Sentence::Magnetic { talker, kind, .. }) => {
+                self.refuse(sink.counters(), Refusal::MagneticHeading, now_s, |_| {
+                    format!(
+                        "{talker}{kind} is a magnetic heading (a compass's, before deviation and \
+                         variation), not steered by: the controller takes a true heading, HDT, \
+                         THS or $PTNL,AVR: {}",
+                        quoted(line)
+                    )
+                })
+            }
             Ok(Sentence::Gga { gga, .. })
-                if input == Input::Position
+                if !relayed
+                    && input == Input::Position
                     && self.cfg.position_sentence == PositionSentence::Gga =>
             {
                 let fix = timed_fix(gga.time, gga.lat_deg, gga.lon_deg);
@@ -322,7 +442,8 @@ impl Intake {
                 self.on_position(gga.has_fix(), gga.quality, fix, now_s, what, sink)
             }
             Ok(Sentence::Rmc { rmc, .. })
-                if input == Input::Position
+                if !relayed
+                    && input == Input::Position
                     && self.cfg.position_sentence == PositionSentence::Rmc =>
             {
                 // The RMC's mode judged by the same list as GGA's quality (E → 6, S → 8…).
@@ -337,6 +458,35 @@ impl Intake {
                 self.on_position(rmc.valid, rmc.quality(), fix, now_s, what, sink)
             }
             Ok(_) => sink.counters().other_sentences += 1,
+        }
+    }
+
+    /// Trimble's moving-baseline yaw: a true heading, of a quality judged by
+    /// `accepted_avr_qualities`, at the time the sentence gives.
+    fn on_avr(&mut self, avr: &Avr, line: &[u8], now_s: f64, sink: &mut dyn MeasurementSink) {
+        match avr.yaw_deg {
+            None => self.refuse(sink.counters(), Refusal::NoFix, now_s, |_| {
+                format!(
+                    "a $PTNL,AVR without a yaw (quality {}): {}",
+                    avr.quality,
+                    quoted(line)
+                )
+            }),
+            Some(_) if !self.cfg.accepted_avr_qualities.contains(&avr.quality) => self.refuse(
+                sink.counters(),
+                Refusal::RefusedHeadingQuality,
+                now_s,
+                |cfg| {
+                    format!(
+                        "{} as quality {} is not in accepted_avr_qualities {:?} (0 none, \
+                             1 autonomous, 2 RTK float, 3 RTK fixed, 4 DGPS)",
+                        quoted(line),
+                        avr.quality,
+                        cfg.accepted_avr_qualities
+                    )
+                },
+            ),
+            Some(yaw) => self.on_heading(yaw, avr.time.map(|t| t.0), now_s, sink),
         }
     }
 
@@ -386,6 +536,8 @@ impl Intake {
             Refusal::TooLong => &mut c.too_long,
             Refusal::Malformed => &mut c.malformed,
             Refusal::RefusedQuality => &mut c.refused_quality,
+            Refusal::RefusedHeadingQuality => &mut c.refused_heading_quality,
+            Refusal::MagneticHeading => &mut c.magnetic_heading,
             Refusal::NoHeading => &mut c.no_heading,
             Refusal::NoFix => &mut c.no_fix,
             Refusal::DuplicateOrOldFix => &mut c.duplicate_or_old_fix,
@@ -433,7 +585,15 @@ impl Intake {
         self.runs[check as usize] = 0;
     }
 
-    fn on_heading(&mut self, heading_deg: f64, now_s: f64, sink: &mut dyn MeasurementSink) {
+    /// A true heading (degrees clockwise from north) received at `now_s`; `receiver_time`: the
+    /// UTC time of day the sentence gives (AVR's), else that of the next timed sentence.
+    fn on_heading(
+        &mut self,
+        heading_deg: f64,
+        receiver_time: Option<f64>,
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) {
         // NMEA true heading is clockwise from north; ψ is counter-clockwise from east.
         let psi = wrap_pi(std::f64::consts::FRAC_PI_2 - heading_deg.to_radians());
         if let Some(prev) = self.heading {
@@ -466,7 +626,7 @@ impl Intake {
         self.heading = Some(HeadingSample {
             psi_unwrapped: unwrapped,
             mono_s: now_s,
-            receiver_time_of_day: None,
+            receiver_time_of_day: receiver_time,
         });
         sink.counters().headings += 1;
     }
@@ -542,14 +702,19 @@ impl Intake {
             }
         }
         let Some(heading) = self.heading else {
+            self.last_no_heading_mono_s = Some(now_s);
             self.refuse(sink.counters(), Refusal::NoHeading, now_s, |_| {
-                format!("a fix at {time_of_day_s:.2} s of day before any heading (HDT or THS)")
+                format!(
+                    "a fix at {time_of_day_s:.2} s of day before any heading (HDT, THS or \
+                     $PTNL,AVR)"
+                )
             });
             return;
         };
         let age_s = self.heading_age_s(&heading, time_of_day_s, now_s);
         let timeout_s = self.fix_timeout_s();
         if age_s > timeout_s {
+            self.last_no_heading_mono_s = Some(now_s);
             // A stale heading is no heading: stay (or go) safe, answer nothing.
             self.refuse(sink.counters(), Refusal::NoHeading, now_s, |cfg| {
                 format!(
@@ -730,7 +895,7 @@ pub fn outside_site_advice(cfg: &ControllerConfig, lat: f64, lon: f64, straight_
 
 #[cfg(test)]
 pub(crate) mod tests {
-    use protocol::nmea::{GgaFields, write_gga, write_hdt};
+    use protocol::nmea::{GgaFields, write_gga, write_hdt, write_ths};
 
     use super::*;
 
@@ -876,6 +1041,171 @@ pub(crate) mod tests {
         let m = f.sink.fixes[1];
         assert_eq!(m.start, Start::Continuing);
         assert!((m.dt_s.unwrap() - 0.2).abs() < 1e-9 && (m.law_dt_s() - 0.2).abs() < 1e-9);
+    }
+
+    /// `$body*hh` with CRLF.
+    fn nmea(body: &str) -> String {
+        protocol::nmea::sentence(body)
+    }
+
+    #[test]
+    fn a_true_heading_of_any_talker_and_trimbles_yaw_are_headings_a_magnetic_one_is_not() {
+        for (k, heading) in [
+            write_hdt("HE", 30.0),
+            write_hdt("IN", 30.0),
+            write_ths("HE", 30.0, 'A'),
+            nmea("PTNL,AVR,120000.00,+30.0000,Yaw,-0.6,Tilt,,,0.314,3,2.0,12"),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let mut f = Fed::new();
+            let text = heading.clone() + &gga(&f.cfg, 43_200.2, 0.0, 0.0, 4);
+            f.text(&text, 1.0);
+            assert_eq!(
+                (f.sink.counters.headings, f.sink.fixes.len()),
+                (1, 1),
+                "{k}: {heading}: {:?}",
+                f.sink.counters
+            );
+            // ψ counter-clockwise from east: a true heading of 30° is 60°, whoever says it.
+            assert!((f.sink.fixes[0].measured.z - 60f64.to_radians()).abs() < 1e-12);
+        }
+        // A float baseline's yaw is refused for its quality; an AVR without a yaw is no fix.
+        let mut f = Fed::new();
+        f.text(
+            &nmea("PTNL,AVR,120000.00,+30.0000,Yaw,-0.6,Tilt,,,0.314,2,2.0,12"),
+            0.0,
+        );
+        f.text(&nmea("PTNL,AVR,120000.00,,Yaw,,Tilt,,,,0,,00"), 0.1);
+        // A magnetic compass's HDG and HDM: counted as what they are, never steered by.
+        f.text(&nmea("HCHDG,30.0,,,3.1,E"), 0.2);
+        f.text(&nmea("HCHDM,30.0,M"), 0.3);
+        let c = f.gga(43_200.4, 0.0, 4, 0.4);
+        assert_eq!(
+            (
+                c.refused_heading_quality,
+                c.no_fix,
+                c.magnetic_heading,
+                c.headings,
+                c.no_heading
+            ),
+            (1, 1, 2, 0, 1),
+            "{c:?}"
+        );
+        // Its quality allowed, the float yaw is taken.
+        let mut f = Fed::new();
+        f.cfg.accepted_avr_qualities = vec![2, 3];
+        f.intake = Intake::new(&f.cfg);
+        f.text(
+            &nmea("PTNL,AVR,120000.00,+30.0000,Yaw,-0.6,Tilt,,,0.314,2,2.0,12"),
+            0.0,
+        );
+        assert_eq!(f.sink.counters.headings, 1);
+    }
+
+    #[test]
+    fn an_avr_heading_is_as_old_as_its_own_time() {
+        let mut f = Fed::new();
+        // Fed at once (a replay): the AVR's own time, 3 s before the fix, makes it stale.
+        let avr = nmea("PTNL,AVR,115957.20,+30.0000,Yaw,-0.6,Tilt,,,0.314,3,2.0,12");
+        let c = f.text(&(avr + &gga(&f.cfg, 43_200.2, 0.0, 0.0, 4)), 0.0);
+        assert_eq!((c.headings, c.no_heading, c.fixes), (1, 1, 0), "{c:?}");
+    }
+
+    #[test]
+    fn through_gpsd_the_relayed_heading_sentence_is_taken_and_its_att_passed_over() {
+        let mut f = Fed::new();
+        let gpsd = |f: &mut Fed, text: &str, now_s: f64| {
+            f.intake.on_input(
+                Input::Position,
+                Carries::GpsdJson,
+                text.as_bytes(),
+                now_s,
+                &mut f.sink,
+            );
+        };
+        let (lat, lon, _) = f.intake.local.to_geodetic(0.0, 0.0, 0.0);
+        let tpv = |t: &str| {
+            format!(
+                "{{\"class\":\"TPV\",\"mode\":3,\"time\":\"2026-06-01T12:00:{t}Z\",\"lat\":{lat},\"lon\":{lon}}}\r\n"
+            )
+        };
+        // Before any relayed sentence, gpsd's ATT is the heading (a device gpsd reads in
+        // binary has no other).
+        gpsd(
+            &mut f,
+            &(String::from("{\"class\":\"ATT\",\"heading\":30.0}\r\n") + &tpv("00.200")),
+            0.0,
+        );
+        assert_eq!((f.sink.counters.headings, f.sink.fixes.len()), (1, 1));
+        // As gpsd 3.22 interleaves them: THS (which it never reports) relayed, the GGA relayed
+        // too (its TPV is the fix), then an ATT of an HDT.
+        let epoch = nmea("GPTHS,31.0,A")
+            + &gga(&f.cfg, 43_200.4, 0.0, 0.0, 1)
+            + &tpv("00.400")
+            + "{\"class\":\"ATT\",\"heading\":31.0}\r\n";
+        gpsd(&mut f, &epoch, 0.2);
+        let c = f.sink.counters;
+        assert_eq!((c.headings, c.fixes), (2, 2), "{c:?}");
+        assert_eq!(c.other_sentences, 2, "the relayed GGA and the ATT: {c:?}");
+        assert!((f.sink.fixes[1].measured.z - 59f64.to_radians()).abs() < 1e-9);
+        // A relayed THS of mode V is no heading, as on a serial line.
+        gpsd(&mut f, &nmea("GPTHS,31.0,V"), 0.3);
+        assert_eq!(f.sink.counters.no_fix, 1);
+    }
+
+    #[test]
+    fn fixes_without_a_heading_are_no_heading_to_the_watchdog_and_advised_once() {
+        let mut f = Fed::new();
+        for k in 0..15 {
+            let now = 0.2 * f64::from(k);
+            f.gga(43_200.0 + now, 0.0, 4, now);
+            // Not NoFix: fixes arrive, a heading is what they lack.
+            let want = (now > f.cfg.fix_timeout_s).then_some(SafeReason::NoHeading);
+            assert_eq!(f.intake.silence(now), want, "{now}");
+        }
+        let advice = f.intake.take_heading_advice(&f.sink.counters).unwrap();
+        assert!(
+            advice.contains("--heading") && advice.contains("15 refused"),
+            "{advice}"
+        );
+        assert_eq!(f.intake.take_heading_advice(&f.sink.counters), None);
+        // The fixes stop too: no fix, then.
+        assert_eq!(f.intake.silence(5.0), Some(SafeReason::NoFix));
+    }
+
+    #[test]
+    fn a_link_of_nothing_but_garbage_is_said_once_and_good_sentences_after_it_too() {
+        let mut f = Fed::new();
+        // What a receiver at 4800 baud looks like read at 9600: a '$' and a line end now and
+        // then, nothing that checks.
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let garbage: Vec<u8> = (0..400)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                match x % 40 {
+                    0 => b'$',
+                    1 => b'\n',
+                    _ => (x >> 32) as u8,
+                }
+            })
+            .collect();
+        f.intake
+            .on_input(Input::Position, Carries::Bytes, &garbage, 0.0, &mut f.sink);
+        assert!(
+            !f.intake.health[0].warned,
+            "400 bytes are not yet a verdict"
+        );
+        f.intake
+            .on_input(Input::Position, Carries::Bytes, &garbage, 0.5, &mut f.sink);
+        let h = f.intake.health[0];
+        assert!(h.warned && h.well_formed == 0 && h.bytes == 800, "{h:?}");
+        assert!(f.sink.counters.malformed + f.sink.counters.bad_checksum > 0);
+        f.text(&write_hdt("GP", 30.0), 1.0);
+        assert!(!f.intake.health[0].warned, "a good sentence ends it");
     }
 
     #[test]

@@ -8,6 +8,7 @@
 
 #![warn(missing_docs)]
 
+pub mod advice;
 pub mod allocation;
 pub mod allocation_stage;
 #[cfg(feature = "shell")]

@@ -32,6 +32,9 @@ pub struct Links {
     pub position_carries: Carries,
     /// What the heading link carries.
     pub heading_carries: Carries,
+    /// What the warnings and the advice say of the position and heading links (their
+    /// addresses, a serial link's baud); empty when not known.
+    pub inputs: crate::advice::InputLinks,
 }
 
 impl Links {
@@ -76,6 +79,7 @@ impl Links {
             jets_pty,
             position_carries: position_addr.carries(),
             heading_carries: heading_addr.map_or(Carries::Bytes, |h| h.carries()),
+            inputs: crate::advice::InputLinks::of(position_addr, heading_addr),
         })
     }
 }
@@ -134,15 +138,36 @@ pub async fn run(
 }
 
 /// [`run`], also writing the controller's part of an MCAP log to `mcap`.
+pub async fn run_logged(
+    cfg: ControllerConfig,
+    links: Links,
+    log: Option<PathBuf>,
+    mcap: Option<PathBuf>,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<Counters> {
+    Ok(run_to_end(cfg, links, log, mcap, shutdown).await?.counters)
+}
+
+/// How a run ended: its counters, and when it steered no fix at all, why.
+#[derive(Debug, Clone)]
+pub struct RunEnd {
+    /// What was taken, refused and written.
+    pub counters: Counters,
+    /// None when a fix was steered; else why none was, and what to do
+    /// ([`crate::advice::no_fix_steered`]).
+    pub no_fix_steered: Option<String>,
+}
+
+/// [`run_logged`], returning also why no fix was steered if none was.
 // The fix watchdog (the safe state when fixes stop) runs on the shell's monotonic clock.
 #[allow(clippy::disallowed_methods)]
-pub async fn run_logged(
+pub async fn run_to_end(
     cfg: ControllerConfig,
     mut links: Links,
     log: Option<PathBuf>,
     mcap: Option<PathBuf>,
     shutdown: impl std::future::Future<Output = ()>,
-) -> Result<Counters> {
+) -> Result<RunEnd> {
     let mut mcap = match &mcap {
         Some(p) => Some(crate::run_log::ControllerLog::create(p)?),
         None => None,
@@ -153,6 +178,7 @@ pub async fn run_logged(
     };
     let mut core = ControlLoop::new(cfg)?;
     core.set_frame_key(key);
+    core.describe_links(links.inputs.clone());
     let mut log = match log {
         Some(p) => {
             let f = std::fs::File::create(&p)
@@ -251,5 +277,8 @@ pub async fn run_logged(
     }
     core.counters.peak_rss_mb = links::supervision::peak_rss_mb();
     tracing::info!("controller stopped: {}", core.counters.human());
-    Ok(core.counters)
+    Ok(RunEnd {
+        no_fix_steered: core.no_fix_steered(),
+        counters: core.counters,
+    })
 }

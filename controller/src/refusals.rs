@@ -24,6 +24,10 @@ pub enum Refusal {
     Malformed,
     /// A fix of a quality not in `accepted_gga_qualities`.
     RefusedQuality,
+    /// A `$PTNL,AVR` heading of a quality not in `accepted_avr_qualities`.
+    RefusedHeadingQuality,
+    /// A magnetic heading (HDG, HDM): the controller steers by a true one.
+    MagneticHeading,
     /// A fix with no heading, or a stale one.
     NoHeading,
     /// A report of no fix, or a heading sentence with no valid heading.
@@ -43,11 +47,13 @@ pub enum Refusal {
 }
 
 impl Refusal {
-    const ALL: [Refusal; 12] = [
+    const ALL: [Refusal; 14] = [
         Refusal::BadChecksum,
         Refusal::TooLong,
         Refusal::Malformed,
         Refusal::RefusedQuality,
+        Refusal::RefusedHeadingQuality,
+        Refusal::MagneticHeading,
         Refusal::NoHeading,
         Refusal::NoFix,
         Refusal::DuplicateOrOldFix,
@@ -65,6 +71,8 @@ impl Refusal {
             Refusal::TooLong => "too_long",
             Refusal::Malformed => "malformed",
             Refusal::RefusedQuality => "refused_quality",
+            Refusal::RefusedHeadingQuality => "refused_heading_quality",
+            Refusal::MagneticHeading => "magnetic_heading",
             Refusal::NoHeading => "no_heading",
             Refusal::NoFix => "no_fix",
             Refusal::DuplicateOrOldFix => "duplicate_or_old_fix",

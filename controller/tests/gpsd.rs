@@ -1,6 +1,8 @@
 //! `--position gpsd://…` against the real gpsd of `scripts/setup`: gpsd reads a receiver's
-//! NMEA on a pty and the controller steers by its TPV and ATT reports, one frame per fix,
-//! each echoing the time of a fix that was published.
+//! NMEA on a pty and the controller steers by its TPV and ATT reports and the heading
+//! sentences it relays, one frame per fix, each echoing the time of a fix that was published.
+//! gpsd 3.22 reports HDT as ATT but THS and `$PTNL,AVR` only relayed, and drops a
+//! gyrocompass's `$HEHDT` altogether (README, "Headings through gpsd").
 
 // Tests bound their own wall time (a deadline on a real process or socket).
 #![allow(clippy::disallowed_methods)]
@@ -27,10 +29,17 @@ impl Drop for Reap {
     }
 }
 
-fn epoch(k: u32, local: &LocalFrame) -> (Vec<u8>, u32) {
+/// The heading sentence of epoch `k` at time of day `t`.
+type HeadingOf = fn(u32, f64) -> String;
+
+fn hdt(k: u32, _: f64) -> String {
+    write_hdt("GP", 80.0 + 0.1 * f64::from(k))
+}
+
+fn epoch(k: u32, local: &LocalFrame, heading: HeadingOf) -> (Vec<u8>, u32) {
     let t = 36_000.0 + 0.2 * f64::from(k);
     let (lat, lon, _) = local.to_geodetic(2.0 + 0.01 * f64::from(k), -1.0, 0.0);
-    let mut s = write_hdt("GP", 80.0 + 0.1 * f64::from(k));
+    let mut s = heading(k, t);
     s.push_str(&write_gga(
         "GP",
         &GgaFields {
@@ -64,8 +73,18 @@ fn epoch(k: u32, local: &LocalFrame) -> (Vec<u8>, u32) {
     (s.into_bytes(), TimeOfDay(t).millis())
 }
 
-#[tokio::test(flavor = "current_thread")]
-async fn the_controller_steers_by_a_real_gpsds_reports() {
+/// Feeds epochs of `heading` + GGA + RMC at 10× real time to a real gpsd on a pty, the
+/// controller on `gpsd://` to it, until `want` frames answered fixes or `max_epochs` were fed.
+/// Returns the fixes' published times, the frames and the controller's counters.
+async fn through_gpsd(
+    heading: HeadingOf,
+    want: usize,
+    max_epochs: u32,
+) -> (
+    Vec<u32>,
+    Vec<protocol::JetCommandFrame>,
+    controller::Counters,
+) {
     let installed = Command::new("sh")
         .args(["-c", "command -v gpsd"])
         .output()
@@ -90,7 +109,7 @@ async fn the_controller_steers_by_a_real_gpsds_reports() {
             .expect("gpsd starts"),
         pid_file.clone(),
     );
-    // The controller connects (retrying while gpsd starts) and asks for JSON.
+    // The controller connects (retrying while gpsd starts) and asks for JSON and the NMEA.
     let addr = format!("gpsd://127.0.0.1:{port}").parse().unwrap();
     let position = Link::open(&addr, links::link::Role::Receive).await.unwrap();
     let jets_rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
@@ -102,6 +121,7 @@ async fn the_controller_steers_by_a_real_gpsds_reports() {
         jets_pty: None,
         position_carries: Carries::GpsdJson,
         heading_carries: Carries::Bytes,
+        inputs: Default::default(),
     };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let task = tokio::spawn(run(ControllerConfig::default(), links, None, async {
@@ -115,8 +135,8 @@ async fn the_controller_steers_by_a_real_gpsds_reports() {
     let t0 = Instant::now();
     let mut k = 0;
     // gpsd needs a moment to open the pty and learn the date; feed at 10× real time.
-    while frames.len() < 20 && t0.elapsed() < Duration::from_secs(30) {
-        let (bytes, ms) = epoch(k, &local);
+    while frames.len() < want && k < max_epochs && t0.elapsed() < Duration::from_secs(30) {
+        let (bytes, ms) = epoch(k, &local, heading);
         master.write_all(&bytes).await.unwrap();
         master.flush().await.unwrap();
         published.push(ms);
@@ -124,7 +144,13 @@ async fn the_controller_steers_by_a_real_gpsds_reports() {
         if let Ok(Ok(n)) =
             tokio::time::timeout(Duration::from_millis(20), jets_rx.recv(&mut buf)).await
         {
-            FrameDecoder::new().push(&buf[..n], |f| frames.push(f.unwrap()));
+            // The start-up safe state's idle frames answer no fix.
+            FrameDecoder::new().push(&buf[..n], |f| {
+                let f = f.unwrap();
+                if f.flags & protocol::frame::FLAG_SAFE_STATE == 0 {
+                    frames.push(f);
+                }
+            });
         }
     }
     let _ = stop_tx.send(());
@@ -133,6 +159,12 @@ async fn the_controller_steers_by_a_real_gpsds_reports() {
         .unwrap()
         .unwrap()
         .unwrap();
+    (published, frames, counters)
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn the_controller_steers_by_a_real_gpsds_reports() {
+    let (published, frames, counters) = through_gpsd(hdt, 20, 10_000).await;
     assert!(
         frames.len() >= 20,
         "{} frames; counters {counters:?}",
@@ -149,4 +181,51 @@ async fn the_controller_steers_by_a_real_gpsds_reports() {
         counters.headings >= 20 && counters.malformed == 0 && counters.refused_quality == 0,
         "{counters:?}"
     );
+}
+
+/// Which gpsd is installed (`gpsd -V`: "gpsd: 3.22 (revision 3.22)").
+fn gpsd_version() -> String {
+    Command::new("gpsd")
+        .arg("-V")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+        .unwrap_or_default()
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn the_heading_sentences_gpsd_relays_but_does_not_report_steer_the_controller() {
+    // gpsd 3.22 makes no ATT of these: they reach the controller as relayed NMEA only.
+    fn ths(k: u32, _: f64) -> String {
+        protocol::nmea::write_ths("GP", 80.0 + 0.1 * f64::from(k), 'A')
+    }
+    fn avr(k: u32, t: f64) -> String {
+        let hhmmss = protocol::nmea::format_time(TimeOfDay(t));
+        protocol::nmea::sentence(&format!(
+            "PTNL,AVR,{hhmmss},+{:.4},Yaw,-0.6458,Tilt,,,0.314,3,2.0,12",
+            80.0 + 0.1 * f64::from(k)
+        ))
+    }
+    for (name, heading) in [("THS", ths as HeadingOf), ("PTNL,AVR", avr)] {
+        let (published, frames, c) = through_gpsd(heading, 20, 10_000).await;
+        assert!(frames.len() >= 20, "{name}: {} frames; {c:?}", frames.len());
+        assert!(frames.iter().all(|f| published.contains(&f.fix_time_ms)));
+        assert!(c.headings >= 20 && c.malformed == 0, "{name}: {c:?}");
+    }
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn a_gyrocompass_hehdt_never_reaches_the_controller_through_gpsd_3_22() {
+    fn hehdt(k: u32, _: f64) -> String {
+        write_hdt("HE", 80.0 + 0.1 * f64::from(k))
+    }
+    let version = gpsd_version();
+    // 150 epochs: 30 s of the receiver's time, 3 s here.
+    let (_, frames, c) = through_gpsd(hehdt, 1, 150).await;
+    if version.contains("3.22") {
+        // gpsd's lexer knows no HE talker: no ATT, nothing relayed, every fix no_heading.
+        assert_eq!((frames.len(), c.headings), (0, 0), "{c:?}");
+        assert!(c.no_heading >= 10, "{c:?}");
+    } else {
+        println!("{version}: HEHDT gave {} frames, {c:?}", frames.len());
+    }
 }

@@ -58,6 +58,7 @@ where
         jets_pty: None,
         position_carries: links::address::Carries::Bytes,
         heading_carries: links::address::Carries::Bytes,
+        inputs: Default::default(),
     };
     let task = tokio::spawn(run(ControllerConfig::default(), links, None, async {
         let _ = stop_rx.await;

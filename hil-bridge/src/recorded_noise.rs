@@ -18,9 +18,7 @@
 use std::path::Path;
 
 use protocol::LocalFrame;
-use protocol::nmea::{
-    DayClock, LineFramer, MAX_LINE_BYTES, Sentence, parse_sentence_with_limit,
-};
+use protocol::nmea::{DayClock, LineFramer, MAX_LINE_BYTES, Sentence, parse_sentence_with_limit};
 use thiserror::Error;
 
 /// Why a recording gives no noise.

@@ -1,8 +1,13 @@
 //! gpsd's JSON reports as fixes and headings (sans-IO): what `gpsd://` links carry. A TPV is
 //! a position fix, its `status` mapped to the GGA quality it stands for so the controller's one
-//! list of accepted qualities judges both; an ATT with a `heading` is a true heading (gpsd
-//! reports HDT and THS that way). Every other class (VERSION, DEVICES, WATCH, SKY…) is passed
-//! over. Lines are bounded; a bad one is an error for the caller to count, never a panic.
+//! list of accepted qualities judges both; an ATT with a `heading` is a true heading. Every
+//! other class (VERSION, DEVICES, WATCH, SKY…) is passed over. Lines are bounded; a bad one is
+//! an error for the caller to count, never a panic.
+//!
+//! A `gpsd://` link also watches the devices' NMEA as gpsd relays it (the stream then holds
+//! both, a line each), because gpsd 3.22 makes an ATT of HDT alone: THS and Trimble's
+//! `$PTNL,AVR` are relayed but never reported (measured: README, "Headings through gpsd"). The
+//! decoder hands such a line on as it is, for the caller's NMEA parser.
 //!
 //! The protocol: <https://gpsd.gitlab.io/gpsd/gpsd_json.html> (gpsd 3.22, the release
 //! `scripts/setup` installs).
@@ -13,10 +18,14 @@ use thiserror::Error;
 /// gpsd's own reports stay well under this (a SKY with 64 satellites is ≈ 7 KiB).
 pub const MAX_REPORT_BYTES: usize = 16 * 1024;
 
-/// The `?WATCH` command for a link: JSON or the devices' NMEA, from one device or all.
-pub fn watch_command(nmea: bool, device: Option<&str>) -> String {
-    let mut v = serde_json::json!({ "enable": true });
-    v[if nmea { "nmea" } else { "json" }] = true.into();
+/// The `?WATCH` command for a link, from one device or all: the devices' NMEA alone
+/// (`nmea_only`), or gpsd's JSON reports with the devices' NMEA between them (the headings
+/// gpsd relays but does not report; see the module's documentation).
+pub fn watch_command(nmea_only: bool, device: Option<&str>) -> String {
+    let mut v = serde_json::json!({ "enable": true, "nmea": true });
+    if !nmea_only {
+        v["json"] = true.into();
+    }
     if let Some(d) = device {
         v["device"] = d.into();
     }
@@ -53,7 +62,7 @@ pub enum GpsdReport {
 }
 
 /// Why a gpsd report line was refused; the caller counts it and reads on.
-#[derive(Debug, Error, PartialEq)]
+#[derive(Debug, Clone, Error, PartialEq)]
 pub enum GpsdError {
     /// The line is not JSON, or not an object with a string `class` and the known fields'
     /// types (serde_json's message given).
@@ -146,7 +155,17 @@ pub fn parse_report(line: &[u8]) -> Result<GpsdReport, GpsdError> {
     }
 }
 
-/// Splits gpsd's stream into report lines, bounded: a line longer than [`MAX_REPORT_BYTES`] is
+/// One line of gpsd's stream.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GpsdLine<'a> {
+    /// A JSON report, parsed (or why it could not be).
+    Report(Result<GpsdReport, GpsdError>),
+    /// A device's NMEA sentence as gpsd relays it (a line starting with `$` or `!`, without
+    /// its line end), for the caller's NMEA parser.
+    Nmea(&'a [u8]),
+}
+
+/// Splits gpsd's stream into lines, bounded: a line longer than [`MAX_REPORT_BYTES`] is
 /// skipped up to its end and reported once as [`GpsdError::TooLong`].
 #[derive(Debug, Default)]
 pub struct GpsdDecoder {
@@ -160,9 +179,10 @@ impl GpsdDecoder {
         Self::default()
     }
 
-    /// Feeds bytes of gpsd's stream and calls `on_report` once per complete non-blank line (its
-    /// trailing whitespace and CR dropped); a partial line is kept for the next call.
-    pub fn push(&mut self, bytes: &[u8], mut on_report: impl FnMut(Result<GpsdReport, GpsdError>)) {
+    /// Feeds bytes of gpsd's stream and calls `on_line` once per complete non-blank line (its
+    /// trailing whitespace and CR dropped): a relayed sentence as it is, a report parsed; a
+    /// partial line is kept for the next call.
+    pub fn push(&mut self, bytes: &[u8], mut on_line: impl FnMut(GpsdLine<'_>)) {
         for &b in bytes {
             match b {
                 b'\n' => {
@@ -172,8 +192,11 @@ impl GpsdDecoder {
                             .iter()
                             .rposition(|c| !c.is_ascii_whitespace())
                             .map_or(0, |i| i + 1);
-                        if end > 0 {
-                            on_report(parse_report(&self.line[..end]));
+                        let line = &self.line[..end];
+                        match line.first() {
+                            None => {}
+                            Some(b'$' | b'!') => on_line(GpsdLine::Nmea(line)),
+                            Some(_) => on_line(GpsdLine::Report(parse_report(line))),
                         }
                     }
                     self.line.clear();
@@ -183,7 +206,7 @@ impl GpsdDecoder {
                 _ if self.line.len() >= MAX_REPORT_BYTES => {
                     self.line.clear();
                     self.discarding = true;
-                    on_report(Err(GpsdError::TooLong));
+                    on_line(GpsdLine::Report(Err(GpsdError::TooLong)));
                 }
                 _ => self.line.push(b),
             }
@@ -239,11 +262,14 @@ mod tests {
             );
         }
         let mut d = GpsdDecoder::new();
-        let mut seen = vec![];
+        let mut seen: Vec<Result<GpsdReport, GpsdError>> = vec![];
         let mut stream = vec![b'x'; 100_000];
         stream.extend_from_slice(b"\n{\"class\":\"ATT\",\"heading\":10.5}\r\n");
         for c in stream.chunks(333) {
-            d.push(c, |r| seen.push(r));
+            d.push(c, |l| match l {
+                GpsdLine::Report(r) => seen.push(r),
+                GpsdLine::Nmea(s) => panic!("{s:?}"),
+            });
         }
         assert_eq!(
             seen,
@@ -254,14 +280,46 @@ mod tests {
 
     #[test]
     fn the_watch_command_asks_for_what_the_link_carries() {
+        let watch = |nmea_only, device| {
+            let w = watch_command(nmea_only, device);
+            assert!(w.ends_with('\n'));
+            serde_json::from_str::<serde_json::Value>(w.trim().strip_prefix("?WATCH=").unwrap())
+                .unwrap()
+        };
+        // JSON with the relayed NMEA between the reports: THS and PTNL,AVR come no other way.
+        let v = watch(false, None);
+        assert_eq!((&v["json"], &v["nmea"]), (&true.into(), &true.into()));
+        let v = watch(true, Some("/dev/ttyUSB0"));
         assert_eq!(
-            watch_command(false, None),
-            "?WATCH={\"enable\":true,\"json\":true}\n"
+            (&v["nmea"], &v["json"]),
+            (&true.into(), &serde_json::Value::Null)
         );
-        let w = watch_command(true, Some("/dev/ttyUSB0"));
-        let v: serde_json::Value =
-            serde_json::from_str(w.trim().strip_prefix("?WATCH=").unwrap()).unwrap();
-        assert_eq!(v["nmea"], true);
         assert_eq!(v["device"], "/dev/ttyUSB0");
+    }
+
+    #[test]
+    fn relayed_sentences_between_the_reports_are_handed_on_as_they_are() {
+        // As gpsd 3.22 interleaves them with ?WATCH={"json":true,"nmea":true}.
+        let stream = b"{\"class\":\"VERSION\",\"release\":\"3.22\"}\r\n$GPTHS,80.5,A*0A\r\n\
+            {\"class\":\"ATT\",\"heading\":80.5}\r\n!AIVDM,1,1,,A,13u?etPv2;0n:dDPwUM1U1Cb069D,0*24\r\n\r\n";
+        let mut d = GpsdDecoder::new();
+        let mut seen = vec![];
+        for c in stream.chunks(7) {
+            d.push(c, |l| {
+                seen.push(match l {
+                    GpsdLine::Nmea(s) => String::from_utf8_lossy(s).into_owned(),
+                    GpsdLine::Report(r) => format!("{r:?}"),
+                })
+            });
+        }
+        assert_eq!(
+            seen,
+            [
+                "Ok(Other(\"VERSION\"))",
+                "$GPTHS,80.5,A*0A",
+                "Ok(Heading(80.5))",
+                "!AIVDM,1,1,,A,13u?etPv2;0n:dDPwUM1U1Cb069D,0*24"
+            ]
+        );
     }
 }

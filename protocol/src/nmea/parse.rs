@@ -230,8 +230,8 @@ pub struct Heading {
 
 impl Heading {
     /// A value is present and the mode is A (autonomous), E (estimated), M (manual) or S
-    /// (simulator): anything but V (invalid). Whether a mode is good enough to steer by is the
-    /// caller's to judge (the controller takes A alone by default: `accepted_ths_modes`).
+    /// (simulator): anything but V (invalid). The controller steers by any of them, as it
+    /// always has; whether E, M or S should be refused as GGA's 6, 7 and 8 are is open.
     pub fn is_valid(&self) -> bool {
         self.heading_deg.is_some() && matches!(self.mode, b'A' | b'E' | b'M' | b'S')
     }
@@ -727,7 +727,13 @@ mod tests {
             panic!("{:?}", parse_sentence(l))
         };
         assert_eq!(
-            (avr.time, avr.yaw_deg, avr.tilt_deg, avr.range_m, avr.quality),
+            (
+                avr.time,
+                avr.yaw_deg,
+                avr.tilt_deg,
+                avr.range_m,
+                avr.quality
+            ),
             (
                 Some(TimeOfDay(14.0 * 3600.0 + 60.0 + 43.0)),
                 Some(17.7861),
