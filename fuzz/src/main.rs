@@ -97,6 +97,18 @@ fn sentences() -> Vec<Vec<u8>> {
         v.push(write_ths("GP", 10.0 * k as f64, 'A').into_bytes());
     }
     v.push(b"$PTNL,AVR,181059.6,+149.4688,Yaw,+0.0134,Tilt,,,60.191,3,2.5,6*00\r\n".to_vec());
+    // The heading sentences as receivers write them: Trimble's yaw (with and without one), a
+    // gyrocompass's HEHDT, a magnetic compass's HDG and HDM.
+    for body in [
+        "PTNL,AVR,140143.00,+17.7861,Yaw,-0.6458,Tilt,,,0.314,3,2.0,12",
+        "PTNL,AVR,235942.00,,Yaw,,Tilt,,,,0,,00",
+        "PTNL,AVR,140143.00,-12.5000,Yaw,,Tilt,,,0.31,2,2.0,9",
+        "HEHDT,4.0,T",
+        "HCHDG,82.9,,,3.1,E",
+        "HCHDM,82.9,M",
+    ] {
+        v.push(protocol::nmea::sentence(body).into_bytes());
+    }
     v
 }
 
@@ -107,6 +119,8 @@ fn gpsd_reports() -> Vec<Vec<u8>> {
         br#"{"class":"VERSION","release":"3.22","rev":"3.22","proto_major":3,"proto_minor":14}"#.to_vec(),
         br#"{"class":"SKY","satellites":[{"PRN":1,"el":10,"az":20,"ss":30,"used":true}]}"#.to_vec(),
         br#"{"class":"TPV","mode":1}"#.to_vec(),
+        // gpsd's JSON with the NMEA it relays between the reports, as a gpsd:// link watches.
+        b"$GPTHS,80.5,A*0A\r\n{\"class\":\"ATT\",\"heading\":80.5}\r\n$PTNL,AVR,100003.80,+80.5000,Yaw,-0.6458,Tilt,,,0.314,3,2.0,12*04\r\n".to_vec(),
     ]
 }
 
