@@ -51,16 +51,19 @@ fn gga(cfg: &ControllerConfig, t: f64) -> String {
     write_gga("GN", &GgaFields::fix(t, lat, lon))
 }
 
-/// The yaw moment demanded at the first fix of a platform at the target's position heading
-/// `hdt` (degrees, as the compass says it).
-fn yaw_demand(cfg: ControllerConfig, hdt: f64) -> f64 {
-    let text = write_hdt("HE", hdt) + &gga(&cfg, 43_200.0);
-    let mut core = ControlLoop::new(cfg).unwrap();
-    core.on_bytes(Input::Position, text.as_bytes(), 0.0);
-    core.last_record
-        .expect("the fix was steered")
-        .allocation
-        .demanded[2]
+/// The largest yaw moment demanded over 30 s of a platform held at the target's position
+/// heading `hdt` (degrees, as the compass says it), and the commands saturated.
+fn yaw_demand(cfg: ControllerConfig, hdt: f64) -> (f64, u64) {
+    let mut core = ControlLoop::new(cfg.clone()).unwrap();
+    let mut most: f64 = 0.0;
+    for k in 0..150 {
+        let t = 0.2 * f64::from(k);
+        let text = write_hdt("HE", hdt) + &gga(&cfg, 43_200.0 + t);
+        core.on_bytes(Input::Position, text.as_bytes(), t);
+        let r = core.last_record.expect("steered");
+        most = most.max(r.allocation.demanded[2].abs());
+    }
+    (most, core.counters.saturated)
 }
 
 #[test]
@@ -68,12 +71,19 @@ fn a_target_heading_is_a_compass_heading_as_the_ships_hdt_is() {
     // The issue's user: the ship's compass says 004°, and so does the target.
     let compass = ControllerConfig::from_toml_str("[target]\nheading_deg = 4.0", "c.toml").unwrap();
     assert_eq!(compass.target.psi_deg, 86.0);
-    let at_target = yaw_demand(compass.clone(), 4.0).abs();
+    let (at_target, calm) = yaw_demand(compass.clone(), 4.0);
     // The same 4 entered as the paper's ψ (counter-clockwise from east) is 82° away.
     let paper = ControllerConfig::from_toml_str("[target]\npsi_deg = 4.0", "p.toml").unwrap();
-    let off = yaw_demand(paper, 4.0).abs();
-    assert!(at_target < 1.0, "{at_target} N m at the target heading");
-    assert!(off > 1e5, "{off} N m for an 82° error");
+    let (off, saturated) = yaw_demand(paper, 4.0);
+    assert!(
+        at_target < 1.0 && calm == 0,
+        "{at_target} N m at the target heading"
+    );
+    // As issue 21 found: every command saturated.
+    assert!(
+        off > 1e5 && saturated == 150,
+        "{off} N m, {saturated} saturated"
+    );
     // Both at once is a mistake said as one, naming the file.
     let e =
         ControllerConfig::from_toml_str("[target]\nheading_deg = 4.0\npsi_deg = 86.0", "b.toml")
