@@ -52,7 +52,10 @@ struct Cli {
     /// Where the platform keeps station, `LAT,LON[,HEIGHT]` (degrees WGS84, north and east
     /// positive; height above the ellipsoid, m): the origin of the local frame the target is
     /// given in, and the centre of the `site_radius_m` check; overrides the config's `[site]`.
-    #[arg(long, value_name = "LAT,LON[,HEIGHT]")]
+    /// `first-fix`: where the platform is (a DP console's "present position"): the first
+    /// believed fix becomes the site, and the pose there, heading included, the target
+    /// (`[site] capture = "first-fix"`).
+    #[arg(long, value_name = "LAT,LON[,HEIGHT] | first-fix")]
     site: Option<SiteArg>,
     /// Write a CSV line per fix (measured, filtered, demanded and achieved force, commands).
     #[arg(long)]
@@ -81,24 +84,40 @@ struct Cli {
     json: bool,
 }
 
-/// `--site LAT,LON[,HEIGHT]`: a station-keeping site given on the command line.
+/// `--site LAT,LON[,HEIGHT]` or `--site first-fix`: a station-keeping site given on the
+/// command line, or taken from the receivers.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SiteArg {
-    /// Latitude, degrees north (WGS84).
-    pub lat_deg: f64,
-    /// Longitude, degrees east (WGS84).
-    pub lon_deg: f64,
-    /// Height above the ellipsoid, m; the config's when not given.
-    pub height_m: Option<f64>,
+pub enum SiteArg {
+    /// A site given.
+    At {
+        /// Latitude, degrees north (WGS84).
+        lat_deg: f64,
+        /// Longitude, degrees east (WGS84).
+        lon_deg: f64,
+        /// Height above the ellipsoid, m; the config's when not given.
+        height_m: Option<f64>,
+    },
+    /// The first believed fix ([`crate::config::SiteCapture::FirstFix`]).
+    FirstFix,
 }
 
 impl SiteArg {
-    /// Moves `site` here (the geoid separation stays the config's).
+    /// Moves `site` here (the geoid separation stays the config's), or has it captured.
     pub fn apply(self, site: &mut crate::config::Site) {
-        site.lat_deg = self.lat_deg;
-        site.lon_deg = self.lon_deg;
-        if let Some(h) = self.height_m {
-            site.height_m = h;
+        match self {
+            Self::At {
+                lat_deg,
+                lon_deg,
+                height_m,
+            } => {
+                site.lat_deg = lat_deg;
+                site.lon_deg = lon_deg;
+                if let Some(h) = height_m {
+                    site.height_m = h;
+                }
+                site.capture = crate::config::SiteCapture::None;
+            }
+            Self::FirstFix => site.capture = crate::config::SiteCapture::FirstFix,
         }
     }
 }
@@ -106,6 +125,9 @@ impl SiteArg {
 impl std::str::FromStr for SiteArg {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
+        if s.trim() == "first-fix" {
+            return Ok(Self::FirstFix);
+        }
         let parts: Vec<&str> = s.split(',').map(str::trim).collect();
         let num = |what: &str, t: &str| -> Result<f64, String> {
             t.parse::<f64>()
@@ -120,7 +142,11 @@ impl std::str::FromStr for SiteArg {
                 num("longitude", lon)?,
                 Some(num("height", h)?),
             ),
-            _ => return Err(format!("{s:?}: expected LAT,LON or LAT,LON,HEIGHT")),
+            _ => {
+                return Err(format!(
+                    "{s:?}: expected LAT,LON or LAT,LON,HEIGHT, or first-fix"
+                ));
+            }
         };
         if lat.abs() > 90.0 || lon.abs() > 180.0 {
             return Err(format!(
@@ -131,7 +157,7 @@ impl std::str::FromStr for SiteArg {
         if h.is_some_and(|h| h.abs() > 20_000.0) {
             return Err(format!("{s:?}: height within ±20 km of the ellipsoid"));
         }
-        Ok(Self {
+        Ok(Self::At {
             lat_deg: lat,
             lon_deg: lon,
             height_m: h,
@@ -247,10 +273,18 @@ mod tests {
     #[test]
     fn a_site_is_lat_lon_and_maybe_height_and_nothing_off_the_earth() {
         let s: SiteArg = "48.2, 16.37".parse().unwrap();
-        assert_eq!((s.lat_deg, s.lon_deg, s.height_m), (48.2, 16.37, None));
+        let at = |lat_deg, lon_deg, height_m| SiteArg::At {
+            lat_deg,
+            lon_deg,
+            height_m,
+        };
+        assert_eq!(s, at(48.2, 16.37, None));
         let s: SiteArg = "-45.88,170.5,12".parse().unwrap();
-        assert_eq!(s.height_m, Some(12.0));
-        for bad in ["95,0", "0,181", "NaN,1", "1", "1,2,3,4", "a,b", "1,2,1e9"] {
+        assert_eq!(s, at(-45.88, 170.5, Some(12.0)));
+        assert_eq!("first-fix".parse::<SiteArg>(), Ok(SiteArg::FirstFix));
+        for bad in [
+            "95,0", "0,181", "NaN,1", "1", "1,2,3,4", "a,b", "1,2,1e9", "first",
+        ] {
             assert!(bad.parse::<SiteArg>().is_err(), "{bad}");
         }
         let mut site = crate::config::Site::default();
@@ -260,5 +294,7 @@ mod tests {
             (site.lat_deg, site.lon_deg, site.geoid_separation_m),
             (48.2, 16.37, sep)
         );
+        SiteArg::FirstFix.apply(&mut site);
+        assert_eq!(site.capture, crate::config::SiteCapture::FirstFix);
     }
 }

@@ -8,6 +8,7 @@ use thiserror::Error;
 
 use platform::{JetParams, PlatformParams};
 pub use protocol::Site;
+pub use protocol::geodesy::SiteCapture;
 
 /// Why a controller configuration could not be had.
 #[derive(Debug, Error)]

@@ -95,6 +95,9 @@ pub struct Counters {
     pub jets_unexpected_replies: u64,
     /// The controller process's peak resident memory, MB (filled by its shell at the end).
     pub peak_rss_mb: Option<f64>,
+    /// The site taken from the first believed fix (`[site] capture = "first-fix"`):
+    /// latitude and longitude, degrees; None when the configured site is kept.
+    pub site_captured: Option<[f64; 2]>,
     /// The receivers' fix rate as measured (from the shortest recurring of the last 25
     /// intervals between believed fixes, on their own clock; see [`crate::fix_rate`]), Hz;
     /// None before three.
@@ -294,6 +297,12 @@ impl ControlLoop {
         self.on_input(input, Carries::GpsdJson, bytes, now_s);
     }
 
+    /// A replay's clock stepped (see [`Intake::on_replay_clock_step`]); the shell calls this
+    /// before the watchdog and the bytes at the new time.
+    pub fn on_replay_clock_step(&mut self, from_s: f64, to_s: f64) {
+        self.intake.on_replay_clock_step(from_s, to_s);
+    }
+
     /// Monotonic watchdog: call periodically (the shell does, at 10 Hz). Enters the safe state
     /// after `fix_timeout_s` without a valid fix or heading (counted from the first call before
     /// any fix), and sends one idle frame each call while in it.
@@ -397,6 +406,10 @@ impl Answer<'_> {
 impl MeasurementSink for Answer<'_> {
     fn counters(&mut self) -> &mut Counters {
         self.counters
+    }
+
+    fn on_site_captured(&mut self, target: Vector3<f64>) {
+        self.stages.step.target = target;
     }
 
     /// Stages 2–4 for one believed fix: the estimate, the law and the allocation (one

@@ -81,6 +81,10 @@ pub trait MeasurementSink {
     /// for a rate is to follow it. Returns whether the estimator was built again (the next fix
     /// then starts its track afresh).
     fn on_fix_interval(&mut self, change: IntervalChange) -> bool;
+
+    /// The site was captured at this fix (`[site] capture = "first-fix"`): `target` (the pose
+    /// measured there, in the new site's frame) is the station to keep from now on.
+    fn on_site_captured(&mut self, target: Vector3<f64>);
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -147,6 +151,8 @@ pub struct Intake {
     fix_rate: FixRate,
     /// Whether the fix rate's warning has been given (once a run; later changes are info).
     fix_rate_warned: bool,
+    /// `[site] capture = "first-fix"` and no fix believed yet: the site is still to be taken.
+    capture_pending: bool,
 }
 
 impl Intake {
@@ -168,6 +174,7 @@ impl Intake {
             estimate: None,
             fix_rate: FixRate::new(cfg.estimator.fix_rate_hz),
             fix_rate_warned: false,
+            capture_pending: cfg.site.capture == crate::config::SiteCapture::FirstFix,
             cfg: cfg.clone(),
         }
     }
@@ -195,6 +202,21 @@ impl Intake {
     /// intervals of a slower receiver (see [`crate::fix_rate`]).
     pub fn fix_timeout_s(&self) -> f64 {
         self.fix_rate.timeout_s(self.cfg.fix_timeout_s)
+    }
+
+    /// A replay's clock stepped from `from_s` to `to_s` at a timed sentence (see
+    /// `links::replay`): a heading received since the last step arrived, at sea, somewhere
+    /// between the two, and is taken as received just before the new one, as its receiver
+    /// time already is (an HDT takes the time of the next GGA or RMC). Without this, the
+    /// HDT that precedes the first GGA after an outage in the log would be as old as the
+    /// outage.
+    pub fn on_replay_clock_step(&mut self, from_s: f64, to_s: f64) {
+        if let Some(h) = self.heading.as_mut()
+            && h.mono_s >= from_s
+            && to_s > h.mono_s
+        {
+            h.mono_s = to_s;
+        }
     }
 
     /// The fix rate measured from the believed fixes, Hz (None until three intervals).
@@ -471,6 +493,44 @@ impl Intake {
         sink.counters().headings += 1;
     }
 
+    /// The heading a fix at `time_of_day_s` is steered by, if one is fresh; otherwise the
+    /// fix is refused as `no_heading` (a stale heading is no heading: stay, or go, safe).
+    fn fresh_heading(
+        &mut self,
+        time_of_day_s: f64,
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) -> Option<HeadingSample> {
+        let Some(heading) = self.heading else {
+            self.refuse(sink.counters(), Refusal::NoHeading, now_s, |_| {
+                format!("a fix at {time_of_day_s:.2} s of day before any heading (HDT or THS)")
+            });
+            return None;
+        };
+        let age_s = self.heading_age_s(&heading, time_of_day_s, now_s);
+        let timeout_s = self.fix_timeout_s();
+        if age_s > timeout_s {
+            self.refuse(sink.counters(), Refusal::NoHeading, now_s, |cfg| {
+                format!(
+                    "a fix at {time_of_day_s:.2} s of day with a heading {age_s:.1} s old \
+                     (timeout {timeout_s} s: fix_timeout_s = {}, or 2.5 fix intervals)",
+                    cfg.fix_timeout_s
+                )
+            });
+            return None;
+        }
+        Some(heading)
+    }
+
+    /// `[site] capture = "first-fix"`: the site moves to this fix (its height stays the
+    /// configured one, which the site check takes every fix at); once a run.
+    fn capture_site(&mut self, lat: f64, lon: f64) {
+        self.capture_pending = false;
+        self.cfg.site.lat_deg = lat;
+        self.cfg.site.lon_deg = lon;
+        self.local = LocalFrame::new(lat, lon, self.cfg.site.height_m);
+    }
+
     /// How old the heading is at a fix of time of day `fix_time_of_day_s`, s: by the monotonic
     /// clock, and by the receivers' clock (the fix's time against the heading's epoch),
     /// whichever is older. The second is what catches a replayed log, fed
@@ -493,6 +553,15 @@ impl Intake {
         now_s: f64,
         sink: &mut dyn MeasurementSink,
     ) {
+        // A site to be captured is captured by the first fix that will be believed: one with
+        // a fresh heading (the target's heading is the heading there).
+        let captured = self.capture_pending;
+        if captured {
+            if self.fresh_heading(time_of_day_s, now_s, sink).is_none() {
+                return;
+            }
+            self.capture_site(lat, lon);
+        }
         // By the straight line (ECEF), not the plane's east and north: a fix near the antipode
         // is a few hundred metres "south" in the plane and 12 742 km away through the Earth.
         let [east, north, up] = self.local.to_local(lat, lon, self.cfg.site.height_m);
@@ -541,25 +610,10 @@ impl Intake {
                 None => self.passed(Check::FixTime),
             }
         }
-        let Some(heading) = self.heading else {
-            self.refuse(sink.counters(), Refusal::NoHeading, now_s, |_| {
-                format!("a fix at {time_of_day_s:.2} s of day before any heading (HDT or THS)")
-            });
+        let Some(heading) = self.fresh_heading(time_of_day_s, now_s, sink) else {
             return;
         };
-        let age_s = self.heading_age_s(&heading, time_of_day_s, now_s);
         let timeout_s = self.fix_timeout_s();
-        if age_s > timeout_s {
-            // A stale heading is no heading: stay (or go) safe, answer nothing.
-            self.refuse(sink.counters(), Refusal::NoHeading, now_s, |cfg| {
-                format!(
-                    "a fix at {time_of_day_s:.2} s of day with a heading {age_s:.1} s old \
-                     (timeout {timeout_s} s: fix_timeout_s = {}, or 2.5 fix intervals)",
-                    cfg.fix_timeout_s
-                )
-            });
-            return;
-        }
         let psi_meas = heading.psi_unwrapped;
         // The antenna sits at the lever arm from G: p_G = p_antenna − R(ψ) r.
         let (s, c) = psi_meas.sin_cos();
@@ -568,6 +622,18 @@ impl Intake {
             s * self.lever_arm.x + c * self.lever_arm.y,
         );
         let measured = Vector3::new(east - arm.x, north - arm.y, psi_meas);
+        if captured {
+            tracing::warn!(
+                "site captured from the first fix ([site] capture = \"first-fix\"): station kept \
+                 at {:.7}°, {:.7}° (the antenna's fix), heading {:.1}° (compass, from north \
+                 clockwise); the configured site and [target] are not used",
+                self.cfg.site.lat_deg,
+                self.cfg.site.lon_deg,
+                (90.0 - psi_meas.to_degrees()).rem_euclid(360.0),
+            );
+            sink.on_site_captured(measured);
+            sink.counters().site_captured = Some([self.cfg.site.lat_deg, self.cfg.site.lon_deg]);
+        }
         // Only along a continuous track: after a break longer than the timeout there is no
         // prediction worth gating with (the platform drifted as it would), so the fix is taken.
         if let (false, Some(r), Some((prev, _))) = (resync, self.estimate, self.last_fix)
@@ -719,7 +785,8 @@ pub fn outside_site_advice(cfg: &ControllerConfig, lat: f64, lon: f64, straight_
         "a fix at {lat:.5}, {lon:.5} is {} from the configured site at {:.5}, {:.5} along the \
          surface ({} in a straight line; site_radius_m = {}). If the receiver is where the \
          platform is, the site is wrong: set [site] lat_deg and lon_deg in the controller's \
-         configuration (--config FILE), or give --site LAT,LON[,HEIGHT]",
+         configuration (--config FILE), or give --site LAT,LON[,HEIGHT], or --site first-fix \
+         to keep station where the first fix is",
         human_distance(along),
         site.lat_deg,
         site.lon_deg,
@@ -740,6 +807,7 @@ pub(crate) mod tests {
         counters: Counters,
         fixes: Vec<Measurement>,
         reanchored: u32,
+        targets: Vec<Vector3<f64>>,
     }
 
     impl MeasurementSink for Collect {
@@ -755,6 +823,9 @@ pub(crate) mod tests {
         }
         fn on_fix_interval(&mut self, _: IntervalChange) -> bool {
             false
+        }
+        fn on_site_captured(&mut self, target: Vector3<f64>) {
+            self.targets.push(target);
         }
     }
 
@@ -837,6 +908,7 @@ pub(crate) mod tests {
             "[site] lat_deg",
             "--config",
             "--site",
+            "first-fix",
         ] {
             assert!(advice.contains(says), "{says}: {advice}");
         }
@@ -889,5 +961,39 @@ pub(crate) mod tests {
         // resync_after − 1 refused, the last believed: the heading's estimate restarts.
         assert_eq!(f.sink.counters.implausible_heading, u64::from(runs - 1));
         assert_eq!((f.sink.counters.resyncs, f.sink.reanchored), (1, 1));
+    }
+
+    #[test]
+    fn a_captured_site_is_the_first_believed_fix_and_the_pose_there_the_target() {
+        let mut cfg = ControllerConfig::default();
+        cfg.site.capture = crate::config::SiteCapture::FirstFix;
+        // Dunedin, 17 000 km from the configured site.
+        let (lat, lon) = (-45.8775915, 170.5001248);
+        let here = |t: f64, north_m: f64| {
+            let (la, lo, _) = LocalFrame::new(lat, lon, 0.0).to_geodetic(0.0, north_m, 0.0);
+            write_gga("GN", &GgaFields::fix(t, la, lo))
+        };
+        let mut f = Fed {
+            intake: Intake::new(&cfg),
+            sink: Collect::default(),
+            cfg,
+        };
+        // No heading yet: not believed, so not captured.
+        assert_eq!(f.text(&here(100.0, 0.0), 0.0).no_heading, 1);
+        assert_eq!(f.sink.counters.site_captured, None);
+        f.text(&(write_hdt("HE", 4.0) + &here(100.2, 0.0)), 0.2);
+        assert_eq!(f.sink.counters.site_captured, Some([lat, lon]));
+        // The target: where the platform is (the antenna's lever arm from G), heading 4°
+        // compass = 86° from east.
+        let target = f.sink.targets[0];
+        assert_eq!(f.sink.fixes[0].measured, target);
+        assert!((target.z - 86f64.to_radians()).abs() < 1e-12);
+        // From now on the site check is about the captured site: 3 m north is steered, 20 km
+        // is outside, and nothing is captured again.
+        f.text(&(write_hdt("HE", 4.0) + &here(100.4, 3.0)), 0.4);
+        assert_eq!(f.sink.fixes.len(), 2);
+        assert!((f.sink.fixes[1].measured.y - target.y - 3.0).abs() < 1e-3);
+        assert_eq!(f.text(&here(100.6, 20_000.0), 0.6).outside_site, 1);
+        assert_eq!(f.sink.targets.len(), 1);
     }
 }

@@ -164,6 +164,13 @@ pub async fn run_logged(
         None => None,
     };
     let start = Instant::now();
+    // A replayed log (`file://` position) is judged by its own clock, not the wall clock it
+    // outruns by design: every time check (a fix's lead, a heading's age, the silence that
+    // starts the safe state) sees the time a real-time feed of the same receiver would have.
+    // The watchdog then runs at each step of the log's clock (a gap in the log is a silence),
+    // and a live heading or jets link is stamped with the log's clock of the moment.
+    let replay = links.position.is_replay();
+    let mut replay_now = 0.0;
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let (mut pbuf, mut hbuf, mut jbuf) = (vec![0u8; 4096], vec![0u8; 4096], vec![0u8; 1024]);
@@ -185,7 +192,18 @@ pub async fn run_logged(
                     tracing::info!("{} closed", links.position.name());
                     break;
                 }
-                core.on_input(Input::Position, links.position_carries, &pbuf[..n], start.elapsed().as_secs_f64());
+                let now = if replay {
+                    let log_s = links.position.log_time_s().unwrap_or(replay_now);
+                    if log_s > replay_now {
+                        core.on_replay_clock_step(replay_now, log_s);
+                        replay_now = log_s;
+                        core.on_tick(replay_now);
+                    }
+                    replay_now
+                } else {
+                    start.elapsed().as_secs_f64()
+                };
+                core.on_input(Input::Position, links.position_carries, &pbuf[..n], now);
                 if let Some(m) = mcap.as_mut() {
                     m.on_received(&core, 0, &pbuf[..n])?;
                 }
@@ -201,7 +219,8 @@ pub async fn run_logged(
                     tracing::warn!("heading link closed");
                     links.heading = None;
                 } else {
-                    core.on_input(Input::Heading, links.heading_carries, &hbuf[..n], start.elapsed().as_secs_f64());
+                    let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
+                    core.on_input(Input::Heading, links.heading_carries, &hbuf[..n], now);
                     if let Some(m) = mcap.as_mut() {
                         m.on_received(&core, 1, &hbuf[..n])?;
                     }
@@ -219,9 +238,10 @@ pub async fn run_logged(
                     tracing::warn!("the jets link {} closed", links.jets.name());
                     break;
                 }
-                core.on_jets_replies(&jbuf[..n], start.elapsed().as_secs_f64());
+                let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
+                core.on_jets_replies(&jbuf[..n], now);
             }
-            _ = tick.tick() => core.on_tick(start.elapsed().as_secs_f64()),
+            _ = tick.tick() => core.on_tick(if replay { replay_now } else { start.elapsed().as_secs_f64() }),
             _ = &mut shutdown => {
                 tracing::info!("signal: stopping");
                 break;

@@ -337,9 +337,20 @@ fn a_log_replayed_at_once_ends_the_run_with_its_summary_and_one_warning_per_refu
         "{counters}"
     );
     assert_eq!(count_frames(&jets, 50, Duration::from_secs(2)), 50);
-    // Logged as warnings, the first of each kind with its sentence; the rest only counted.
-    assert_eq!(err.matches("refused (bad_checksum)").count(), 1, "{err}");
-    assert_eq!(err.matches("refused (refused_quality)").count(), 1, "{err}");
+    // Logged as warnings, the first of each kind with its sentence; the rest only counted,
+    // in one line per kind every 10 s of the log's clock (the replay's: the 30 bad HDTs and
+    // 20 quality-8 GGAs span 20 s of it).
+    for kind in ["bad_checksum", "refused_quality"] {
+        let lines: Vec<&str> = err
+            .lines()
+            .filter(|l| l.contains(&format!("refused ({kind})")))
+            .collect();
+        assert!(lines[0].contains("further ones are counted"), "{err}");
+        assert!(
+            lines.len() <= 3 && lines[1..].iter().all(|l| l.contains(" more in the last ")),
+            "{err}"
+        );
+    }
     assert!(
         err.contains("$GPHDT,0.0,T*") && err.contains("quality 8"),
         "{err}"

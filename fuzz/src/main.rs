@@ -273,11 +273,18 @@ impl Campaign {
             }
             "replay" => {
                 let mut r = LogReplay::new(rng.random_range(0.0..4.0));
-                let mut last = 0.0;
-                let mut each = |line: &[u8], due: f64| {
+                let (mut last, mut last_clock) = (0.0, 0.0);
+                let mut each = |line: &[u8], t: links::replay::LineTime| {
                     check(line.len() <= MAX_REPLAY_LINE_BYTES + 2, "replay line bound");
-                    check(due.is_finite() && due >= last, "replay times never go back");
-                    last = due;
+                    check(
+                        t.due_s.is_finite() && t.due_s >= last,
+                        "replay times never go back",
+                    );
+                    check(
+                        t.log_s.is_finite() && t.log_s >= last_clock,
+                        "the log's clock never goes back",
+                    );
+                    (last, last_clock) = (t.due_s, t.log_s);
                 };
                 for p in pieces(rng, input) {
                     r.push(p, &mut each);

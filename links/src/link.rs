@@ -21,7 +21,7 @@ use tokio::task::JoinHandle;
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
 pub use crate::address::{AddressError, Carries, DEFAULT_BAUD, LinkAddress};
-use crate::replay::LogReplay;
+use crate::replay::{LineTime, LogReplay};
 
 /// First reconnection delay; doubled after each failure up to [`BACKOFF_MAX`].
 pub const BACKOFF_MIN: Duration = Duration::from_millis(100);
@@ -111,6 +111,18 @@ impl Drop for Tasks {
 
 type Chunk = Arc<[u8]>;
 
+/// Bytes from a background reader, with the log's clock at them when a replay read them.
+pub struct Received {
+    bytes: Vec<u8>,
+    log_s: Option<f64>,
+}
+
+impl Received {
+    fn untimed(bytes: Vec<u8>) -> Self {
+        Self { bytes, log_s: None }
+    }
+}
+
 /// Where the bytes of an [`Link::Outgoing`] go.
 pub enum Sink {
     /// A TCP client's connection task.
@@ -158,11 +170,15 @@ pub enum Link {
     Incoming {
         /// Chunks from the tasks, or the error that ended them; closed when the source has
         /// ended (`recv` then returns 0).
-        rx: mpsc::Receiver<std::io::Result<Vec<u8>>>,
+        rx: mpsc::Receiver<std::io::Result<Received>>,
         /// The chunk being handed out, when a caller's buffer was smaller than it.
         pending: Vec<u8>,
         /// How much of `pending` has been handed out, bytes.
         at: usize,
+        /// The log's clock at `pending`, for a replayed file (see [`Link::log_time_s`]).
+        pending_log_s: Option<f64>,
+        /// Whether the source is a replayed file.
+        replays: bool,
         /// The link's name for logs (its address as printed).
         name: String,
         /// The reading tasks, stopped when the link is dropped.
@@ -254,8 +270,9 @@ fn udp_socket(
 
 fn incoming(
     name: String,
+    replays: bool,
 ) -> (
-    mpsc::Sender<std::io::Result<Vec<u8>>>,
+    mpsc::Sender<std::io::Result<Received>>,
     impl FnOnce(Tasks) -> Link,
 ) {
     let (tx, rx) = mpsc::channel(READER_QUEUE_CHUNKS);
@@ -263,6 +280,8 @@ fn incoming(
         rx,
         pending: Vec::new(),
         at: 0,
+        pending_log_s: None,
+        replays,
         name,
         tasks,
     })
@@ -305,7 +324,7 @@ async fn read_reconnecting(
     target: SocketAddr,
     name: String,
     hello: Option<String>,
-    tx: mpsc::Sender<std::io::Result<Vec<u8>>>,
+    tx: mpsc::Sender<std::io::Result<Received>>,
 ) {
     let mut delay = BACKOFF_MIN;
     loop {
@@ -325,7 +344,11 @@ async fn read_reconnecting(
                     break;
                 }
                 Ok(n) => {
-                    if tx.send(Ok(buf[..n].to_vec())).await.is_err() {
+                    if tx
+                        .send(Ok(Received::untimed(buf[..n].to_vec())))
+                        .await
+                        .is_err()
+                    {
                         return;
                     }
                 }
@@ -399,7 +422,7 @@ async fn accept_readers(listener: TcpListener, name: String, readers: Arc<Mutex<
 async fn accept_writers(
     listener: TcpListener,
     name: String,
-    tx: mpsc::Sender<std::io::Result<Vec<u8>>>,
+    tx: mpsc::Sender<std::io::Result<Received>>,
 ) {
     loop {
         let (mut stream, peer) = accept(&listener, &name).await;
@@ -414,7 +437,11 @@ async fn accept_writers(
                         return;
                     }
                     Ok(n) => {
-                        if tx.send(Ok(buf[..n].to_vec())).await.is_err() {
+                        if tx
+                            .send(Ok(Received::untimed(buf[..n].to_vec())))
+                            .await
+                            .is_err()
+                        {
                             return;
                         }
                     }
@@ -424,37 +451,47 @@ async fn accept_writers(
     }
 }
 
-/// Sends `batch` (if any) when `due_s` after `start` comes; false once the reader is gone.
+/// Sends `batch` (if any) when `due_s` after `start` comes, with the log's clock `log_s` at
+/// it; false once the reader is gone.
 async fn send_when_due(
-    tx: &mpsc::Sender<std::io::Result<Vec<u8>>>,
+    tx: &mpsc::Sender<std::io::Result<Received>>,
     start: tokio::time::Instant,
-    due_s: f64,
+    at: LineTime,
     batch: &mut Vec<u8>,
 ) -> bool {
     if batch.is_empty() {
         return true;
     }
-    tokio::time::sleep_until(start + Duration::from_secs_f64(due_s)).await;
-    tx.send(Ok(std::mem::take(batch))).await.is_ok()
+    tokio::time::sleep_until(start + Duration::from_secs_f64(at.due_s)).await;
+    let chunk = Received {
+        bytes: std::mem::take(batch),
+        log_s: Some(at.log_s),
+    };
+    tx.send(Ok(chunk)).await.is_ok()
 }
 
-/// Replays a log at its own pace ([`LogReplay`]), then ends.
+/// Replays a log at its own pace ([`LogReplay`]), then ends. Lines go out in chunks of one
+/// log time each (an epoch's sentences together, even at rate 0), so the reader can judge
+/// every fix by the log's clock ([`Link::log_time_s`]).
 // A replay is paced on the monotonic clock: the log's own timing, in real time.
 #[allow(clippy::disallowed_methods)]
 async fn replay_file(
     mut file: tokio::fs::File,
     rate: f64,
     name: String,
-    tx: mpsc::Sender<std::io::Result<Vec<u8>>>,
+    tx: mpsc::Sender<std::io::Result<Received>>,
 ) {
     let mut replay = LogReplay::new(rate);
     let start = tokio::time::Instant::now();
     let mut buf = vec![0u8; 64 * 1024];
-    // The lines of one read, end to end, and where each ends and is due.
-    let (mut text, mut ends) = (Vec::new(), Vec::<(usize, f64)>::new());
-    // Lines due at the same time go out as one chunk.
+    // The lines of one read, end to end, and where each ends and when it is.
+    let (mut text, mut ends) = (Vec::new(), Vec::<(usize, LineTime)>::new());
+    // Lines of the same time go out as one chunk.
     let mut batch: Vec<u8> = Vec::new();
-    let mut batch_due = 0.0;
+    let mut batch_at = LineTime {
+        due_s: 0.0,
+        log_s: 0.0,
+    };
     loop {
         let n = match file.read(&mut buf).await {
             Ok(n) => n,
@@ -463,9 +500,9 @@ async fn replay_file(
                 return;
             }
         };
-        let mut take = |l: &[u8], due: f64| {
+        let mut take = |l: &[u8], at: LineTime| {
             text.extend_from_slice(l);
-            ends.push((text.len(), due));
+            ends.push((text.len(), at));
         };
         if n == 0 {
             replay.finish(&mut take);
@@ -473,15 +510,14 @@ async fn replay_file(
             replay.push(&buf[..n], &mut take);
         }
         let mut from = 0;
-        for &(end, due) in &ends {
-            if due > batch_due && !send_when_due(&tx, start, batch_due, &mut batch).await {
+        for &(end, at) in &ends {
+            if at != batch_at && !send_when_due(&tx, start, batch_at, &mut batch).await {
                 return;
             }
-            batch_due = due;
+            batch_at = at;
             batch.extend_from_slice(&text[from..end]);
             from = end;
-            if batch.len() >= READ_CHUNK && !send_when_due(&tx, start, batch_due, &mut batch).await
-            {
+            if batch.len() >= READ_CHUNK && !send_when_due(&tx, start, batch_at, &mut batch).await {
                 return;
             }
         }
@@ -491,7 +527,7 @@ async fn replay_file(
             break;
         }
     }
-    let _ = send_when_due(&tx, start, batch_due, &mut batch).await;
+    let _ = send_when_due(&tx, start, batch_at, &mut batch).await;
     let s = replay.stats;
     tracing::info!(
         lines = s.lines,
@@ -552,7 +588,7 @@ impl Link {
                 let target = resolve(host, *port).await.map_err(tcp_err)?;
                 Ok(match role {
                     Role::Receive => {
-                        let (tx, link) = incoming(name.clone());
+                        let (tx, link) = incoming(name.clone(), false);
                         link(Tasks(vec![tokio::spawn(read_reconnecting(
                             target, name, None, tx,
                         ))]))
@@ -574,7 +610,7 @@ impl Link {
                 let listener = TcpListener::bind(at).await.map_err(tcp_err)?;
                 Ok(match role {
                     Role::Receive => {
-                        let (tx, link) = incoming(name.clone());
+                        let (tx, link) = incoming(name.clone(), false);
                         link(Tasks(vec![tokio::spawn(accept_writers(
                             listener, name, tx,
                         ))]))
@@ -606,7 +642,7 @@ impl Link {
                 }
                 let target = resolve(host, *port).await.map_err(tcp_err)?;
                 let hello = protocol::gpsd::watch_command(*nmea, device.as_deref());
-                let (tx, link) = incoming(name.clone());
+                let (tx, link) = incoming(name.clone(), false);
                 Ok(link(Tasks(vec![tokio::spawn(read_reconnecting(
                     target,
                     name,
@@ -622,7 +658,7 @@ impl Link {
                 match role {
                     Role::Receive => {
                         let file = tokio::fs::File::open(path).await.map_err(file_err)?;
-                        let (tx, link) = incoming(name.clone());
+                        let (tx, link) = incoming(name.clone(), true);
                         Ok(link(Tasks(vec![tokio::spawn(replay_file(
                             file, *rate, name, tx,
                         ))])))
@@ -704,6 +740,22 @@ impl Link {
         }
     }
 
+    /// For a replayed file (`file://…` read), the log's clock at the bytes `recv` returned
+    /// last: the receivers' time elapsed since the log's first timed sentence, s, gaps counted
+    /// (see [`crate::replay::LineTime::log_s`]); None for every other link, and before the
+    /// first bytes.
+    pub fn log_time_s(&self) -> Option<f64> {
+        match self {
+            Link::Incoming { pending_log_s, .. } => *pending_log_s,
+            _ => None,
+        }
+    }
+
+    /// Whether this link replays a log (its bytes carry [`Self::log_time_s`]).
+    pub fn is_replay(&self) -> bool {
+        matches!(self, Link::Incoming { replays: true, .. })
+    }
+
     /// Receives the next chunk of bytes (one datagram, or what a stream has). Returns 0 only
     /// when the source has ended for good: a serial stream's end, a replayed file's end.
     pub async fn recv(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
@@ -747,14 +799,19 @@ impl Link {
             },
             Link::Serial { port, .. } => port.read(buf).await,
             Link::Incoming {
-                rx, pending, at, ..
+                rx,
+                pending,
+                at,
+                pending_log_s,
+                ..
             } => {
                 if *at >= pending.len() {
                     match rx.recv().await {
                         None => return Ok(0),
                         Some(Err(e)) => return Err(e),
                         Some(Ok(chunk)) => {
-                            *pending = chunk;
+                            *pending = chunk.bytes;
+                            *pending_log_s = chunk.log_s;
                             *at = 0;
                         }
                     }

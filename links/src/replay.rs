@@ -6,6 +6,12 @@
 //! other talkers), except gpsd's `#` comment lines, which no receiver wrote. A jump in the
 //! log's time of more than [`MAX_WAIT_S`] (a log spliced from two sessions, a receiver reset) or
 //! backwards is replayed without waiting, and counted.
+//!
+//! Each line also carries the log's own clock ([`LineTime::log_s`]): the receivers' time
+//! elapsed since the first timed sentence, every forward step counted however long (a gap of
+//! minutes is minutes) and steps back held. That is the clock a reader judges the replayed
+//! fixes' times by: a replay outruns the wall clock by design (rate 0, or any rate over 1), and
+//! judged by the wall clock its fixes would all look early.
 
 use protocol::nmea::{DayClock, Sentence, parse_sentence_with_limit};
 
@@ -31,6 +37,18 @@ pub struct ReplayStats {
     pub jumps: u64,
 }
 
+/// When a replayed line is due, and what the log's clock says at it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineTime {
+    /// Seconds after the replay's start at which the line is to be delivered (never
+    /// decreasing; 0 throughout at rate 0).
+    pub due_s: f64,
+    /// The log's clock at the line: the receivers' time elapsed since the log's first timed
+    /// sentence (GGA or RMC), s, gaps of any length counted, never decreasing; 0 before the
+    /// first. A line without a time (HDT) carries the clock of the last timed one.
+    pub log_s: f64,
+}
+
 /// A log's replay pacing: bytes in, lines out with the time each is due.
 #[derive(Debug, Clone)]
 pub struct LogReplay {
@@ -39,8 +57,10 @@ pub struct LogReplay {
     overlong: bool,
     day: DayClock,
     last_time_s: Option<f64>,
-    /// Log time elapsed since the first timed sentence, jumps left out.
+    /// Log time elapsed since the first timed sentence, jumps left out (what pacing waits for).
     elapsed_s: f64,
+    /// Log time elapsed since the first timed sentence, forward jumps in (the log's clock).
+    log_s: f64,
     /// Counts since the replay began.
     pub stats: ReplayStats,
 }
@@ -59,13 +79,14 @@ impl LogReplay {
             day: DayClock::default(),
             last_time_s: None,
             elapsed_s: 0.0,
+            log_s: 0.0,
             stats: ReplayStats::default(),
         }
     }
 
-    /// Feeds bytes; calls `on_line` with each complete line (its line end kept) and the time
-    /// after the replay's start at which it is due, s (never decreasing).
-    pub fn push(&mut self, bytes: &[u8], mut on_line: impl FnMut(&[u8], f64)) {
+    /// Feeds bytes; calls `on_line` with each complete line (its line end kept) and its
+    /// [`LineTime`].
+    pub fn push(&mut self, bytes: &[u8], mut on_line: impl FnMut(&[u8], LineTime)) {
         for &b in bytes {
             if self.overlong {
                 if b == b'\n' {
@@ -86,14 +107,14 @@ impl LogReplay {
 
     /// The end of the log: a last line without a line end (a file's missing final newline)
     /// is delivered too, with CRLF, so a reader's framer takes it.
-    pub fn finish(&mut self, mut on_line: impl FnMut(&[u8], f64)) {
+    pub fn finish(&mut self, mut on_line: impl FnMut(&[u8], LineTime)) {
         if !self.line.is_empty() && !self.overlong {
             self.line.extend_from_slice(b"\r\n");
             self.emit(&mut on_line);
         }
     }
 
-    fn emit(&mut self, on_line: &mut impl FnMut(&[u8], f64)) {
+    fn emit(&mut self, on_line: &mut impl FnMut(&[u8], LineTime)) {
         let line = std::mem::take(&mut self.line);
         if line.first() == Some(&b'#') {
             self.stats.comments += 1;
@@ -107,7 +128,13 @@ impl LogReplay {
             } else {
                 0.0
             };
-            on_line(&line, due);
+            on_line(
+                &line,
+                LineTime {
+                    due_s: due,
+                    log_s: self.log_s,
+                },
+            );
         }
         self.line = line;
         self.line.clear();
@@ -122,6 +149,11 @@ impl LogReplay {
                 self.elapsed_s += dt;
             } else {
                 self.stats.jumps += 1;
+            }
+            // A step back (a receiver reset, a spliced log) holds the clock; it never runs
+            // backwards, or everything timed by it would be judged twice.
+            if dt > 0.0 {
+                self.log_s += dt;
             }
         }
         self.last_time_s = Some(t);
@@ -152,15 +184,39 @@ mod tests {
     }
 
     fn replay(log: &str, rate: f64, chunk: usize) -> (Vec<(String, f64)>, ReplayStats) {
+        let (out, stats) = replay_timed(log, rate, chunk);
+        (out.into_iter().map(|(l, t)| (l, t.due_s)).collect(), stats)
+    }
+
+    fn replay_timed(log: &str, rate: f64, chunk: usize) -> (Vec<(String, LineTime)>, ReplayStats) {
         let mut r = LogReplay::new(rate);
         let mut out = vec![];
         for c in log.as_bytes().chunks(chunk) {
-            r.push(c, |l, due| {
-                out.push((String::from_utf8_lossy(l).into_owned(), due))
+            r.push(c, |l, t| {
+                out.push((String::from_utf8_lossy(l).into_owned(), t))
             });
         }
-        r.finish(|l, due| out.push((String::from_utf8_lossy(l).into_owned(), due)));
+        r.finish(|l, t| out.push((String::from_utf8_lossy(l).into_owned(), t)));
         (out, r.stats)
+    }
+
+    #[test]
+    fn the_logs_clock_counts_every_gap_at_any_rate_and_never_runs_back() {
+        // A 5-minute outage, a step back of 100 s, then on: the pacing skips the outage, the
+        // clock counts it, and holds over the step back.
+        let mut log = gga(1000.0);
+        log.push_str(&write_hdt("GP", 10.0));
+        for t in [1001.0, 1301.0, 1201.0, 1202.0] {
+            log.push_str(&gga(t));
+        }
+        for rate in [0.0, 1.0, 50.0] {
+            let (out, _) = replay_timed(&log, rate, 5);
+            let clock: Vec<f64> = out.iter().map(|o| o.1.log_s).collect();
+            assert_eq!(clock, [0.0, 0.0, 1.0, 301.0, 301.0, 302.0], "rate {rate}");
+            let due: Vec<f64> = out.iter().map(|o| o.1.due_s).collect();
+            let want = if rate > 0.0 { 2.0 / rate } else { 0.0 };
+            assert!((due[5] - want).abs() < 1e-9, "{due:?}");
+        }
     }
 
     #[test]

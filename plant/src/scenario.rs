@@ -363,6 +363,12 @@ impl Scenario {
                 g.antenna_height_m, self.site.geoid_separation_m
             ));
         }
+        if self.site.capture != protocol::geodesy::SiteCapture::None {
+            return bad(String::from(
+                "site.capture is the controller's (its site taken from the first fix); a \
+                 scenario's site is where its sea is: give lat_deg and lon_deg",
+            ));
+        }
         if !(-90.0..=90.0).contains(&self.site.lat_deg)
             || !(-180.0..=180.0).contains(&self.site.lon_deg)
         {

@@ -23,6 +23,22 @@ pub struct Site {
     /// gpsd's own `wgs84_separation()` at the NESTOR site (EGM2008 on a 5° grid, bilinear), so
     /// gpsd, given the plant's GGA, reports the same altHAE as it would compute itself.
     pub geoid_separation_m: f64,
+    /// The controller's: whether the site is taken from the receivers instead (a plant's
+    /// scenario refuses anything but `none`: its site is where the sea is).
+    pub capture: SiteCapture,
+}
+
+/// Where a controller's site comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SiteCapture {
+    /// The configured latitude and longitude (the default).
+    #[default]
+    None,
+    /// The first believed fix becomes the site, and the pose there the target: a DP
+    /// console's "present position". Once a run; the configured latitude and longitude are
+    /// not used.
+    FirstFix,
 }
 
 impl Default for Site {
@@ -32,6 +48,7 @@ impl Default for Site {
             lon_deg: 21.58,
             height_m: 0.0,
             geoid_separation_m: NESTOR_GEOID_SEPARATION_M,
+            capture: SiteCapture::None,
         }
     }
 }
