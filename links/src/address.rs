@@ -16,6 +16,12 @@ use std::str::FromStr;
 
 use thiserror::Error;
 
+/// Slowest replay accepted, × the log's own pace: a thousandth (a one-hour log over six weeks).
+/// Slower is a typo, and at 1e-300 a log's times overflow any clock a replay could wait on.
+pub const MIN_REPLAY_RATE: f64 = 1e-3;
+/// Fastest replay accepted other than 0 (as fast as it can be read), × the log's own pace.
+pub const MAX_REPLAY_RATE: f64 = 1e6;
+
 /// Baud rate of a `serial://` address without `?baud=`: 9600, the ADAM-4000 modules' factory
 /// rate and a common receiver port rate (NMEA 0183's own is 4800).
 pub const DEFAULT_BAUD: u32 = 9600;
@@ -368,10 +374,13 @@ impl FromStr for LinkAddress {
                             rate = v
                                 .parse::<f64>()
                                 .ok()
-                                .filter(|r| r.is_finite() && (0.0..=1e6).contains(r))
+                                .filter(|&r| {
+                                    r == 0.0 || (MIN_REPLAY_RATE..=MAX_REPLAY_RATE).contains(&r)
+                                })
                                 .ok_or_else(|| {
                                     malformed(
-                                        "rate must be a number from 0 (as fast as possible) to 1e6",
+                                        "rate must be 0 (as fast as possible) or a number from \
+                                         0.001 to 1e6",
                                     )
                                 })?;
                         }
@@ -467,6 +476,9 @@ mod tests {
             "file://",
             "file://a?rate=-1",
             "file://a?rate=NaN",
+            "file://a?rate=1e-300",
+            "file://a?rate=inf",
+            "file://a?rate=2e6",
             "file://a?speed=2",
         ] {
             let e = bad.parse::<LinkAddress>().unwrap_err().to_string();

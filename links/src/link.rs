@@ -451,6 +451,16 @@ async fn accept_writers(
     }
 }
 
+/// What a replay reads: a file opened, or a FIFO to open once a writer does.
+enum ReplaySource {
+    Open(tokio::fs::File),
+    Fifo(std::path::PathBuf),
+}
+
+/// Read without a line end, bytes, before a replay says its source is not a log: 1 MiB, 250
+/// times the longest line a replay keeps.
+const NO_LINES_WARNING_BYTES: usize = 1 << 20;
+
 /// Sends `batch` (if any) when `due_s` after `start` comes, with the log's clock `log_s` at
 /// it; false once the reader is gone.
 async fn send_when_due(
@@ -462,7 +472,14 @@ async fn send_when_due(
     if batch.is_empty() {
         return true;
     }
-    tokio::time::sleep_until(start + Duration::from_secs_f64(at.due_s)).await;
+    // The address bounds the rate, so a due time is at most a log's span over a thousandth;
+    // one past any clock is sent at once rather than panicking a task.
+    if let Some(due) = Duration::try_from_secs_f64(at.due_s)
+        .ok()
+        .and_then(|d| start.checked_add(d))
+    {
+        tokio::time::sleep_until(due).await;
+    }
     let chunk = Received {
         bytes: std::mem::take(batch),
         log_s: Some(at.log_s),
@@ -476,12 +493,28 @@ async fn send_when_due(
 // A replay is paced on the monotonic clock: the log's own timing, in real time.
 #[allow(clippy::disallowed_methods)]
 async fn replay_file(
-    mut file: tokio::fs::File,
+    source: ReplaySource,
     rate: f64,
     name: String,
     tx: mpsc::Sender<std::io::Result<Received>>,
 ) {
+    let mut file = match source {
+        ReplaySource::Open(f) => f,
+        ReplaySource::Fifo(path) => {
+            tracing::info!("{name}: a FIFO; replaying once a writer opens it");
+            match tokio::fs::File::open(&path).await {
+                Ok(f) => f,
+                Err(e) => {
+                    let _ = tx.send(Err(e)).await;
+                    return;
+                }
+            }
+        }
+    };
     let mut replay = LogReplay::new(rate);
+    // Bytes read since the last complete line: a source that never yields one (/dev/zero, a
+    // binary file) is said once, not read in silence for ever.
+    let (mut since_line, mut said_no_lines) = (0usize, false);
     let start = tokio::time::Instant::now();
     let mut buf = vec![0u8; 64 * 1024];
     // The lines of one read, end to end, and where each ends and when it is.
@@ -508,6 +541,14 @@ async fn replay_file(
             replay.finish(&mut take);
         } else {
             replay.push(&buf[..n], &mut take);
+        }
+        since_line = if ends.is_empty() { since_line + n } else { 0 };
+        if since_line > NO_LINES_WARNING_BYTES && !std::mem::replace(&mut said_no_lines, true) {
+            tracing::warn!(
+                "{name}: {} MiB read without a single line end: not a log of NMEA sentences \
+                 (a device such as /dev/zero, or a binary file)?",
+                NO_LINES_WARNING_BYTES >> 20
+            );
         }
         let mut from = 0;
         for &(end, at) in &ends {
@@ -657,10 +698,19 @@ impl Link {
                 };
                 match role {
                     Role::Receive => {
-                        let file = tokio::fs::File::open(path).await.map_err(file_err)?;
+                        // A FIFO's open waits for its writer: opened by the replay's task, so
+                        // the program is ready (and says so) before anyone writes. Anything
+                        // else is opened here, so a missing file is an error at start.
+                        let meta = std::fs::metadata(path).map_err(file_err)?;
+                        let source = if std::os::unix::fs::FileTypeExt::is_fifo(&meta.file_type()) {
+                            ReplaySource::Fifo(path.clone())
+                        } else {
+                            let file = tokio::fs::File::open(path).await.map_err(file_err)?;
+                            ReplaySource::Open(file)
+                        };
                         let (tx, link) = incoming(name.clone(), true);
                         Ok(link(Tasks(vec![tokio::spawn(replay_file(
-                            file, *rate, name, tx,
+                            source, *rate, name, tx,
                         ))])))
                     }
                     Role::Send => {
