@@ -405,10 +405,12 @@ impl ControllerConfig {
     /// Reads, parses and validates the configuration file at `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: shown.clone(),
-            source,
-        })?;
+        let text =
+            links::supervision::read_text_bounded(path, links::supervision::MAX_CONFIG_FILE_BYTES)
+                .map_err(|source| ConfigError::Io {
+                    path: shown.clone(),
+                    source,
+                })?;
         Self::from_toml_str(&text, &shown)
     }
 

@@ -66,3 +66,28 @@ fn each_estimator_kind_loads_by_name() {
         assert_eq!(kind.name(), name);
     }
 }
+
+#[test]
+fn a_device_or_a_huge_file_is_refused_quickly_as_a_config_a_scenario_or_a_key() {
+    use std::path::Path;
+    let zero = Path::new("/dev/zero");
+    let e = ControllerConfig::load(zero).unwrap_err().to_string();
+    assert!(
+        e.contains("/dev/zero") && e.contains("larger than 1048576 bytes"),
+        "{e}"
+    );
+    let e = plant::scenario::Scenario::load(zero)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/dev/zero") && e.contains("larger than"), "{e}");
+    let e = links::supervision::load_frame_key(zero)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/dev/zero"), "{e}");
+    // A 2 MiB config (a 16 M-element array took 3.1 GB to parse) is refused unread.
+    let big = std::env::temp_dir().join(format!("huge-config-{}.toml", std::process::id()));
+    std::fs::write(&big, format!("x = [{}]\n", "0,".repeat(1 << 20))).unwrap();
+    let e = ControllerConfig::load(&big).unwrap_err().to_string();
+    let _ = std::fs::remove_file(&big);
+    assert!(e.contains("larger than"), "{e}");
+}

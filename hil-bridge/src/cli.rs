@@ -148,7 +148,8 @@ where
     let mut faults: FaultConfig = match &cli.faults {
         Some(p) => {
             let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+                links::supervision::read_text_bounded(p, links::supervision::MAX_CONFIG_FILE_BYTES)
+                    .with_context(|| format!("reading {}", p.display()))?;
             toml::from_str(&text)
                 .with_context(|| format!("parsing the faults in {}", p.display()))?
         }

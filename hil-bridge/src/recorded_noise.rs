@@ -144,10 +144,11 @@ impl RecordedNoise {
     /// Reads the recording at `path` and takes its noise (see [`RecordedNoise::from_bytes`]).
     pub fn load(path: &Path) -> Result<Self, NoiseError> {
         let shown = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| NoiseError::Io {
-            path: shown.clone(),
-            source,
-        })?;
+        let bytes = links::supervision::read_bounded(path, links::supervision::MAX_RECORDING_BYTES)
+            .map_err(|source| NoiseError::Io {
+                path: shown.clone(),
+                source,
+            })?;
         Ok(Self::from_bytes(&bytes, &shown))
     }
 

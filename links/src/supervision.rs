@@ -127,9 +127,48 @@ pub enum KeyFileError {
     },
 }
 
+/// Largest configuration, scenario or fault file read, bytes: 1 MiB, a hundred times the
+/// largest shipped (the controller's commented default, 4 KiB). A TOML parser holds tens of
+/// times its input: a 46 MB config took 3.1 GB, and `/dev/zero` reads until memory runs out.
+pub const MAX_CONFIG_FILE_BYTES: u64 = 1 << 20;
+/// Largest key file read, bytes: 4 KiB (a key is 32 bytes, 64 in hex).
+pub const MAX_KEY_FILE_BYTES: u64 = 4 << 10;
+/// Largest GPS recording read whole, bytes: 256 MiB, a day of a 5 Hz receiver writing every
+/// sentence it has (the shipped recordings are 0.1-1.2 MB).
+pub const MAX_RECORDING_BYTES: u64 = 256 << 20;
+
+/// Reads the file at `path` whole, refusing one larger than `max` bytes after reading at most
+/// one byte more (a device that never ends, `/dev/zero`, is refused as quickly).
+pub fn read_bounded(path: &Path, max: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)?
+        .take(max + 1)
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > max {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!(
+                "larger than {max} bytes: not a file of this kind (a device such as /dev/zero?)"
+            ),
+        ));
+    }
+    Ok(bytes)
+}
+
+/// [`read_bounded`], as UTF-8 text.
+pub fn read_text_bounded(path: &Path, max: u64) -> std::io::Result<String> {
+    String::from_utf8(read_bounded(path, max)?).map_err(|e| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("not UTF-8 text ({e})"),
+        )
+    })
+}
+
 /// Reads a shared frame key (see [`protocol::frame::FrameKey::from_file_bytes`]).
 pub fn load_frame_key(path: &Path) -> Result<protocol::frame::FrameKey, KeyFileError> {
-    let bytes = std::fs::read(path).map_err(|source| KeyFileError::Read {
+    let bytes = read_bounded(path, MAX_KEY_FILE_BYTES).map_err(|source| KeyFileError::Read {
         path: path.to_owned(),
         source,
     })?;

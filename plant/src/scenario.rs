@@ -244,10 +244,12 @@ impl Scenario {
     /// Reads and parses the scenario file at `path`.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
-            path: shown.clone(),
-            source,
-        })?;
+        let text =
+            links::supervision::read_text_bounded(path, links::supervision::MAX_CONFIG_FILE_BYTES)
+                .map_err(|source| ScenarioError::Io {
+                    path: shown.clone(),
+                    source,
+                })?;
         Self::from_toml_str(&text, &shown)
     }
 

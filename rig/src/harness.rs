@@ -67,7 +67,8 @@ pub fn controller_config_from_file(
     omega_n_given: bool,
 ) -> Result<ControllerConfig> {
     let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        links::supervision::read_text_bounded(path, links::supervision::MAX_CONFIG_FILE_BYTES)
+            .with_context(|| format!("reading {}", path.display()))?;
     let file = ControllerConfig::from_toml_str(&text, &path.display().to_string())?;
     let keys: toml::Table =
         toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;

@@ -57,8 +57,9 @@ impl RigScenario {
 
     /// Reads and parses the scenario file at `path`.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read scenario {}", path.display()))?;
+        let text =
+            links::supervision::read_text_bounded(path, links::supervision::MAX_CONFIG_FILE_BYTES)
+                .with_context(|| format!("cannot read scenario {}", path.display()))?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 }

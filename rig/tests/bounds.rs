@@ -26,6 +26,23 @@ fn absurd_requests_are_refused_at_once_with_the_range() {
             vec!["sim", "--faults", faults.to_str().unwrap()],
             "latency_ms must be within 0..=10000",
         ),
+        // Devices that never end, as files the rig reads whole.
+        (
+            vec!["sim", "--scenario", "/dev/zero"],
+            "larger than 1048576 bytes",
+        ),
+        (
+            vec!["sim", "--faults", "/dev/zero"],
+            "larger than 1048576 bytes",
+        ),
+        (
+            vec!["sim", "--auth-key-file", "/dev/zero"],
+            "larger than 4096 bytes",
+        ),
+        (
+            vec!["sim", "--noise", "/dev/zero"],
+            "larger than 268435456 bytes",
+        ),
     ] {
         let t0 = Instant::now();
         let out = Command::new(HIL).args(&args).output().unwrap();

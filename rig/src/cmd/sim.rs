@@ -50,8 +50,11 @@ impl NoiseArgs {
         );
         let faults = match &self.faults {
             Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading {}", p.display()))?;
+                let text = links::supervision::read_text_bounded(
+                    p,
+                    links::supervision::MAX_CONFIG_FILE_BYTES,
+                )
+                .with_context(|| format!("reading {}", p.display()))?;
                 let f: FaultConfig =
                     toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
                 f.validate()?;
