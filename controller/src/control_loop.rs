@@ -16,7 +16,7 @@ use crate::allocation::{Allocation, Allocator};
 use crate::allocation_stage::AllocationStage;
 use crate::config::{ConfigError, ControllerConfig};
 use crate::control_step::{ControlStep, StepInput};
-use crate::intake::{Intake, Measurement, MeasurementSink, Start};
+use crate::intake::{Intake, Measurement, MeasurementSink, ReceiverTime, Start};
 use crate::jets_writer::JetsWriter;
 use crate::law::LawState;
 use crate::pose_estimator::{self, PoseEstimator};
@@ -142,6 +142,74 @@ pub struct FixRecord {
     pub allocation: Allocation,
 }
 
+/// One thing the loop took in or gave out, for a log (see [`ControlLoop::keep_events`]): every
+/// line read, every fix believed and every command written, in the order they happened.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A line read (a sentence, or one of gpsd's reports), whatever became of it, with the
+    /// receiver's time it carries (None: it carries none, an HDT, a GSV).
+    Received {
+        /// Which link it came on.
+        input: Input,
+        /// The line without its line end (lossy UTF-8: line noise is logged, not refused).
+        text: String,
+        /// The receiver's time of day and date it gives, if any.
+        time: Option<ReceiverTime>,
+        /// Monotonic time it was read at, s.
+        now_s: f64,
+    },
+    /// A fix believed, and what the stages made of it.
+    Fix {
+        /// The fix's UTC time of day, s.
+        time_of_day_s: f64,
+        /// The controller's internals at it.
+        record: FixRecord,
+        /// Monotonic time, s.
+        now_s: f64,
+    },
+    /// A command written (an active one or the safe state's).
+    Command {
+        /// Its values.
+        frame: JetCommandFrame,
+        /// The bytes written to the jets line for it (with the ADAM-4024 modules' set-up before
+        /// the first).
+        wire: Vec<u8>,
+        /// The UTC time of day of the fix it answers; None for the safe state's, which answer
+        /// none.
+        time_of_day_s: Option<f64>,
+        /// Monotonic time it was written at, s.
+        now_s: f64,
+    },
+}
+
+/// Most events held between two [`ControlLoop::drain_events_into`]. The shells drain after
+/// every read and tick, and one read of n bytes makes at most n / 2 lines (the shortest is `$`
+/// and a line feed), each one event, and at most n / 20 fixes (a GGA with a time and a
+/// position is longer), each a fix and a command: 2048 + 410 for the shells' 4096-byte reads.
+/// Past it, events are counted ([`ControlLoop::events_dropped`]) and not held.
+pub const MAX_EVENTS: usize = 4096;
+
+/// The events kept for a log, when they are kept.
+#[derive(Debug, Default)]
+struct Events {
+    on: bool,
+    queue: Vec<Event>,
+    dropped: u64,
+}
+
+impl Events {
+    fn push(&mut self, event: impl FnOnce() -> Event) {
+        if !self.on {
+            return;
+        }
+        if self.queue.len() < MAX_EVENTS {
+            self.queue.push(event());
+        } else {
+            self.dropped += 1;
+        }
+    }
+}
+
 /// Safe-state reasons.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SafeReason {
@@ -166,6 +234,8 @@ pub struct ControlLoop {
     pub counters: Counters,
     /// The controller's internals at the last fix taken.
     pub last_record: Option<FixRecord>,
+    /// What happened since the last drain, when kept for a log.
+    events: Events,
 }
 
 /// The stages after the intake.
@@ -186,6 +256,7 @@ struct Answer<'a> {
     counters: &'a mut Counters,
     record: &'a mut Option<FixRecord>,
     command: &'a mut Option<JetCommandFrame>,
+    events: &'a mut Events,
 }
 
 impl ControlLoop {
@@ -224,6 +295,7 @@ impl ControlLoop {
             last_command: None,
             counters: Counters::default(),
             last_record: None,
+            events: Events::default(),
             cfg,
         })
     }
@@ -258,6 +330,23 @@ impl ControlLoop {
         self.stages.jets.drain_into(buf);
     }
 
+    /// From now on, keeps an [`Event`] for every line read, fix believed and command
+    /// written, for a log, until [`Self::drain_events_into`] takes them (what the loop steers
+    /// by is the same either way).
+    pub fn keep_events(&mut self) {
+        self.events.on = true;
+    }
+
+    /// Appends the events kept since the last call to `buf`, in order, and forgets them.
+    pub fn drain_events_into(&mut self, buf: &mut Vec<Event>) {
+        buf.append(&mut self.events.queue);
+    }
+
+    /// Events not kept because [`MAX_EVENTS`] were waiting to be drained.
+    pub fn events_dropped(&self) -> u64 {
+        self.events.dropped
+    }
+
     /// The intake and, apart, where its fixes go.
     fn split(&mut self) -> (&mut Intake, Answer<'_>) {
         (
@@ -267,6 +356,7 @@ impl ControlLoop {
                 counters: &mut self.counters,
                 record: &mut self.last_record,
                 command: &mut self.last_command,
+                events: &mut self.events,
             },
         )
     }
@@ -341,11 +431,20 @@ impl ControlLoop {
 
 impl Answer<'_> {
     /// Stage 4: one command on the jets line, in its format (see [`crate::jets_writer`]).
-    fn emit(&mut self, frame: &JetCommandFrame, now_s: f64) {
+    /// `time_of_day_s`: that of the fix it answers, for the log (None for the safe state's).
+    fn emit(&mut self, frame: &JetCommandFrame, time_of_day_s: Option<f64>, now_s: f64) {
         *self.command = Some(*frame);
         self.stages.seq = self.stages.seq.wrapping_add(1);
         self.counters.frames += 1;
+        let before = self.stages.jets.pending().len();
         self.stages.jets.write(frame, now_s, self.counters);
+        let jets = &self.stages.jets;
+        self.events.push(|| Event::Command {
+            frame: *frame,
+            wire: jets.pending().get(before..).unwrap_or_default().to_vec(),
+            time_of_day_s,
+            now_s,
+        });
     }
 
     /// The safe state's command: idle thrust on the azimuths held, echoing the last fix's
@@ -360,7 +459,7 @@ impl Answer<'_> {
             thrust_n: [st.allocation.allocator().idle_thrust_n; 3],
             azimuth_rad: st.allocation.last_azimuth,
         };
-        self.emit(&frame, now_s);
+        self.emit(&frame, None, now_s);
         // The Kalman filter's input is what the jets are told: idle on held azimuths now, so
         // its prediction across the outage is not driven by the last active command.
         if let Some(r) = *self.record {
@@ -378,6 +477,15 @@ impl Answer<'_> {
 impl MeasurementSink for Answer<'_> {
     fn counters(&mut self) -> &mut Counters {
         self.counters
+    }
+
+    fn received(&mut self, input: Input, line: &[u8], time: Option<ReceiverTime>, now_s: f64) {
+        self.events.push(|| Event::Received {
+            input,
+            text: String::from_utf8_lossy(line).into_owned(),
+            time,
+            now_s,
+        });
     }
 
     /// Stages 2–4 for one believed fix: the estimate, the law and the allocation (one
@@ -426,8 +534,7 @@ impl MeasurementSink for Answer<'_> {
             thrust_n: allocation.thrust_n,
             azimuth_rad: allocation.azimuth_rad,
         };
-        self.emit(&frame, now_s);
-        *self.record = Some(FixRecord {
+        let record = FixRecord {
             fix_time_s: t,
             lat_deg: fix.lat_deg,
             lon_deg: fix.lon_deg,
@@ -435,7 +542,15 @@ impl MeasurementSink for Answer<'_> {
             filtered: out.pose,
             rate: out.pose_rate,
             allocation,
+        };
+        // The fix before the command that answers it, as the log is to read.
+        self.events.push(|| Event::Fix {
+            time_of_day_s: fix.time_of_day_s,
+            record,
+            now_s,
         });
+        self.emit(&frame, Some(fix.time_of_day_s), now_s);
+        *self.record = Some(record);
         (out.pose, out.pose_rate)
     }
 

@@ -61,10 +61,28 @@ impl Measurement {
     }
 }
 
+/// A receiver's own time as a line carries it: its UTC time of day, and its date when it says
+/// one (RMC, gpsd's TPV).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReceiverTime {
+    /// UTC time of day, s.
+    pub time_of_day_s: f64,
+    /// The UTC date, when the line gives it.
+    pub date: Option<protocol::nmea::Date>,
+}
+
 /// Where the intake's believed fixes go: the rest of the loop.
 pub trait MeasurementSink {
     /// The loop's counters: the intake counts sentences, refusals and fixes in them.
     fn counters(&mut self) -> &mut Counters;
+
+    /// A line read from `input` at monotonic time `now_s` (a sentence, or one of gpsd's
+    /// reports), whatever becomes of it, with the receiver's time it carries; given before
+    /// the line is judged, so a fix it makes follows it. For logs: the loop does not steer by
+    /// it.
+    fn received(&mut self, input: Input, line: &[u8], time: Option<ReceiverTime>, now_s: f64) {
+        let _ = (input, line, time, now_s);
+    }
 
     /// A fix believed at monotonic time `now_s`. Returns the estimated pose and pose rate
     /// after it: the prediction the next fix's position is gated by.
@@ -211,7 +229,17 @@ impl Intake {
             }
             Carries::GpsdJson => {
                 let mut decoder = std::mem::take(&mut self.gpsd[idx]);
-                decoder.push(bytes, |r| self.on_gpsd_report(input, r, now_s, sink));
+                decoder.push_lines(bytes, |line, r| {
+                    let time = match &r {
+                        Ok(GpsdReport::Fix(f)) => Some(ReceiverTime {
+                            time_of_day_s: f.time_of_day_s,
+                            date: f.date,
+                        }),
+                        _ => None,
+                    };
+                    sink.received(input, line, time, now_s);
+                    self.on_gpsd_report(input, r, now_s, sink);
+                });
                 self.gpsd[idx] = decoder;
             }
         }
@@ -250,16 +278,25 @@ impl Intake {
         if parsed.is_ok() && line.len() + 2 > protocol::nmea::MAX_SENTENCE_CHARS {
             sink.counters().longer_than_82 += 1;
         }
-        match &parsed {
-            Ok(Sentence::Gga { gga, .. }) => self.note_receiver_time(gga.time),
+        let time = match &parsed {
+            Ok(Sentence::Gga { gga, .. }) => {
+                self.note_receiver_time(gga.time);
+                gga.time.map(|t| (t, None))
+            }
             Ok(Sentence::Rmc { rmc, .. }) => {
                 self.note_receiver_time(rmc.time);
                 if let (Some(d), Some(t)) = (rmc.date, rmc.time) {
                     self.rmc_date = Some((d, t.0));
                 }
+                rmc.time.map(|t| (t, rmc.date))
             }
-            _ => {}
-        }
+            _ => None,
+        };
+        let time = time.map(|(t, date)| ReceiverTime {
+            time_of_day_s: t.0,
+            date,
+        });
+        sink.received(input, line, time, now_s);
         match parsed {
             Err(e @ (NmeaError::ChecksumMismatch { .. } | NmeaError::MissingChecksum)) => self
                 .refuse(sink.counters(), Refusal::BadChecksum, now_s, |_| {

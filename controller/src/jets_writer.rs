@@ -127,6 +127,11 @@ impl JetsWriter {
         matches!(self.line, JetsLine::Adam4024 { .. })
     }
 
+    /// The bytes written and not yet taken, without taking them.
+    pub fn pending(&self) -> &[u8] {
+        &self.out
+    }
+
     /// The bytes written and not yet taken.
     pub fn take(&mut self) -> Vec<u8> {
         std::mem::take(&mut self.out)

@@ -30,4 +30,5 @@ pub mod refusals;
 pub mod run_log;
 
 pub use config::ControllerConfig;
-pub use control_loop::{ControlLoop, Counters, Input};
+pub use control_loop::{ControlLoop, Counters, Event, Input};
+pub use intake::ReceiverTime;

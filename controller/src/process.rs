@@ -12,7 +12,8 @@ use links::{Link, LinkAddress};
 use tokio::time::Instant;
 
 use crate::config::ControllerConfig;
-use crate::control_loop::{ControlLoop, Counters, FixRecord, Input};
+use crate::control_loop::{ControlLoop, Counters, Event, FixRecord, Input};
+use crate::run_log::{ControllerLog, LogStart};
 
 /// The watchdog period.
 const TICK: Duration = Duration::from_millis(100);
@@ -103,6 +104,17 @@ pub fn log_line(r: &FixRecord) -> String {
     v.join(",") + "\n"
 }
 
+/// Today's UTC date and time: what the MCAP log's times fall back to while no line has said
+/// a date (see [`crate::run_log`]).
+// reason: read once at the start, for the log's dates only; control never sees it.
+#[allow(clippy::disallowed_methods)]
+fn wall_clock_start() -> LogStart {
+    let ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
+    LogStart::at_unix_ns(ns)
+}
+
 /// Sends pending frames: one datagram per frame on UDP, the byte stream otherwise (and the
 /// ADAM-4024 commands as one write: the line is a stream even over UDP).
 async fn send_frames(jets: &mut Link, out: &[u8], frames: bool) -> Result<()> {
@@ -143,8 +155,13 @@ pub async fn run_logged(
     mcap: Option<PathBuf>,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<Counters> {
+    let start = Instant::now();
     let mut mcap = match &mcap {
-        Some(p) => Some(crate::run_log::ControllerLog::create(p)?),
+        Some(p) => Some(ControllerLog::create(
+            p,
+            wall_clock_start(),
+            cfg.jets_format,
+        )?),
         None => None,
     };
     let key = match &cfg.auth_key_file {
@@ -153,6 +170,10 @@ pub async fn run_logged(
     };
     let mut core = ControlLoop::new(cfg)?;
     core.set_frame_key(key);
+    if log.is_some() || mcap.is_some() {
+        core.keep_events();
+    }
+    let mut events: Vec<Event> = Vec::new();
     let mut log = match log {
         Some(p) => {
             let f = std::fs::File::create(&p)
@@ -163,7 +184,6 @@ pub async fn run_logged(
         }
         None => None,
     };
-    let start = Instant::now();
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let (mut pbuf, mut hbuf, mut jbuf) = (vec![0u8; 4096], vec![0u8; 4096], vec![0u8; 1024]);
@@ -177,7 +197,6 @@ pub async fn run_logged(
         "controller running"
     );
     loop {
-        let fixes_before = core.counters.fixes;
         tokio::select! {
             r = links.position.recv(&mut pbuf) => {
                 let n = r.with_context(|| format!("reading {}", links.position.name()))?;
@@ -186,9 +205,6 @@ pub async fn run_logged(
                     break;
                 }
                 core.on_input(Input::Position, links.position_carries, &pbuf[..n], start.elapsed().as_secs_f64());
-                if let Some(m) = mcap.as_mut() {
-                    m.on_received(&core, 0, &pbuf[..n])?;
-                }
             }
             r = async {
                 match links.heading.as_mut() {
@@ -202,9 +218,6 @@ pub async fn run_logged(
                     links.heading = None;
                 } else {
                     core.on_input(Input::Heading, links.heading_carries, &hbuf[..n], start.elapsed().as_secs_f64());
-                    if let Some(m) = mcap.as_mut() {
-                        m.on_received(&core, 1, &hbuf[..n])?;
-                    }
                 }
             }
             r = async {
@@ -228,18 +241,18 @@ pub async fn run_logged(
             }
         }
         core.drain_output_into(&mut out);
-        if let Some(m) = mcap.as_mut() {
-            m.after(&core, &out)?;
-        }
         send_frames(&mut links.jets, &out, !replies).await?;
         out.clear();
-        if let (Some(w), true, Some(r)) = (
-            log.as_mut(),
-            core.counters.fixes > fixes_before,
-            core.last_record.as_ref(),
-        ) {
-            w.write_all(log_line(r).as_bytes())
-                .context("writing the log")?;
+        // Every fix, line and command of this read, however many it held.
+        core.drain_events_into(&mut events);
+        for e in events.drain(..) {
+            if let (Some(w), Event::Fix { record, .. }) = (log.as_mut(), &e) {
+                w.write_all(log_line(record).as_bytes())
+                    .context("writing the log")?;
+            }
+            if let Some(m) = mcap.as_mut() {
+                m.on_event(e)?;
+            }
         }
     }
     if let Some(mut w) = log {
@@ -248,6 +261,12 @@ pub async fn run_logged(
     if let Some(m) = mcap {
         let n = m.finish()?;
         tracing::info!("MCAP log: {n} messages");
+    }
+    if core.events_dropped() > 0 {
+        tracing::warn!(
+            "{} events left out of the logs (more than one read can make were held)",
+            core.events_dropped()
+        );
     }
     core.counters.peak_rss_mb = links::supervision::peak_rss_mb();
     tracing::info!("controller stopped: {}", core.counters.human());

@@ -486,3 +486,94 @@ fn a_180_degree_heading_flip_is_refused_and_carries_no_two_pi() {
     let z = core.last_record.unwrap().measured.z;
     assert!((z.abs() - std::f64::consts::PI).abs() < 1e-9, "{z}");
 }
+
+#[test]
+fn every_line_fix_and_command_of_one_big_read_is_an_event_in_order() {
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    // Nothing is kept unless asked for.
+    epoch(&mut core, 43_199.8, 0.0, 0.0, 90.0);
+    let mut events = Vec::new();
+    core.drain_events_into(&mut events);
+    assert!(events.is_empty());
+    core.keep_events();
+    // 20 epochs in one read (a replay at rate=0), with a GSV between them.
+    let mut read = String::new();
+    for k in 0..20 {
+        read.push_str(&write_hdt("GP", 90.0));
+        read.push_str(&gga(43_200.0 + 0.2 * f64::from(k), 0.5, 0.5));
+        read.push_str(&sentence("GPGSV,1,1,00"));
+    }
+    let before = core.counters;
+    core.on_bytes(Input::Position, read.as_bytes(), 300.0);
+    let sent = frames(&mut core);
+    core.drain_events_into(&mut events);
+    let c = core.counters;
+    assert_eq!((c.fixes - before.fixes, sent.len()), (20, 20));
+    let (mut lines, mut fixes, mut commands) = (0, 0, 0);
+    for (k, e) in events.iter().enumerate() {
+        match e {
+            controller::Event::Received { text, time, .. } => {
+                lines += 1;
+                assert_eq!(time.is_some(), text.contains("GGA"), "{text}");
+            }
+            controller::Event::Fix {
+                time_of_day_s,
+                record,
+                ..
+            } => {
+                // Right after the GGA that made it, at its time.
+                let controller::Event::Received { time: Some(t), .. } = &events[k - 1] else {
+                    panic!("{:?}", events[k - 1])
+                };
+                assert_eq!(t.time_of_day_s, *time_of_day_s);
+                assert_eq!(*time_of_day_s, 43_200.0 + 0.2 * f64::from(fixes));
+                assert!((record.fix_time_s - time_of_day_s).abs() < 1e-9);
+                fixes += 1;
+            }
+            controller::Event::Command {
+                frame,
+                wire,
+                time_of_day_s,
+                ..
+            } => {
+                // Right after its fix, its wire bytes the frame's own.
+                assert!(matches!(events[k - 1], controller::Event::Fix { .. }));
+                assert_eq!(*frame, sent[commands]);
+                assert_eq!(*wire, frame.encode());
+                assert_eq!(
+                    time_of_day_s.map(|t| (t * 1000.0).round() as u32),
+                    Some(frame.fix_time_ms)
+                );
+                commands += 1;
+            }
+        }
+    }
+    assert_eq!((lines, fixes, commands), (60, 20, 20));
+    assert_eq!(c.sentences - before.sentences, 60);
+    // The safe state's command, when fixes stop, is one too, answering no fix.
+    core.on_tick(303.0);
+    core.drain_events_into(&mut events);
+    assert!(matches!(
+        events.last(),
+        Some(controller::Event::Command {
+            time_of_day_s: None,
+            ..
+        })
+    ));
+    assert_eq!(core.events_dropped(), 0);
+}
+
+#[test]
+fn events_not_drained_are_held_up_to_max_events_and_counted_past_it() {
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    core.keep_events();
+    let hdt = write_hdt("GP", 90.0);
+    let n = controller::control_loop::MAX_EVENTS + 10;
+    for _ in 0..n {
+        core.on_bytes(Input::Position, hdt.as_bytes(), 0.0);
+    }
+    let mut events = Vec::new();
+    core.drain_events_into(&mut events);
+    assert_eq!(events.len(), controller::control_loop::MAX_EVENTS);
+    assert_eq!(core.events_dropped(), 10);
+}

@@ -37,6 +37,9 @@ pub struct GpsdFix {
     pub lon_deg: f64,
     /// The GGA fix quality this TPV stands for (0: no fix).
     pub quality: u8,
+    /// The UTC date of its `time` (None if that part does not read as `YYYY-MM-DD`: the time
+    /// of day is what steers, the date only dates logs).
+    pub date: Option<crate::nmea::Date>,
 }
 
 /// What one gpsd report line says, as far as the rig cares.
@@ -106,6 +109,19 @@ fn time_of_day(iso: &str) -> Option<f64> {
     (h < 24 && m < 60 && (0.0..61.0).contains(&s)).then(|| f64::from(h * 3600 + m * 60) + s)
 }
 
+/// "2026-06-01T12:00:03.200Z" → 2026-06-01.
+fn date_of(iso: &str) -> Option<crate::nmea::Date> {
+    let d = iso.split_once('T')?.0;
+    let mut it = d.splitn(3, '-');
+    let (y, m, d) = (it.next()?, it.next()?, it.next()?);
+    let (year, month, day): (u16, u8, u8) = (y.parse().ok()?, m.parse().ok()?, d.parse().ok()?);
+    ((1..=12).contains(&month) && (1..=31).contains(&day)).then_some(crate::nmea::Date {
+        year,
+        month,
+        day,
+    })
+}
+
 /// One report line (without its newline).
 pub fn parse_report(line: &[u8]) -> Result<GpsdReport, GpsdError> {
     if line.len() > MAX_REPORT_BYTES {
@@ -122,7 +138,9 @@ pub fn parse_report(line: &[u8]) -> Result<GpsdReport, GpsdError> {
             if mode < 2 {
                 return Ok(GpsdReport::NoFix);
             }
-            let tod = time_of_day(&time).ok_or(GpsdError::BadTime(time))?;
+            let Some(tod) = time_of_day(&time) else {
+                return Err(GpsdError::BadTime(time));
+            };
             if !(lat.is_finite() && lat.abs() <= 90.0) {
                 return Err(GpsdError::OutOfRange("lat"));
             }
@@ -135,6 +153,7 @@ pub fn parse_report(line: &[u8]) -> Result<GpsdReport, GpsdError> {
                 lat_deg: lat,
                 lon_deg: lon,
                 quality: quality_of_status(raw.status),
+                date: date_of(&time),
             }))
         }
         "ATT" => match raw.heading {
@@ -163,6 +182,16 @@ impl GpsdDecoder {
     /// Feeds bytes of gpsd's stream and calls `on_report` once per complete non-blank line (its
     /// trailing whitespace and CR dropped); a partial line is kept for the next call.
     pub fn push(&mut self, bytes: &[u8], mut on_report: impl FnMut(Result<GpsdReport, GpsdError>)) {
+        self.push_lines(bytes, |_, r| on_report(r));
+    }
+
+    /// [`Self::push`], giving each report with its line as received (trimmed as parsed; empty
+    /// for a line dropped as too long, whose bytes are not kept).
+    pub fn push_lines(
+        &mut self,
+        bytes: &[u8],
+        mut on_report: impl FnMut(&[u8], Result<GpsdReport, GpsdError>),
+    ) {
         for &b in bytes {
             match b {
                 b'\n' => {
@@ -173,7 +202,8 @@ impl GpsdDecoder {
                             .rposition(|c| !c.is_ascii_whitespace())
                             .map_or(0, |i| i + 1);
                         if end > 0 {
-                            on_report(parse_report(&self.line[..end]));
+                            let line = &self.line[..end];
+                            on_report(line, parse_report(line));
                         }
                     }
                     self.line.clear();
@@ -183,7 +213,7 @@ impl GpsdDecoder {
                 _ if self.line.len() >= MAX_REPORT_BYTES => {
                     self.line.clear();
                     self.discarding = true;
-                    on_report(Err(GpsdError::TooLong));
+                    on_report(&[], Err(GpsdError::TooLong));
                 }
                 _ => self.line.push(b),
             }
@@ -204,6 +234,12 @@ mod tests {
         };
         assert_eq!((f.time_ms, f.quality), (43_206_800, 1));
         assert!((f.time_of_day_s - 43_206.8).abs() < 1e-9 && f.lat_deg == 36.620052950);
+        let june_first = crate::nmea::Date {
+            year: 2026,
+            month: 6,
+            day: 1,
+        };
+        assert_eq!(f.date, Some(june_first));
         let att = br#"{"class":"ATT","device":"/dev/pts/0","heading":329.740,"mag_st":"T"}"#;
         assert_eq!(parse_report(att).unwrap(), GpsdReport::Heading(329.74));
         for (status, q) in [(2, 2), (3, 4), (4, 5), (5, 6), (8, 8), (7, 0)] {

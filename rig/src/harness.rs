@@ -251,6 +251,7 @@ pub struct InProcessRig {
     chunks: Vec<Vec<u8>>,
     commands: Vec<u8>,
     replies: Vec<u8>,
+    events: Vec<controller::Event>,
     /// Wall time of the run so far, s (the summary reports it).
     wall_s: f64,
 }
@@ -292,12 +293,24 @@ impl InProcessRig {
                 plant: plant::run_log::PlantLog::create(&p)?,
                 controller: controller::run_log::ControllerLog::create(
                     &p.with_extension("controller.mcap"),
+                    // The plant's clock: a log's times before any date are the scenario's.
+                    {
+                        let (date, time) = clock.utc(0.0);
+                        controller::run_log::LogStart {
+                            date,
+                            time_of_day_s: time.0,
+                        }
+                    },
+                    jets_format,
                 )?,
                 path: p,
                 error: None,
             }),
             None => None,
         };
+        if logs.is_some() {
+            core.keep_events();
+        }
         Ok(Self {
             run,
             gps,
@@ -314,6 +327,7 @@ impl InProcessRig {
             chunks: Vec::new(),
             commands: Vec::new(),
             replies: Vec::new(),
+            events: Vec::new(),
             wall_s: 0.0,
         })
     }
@@ -382,17 +396,16 @@ impl InProcessRig {
             .on_input(&plant::gps::GpsEmulator::combined(&epoch), &mut self.chunks);
         for c in &self.chunks {
             self.core.on_bytes(Input::Position, c, t);
-            if let Some(l) = self.logs.as_mut() {
-                let r = l.controller.on_received(&self.core, 0, c);
-                l.note(r);
-            }
         }
         self.core.on_tick(t);
         self.commands.clear();
         self.core.drain_output_into(&mut self.commands);
         if let Some(l) = self.logs.as_mut() {
-            let r = l.controller.after(&self.core, &self.commands);
-            l.note(r);
+            self.core.drain_events_into(&mut self.events);
+            for e in self.events.drain(..) {
+                let r = l.controller.on_event(e);
+                l.note(r);
+            }
         }
         if !self.commands.is_empty() {
             self.answered = Some(epoch.fix_time_ms);

@@ -99,20 +99,48 @@ impl Date {
     /// Nanoseconds since 1970-01-01 UTC of `seconds` after this day's midnight (proleptic
     /// Gregorian, no leap seconds, as GPS receivers' UTC fields have it); 0 before 1970.
     pub fn unix_ns(&self, seconds: f64) -> u64 {
-        // Days from the civil date: H. Hinnant's algorithm.
+        let s = self.unix_days() as f64 * 86_400.0 + seconds;
+        if s.is_finite() && s > 0.0 {
+            (s * 1e9).round() as u64
+        } else {
+            0
+        }
+    }
+
+    /// Days since 1970-01-01 (negative before): H. Hinnant's `days_from_civil`.
+    pub fn unix_days(&self) -> i64 {
         let (month, day) = (i64::from(self.month), i64::from(self.day));
         let y = i64::from(self.year) - i64::from(month <= 2);
         let era = y.div_euclid(400);
         let yoe = y - era * 400;
         let doy = (153 * (month + if month > 2 { -3 } else { 9 }) + 2) / 5 + day - 1;
         let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-        let days = era * 146_097 + doe - 719_468;
-        let s = days as f64 * 86_400.0 + seconds;
-        if s.is_finite() && s > 0.0 {
-            (s * 1e9).round() as u64
-        } else {
-            0
+        era * 146_097 + doe - 719_468
+    }
+
+    /// The date `days` after 1970-01-01 (Hinnant's `civil_from_days`); years past what a
+    /// `u16` holds are clamped to its range.
+    pub fn from_unix_days(days: i64) -> Self {
+        let z = days + 719_468;
+        let era = z.div_euclid(146_097);
+        let doe = z - era * 146_097;
+        let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+        let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+        let mp = (5 * doy + 2) / 153;
+        let day = doy - (153 * mp + 2) / 5 + 1;
+        let month = if mp < 10 { mp + 3 } else { mp - 9 };
+        let year = yoe + era * 400 + i64::from(month <= 2);
+        Self {
+            year: year.clamp(0, i64::from(u16::MAX)) as u16,
+            // Both within range by construction: 1–12 and 1–31.
+            month: month as u8,
+            day: day as u8,
         }
+    }
+
+    /// The date `n` days after this one (before it, for negative `n`).
+    pub fn plus_days(&self, n: i64) -> Self {
+        Self::from_unix_days(self.unix_days() + n)
     }
 
     /// Unix nanoseconds of a receiver's time of day `time_of_day_s`, given an RMC that said
@@ -609,6 +637,22 @@ pub fn parse_ptnl_avr(line: &[u8]) -> Option<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn days_since_1970_and_back_give_the_same_date() {
+        let d = |year, month, day| Date { year, month, day };
+        // Reference values: `date -u -d 2024-02-29 +%s` / 86400 and the like.
+        assert_eq!(d(1970, 1, 1).unix_days(), 0);
+        assert_eq!(d(2024, 2, 29).unix_days(), 19_782);
+        assert_eq!(d(2025, 1, 1).unix_days(), 20_089);
+        assert_eq!(d(1969, 12, 31).unix_days(), -1);
+        for days in -700_000..800_000 {
+            assert_eq!(Date::from_unix_days(days).unix_days(), days, "{days}");
+        }
+        assert_eq!(d(2024, 12, 31).plus_days(1), d(2025, 1, 1));
+        assert_eq!(d(2024, 3, 1).plus_days(-1), d(2024, 2, 29));
+        assert_eq!(d(2100, 3, 1).plus_days(-1), d(2100, 2, 28));
+    }
 
     #[test]
     fn real_gga_rmc_hdt_ths_parse() {
