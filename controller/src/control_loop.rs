@@ -99,6 +99,10 @@ pub struct Counters {
     /// intervals between believed fixes, on their own clock; see [`crate::fix_rate`]), Hz;
     /// None before three.
     pub fix_rate_hz_measured: Option<f64>,
+    /// Lines, fixes and commands left out of `--log` and `--mcap` because [`MAX_EVENTS`] were
+    /// already waiting to be written (a shell that did not drain them after a read); 0 in a
+    /// complete log.
+    pub log_events_dropped: u64,
 }
 
 impl Counters {
@@ -188,10 +192,11 @@ pub enum Event {
 }
 
 /// Most events held between two [`ControlLoop::drain_events_into`]. The shells drain after
-/// every read and tick, and one read of n bytes makes at most n / 2 lines (the shortest is `$`
-/// and a line feed), each one event, and at most n / 20 fixes (a GGA with a time and a
-/// position is longer), each a fix and a command: 2048 + 410 for the shells' 4096-byte reads.
-/// Past it, events are counted ([`ControlLoop::events_dropped`]) and not held.
+/// every read and tick, and one read of n bytes makes at most n / 2 + 1 lines (the shortest is
+/// `$` and a line feed; the one more, a line begun in the read before), each one event, and at
+/// most n / 20 fixes (a GGA or RMC with a time and a position is longer), each a fix and a
+/// command: 2049 + 410 for the shells' 4096-byte reads. Past it, events are counted
+/// ([`Counters::log_events_dropped`]) and not held: a log has a bound, not a leak.
 pub const MAX_EVENTS: usize = 4096;
 
 /// The events kept for a log, when they are kept.
@@ -199,18 +204,18 @@ pub const MAX_EVENTS: usize = 4096;
 struct Events {
     on: bool,
     queue: Vec<Event>,
-    dropped: u64,
 }
 
 impl Events {
-    fn push(&mut self, event: impl FnOnce() -> Event) {
+    /// Keeps `event` (made only when kept: no log, no cost), or counts it as dropped.
+    fn push(&mut self, counters: &mut Counters, event: impl FnOnce() -> Event) {
         if !self.on {
             return;
         }
         if self.queue.len() < MAX_EVENTS {
             self.queue.push(event());
         } else {
-            self.dropped += 1;
+            counters.log_events_dropped += 1;
         }
     }
 }
@@ -347,11 +352,6 @@ impl ControlLoop {
         buf.append(&mut self.events.queue);
     }
 
-    /// Events not kept because [`MAX_EVENTS`] were waiting to be drained.
-    pub fn events_dropped(&self) -> u64 {
-        self.events.dropped
-    }
-
     /// The intake and, apart, where its fixes go.
     fn split(&mut self) -> (&mut Intake, Answer<'_>) {
         (
@@ -421,19 +421,6 @@ impl ControlLoop {
         self.stages.jets.expire(now_s, &mut self.counters);
     }
 
-    /// UTC nanoseconds of a time of day (s) of the receivers, on the calendar of the last RMC
-    /// (the day within 12 h of it); 1970-01-01 before any RMC with a date. For logs.
-    pub fn utc_ns(&self, time_of_day_s: f64) -> u64 {
-        self.intake.utc_ns(time_of_day_s)
-    }
-
-    /// UTC nanoseconds of the last fix taken (0 before any).
-    pub fn last_fix_utc_ns(&self) -> u64 {
-        self.intake
-            .last_fix()
-            .map_or(0, |(_, ms)| self.utc_ns(f64::from(ms) / 1000.0))
-    }
-
     /// Replies from the ADAM-4024 modules on the jets link, received at `now_s`. Refusals
     /// are logged (the first of a kind at once, then counted; see [`crate::refusals`]).
     pub fn on_jets_replies(&mut self, bytes: &[u8], now_s: f64) {
@@ -458,7 +445,7 @@ impl Answer<'_> {
         let before = self.stages.jets.pending().len();
         self.stages.jets.write(frame, now_s, self.counters);
         let jets = &self.stages.jets;
-        self.events.push(|| Event::Command {
+        self.events.push(self.counters, || Event::Command {
             frame: *frame,
             wire: jets.pending().get(before..).unwrap_or_default().to_vec(),
             time_of_day_s,
@@ -499,7 +486,7 @@ impl MeasurementSink for Answer<'_> {
     }
 
     fn received(&mut self, input: Input, line: &[u8], time: Option<ReceiverTime>, now_s: f64) {
-        self.events.push(|| Event::Received {
+        self.events.push(self.counters, || Event::Received {
             input,
             text: String::from_utf8_lossy(line).into_owned(),
             time,
@@ -563,7 +550,7 @@ impl MeasurementSink for Answer<'_> {
             allocation,
         };
         // The fix before the command that answers it, as the log is to read.
-        self.events.push(|| Event::Fix {
+        self.events.push(self.counters, || Event::Fix {
             time_of_day_s: fix.time_of_day_s,
             record,
             now_s,

@@ -157,8 +157,6 @@ pub struct Intake {
     /// The first monotonic time seen: the watchdog's reference before any fix.
     started_s: Option<f64>,
     day_clock: DayClock,
-    /// The last RMC's date and time of day: the calendar the fixes' times of day belong to.
-    rmc_date: Option<(protocol::nmea::Date, f64)>,
     /// The estimate (pose, pose rate) after the last fix: what the next one is gated by.
     estimate: Option<(Vector3<f64>, Vector3<f64>)>,
     /// The fix interval in force, measured from the believed fixes.
@@ -182,7 +180,6 @@ impl Intake {
             last_fix_mono_s: None,
             started_s: None,
             day_clock: DayClock::default(),
-            rmc_date: None,
             estimate: None,
             fix_rate: FixRate::new(cfg.estimator.fix_rate_hz),
             fix_rate_warned: false,
@@ -223,12 +220,6 @@ impl Intake {
     /// The last fix taken: unwrapped time (s) and UTC ms of day.
     pub fn last_fix(&self) -> Option<(f64, u32)> {
         self.last_fix
-    }
-
-    /// UTC nanoseconds of a time of day (s) of the receivers, on the calendar of the last RMC
-    /// (the day within 12 h of it); 1970-01-01 before any RMC with a date. For logs.
-    pub fn utc_ns(&self, time_of_day_s: f64) -> u64 {
-        protocol::nmea::Date::unix_ns_near(self.rmc_date, time_of_day_s)
     }
 
     /// Feeds bytes from one input, received at monotonic time `now_s`, of what the link
@@ -303,24 +294,25 @@ impl Intake {
         if parsed.is_ok() && line.len() + 2 > protocol::nmea::MAX_SENTENCE_CHARS {
             sink.counters().longer_than_82 += 1;
         }
+        // The receiver's clock as the line gives it, for the logs (a line that fails its
+        // checksum dates nothing: its digits may be the corrupted ones).
+        let time = |t: Option<protocol::nmea::TimeOfDay>, date| {
+            t.map(|t| ReceiverTime {
+                time_of_day_s: t.0,
+                date,
+            })
+        };
         let time = match &parsed {
             Ok(Sentence::Gga { gga, .. }) => {
                 self.note_receiver_time(gga.time);
-                gga.time.map(|t| (t, None))
+                time(gga.time, None)
             }
             Ok(Sentence::Rmc { rmc, .. }) => {
                 self.note_receiver_time(rmc.time);
-                if let (Some(d), Some(t)) = (rmc.date, rmc.time) {
-                    self.rmc_date = Some((d, t.0));
-                }
-                rmc.time.map(|t| (t, rmc.date))
+                time(rmc.time, rmc.date)
             }
             _ => None,
         };
-        let time = time.map(|(t, date)| ReceiverTime {
-            time_of_day_s: t.0,
-            date,
-        });
         sink.received(input, line, time, now_s);
         match parsed {
             Err(e @ (NmeaError::ChecksumMismatch { .. } | NmeaError::MissingChecksum)) => self

@@ -262,10 +262,11 @@ pub async fn run_logged(
         let n = m.finish()?;
         tracing::info!("MCAP log: {n} messages");
     }
-    if core.events_dropped() > 0 {
+    if core.counters.log_events_dropped > 0 {
         tracing::warn!(
-            "{} events left out of the logs (more than one read can make were held)",
-            core.events_dropped()
+            "{} lines, fixes or commands left out of the logs (log_events_dropped: more were \
+             waiting than one read makes)",
+            core.counters.log_events_dropped
         );
     }
     core.counters.peak_rss_mb = links::supervision::peak_rss_mb();

@@ -560,7 +560,7 @@ fn every_line_fix_and_command_of_one_big_read_is_an_event_in_order() {
             ..
         })
     ));
-    assert_eq!(core.events_dropped(), 0);
+    assert_eq!(core.counters.log_events_dropped, 0);
 }
 
 #[test]
@@ -575,5 +575,11 @@ fn events_not_drained_are_held_up_to_max_events_and_counted_past_it() {
     let mut events = Vec::new();
     core.drain_events_into(&mut events);
     assert_eq!(events.len(), controller::control_loop::MAX_EVENTS);
-    assert_eq!(core.events_dropped(), 10);
+    assert_eq!(core.counters.log_events_dropped, 10);
+    // Drained, the queue takes events again; what steers was never held up.
+    core.on_bytes(Input::Position, hdt.as_bytes(), 0.0);
+    events.clear();
+    core.drain_events_into(&mut events);
+    assert_eq!(events.len(), 1);
+    assert_eq!(core.counters.headings, n as u64 + 1);
 }
