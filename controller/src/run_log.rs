@@ -5,7 +5,8 @@
 //!
 //! Log times are the receivers' own UTC, so the controller's log and the plant's share one
 //! timeline (the plant dates its messages by its scenario's date, and that date is what its
-//! RMCs say). Each message has its own time:
+//! RMCs say), and a replayed log shows in Foxglove on the day it was recorded. Each message has
+//! its own time:
 //!
 //! - a GGA, an RMC or a gpsd TPV its own time of day; a fix, and the command answering it, the
 //!   fix's;
@@ -15,13 +16,16 @@
 //!   monotonic clock since.
 //!
 //! The date is the last one a line said (RMC's field 9, the date of a TPV's ISO time), the
-//! day rolling on at midnight. Until the first date, messages wait (at most
-//! [`MAX_WAITING`]) and are then dated from it, so a receiver that writes GGA before RMC logs
-//! its first GGA on the RMC's date, never on 1970-01-01. If no date comes within
-//! [`MAX_WAITING`] messages (a GGA-only receiver), or by the end, the log falls back to its
-//! [`LogStart`]: the wall clock's UTC date and time at the controller's start (given by the
-//! shell; the in-process rig gives the scenario's start, the plant's own clock), and takes a
-//! date a line says from then on.
+//! day rolling on at midnight. Before the first date, messages wait (at most [`MAX_WAITING`])
+//! and are then dated from it: a receiver that writes GGA before RMC logs its first GGA on the
+//! RMC's date, never on 1970-01-01. The first date rather than the wall clock, because the
+//! receiver's date is the one its times of day belong to (a replay of a 2011 log is dated
+//! 2011, and the lines before its first RMC sit seconds before it, not on today's date). Only
+//! when no date comes within [`MAX_WAITING`] messages (a GGA-only receiver), or by the end,
+//! does the log fall back to its [`LogStart`]: the wall clock's UTC date and time at the
+//! controller's start (given by the shell; the in-process rig gives the scenario's start, the
+//! plant's own clock), the receivers' times of day read on the day within 12 h of it; a date
+//! a line says later is taken from then on.
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -36,9 +40,11 @@ use record::mcap_log::{
 use crate::control_loop::Event;
 use crate::intake::ReceiverTime;
 
-/// Most messages held waiting for a date or a time. 1024 is a few minutes of a 1 Hz
-/// receiver's sentences and well under a megabyte of them; real receivers say the date within
-/// their first epoch (the recordings in `fixtures/gps-noise` within 50 lines).
+/// Most messages held waiting for a date or a time (each at most a line of
+/// `max_sentence_chars`, or a gpsd report, with what the loop made of it): a bound, not a
+/// leak. 1024 is a minute of a 1 Hz receiver's sentences; receivers that send RMC say the date
+/// in their first epoch (the recordings in `fixtures/gps-noise` and `fixtures/replays` within
+/// their first dozen lines; the Trimble one, GGA-only, never).
 pub const MAX_WAITING: usize = 1024;
 
 /// What a log's times fall back to before any line dates them: a UTC date and time of day, at
@@ -70,7 +76,8 @@ pub enum Stamp {
     /// None of its own: that of the next message that has one.
     Next,
     /// None of its own and none to wait for: the last time known, moved on by the monotonic
-    /// clock since.
+    /// clock since, and never before the message before it (which it came after: a line dated
+    /// by the fix after it can be later than the last time known).
     Since,
 }
 
@@ -115,6 +122,8 @@ pub struct LogClock<T> {
     waiting: VecDeque<(Stamp, f64, T)>,
     anchor: Option<Anchor>,
     start: LogStart,
+    /// The time given to the last message out (0 before any).
+    last_ns: u64,
 }
 
 impl<T> LogClock<T> {
@@ -124,6 +133,7 @@ impl<T> LogClock<T> {
             waiting: VecDeque::new(),
             anchor: None,
             start,
+            last_ns: 0,
         }
     }
 
@@ -171,7 +181,7 @@ impl<T> LogClock<T> {
                     anchor = next;
                     ns
                 }
-                Stamp::Since => anchor.since(*now_s),
+                Stamp::Since => anchor.since(*now_s).max(self.last_ns),
                 Stamp::Next => {
                     let next = self.waiting.iter().find_map(|(s, now_s, _)| match s {
                         Stamp::At(t) => Some((*t, *now_s)),
@@ -185,6 +195,7 @@ impl<T> LogClock<T> {
                 }
             };
             if let Some((_, _, item)) = self.waiting.pop_front() {
+                self.last_ns = ns;
                 out.push((ns, item));
             }
         }
@@ -368,6 +379,33 @@ mod tests {
         out.clear();
         c.push(Stamp::Since, 2.6, "safe", &mut out);
         assert_eq!(out, vec![(june.unix_ns(43_202.9), "safe")]);
+    }
+
+    #[test]
+    fn a_safe_state_command_after_a_line_waiting_for_the_next_fix_is_not_dated_before_it() {
+        let mut c = LogClock::new(START);
+        let mut out = Vec::new();
+        let june = date(2026, 6, 1);
+        c.push(at(43_200.4, Some(june)), 0.1, "RMC", &mut out);
+        // A PASHR read 50 ms later waits for the GGA after it; the watchdog's command 10 ms
+        // after that would be 43 200.47 by the monotonic clock, before the PASHR's 43 200.6.
+        c.push(Stamp::Next, 0.15, "PASHR", &mut out);
+        c.push(Stamp::Since, 0.17, "safe", &mut out);
+        c.push(at(43_200.6, None), 0.3, "GGA", &mut out);
+        let t = june.unix_ns(43_200.6);
+        assert_eq!(
+            out,
+            vec![
+                (june.unix_ns(43_200.4), "RMC"),
+                (t, "PASHR"),
+                (t, "safe"),
+                (t, "GGA")
+            ]
+        );
+        // With nothing waiting before it, the monotonic clock's time.
+        out.clear();
+        c.push(Stamp::Since, 2.3, "safe", &mut out);
+        assert_eq!(out, vec![(june.unix_ns(43_202.6), "safe")]);
     }
 
     #[test]
