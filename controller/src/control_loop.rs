@@ -16,7 +16,7 @@ use crate::allocation::{Allocation, Allocator};
 use crate::allocation_stage::AllocationStage;
 use crate::config::{ConfigError, ControllerConfig};
 use crate::control_step::{ControlStep, StepInput};
-use crate::intake::{Intake, Measurement, MeasurementSink, Start};
+use crate::intake::{Intake, Measurement, MeasurementSink, ReceiverTime, Start};
 use crate::jets_writer::JetsWriter;
 use crate::law::LawState;
 use crate::pose_estimator::{self, PoseEstimator};
@@ -102,6 +102,10 @@ pub struct Counters {
     /// intervals between believed fixes, on their own clock; see [`crate::fix_rate`]), Hz;
     /// None before three.
     pub fix_rate_hz_measured: Option<f64>,
+    /// Lines, fixes and commands left out of `--log` and `--mcap` because [`MAX_EVENTS`] were
+    /// already waiting to be written (a shell that did not drain them after a read); 0 in a
+    /// complete log.
+    pub log_events_dropped: u64,
 }
 
 impl Counters {
@@ -150,6 +154,75 @@ pub struct FixRecord {
     pub allocation: Allocation,
 }
 
+/// One thing the loop took in or gave out, for a log (see [`ControlLoop::keep_events`]): every
+/// line read, every fix believed and every command written, in the order they happened.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A line read (a sentence, or one of gpsd's reports), whatever became of it, with the
+    /// receiver's time it carries (None: it carries none, an HDT, a GSV).
+    Received {
+        /// Which link it came on.
+        input: Input,
+        /// The line without its line end (lossy UTF-8: line noise is logged, not refused).
+        text: String,
+        /// The receiver's time of day and date it gives, if any.
+        time: Option<ReceiverTime>,
+        /// Monotonic time it was read at, s.
+        now_s: f64,
+    },
+    /// A fix believed, and what the stages made of it.
+    Fix {
+        /// The fix's UTC time of day, s.
+        time_of_day_s: f64,
+        /// The controller's internals at it.
+        record: FixRecord,
+        /// Monotonic time, s.
+        now_s: f64,
+    },
+    /// A command written (an active one or the safe state's).
+    Command {
+        /// Its values.
+        frame: JetCommandFrame,
+        /// The bytes written to the jets line for it (with the ADAM-4024 modules' set-up before
+        /// the first).
+        wire: Vec<u8>,
+        /// The UTC time of day of the fix it answers; None for the safe state's, which answer
+        /// none.
+        time_of_day_s: Option<f64>,
+        /// Monotonic time it was written at, s.
+        now_s: f64,
+    },
+}
+
+/// Most events held between two [`ControlLoop::drain_events_into`]. The shells drain after
+/// every read and tick, and one read of n bytes makes at most n / 2 + 1 lines (the shortest is
+/// `$` and a line feed; the one more, a line begun in the read before), each one event, and at
+/// most n / 20 fixes (a GGA or RMC with a time and a position is longer), each a fix and a
+/// command: 2049 + 410 for the shells' 4096-byte reads. Past it, events are counted
+/// ([`Counters::log_events_dropped`]) and not held: a log has a bound, not a leak.
+pub const MAX_EVENTS: usize = 4096;
+
+/// The events kept for a log, when they are kept.
+#[derive(Debug, Default)]
+struct Events {
+    on: bool,
+    queue: Vec<Event>,
+}
+
+impl Events {
+    /// Keeps `event` (made only when kept: no log, no cost), or counts it as dropped.
+    fn push(&mut self, counters: &mut Counters, event: impl FnOnce() -> Event) {
+        if !self.on {
+            return;
+        }
+        if self.queue.len() < MAX_EVENTS {
+            self.queue.push(event());
+        } else {
+            counters.log_events_dropped += 1;
+        }
+    }
+}
+
 /// Safe-state reasons.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SafeReason {
@@ -174,6 +247,8 @@ pub struct ControlLoop {
     pub counters: Counters,
     /// The controller's internals at the last fix taken.
     pub last_record: Option<FixRecord>,
+    /// What happened since the last drain, when kept for a log.
+    events: Events,
 }
 
 /// The stages after the intake.
@@ -194,6 +269,7 @@ struct Answer<'a> {
     counters: &'a mut Counters,
     record: &'a mut Option<FixRecord>,
     command: &'a mut Option<JetCommandFrame>,
+    events: &'a mut Events,
 }
 
 impl ControlLoop {
@@ -232,6 +308,7 @@ impl ControlLoop {
             last_command: None,
             counters: Counters::default(),
             last_record: None,
+            events: Events::default(),
             cfg,
         })
     }
@@ -266,6 +343,18 @@ impl ControlLoop {
         self.stages.jets.drain_into(buf);
     }
 
+    /// From now on, keeps an [`Event`] for every line read, fix believed and command
+    /// written, for a log, until [`Self::drain_events_into`] takes them (what the loop steers
+    /// by is the same either way).
+    pub fn keep_events(&mut self) {
+        self.events.on = true;
+    }
+
+    /// Appends the events kept since the last call to `buf`, in order, and forgets them.
+    pub fn drain_events_into(&mut self, buf: &mut Vec<Event>) {
+        buf.append(&mut self.events.queue);
+    }
+
     /// The intake and, apart, where its fixes go.
     fn split(&mut self) -> (&mut Intake, Answer<'_>) {
         (
@@ -275,6 +364,7 @@ impl ControlLoop {
                 counters: &mut self.counters,
                 record: &mut self.last_record,
                 command: &mut self.last_command,
+                events: &mut self.events,
             },
         )
     }
@@ -340,19 +430,6 @@ impl ControlLoop {
         self.stages.jets.expire(now_s, &mut self.counters);
     }
 
-    /// UTC nanoseconds of a time of day (s) of the receivers, on the calendar of the last RMC
-    /// (the day within 12 h of it); 1970-01-01 before any RMC with a date. For logs.
-    pub fn utc_ns(&self, time_of_day_s: f64) -> u64 {
-        self.intake.utc_ns(time_of_day_s)
-    }
-
-    /// UTC nanoseconds of the last fix taken (0 before any).
-    pub fn last_fix_utc_ns(&self) -> u64 {
-        self.intake
-            .last_fix()
-            .map_or(0, |(_, ms)| self.utc_ns(f64::from(ms) / 1000.0))
-    }
-
     /// Replies from the ADAM-4024 modules on the jets link, received at `now_s`. Refusals
     /// are logged (the first of a kind at once, then counted; see [`crate::refusals`]).
     pub fn on_jets_replies(&mut self, bytes: &[u8], now_s: f64) {
@@ -369,11 +446,20 @@ impl ControlLoop {
 
 impl Answer<'_> {
     /// Stage 4: one command on the jets line, in its format (see [`crate::jets_writer`]).
-    fn emit(&mut self, frame: &JetCommandFrame, now_s: f64) {
+    /// `time_of_day_s`: that of the fix it answers, for the log (None for the safe state's).
+    fn emit(&mut self, frame: &JetCommandFrame, time_of_day_s: Option<f64>, now_s: f64) {
         *self.command = Some(*frame);
         self.stages.seq = self.stages.seq.wrapping_add(1);
         self.counters.frames += 1;
+        let before = self.stages.jets.pending().len();
         self.stages.jets.write(frame, now_s, self.counters);
+        let jets = &self.stages.jets;
+        self.events.push(self.counters, || Event::Command {
+            frame: *frame,
+            wire: jets.pending().get(before..).unwrap_or_default().to_vec(),
+            time_of_day_s,
+            now_s,
+        });
     }
 
     /// The safe state's command: idle thrust on the azimuths held, echoing the last fix's
@@ -388,7 +474,7 @@ impl Answer<'_> {
             thrust_n: [st.allocation.allocator().idle_thrust_n; 3],
             azimuth_rad: st.allocation.last_azimuth,
         };
-        self.emit(&frame, now_s);
+        self.emit(&frame, None, now_s);
         // The Kalman filter's input is what the jets are told: idle on held azimuths now, so
         // its prediction across the outage is not driven by the last active command.
         if let Some(r) = *self.record {
@@ -406,6 +492,15 @@ impl Answer<'_> {
 impl MeasurementSink for Answer<'_> {
     fn counters(&mut self) -> &mut Counters {
         self.counters
+    }
+
+    fn received(&mut self, input: Input, line: &[u8], time: Option<ReceiverTime>, now_s: f64) {
+        self.events.push(self.counters, || Event::Received {
+            input,
+            text: String::from_utf8_lossy(line).into_owned(),
+            time,
+            now_s,
+        });
     }
 
     fn on_site_captured(&mut self, target: Vector3<f64>) {
@@ -458,8 +553,7 @@ impl MeasurementSink for Answer<'_> {
             thrust_n: allocation.thrust_n,
             azimuth_rad: allocation.azimuth_rad,
         };
-        self.emit(&frame, now_s);
-        *self.record = Some(FixRecord {
+        let record = FixRecord {
             fix_time_s: t,
             lat_deg: fix.lat_deg,
             lon_deg: fix.lon_deg,
@@ -467,7 +561,15 @@ impl MeasurementSink for Answer<'_> {
             filtered: out.pose,
             rate: out.pose_rate,
             allocation,
+        };
+        // The fix before the command that answers it, as the log is to read.
+        self.events.push(self.counters, || Event::Fix {
+            time_of_day_s: fix.time_of_day_s,
+            record,
+            now_s,
         });
+        self.emit(&frame, Some(fix.time_of_day_s), now_s);
+        *self.record = Some(record);
         (out.pose, out.pose_rate)
     }
 

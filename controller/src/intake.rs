@@ -64,10 +64,28 @@ impl Measurement {
     }
 }
 
+/// A receiver's own time as a line carries it: its UTC time of day, and its date when it says
+/// one (RMC, gpsd's TPV).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReceiverTime {
+    /// UTC time of day, s.
+    pub time_of_day_s: f64,
+    /// The UTC date, when the line gives it.
+    pub date: Option<protocol::nmea::Date>,
+}
+
 /// Where the intake's believed fixes go: the rest of the loop.
 pub trait MeasurementSink {
     /// The loop's counters: the intake counts sentences, refusals and fixes in them.
     fn counters(&mut self) -> &mut Counters;
+
+    /// A line read from `input` at monotonic time `now_s` (a sentence, or one of gpsd's
+    /// reports), whatever becomes of it, with the receiver's time it carries; given before
+    /// the line is judged, so a fix it makes follows it. For logs: the loop does not steer by
+    /// it.
+    fn received(&mut self, input: Input, line: &[u8], time: Option<ReceiverTime>, now_s: f64) {
+        let _ = (input, line, time, now_s);
+    }
 
     /// A fix believed at monotonic time `now_s`. Returns the estimated pose and pose rate
     /// after it: the prediction the next fix's position is gated by.
@@ -143,8 +161,6 @@ pub struct Intake {
     /// The first monotonic time seen: the watchdog's reference before any fix.
     started_s: Option<f64>,
     day_clock: DayClock,
-    /// The last RMC's date and time of day: the calendar the fixes' times of day belong to.
-    rmc_date: Option<(protocol::nmea::Date, f64)>,
     /// The estimate (pose, pose rate) after the last fix: what the next one is gated by.
     estimate: Option<(Vector3<f64>, Vector3<f64>)>,
     /// The fix interval in force, measured from the believed fixes.
@@ -170,7 +186,6 @@ impl Intake {
             last_fix_mono_s: None,
             started_s: None,
             day_clock: DayClock::default(),
-            rmc_date: None,
             estimate: None,
             fix_rate: FixRate::new(cfg.estimator.fix_rate_hz),
             fix_rate_warned: false,
@@ -229,12 +244,6 @@ impl Intake {
         self.last_fix
     }
 
-    /// UTC nanoseconds of a time of day (s) of the receivers, on the calendar of the last RMC
-    /// (the day within 12 h of it); 1970-01-01 before any RMC with a date. For logs.
-    pub fn utc_ns(&self, time_of_day_s: f64) -> u64 {
-        protocol::nmea::Date::unix_ns_near(self.rmc_date, time_of_day_s)
-    }
-
     /// Feeds bytes from one input, received at monotonic time `now_s`, of what the link
     /// carries: NMEA sentences, or gpsd's JSON reports (TPV as fixes, ATT as headings, judged
     /// by the same rules as the sentences: its status as a GGA quality, the heading's age).
@@ -258,7 +267,17 @@ impl Intake {
             }
             Carries::GpsdJson => {
                 let mut decoder = std::mem::take(&mut self.gpsd[idx]);
-                decoder.push(bytes, |r| self.on_gpsd_report(input, r, now_s, sink));
+                decoder.push_lines(bytes, |line, r| {
+                    let time = match &r {
+                        Ok(GpsdReport::Fix(f)) => Some(ReceiverTime {
+                            time_of_day_s: f.time_of_day_s,
+                            date: f.date,
+                        }),
+                        _ => None,
+                    };
+                    sink.received(input, line, time, now_s);
+                    self.on_gpsd_report(input, r, now_s, sink);
+                });
                 self.gpsd[idx] = decoder;
             }
         }
@@ -297,16 +316,26 @@ impl Intake {
         if parsed.is_ok() && line.len() + 2 > protocol::nmea::MAX_SENTENCE_CHARS {
             sink.counters().longer_than_82 += 1;
         }
-        match &parsed {
-            Ok(Sentence::Gga { gga, .. }) => self.note_receiver_time(gga.time),
+        // The receiver's clock as the line gives it, for the logs (a line that fails its
+        // checksum dates nothing: its digits may be the corrupted ones).
+        let time = |t: Option<protocol::nmea::TimeOfDay>, date| {
+            t.map(|t| ReceiverTime {
+                time_of_day_s: t.0,
+                date,
+            })
+        };
+        let time = match &parsed {
+            Ok(Sentence::Gga { gga, .. }) => {
+                self.note_receiver_time(gga.time);
+                time(gga.time, None)
+            }
             Ok(Sentence::Rmc { rmc, .. }) => {
                 self.note_receiver_time(rmc.time);
-                if let (Some(d), Some(t)) = (rmc.date, rmc.time) {
-                    self.rmc_date = Some((d, t.0));
-                }
+                time(rmc.time, rmc.date)
             }
-            _ => {}
-        }
+            _ => None,
+        };
+        sink.received(input, line, time, now_s);
         match parsed {
             Err(e @ (NmeaError::ChecksumMismatch { .. } | NmeaError::MissingChecksum)) => self
                 .refuse(sink.counters(), Refusal::BadChecksum, now_s, |_| {
