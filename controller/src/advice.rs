@@ -188,7 +188,8 @@ pub fn no_fix_steered(c: &Counters, cfg: &ControllerConfig, links: &InputLinks) 
     } else if c.outside_site > 0 {
         format!(
             "{} fixes were outside the site (see the outside_site warning): give the site with \
-             --site LAT,LON or [site] in --config FILE",
+             --site LAT,LON, or [site] in --config FILE, or --site first-fix to keep station \
+             where the first fix is",
             c.outside_site
         )
     } else if c.refused_quality > 0 {

@@ -12,7 +12,8 @@ use links::{Link, LinkAddress};
 use tokio::time::Instant;
 
 use crate::config::ControllerConfig;
-use crate::control_loop::{ControlLoop, Counters, FixRecord, Input};
+use crate::control_loop::{ControlLoop, Counters, Event, FixRecord, Input};
+use crate::run_log::{ControllerLog, LogStart};
 
 /// The watchdog period.
 const TICK: Duration = Duration::from_millis(100);
@@ -107,6 +108,17 @@ pub fn log_line(r: &FixRecord) -> String {
     v.join(",") + "\n"
 }
 
+/// Today's UTC date and time: what the MCAP log's times fall back to while no line has said
+/// a date (see [`crate::run_log`]).
+// reason: read once at the start, for the log's dates only; control never sees it.
+#[allow(clippy::disallowed_methods)]
+fn wall_clock_start() -> LogStart {
+    let ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
+    LogStart::at_unix_ns(ns)
+}
+
 /// Sends pending frames: one datagram per frame on UDP, the byte stream otherwise (and the
 /// ADAM-4024 commands as one write: the line is a stream even over UDP).
 async fn send_frames(jets: &mut Link, out: &[u8], frames: bool) -> Result<()> {
@@ -168,8 +180,13 @@ pub async fn run_to_end(
     mcap: Option<PathBuf>,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<RunEnd> {
+    let start = Instant::now();
     let mut mcap = match &mcap {
-        Some(p) => Some(crate::run_log::ControllerLog::create(p)?),
+        Some(p) => Some(ControllerLog::create(
+            p,
+            wall_clock_start(),
+            cfg.jets_format,
+        )?),
         None => None,
     };
     let key = match &cfg.auth_key_file {
@@ -179,6 +196,10 @@ pub async fn run_to_end(
     let mut core = ControlLoop::new(cfg)?;
     core.set_frame_key(key);
     core.describe_links(links.inputs.clone());
+    if log.is_some() || mcap.is_some() {
+        core.keep_events();
+    }
+    let mut events: Vec<Event> = Vec::new();
     let mut log = match log {
         Some(p) => {
             let f = std::fs::File::create(&p)
@@ -189,7 +210,13 @@ pub async fn run_to_end(
         }
         None => None,
     };
-    let start = Instant::now();
+    // A replayed log (`file://` position) is judged by its own clock, not the wall clock it
+    // outruns by design: every time check (a fix's lead, a heading's age, the silence that
+    // starts the safe state) sees the time a real-time feed of the same receiver would have.
+    // The watchdog then runs at each step of the log's clock (a gap in the log is a silence),
+    // and a live heading or jets link is stamped with the log's clock of the moment.
+    let replay = links.position.is_replay();
+    let mut replay_now = 0.0;
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let (mut pbuf, mut hbuf, mut jbuf) = (vec![0u8; 4096], vec![0u8; 4096], vec![0u8; 1024]);
@@ -203,7 +230,6 @@ pub async fn run_to_end(
         "controller running"
     );
     loop {
-        let fixes_before = core.counters.fixes;
         tokio::select! {
             r = links.position.recv(&mut pbuf) => {
                 let n = r.with_context(|| format!("reading {}", links.position.name()))?;
@@ -211,10 +237,18 @@ pub async fn run_to_end(
                     tracing::info!("{} closed", links.position.name());
                     break;
                 }
-                core.on_input(Input::Position, links.position_carries, &pbuf[..n], start.elapsed().as_secs_f64());
-                if let Some(m) = mcap.as_mut() {
-                    m.on_received(&core, 0, &pbuf[..n])?;
-                }
+                let now = if replay {
+                    let log_s = links.position.log_time_s().unwrap_or(replay_now);
+                    if log_s > replay_now {
+                        core.on_replay_clock_step(replay_now, log_s);
+                        replay_now = log_s;
+                        core.on_tick(replay_now);
+                    }
+                    replay_now
+                } else {
+                    start.elapsed().as_secs_f64()
+                };
+                core.on_input(Input::Position, links.position_carries, &pbuf[..n], now);
             }
             r = async {
                 match links.heading.as_mut() {
@@ -227,10 +261,8 @@ pub async fn run_to_end(
                     tracing::warn!("heading link closed");
                     links.heading = None;
                 } else {
-                    core.on_input(Input::Heading, links.heading_carries, &hbuf[..n], start.elapsed().as_secs_f64());
-                    if let Some(m) = mcap.as_mut() {
-                        m.on_received(&core, 1, &hbuf[..n])?;
-                    }
+                    let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
+                    core.on_input(Input::Heading, links.heading_carries, &hbuf[..n], now);
                 }
             }
             r = async {
@@ -245,27 +277,28 @@ pub async fn run_to_end(
                     tracing::warn!("the jets link {} closed", links.jets.name());
                     break;
                 }
-                core.on_jets_replies(&jbuf[..n], start.elapsed().as_secs_f64());
+                let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
+                core.on_jets_replies(&jbuf[..n], now);
             }
-            _ = tick.tick() => core.on_tick(start.elapsed().as_secs_f64()),
+            _ = tick.tick() => core.on_tick(if replay { replay_now } else { start.elapsed().as_secs_f64() }),
             _ = &mut shutdown => {
                 tracing::info!("signal: stopping");
                 break;
             }
         }
         core.drain_output_into(&mut out);
-        if let Some(m) = mcap.as_mut() {
-            m.after(&core, &out)?;
-        }
         send_frames(&mut links.jets, &out, !replies).await?;
         out.clear();
-        if let (Some(w), true, Some(r)) = (
-            log.as_mut(),
-            core.counters.fixes > fixes_before,
-            core.last_record.as_ref(),
-        ) {
-            w.write_all(log_line(r).as_bytes())
-                .context("writing the log")?;
+        // Every fix, line and command of this read, however many it held.
+        core.drain_events_into(&mut events);
+        for e in events.drain(..) {
+            if let (Some(w), Event::Fix { record, .. }) = (log.as_mut(), &e) {
+                w.write_all(log_line(record).as_bytes())
+                    .context("writing the log")?;
+            }
+            if let Some(m) = mcap.as_mut() {
+                m.on_event(e)?;
+            }
         }
     }
     if let Some(mut w) = log {
@@ -274,6 +307,13 @@ pub async fn run_to_end(
     if let Some(m) = mcap {
         let n = m.finish()?;
         tracing::info!("MCAP log: {n} messages");
+    }
+    if core.counters.log_events_dropped > 0 {
+        tracing::warn!(
+            "{} lines, fixes or commands left out of the logs (log_events_dropped: more were \
+             waiting than one read makes)",
+            core.counters.log_events_dropped
+        );
     }
     core.counters.peak_rss_mb = links::supervision::peak_rss_mb();
     tracing::info!("controller stopped: {}", core.counters.human());

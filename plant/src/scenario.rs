@@ -244,10 +244,12 @@ impl Scenario {
     /// Reads and parses the scenario file at `path`.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
-            path: shown.clone(),
-            source,
-        })?;
+        let text =
+            links::supervision::read_text_bounded(path, links::supervision::MAX_CONFIG_FILE_BYTES)
+                .map_err(|source| ScenarioError::Io {
+                    path: shown.clone(),
+                    source,
+                })?;
         Self::from_toml_str(&text, &shown)
     }
 
@@ -361,6 +363,12 @@ impl Scenario {
             return bad(format!(
                 "gps.antenna_height_m {} and site.geoid_separation_m {} must be finite (|N| < 200 m)",
                 g.antenna_height_m, self.site.geoid_separation_m
+            ));
+        }
+        if self.site.capture != protocol::geodesy::SiteCapture::None {
+            return bad(String::from(
+                "site.capture is the controller's (its site taken from the first fix); a \
+                 scenario's site is where its sea is: give lat_deg and lon_deg",
             ));
         }
         if !(-90.0..=90.0).contains(&self.site.lat_deg)

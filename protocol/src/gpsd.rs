@@ -46,6 +46,9 @@ pub struct GpsdFix {
     pub lon_deg: f64,
     /// The GGA fix quality this TPV stands for (0: no fix).
     pub quality: u8,
+    /// The UTC date of its `time` (None if that part does not read as `YYYY-MM-DD`: the time
+    /// of day is what steers, the date only dates logs).
+    pub date: Option<crate::nmea::Date>,
 }
 
 /// What one gpsd report line says, as far as the rig cares.
@@ -115,6 +118,19 @@ fn time_of_day(iso: &str) -> Option<f64> {
     (h < 24 && m < 60 && (0.0..61.0).contains(&s)).then(|| f64::from(h * 3600 + m * 60) + s)
 }
 
+/// "2026-06-01T12:00:03.200Z" → 2026-06-01.
+fn date_of(iso: &str) -> Option<crate::nmea::Date> {
+    let d = iso.split_once('T')?.0;
+    let mut it = d.splitn(3, '-');
+    let (y, m, d) = (it.next()?, it.next()?, it.next()?);
+    let (year, month, day): (u16, u8, u8) = (y.parse().ok()?, m.parse().ok()?, d.parse().ok()?);
+    ((1..=12).contains(&month) && (1..=31).contains(&day)).then_some(crate::nmea::Date {
+        year,
+        month,
+        day,
+    })
+}
+
 /// One report line (without its newline).
 pub fn parse_report(line: &[u8]) -> Result<GpsdReport, GpsdError> {
     if line.len() > MAX_REPORT_BYTES {
@@ -131,7 +147,9 @@ pub fn parse_report(line: &[u8]) -> Result<GpsdReport, GpsdError> {
             if mode < 2 {
                 return Ok(GpsdReport::NoFix);
             }
-            let tod = time_of_day(&time).ok_or(GpsdError::BadTime(time))?;
+            let Some(tod) = time_of_day(&time) else {
+                return Err(GpsdError::BadTime(time));
+            };
             if !(lat.is_finite() && lat.abs() <= 90.0) {
                 return Err(GpsdError::OutOfRange("lat"));
             }
@@ -144,6 +162,7 @@ pub fn parse_report(line: &[u8]) -> Result<GpsdReport, GpsdError> {
                 lat_deg: lat,
                 lon_deg: lon,
                 quality: quality_of_status(raw.status),
+                date: date_of(&time),
             }))
         }
         "ATT" => match raw.heading {
@@ -158,8 +177,14 @@ pub fn parse_report(line: &[u8]) -> Result<GpsdReport, GpsdError> {
 /// One line of gpsd's stream.
 #[derive(Debug, Clone, PartialEq)]
 pub enum GpsdLine<'a> {
-    /// A JSON report, parsed (or why it could not be).
-    Report(Result<GpsdReport, GpsdError>),
+    /// A JSON report, parsed (or why it could not be), with its line as received (trimmed as
+    /// parsed; empty for a line dropped as too long, whose bytes are not kept).
+    Report {
+        /// The line.
+        line: &'a [u8],
+        /// What it says.
+        report: Result<GpsdReport, GpsdError>,
+    },
     /// A device's NMEA sentence as gpsd relays it (a line starting with `$` or `!`, without
     /// its line end), for the caller's NMEA parser.
     Nmea(&'a [u8]),
@@ -196,7 +221,10 @@ impl GpsdDecoder {
                         match line.first() {
                             None => {}
                             Some(b'$' | b'!') => on_line(GpsdLine::Nmea(line)),
-                            Some(_) => on_line(GpsdLine::Report(parse_report(line))),
+                            Some(_) => on_line(GpsdLine::Report {
+                                line,
+                                report: parse_report(line),
+                            }),
                         }
                     }
                     self.line.clear();
@@ -206,7 +234,10 @@ impl GpsdDecoder {
                 _ if self.line.len() >= MAX_REPORT_BYTES => {
                     self.line.clear();
                     self.discarding = true;
-                    on_line(GpsdLine::Report(Err(GpsdError::TooLong)));
+                    on_line(GpsdLine::Report {
+                        line: &[],
+                        report: Err(GpsdError::TooLong),
+                    });
                 }
                 _ => self.line.push(b),
             }
@@ -227,6 +258,12 @@ mod tests {
         };
         assert_eq!((f.time_ms, f.quality), (43_206_800, 1));
         assert!((f.time_of_day_s - 43_206.8).abs() < 1e-9 && f.lat_deg == 36.620052950);
+        let june_first = crate::nmea::Date {
+            year: 2026,
+            month: 6,
+            day: 1,
+        };
+        assert_eq!(f.date, Some(june_first));
         let att = br#"{"class":"ATT","device":"/dev/pts/0","heading":329.740,"mag_st":"T"}"#;
         assert_eq!(parse_report(att).unwrap(), GpsdReport::Heading(329.74));
         for (status, q) in [(2, 2), (3, 4), (4, 5), (5, 6), (8, 8), (7, 0)] {
@@ -267,7 +304,7 @@ mod tests {
         stream.extend_from_slice(b"\n{\"class\":\"ATT\",\"heading\":10.5}\r\n");
         for c in stream.chunks(333) {
             d.push(c, |l| match l {
-                GpsdLine::Report(r) => seen.push(r),
+                GpsdLine::Report { report, .. } => seen.push(report),
                 GpsdLine::Nmea(s) => panic!("{s:?}"),
             });
         }
@@ -308,7 +345,7 @@ mod tests {
             d.push(c, |l| {
                 seen.push(match l {
                     GpsdLine::Nmea(s) => String::from_utf8_lossy(s).into_owned(),
-                    GpsdLine::Report(r) => format!("{r:?}"),
+                    GpsdLine::Report { report, .. } => format!("{report:?}"),
                 })
             });
         }
