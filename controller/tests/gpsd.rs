@@ -73,6 +73,50 @@ fn epoch(k: u32, local: &LocalFrame, heading: HeadingOf) -> (Vec<u8>, u32) {
     (s.into_bytes(), TimeOfDay(t).millis())
 }
 
+/// A real gpsd reading a fresh pty, on a free loopback port.
+struct Gpsd {
+    /// The pty's master: what the receiver writes.
+    master: tokio_serial::SerialStream,
+    /// The pty's slave, held open for as long as gpsd reads it.
+    _slave: tokio_serial::SerialStream,
+    port: u16,
+    /// gpsd, reaped when dropped.
+    _gpsd: Reap,
+}
+
+fn start_gpsd() -> Gpsd {
+    let installed = Command::new("sh")
+        .args(["-c", "command -v gpsd"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(installed, "gpsd is not installed: run ./scripts/setup");
+    let (master, slave) = tokio_serial::SerialStream::pair().expect("pty pair");
+    let path = tokio_serial::SerialPort::name(&slave).expect("pty name");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let pid_file = std::env::temp_dir().join(format!("gpsd-controller-{port}.pid"));
+    let reap = Reap(
+        Command::new("gpsd")
+            .args(["-N", "-n", "-b", "-S", &port.to_string(), "-P"])
+            .arg(&pid_file)
+            .arg(&path)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("gpsd starts"),
+        pid_file,
+    );
+    Gpsd {
+        master,
+        _slave: slave,
+        port,
+        _gpsd: reap,
+    }
+}
+
 /// Feeds epochs of `heading` + GGA + RMC at 10× real time to a real gpsd on a pty, the
 /// controller on `gpsd://` to it, until `want` frames answered fixes or `max_epochs` were fed.
 /// Returns the fixes' published times, the frames and the controller's counters.
@@ -85,30 +129,12 @@ async fn through_gpsd(
     Vec<protocol::JetCommandFrame>,
     controller::Counters,
 ) {
-    let installed = Command::new("sh")
-        .args(["-c", "command -v gpsd"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    assert!(installed, "gpsd is not installed: run ./scripts/setup");
-    let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty pair");
-    let path = tokio_serial::SerialPort::name(&slave).expect("pty name");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let pid_file = std::env::temp_dir().join(format!("gpsd-controller-{port}.pid"));
-    let _gpsd = Reap(
-        Command::new("gpsd")
-            .args(["-N", "-n", "-b", "-S", &port.to_string(), "-P"])
-            .arg(&pid_file)
-            .arg(&path)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("gpsd starts"),
-        pid_file.clone(),
-    );
+    let Gpsd {
+        mut master,
+        port,
+        _slave,
+        _gpsd,
+    } = start_gpsd();
     // The controller connects (retrying while gpsd starts) and asks for JSON and the NMEA.
     let addr = format!("gpsd://127.0.0.1:{port}").parse().unwrap();
     let position = Link::open(&addr, links::link::Role::Receive).await.unwrap();
@@ -227,5 +253,115 @@ async fn a_gyrocompass_hehdt_never_reaches_the_controller_through_gpsd_3_22() {
         assert!(c.no_heading >= 10, "{c:?}");
     } else {
         println!("{version}: HEHDT gave {} frames, {c:?}", frames.len());
+    }
+}
+
+/// Waits (up to 10 s) until gpsd on `port` answers a client's `?WATCH`: what a receiver
+/// writes before then is lost.
+async fn gpsd_answers(port: u16) {
+    use tokio::io::AsyncReadExt;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(10) {
+        if let Ok(mut c) = tokio::net::TcpStream::connect(("127.0.0.1", port)).await {
+            c.write_all(b"?WATCH={\"enable\":true,\"json\":true}\n")
+                .await
+                .unwrap();
+            let mut got = Vec::new();
+            let mut buf = [0u8; 4096];
+            while t0.elapsed() < Duration::from_secs(10) {
+                match tokio::time::timeout(Duration::from_millis(200), c.read(&mut buf)).await {
+                    Ok(Ok(0)) | Ok(Err(_)) => break,
+                    Ok(Ok(n)) => got.extend_from_slice(&buf[..n]),
+                    Err(_) => {}
+                }
+                if got.windows(15).any(|w| w == b"\"class\":\"WATCH\"") {
+                    return;
+                }
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("gpsd on port {port} did not answer ?WATCH within 10 s");
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn the_saab_logs_gyrocompass_steers_on_its_own_link_not_through_gpsd() {
+    // gpsd's own regression log of a Saab R4: 12 epochs at 1 Hz, each GGA followed by the
+    // gyrocompass's $HEHDT,4.0,T (the "0 of 12 fixes steered").
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/replays/gpsd_saab-r4.log"
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut epochs: Vec<String> = vec![];
+    for line in text
+        .lines()
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+    {
+        if line.starts_with("$PFEC") || epochs.is_empty() {
+            epochs.push(String::new());
+        }
+        let e = epochs.last_mut().unwrap();
+        e.push_str(line);
+        e.push_str("\r\n");
+    }
+    let cfg = ControllerConfig {
+        site: protocol::Site {
+            lat_deg: 50.21318,
+            lon_deg: -8.11466,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let version = gpsd_version();
+    for direct in [false, true] {
+        let mut g = start_gpsd();
+        // The same stream on a second pty, read by the controller itself: --heading serial://.
+        let (mut heading_master, heading_slave) =
+            tokio_serial::SerialStream::pair().expect("pty pair");
+        let addr = format!("gpsd://127.0.0.1:{}", g.port).parse().unwrap();
+        let position = Link::open(&addr, links::link::Role::Receive).await.unwrap();
+        let jets_tx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let links = Links {
+            position,
+            heading: direct.then(|| Link::from_serial(heading_slave, "pty heading")),
+            jets: Link::udp(jets_tx, Some("127.0.0.1:9".parse().unwrap()), "jets"),
+            jets_pty: None,
+            position_carries: Carries::GpsdJson,
+            heading_carries: Carries::Bytes,
+            inputs: Default::default(),
+        };
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(run(cfg.clone(), links, None, async {
+            let _ = stop_rx.await;
+        }));
+        gpsd_answers(g.port).await;
+        // The controller's own connection, made alongside, is answered by now too.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        for e in &epochs {
+            g.master.write_all(e.as_bytes()).await.unwrap();
+            g.master.flush().await.unwrap();
+            if direct {
+                heading_master.write_all(e.as_bytes()).await.unwrap();
+                heading_master.flush().await.unwrap();
+            }
+            // 10× the log's 1 Hz.
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let _ = stop_tx.send(());
+        let c = tokio::time::timeout(Duration::from_secs(5), task)
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        if direct {
+            // gpsd keeps the position; the gyrocompass, on its own link, steers every fix
+            // but a first that may come before any heading.
+            assert!(c.fixes >= 11 && c.headings >= 11, "{c:?}");
+        } else if version.contains("3.22") {
+            assert_eq!((c.fixes, c.headings), (0, 0), "{c:?}");
+            assert!(c.no_heading >= 11, "{c:?}");
+        }
     }
 }
