@@ -186,6 +186,17 @@ where
     links::supervision::init_tracing("info");
     let cli = Cli::parse_from(args);
     links::supervision::exit_with_parent();
+    // Checked before the run: an output that cannot be written is said now, not after.
+    for (what, p) in [
+        ("--summary-file", &cli.summary_file),
+        ("--log", &cli.log),
+        ("--mcap", &cli.mcap),
+    ] {
+        if let Some(p) = p {
+            links::supervision::check_output_path(p)
+                .with_context(|| format!("{what} {}: cannot be written", p.display()))?;
+        }
+    }
     let mut cfg = match &cli.config {
         Some(p) => ControllerConfig::load(p)?,
         None => ControllerConfig::default(),
@@ -254,14 +265,20 @@ where
         )
         .await?;
         let json = serde_json::to_string(&counters)?;
+        // stdout first: a summary file that cannot be written must not lose the summary.
+        if cli.json {
+            links::supervision::print_out(&(json.clone() + "\n"))
+                .context("writing the counters to stdout")?;
+        }
         if let Some(p) = &cli.summary_file {
             links::supervision::write_file_atomically(p, &json)
                 .with_context(|| format!("writing {}", p.display()))?;
         }
-        if cli.json {
-            links::supervision::print_out(&(json + "\n"))
-                .context("writing the counters to stdout")?;
-        }
+        anyhow::ensure!(
+            counters.log_write_failures == 0,
+            "{} write(s) to --log or --mcap failed (said above): the log is incomplete",
+            counters.log_write_failures
+        );
         Ok(())
     })
 }

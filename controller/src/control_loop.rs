@@ -106,6 +106,9 @@ pub struct Counters {
     /// already waiting to be written (a shell that did not drain them after a read); 0 in a
     /// complete log.
     pub log_events_dropped: u64,
+    /// Writes to `--log` or `--mcap` that failed (a full disk): the first stops that log, with
+    /// an error; control goes on, and the program exits non-zero after its summary.
+    pub log_write_failures: u64,
 }
 
 impl Counters {

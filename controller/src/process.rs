@@ -135,6 +135,20 @@ async fn send_frames(jets: &mut Link, out: &[u8], frames: bool) -> Result<()> {
     Ok(())
 }
 
+/// A log that cannot be written (a full disk) stops, said once and counted; control goes on
+/// (the run's counters say so, and the program exits non-zero after printing them).
+fn log_failed<T>(
+    core: &mut ControlLoop,
+    log: &mut Option<T>,
+    what: &str,
+    err: &dyn std::fmt::Display,
+) {
+    core.counters.log_write_failures += 1;
+    if log.take().is_some() || core.counters.log_write_failures == 1 {
+        tracing::error!("{what}: {err}: this log stops here; control goes on");
+    }
+}
+
 /// Runs until `shutdown` resolves or a position stream ends; returns the counters.
 pub async fn run(
     cfg: ControllerConfig,
@@ -266,21 +280,28 @@ pub async fn run_logged(
         // Every fix, line and command of this read, however many it held.
         core.drain_events_into(&mut events);
         for e in events.drain(..) {
-            if let (Some(w), Event::Fix { record, .. }) = (log.as_mut(), &e) {
-                w.write_all(log_line(record).as_bytes())
-                    .context("writing the log")?;
+            if let (Some(w), Event::Fix { record, .. }) = (log.as_mut(), &e)
+                && let Err(err) = w.write_all(log_line(record).as_bytes())
+            {
+                log_failed(&mut core, &mut log, "--log", &err);
             }
-            if let Some(m) = mcap.as_mut() {
-                m.on_event(e)?;
+            if let Some(m) = mcap.as_mut()
+                && let Err(err) = m.on_event(e)
+            {
+                log_failed(&mut core, &mut mcap, "--mcap", &err);
             }
         }
     }
-    if let Some(mut w) = log {
-        w.flush().context("flushing the log")?;
+    if let Some(mut w) = log
+        && let Err(err) = w.flush()
+    {
+        log_failed(&mut core, &mut None::<()>, "--log", &err);
     }
     if let Some(m) = mcap {
-        let n = m.finish()?;
-        tracing::info!("MCAP log: {n} messages");
+        match m.finish() {
+            Ok(n) => tracing::info!("MCAP log: {n} messages"),
+            Err(err) => log_failed(&mut core, &mut None::<()>, "--mcap", &err),
+        }
     }
     if core.counters.log_events_dropped > 0 {
         tracing::warn!(

@@ -145,6 +145,11 @@ where
     links::supervision::init_tracing("info");
     let cli = Cli::parse_from(args);
     links::supervision::exit_with_parent();
+    // Checked before the run: a summary file that cannot be written is said now, not after.
+    if let Some(p) = &cli.summary_file {
+        links::supervision::check_output_path(p)
+            .with_context(|| format!("--summary-file {}: cannot be written", p.display()))?;
+    }
     let mut faults: FaultConfig = match &cli.faults {
         Some(p) => {
             let text =
@@ -221,10 +226,7 @@ where
         |pty| announce_ready(ready_file.as_deref(), pty),
         links::supervision::shutdown_signal(),
     ))?;
-    if let Some(p) = &cli.summary_file {
-        links::supervision::write_file_atomically(p, &serde_json::to_string(&summary)?)
-            .with_context(|| format!("writing {}", p.display()))?;
-    }
+    // stdout first: a summary file that cannot be written must not lose the summary.
     if cli.json {
         links::supervision::print_out(&(serde_json::to_string(&summary)? + "\n"))
             .context("writing the summary to stdout")?;
@@ -233,6 +235,10 @@ where
             "hil-bridge: {}",
             serde_json::to_string_pretty(&summary)?
         ));
+    }
+    if let Some(p) = &cli.summary_file {
+        links::supervision::write_file_atomically(p, &serde_json::to_string(&summary)?)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
 }

@@ -265,6 +265,37 @@ pub async fn shutdown_signal() {
     }
 }
 
+/// Fails now, not after the run, if a file cannot be written at `path`: a file that exists
+/// and is not a regular one (a device: `/dev/full`) takes one byte written to it; otherwise
+/// its folder takes a one-byte probe file, written, synced and removed (a missing folder, a
+/// read-only one, a full disk are all said here). Nothing at `path` itself is created.
+pub fn check_output_path(path: &Path) -> std::io::Result<()> {
+    use std::io::Write;
+    if let Ok(meta) = std::fs::metadata(path) {
+        if meta.is_dir() {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "is a folder, not a file",
+            ));
+        }
+        if !meta.is_file() {
+            let mut f = std::fs::OpenOptions::new().write(true).open(path)?;
+            return f.write_all(b"\n").and_then(|()| f.flush());
+        }
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let probe = dir.join(format!(".dp-hil-write-test-{}", std::process::id()));
+    let written = std::fs::File::create(&probe).and_then(|mut f| {
+        f.write_all(b"x")?;
+        f.sync_all()
+    });
+    let _ = std::fs::remove_file(&probe);
+    written
+}
+
 /// Writes `json` to `path` so that a reader polling for the file never sees half of it (a
 /// temporary file beside it, then a rename).
 pub fn write_file_atomically(path: &Path, json: &str) -> std::io::Result<()> {

@@ -100,6 +100,11 @@ where
     links::supervision::init_tracing("info");
     let cli = Cli::parse_from(args);
     links::supervision::exit_with_parent();
+    // Checked before the run: a summary file that cannot be written is said now, not after.
+    if let Some(p) = &cli.summary_file {
+        links::supervision::check_output_path(p)
+            .with_context(|| format!("--summary-file {}: cannot be written", p.display()))?;
+    }
     let mut scenario = Scenario::load(&cli.scenario)?;
     if let Some(d) = cli.duration {
         crate::scenario::check_duration("--duration", d)?;
@@ -134,15 +139,16 @@ where
         )
         .await
     })?;
-    if let Some(p) = &cli.summary_file {
-        links::supervision::write_file_atomically(p, &serde_json::to_string(&summary)?)
-            .with_context(|| format!("writing {}", p.display()))?;
-    }
     let text = if cli.json {
         serde_json::to_string(&summary)?
     } else {
         summary.human()
     };
+    // stdout first: a summary file that cannot be written must not lose the summary.
     links::supervision::print_out(&(text + "\n")).context("writing the summary to stdout")?;
+    if let Some(p) = &cli.summary_file {
+        links::supervision::write_file_atomically(p, &serde_json::to_string(&summary)?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
     Ok(())
 }

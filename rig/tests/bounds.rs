@@ -26,6 +26,15 @@ fn absurd_requests_are_refused_at_once_with_the_range() {
             vec!["sim", "--faults", faults.to_str().unwrap()],
             "latency_ms must be within 0..=10000",
         ),
+        // Outputs that cannot take a byte, refused before the run, not after it.
+        (
+            vec!["sim", "--mcap", "/dev/full"],
+            "--mcap /dev/full: cannot be written",
+        ),
+        (
+            vec!["sim", "--truth-log", "/no/such/folder/t.csv"],
+            "--truth-log /no/such/folder/t.csv: cannot be written",
+        ),
         // Devices that never end, as files the rig reads whole.
         (
             vec!["sim", "--scenario", "/dev/zero"],

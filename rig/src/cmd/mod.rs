@@ -146,22 +146,11 @@ pub fn check_report_dir(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Likewise for a file the run will write (the truth log): its folder must take a file.
+/// Likewise for a file the run will write (the truth log, the MCAP): see
+/// [`links::supervision::check_output_path`] (a device such as `/dev/full` is tried too).
 pub fn check_output_file(what: &str, path: &Path) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let probe = dir.join(format!(".hil-write-test-{}", std::process::id()));
-    std::fs::write(&probe, b"").with_context(|| {
-        format!(
-            "{what} {}: cannot write in {}",
-            path.display(),
-            dir.display()
-        )
-    })?;
-    let _ = std::fs::remove_file(&probe);
-    Ok(())
+    links::supervision::check_output_path(path)
+        .with_context(|| format!("{what} {}: cannot be written", path.display()))
 }
 
 /// `--scenario`, or the paper's HIL case (paper-fig16).

@@ -1,0 +1,88 @@
+//! No run lost to its outputs: an output that cannot be written is refused before the run
+//! (`/dev/full`, a missing folder), and a log that fills its disk during the run stops with an
+//! error while control goes on, the summary printed and the exit non-zero.
+
+use std::net::UdpSocket;
+use std::process::Command;
+
+use controller::ControllerConfig;
+use protocol::LocalFrame;
+use protocol::nmea::{GgaFields, write_gga, write_hdt};
+
+const BIN: &str = env!("CARGO_BIN_EXE_controller");
+
+fn log_of(n: usize) -> String {
+    let cfg = ControllerConfig::default();
+    let (lat, lon, _) =
+        LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0).to_geodetic(1.0, 1.0, 0.0);
+    (0..n)
+        .map(|k| {
+            write_hdt("GP", 90.0)
+                + &write_gga("GP", &GgaFields::fix(1000.0 + 0.2 * k as f64, lat, lon))
+        })
+        .collect()
+}
+
+#[test]
+fn outputs_that_cannot_be_written_are_refused_before_the_run() {
+    let missing = std::env::temp_dir().join("no-such-folder-dp-hil/summary.json");
+    for (flag, path) in [
+        ("--log", "/dev/full".to_string()),
+        ("--mcap", "/dev/full".to_string()),
+        ("--summary-file", missing.display().to_string()),
+    ] {
+        let out = Command::new(BIN)
+            .args([
+                "--position",
+                "udp://127.0.0.1:0",
+                "--jets",
+                "udp://127.0.0.1:9",
+            ])
+            .args([flag, &path])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{flag} {path}: {err}");
+        assert!(
+            err.contains(&format!("{flag} {path}: cannot be written")),
+            "{err}"
+        );
+    }
+}
+
+#[test]
+fn a_log_that_fills_its_disk_stops_and_control_goes_on() {
+    let dir = std::env::temp_dir().join(format!("controller-full-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (file, csv) = (dir.join("gps.nmea"), dir.join("fixes.csv"));
+    std::fs::write(&file, log_of(300)).unwrap();
+    let jets = UdpSocket::bind("127.0.0.1:0").unwrap();
+    // A file-size limit of 16 KiB stands in for a full disk: writes past it fail (EFBIG, with
+    // SIGXFSZ ignored as a shell's trap passes on), about 70 fixes into the CSV.
+    let cmd = format!(
+        "trap '' XFSZ; ulimit -f 16; exec {BIN} --position 'file://{}?rate=0' \
+         --jets udp://{} --log {} --json",
+        file.display(),
+        jets.local_addr().unwrap(),
+        csv.display()
+    );
+    let out = Command::new("bash").args(["-c", &cmd]).output().unwrap();
+    let rows = std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count());
+    let _ = std::fs::remove_dir_all(&dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a lost log is an error: {err}");
+    assert!(
+        err.contains("--log") && err.contains("this log stops here"),
+        "{err}"
+    );
+    let c: serde_json::Value = serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim())
+        .unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
+    // Every fix steered all the same; the log holds what fitted.
+    assert_eq!(
+        (&c["fixes"], &c["frames"]),
+        (&300.into(), &300.into()),
+        "{c}"
+    );
+    assert!(c["log_write_failures"].as_u64().unwrap() >= 1, "{c}");
+    assert!((10..300).contains(&rows), "{rows} rows");
+}
