@@ -243,7 +243,7 @@ where
         .enable_all()
         .build()
         .context("starting the runtime")?;
-    rt.block_on(async {
+    let result = rt.block_on(async {
         let links = Links::open(&cli.position, cli.heading.as_ref(), cli.jets.as_ref()).await?;
         let pty: Vec<(&str, &str)> = links
             .jets_pty
@@ -275,12 +275,22 @@ where
                 .with_context(|| format!("writing {}", p.display()))?;
         }
         anyhow::ensure!(
+            counters.jets_write_stalls == 0,
+            "the jets link did not drain {} time(s) (said above): {} write(s) for the jets dropped",
+            counters.jets_write_stalls,
+            counters.jets_writes_dropped
+        );
+        anyhow::ensure!(
             counters.log_write_failures == 0,
             "{} write(s) to --log or --mcap failed (said above): the log is incomplete",
             counters.log_write_failures
         );
         Ok(())
-    })
+    });
+    // Not waited for: a replay's read of a FIFO whose writer stays open blocks a thread of
+    // the runtime's blocking pool for ever, and a runtime dropped waits for those.
+    rt.shutdown_background();
+    result
 }
 
 #[cfg(test)]

@@ -109,6 +109,12 @@ pub struct Counters {
     /// Writes to `--log` or `--mcap` that failed (a full disk): the first stops that log, with
     /// an error; control goes on, and the program exits non-zero after its summary.
     pub log_write_failures: u64,
+    /// Writes to the jets' link that missed their deadline (a line nobody drains): each
+    /// leaves the link alone for a second; the program exits non-zero after its summary.
+    pub jets_write_stalls: u64,
+    /// Writes for the jets dropped: those that missed their deadline, and those that came
+    /// while the link was left alone.
+    pub jets_writes_dropped: u64,
 }
 
 impl Counters {

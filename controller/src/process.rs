@@ -135,6 +135,69 @@ async fn send_frames(jets: &mut Link, out: &[u8], frames: bool) -> Result<()> {
     Ok(())
 }
 
+/// Longest a write to the jets' link may take: 250 ms. A write returns once the kernel holds
+/// the bytes (a serial port's buffer is kilobytes), so only a line that does not drain makes
+/// one wait at all; and even one fix's whole traffic on the slowest line, the ADAM-4024
+/// commands and replies (90 B at 9600 baud, 94 ms), would be on the wire within it. A write
+/// that misses it costs the 5 Hz loop at most its next fix's 200 ms.
+/// SIGTERM and the safe-state watchdog are never further away than this.
+const JETS_WRITE_DEADLINE: Duration = Duration::from_millis(250);
+/// After a write missed its deadline, what comes for the jets is dropped (counted) for this
+/// long before the link is tried again: a line that does not drain is not waited on at every
+/// fix (5 fixes a second each 250 ms late would be the loop stopped).
+const JETS_STALL_RETRY: Duration = Duration::from_secs(1);
+
+/// The jets' link as the loop sees it: written with a deadline, and left alone for a while
+/// when it does not drain.
+#[derive(Default)]
+struct JetsOutlet {
+    stalled_until: Option<Instant>,
+}
+
+impl JetsOutlet {
+    // The shell's watchdog on its own output: how long a write has taken is the wall clock's.
+    #[allow(clippy::disallowed_methods)]
+    async fn send(
+        &mut self,
+        core: &mut ControlLoop,
+        jets: &mut Link,
+        out: &[u8],
+        frames: bool,
+    ) -> Result<()> {
+        if out.is_empty() {
+            return Ok(());
+        }
+        if self.stalled_until.is_some_and(|t| Instant::now() < t) {
+            core.counters.jets_writes_dropped += 1;
+            return Ok(());
+        }
+        match tokio::time::timeout(JETS_WRITE_DEADLINE, send_frames(jets, out, frames)).await {
+            Ok(sent) => {
+                sent?;
+                if self.stalled_until.take().is_some() {
+                    tracing::info!("the jets link {} drains again", jets.name());
+                }
+            }
+            Err(_) => {
+                core.counters.jets_write_stalls += 1;
+                core.counters.jets_writes_dropped += 1;
+                self.stalled_until = Some(Instant::now() + JETS_STALL_RETRY);
+                let n = core.counters.jets_write_stalls;
+                if n.is_power_of_two() {
+                    tracing::error!(
+                        "the jets link {} does not drain: a write took over {} ms ({n} so far); \
+                         commands are dropped for {} s, then tried again. Is anything reading it?",
+                        jets.name(),
+                        JETS_WRITE_DEADLINE.as_millis(),
+                        JETS_STALL_RETRY.as_secs()
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A log that cannot be written (a full disk) stops, said once and counted; control goes on
 /// (the run's counters say so, and the program exits non-zero after printing them).
 fn log_failed<T>(
@@ -205,6 +268,7 @@ pub async fn run_logged(
     // and a live heading or jets link is stamped with the log's clock of the moment.
     let replay = links.position.is_replay();
     let mut replay_now = 0.0;
+    let mut outlet = JetsOutlet::default();
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let (mut pbuf, mut hbuf, mut jbuf) = (vec![0u8; 4096], vec![0u8; 4096], vec![0u8; 1024]);
@@ -275,7 +339,9 @@ pub async fn run_logged(
             }
         }
         core.drain_output_into(&mut out);
-        send_frames(&mut links.jets, &out, !replies).await?;
+        outlet
+            .send(&mut core, &mut links.jets, &out, !replies)
+            .await?;
         out.clear();
         // Every fix, line and command of this read, however many it held.
         core.drain_events_into(&mut events);

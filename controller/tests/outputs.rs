@@ -1,6 +1,10 @@
 //! No run lost to its outputs: an output that cannot be written is refused before the run
 //! (`/dev/full`, a missing folder), and a log that fills its disk during the run stops with an
-//! error while control goes on, the summary printed and the exit non-zero.
+//! error while control goes on, the summary printed and the exit non-zero; a jets link nobody
+//! reads never stops control, nor SIGTERM.
+
+// Tests bound their own wall time (a deadline on a real process).
+#![allow(clippy::disallowed_methods)]
 
 use std::net::UdpSocket;
 use std::process::Command;
@@ -85,4 +89,80 @@ fn a_log_that_fills_its_disk_stops_and_control_goes_on() {
     );
     assert!(c["log_write_failures"].as_u64().unwrap() >= 1, "{c}");
     assert!((10..300).contains(&rows), "{rows} rows");
+}
+
+/// Waits for `child` up to `within`; kills it and fails if it is still running.
+fn wait_bounded(
+    child: &mut std::process::Child,
+    within: std::time::Duration,
+) -> std::time::Duration {
+    let t0 = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > within {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the controller did not end within {within:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    t0.elapsed()
+}
+
+#[test]
+fn a_jets_pty_nobody_reads_never_stops_control_nor_sigterm() {
+    use std::io::Write;
+    use std::process::Stdio;
+    use std::time::Duration;
+    let dir = std::env::temp_dir().join(format!("controller-stall-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("gps.fifo");
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    // 20 000 epochs at once: their frames fill the pty's buffer (about 280 fit) long before
+    // the end, and nobody opens its other side.
+    let mut child = Command::new(BIN)
+        .args(["--position", &format!("file://{}?rate=0", fifo.display())])
+        .args(["--jets-pty", "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut writer = std::fs::OpenOptions::new().write(true).open(&fifo).unwrap();
+    writer.write_all(log_of(20_000).as_bytes()).unwrap();
+    // The writer stays open: the controller keeps running, its jets link stalled. Every fix
+    // is still taken, and SIGTERM is answered at once.
+    std::thread::sleep(Duration::from_millis(1500));
+    let t0 = std::time::Instant::now();
+    Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let _ = wait_bounded(&mut child, Duration::from_secs(5));
+    let answered = t0.elapsed();
+    drop(writer);
+    let out = child.wait_with_output().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        answered < Duration::from_secs(1),
+        "SIGTERM answered in {answered:?}"
+    );
+    assert!(
+        !out.status.success(),
+        "a stalled jets link is an error: {err}"
+    );
+    assert!(
+        err.contains("does not drain") && err.contains("pty /dev/"),
+        "{err}"
+    );
+    let c: serde_json::Value = serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim())
+        .unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
+    assert_eq!(c["fixes"], 20_000, "{c}");
+    assert!(c["jets_write_stalls"].as_u64().unwrap() >= 1, "{c}");
+    assert!(c["jets_writes_dropped"].as_u64().unwrap() > 19_000, "{c}");
 }

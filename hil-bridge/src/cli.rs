@@ -225,7 +225,11 @@ where
         opts,
         |pty| announce_ready(ready_file.as_deref(), pty),
         links::supervision::shutdown_signal(),
-    ))?;
+    ));
+    // Not waited for: a replay's read of a FIFO whose writer stays open blocks a thread of
+    // the runtime's blocking pool for ever, and a runtime dropped waits for those.
+    rt.shutdown_background();
+    let summary = summary?;
     // stdout first: a summary file that cannot be written must not lose the summary.
     if cli.json {
         links::supervision::print_out(&(serde_json::to_string(&summary)? + "\n"))

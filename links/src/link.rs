@@ -567,6 +567,11 @@ async fn replay_file(
         if n == 0 {
             break;
         }
+        // What this read completed goes out now, not with the next read's first line: a FIFO
+        // fed live would otherwise hand every epoch over one epoch late.
+        if !send_when_due(&tx, start, batch_at, &mut batch).await {
+            return;
+        }
     }
     let _ = send_when_due(&tx, start, batch_at, &mut batch).await;
     let s = replay.stats;

@@ -138,7 +138,11 @@ where
             links::supervision::shutdown_signal(),
         )
         .await
-    })?;
+    });
+    // Not waited for: a replay's read of a FIFO whose writer stays open blocks a thread of
+    // the runtime's blocking pool for ever, and a runtime dropped waits for those.
+    rt.shutdown_background();
+    let summary = summary?;
     let text = if cli.json {
         serde_json::to_string(&summary)?
     } else {
