@@ -353,6 +353,9 @@ pub struct ControllerConfig {
     pub jets: JetParams,
 }
 
+/// The ω_n a configuration may give, rad/s.
+pub const OMEGA_N_RANGE: std::ops::RangeInclusive<f64> = 0.001..=2.0;
+
 impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
@@ -425,8 +428,36 @@ impl ControllerConfig {
                 )))
             }
         };
-        pos("omega_n", self.omega_n)?;
+        // The loop is analysed stable for ω_n 0.02–0.11 (README); past 2 rad/s its crossover
+        // (3.06 ω_n) is beyond the jets' 1 s lags many times over, and at 1e300 the gains are
+        // infinite: one constant command for ever.
+        if !(OMEGA_N_RANGE.contains(&self.omega_n)) {
+            return Err(ConfigError::Invalid(format!(
+                "omega_n = {}: must lie in {:?} rad/s (the loop is analysed stable from 0.02 to 0.11)",
+                self.omega_n, OMEGA_N_RANGE
+            )));
+        }
         pos("fix_timeout_s", self.fix_timeout_s)?;
+        self.jets.validate().map_err(ConfigError::Invalid)?;
+        let arm = (self.antenna.x_m, self.antenna.y_m);
+        if !(arm.0.abs() <= 200.0 && arm.1.abs() <= 200.0) {
+            return Err(ConfigError::Invalid(format!(
+                "antenna ({}, {}) m: the lever arm must be finite and within 200 m of the CM",
+                arm.0, arm.1
+            )));
+        }
+        let site = &self.site;
+        if !(site.lat_deg.abs() <= 90.0
+            && site.lon_deg.abs() <= 180.0
+            && site.height_m.abs() <= 20_000.0
+            && site.geoid_separation_m.abs() < 200.0)
+        {
+            return Err(ConfigError::Invalid(format!(
+                "site ({}, {}, height {} m, geoid {} m): latitude within ±90°, longitude within \
+                 ±180°, height within ±20 km and geoid separation within ±200 m",
+                site.lat_deg, site.lon_deg, site.height_m, site.geoid_separation_m
+            )));
+        }
         if self.jets_format == JetsFormat::Adam4024 {
             self.adam4024
                 .validate()

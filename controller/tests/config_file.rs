@@ -91,3 +91,97 @@ fn a_device_or_a_huge_file_is_refused_quickly_as_a_config_a_scenario_or_a_key() 
     let _ = std::fs::remove_file(&big);
     assert!(e.contains("larger than"), "{e}");
 }
+
+mod random_configs {
+    use controller::{ControlLoop, ControllerConfig, Input};
+    use links::address::Carries;
+    use proptest::prelude::*;
+    use protocol::nmea::{GgaFields, write_gga, write_hdt};
+
+    /// Values a config file can hold that have crashed or silently stopped programs: NaN,
+    /// infinities, zero, negatives, the huge and the tiny, and ordinary ones.
+    fn value() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::NEG_INFINITY),
+            Just(0.0),
+            Just(-1.0),
+            Just(1e300),
+            Just(1e-300),
+            -1e4..1e4f64,
+        ]
+    }
+
+    fn toml_f64(v: f64) -> String {
+        if v.is_nan() {
+            "nan".into()
+        } else if v.is_infinite() {
+            if v > 0.0 { "inf".into() } else { "-inf".into() }
+        } else {
+            format!("{v:e}")
+        }
+    }
+
+    const KEYS: [(&str, &str); 12] = [
+        ("", "omega_n"),
+        ("", "fix_timeout_s"),
+        ("", "gap_s"),
+        ("jets", "bollard_thrust_at_max_speed_n"),
+        ("jets", "min_shaft_speed_rpm"),
+        ("jets", "max_shaft_speed_rpm"),
+        ("jets", "max_engine_torque_nm"),
+        ("antenna", "x_m"),
+        ("site", "lat_deg"),
+        ("site", "height_m"),
+        ("estimator", "fix_rate_hz"),
+        ("plausibility", "position_gate_m"),
+    ];
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+        // Any config the loader takes steers finite commands; anything else is an error,
+        // never a panic.
+        #[test]
+        fn a_random_config_is_refused_or_steers_finite_commands(
+            picks in proptest::collection::vec((0..KEYS.len(), value()), 1..4)
+        ) {
+            let mut tables: std::collections::BTreeMap<&str, Vec<String>> = Default::default();
+            let mut seen = std::collections::BTreeSet::new();
+            for (k, v) in picks {
+                if seen.insert(k) {
+                    let (table, key) = KEYS[k];
+                    tables.entry(table).or_default().push(format!("{key} = {}", toml_f64(v)));
+                }
+            }
+            let mut text = tables.remove("").unwrap_or_default().join("\n") + "\n";
+            for (table, lines) in tables {
+                text += &format!("[{table}]\n{}\n", lines.join("\n"));
+            }
+            let Ok(cfg) = ControllerConfig::from_toml_str(&text, "random.toml") else {
+                return Ok(());
+            };
+            let mut core = ControlLoop::new(cfg.clone()).expect("a loaded config builds its loop");
+            let local = protocol::LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0);
+            for k in 0..10 {
+                let (lat, lon, _) = local.to_geodetic(1.0, -2.0, 0.0);
+                let text = write_hdt("GP", 90.0)
+                    + &write_gga("GP", &GgaFields::fix(1000.0 + 0.2 * f64::from(k), lat, lon));
+                core.on_input(Input::Position, Carries::Bytes, text.as_bytes(), 0.2 * f64::from(k));
+                core.on_tick(0.2 * f64::from(k));
+            }
+            let mut out = vec![];
+            core.drain_output_into(&mut out);
+            let mut frames = 0;
+            protocol::FrameDecoder::new().push(&out, |f| {
+                let f = f.expect("a valid frame");
+                frames += 1;
+                assert!(
+                    f.thrust_n.iter().chain(&f.azimuth_rad).all(|v| v.is_finite()),
+                    "{text}: {f:?}"
+                );
+            });
+            prop_assert!(frames > 0, "{}: no command at all", text);
+        }
+    }
+}

@@ -297,6 +297,9 @@ impl Scenario {
         if let Err(e) = check_duration("duration_s", self.duration_s) {
             return bad(e.to_string());
         }
+        if let Err(e) = self.jets.validate() {
+            return bad(e);
+        }
         let h = self.plant.step_s;
         let m = SAMPLE_TIME_S / h;
         if !(h.is_finite() && h > 0.0 && h <= SAMPLE_TIME_S && (m - m.round()).abs() < 1e-9) {

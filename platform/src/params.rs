@@ -107,6 +107,61 @@ pub struct JetParams {
 }
 
 impl JetParams {
+    /// Every value finite and in its range, idle below full speed: what the allocation's
+    /// thrust limits and the plant's engine model divide by and clamp between (a NaN or
+    /// negative limit, or an idle above full speed, panicked both at their first use). The
+    /// error names the key, its value and the range.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("max_azimuth_rate_radps", self.max_azimuth_rate_radps, 100.0),
+            ("azimuth_time_constant_s", self.azimuth_time_constant_s, 1e3),
+            ("engine_time_constant_s", self.engine_time_constant_s, 1e3),
+            ("max_engine_torque_nm", self.max_engine_torque_nm, 1e7),
+            ("max_shaft_speed_rpm", self.max_shaft_speed_rpm, 1e5),
+            ("rotor_inertia_kgm2", self.rotor_inertia_kgm2, 1e6),
+            (
+                "bollard_thrust_at_max_speed_n",
+                self.bollard_thrust_at_max_speed_n,
+                1e7,
+            ),
+            (
+                "jet_velocity_at_max_speed_mps",
+                self.jet_velocity_at_max_speed_mps,
+                1e3,
+            ),
+        ];
+        for (key, v, most) in positive {
+            if !(v > 0.0 && v <= most) {
+                return Err(format!("jets.{key} = {v}: must lie in (0, {most:e}]"));
+            }
+        }
+        let non_negative = [
+            ("min_shaft_speed_rpm", self.min_shaft_speed_rpm, 1e5),
+            (
+                "load_torque_at_max_speed_nm",
+                self.load_torque_at_max_speed_nm,
+                1e7,
+            ),
+            (
+                "governor_gain_nm_per_radps",
+                self.governor_gain_nm_per_radps,
+                1e7,
+            ),
+        ];
+        for (key, v, most) in non_negative {
+            if !(v >= 0.0 && v <= most) {
+                return Err(format!("jets.{key} = {v}: must lie in [0, {most:e}]"));
+            }
+        }
+        if self.min_shaft_speed_rpm >= self.max_shaft_speed_rpm {
+            return Err(format!(
+                "jets.min_shaft_speed_rpm = {} (idle) must lie below max_shaft_speed_rpm = {}",
+                self.min_shaft_speed_rpm, self.max_shaft_speed_rpm
+            ));
+        }
+        Ok(())
+    }
+
     /// The thrust chain's first-order equivalent lag, s: I_r / (b + K_m), the time constant
     /// the shaft speed follows a small change of demand with once the engine lag is folded in
     /// (2ζ/ω₀ of the governor loop, see `governor_gain_nm_per_radps`).
@@ -147,4 +202,25 @@ pub struct StationPose {
     /// Heading ψ, degrees counter-clockwise from east (not NMEA's clockwise-from-north), the
     /// configuration files' unit; the paper keeps 0° ± 10° (§5).
     pub psi_deg: f64,
+}
+
+#[cfg(test)]
+mod jet_params_tests {
+    use super::JetParams;
+
+    #[test]
+    fn jet_limits_that_would_panic_the_allocation_or_the_engine_are_refused_by_key() {
+        assert_eq!(JetParams::default().validate(), Ok(()));
+        let with = |f: fn(&mut JetParams)| {
+            let mut j = JetParams::default();
+            f(&mut j);
+            j.validate().unwrap_err()
+        };
+        assert!(with(|j| j.bollard_thrust_at_max_speed_n = f64::NAN).contains("bollard_thrust"));
+        assert!(with(|j| j.bollard_thrust_at_max_speed_n = f64::INFINITY).contains("(0, 1e7]"));
+        assert!(with(|j| j.bollard_thrust_at_max_speed_n = 0.0).contains("bollard_thrust"));
+        assert!(with(|j| j.max_engine_torque_nm = -1.0).contains("max_engine_torque_nm = -1"));
+        assert!(with(|j| j.min_shaft_speed_rpm = 2000.0).contains("idle"));
+        assert!(with(|j| j.governor_gain_nm_per_radps = f64::NAN).contains("governor_gain"));
+    }
 }
