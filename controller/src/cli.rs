@@ -189,6 +189,17 @@ where
     links::supervision::init_tracing("info");
     let cli = Cli::parse_from(args);
     links::supervision::exit_with_parent();
+    // Checked before the run: an output that cannot be written is said now, not after.
+    for (what, p) in [
+        ("--summary-file", &cli.summary_file),
+        ("--log", &cli.log),
+        ("--mcap", &cli.mcap),
+    ] {
+        if let Some(p) = p {
+            links::supervision::check_output_path(p)
+                .with_context(|| format!("{what} {}: cannot be written", p.display()))?;
+        }
+    }
     let mut cfg = match &cli.config {
         Some(p) => ControllerConfig::load(p)?,
         None => ControllerConfig::default(),
@@ -244,7 +255,7 @@ where
         .enable_all()
         .build()
         .context("starting the runtime")?;
-    rt.block_on(async {
+    let result = rt.block_on(async {
         let links = Links::open(&cli.position, cli.heading.as_ref(), cli.jets.as_ref()).await?;
         let pty: Vec<(&str, &str)> = links
             .jets_pty
@@ -266,21 +277,37 @@ where
         )
         .await?;
         let json = serde_json::to_string(&end.counters)?;
+        // stdout first: a summary file that cannot be written must not lose the summary.
+        if cli.json {
+            links::supervision::print_out(&(json.clone() + "\n"))
+                .context("writing the counters to stdout")?;
+        }
         if let Some(p) = &cli.summary_file {
             links::supervision::write_file_atomically(p, &json)
                 .with_context(|| format!("writing {}", p.display()))?;
         }
-        if cli.json {
-            links::supervision::print_out(&(json + "\n"))
-                .context("writing the counters to stdout")?;
-        }
+        anyhow::ensure!(
+            end.counters.jets_write_stalls == 0,
+            "the jets link did not drain {} time(s) (said above): {} write(s) for the jets dropped",
+            end.counters.jets_write_stalls,
+            end.counters.jets_writes_dropped
+        );
+        anyhow::ensure!(
+            end.counters.log_write_failures == 0,
+            "{} write(s) to --log or --mcap failed (said above): the log is incomplete",
+            end.counters.log_write_failures
+        );
         // A run that steered nothing failed, whatever stopped it: a supervisor or a script
         // must not take it for one that kept station.
         match end.no_fix_steered {
             Some(why) => anyhow::bail!(why),
             None => Ok(()),
         }
-    })
+    });
+    // Not waited for: a replay's read of a FIFO whose writer stays open blocks a thread of
+    // the runtime's blocking pool for ever, and a runtime dropped waits for those.
+    rt.shutdown_background();
+    result
 }
 
 #[cfg(test)]

@@ -112,6 +112,15 @@ pub struct Counters {
     /// already waiting to be written (a shell that did not drain them after a read); 0 in a
     /// complete log.
     pub log_events_dropped: u64,
+    /// Writes to `--log` or `--mcap` that failed (a full disk): the first stops that log, with
+    /// an error; control goes on, and the program exits non-zero after its summary.
+    pub log_write_failures: u64,
+    /// Writes to the jets' link that missed their deadline (a line nobody drains): each
+    /// leaves the link alone for a second; the program exits non-zero after its summary.
+    pub jets_write_stalls: u64,
+    /// Writes for the jets dropped: those that missed their deadline, and those that came
+    /// while the link was left alone.
+    pub jets_writes_dropped: u64,
 }
 
 impl Counters {
