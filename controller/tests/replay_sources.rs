@@ -131,7 +131,9 @@ fn a_source_without_lines_is_said_and_sigterm_still_stops_it() {
     let said = wait_for(&rx, "without a single line end", Duration::from_secs(10));
     let status = stop(child);
     said.unwrap();
-    assert!(status.success(), "{status}");
+    // Stopped in order, but a run that steered no fix is a failed one, and says why.
+    assert_eq!(status.code(), Some(1), "{status}");
+    wait_for(&rx, "error: no fix was steered", Duration::from_secs(2)).unwrap();
 }
 
 #[test]

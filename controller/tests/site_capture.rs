@@ -25,7 +25,9 @@ fn with_heading() -> Vec<u8> {
     out
 }
 
-fn run(args: &[&str], dir: &std::path::Path) -> (serde_json::Value, String) {
+/// The counters and stderr of a run; `steers`: whether it is to steer a fix (a run that
+/// steers none exits 1).
+fn run(args: &[&str], dir: &std::path::Path, steers: bool) -> (serde_json::Value, String) {
     let file = dir.join("zed-f9p-with-hdt.log");
     std::fs::write(&file, with_heading()).unwrap();
     let jets = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -37,7 +39,7 @@ fn run(args: &[&str], dir: &std::path::Path) -> (serde_json::Value, String) {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(out.status.success(), "{}: {err}", out.status);
+    assert_eq!(out.status.success(), steers, "{}: {err}", out.status);
     let c = serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
     (c, err)
 }
@@ -47,7 +49,11 @@ fn the_zed_f9p_recording_is_steered_fix_for_fix_from_its_first_fix() {
     let dir = std::env::temp_dir().join(format!("controller-capture-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     // Without capture: all of it is outside the default site.
-    let (c, _) = run(&[], &dir);
+    let (c, err) = run(&[], &dir, false);
+    assert!(
+        err.contains("error: no fix was steered") && err.contains("--site"),
+        "{err}"
+    );
     assert_eq!(
         (&c["fixes"], &c["outside_site"]),
         (&0.into(), &655.into()),
@@ -56,8 +62,8 @@ fn the_zed_f9p_recording_is_steered_fix_for_fix_from_its_first_fix() {
     // With the flag, and with the config key: every fix believed and answered.
     let cfg = dir.join("capture.toml");
     std::fs::write(&cfg, "[site]\ncapture = \"first-fix\"\n").unwrap();
-    let flag = run(&["--site", "first-fix"], &dir);
-    let key = run(&["--config", cfg.to_str().unwrap()], &dir);
+    let flag = run(&["--site", "first-fix"], &dir, true);
+    let key = run(&["--config", cfg.to_str().unwrap()], &dir, true);
     let _ = std::fs::remove_dir_all(&dir);
     for (c, err) in [flag, key] {
         assert_eq!(

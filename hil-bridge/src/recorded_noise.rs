@@ -18,9 +18,7 @@
 use std::path::Path;
 
 use protocol::LocalFrame;
-use protocol::nmea::{
-    DayClock, LineFramer, MAX_LINE_BYTES, Sentence, parse_ptnl_avr, parse_sentence_with_limit,
-};
+use protocol::nmea::{DayClock, LineFramer, MAX_LINE_BYTES, Sentence, parse_sentence_with_limit};
 use thiserror::Error;
 
 /// Why a recording gives no noise.
@@ -186,9 +184,9 @@ impl RecordedNoise {
                         heading.push((t, v));
                     }
                 }
-                Ok(Sentence::Other { address: "PTNL" }) => {
-                    if let Some((tod, yaw)) = parse_ptnl_avr(line) {
-                        heading.push((clock_h.unwrap(tod), yaw));
+                Ok(Sentence::Avr(avr)) => {
+                    if let (Some(t), Some(yaw)) = (avr.time, avr.yaw_deg) {
+                        heading.push((clock_h.unwrap(t.0), yaw));
                     }
                 }
                 _ => {}
