@@ -447,6 +447,10 @@ impl ControllerConfig {
         }
         pos("fix_timeout_s", self.fix_timeout_s)?;
         self.jets.validate().map_err(ConfigError::Invalid)?;
+        pos(
+            "jets.bollard_thrust_at_max_speed_n (the allocation's full thrust)",
+            self.jets.bollard_thrust_at_max_speed_n,
+        )?;
         let arm = (self.antenna.x_m, self.antenna.y_m);
         if !(arm.0.abs() <= 200.0 && arm.1.abs() <= 200.0) {
             return Err(ConfigError::Invalid(format!(

@@ -120,11 +120,6 @@ impl JetParams {
             ("max_shaft_speed_rpm", self.max_shaft_speed_rpm, 1e5),
             ("rotor_inertia_kgm2", self.rotor_inertia_kgm2, 1e6),
             (
-                "bollard_thrust_at_max_speed_n",
-                self.bollard_thrust_at_max_speed_n,
-                1e7,
-            ),
-            (
                 "jet_velocity_at_max_speed_mps",
                 self.jet_velocity_at_max_speed_mps,
                 1e3,
@@ -135,7 +130,14 @@ impl JetParams {
                 return Err(format!("jets.{key} = {v}: must lie in (0, {most:e}]"));
             }
         }
+        // Zero thrust is a jet that pushes nothing, which the plant can model (a free drift);
+        // a controller needs some to allocate, and says so itself.
         let non_negative = [
+            (
+                "bollard_thrust_at_max_speed_n",
+                self.bollard_thrust_at_max_speed_n,
+                1e7,
+            ),
             ("min_shaft_speed_rpm", self.min_shaft_speed_rpm, 1e5),
             (
                 "load_torque_at_max_speed_nm",
@@ -318,8 +320,8 @@ mod jet_params_tests {
             j.validate().unwrap_err()
         };
         assert!(with(|j| j.bollard_thrust_at_max_speed_n = f64::NAN).contains("bollard_thrust"));
-        assert!(with(|j| j.bollard_thrust_at_max_speed_n = f64::INFINITY).contains("(0, 1e7]"));
-        assert!(with(|j| j.bollard_thrust_at_max_speed_n = 0.0).contains("bollard_thrust"));
+        assert!(with(|j| j.bollard_thrust_at_max_speed_n = f64::INFINITY).contains("[0, 1e7]"));
+        assert!(with(|j| j.bollard_thrust_at_max_speed_n = -1.0).contains("bollard_thrust"));
         assert!(with(|j| j.max_engine_torque_nm = -1.0).contains("max_engine_torque_nm = -1"));
         assert!(with(|j| j.min_shaft_speed_rpm = 2000.0).contains("idle"));
         assert!(with(|j| j.governor_gain_nm_per_radps = f64::NAN).contains("governor_gain"));
