@@ -459,6 +459,27 @@ impl Intake {
             Err(e) => self.refuse(sink.counters(), Refusal::Malformed, now_s, |_| {
                 format!("{e}: {}", quoted(line))
             }),
+            Ok(Sentence::Hdt { heading, .. } | Sentence::Ths { heading, .. })
+                if heading.is_valid()
+                    && !self.cfg.accepted_gga_qualities.contains(&heading.quality()) =>
+            {
+                // THS's mode judged by the positions' list: E (a gyro dead-reckoning), M and S
+                // are refused by default, as GGA's 6, 7 and 8 are.
+                let q = heading.quality();
+                self.refuse(
+                    sink.counters(),
+                    Refusal::RefusedHeadingQuality,
+                    now_s,
+                    |cfg| {
+                        format!(
+                            "THS mode {} (quality {q}) is not in accepted_gga_qualities {:?}: {}",
+                            char::from(heading.mode),
+                            cfg.accepted_gga_qualities,
+                            quoted(line)
+                        )
+                    },
+                )
+            }
             Ok(Sentence::Hdt { heading, .. } | Sentence::Ths { heading, .. }) => {
                 match heading.heading_deg {
                     Some(h) if heading.is_valid() => self.on_heading(h, None, now_s, sink),
@@ -1352,5 +1373,25 @@ pub(crate) mod tests {
         assert!((f.sink.fixes[1].measured.y - target.y - 3.0).abs() < 1e-3);
         assert_eq!(f.text(&here(100.6, 20_000.0), 0.6).outside_site, 1);
         assert_eq!(f.sink.targets.len(), 1);
+    }
+
+    #[test]
+    fn ths_modes_are_judged_like_rmcs() {
+        let mut f = Fed::new();
+        for (mode, refused) in [('A', 0), ('E', 1), ('M', 2), ('S', 3)] {
+            let c = f.text(&protocol::nmea::write_ths("GP", 30.0, mode), 0.1);
+            assert_eq!(c.refused_heading_quality, refused, "mode {mode}");
+        }
+        assert_eq!(f.sink.counters.headings, 1);
+        // A list that takes dead reckoning takes E.
+        let mut cfg = ControllerConfig::default();
+        cfg.accepted_gga_qualities.push(6);
+        let mut f = Fed {
+            intake: Intake::new(&cfg),
+            sink: Collect::default(),
+            cfg,
+        };
+        f.text(&protocol::nmea::write_ths("GP", 30.0, 'E'), 0.1);
+        assert_eq!(f.sink.counters.headings, 1);
     }
 }

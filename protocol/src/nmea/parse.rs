@@ -258,10 +258,24 @@ pub struct Heading {
 
 impl Heading {
     /// A value is present and the mode is A (autonomous), E (estimated), M (manual) or S
-    /// (simulator): anything but V (invalid). The controller steers by any of them, as it
-    /// always has; whether E, M or S should be refused as GGA's 6, 7 and 8 are is open.
+    /// (simulator): anything but V (invalid). Whether E, M or S is steered by is the reader's
+    /// to judge ([`Self::quality`]: the controller refuses them as GGA's 6, 7 and 8 by default).
     pub fn is_valid(&self) -> bool {
         self.heading_deg.is_some() && matches!(self.mode, b'A' | b'E' | b'M' | b'S')
+    }
+
+    /// The GGA fix quality the mode corresponds to, as [`Rmc::quality`] maps RMC's: A → 1,
+    /// E (estimated, a gyro running on without its reference) → 6, M (manual) → 7,
+    /// S (simulator) → 8, V → 0; so one list of accepted qualities judges positions and
+    /// headings alike. HDT, which has no mode, is 1.
+    pub fn quality(&self) -> u8 {
+        match self.mode {
+            b'A' => 1,
+            b'E' => 6,
+            b'M' => 7,
+            b'S' => 8,
+            _ => 0,
+        }
     }
 }
 
