@@ -9,22 +9,12 @@
 use std::net::UdpSocket;
 use std::process::Command;
 
-use controller::ControllerConfig;
-use protocol::LocalFrame;
-use protocol::nmea::{GgaFields, write_gga, write_hdt};
+mod epochs;
 
 const BIN: &str = env!("CARGO_BIN_EXE_controller");
 
 fn log_of(n: usize) -> String {
-    let cfg = ControllerConfig::default();
-    let (lat, lon, _) =
-        LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0).to_geodetic(1.0, 1.0, 0.0);
-    (0..n)
-        .map(|k| {
-            write_hdt("GP", 90.0)
-                + &write_gga("GP", &GgaFields::fix(1000.0 + 0.2 * k as f64, lat, lon))
-        })
-        .collect()
+    epochs::epochs(1000.0, 0.2, n)
 }
 
 #[test]

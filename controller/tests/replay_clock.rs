@@ -6,32 +6,13 @@
 use std::net::UdpSocket;
 use std::process::Command;
 
-use controller::config::ControllerConfig;
-use protocol::LocalFrame;
-use protocol::nmea::{GgaFields, TimeOfDay, write_gga, write_hdt};
+mod epochs;
 
 const BIN: &str = env!("CARGO_BIN_EXE_controller");
 
-/// HDT + GGA epochs at 1 Hz from `from_s` of the day, at (2, 1) m from the default site.
+/// HDT + GGA epochs at 1 Hz from `from_s` of the day.
 fn epochs(from_s: f64, n: usize) -> String {
-    let cfg = ControllerConfig::default();
-    let local = LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0);
-    let (lat, lon, _) = local.to_geodetic(2.0, 1.0, 0.0);
-    (0..n)
-        .map(|k| {
-            let gga = GgaFields {
-                time: TimeOfDay(from_s + k as f64),
-                lat_deg: lat,
-                lon_deg: lon,
-                quality: 1,
-                satellites: 8,
-                hdop: 1.0,
-                altitude_m: 3.0,
-                geoid_separation_m: 26.7,
-            };
-            write_hdt("GP", 90.0) + &write_gga("GP", &gga)
-        })
-        .collect()
+    epochs::epochs(from_s, 1.0, n)
 }
 
 fn replay(log: &str, rate: &str) -> serde_json::Value {

@@ -11,9 +11,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use controller::ControllerConfig;
-use protocol::LocalFrame;
-use protocol::nmea::{GgaFields, write_gga, write_hdt};
+mod epochs;
 
 const BIN: &str = env!("CARGO_BIN_EXE_controller");
 
@@ -88,15 +86,7 @@ fn a_fifo_is_replayed_once_written_and_the_controller_is_ready_before() {
     let (child, rx, _jets) = spawn(&format!("file://{}?rate=0", fifo.display()));
     // Ready (it says so) with nobody writing yet.
     let ready = wait_for(&rx, "controller running", Duration::from_secs(10));
-    let cfg = ControllerConfig::default();
-    let (lat, lon, _) =
-        LocalFrame::new(cfg.site.lat_deg, cfg.site.lon_deg, 0.0).to_geodetic(1.0, 1.0, 0.0);
-    let log: String = (0..20)
-        .map(|k| {
-            write_hdt("GP", 90.0)
-                + &write_gga("GP", &GgaFields::fix(1000.0 + 0.2 * k as f64, lat, lon))
-        })
-        .collect();
+    let log = epochs::epochs(1000.0, 0.2, 20);
     // The writer opens (which the reader's open was waiting for), writes, closes: the end of
     // the log, so the controller stops by itself with its summary.
     std::fs::OpenOptions::new()
