@@ -81,6 +81,12 @@ struct Cli {
     /// At the end, write the counters (JSON) here.
     #[arg(long)]
     summary_file: Option<PathBuf>,
+    /// End the run, with an error naming the link, at the first write to the jets that misses
+    /// its 250 ms deadline (for a supervisor such as `hil run`, for whom a jets line that does
+    /// not drain has stopped the rig). Without it the controller keeps controlling and tries
+    /// the link again every second.
+    #[arg(long)]
+    stop_on_jets_stall: bool,
     /// At the end, print the counters (what was taken and refused, and why) as one JSON object
     /// on stdout.
     #[arg(long)]
@@ -268,14 +274,12 @@ where
         }
         links::supervision::announce_ready(cli.ready_file.as_deref(), &pty)
             .context("writing --ready-file")?;
-        let end = run_to_end(
-            cfg,
-            links,
-            cli.log,
-            cli.mcap,
-            links::supervision::shutdown_signal(),
-        )
-        .await?;
+        let opts = crate::process::ShellOptions {
+            log: cli.log,
+            mcap: cli.mcap,
+            stop_on_jets_stall: cli.stop_on_jets_stall,
+        };
+        let end = run_to_end(cfg, links, opts, links::supervision::shutdown_signal()).await?;
         let json = serde_json::to_string(&end.counters)?;
         // stdout first: a summary file that cannot be written must not lose the summary.
         if cli.json {
@@ -288,9 +292,20 @@ where
         }
         anyhow::ensure!(
             end.counters.jets_write_stalls == 0,
-            "the jets link did not drain {} time(s) (said above): {} write(s) for the jets dropped",
+            "the jets link {} did not drain {} time(s) (a write took over 250 ms; said above): \
+             {} write(s) for the jets dropped. Is anything reading it?",
+            end.jets_link,
             end.counters.jets_write_stalls,
             end.counters.jets_writes_dropped
+        );
+        anyhow::ensure!(
+            end.counters.jets_unanswered_escalations == 0,
+            "the jets' modules on {} answered nothing for the safe state's timeout {} time(s) \
+             (said above): the controller went to its safe state each time ({} command(s) \
+             unanswered in all). Are the modules powered, addressed and wired?",
+            end.jets_link,
+            end.counters.jets_unanswered_escalations,
+            end.counters.jets_timeouts
         );
         anyhow::ensure!(
             end.counters.log_write_failures == 0,

@@ -471,6 +471,11 @@ impl ControllerConfig {
             )));
         }
         if self.jets_format == JetsFormat::Adam4024 {
+            if self.auth_key_file.is_some() {
+                return Err(ConfigError::Invalid(
+                    protocol::adam4024::NO_ROOM_FOR_A_MAC.into(),
+                ));
+            }
             self.adam4024
                 .validate()
                 .map_err(|e| ConfigError::Invalid(e.to_string()))?;

@@ -121,6 +121,10 @@ pub struct Counters {
     /// Writes for the jets dropped: those that missed their deadline, and those that came
     /// while the link was left alone.
     pub jets_writes_dropped: u64,
+    /// Times the ADAM-4024 modules answered nothing for the safe state's timeout while
+    /// commands timed out ([`SafeReason::JetsUnanswered`]): each entered the safe state, with
+    /// an error; the program exits non-zero after its summary.
+    pub jets_unanswered_escalations: u64,
 }
 
 impl Counters {
@@ -246,6 +250,15 @@ pub enum SafeReason {
     /// No valid heading for `fix_timeout_s`: fixes arrive, and are refused for want of one
     /// (`no_heading`), or the heading went stale while they were taken.
     NoHeading,
+    /// The jets' ADAM-4024 modules answered none of the commands written to them for
+    /// `fix_timeout_s` (the time the controller gives a silent receiver, 2.5 measured fix
+    /// intervals when longer: at 5 Hz ten fixes, 60 channel writes, each given its line time
+    /// and `reply_timeout_s` to be answered). Below the modules' own `watchdog_s`, which the
+    /// configuration keeps above `fix_timeout_s` + 0.1 s, so the controller says so before the
+    /// modules fall to their emergency values. No command is known to reach the jets: the law
+    /// is not run, idle goes out every tick, and control resumes at the first fix after a
+    /// module answers again.
+    JetsUnanswered,
 }
 
 /// The DP controller of one platform: fed the receivers' bytes and the shell's monotonic
@@ -276,6 +289,9 @@ struct Stages {
     allocation: AllocationStage,
     jets: JetsWriter,
     safe: Option<SafeReason>,
+    /// In the safe state for [`SafeReason::JetsUnanswered`] (apart from `safe`, which the
+    /// intake's silence drives).
+    jets_lost: bool,
     seq: u32,
 }
 
@@ -319,6 +335,7 @@ impl ControlLoop {
                 allocation,
                 jets,
                 safe: None,
+                jets_lost: false,
                 seq: 0,
             },
             last_command: None,
@@ -359,7 +376,9 @@ impl ControlLoop {
 
     /// Why the loop is in the safe state, if it is.
     pub fn safe_state(&self) -> Option<SafeReason> {
-        self.stages.safe
+        self.stages
+            .safe
+            .or(self.stages.jets_lost.then_some(SafeReason::JetsUnanswered))
     }
 
     /// Encoded frames produced so far and not yet taken (each ends with 0x00).
@@ -478,6 +497,41 @@ impl ControlLoop {
             _ => {}
         }
         self.stages.jets.expire(now_s, &mut self.counters);
+        self.escalate_unanswered_jets(now_s, timeout, fix_time_ms);
+    }
+
+    /// Modules that stop answering (see [`SafeReason::JetsUnanswered`]): after `timeout_s`
+    /// the safe state, once, with an error; its idle every tick while the intake's own safe
+    /// state does not already write it; out of it once a module answers again.
+    fn escalate_unanswered_jets(&mut self, now_s: f64, timeout_s: f64, fix_time_ms: u32) {
+        let silent_s = self.stages.jets.unanswered_for_s(now_s);
+        let lost = silent_s.is_some_and(|s| s > timeout_s);
+        let intake_safe = self.stages.safe.is_some();
+        let unanswered = self.stages.jets.unanswered_in_a_row();
+        let (_, mut answer) = self.split();
+        match (lost, answer.stages.jets_lost) {
+            (true, false) => {
+                tracing::error!(
+                    "safe state: JetsUnanswered: the jets' modules answered none of the last \
+                     {unanswered} commands in {:.1} s (more than {timeout_s} s): a dead module, \
+                     a cut line, or a wrong address or checksum setting; jets to idle, \
+                     azimuths held",
+                    silent_s.unwrap_or(0.0)
+                );
+                answer.stages.jets_lost = true;
+                answer.counters.safe_state_entries += 1;
+                answer.counters.jets_unanswered_escalations += 1;
+                if !intake_safe {
+                    answer.emit_safe(fix_time_ms, now_s);
+                }
+            }
+            (true, true) if !intake_safe => answer.emit_safe(fix_time_ms, now_s),
+            (false, true) => {
+                tracing::info!("the jets' modules answer again: control resumes at the next fix");
+                answer.stages.jets_lost = false;
+            }
+            _ => {}
+        }
     }
 
     /// Replies from the ADAM-4024 modules on the jets link, received at `now_s`. Refusals
@@ -567,6 +621,12 @@ impl MeasurementSink for Answer<'_> {
             Start::Resync => st.estimator.restart(),
             Start::AfterGap => st.estimator.reset(),
             Start::Continuing => {}
+        }
+        if st.jets_lost {
+            // No command is known to reach the jets: the estimate follows the fixes (fed the
+            // idle the ticks write), the law waits (its integral would wind up against jets
+            // that do not move).
+            return st.estimator.update(fix.t_s, &fix.measured);
         }
         if st.safe.take().is_some() {
             tracing::info!("fixes are back: control resumes");

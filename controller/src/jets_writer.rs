@@ -122,6 +122,23 @@ impl JetsWriter {
         }
     }
 
+    /// How long the line's modules have answered nothing while commands to them timed out, s
+    /// (see [`Adam4024Host::unanswered_for_s`]); None for a line that is not answered.
+    pub fn unanswered_for_s(&self, now_s: f64) -> Option<f64> {
+        match &self.line {
+            JetsLine::Frame { .. } => None,
+            JetsLine::Adam4024 { host, .. } => host.unanswered_for_s(now_s),
+        }
+    }
+
+    /// Commands timed out since the last one answered (0 for a line that is not answered).
+    pub fn unanswered_in_a_row(&self) -> u64 {
+        match &self.line {
+            JetsLine::Frame { .. } => 0,
+            JetsLine::Adam4024 { host, .. } => host.unanswered_in_a_row(),
+        }
+    }
+
     /// Whether the line answers (its replies are to be read and fed to [`Self::on_replies`]).
     pub fn answers(&self) -> bool {
         matches!(self.line, JetsLine::Adam4024 { .. })

@@ -216,6 +216,21 @@ fn log_failed<T>(
     }
 }
 
+/// What the shell does besides control: its logs, and what a jets link that does not drain
+/// does to the run.
+#[derive(Debug, Clone, Default)]
+pub struct ShellOptions {
+    /// The per-fix CSV log (`--log`).
+    pub log: Option<PathBuf>,
+    /// The controller's part of an MCAP log (`--mcap`).
+    pub mcap: Option<PathBuf>,
+    /// End the run at the first jets write that misses its deadline (`--stop-on-jets-stall`):
+    /// a supervisor's choice (`hil run` makes it), for whom a jets line that does not drain
+    /// has stopped the rig. Without it the controller keeps controlling, the link retried
+    /// every second, as on a boat.
+    pub stop_on_jets_stall: bool,
+}
+
 /// Runs until `shutdown` resolves or a position stream ends; returns the counters.
 pub async fn run(
     cfg: ControllerConfig,
@@ -234,7 +249,12 @@ pub async fn run_logged(
     mcap: Option<PathBuf>,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<Counters> {
-    Ok(run_to_end(cfg, links, log, mcap, shutdown).await?.counters)
+    let opts = ShellOptions {
+        log,
+        mcap,
+        ..Default::default()
+    };
+    Ok(run_to_end(cfg, links, opts, shutdown).await?.counters)
 }
 
 /// How a run ended: its counters, and when it steered no fix at all, why.
@@ -245,6 +265,8 @@ pub struct RunEnd {
     /// None when a fix was steered; else why none was, and what to do
     /// ([`crate::advice::no_fix_steered`]).
     pub no_fix_steered: Option<String>,
+    /// The jets link's name, for the errors that name it.
+    pub jets_link: String,
 }
 
 /// [`run_logged`], returning also why no fix was steered if none was.
@@ -253,10 +275,14 @@ pub struct RunEnd {
 pub async fn run_to_end(
     cfg: ControllerConfig,
     mut links: Links,
-    log: Option<PathBuf>,
-    mcap: Option<PathBuf>,
+    opts: ShellOptions,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<RunEnd> {
+    let ShellOptions {
+        log,
+        mcap,
+        stop_on_jets_stall,
+    } = opts;
     let start = Instant::now();
     let mut mcap = match &mcap {
         Some(p) => Some(ControllerLog::create(
@@ -369,6 +395,13 @@ pub async fn run_to_end(
             .send(&mut core, &mut links.jets, &out, !replies)
             .await?;
         out.clear();
+        if stop_on_jets_stall && core.counters.jets_write_stalls > 0 {
+            tracing::error!(
+                "the jets link {} does not drain: the run stops (--stop-on-jets-stall)",
+                links.jets.name()
+            );
+            break;
+        }
         // Every fix, line and command of this read, however many it held.
         core.drain_events_into(&mut events);
         for e in events.drain(..) {
@@ -407,5 +440,6 @@ pub async fn run_to_end(
     Ok(RunEnd {
         no_fix_steered: core.no_fix_steered(),
         counters: core.counters,
+        jets_link: links.jets.name().to_string(),
     })
 }

@@ -21,7 +21,7 @@ fn open_loop(c: &mut Criterion) {
             });
             let mut rec = TruthRecorder::new(None).unwrap();
             plant.advance_to(3600.0, |row| rec.record(row).unwrap());
-            rec.finish().unwrap()
+            rec.finish().0
         })
     });
     g.finish();

@@ -123,6 +123,9 @@ where
             None => None,
         },
     };
+    if opts.frame_key.is_some() && cli.commands_format == protocol::jets::JetsFormat::Adam4024 {
+        anyhow::bail!("{}", protocol::adam4024::NO_ROOM_FOR_A_MAC);
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -153,6 +156,17 @@ where
     if let Some(p) = &cli.summary_file {
         links::supervision::write_file_atomically(p, &serde_json::to_string(&summary)?)
             .with_context(|| format!("writing {}", p.display()))?;
+    }
+    // After the summary: a run that failed, lost a log, or never applied a frame its key
+    // could verify is an error for a supervisor, not a run that kept station.
+    if let Some(e) = &summary.failed {
+        anyhow::bail!("{e}");
+    }
+    if let Some(e) = &summary.log_error {
+        anyhow::bail!("{e} (said above): the run went on, its log is incomplete");
+    }
+    if let Some(e) = summary.commands.key_mismatch() {
+        anyhow::bail!("{e}");
     }
     Ok(())
 }

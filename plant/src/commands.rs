@@ -61,6 +61,20 @@ impl CommandCounters {
             + self.repeated
             + self.unauthenticated
     }
+
+    /// Frames came and every one failed authentication: most likely the plant's and the
+    /// controller's keys differ (a spoofer beside a controller that shares the key leaves
+    /// frames applied). What to say, if so.
+    pub fn key_mismatch(&self) -> Option<String> {
+        (self.unauthenticated > 0 && self.applied == 0).then(|| {
+            format!(
+                "{} command frame(s) failed authentication and none was applied: do the plant's \
+                 and the controller's keys differ (plant --auth-key-file, the controller's \
+                 auth_key_file)?",
+                self.unauthenticated
+            )
+        })
+    }
 }
 
 /// A command accepted for the actuators.

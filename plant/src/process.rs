@@ -98,17 +98,50 @@ impl Links {
     }
 }
 
-async fn publish(
-    run: &mut PlantRun,
-    links: &mut Links,
-    mcap: &mut Option<crate::run_log::PlantLog>,
-) -> Result<Epoch> {
+async fn publish(run: &mut PlantRun, links: &mut Links, mcap: &mut McapPart) -> Result<Epoch> {
     let e = run.publish();
-    if let Some(m) = mcap.as_mut() {
-        m.on_publish(run.utc_ns(run.time()), &e)?;
-    }
+    let t = run.utc_ns(run.time());
+    mcap.write(|m| m.on_publish(t, &e));
     send_epoch(links, &e).await?;
     Ok(e)
+}
+
+/// The plant's part of an MCAP log, written as the run goes: a write that fails (a full disk)
+/// stops it, said once and kept for the summary; the run goes on (a log is not the run).
+struct McapPart {
+    log: Option<crate::run_log::PlantLog>,
+    error: Option<String>,
+}
+
+impl McapPart {
+    fn write(
+        &mut self,
+        f: impl FnOnce(&mut crate::run_log::PlantLog) -> Result<(), record::mcap_log::McapLogError>,
+    ) {
+        if let Some(Err(e)) = self.log.as_mut().map(f) {
+            self.failed(&e);
+        }
+    }
+
+    fn failed(&mut self, e: &dyn std::fmt::Display) {
+        tracing::error!("--mcap: {e}: this log stops here; the run goes on");
+        self.log = None;
+        self.error
+            .get_or_insert_with(|| format!("--mcap: {e}: the log stops there"));
+    }
+}
+
+/// What a lockstep fix that got no answer says, beyond its link: frames that came in the
+/// wait and failed authentication are a key that differs, not a controller that is silent.
+fn unanswered_because(unauthenticated_in_wait: u64) -> String {
+    if unauthenticated_in_wait == 0 {
+        return String::new();
+    }
+    format!(
+        "; {unauthenticated_in_wait} command frame(s) came in that time and failed \
+         authentication: do the plant's and the controller's keys differ (plant \
+         --auth-key-file, the controller's auth_key_file)?"
+    )
 }
 
 /// An epoch's sentences on the GPS link (and the heading link, if there is one).
@@ -169,6 +202,9 @@ struct RealtimeIntake {
     latency_ms: Vec<f64>,
     last_command: Instant,
     idled: bool,
+    /// Frames refused as unauthenticated up to the last command applied: those since are
+    /// what the watchdog's error names.
+    unauthenticated_at_last_command: u64,
     replies: Vec<u8>,
 }
 
@@ -189,6 +225,7 @@ impl RealtimeIntake {
         let replied = send_replies(run, link, &mut self.replies).await?;
         if run.command_counters().applied > applied_before {
             self.last_command = Instant::now();
+            self.unauthenticated_at_last_command = run.command_counters().unauthenticated;
             self.idled = false;
             let answered = run.last_applied_fix_ms();
             if answered != answered_before
@@ -234,10 +271,15 @@ pub async fn run(
     run.set_frame_key(opts.frame_key.clone());
     run.set_commands_format(opts.commands_format)
         .context("the ADAM-4024 table ([adam4024])")?;
-    let mut mcap = match &opts.mcap {
-        Some(p) => Some(crate::run_log::PlantLog::create(p)?),
-        None => None,
+    let mut mcap = McapPart {
+        log: match &opts.mcap {
+            Some(p) => Some(crate::run_log::PlantLog::create(p)?),
+            None => None,
+        },
+        error: None,
     };
+    // Why a lockstep run ended early (its summary is still written).
+    let mut failed: Option<String> = None;
     tokio::pin!(shutdown);
     let mut buf = vec![0u8; 2048];
     let wall = Instant::now();
@@ -247,6 +289,7 @@ pub async fn run(
         latency_ms: vec![],
         last_command: Instant::now(),
         idled: false,
+        unauthenticated_at_last_command: 0,
         replies: Vec::new(),
     };
     let mut interrupted = false;
@@ -268,6 +311,7 @@ pub async fn run(
                 Next::Publish => pending = Some(publish(&mut run, &mut links, &mut mcap).await?),
                 Next::AwaitCommand { .. } => {
                     let deadline = Instant::now() + opts.lockstep_timeout;
+                    let unauthenticated = run.command_counters().unauthenticated;
                     let mut resend_at = Instant::now() + STARTUP_RESEND;
                     while run.next() != Next::Step {
                         tokio::select! {
@@ -287,10 +331,16 @@ pub async fn run(
                                 send_replies(&mut run, &mut links.commands, &mut intake.replies).await?;
                             }
                             _ = sleep_until(deadline) => match opts.unanswered {
-                                Unanswered::Fail => bail!(
-                                    "lockstep: no command answering the fix at t = {:.1} s arrived on {} within {:.1} s",
-                                    run.time(), links.commands.name(), opts.lockstep_timeout.as_secs_f64()
-                                ),
+                                Unanswered::Fail => {
+                                    let why = unanswered_because(run.command_counters().unauthenticated - unauthenticated);
+                                    let e = format!(
+                                        "lockstep: no command answering the fix at t = {:.1} s arrived on {} within {:.1} s{why}",
+                                        run.time(), links.commands.name(), opts.lockstep_timeout.as_secs_f64()
+                                    );
+                                    tracing::error!("{e}");
+                                    failed = Some(e);
+                                    break 'outer;
+                                }
                                 Unanswered::Hold => run.give_up(),
                             },
                             _ = &mut shutdown => {
@@ -303,9 +353,7 @@ pub async fn run(
                 Next::Step => {
                     answered_once = true;
                     let row = run.step().context("writing the truth log")?;
-                    if let Some(m) = mcap.as_mut() {
-                        m.on_run_step(&run, &row)?;
-                    }
+                    mcap.write(|m| m.on_run_step(&run, &row));
                 }
             },
             Clock::Realtime => {
@@ -330,15 +378,14 @@ pub async fn run(
                         }
                         if intake.last_command.elapsed() > opts.command_timeout {
                             if !intake.idled {
-                                tracing::error!("no valid command for {:.1} s: jets to idle", opts.command_timeout.as_secs_f64());
+                                let why = unanswered_because(run.command_counters().unauthenticated - intake.unauthenticated_at_last_command);
+                                tracing::error!("no valid command for {:.1} s: jets to idle{why}", opts.command_timeout.as_secs_f64());
                                 intake.idled = true;
                             }
                             run.idle_jets();
                         }
                         let row = run.step().context("writing the truth log")?;
-                        if let Some(m) = mcap.as_mut() {
-                            m.on_run_step(&run, &row)?;
-                        }
+                        mcap.write(|m| m.on_run_step(&run, &row));
                     }
                     r = links.commands.recv(&mut buf) => {
                         let n = r.with_context(|| format!("reading {}", links.commands.name()))?;
@@ -376,13 +423,19 @@ pub async fn run(
             }
         }
     }
-    if let Some(m) = mcap {
-        let n = m.finish()?;
-        tracing::info!("MCAP log: {n} messages");
+    if let Some(m) = mcap.log.take() {
+        match m.finish() {
+            Ok(n) => tracing::info!("MCAP log: {n} messages"),
+            Err(e) => mcap.failed(&e),
+        }
     }
     let mut summary = run
         .finish(opts.clock.name(), wall.elapsed().as_secs_f64())
         .context("closing the truth log")?;
+    summary.failed = failed;
+    if summary.log_error.is_none() {
+        summary.log_error = mcap.error;
+    }
     summary.commands.foreign = links.commands.foreign();
     summary.interrupted = interrupted;
     summary.peak_rss_mb = links::supervision::peak_rss_mb();

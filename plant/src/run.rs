@@ -110,6 +110,15 @@ pub struct Summary {
     /// bits a character, at `[adam4024] baud`), measured over the run's simulated time.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adam4024_line_load: Option<f64>,
+    /// The first write to the plant's logs (the truth CSV, its MCAP part) that failed, a full
+    /// disk say: that log stops there, the run goes on, and the program exits non-zero after
+    /// its summary.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_error: Option<String>,
+    /// Why the run ended before the scenario's end with an error (lockstep: no answer to a
+    /// fix); the summary is the run as far as it went, and the program exits non-zero.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failed: Option<String>,
 }
 
 impl Summary {
@@ -163,15 +172,27 @@ impl Summary {
         };
         let stopped = if self.interrupted {
             ", INTERRUPTED before the scenario's end"
+        } else if self.failed.is_some() {
+            ", FAILED before the scenario's end"
         } else {
             ""
         };
+        let mut trouble = String::new();
+        if self.commands.unauthenticated > 0 {
+            trouble += &format!(
+                "\n{} command frames failed authentication (a wrong or missing tag)",
+                self.commands.unauthenticated
+            );
+        }
+        for e in [&self.failed, &self.log_error].into_iter().flatten() {
+            trouble += &format!("\n{e}");
+        }
         format!(
             "{} ({}), seed {}{stopped}\n\
              {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}{latency}\n\
              Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half\n\
              {settled}; second half within {:.2} m and {:.1}°{adam}\n\
-             trajectory sha256 {}",
+             trajectory sha256 {}{trouble}",
             self.scenario,
             self.clock,
             self.seed,
@@ -581,6 +602,7 @@ impl PlantRun {
         self.recorder.record(&self.plant.truth_row())?;
         let m = self.metrics.summary();
         let c = self.intake.counters;
+        let (hash, truth_error) = self.recorder.finish();
         Ok(Summary {
             scenario: self.scenario.name.clone(),
             clock: clock.into(),
@@ -591,7 +613,7 @@ impl PlantRun {
             commands_applied: c.applied,
             commands_rejected: c.rejected(),
             metrics: m,
-            trajectory_sha256: self.recorder.finish()?,
+            trajectory_sha256: hash,
             interrupted: false,
             commands: c,
             commands_clamped: c.clamped,
@@ -608,6 +630,8 @@ impl PlantRun {
                 let bits = (c.bytes_in + c.bytes_out) as f64 * 10.0;
                 bits / f64::from(a.bus.config().baud) / self.plant.time().max(1e-9)
             }),
+            log_error: truth_error.map(|e| format!("the truth log: {e}: it stops there")),
+            failed: None,
         })
     }
 }

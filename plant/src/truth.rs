@@ -175,10 +175,13 @@ impl TruthRow {
     }
 }
 
-/// Hashes every row and, optionally, writes it.
+/// Hashes every row and, optionally, writes it. A write that fails (a full disk) stops the
+/// file there and is kept ([`TruthRecorder::sink_error`]): the record and its hash go on, as
+/// the run does (a log is not the run).
 pub struct TruthRecorder {
     hasher: Sha256,
     sink: Option<Box<dyn Write + Send>>,
+    sink_error: Option<io::Error>,
     line: String,
     rows: u64,
 }
@@ -189,6 +192,7 @@ impl TruthRecorder {
         let mut r = Self {
             hasher: Sha256::new(),
             sink,
+            sink_error: None,
             line: String::with_capacity(1024),
             rows: 0,
         };
@@ -211,9 +215,22 @@ impl TruthRecorder {
         if let Some(s) = self.sink.as_mut() {
             self.line.clear();
             row.write_csv(&mut self.line);
-            s.write_all(self.line.as_bytes())?;
+            if let Err(e) = s.write_all(self.line.as_bytes()) {
+                self.stop_sink(e);
+            }
         }
         Ok(())
+    }
+
+    fn stop_sink(&mut self, e: io::Error) {
+        tracing::error!("the truth log: {e}: it stops here; the run goes on");
+        self.sink = None;
+        self.sink_error.get_or_insert(e);
+    }
+
+    /// The first write to the sink that failed, if one did (the file holds what came before).
+    pub fn sink_error(&self) -> Option<&io::Error> {
+        self.sink_error.as_ref()
     }
 
     /// Rows recorded so far (the header not counted).
@@ -221,17 +238,19 @@ impl TruthRecorder {
         self.rows
     }
 
-    /// Flushes the sink and returns the hex SHA-256 of everything recorded.
-    pub fn finish(mut self) -> io::Result<String> {
-        if let Some(s) = self.sink.as_mut() {
-            s.flush()?;
+    /// Flushes the sink; returns the hex SHA-256 of everything recorded and the first write
+    /// to the sink that failed, if one did.
+    pub fn finish(mut self) -> (String, Option<io::Error>) {
+        if let Some(Err(e)) = self.sink.as_mut().map(|s| s.flush()) {
+            self.stop_sink(e);
         }
-        Ok(self
+        let hash = self
             .hasher
             .finalize()
             .iter()
             .map(|b| format!("{b:02x}"))
-            .collect())
+            .collect();
+        (hash, self.sink_error)
     }
 }
 

@@ -197,7 +197,7 @@ fn run_hash(s: &Scenario, seconds: f64) -> String {
     let mut rec = TruthRecorder::new(None).unwrap();
     plant.advance_to(seconds, |r| rec.record(r).unwrap());
     rec.record(&plant.truth_row()).unwrap();
-    rec.finish().unwrap()
+    rec.finish().0
 }
 
 #[test]
@@ -227,7 +227,7 @@ fn truth_record_has_one_row_per_step_and_a_header() {
     plant.advance_to(2.0, |r| rec.record(r).unwrap());
     rec.record(&plant.truth_row()).unwrap();
     assert_eq!(rec.rows(), 41);
-    rec.finish().unwrap();
+    assert!(rec.finish().1.is_none());
     let text = String::from_utf8(buf.lock().unwrap().clone()).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), 42);

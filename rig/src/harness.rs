@@ -132,6 +132,9 @@ pub struct RigResult {
     pub estimator: &'static str,
     /// The controller's counters.
     pub controller: controller::Counters,
+    /// Why the MCAP log could not be written whole (the first write that failed, a full disk;
+    /// the run went on without it), if it could not.
+    pub mcap_error: Option<anyhow::Error>,
 }
 
 impl RigResult {
@@ -175,7 +178,11 @@ pub fn simulate_logged(
         keep_rows,
         mcap: mcap.map(Path::to_path_buf),
     };
-    InProcessRig::new(scenario, controller, noise, outputs)?.run_to_end()
+    let mut r = InProcessRig::new(scenario, controller, noise, outputs)?.run_to_end()?;
+    match r.mcap_error.take() {
+        Some(e) => Err(e),
+        None => Ok(r),
+    }
 }
 
 /// What an in-process run keeps besides its summary.
@@ -446,11 +453,10 @@ impl InProcessRig {
         Ok(())
     }
 
-    /// Ends the run where it is: closes the logs and gives the summaries.
+    /// Ends the run where it is: closes the logs and gives the summaries (an MCAP log that
+    /// could not be written is [`RigResult::mcap_error`], the summaries whole all the same).
     pub fn finish(self) -> Result<RigResult> {
-        if let Some(l) = self.logs {
-            l.finish()?;
-        }
+        let mcap_error = self.logs.and_then(|l| l.finish().err());
         let estimator = self.core.config().estimator.kind.name();
         let mut summary = self.run.finish("lockstep", self.wall_s)?;
         summary.peak_rss_mb = links::supervision::peak_rss_mb();
@@ -467,6 +473,7 @@ impl InProcessRig {
             bridge,
             estimator,
             controller: self.core.counters,
+            mcap_error,
         })
     }
 }

@@ -18,7 +18,7 @@ use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 
 use crate::harness::NoiseOptions;
-use crate::summary::RunSummary;
+use crate::summary::{RunFailed, RunSummary};
 
 /// How the controller gets its GPS in `hil run`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -162,18 +162,22 @@ impl Managed {
         }
     }
 
-    /// SIGTERM, then SIGKILL after a grace period.
-    async fn stop(&mut self) {
+    /// SIGTERM (and SIGCONT, so a stopped child acts on it), then SIGKILL after a grace
+    /// period; returns how it ended.
+    async fn stop(&mut self) -> Option<std::process::ExitStatus> {
         if let Some(pid) = self.child.id() {
-            let _ = std::process::Command::new("kill")
-                .args(["-TERM", &pid.to_string()])
-                .status();
+            for signal in ["-TERM", "-CONT"] {
+                let _ = std::process::Command::new("kill")
+                    .args([signal, &pid.to_string()])
+                    .status();
+            }
         }
-        if tokio::time::timeout(Duration::from_secs(3), self.child.wait())
-            .await
-            .is_err()
-        {
-            let _ = self.child.kill().await;
+        match tokio::time::timeout(Duration::from_secs(3), self.child.wait()).await {
+            Ok(s) => s.ok(),
+            Err(_) => {
+                let _ = self.child.kill().await;
+                self.child.wait().await.ok()
+            }
         }
     }
 }
@@ -493,7 +497,9 @@ pub fn plan(
         bridge.extend(args([&"--to", &sender(p.controller_in, p.bridge_out)]));
     }
 
-    let mut control = args([&"--config", &controller_file]);
+    // A jets line that does not drain has stopped the rig: the controller ends the run naming
+    // it (and its summary says what it dropped), which ends the others.
+    let mut control = args([&"--config", &controller_file, &"--stop-on-jets-stall"]);
     if jets_pty {
         control.push("--jets-pty".into());
     } else {
@@ -603,16 +609,26 @@ fn pty_of(ready: &HashMap<ChildKind, serde_json::Value>, input: &PtyInput) -> Re
     Ok(pty.to_string())
 }
 
+/// How a plan's children ended: the plant's summary if it wrote one, whether the run was
+/// interrupted, and what failed first, if anything did.
+struct Ended {
+    plant: Option<plant::Summary>,
+    interrupted: bool,
+    failure: Option<anyhow::Error>,
+}
+
 /// Starts a plan's children in order, waits for the plant (or a shutdown, or a child that
-/// dies), stops them all; returns the plant's summary and whether the run was interrupted.
+/// dies), stops them all. A child that ends non-zero after it was stopped fails the run too
+/// (a controller whose jets link did not drain or whose modules stopped answering, a log that
+/// filled its disk), unless the run was interrupted.
 async fn spawn(
     plan: &LaunchPlan,
     opts: &RunOptions,
     shutdown: impl std::future::Future<Output = ()>,
-) -> Result<(plant::Summary, bool)> {
+) -> Ended {
     let mut children: Vec<Managed> = vec![];
     let mut interrupted = false;
-    let result = async {
+    let result: Result<()> = async {
         let mut ready = HashMap::new();
         for c in &plan.children {
             let mut cmd = program(c.kind.name())?;
@@ -640,11 +656,13 @@ async fn spawn(
                     break plant.child.wait().await.context("waiting for the plant")?;
                 }
                 // A dead controller or bridge is a failed run, found within 0.2 s (in real
-                // time the plant would otherwise run on to its end with idle jets).
+                // time the plant would otherwise run on to its end with idle jets); the plant
+                // is stopped below, and its summary is the run as far as it went.
                 _ = tokio::time::sleep(Duration::from_millis(200)) => {
                     for c in others.iter_mut() {
                         if let Ok(Some(s)) = c.child.try_wait() {
-                            plant.stop().await;
+                            // Let the stderr reader catch the child's last words.
+                            tokio::time::sleep(Duration::from_millis(50)).await;
                             bail!("{} exited early ({s}): {}", c.name, c.tail_text());
                         }
                     }
@@ -657,18 +675,31 @@ async fn spawn(
             }
         }
         if !status.success() {
+            tokio::time::sleep(Duration::from_millis(50)).await;
             bail!(
                 "plant failed ({status}): {}",
                 children[plant_idx].tail_text()
             );
         }
-        read_json(&plan.plant_summary, "the plant's summary")
+        Ok(())
     }
     .await;
+    let mut failure = result.err();
     for c in children.iter_mut().rev() {
-        c.stop().await;
+        let status = c.stop().await;
+        if let Some(s) = status.filter(|s| !s.success())
+            && failure.is_none()
+            && !interrupted
+        {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            failure = Some(anyhow!("{} failed ({s}): {}", c.name, c.tail_text()));
+        }
     }
-    Ok((result?, interrupted))
+    Ended {
+        plant: read_json(&plan.plant_summary, "the plant's summary").ok(),
+        interrupted,
+        failure,
+    }
 }
 
 /// A JSON file a child wrote.
@@ -690,16 +721,26 @@ async fn run_once(
     for (p, text) in &plan.files {
         std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
     }
-    let (mut plant, interrupted) = spawn(&plan, opts, shutdown).await?;
-    plant.interrupted |= interrupted;
-    // Written by the bridge and the controller as they stop (SIGTERM in `spawn`).
-    let bridge = read_json(&plan.bridge_summary, "the bridge's summary")?;
-    let controller_counters = read_json(&plan.controller_summary, "the controller's summary")?;
-    if let (Some(out), Some(parts)) = (&opts.mcap, &plan.mcap_parts) {
-        record::mcap_log::merge(parts, out)
-            .with_context(|| format!("merging the processes' MCAP logs into {}", out.display()))?;
-    }
-    Ok(RunSummary {
+    let ended = spawn(&plan, opts, shutdown).await;
+    let Some(mut plant) = ended.plant else {
+        return Err(ended
+            .failure
+            .unwrap_or_else(|| anyhow!("the plant wrote no summary")));
+    };
+    plant.interrupted |= ended.interrupted;
+    // Written by the bridge and the controller as they stop (SIGTERM in `spawn`); a failed
+    // run's summary takes what there is.
+    let (bridge, controller_counters) = match &ended.failure {
+        None => (
+            read_json(&plan.bridge_summary, "the bridge's summary")?,
+            read_json(&plan.controller_summary, "the controller's summary")?,
+        ),
+        Some(_) => (
+            read_json(&plan.bridge_summary, "the bridge's summary").unwrap_or_default(),
+            read_json(&plan.controller_summary, "the controller's summary").unwrap_or_default(),
+        ),
+    };
+    let summary = RunSummary {
         mode: "processes".into(),
         // The plant sees only its own UDP link to the bridge; the rig's transport is the
         // controller's.
@@ -709,7 +750,21 @@ async fn run_once(
         estimator: controller.estimator.kind.name().into(),
         bridge,
         controller: controller_counters,
-    })
+    };
+    let mut failure = ended.failure;
+    if let (Some(out), Some(parts), None) = (&opts.mcap, &plan.mcap_parts, &failure) {
+        failure = record::mcap_log::merge(parts, out)
+            .with_context(|| format!("merging the processes' MCAP logs into {}", out.display()))
+            .err();
+    }
+    match failure {
+        None => Ok(summary),
+        Some(error) => Err(RunFailed {
+            summary: Box::new(summary),
+            error,
+        }
+        .into()),
+    }
 }
 
 #[cfg(test)]

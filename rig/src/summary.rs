@@ -31,6 +31,25 @@ pub struct RunSummary {
 
 pub use plant::metrics::significant3;
 
+/// A run that failed part-way (a child that stopped, a jets link that did not drain, an
+/// output that could not be written), with its summary as far as it went: the command prints
+/// the summary, then fails with the error.
+#[derive(Debug)]
+pub struct RunFailed {
+    /// The run's summary as far as it went.
+    pub summary: Box<RunSummary>,
+    /// What failed.
+    pub error: anyhow::Error,
+}
+
+impl std::fmt::Display for RunFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:#}", self.error)
+    }
+}
+
+impl std::error::Error for RunFailed {}
+
 /// The file name of a recording, not the build machine's path to it.
 fn source(path: &Option<String>) -> String {
     match path {

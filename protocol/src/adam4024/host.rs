@@ -36,6 +36,11 @@ pub struct Adam4024Host {
     /// written behind others goes out only then, so its reply's deadline counts from there.
     line_free_at_s: f64,
     framer: CrFramer,
+    /// Commands timed out since the last reply that matched one (`>`, `!` or `?`).
+    unanswered_in_a_row: u64,
+    /// When a module last answered (or, before any answer, when the first command went out):
+    /// what [`Adam4024Host::unanswered_for_s`] counts from.
+    answered_at_s: Option<f64>,
     /// What the host has counted since it was made.
     pub counters: HostCounters,
 }
@@ -52,8 +57,22 @@ impl Adam4024Host {
             waiting: VecDeque::new(),
             line_free_at_s: 0.0,
             framer: CrFramer::default(),
+            unanswered_in_a_row: 0,
+            answered_at_s: None,
             counters: HostCounters::default(),
         }
+    }
+
+    /// How long the modules have answered nothing while commands to them timed out, s; None
+    /// while the last command due an answer got one (or none was due yet). The controller
+    /// escalates on it (a dead module, a cut line, a wrong address or checksum setting).
+    pub fn unanswered_for_s(&self, now_s: f64) -> Option<f64> {
+        (self.unanswered_in_a_row > 0).then(|| now_s - self.answered_at_s.unwrap_or(now_s))
+    }
+
+    /// Commands timed out since the last one answered.
+    pub fn unanswered_in_a_row(&self) -> u64 {
+        self.unanswered_in_a_row
     }
 
     /// The channel table and line settings it writes by.
@@ -72,9 +91,11 @@ impl Adam4024Host {
         self.line_free_at_s = self.line_free_at_s.max(now_s) + (n + reply) as f64 * per_byte;
         let deadline = self.line_free_at_s + self.cfg.reply_timeout_s;
         self.counters.commands += 1;
+        self.answered_at_s.get_or_insert(now_s);
         if self.waiting.len() >= MAX_WAITING {
             self.waiting.pop_front();
             self.counters.timeouts += 1;
+            self.unanswered_in_a_row += 1;
         }
         self.waiting.push_back((text, deadline));
     }
@@ -108,9 +129,13 @@ impl Adam4024Host {
             };
             let text = String::from_utf8_lossy(text).into_owned();
             match (text.as_bytes().first(), self.waiting.pop_front()) {
-                (Some(b'>' | b'!'), Some(_)) => self.counters.acknowledged += 1,
+                (Some(b'>' | b'!'), Some(_)) => {
+                    self.counters.acknowledged += 1;
+                    self.answered(now_s);
+                }
                 (Some(b'?'), Some((cmd, _))) => {
                     self.counters.refused += 1;
+                    self.answered(now_s);
                     refused.push((cmd, text));
                 }
                 (_, w) => {
@@ -141,7 +166,14 @@ impl Adam4024Host {
             n += 1;
         }
         self.counters.timeouts += n;
+        self.unanswered_in_a_row += n;
         n
+    }
+
+    /// A module answered a command (a refusal is an answer too: the line and the module work).
+    fn answered(&mut self, now_s: f64) {
+        self.unanswered_in_a_row = 0;
+        self.answered_at_s = Some(now_s);
     }
 
     /// Commands still waiting for a reply.

@@ -43,6 +43,17 @@ pub use config::{
 };
 pub use host::{Adam4024Host, HostCounters};
 
+/// Why a frame key cannot go with the ADAM-4024 path (refused at start by the controller and
+/// the plant): the modules' ASCII commands are fixed by their firmware, `#AACn+dd.ddd` with at
+/// most a two-digit checksum, and a module answers nothing to anything else, so there is no
+/// field a MAC could travel in and nothing on the module that could check one. A keyed line to
+/// the modules needs a gateway that verifies frames and speaks ASCII on a bus of its own.
+pub const NO_ROOM_FOR_A_MAC: &str = "a frame key (auth_key_file, --auth-key-file) cannot \
+    authenticate the ADAM-4024 path: the modules' ASCII commands (#AACn+dd.ddd, at most a \
+    two-digit checksum) have no room for a MAC and the modules could not check one. Keep the \
+    RS-485 bus physically inside the platform and drop the key, or use jets_format = \"frame\" \
+    (HMAC-SHA-256 tagged) to a gateway that drives the modules";
+
 /// Longest line either side writes (`#AAECn+dd.dddHH` and the CR is 16); anything longer is
 /// garbage and is dropped at the CR.
 pub const MAX_LINE: usize = 32;

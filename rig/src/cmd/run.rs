@@ -7,6 +7,8 @@ use clap::{Args, FromArgMatches};
 use super::sim::{SimArgs, print_summary};
 use crate::launcher::{RunOptions, Scratch, Transport, run_processes};
 use crate::report::run_report;
+use crate::summary::RunFailed;
+use anyhow::Context;
 
 /// What `hil run` adds to `hil sim`'s options: how the processes are linked and paced.
 #[derive(Args, Debug, Clone)]
@@ -57,7 +59,6 @@ impl RunArgs {
 
 /// Reads a truth record (CSV) back, every `every`-th row (the report draws fixes, not steps).
 fn read_truth(path: &std::path::Path, every: usize) -> Result<Vec<plant::truth::TruthRow>> {
-    use anyhow::Context;
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut rows = vec![];
@@ -102,12 +103,23 @@ pub fn run(run: &RunArgs) -> Result<()> {
         .enable_all()
         .build()?;
     let cc = a.controller.config(&s)?;
-    let v = rt.block_on(run_processes(
+    let v = match rt.block_on(run_processes(
         &s,
         &cc,
         &opts,
         links::supervision::shutdown_signal(),
-    ))?;
+    )) {
+        Ok(v) => v,
+        Err(e) => {
+            // The run as far as it went, then why it failed.
+            if let Some(failed) = e.downcast_ref::<RunFailed>() {
+                print_summary(&failed.summary, a.output.json)?;
+            }
+            return Err(e);
+        }
+    };
+    // The summary before the report: a report that cannot be written must not lose it.
+    print_summary(&v, a.output.json)?;
     if let (Some(dir), Some(t)) = (&a.output.report, &truth) {
         let every = s.steps_per_fix() as usize;
         run_report(
@@ -115,9 +127,9 @@ pub fn run(run: &RunArgs) -> Result<()> {
             &v,
             &read_truth(t, every)?,
             (s.target.x_m, s.target.y_m),
-        )?;
+        )
+        .with_context(|| format!("--report {}: the run's summary is above", dir.display()))?;
     }
-    print_summary(&v, a.output.json)?;
     if v.plant.interrupted {
         // As a shell expects of a program stopped by Ctrl-C; the summary says so too.
         // (exit skips destructors: the scratch folder goes first.)

@@ -207,10 +207,25 @@ pub fn run(a: &SimArgs) -> Result<()> {
         keep_rows: a.output.report.is_some(),
         mcap: a.logs.mcap.clone(),
     };
-    let r = InProcessRig::new(&s, cc, &noise, outputs)?.run_to_end()?;
+    let mut r = InProcessRig::new(&s, cc, &noise, outputs)?.run_to_end()?;
     let v = r.run_summary();
-    if let Some(dir) = &a.output.report {
-        run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m))?;
+    // The summary first: an output that cannot be written must not lose it. Then each
+    // output's failure, the first one the error.
+    print_summary(&v, a.output.json)?;
+    let report = match &a.output.report {
+        Some(dir) => run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m))
+            .with_context(|| format!("--report {}: the run's summary is above", dir.display())),
+        None => Ok(()),
+    };
+    if let Some(e) = r.mcap_error.take() {
+        if let Err(report) = report {
+            tracing::error!("{report:#}");
+        }
+        return Err(e.context("--mcap: the run's summary is above"));
     }
-    print_summary(&v, a.output.json)
+    report?;
+    if let Some(e) = &v.plant.log_error {
+        anyhow::bail!("--truth-log: {e}: the run's summary is above");
+    }
+    Ok(())
 }
