@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use links::link::Role;
 use links::{Link, LinkAddress};
 use tokio::time::{Instant, sleep_until};
@@ -129,6 +129,18 @@ impl McapPart {
         self.error
             .get_or_insert_with(|| format!("--mcap: {e}: the log stops there"));
     }
+}
+
+/// A read of the command link: its length, or why the run ends (an error, or the link
+/// closed: a pty whose other side went away), said as an error; the summary is still written.
+fn command_bytes(r: std::io::Result<usize>, link: &Link) -> Result<usize, String> {
+    let e = match r {
+        Ok(0) => format!("the command link {} closed", link.name()),
+        Ok(n) => return Ok(n),
+        Err(e) => format!("reading {}: {e}", link.name()),
+    };
+    tracing::error!("{e}");
+    Err(e)
 }
 
 /// What a lockstep fix that got no answer says, beyond its link: frames that came in the
@@ -323,10 +335,13 @@ pub async fn run(
                                 resend_at += STARTUP_RESEND;
                             }
                             r = links.commands.recv(&mut buf) => {
-                                let n = r.with_context(|| format!("reading {}", links.commands.name()))?;
-                                if n == 0 {
-                                    bail!("the command link {} closed", links.commands.name());
-                                }
+                                let n = match command_bytes(r, &links.commands) {
+                                    Ok(n) => n,
+                                    Err(e) => {
+                                        failed = Some(e);
+                                        break 'outer;
+                                    }
+                                };
                                 run.on_commands(&buf[..n], links.commands.is_datagram());
                                 send_replies(&mut run, &mut links.commands, &mut intake.replies).await?;
                             }
@@ -388,10 +403,13 @@ pub async fn run(
                         mcap.write(|m| m.on_run_step(&run, &row));
                     }
                     r = links.commands.recv(&mut buf) => {
-                        let n = r.with_context(|| format!("reading {}", links.commands.name()))?;
-                        if n == 0 {
-                            bail!("the command link {} closed", links.commands.name());
-                        }
+                        let n = match command_bytes(r, &links.commands) {
+                            Ok(n) => n,
+                            Err(e) => {
+                                failed = Some(e);
+                                break 'outer;
+                            }
+                        };
                         match pacer.as_mut() {
                             Some(p) => p.write_lines(
                                 wall.elapsed().as_secs_f64(),

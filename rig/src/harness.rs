@@ -148,6 +148,7 @@ impl RigResult {
             estimator: self.estimator.into(),
             bridge: self.bridge.clone(),
             controller: self.controller,
+            cpu: None,
         }
     }
 }
@@ -214,7 +215,16 @@ impl Logs {
         }
     }
 
+    /// Closes both parts and merges them into the log's path; the controller's part is
+    /// removed whatever happens (a failed log leaves only its first part, as far as it went).
     fn finish(self) -> Result<()> {
+        let controller_part = self.path.with_extension("controller.mcap");
+        let r = self.merge();
+        let _ = std::fs::remove_file(&controller_part);
+        r
+    }
+
+    fn merge(self) -> Result<()> {
         if let Some(e) = self.error {
             return Err(e).context("writing the MCAP log");
         }
@@ -225,7 +235,6 @@ impl Logs {
         let merged = p.with_extension("merged.mcap");
         record::mcap_log::merge(&parts, &merged)?;
         std::fs::rename(&merged, p).with_context(|| format!("writing {}", p.display()))?;
-        let _ = std::fs::remove_file(&parts[1]);
         Ok(())
     }
 }

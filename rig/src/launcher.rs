@@ -138,16 +138,20 @@ impl Managed {
         Ok((m, info))
     }
 
-    /// The child's error for a report: from its "Error:" line (anyhow's), without a
-    /// backtrace; else its last lines.
+    /// The child's error for a report: from its last "error:" line (what
+    /// `links::supervision::exit_status` says; "Error:", anyhow's own), without a backtrace;
+    /// else its last lines.
     fn tail_text(&self) -> String {
         let t = self.tail.lock().unwrap_or_else(|e| e.into_inner());
         let lines: Vec<&String> = t.iter().collect();
-        match lines.iter().position(|l| l.starts_with("Error:")) {
+        match lines
+            .iter()
+            .rposition(|l| l.starts_with("Error:") || l.starts_with("error: "))
+        {
             Some(i) => lines[i..]
                 .iter()
                 .take_while(|l| !l.contains("backtrace"))
-                .map(|l| l.trim())
+                .map(|l| l.trim_start_matches("error: ").trim())
                 .filter(|l| !l.is_empty())
                 .collect::<Vec<_>>()
                 .join(" "),
@@ -210,10 +214,87 @@ pub struct RunOptions {
 /// CPU the hand-overs are plain context switches. The last CPU, because the first is where
 /// the kernel's and other work tends to run.
 pub fn lockstep_cpu() -> Option<usize> {
-    let set = nix::sched::sched_getaffinity(nix::unistd::Pid::from_raw(0)).ok()?;
+    allowed_cpus().first().copied()
+}
+
+/// The CPUs this process may run on, the last first (the order [`lockstep_cpu`] prefers).
+pub fn allowed_cpus() -> Vec<usize> {
+    let Ok(set) = nix::sched::sched_getaffinity(nix::unistd::Pid::from_raw(0)) else {
+        return vec![];
+    };
     (0..nix::sched::CpuSet::count())
         .rev()
-        .find(|&c| set.is_set(c).unwrap_or(false))
+        .filter(|&c| set.is_set(c).unwrap_or(false))
+        .collect()
+}
+
+/// A CPU for one lockstep run's children, held for as long as the value lives: other `hil
+/// run`s then pick another (ten runs at once on one CPU took 17.7 s each against 1.4 s alone).
+#[derive(Debug)]
+pub struct CpuLease {
+    /// The CPU.
+    pub cpu: usize,
+    /// The CPU's slot's lock file, locked (none: shared, every slot being held by other runs,
+    /// or chosen by the user). The kernel drops the lock when the file is closed, however the run
+    /// ends (`kill -9` too), so a lock never outlives its run.
+    _lock: Option<std::fs::File>,
+}
+
+impl CpuLease {
+    /// `cpu`, not held against other runs (`--cpu N`: the user's choice).
+    pub fn shared(cpu: usize) -> Self {
+        Self { cpu, _lock: None }
+    }
+
+    /// Whether this run holds the CPU against other runs.
+    pub fn is_held(&self) -> bool {
+        self._lock.is_some()
+    }
+}
+
+/// Lock files a CPU has, one per run pinned there: runs fill the CPUs round-robin (a slot on
+/// every CPU before a second slot on any), so ten runs on two CPUs are five and five. 16: past
+/// that many lockstep runs a CPU, the machine is far beyond what pinning is for.
+const SLOTS_PER_CPU: usize = 16;
+
+/// A CPU from `cpus` (in order of preference) for a run: the first slot no other run holds,
+/// slot 0 of every CPU before slot 1 of any, each a lock file `dp-hil-cpu-N-SLOT.lock` in `dir`
+/// locked with `flock` (never waited for). A run alone takes the first CPU, [`lockstep_cpu`]'s;
+/// a second at the same time the next. When every slot is held, or `dir` takes no file, the
+/// first CPU, shared (pinning changes a run's speed, never its result). None when `cpus` is
+/// empty.
+pub fn lease_cpu(dir: &Path, cpus: &[usize]) -> Option<CpuLease> {
+    let first = *cpus.first()?;
+    for slot in 0..SLOTS_PER_CPU {
+        for &cpu in cpus {
+            let path = dir.join(format!("dp-hil-cpu-{cpu}-{slot}.lock"));
+            let Ok(file) = std::fs::OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(&path)
+            else {
+                tracing::debug!("cannot open {}: CPU {first} shared", path.display());
+                return Some(CpuLease::shared(first));
+            };
+            if file.try_lock().is_ok() {
+                return Some(CpuLease {
+                    cpu,
+                    _lock: Some(file),
+                });
+            }
+        }
+    }
+    tracing::info!(
+        "every CPU hil may use has {SLOTS_PER_CPU} lockstep runs: CPU {first} shared (slower, \
+         the same result)"
+    );
+    Some(CpuLease::shared(first))
+}
+
+/// [`lease_cpu`] over the CPUs this process may use, in the temporary directory.
+pub fn lockstep_cpu_lease() -> Option<CpuLease> {
+    lease_cpu(&std::env::temp_dir(), &allowed_cpus())
 }
 
 /// Pins process `pid` (0: this one) to `cpu`; a failure (a CPU not allowed here) is logged,
@@ -750,6 +831,7 @@ async fn run_once(
         estimator: controller.estimator.kind.name().into(),
         bridge,
         controller: controller_counters,
+        cpu: opts.cpu,
     };
     let mut failure = ended.failure;
     if let (Some(out), Some(parts), None) = (&opts.mcap, &plan.mcap_parts, &failure) {

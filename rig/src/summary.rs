@@ -27,6 +27,9 @@ pub struct RunSummary {
     /// The controller's counters: what it took and refused, and why.
     #[serde(default)]
     pub controller: controller::Counters,
+    /// `hil run`: the CPU its three children were pinned to, if they were.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu: Option<usize>,
 }
 
 pub use plant::metrics::significant3;

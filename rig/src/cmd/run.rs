@@ -5,7 +5,7 @@ use anyhow::Result;
 use clap::{Args, FromArgMatches};
 
 use super::sim::{SimArgs, print_summary};
-use crate::launcher::{RunOptions, Scratch, Transport, run_processes};
+use crate::launcher::{CpuLease, RunOptions, Scratch, Transport, run_processes};
 use crate::report::run_report;
 use crate::summary::RunFailed;
 use anyhow::Context;
@@ -46,13 +46,14 @@ impl Default for RunArgs {
 }
 
 impl RunArgs {
-    /// The CPU the children are pinned to, if any.
-    pub fn cpu(&self) -> Option<usize> {
+    /// The CPU the children are pinned to, if any: `--cpu`, or in lockstep one no other `hil
+    /// run` holds (see [`crate::launcher::lease_cpu`]), held while the value lives.
+    pub fn cpu(&self) -> Option<CpuLease> {
         let realtime = self.clock == "realtime";
         match (self.cpu, self.no_pin, realtime) {
-            (Some(c), _, _) => Some(c),
+            (Some(c), _, _) => Some(CpuLease::shared(c)),
             (None, true, _) | (None, false, true) => None,
-            (None, false, false) => crate::launcher::lockstep_cpu(),
+            (None, false, false) => crate::launcher::lockstep_cpu_lease(),
         }
     }
 }
@@ -88,8 +89,9 @@ pub fn run(run: &RunArgs) -> Result<()> {
         (None, Some(_)) => Some(scratch.0.join("truth.csv")),
         (None, None) => None,
     };
+    let lease = run.cpu();
     let opts = RunOptions {
-        cpu: run.cpu(),
+        cpu: lease.as_ref().map(|l| l.cpu),
         transport: run.transport,
         realtime: run.clock == "realtime",
         noise,
@@ -109,7 +111,10 @@ pub fn run(run: &RunArgs) -> Result<()> {
         &opts,
         links::supervision::shutdown_signal(),
     )) {
-        Ok(v) => v,
+        Ok(v) => {
+            drop(lease);
+            v
+        }
         Err(e) => {
             // The run as far as it went, then why it failed.
             if let Some(failed) = e.downcast_ref::<RunFailed>() {
@@ -128,7 +133,12 @@ pub fn run(run: &RunArgs) -> Result<()> {
             &read_truth(t, every)?,
             (s.target.x_m, s.target.y_m),
         )
-        .with_context(|| format!("--report {}: the run's summary is above", dir.display()))?;
+        .with_context(|| {
+            format!(
+                "--report {}: not written whole (the run's summary is above)",
+                dir.display()
+            )
+        })?;
     }
     if v.plant.interrupted {
         // As a shell expects of a program stopped by Ctrl-C; the summary says so too.

@@ -213,19 +213,23 @@ pub fn run(a: &SimArgs) -> Result<()> {
     // output's failure, the first one the error.
     print_summary(&v, a.output.json)?;
     let report = match &a.output.report {
-        Some(dir) => run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m))
-            .with_context(|| format!("--report {}: the run's summary is above", dir.display())),
+        Some(dir) => run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m)).with_context(
+            || format!("--report {}: not written whole (the run's summary is above)", dir.display()),
+        ),
         None => Ok(()),
     };
-    if let Some(e) = r.mcap_error.take() {
+    if let (Some(e), Some(p)) = (r.mcap_error.take(), &a.logs.mcap) {
         if let Err(report) = report {
             tracing::error!("{report:#}");
         }
-        return Err(e.context("--mcap: the run's summary is above"));
+        return Err(e.context(format!(
+            "--mcap {}: not written whole (the run's summary is above)",
+            p.display()
+        )));
     }
     report?;
     if let Some(e) = &v.plant.log_error {
-        anyhow::bail!("--truth-log: {e}: the run's summary is above");
+        anyhow::bail!("--truth-log: {e} (the run's summary is above)");
     }
     Ok(())
 }
