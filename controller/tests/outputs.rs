@@ -156,3 +156,54 @@ fn a_jets_pty_nobody_reads_never_stops_control_nor_sigterm() {
     assert!(c["jets_write_stalls"].as_u64().unwrap() >= 1, "{c}");
     assert!(c["jets_writes_dropped"].as_u64().unwrap() > 19_000, "{c}");
 }
+
+#[test]
+fn with_stop_on_jets_stall_a_jets_pty_nobody_reads_ends_the_run_naming_it() {
+    use std::io::Write;
+    use std::process::Stdio;
+    use std::time::Duration;
+    let dir = std::env::temp_dir().join(format!("controller-stop-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (fifo, summary) = (dir.join("gps.fifo"), dir.join("summary.json"));
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    // What `hil run` gives its controller: the first write that misses its deadline ends the
+    // run (the writer stays open, so nothing else would).
+    let mut child = Command::new(BIN)
+        .args(["--position", &format!("file://{}?rate=0", fifo.display())])
+        .args(["--jets-pty", "--json", "--stop-on-jets-stall"])
+        .args(["--summary-file", summary.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut writer = std::fs::OpenOptions::new().write(true).open(&fifo).unwrap();
+    // The controller may stop reading before the last epoch: a broken pipe is its ending.
+    let _ = writer.write_all(log_of(20_000).as_bytes());
+    let took = wait_bounded(&mut child, Duration::from_secs(10));
+    drop(writer);
+    let out = child.wait_with_output().unwrap();
+    let written = std::fs::read_to_string(&summary).unwrap_or_default();
+    let _ = std::fs::remove_dir_all(&dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("the run stops (--stop-on-jets-stall)")
+            && err.contains("the jets link pty /dev/")
+            && err.contains("did not drain 1 time(s)"),
+        "{err}"
+    );
+    assert!(took < Duration::from_secs(5), "ended after {took:?}");
+    let c: serde_json::Value = serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim())
+        .unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
+    assert_eq!(c["jets_write_stalls"], 1, "{c}");
+    assert!(c["fixes"].as_u64().unwrap() > 100, "{c}");
+    // The supervisor's copy too.
+    let f: serde_json::Value = serde_json::from_str(&written).unwrap();
+    assert_eq!(f["jets_write_stalls"], 1, "{f}");
+}

@@ -201,6 +201,38 @@ fn run_hash(s: &Scenario, seconds: f64) -> String {
 }
 
 #[test]
+fn a_truth_log_that_fills_its_disk_stops_and_the_record_and_its_hash_go_on() {
+    // A sink that takes 10 000 bytes, then fails as a full disk does.
+    struct Full(usize);
+    impl std::io::Write for Full {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            if self.0 < b.len() {
+                return Err(std::io::Error::other("No space left on device"));
+            }
+            self.0 -= b.len();
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let s = scenario("duration_s = 10.0");
+    let record = |sink: Option<Box<dyn std::io::Write + Send>>| {
+        let mut plant = Plant::new(&s).unwrap();
+        let mut rec = TruthRecorder::new(sink).unwrap();
+        plant.advance_to(10.0, |r| rec.record(r).unwrap());
+        rec.record(&plant.truth_row()).unwrap();
+        assert_eq!(rec.rows(), 201, "every row recorded");
+        rec
+    };
+    let full = record(Some(Box::new(Full(10_000))));
+    assert!(full.sink_error().is_some());
+    let (hash, error) = full.finish();
+    assert!(error.unwrap().to_string().contains("No space left"));
+    assert_eq!(hash, record(None).finish().0, "the hash of the whole run");
+}
+
+#[test]
 fn determinism_same_seed_same_record_different_seed_different_record() {
     let a = scenario("disturbance_seed = 5");
     let b = scenario("disturbance_seed = 6");

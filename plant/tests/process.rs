@@ -731,3 +731,95 @@ fn in_real_time_the_modules_watchdog_idles_the_jets_when_the_host_goes_quiet() {
         "idle after the watchdog"
     );
 }
+
+/// The plant under `key_file`, answered by a controller stand-in whose frames are tagged
+/// under another key, with `extra` arguments; its output.
+fn run_under_other_key(name: &str, extra: &[&str]) -> Output {
+    use protocol::frame::FrameKey;
+    let dir = std::env::temp_dir().join(format!("plant-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let key_file = dir.join("jets.key");
+    std::fs::write(&key_file, b"a key of thirty-two bytes, 256 b").unwrap();
+    let other = FrameKey::from_file_bytes(b"not the key, but just as long!!!").unwrap();
+    let calm = scenario("calm-short");
+    let mut args = vec![
+        "--scenario",
+        &calm,
+        "--json",
+        "--auth-key-file",
+        key_file.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let out = run_plant(&args, move |_, ms| {
+        let mut v = vec![];
+        frame(ms, 2000.0, 0.0).encode_keyed_into(Some(&other), &mut v);
+        vec![v]
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+    out
+}
+
+#[test]
+fn keys_that_differ_are_named_as_such_in_lockstep_with_the_summary_as_far_as_it_went() {
+    let out = run_under_other_key("mismatch-lockstep", &["--lockstep-timeout", "0.5"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("no command answering the fix")
+            && err.contains("failed authentication: do the plant's and the controller's keys differ"),
+        "{err}"
+    );
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
+    assert!(s["commands"]["unauthenticated"].as_u64().unwrap() >= 1, "{s}");
+    assert_eq!(s["commands"]["applied"], 0, "{s}");
+    assert!(
+        s["failed"]
+            .as_str()
+            .is_some_and(|f| f.contains("keys differ")),
+        "{s}"
+    );
+}
+
+#[test]
+fn keys_that_differ_are_named_as_such_in_real_time_and_the_run_fails() {
+    let out = run_under_other_key(
+        "mismatch-realtime",
+        &["--clock", "realtime", "--duration", "3", "--command-timeout", "1"],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    // The watchdog's error, as it idles the jets, and the exit's.
+    assert!(
+        err.contains("no valid command for 1.0 s: jets to idle")
+            && err.contains("failed authentication: do the plant's and the controller's keys differ"),
+        "{err}"
+    );
+    assert!(
+        err.contains("failed authentication and none was applied"),
+        "{err}"
+    );
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
+    assert!(s["commands"]["unauthenticated"].as_u64().unwrap() >= 10, "{s}");
+    assert_eq!(s["commands"]["applied"], 0, "{s}");
+}
+
+#[test]
+fn a_frame_key_with_adam4024_commands_is_refused_at_start_saying_why() {
+    let dir = std::env::temp_dir().join(format!("plant-adam-key-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let key_file = dir.join("jets.key");
+    std::fs::write(&key_file, b"a key of thirty-two bytes, 256 b").unwrap();
+    let out = Command::new(BIN)
+        .args(["--scenario", &scenario("calm-short")])
+        .args(["--auth-key-file", key_file.to_str().unwrap()])
+        .args(["--commands-format", "adam4024"])
+        .args(["--gps", "udp://127.0.0.1:9", "--commands", "udp://127.0.0.1:0"])
+        .output()
+        .unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("no room for a MAC"), "{err}");
+}
