@@ -1063,6 +1063,31 @@ mod tests {
         }
     }
 
+    #[test]
+    fn concurrent_runs_fill_the_cpus_round_robin_and_a_lock_ends_with_its_lease() {
+        let dir = std::env::temp_dir().join(format!("hil-lease-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cpus = [3, 2];
+        let lease = || lease_cpu(&dir, &cpus).unwrap();
+        let a = lease();
+        let b = lease();
+        let c = lease();
+        assert_eq!((a.cpu, b.cpu, c.cpu), (3, 2, 3), "one a CPU before two on any");
+        assert!(a.is_held() && b.is_held() && c.is_held());
+        drop(a);
+        let d = lease();
+        assert_eq!(d.cpu, 3, "a finished run's slot is free again");
+        let rest: Vec<_> = std::iter::from_fn(|| Some(lease()))
+            .take_while(|l| l.is_held())
+            .collect();
+        assert_eq!(rest.len(), 2 * SLOTS_PER_CPU - 3);
+        let shared = lease();
+        assert_eq!((shared.cpu, shared.is_held()), (3, false), "all held: shared");
+        assert!(lease_cpu(&dir, &[]).is_none());
+        drop((b, c, d, rest));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     fn scenario_with_faults() -> hil_bridge::faults::FaultConfig {
         Scenario::load(&fixtures_dir().join("scenarios/faults-dropout.toml"))
             .unwrap()
