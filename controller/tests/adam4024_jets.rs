@@ -40,7 +40,8 @@ impl Bench {
         if self.k.is_multiple_of(2) {
             let t = 1000.0 + self.now_s;
             let bytes = epochs::epochs(t, 0.2, 1);
-            self.core.on_bytes(Input::Position, bytes.as_bytes(), self.now_s);
+            self.core
+                .on_bytes(Input::Position, bytes.as_bytes(), self.now_s);
         }
         self.k += 1;
         self.core.on_tick(self.now_s);
@@ -49,7 +50,8 @@ impl Bench {
         if answer && commands > 0 {
             self.answered_s = self.now_s + 0.01;
             let replies = ">\r".repeat(commands);
-            self.core.on_jets_replies(replies.as_bytes(), self.answered_s);
+            self.core
+                .on_jets_replies(replies.as_bytes(), self.answered_s);
         }
     }
 }
@@ -68,7 +70,11 @@ fn modules_that_stop_answering_enter_the_safe_state_once_and_control_resumes_whe
         b.tick(true);
     }
     assert_eq!(b.core.safe_state(), None);
-    assert!(b.core.counters.jets_acknowledged > 90, "{:?}", b.core.counters);
+    assert!(
+        b.core.counters.jets_acknowledged > 90,
+        "{:?}",
+        b.core.counters
+    );
     assert_eq!(b.core.counters.jets_timeouts, 0);
     // The modules go quiet.
     let quiet_from = b.now_s;
@@ -118,7 +124,10 @@ fn a_controller_whose_modules_never_answer_says_so_goes_safe_and_exits_non_zero(
     let out = Command::new(BIN)
         .args(["--position", &format!("file://{}?rate=0", log.display())])
         .args(["--jets-format", "adam4024", "--json"])
-        .args(["--jets", &format!("udp://{}", modules.local_addr().unwrap())])
+        .args([
+            "--jets",
+            &format!("udp://{}", modules.local_addr().unwrap()),
+        ])
         .output()
         .unwrap();
     let _ = std::fs::remove_dir_all(&dir);
@@ -148,7 +157,12 @@ fn a_frame_key_with_the_adam4024_path_is_refused_at_start_saying_why() {
     let out = Command::new(BIN)
         .args(["--config", config.to_str().unwrap()])
         .args(["--jets-format", "adam4024"])
-        .args(["--position", "udp://127.0.0.1:0", "--jets", "udp://127.0.0.1:9"])
+        .args([
+            "--position",
+            "udp://127.0.0.1:0",
+            "--jets",
+            "udp://127.0.0.1:9",
+        ])
         .output()
         .unwrap();
     let _ = std::fs::remove_dir_all(&dir);

@@ -766,12 +766,16 @@ fn keys_that_differ_are_named_as_such_in_lockstep_with_the_summary_as_far_as_it_
     assert!(!out.status.success(), "{err}");
     assert!(
         err.contains("no command answering the fix")
-            && err.contains("failed authentication: do the plant's and the controller's keys differ"),
+            && err
+                .contains("failed authentication: do the plant's and the controller's keys differ"),
         "{err}"
     );
-    let s: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
-    assert!(s["commands"]["unauthenticated"].as_u64().unwrap() >= 1, "{s}");
+    let s: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
+    assert!(
+        s["commands"]["unauthenticated"].as_u64().unwrap() >= 1,
+        "{s}"
+    );
     assert_eq!(s["commands"]["applied"], 0, "{s}");
     assert!(
         s["failed"]
@@ -785,23 +789,34 @@ fn keys_that_differ_are_named_as_such_in_lockstep_with_the_summary_as_far_as_it_
 fn keys_that_differ_are_named_as_such_in_real_time_and_the_run_fails() {
     let out = run_under_other_key(
         "mismatch-realtime",
-        &["--clock", "realtime", "--duration", "3", "--command-timeout", "1"],
+        &[
+            "--clock",
+            "realtime",
+            "--duration",
+            "3",
+            "--command-timeout",
+            "1",
+        ],
     );
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");
     // The watchdog's error, as it idles the jets, and the exit's.
     assert!(
         err.contains("no valid command for 1.0 s: jets to idle")
-            && err.contains("failed authentication: do the plant's and the controller's keys differ"),
+            && err
+                .contains("failed authentication: do the plant's and the controller's keys differ"),
         "{err}"
     );
     assert!(
         err.contains("failed authentication and none was applied"),
         "{err}"
     );
-    let s: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
-    assert!(s["commands"]["unauthenticated"].as_u64().unwrap() >= 10, "{s}");
+    let s: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
+    assert!(
+        s["commands"]["unauthenticated"].as_u64().unwrap() >= 10,
+        "{s}"
+    );
     assert_eq!(s["commands"]["applied"], 0, "{s}");
 }
 
@@ -815,7 +830,12 @@ fn a_frame_key_with_adam4024_commands_is_refused_at_start_saying_why() {
         .args(["--scenario", &scenario("calm-short")])
         .args(["--auth-key-file", key_file.to_str().unwrap()])
         .args(["--commands-format", "adam4024"])
-        .args(["--gps", "udp://127.0.0.1:9", "--commands", "udp://127.0.0.1:0"])
+        .args([
+            "--gps",
+            "udp://127.0.0.1:9",
+            "--commands",
+            "udp://127.0.0.1:0",
+        ])
         .output()
         .unwrap();
     let _ = std::fs::remove_dir_all(&dir);

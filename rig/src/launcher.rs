@@ -1072,7 +1072,11 @@ mod tests {
         let a = lease();
         let b = lease();
         let c = lease();
-        assert_eq!((a.cpu, b.cpu, c.cpu), (3, 2, 3), "one a CPU before two on any");
+        assert_eq!(
+            (a.cpu, b.cpu, c.cpu),
+            (3, 2, 3),
+            "one a CPU before two on any"
+        );
         assert!(a.is_held() && b.is_held() && c.is_held());
         drop(a);
         let d = lease();
@@ -1082,7 +1086,11 @@ mod tests {
             .collect();
         assert_eq!(rest.len(), 2 * SLOTS_PER_CPU - 3);
         let shared = lease();
-        assert_eq!((shared.cpu, shared.is_held()), (3, false), "all held: shared");
+        assert_eq!(
+            (shared.cpu, shared.is_held()),
+            (3, false),
+            "all held: shared"
+        );
         assert!(lease_cpu(&dir, &[]).is_none());
         drop((b, c, d, rest));
         let _ = std::fs::remove_dir_all(&dir);

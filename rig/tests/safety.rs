@@ -21,7 +21,11 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn calm_short() -> String {
-    concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/scenarios/calm-short.toml").into()
+    concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/scenarios/calm-short.toml"
+    )
+    .into()
 }
 
 /// The processes of the `hil` whose pid is `pid` (their command lines hold its scratch
@@ -109,8 +113,8 @@ fn a_plant_that_stops_reading_its_jets_line_stops_the_run_naming_the_line() {
     // 2 s to the safe state, ~15 s to fill the pty, 0.25 s for the write's deadline.
     assert!(took < Duration::from_secs(30), "stopped after {took:?}");
     // The run as far as it went.
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
+    let v: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("no summary ({e}): {err}"));
     assert!(v["fixes_sent"].as_u64().unwrap() >= 5, "{v}");
     assert_eq!(v["controller"]["jets_write_stalls"], 1, "{v}");
     assert!(left.is_empty(), "left behind: {left:?}");
@@ -136,7 +140,8 @@ fn summary_then_error(out: &Output, what: &str) -> serde_json::Value {
         last.starts_with("error: ") && last.contains(what),
         "{what}: {err}"
     );
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{what}: no summary ({e}): {err}"))
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{what}: no summary ({e}): {err}"))
 }
 
 #[test]
@@ -191,7 +196,10 @@ fn a_lockstep_run_takes_a_cpu_no_other_run_holds_and_shares_when_all_are() {
     let cpus = rig::launcher::allowed_cpus();
     let tmp = scratch("cpus");
     let alone = run_with_tmp(&tmp);
-    assert_eq!(alone["cpu"], cpus[0], "a run alone: the last CPU, as before");
+    assert_eq!(
+        alone["cpu"], cpus[0],
+        "a run alone: the last CPU, as before"
+    );
     // Another run holds the last CPU's first slot (as a concurrent `hil run` would).
     let held = rig::launcher::lease_cpu(&tmp, &cpus[..1]).unwrap();
     assert!(held.is_held());

@@ -213,9 +213,14 @@ pub fn run(a: &SimArgs) -> Result<()> {
     // output's failure, the first one the error.
     print_summary(&v, a.output.json)?;
     let report = match &a.output.report {
-        Some(dir) => run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m)).with_context(
-            || format!("--report {}: not written whole (the run's summary is above)", dir.display()),
-        ),
+        Some(dir) => {
+            run_report(dir, &v, &r.rows, (s.target.x_m, s.target.y_m)).with_context(|| {
+                format!(
+                    "--report {}: not written whole (the run's summary is above)",
+                    dir.display()
+                )
+            })
+        }
         None => Ok(()),
     };
     if let (Some(e), Some(p)) = (r.mcap_error.take(), &a.logs.mcap) {
