@@ -184,10 +184,13 @@ impl EstimatorConfig {
 }
 
 /// What a receiver may say before it is believed. Each refusal is counted and logged; a run of
-/// [`Plausibility::resync_after`] refusals of one kind in a row means the world, not the
-/// sentence, changed (the receiver's clock jumped, the platform really moved while fixes were
-/// away, the dual-antenna heading really is the other way): the next fix or heading is then
-/// taken and the estimator starts again from it, so no lie can lock the controller out.
+/// refusals of one kind that agree among themselves, at least [`Plausibility::resync_after`]
+/// of them over at least [`Plausibility::resync_after_s`] (on the receivers' clock, and
+/// arriving over half as long: see [`crate::reacceptance`]), means the world, not the sentence,
+/// changed (the receiver's clock jumped, the platform really moved while fixes were away, the
+/// dual-antenna heading really is the other way): the run's last fix or heading is then taken
+/// and the estimator starts again from it, so no lie can lock the controller out, and no burst
+/// of lies written in a moment can take it over.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Plausibility {
@@ -209,9 +212,17 @@ pub struct Plausibility {
     pub max_yaw_rate_dps: f64,
     /// Allowance for heading noise in that check, °: 10 σ of the 0.46 ° heading noise.
     pub heading_noise_margin_deg: f64,
-    /// Refusals of one kind in a row after which the next is taken as the new truth. 5: one
-    /// second of fixes at 5 Hz; a single lying sentence never reaches it.
+    /// Agreeing refusals of one kind in a row before they are taken as the new truth (with
+    /// `resync_after_s`). 5: one second of fixes at 5 Hz; a single lying sentence never
+    /// reaches it.
     pub resync_after: u32,
+    /// The receivers' time such a run must cover before it is believed, each report standing
+    /// for one fix interval, s; and it must have arrived over half as long. 1 s: five
+    /// intervals at 5 Hz (the count rules there, as before), ten at 10 Hz; longer than any
+    /// one interval of a 1 Hz receiver, so a burst written inside one interval, with whatever
+    /// times in it, is never believed. A real change costs this long of refused fixes (the
+    /// safe-state timeout, 2 s, is longer: the jets hold their last command meanwhile).
+    pub resync_after_s: f64,
 }
 
 impl Default for Plausibility {
@@ -223,6 +234,7 @@ impl Default for Plausibility {
             max_yaw_rate_dps: 5.0,
             heading_noise_margin_deg: 5.0,
             resync_after: 5,
+            resync_after_s: 1.0,
         }
     }
 }
@@ -542,6 +554,14 @@ impl ControllerConfig {
             return Err(ConfigError::Invalid(format!(
                 "plausibility.resync_after {} is not within 1..=1000",
                 pl.resync_after
+            )));
+        }
+        // Up to a minute: beyond it a real change (a clock jump, antennas swapped) would keep
+        // the platform in the safe state for longer than any outage the rig rides out.
+        if !(pl.resync_after_s.is_finite() && (0.0..=60.0).contains(&pl.resync_after_s)) {
+            return Err(ConfigError::Invalid(format!(
+                "plausibility.resync_after_s {} is not within 0..=60 s",
+                pl.resync_after_s
             )));
         }
         platform::Geometry::new(&self.model)

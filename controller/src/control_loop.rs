@@ -73,6 +73,15 @@ pub struct Counters {
     /// Times a run of such refusals was ended by believing the receiver again: the time base,
     /// the position or the heading re-anchored and the estimator restarted.
     pub resyncs: u64,
+    /// Position reports with a new time that arrived sooner than half a fix interval after
+    /// the last (at the pace believed fixes arrive): a receiver does not report faster than its
+    /// rate, a burst or a second writer does (see [`crate::reacceptance`]). Counted, not
+    /// refused: a stalled reader's backlog is early too.
+    pub early_reports: u64,
+    /// Episodes of two position streams on one input: runs of refusals that agree among
+    /// themselves, cut again and again by believed fixes (a second writer interleaved with the
+    /// receiver; see [`crate::reacceptance::Interleaving`]). Warned once an episode.
+    pub interleaved_streams: u64,
     /// Fix intervals longer than the gap (`gap_s`, or 2.5 measured fix intervals): the
     /// estimator reset.
     pub gaps: u64,

@@ -16,6 +16,9 @@ use crate::advice::{self, GARBLED_AFTER_BYTES, InputLinks};
 use crate::config::{ControllerConfig, PositionSentence};
 use crate::control_loop::{Counters, Input, SafeReason};
 use crate::fix_rate::{FixRate, IntervalChange, sampling_phase_deg};
+use crate::reacceptance::{
+    ArrivalPace, CandidateRun, EARLY_FRACTION, Interleaving, Judged, Report,
+};
 use crate::refusals::{Refusal, RefusalLog};
 
 /// How a believed fix stands to the ones before it: what the estimator is to make of it.
@@ -164,8 +167,14 @@ pub struct Intake {
     /// UTC time of day (that of the next timed sentence).
     heading: Option<HeadingSample>,
     refusals: RefusalLog,
-    /// Refusals in a row, per plausibility [`Check`].
-    runs: [u32; 3],
+    /// Agreeing refusals in a row, per plausibility [`Check`]: what may be believed instead.
+    runs: [CandidateRun; 3],
+    /// How fast believed fixes arrive per second of the receivers' clock.
+    pace: ArrivalPace,
+    /// Agreeing runs cut by believed fixes: a second position stream.
+    interleaving: Interleaving,
+    /// The last position report judged for its time: its unwrapped time, and its arrival.
+    last_report: Option<(f64, f64)>,
     /// Time of the last accepted fix: unwrapped UTC seconds, and UTC ms of day.
     last_fix: Option<(f64, u32)>,
     last_fix_mono_s: Option<f64>,
@@ -204,7 +213,10 @@ impl Intake {
             gpsd: [GpsdDecoder::new(), GpsdDecoder::new()],
             heading: None,
             refusals: RefusalLog::default(),
-            runs: [0; 3],
+            runs: Default::default(),
+            pace: ArrivalPace::default(),
+            interleaving: Interleaving::default(),
+            last_report: None,
             last_fix: None,
             last_fix_mono_s: None,
             started_s: None,
@@ -633,26 +645,69 @@ impl Intake {
         }
     }
 
-    /// One more refusal in a row by `check`. Returns whether the run has reached
-    /// `resync_after`: then the caller believes the receiver instead (counted, logged) and the
-    /// run starts again.
-    fn refused_in_a_row(&mut self, counters: &mut Counters, check: Check) -> bool {
+    /// One more refusal by `check`, `agrees` saying whether it agrees with the run's last
+    /// ([`CandidateRun::last`]). Returns whether the run is now believed
+    /// ([`crate::reacceptance`]): then the caller takes the report instead (counted, logged)
+    /// and the run starts again.
+    fn refused_in_a_row(
+        &mut self,
+        counters: &mut Counters,
+        check: Check,
+        report: Report,
+        agrees: bool,
+    ) -> bool {
+        let pl = &self.cfg.plausibility;
         let run = &mut self.runs[check as usize];
-        *run += 1;
-        if *run < self.cfg.plausibility.resync_after {
+        let verdict = run.refused(
+            report,
+            agrees,
+            pl.resync_after,
+            pl.resync_after_s,
+            self.fix_rate.interval_s(),
+            self.pace.pace(),
+        );
+        if verdict == Judged::Refused {
             return false;
         }
         tracing::warn!(
-            "{run} {check:?} refusals in a row: believing the receiver again, estimator restarted"
+            "{check:?} refusals agreeing among themselves for {} s or more (at least {}, \
+             arrived at the receivers' pace): believing the receiver again, estimator restarted",
+            pl.resync_after_s,
+            pl.resync_after
         );
-        *run = 0;
         counters.resyncs += 1;
         true
     }
 
-    /// `check` passed: its run of refusals is over.
-    fn passed(&mut self, check: Check) {
-        self.runs[check as usize] = 0;
+    /// `check` passed: its run of refusals is over. Returns how many agreeing refusals it had.
+    fn passed(&mut self, check: Check) -> u32 {
+        self.runs[check as usize].passed()
+    }
+
+    /// The last refused report of `check`'s run, if any.
+    fn candidate(&self, check: Check) -> Option<Report> {
+        self.runs[check as usize].last().copied()
+    }
+
+    /// A position report of (unwrapped) time `t` at `now_s`: counted as early when it comes
+    /// sooner after the last report of another time than half a fix interval at the pace
+    /// believed fixes arrive (see [`crate::reacceptance::EARLY_FRACTION`]).
+    fn note_early(&mut self, t: f64, now_s: f64, counters: &mut Counters) {
+        if let Some((rt, at)) = self.last_report
+            && t != rt
+            && self.fix_rate.is_measured()
+            && now_s - at < EARLY_FRACTION * self.fix_rate.interval_s() * self.pace.pace()
+        {
+            counters.early_reports += 1;
+            if counters.early_reports.is_power_of_two() {
+                tracing::info!(
+                    "{} position report(s) came sooner after the last than the receivers' rate \
+                     allows (a burst, a second writer, or a backlog read at once)",
+                    counters.early_reports
+                );
+            }
+        }
+        self.last_report = Some((t, now_s));
     }
 
     /// A true heading (degrees clockwise from north) received at `now_s`; `receiver_time`: the
@@ -673,7 +728,21 @@ impl Intake {
             let allowed = (pl.max_yaw_rate_dps * dt + pl.heading_noise_margin_deg).to_radians();
             let jump = wrap_pi(psi - prev.psi_unwrapped).abs();
             if jump > allowed {
-                if !self.refused_in_a_row(sink.counters(), Check::Heading) {
+                // A heading carries no time: each stands for one fix interval after the last.
+                let interval = self.fix_rate.interval_s();
+                let last = self.candidate(Check::Heading);
+                let agrees = last.is_some_and(|l| {
+                    let dt = (now_s - l.arrival_s).max(interval);
+                    let allowed =
+                        (pl.max_yaw_rate_dps * dt + pl.heading_noise_margin_deg).to_radians();
+                    wrap_pi(psi - l.value[0]).abs() <= allowed
+                });
+                let report = Report {
+                    value: [psi, 0.0],
+                    receiver_s: last.map_or(0.0, |l| l.receiver_s + interval),
+                    arrival_s: now_s,
+                };
+                if !self.refused_in_a_row(sink.counters(), Check::Heading, report, agrees) {
                     self.refuse(sink.counters(), Refusal::ImplausibleHeading, now_s, |cfg| {
                         format!(
                             "a heading {:.1}° from the last within {dt:.2} s (max_yaw_rate_dps = {})",
@@ -788,7 +857,10 @@ impl Intake {
         }
         // Judged before it is believed: the day clock takes the time in only once it is.
         let t = self.day_clock.peek(time_of_day_s);
+        self.note_early(t, now_s, sink.counters());
         let mut resync = false;
+        // The longest run of agreeing refusals this fix, if believed, ends.
+        let mut ended_run = 0;
         if let Some((prev, _)) = self.last_fix {
             // The shell's clock is monotonic; a caller's that is not cannot make a fix early.
             let wall = (now_s - self.last_fix_mono_s.unwrap_or(now_s)).max(0.0);
@@ -808,7 +880,19 @@ impl Intake {
             };
             match verdict {
                 Some(kind) => {
-                    if !self.refused_in_a_row(sink.counters(), Check::FixTime) {
+                    // Agreeing: later than the run's last, by no more than a fix may lead.
+                    let last = self.candidate(Check::FixTime);
+                    let agrees = last.is_some_and(|l| {
+                        t > l.value[0]
+                            && t - l.value[0] - (now_s - l.arrival_s).max(0.0)
+                                <= self.cfg.plausibility.max_fix_lead_s
+                    });
+                    let report = Report {
+                        value: [t, 0.0],
+                        receiver_s: t,
+                        arrival_s: now_s,
+                    };
+                    if !self.refused_in_a_row(sink.counters(), Check::FixTime, report, agrees) {
                         self.refuse(sink.counters(), kind, now_s, |cfg| {
                             format!(
                                 "a fix at {t:.2} s after one at {prev:.2} s, {wall:.2} s of wall \
@@ -820,7 +904,7 @@ impl Intake {
                     }
                     resync = true;
                 }
-                None => self.passed(Check::FixTime),
+                None => ended_run = ended_run.max(self.passed(Check::FixTime)),
             }
         }
         let Some(heading) = self.fresh_heading(time_of_day_s, now_s, sink) else {
@@ -855,7 +939,17 @@ impl Intake {
             let predicted = r.0.xy() + r.1.xy() * (t - prev);
             let miss = (measured.xy() - predicted).norm();
             if miss > self.cfg.plausibility.position_gate_m {
-                if !self.refused_in_a_row(sink.counters(), Check::Position) {
+                let last = self.candidate(Check::Position);
+                let gate = self.cfg.plausibility.position_gate_m;
+                let agrees = last.is_some_and(|l| {
+                    (measured.xy() - Vector2::new(l.value[0], l.value[1])).norm() <= gate
+                });
+                let report = Report {
+                    value: [measured.x, measured.y],
+                    receiver_s: t,
+                    arrival_s: now_s,
+                };
+                if !self.refused_in_a_row(sink.counters(), Check::Position, report, agrees) {
                     self.refuse(
                         sink.counters(),
                         Refusal::ImplausiblePosition,
@@ -872,13 +966,21 @@ impl Intake {
                 }
                 resync = true;
             } else {
-                self.passed(Check::Position);
+                ended_run = ended_run.max(self.passed(Check::Position));
             }
         }
         if resync {
             // Believed again at one check: a new start for both position checks.
             self.passed(Check::FixTime);
             self.passed(Check::Position);
+        } else if self.interleaving.interrupted(ended_run, t) {
+            sink.counters().interleaved_streams += 1;
+            tracing::warn!(
+                "two position streams on one input: runs of {ended_run} or so refused fixes \
+                 that agree among themselves keep coming between the believed ones (a second \
+                 writer on the link? a udp:// input takes one sender with ?from=IP:PORT); the \
+                 other stream is refused, the believed one steered by"
+            );
         }
         let t = self.day_clock.unwrap(time_of_day_s);
         let dt = self.last_fix.map(|(prev, _)| t - prev);
@@ -912,6 +1014,9 @@ impl Intake {
         } else {
             Start::Continuing
         };
+        if let (Some(d), Some(at)) = (dt, self.last_fix_mono_s) {
+            self.pace.observe(d, now_s - at);
+        }
         self.last_fix = Some((t, time_ms));
         self.last_fix_mono_s = Some(now_s);
         sink.counters().fixes += 1;

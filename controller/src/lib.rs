@@ -27,6 +27,7 @@ pub mod position_filter;
 #[cfg(feature = "shell")]
 pub mod process;
 pub mod qp_allocation;
+pub mod reacceptance;
 pub mod refusals;
 #[cfg(feature = "shell")]
 pub mod run_log;

@@ -36,6 +36,19 @@ pub struct FaultConfig {
     pub time_shift_at_s: f64,
     /// How long it lasts, s (0: no shift).
     pub time_shift_for_s: f64,
+    /// Lies, for testing re-acceptance (a second writer's attack): after every GGA within
+    /// these [start, end) windows of GPS time, `lie_burst_count` GGAs `lie_burst_m` off toward
+    /// `lie_burst_direction_deg`, dated `lie_burst_time_step_s` apart after it (as if they were
+    /// the receiver's next fixes), written at once.
+    pub lie_burst_windows: Vec<[f64; 2]>,
+    /// Lies in each burst.
+    pub lie_burst_count: u32,
+    /// How far off the lies put the antenna, m.
+    pub lie_burst_m: f64,
+    /// Toward where, degrees from east, counter-clockwise (in {I}).
+    pub lie_burst_direction_deg: f64,
+    /// How much later than the real fix each lie is dated than the one before, s.
+    pub lie_burst_time_step_s: f64,
     /// Probability that a datagram is sent twice.
     pub duplicate_probability: f64,
     /// Probability that a datagram is held back and sent after the next one.
@@ -61,6 +74,12 @@ impl Default for FaultConfig {
             time_shift_s: 0.0,
             time_shift_at_s: 0.0,
             time_shift_for_s: 0.0,
+            // The probe's attack: five GGAs 1 km off, dated as the next second of fixes.
+            lie_burst_windows: vec![],
+            lie_burst_count: 5,
+            lie_burst_m: 1000.0,
+            lie_burst_direction_deg: 0.0,
+            lie_burst_time_step_s: 0.2,
             duplicate_probability: 0.0,
             reorder_probability: 0.0,
             baud: None,
@@ -126,6 +145,18 @@ impl FaultConfig {
             ("jump_m", self.jump_m, 2e7),
             ("jump_for_s", self.jump_for_s, 1e6),
             ("time_shift_for_s", self.time_shift_for_s, 1e6),
+            ("lie_burst_m", self.lie_burst_m, 2e7),
+            // A burst of 100 GGAs is 8 kB, a datagram's worth; a step of an hour is a clock's lie.
+            ("lie_burst_count", f64::from(self.lie_burst_count), 100.0),
+            ("lie_burst_time_step_s", self.lie_burst_time_step_s, 3600.0),
+            ("jump_direction_deg", self.jump_direction_deg.abs(), 1e6),
+            (
+                "lie_burst_direction_deg",
+                self.lie_burst_direction_deg.abs(),
+                1e6,
+            ),
+            ("jump_at_s", self.jump_at_s.abs(), 1e6),
+            ("time_shift_at_s", self.time_shift_at_s.abs(), 1e6),
         ] {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
                 return Err(FaultConfigError::OutOfRange {
@@ -138,6 +169,7 @@ impl FaultConfig {
         for (name, windows) in [
             ("dropout_windows", &self.dropout_windows),
             ("heading_flip_windows", &self.heading_flip_windows),
+            ("lie_burst_windows", &self.lie_burst_windows),
         ] {
             if windows
                 .iter()

@@ -35,6 +35,42 @@ fn parse_time_field(sentence: &str) -> Option<f64> {
     }
 }
 
+/// Appends a GGA or RMC `line` (without CR/LF) with its position (`lat_deg`, `lon_deg`, the
+/// latitude at field `lat_field`) moved by `offset` and its time by `shift` s, CRLF-ended.
+/// None (nothing appended) when a field cannot be rewritten.
+fn position_line(
+    line: &[u8],
+    lat_deg: f64,
+    lon_deg: f64,
+    lat_field: usize,
+    offset: EastNorth,
+    shift: Option<f64>,
+    out: &mut Vec<u8>,
+) -> Option<()> {
+    let (nlat, nlon, _) =
+        LocalFrame::new(lat_deg, lon_deg, 0.0).to_geodetic(offset.east, offset.north, 0.0);
+    let fields = [format_lat(nlat), format_lon(nlon)];
+    let fields = [fields[0].as_str(), fields[1].as_str()];
+    let Some(shift) = shift else {
+        return rewrite_fields_into(line, lat_field, &fields, out);
+    };
+    let mut moved = Vec::with_capacity(line.len() + 8);
+    rewrite_fields_into(line, lat_field, &fields, &mut moved)?;
+    // The time of day is field 1 of GGA and RMC alike.
+    let body = moved.trim_ascii_end();
+    let tod = std::str::from_utf8(body)
+        .ok()
+        .and_then(parse_time_field)
+        .map(|x| x + shift);
+    match tod {
+        Some(tod) => rewrite_fields_into(body, 1, &[&format_time(TimeOfDay(tod))], out),
+        None => {
+            out.extend_from_slice(&moved);
+            Some(())
+        }
+    }
+}
+
 /// Deliberate lies (see `FaultConfig`): heading flips by 180° in windows of noise time, and
 /// GGA/RMC times shifted by `time_shift.0` s within [`.1`, `.1 + .2`).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -44,6 +80,23 @@ pub struct Lies {
     /// (shift, at, for), s: GGA/RMC times moved by `shift` while the noise time is within
     /// [at, at + for); None for no shift.
     pub time_shift: Option<(f64, f64, f64)>,
+    /// Bursts of lying GGAs written right after each real one (a second writer's attack).
+    pub bursts: Option<LieBursts>,
+}
+
+/// A burst of lying GGAs after every real GGA within the windows: `count` copies of it moved
+/// by `offset`, the k-th (from 1) dated `k × time_step_s` after it, as if they were the
+/// receiver's next fixes, and written at once (inside one fix interval).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LieBursts {
+    /// [start, end) windows of noise time, s.
+    pub windows: Vec<[f64; 2]>,
+    /// Lies after each real GGA.
+    pub count: u32,
+    /// Where the lies put the antenna, m east and north of the real (noisy) fix.
+    pub offset: EastNorth,
+    /// How much later than the real fix each lie says it is, s.
+    pub time_step_s: f64,
 }
 
 /// What the injector did to the lines it saw.
@@ -55,6 +108,9 @@ pub struct InjectorCounters {
     pub headings_rewritten: u64,
     /// Lines passed on as they came (other sentences, or ones that could not be rewritten).
     pub passed_unchanged: u64,
+    /// Lying GGAs written in bursts (`lie_burst_windows`).
+    #[serde(default)]
+    pub lies_written: u64,
 }
 
 /// What the injector adds, and where in the records it starts.
@@ -210,40 +266,26 @@ impl NoiseInjector {
                 lat_field,
             } => {
                 let o = self.position_offset(t);
-                let (nlat, nlon, _) =
-                    LocalFrame::new(lat_deg, lon_deg, 0.0).to_geodetic(o.east, o.north, 0.0);
-                let fields = [format_lat(nlat), format_lon(nlon)];
-                let fields = [fields[0].as_str(), fields[1].as_str()];
-                let shifted = self
+                let shift = self
                     .lies
                     .time_shift
-                    .filter(|&(_, at, dur)| t >= at && t < at + dur);
-                let done = match shifted {
-                    None => rewrite_fields_into(line, lat_field, &fields, out),
-                    Some((shift, _, _)) => {
-                        let mut moved = Vec::with_capacity(line.len() + 8);
-                        rewrite_fields_into(line, lat_field, &fields, &mut moved).and_then(|()| {
-                            // The time of day is field 1 of GGA and RMC alike.
-                            let body = moved.trim_ascii_end();
-                            let tod = std::str::from_utf8(body)
-                                .ok()
-                                .and_then(parse_time_field)
-                                .map(|x| x + shift);
-                            match tod {
-                                Some(tod) => rewrite_fields_into(
-                                    body,
-                                    1,
-                                    &[&format_time(TimeOfDay(tod))],
-                                    out,
-                                ),
-                                None => {
-                                    out.extend_from_slice(&moved);
-                                    Some(())
-                                }
-                            }
-                        })
+                    .filter(|&(_, at, dur)| t >= at && t < at + dur)
+                    .map(|(shift, _, _)| shift);
+                let done = position_line(line, lat_deg, lon_deg, lat_field, o, shift, out);
+                if let Some(b) = self.lies.bursts.as_ref()
+                    && lat_field == 2
+                    && done.is_some()
+                    && b.windows.iter().any(|w| t >= w[0] && t < w[1])
+                {
+                    for k in 1..=b.count {
+                        let step = f64::from(k) * b.time_step_s + shift.unwrap_or(0.0);
+                        let lie = o + b.offset;
+                        if position_line(line, lat_deg, lon_deg, 2, lie, Some(step), out).is_some()
+                        {
+                            self.counters.lies_written += 1;
+                        }
                     }
-                };
+                }
                 self.counters.positions_rewritten += u64::from(done.is_some());
                 done
             }

@@ -164,6 +164,18 @@ pub fn build_injector(
             faults.time_shift_at_s,
             faults.time_shift_for_s,
         )),
+        bursts: (!faults.lie_burst_windows.is_empty() && faults.lie_burst_count > 0).then(|| {
+            let (s, c) = faults.lie_burst_direction_deg.to_radians().sin_cos();
+            crate::noise_injector::LieBursts {
+                windows: faults.lie_burst_windows.clone(),
+                count: faults.lie_burst_count,
+                offset: EastNorth {
+                    east: faults.lie_burst_m * c,
+                    north: faults.lie_burst_m * s,
+                },
+                time_step_s: faults.lie_burst_time_step_s,
+            }
+        }),
     });
     Ok((injector, summary))
 }

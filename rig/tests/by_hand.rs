@@ -49,20 +49,21 @@ fn spawn(args: &[String]) -> Background {
 fn the_readmes_by_hand_block_succeeds_twenty_times_in_twenty_whatever_starts_first() {
     let mut hashes = std::collections::BTreeSet::new();
     for attempt in 0..20 {
-        let [gps, bridged, jets] = free_udp_ports::<3>();
+        // As the README: each receiving port hears only its peer, sending from a bound port.
+        let [gps, bridged, jets, bridge_out, jets_out] = free_udp_ports::<5>();
         let controller = [
             "controller".to_string(),
             "--position".into(),
-            format!("udp://127.0.0.1:{bridged}"),
+            format!("udp://127.0.0.1:{bridged}?from=127.0.0.1:{bridge_out}"),
             "--jets".into(),
-            format!("udp://127.0.0.1:{jets}"),
+            format!("udp://127.0.0.1:{jets}?bind=127.0.0.1:{jets_out}"),
         ];
         let bridge = [
             "hil-bridge".to_string(),
             "--from".into(),
             format!("udp://127.0.0.1:{gps}"),
             "--to".into(),
-            format!("udp://127.0.0.1:{bridged}"),
+            format!("udp://127.0.0.1:{bridged}?bind=127.0.0.1:{bridge_out}"),
             "--noise".into(),
             fixture("gps-noise/gpsd_ublox-zed-f9p_hpg1.11.log"),
             "--seed".into(),
@@ -77,7 +78,7 @@ fn the_readmes_by_hand_block_succeeds_twenty_times_in_twenty_whatever_starts_fir
             "--gps".into(),
             format!("udp://127.0.0.1:{gps}"),
             "--commands".into(),
-            format!("udp://127.0.0.1:{jets}"),
+            format!("udp://127.0.0.1:{jets}?from=127.0.0.1:{jets_out}"),
             "--json".into(),
         ];
         // Every other try the plant goes first and its first fix surely finds nobody; the

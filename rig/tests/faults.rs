@@ -64,6 +64,16 @@ fn one_lie_changes_nothing_that_matters_and_is_refused_by_its_check() {
             "heading_flip_windows = [[300.0, 300.1]]\n",
             "implausible_heading",
         ),
+        (
+            "five GGAs 1 km off, dated as the next second of fixes, once",
+            "lie_burst_windows = [[300.0, 300.1]]\n",
+            "implausible_position",
+        ),
+        (
+            "five GGAs 1 km off after every fix, the whole run (a second writer's bursts)",
+            "lie_burst_windows = [[0.0, 1.0e6]]\n",
+            "interleaved_streams",
+        ),
     ] {
         let v = sim(toml, "600");
         let (e, m) = (f(&v, "energy_avg_kj"), f(&v, "max_pos_error_second_half_m"));
@@ -130,4 +140,50 @@ fn an_outage_is_ridden_out_in_the_safe_state_and_line_noise_is_refused() {
         (f(&v, "max_pos_error_second_half_m") - f(&base, "max_pos_error_second_half_m")).abs()
             < 1.0
     );
+}
+
+#[test]
+fn bursts_of_lies_through_the_three_processes_change_nothing() {
+    // Five GGAs 1 km off after every fix, through the bridge of `hil run` (lockstep, over UDP
+    // and over the pty): the trajectory is the clean run's, bit for bit; every lie refused.
+    let run = |transport: &str, faults: Option<&str>| {
+        let mut cmd = Command::new(HIL);
+        cmd.args([
+            "run",
+            "--json",
+            "--duration",
+            "300",
+            "--transport",
+            transport,
+        ]);
+        let path = std::env::temp_dir().join(format!("bursts-{}.toml", std::process::id()));
+        if let Some(f) = faults {
+            std::fs::write(&path, f).unwrap();
+            cmd.arg("--faults").arg(&path);
+        }
+        let out = cmd.output().unwrap();
+        let _ = std::fs::remove_file(&path);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    for transport in ["udp", "serial"] {
+        let clean = run(transport, None);
+        let v = run(transport, Some("lie_burst_windows = [[0.0, 1.0e6]]\n"));
+        let c = &v["controller"];
+        assert_eq!(
+            v["trajectory_sha256"], clean["trajectory_sha256"],
+            "{transport}: {c}"
+        );
+        assert_eq!(c["resyncs"], 0, "{transport}: {c}");
+        assert_eq!(c["fixes"], clean["controller"]["fixes"], "{transport}: {c}");
+        assert!(
+            c["implausible_position"].as_u64().unwrap() >= 5 * 1400,
+            "{transport}: {c}"
+        );
+        assert_eq!(c["interleaved_streams"], 1, "{transport}: {c}");
+    }
 }
