@@ -126,6 +126,19 @@ fn timed_fix(
     Some((t.0, t.millis(), lat, lon))
 }
 
+/// A signed span of time for a person: seconds, hours, or days.
+fn human_seconds(d: f64) -> String {
+    let sign = if d < 0.0 { "-" } else { "+" };
+    let a = d.abs();
+    if a < 3600.0 {
+        format!("{sign}{a:.1} s")
+    } else if a < 172_800.0 {
+        format!("{sign}{:.1} h", a / 3600.0)
+    } else {
+        format!("{sign}{:.0} days", a / 86_400.0)
+    }
+}
+
 /// A sentence for a log line: printable, and short.
 fn quoted(line: &[u8]) -> String {
     let text: String = String::from_utf8_lossy(&line[..line.len().min(100)])
@@ -178,6 +191,8 @@ pub struct Intake {
     /// Time of the last accepted fix: unwrapped UTC seconds, and UTC ms of day.
     last_fix: Option<(f64, u32)>,
     last_fix_mono_s: Option<f64>,
+    /// The last accepted fix that had a date (RMC, gpsd's TPV): Unix seconds.
+    last_fix_dated_s: Option<f64>,
     /// The first monotonic time seen: the watchdog's reference before any fix.
     started_s: Option<f64>,
     day_clock: DayClock,
@@ -219,6 +234,7 @@ impl Intake {
             last_report: None,
             last_fix: None,
             last_fix_mono_s: None,
+            last_fix_dated_s: None,
             started_s: None,
             day_clock: DayClock::default(),
             estimate: None,
@@ -395,11 +411,11 @@ impl Intake {
                 self.note_receiver_time(Some(protocol::nmea::TimeOfDay(f.time_of_day_s)));
                 let fix = (f.time_of_day_s, f.time_ms, f.lat_deg, f.lon_deg);
                 let what = || String::from("gpsd's TPV");
-                self.on_position(true, f.quality, Some(fix), now_s, what, sink);
+                self.on_position(true, f.quality, Some(fix), f.date, now_s, what, sink);
             }
             Ok(GpsdReport::NoFix) if input == Input::Position => {
                 let what = || String::from("gpsd's TPV (mode < 2)");
-                self.on_position(false, 0, None, now_s, what, sink)
+                self.on_position(false, 0, None, None, now_s, what, sink)
             }
             Ok(_) => sink.counters().other_sentences += 1,
         }
@@ -521,7 +537,7 @@ impl Intake {
             {
                 let fix = timed_fix(gga.time, gga.lat_deg, gga.lon_deg);
                 let what = || format!("GGA {}", quoted(line));
-                self.on_position(gga.has_fix(), gga.quality, fix, now_s, what, sink)
+                self.on_position(gga.has_fix(), gga.quality, fix, None, now_s, what, sink)
             }
             Ok(Sentence::Rmc { rmc, .. })
                 if !relayed
@@ -537,7 +553,7 @@ impl Intake {
                         quoted(line)
                     )
                 };
-                self.on_position(rmc.valid, rmc.quality(), fix, now_s, what, sink)
+                self.on_position(rmc.valid, rmc.quality(), fix, rmc.date, now_s, what, sink)
             }
             Ok(_) => sink.counters().other_sentences += 1,
         }
@@ -573,13 +589,16 @@ impl Intake {
     }
 
     /// A position report from any source (GGA, RMC, gpsd's TPV), judged one way: no fix, a
-    /// fix of a quality not steered by, or a fix (time of day, its ms, lat, lon) for
-    /// [`Self::on_fix`]. `what` names the report in the first warning of each kind.
+    /// fix of a quality not steered by, or a fix (time of day, its ms, lat, lon; its date,
+    /// when the report gives one) for [`Self::on_fix`]. `what` names the report in the first
+    /// warning of each kind.
+    #[allow(clippy::too_many_arguments)]
     fn on_position(
         &mut self,
         has_fix: bool,
         quality: u8,
         fix: Option<(f64, u32, f64, f64)>,
+        date: Option<protocol::nmea::Date>,
         now_s: f64,
         what: impl FnOnce() -> String,
         sink: &mut dyn MeasurementSink,
@@ -597,7 +616,10 @@ impl Intake {
                     )
                 })
             }
-            Some((tod, ms, lat, lon)) => self.on_fix(tod, ms, lat, lon, now_s, sink),
+            Some((tod, ms, lat, lon)) => {
+                let dated = date.map(|d| d.unix_days() as f64 * 86_400.0 + tod);
+                self.on_fix(tod, ms, lat, lon, dated, now_s, sink)
+            }
             None => self.refuse(sink.counters(), Refusal::NoFix, now_s, |_| {
                 format!("the receiver reports no fix: {}", what())
             }),
@@ -826,12 +848,16 @@ impl Intake {
         (now_s - h.mono_s).max(by_receiver)
     }
 
+    /// A fix at `time_of_day_s` (UTC; `dated_s`: the same as Unix seconds, when the report
+    /// has a date: RMC, gpsd's TPV), judged by the plausibility checks and believed or refused.
+    #[allow(clippy::too_many_arguments)]
     fn on_fix(
         &mut self,
         time_of_day_s: f64,
         time_ms: u32,
         lat: f64,
         lon: f64,
+        dated_s: Option<f64>,
         now_s: f64,
         sink: &mut dyn MeasurementSink,
     ) {
@@ -865,15 +891,20 @@ impl Intake {
             // The shell's clock is monotonic; a caller's that is not cannot make a fix early.
             let wall = (now_s - self.last_fix_mono_s.unwrap_or(now_s)).max(0.0);
             let lead = t - prev - wall;
+            // A date is judged as the time of day is: a GPS week rollover (1024 weeks back, the
+            // time of day right) or a date a day ahead is an old or a future fix.
+            let by_date = dated_s.zip(self.last_fix_dated_s).map(|(a, b)| a - b);
             let verdict = if t == prev {
                 // A repeat is never a new time base (a frozen receiver must time out).
                 self.refuse(sink.counters(), Refusal::DuplicateOrOldFix, now_s, |_| {
                     format!("a second fix at {time_of_day_s:.2} s of day")
                 });
                 return;
-            } else if t < prev {
+            } else if t < prev || by_date.is_some_and(|d| d <= 0.0) {
                 Some(Refusal::DuplicateOrOldFix)
-            } else if lead > self.cfg.plausibility.max_fix_lead_s {
+            } else if lead > self.cfg.plausibility.max_fix_lead_s
+                || by_date.is_some_and(|d| d - wall > self.cfg.plausibility.max_fix_lead_s)
+            {
                 Some(Refusal::FutureFix)
             } else {
                 None
@@ -893,12 +924,20 @@ impl Intake {
                         arrival_s: now_s,
                     };
                     if !self.refused_in_a_row(sink.counters(), Check::FixTime, report, agrees) {
-                        self.refuse(sink.counters(), kind, now_s, |cfg| {
-                            format!(
+                        self.refuse(sink.counters(), kind, now_s, |cfg| match by_date {
+                            Some(d) if d <= 0.0 || d - wall > cfg.plausibility.max_fix_lead_s => {
+                                format!(
+                                    "a fix dated {} after the last, by its date, {wall:.2} s of \
+                                     wall clock later (max_fix_lead_s = {})",
+                                    human_seconds(d),
+                                    cfg.plausibility.max_fix_lead_s
+                                )
+                            }
+                            _ => format!(
                                 "a fix at {t:.2} s after one at {prev:.2} s, {wall:.2} s of wall \
                                  clock later (max_fix_lead_s = {})",
                                 cfg.plausibility.max_fix_lead_s
-                            )
+                            ),
                         });
                         return;
                     }
@@ -1019,6 +1058,9 @@ impl Intake {
         }
         self.last_fix = Some((t, time_ms));
         self.last_fix_mono_s = Some(now_s);
+        if dated_s.is_some() {
+            self.last_fix_dated_s = dated_s;
+        }
         sink.counters().fixes += 1;
         let fix = Measurement {
             time_of_day_s,

@@ -583,3 +583,75 @@ fn events_not_drained_are_held_up_to_max_events_and_counted_past_it() {
     assert_eq!(events.len(), 1);
     assert_eq!(core.counters.headings, n as u64 + 1);
 }
+
+/// gpsd's ATT then TPV for time of day `t` on `date` (YYYY-MM-DD), at (1, 1) m.
+fn gpsd_epoch(core: &mut ControlLoop, date: &str, t: f64, now: f64) -> usize {
+    let site = ControllerConfig::default().site;
+    let (lat, lon, _) = LocalFrame::new(site.lat_deg, site.lon_deg, 0.0).to_geodetic(1.0, 1.0, 0.0);
+    let (h, m, s) = ((t / 3600.0) as u32, ((t % 3600.0) / 60.0) as u32, t % 60.0);
+    let read = format!(
+        "{{\"class\":\"ATT\",\"device\":\"/dev/ttyS0\",\"heading\":90.0,\"mag_st\":\"T\"}}\n\
+         {{\"class\":\"TPV\",\"device\":\"/dev/ttyS0\",\"mode\":3,\
+         \"time\":\"{date}T{h:02}:{m:02}:{s:06.3}Z\",\"lat\":{lat:.9},\"lon\":{lon:.9}}}\n"
+    );
+    core.on_gpsd_bytes(Input::Position, read.as_bytes(), now);
+    frames(core).len()
+}
+
+#[test]
+fn a_date_is_judged_as_the_time_of_day_is() {
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    let mut now = 0.0;
+    let mut step = |core: &mut ControlLoop, date: &str, t: f64| {
+        now += 0.2;
+        gpsd_epoch(core, date, t, now)
+    };
+    for k in 0..10 {
+        assert_eq!(
+            step(&mut core, "2026-06-01", 43_200.0 + 0.2 * f64::from(k)),
+            1
+        );
+    }
+    // The time of day goes on, the date is a GPS week rollover (1024 weeks back), once: old.
+    assert_eq!(step(&mut core, "2006-10-16", 43_202.0), 0);
+    assert_eq!(core.counters.duplicate_or_old_fix, 1, "{:?}", core.counters);
+    // A day ahead, the time of day right: a future fix.
+    assert_eq!(step(&mut core, "2026-06-02", 43_202.2), 0);
+    assert_eq!(core.counters.future_fix, 1, "{:?}", core.counters);
+    // The real receiver goes on, believed, and across midnight its date turns with the time.
+    assert_eq!(step(&mut core, "2026-06-01", 43_202.4), 1);
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    let mut now = 0.0;
+    let answered: Vec<usize> = (0..10)
+        .map(|k| {
+            now += 0.2;
+            let t = 86_399.2 + 0.2 * f64::from(k);
+            let (date, t) = if t >= 86_400.0 {
+                ("2026-06-02", t - 86_400.0)
+            } else {
+                ("2026-06-01", t)
+            };
+            gpsd_epoch(&mut core, date, t, now)
+        })
+        .collect();
+    assert_eq!(answered, [1; 10], "{:?}", core.counters);
+    // A receiver whose date really was wrong (a cold start's 1980) is believed once its new
+    // date has held for a second of agreeing fixes, as a clock jump is.
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    let mut now = 0.0;
+    for k in 0..5 {
+        now += 0.2;
+        assert_eq!(
+            gpsd_epoch(&mut core, "1980-01-06", 43_200.0 + 0.2 * f64::from(k), now),
+            1
+        );
+    }
+    let answered: Vec<usize> = (5..12)
+        .map(|k| {
+            now += 0.2;
+            gpsd_epoch(&mut core, "2026-06-01", 43_200.0 + 0.2 * f64::from(k), now)
+        })
+        .collect();
+    assert_eq!(answered, [0, 0, 0, 0, 1, 1, 1], "{:?}", core.counters);
+    assert_eq!((core.counters.future_fix, core.counters.resyncs), (4, 1));
+}
