@@ -634,7 +634,9 @@ impl MeasurementSink for Answer<'_> {
         if st.jets_lost {
             // No command is known to reach the jets: the estimate follows the fixes (fed the
             // idle the ticks write), the law waits (its integral would wind up against jets
-            // that do not move).
+            // that do not move). A fix ends the intake's own reason for the safe state, not
+            // this one (whose idles the ticks then write).
+            st.safe = None;
             return st.estimator.update(fix.t_s, &fix.measured);
         }
         if st.safe.take().is_some() {

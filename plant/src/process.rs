@@ -316,130 +316,141 @@ pub async fn run(
     tracing::info!(scenario = %scenario.name, clock = opts.clock.name(), gps = links.gps.name(), commands = links.commands.name(), "plant running");
     // Lockstep: the epoch awaiting its answer, and whether any fix has been answered yet.
     let (mut pending, mut answered_once): (Option<Epoch>, bool) = (None, false);
-    'outer: while !run.done() {
-        match opts.clock {
-            Clock::Lockstep => match run.next() {
-                Next::Done => break,
-                Next::Publish => pending = Some(publish(&mut run, &mut links, &mut mcap).await?),
-                Next::AwaitCommand { .. } => {
-                    let deadline = Instant::now() + opts.lockstep_timeout;
-                    let unauthenticated = run.command_counters().unauthenticated;
-                    let mut resend_at = Instant::now() + STARTUP_RESEND;
-                    while run.next() != Next::Step {
-                        tokio::select! {
-                            _ = sleep_until(resend_at), if !answered_once && opts.unanswered == Unanswered::Fail => {
-                                if let Some(e) = pending.as_ref() {
-                                    tracing::info!("no answer yet to the fix at t = {:.1} s: sending it again (are the bridge and the controller up?)", run.time());
-                                    send_epoch(&mut links, e).await?;
+    // Whatever ends the run, its summary is written: an error (a link that fails, a write
+    // that cannot go out) ends it as `failed` would.
+    let ran: Result<()> = async {
+        'outer: while !run.done() {
+            match opts.clock {
+                Clock::Lockstep => match run.next() {
+                    Next::Done => break,
+                    Next::Publish => pending = Some(publish(&mut run, &mut links, &mut mcap).await?),
+                    Next::AwaitCommand { .. } => {
+                        let deadline = Instant::now() + opts.lockstep_timeout;
+                        let unauthenticated = run.command_counters().unauthenticated;
+                        let mut resend_at = Instant::now() + STARTUP_RESEND;
+                        while run.next() != Next::Step {
+                            tokio::select! {
+                                _ = sleep_until(resend_at), if !answered_once && opts.unanswered == Unanswered::Fail => {
+                                    if let Some(e) = pending.as_ref() {
+                                        tracing::info!("no answer yet to the fix at t = {:.1} s: sending it again (are the bridge and the controller up?)", run.time());
+                                        send_epoch(&mut links, e).await?;
+                                    }
+                                    resend_at += STARTUP_RESEND;
                                 }
-                                resend_at += STARTUP_RESEND;
-                            }
-                            r = links.commands.recv(&mut buf) => {
-                                let n = match command_bytes(r, &links.commands) {
-                                    Ok(n) => n,
-                                    Err(e) => {
+                                r = links.commands.recv(&mut buf) => {
+                                    let n = match command_bytes(r, &links.commands) {
+                                        Ok(n) => n,
+                                        Err(e) => {
+                                            failed = Some(e);
+                                            break 'outer;
+                                        }
+                                    };
+                                    run.on_commands(&buf[..n], links.commands.is_datagram());
+                                    send_replies(&mut run, &mut links.commands, &mut intake.replies).await?;
+                                }
+                                _ = sleep_until(deadline) => match opts.unanswered {
+                                    Unanswered::Fail => {
+                                        let why = unanswered_because(run.command_counters().unauthenticated - unauthenticated);
+                                        let e = format!(
+                                            "lockstep: no command answering the fix at t = {:.1} s arrived on {} within {:.1} s{why}",
+                                            run.time(), links.commands.name(), opts.lockstep_timeout.as_secs_f64()
+                                        );
+                                        tracing::error!("{e}");
                                         failed = Some(e);
                                         break 'outer;
                                     }
-                                };
-                                run.on_commands(&buf[..n], links.commands.is_datagram());
-                                send_replies(&mut run, &mut links.commands, &mut intake.replies).await?;
-                            }
-                            _ = sleep_until(deadline) => match opts.unanswered {
-                                Unanswered::Fail => {
-                                    let why = unanswered_because(run.command_counters().unauthenticated - unauthenticated);
-                                    let e = format!(
-                                        "lockstep: no command answering the fix at t = {:.1} s arrived on {} within {:.1} s{why}",
-                                        run.time(), links.commands.name(), opts.lockstep_timeout.as_secs_f64()
-                                    );
-                                    tracing::error!("{e}");
-                                    failed = Some(e);
+                                    Unanswered::Hold => run.give_up(),
+                                },
+                                _ = &mut shutdown => {
+                                    interrupted = true;
                                     break 'outer;
                                 }
-                                Unanswered::Hold => run.give_up(),
-                            },
-                            _ = &mut shutdown => {
-                                interrupted = true;
-                                break 'outer;
                             }
                         }
                     }
-                }
-                Next::Step => {
-                    answered_once = true;
-                    let row = run.step().context("writing the truth log")?;
-                    mcap.write(|m| m.on_run_step(&run, &row));
-                }
-            },
-            Clock::Realtime => {
-                let due = wall + Duration::from_secs_f64(run.time());
-                let line_due = pacer
-                    .as_ref()
-                    .and_then(|p| p.next_due())
-                    .map(|t| wall + Duration::from_secs_f64(t));
-                tokio::select! {
-                    r = timer.sleep_until(due) => {
-                        r.context("the publication timer")?;
-                        if run.is_fix_time() {
-                            jitter_ms.push((Instant::now() - due).as_secs_f64() * 1e3);
-                            publish(&mut run, &mut links, &mut mcap).await?;
-                            if let Some(ms) = run.pending_fix_ms() {
-                                intake.published.push_back((ms, Instant::now()));
-                                // The answer to a fix 64 publications old is not coming.
-                                if intake.published.len() > 64 {
-                                    intake.published.pop_front();
-                                }
-                            }
-                        }
-                        if intake.last_command.elapsed() > opts.command_timeout {
-                            if !intake.idled {
-                                let why = unanswered_because(run.command_counters().unauthenticated - intake.unauthenticated_at_last_command);
-                                tracing::error!("no valid command for {:.1} s: jets to idle{why}", opts.command_timeout.as_secs_f64());
-                                intake.idled = true;
-                            }
-                            run.idle_jets();
-                        }
+                    Next::Step => {
+                        answered_once = true;
                         let row = run.step().context("writing the truth log")?;
                         mcap.write(|m| m.on_run_step(&run, &row));
                     }
-                    r = links.commands.recv(&mut buf) => {
-                        let n = match command_bytes(r, &links.commands) {
-                            Ok(n) => n,
-                            Err(e) => {
-                                failed = Some(e);
-                                break 'outer;
+                },
+                Clock::Realtime => {
+                    let due = wall + Duration::from_secs_f64(run.time());
+                    let line_due = pacer
+                        .as_ref()
+                        .and_then(|p| p.next_due())
+                        .map(|t| wall + Duration::from_secs_f64(t));
+                    tokio::select! {
+                        r = timer.sleep_until(due) => {
+                            r.context("the publication timer")?;
+                            if run.is_fix_time() {
+                                jitter_ms.push((Instant::now() - due).as_secs_f64() * 1e3);
+                                publish(&mut run, &mut links, &mut mcap).await?;
+                                if let Some(ms) = run.pending_fix_ms() {
+                                    intake.published.push_back((ms, Instant::now()));
+                                    // The answer to a fix 64 publications old is not coming.
+                                    if intake.published.len() > 64 {
+                                        intake.published.pop_front();
+                                    }
+                                }
                             }
-                        };
-                        match pacer.as_mut() {
-                            Some(p) => p.write_lines(
-                                wall.elapsed().as_secs_f64(),
-                                &buf[..n],
-                                b'\r',
-                                4 * protocol::adam4024::MAX_LINE,
-                            ),
-                            None => {
-                                let datagram = links.commands.is_datagram();
-                                intake.take(&mut run, &mut links.commands, &buf[..n], datagram).await?;
+                            if intake.last_command.elapsed() > opts.command_timeout {
+                                if !intake.idled {
+                                    let why = unanswered_because(run.command_counters().unauthenticated - intake.unauthenticated_at_last_command);
+                                    tracing::error!("no valid command for {:.1} s: jets to idle{why}", opts.command_timeout.as_secs_f64());
+                                    intake.idled = true;
+                                }
+                                run.idle_jets();
+                            }
+                            let row = run.step().context("writing the truth log")?;
+                            mcap.write(|m| m.on_run_step(&run, &row));
+                        }
+                        r = links.commands.recv(&mut buf) => {
+                            let n = match command_bytes(r, &links.commands) {
+                                Ok(n) => n,
+                                Err(e) => {
+                                    failed = Some(e);
+                                    break 'outer;
+                                }
+                            };
+                            match pacer.as_mut() {
+                                Some(p) => p.write_lines(
+                                    wall.elapsed().as_secs_f64(),
+                                    &buf[..n],
+                                    b'\r',
+                                    4 * protocol::adam4024::MAX_LINE,
+                                ),
+                                None => {
+                                    let datagram = links.commands.is_datagram();
+                                    intake.take(&mut run, &mut links.commands, &buf[..n], datagram).await?;
+                                }
                             }
                         }
-                    }
-                    r = line_timer.sleep_until_some(line_due) => {
-                        r.context("the ADAM-4024 line's timer")?;
-                        let now = wall.elapsed().as_secs_f64();
-                        while let Some(line) = pacer.as_mut().and_then(|p| p.pop_due(now)) {
-                            let n = intake.take(&mut run, &mut links.commands, &line, false).await?;
-                            if let Some(p) = pacer.as_mut() {
-                                p.occupy(now, n);
+                        r = line_timer.sleep_until_some(line_due) => {
+                            r.context("the ADAM-4024 line's timer")?;
+                            let now = wall.elapsed().as_secs_f64();
+                            while let Some(line) = pacer.as_mut().and_then(|p| p.pop_due(now)) {
+                                let n = intake.take(&mut run, &mut links.commands, &line, false).await?;
+                                if let Some(p) = pacer.as_mut() {
+                                    p.occupy(now, n);
+                                }
                             }
                         }
+                        _ = &mut shutdown => {
+                                    interrupted = true;
+                                    break 'outer;
+                                }
                     }
-                    _ = &mut shutdown => {
-                                interrupted = true;
-                                break 'outer;
-                            }
                 }
             }
         }
+        Ok(())
+    }
+    .await;
+    if let Err(e) = ran {
+        let e = format!("{e:#}");
+        tracing::error!("{e}");
+        failed.get_or_insert(e);
     }
     if let Some(m) = mcap.log.take() {
         match m.finish() {
