@@ -463,6 +463,15 @@ impl ControllerConfig {
             "jets.bollard_thrust_at_max_speed_n (the allocation's full thrust)",
             self.jets.bollard_thrust_at_max_speed_n,
         )?;
+        // The station is kept where fixes are believed: within the site's radius.
+        let t = &self.target;
+        if !(t.x_m.hypot(t.y_m) <= self.plausibility.site_radius_m && t.psi_deg.is_finite()) {
+            return Err(ConfigError::Invalid(format!(
+                "target ({}, {}) m, psi_deg {}: the station must be finite and within \
+                 plausibility.site_radius_m = {} m of the site (fixes farther are refused)",
+                t.x_m, t.y_m, t.psi_deg, self.plausibility.site_radius_m
+            )));
+        }
         let arm = (self.antenna.x_m, self.antenna.y_m);
         if !(arm.0.abs() <= 200.0 && arm.1.abs() <= 200.0) {
             return Err(ConfigError::Invalid(format!(
@@ -542,7 +551,15 @@ impl ControllerConfig {
             )));
         }
         let pl = &self.plausibility;
-        pos("plausibility.site_radius_m", pl.site_radius_m)?;
+        // 100 m: 14 times paper-fig16's largest excursion (7.1 m), so a platform keeping station
+        // is never refused its own fixes; 1 000 km: beyond it the site's tangent plane, in which
+        // the law steers, is no longer flat to within the fixes' noise.
+        if !(pl.site_radius_m.is_finite() && (100.0..=1e6).contains(&pl.site_radius_m)) {
+            return Err(ConfigError::Invalid(format!(
+                "plausibility.site_radius_m {} is not within 100..=1000000 m",
+                pl.site_radius_m
+            )));
+        }
         pos("plausibility.position_gate_m", pl.position_gate_m)?;
         pos("plausibility.max_fix_lead_s", pl.max_fix_lead_s)?;
         pos("plausibility.max_yaw_rate_dps", pl.max_yaw_rate_dps)?;

@@ -123,7 +123,7 @@ mod random_configs {
         }
     }
 
-    const KEYS: [(&str, &str); 12] = [
+    const KEYS: &[(&str, &str)] = &[
         ("", "omega_n"),
         ("", "fix_timeout_s"),
         ("", "gap_s"),
@@ -132,14 +132,29 @@ mod random_configs {
         ("jets", "max_shaft_speed_rpm"),
         ("jets", "max_engine_torque_nm"),
         ("antenna", "x_m"),
+        ("antenna", "y_m"),
         ("site", "lat_deg"),
+        ("site", "lon_deg"),
         ("site", "height_m"),
+        ("target", "x_m"),
+        ("target", "y_m"),
+        ("target", "psi_deg"),
+        ("target", "heading_deg"),
         ("estimator", "fix_rate_hz"),
+        ("estimator.kalman", "position_sigma_m"),
+        ("estimator.kalman", "heading_sigma_deg"),
+        ("model", "mass_kg"),
+        ("model", "drag_coefficient"),
+        ("model", "added_mass_coefficient"),
         ("plausibility", "position_gate_m"),
+        ("plausibility", "site_radius_m"),
+        ("plausibility", "max_fix_lead_s"),
+        ("plausibility", "max_yaw_rate_dps"),
+        ("plausibility", "resync_after_s"),
     ];
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(300))]
+        #![proptest_config(ProptestConfig::with_cases(600))]
         // Any config the loader takes steers finite commands; anything else is an error,
         // never a panic.
         #[test]

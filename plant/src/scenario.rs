@@ -224,6 +224,9 @@ pub fn check_duration(what: &str, d: f64) -> Result<(), DurationError> {
     }
 }
 
+/// The shortest integration step a scenario may ask for, s (see `Scenario::validate`).
+pub const MIN_STEP_S: f64 = 1e-4;
+
 impl Scenario {
     /// Parses a scenario from TOML text (passing over [`RIG_KEYS`]) and validates it; `path`
     /// only names the source in errors.
@@ -302,9 +305,14 @@ impl Scenario {
         }
         let h = self.plant.step_s;
         let m = SAMPLE_TIME_S / h;
-        if !(h.is_finite() && h > 0.0 && h <= SAMPLE_TIME_S && (m - m.round()).abs() < 1e-9) {
+        // At least 0.1 ms: the fastest dynamics, the jets' 0.25 s time constant, take 2 500 RK4
+        // steps there; a step of 1e-300 s divides 0.2 s too, and never ends a run.
+        if !(h.is_finite()
+            && (MIN_STEP_S..=SAMPLE_TIME_S).contains(&h)
+            && (m - m.round()).abs() < 1e-9)
+        {
             return bad(format!(
-                "plant.step_s = {h} must divide the 0.2 s sample time"
+                "plant.step_s = {h} must divide the 0.2 s sample time and be at least {MIN_STEP_S} s"
             ));
         }
         let finite = [

@@ -264,6 +264,14 @@ impl TryFrom<StationPoseFile> for StationPose {
             }
             (None, None) => 0.0,
         };
+        // NaN or an infinity here is one constant command for ever (the error never shrinks).
+        for (name, v) in [("x_m", f.x_m), ("y_m", f.y_m), ("psi_deg", psi_deg)] {
+            if !v.is_finite() {
+                return Err(format!(
+                    "{name} = {v}: a station pose must be a finite number"
+                ));
+            }
+        }
         Ok(Self {
             x_m: f.x_m,
             y_m: f.y_m,
