@@ -79,6 +79,13 @@ fn a_log_that_fills_its_disk_stops_and_control_goes_on() {
     );
     assert!(c["log_write_failures"].as_u64().unwrap() >= 1, "{c}");
     assert!((10..300).contains(&rows), "{rows} rows");
+    println!(
+        "| `--log` on a full disk (`ulimit -f 16`) | {} of 300 fixes answered, {rows} log rows kept, \
+         log_write_failures {}, exit {} |",
+        c["fixes"],
+        c["log_write_failures"],
+        out.status.code().unwrap_or(-1)
+    );
 }
 
 /// Waits for `child` up to `within`; kills it and fails if it is still running.
@@ -155,4 +162,13 @@ fn a_jets_pty_nobody_reads_never_stops_control_nor_sigterm() {
     assert_eq!(c["fixes"], 20_000, "{c}");
     assert!(c["jets_write_stalls"].as_u64().unwrap() >= 1, "{c}");
     assert!(c["jets_writes_dropped"].as_u64().unwrap() > 19_000, "{c}");
+    println!(
+        "| a jets pty nobody opens, 20 000 fixes at once | {} fixes taken, jets_write_stalls {}, \
+         jets_writes_dropped {}, SIGTERM answered in {:.0} ms, exit {} |",
+        c["fixes"],
+        c["jets_write_stalls"],
+        c["jets_writes_dropped"],
+        answered.as_secs_f64() * 1e3,
+        out.status.code().unwrap_or(-1)
+    );
 }
