@@ -283,6 +283,13 @@ pub async fn run(
                 }
             } => {
                 let n = r.context("reading --commands-from")?;
+                if n == 0 {
+                    // The command source ended for good (a serial stream's end): read no more
+                    // (every later recv would return 0 at once, a busy loop); the GPS path goes on.
+                    tracing::warn!("--commands-from closed: no more commands are forwarded");
+                    cmd_in = None;
+                    continue;
+                }
                 if let (Some(p), Some(o)) = (cmd_path.as_mut(), cmd_out.as_mut()) {
                     p.on_input(&cbuf[..n], &mut chunks);
                     for c in chunks.drain(..) {

@@ -535,3 +535,44 @@ fn mcap_logs_every_sentence_passed_on_at_its_own_time() {
         }
     }
 }
+
+/// User and system CPU time of process `pid` so far, s (Linux's /proc/PID/stat, in ticks).
+fn cpu_s(pid: u32) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    // Fields after the command's closing parenthesis; utime and stime are the 12th and 13th.
+    let rest = &stat[stat.rfind(')').unwrap() + 2..];
+    let f: Vec<&str> = rest.split(' ').collect();
+    let ticks: f64 = f[11].parse::<f64>().unwrap() + f[12].parse::<f64>().unwrap();
+    ticks / 100.0
+}
+
+#[test]
+fn a_command_source_that_ends_is_let_go_not_spun_on() {
+    // An empty file as --commands-from: it ends at once. The bridge goes on forwarding GPS
+    // and spends no CPU on the ended source (it read it again and again before).
+    let empty = std::env::temp_dir().join(format!("no-commands-{}.bin", std::process::id()));
+    std::fs::write(&empty, b"").unwrap();
+    let (mut child, _, _) = start_ready(|gps_in, _| {
+        [
+            "--from",
+            &format!("udp://127.0.0.1:{gps_in}"),
+            "--to",
+            "udp://127.0.0.1:9",
+            "--commands-from",
+            &format!("file://{}?rate=0", empty.display()),
+            "--commands-to",
+            "udp://127.0.0.1:9",
+        ]
+        .map(String::from)
+        .to_vec()
+    });
+    let before = cpu_s(child.id());
+    std::thread::sleep(Duration::from_secs(1));
+    let spent = cpu_s(child.id()) - before;
+    let alive = child.try_wait().unwrap().is_none();
+    let _ = child.kill();
+    let _ = child.wait();
+    let _ = std::fs::remove_file(&empty);
+    assert!(alive, "the bridge stopped with its command source");
+    assert!(spent < 0.2, "{spent} s of CPU in 1 s idle");
+}
