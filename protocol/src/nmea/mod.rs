@@ -1,5 +1,6 @@
 //! NMEA 0183: line framing, checksums, parsing of GGA, RMC, HDT and THS from any talker and of
-//! Trimble's `$PTNL,AVR` (HDG and HDM recognised as magnetic), and fixed-precision writing.
+//! Trimble's `$PTNL,AVR` (HDG and HDM recognised as magnetic), the thruster sentences TRC and
+//! TRD ([`thruster`]), and fixed-precision writing.
 //!
 //! Written here rather than taken from the `nmea` crate: that crate has no THS, caps sentences
 //! at 102 characters rather than the standard's 82, and keeps no count of why a sentence was
@@ -8,6 +9,7 @@
 
 mod framer;
 mod parse;
+pub mod thruster;
 mod write;
 
 pub use framer::{LineFramer, MAX_LINE_BYTES};

@@ -348,6 +348,20 @@ pub enum Sentence<'a> {
         /// The magnetic heading, degrees (field 1); `None` when empty.
         heading_deg: Option<f64>,
     },
+    /// A TRC thruster demand (IEC 61162-1; see [`super::thruster`]).
+    Trc {
+        /// Two-character talker ID (a DP system's, e.g. `DP`).
+        talker: &'a str,
+        /// The demand.
+        trc: super::thruster::Trc,
+    },
+    /// A TRD thruster response (IEC 61162-1; see [`super::thruster`]).
+    Trd {
+        /// Two-character talker ID.
+        talker: &'a str,
+        /// What the thruster achieved.
+        trd: super::thruster::Trd,
+    },
     /// A well-formed sentence of another type (or proprietary), passed over.
     Other {
         /// The address field as received, e.g. `GPGSV` or `PTNL`.
@@ -427,6 +441,14 @@ pub fn parse_sentence_with_limit(line: &[u8], max_chars: usize) -> Result<Senten
             talker,
             heading: parse_ths(&f)?,
         }),
+        "TRC" => Ok(Sentence::Trc {
+            talker,
+            trc: super::thruster::parse_trc(&f)?,
+        }),
+        "TRD" => Ok(Sentence::Trd {
+            talker,
+            trd: super::thruster::parse_trd(&f)?,
+        }),
         "HDG" | "HDM" => {
             let kind = if kind == "HDG" { "HDG" } else { "HDM" };
             f.need(kind, 1)?;
@@ -441,7 +463,7 @@ pub fn parse_sentence_with_limit(line: &[u8], max_chars: usize) -> Result<Senten
 }
 
 /// Up to 24 fields, borrowed; no allocation.
-struct Fields<'a> {
+pub(super) struct Fields<'a> {
     items: [&'a str; 24],
     len: usize,
 }
@@ -458,10 +480,10 @@ impl<'a> Fields<'a> {
         }
         f
     }
-    fn get(&self, i: usize) -> &'a str {
+    pub(super) fn get(&self, i: usize) -> &'a str {
         if i < self.len { self.items[i] } else { "" }
     }
-    fn need(&self, sentence: &'static str, needed: usize) -> Result<(), NmeaError> {
+    pub(super) fn need(&self, sentence: &'static str, needed: usize) -> Result<(), NmeaError> {
         if self.len < needed {
             Err(NmeaError::TooFewFields {
                 sentence,
@@ -474,7 +496,12 @@ impl<'a> Fields<'a> {
     }
 }
 
-fn bad(sentence: &'static str, field: usize, name: &'static str, value: &str) -> NmeaError {
+pub(super) fn bad(
+    sentence: &'static str,
+    field: usize,
+    name: &'static str,
+    value: &str,
+) -> NmeaError {
     NmeaError::BadField {
         sentence,
         field,
@@ -483,7 +510,7 @@ fn bad(sentence: &'static str, field: usize, name: &'static str, value: &str) ->
     }
 }
 
-fn opt_f64(
+pub(super) fn opt_f64(
     s: &'static str,
     f: &Fields,
     i: usize,
