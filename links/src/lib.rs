@@ -13,9 +13,12 @@
 pub mod address;
 #[cfg(feature = "io")]
 pub mod link;
+pub mod live_input;
 pub mod replay;
 pub mod serial_line;
 pub mod supervision;
+#[cfg(feature = "io")]
+pub mod tcp;
 pub mod timed_chunks;
 
 pub use address::{AddressError, Carries, LinkAddress};

@@ -4,10 +4,12 @@
 //!
 //! UDP and serial are read and written directly (the lockstep loop's fast path). The
 //! connection-keeping schemes run in background tasks that this link owns and stops when
-//! dropped: a TCP client reconnects with back-off ([`BACKOFF_MIN`] doubling to [`BACKOFF_MAX`])
-//! and drops what is sent while it is away, since old GPS data is worse than none; a TCP
-//! server gives each reader its own bounded queue and drops a reader that lets it fill rather
-//! than wait for it; a replayed file ends the link (`recv` returns 0) at its end.
+//! dropped ([`crate::tcp`]): a TCP client reconnects with back-off ([`BACKOFF_MIN`] doubling
+//! to [`BACKOFF_MAX`]) and drops what is sent while it is away, since old GPS data is worse
+//! than none; a TCP server gives each reader its own bounded queue and drops a reader that
+//! lets it fill rather than wait for it; a live TCP input hands out whole lines, at most two
+//! epochs behind ([`crate::live_input`]); a replayed file ends the link (`recv` returns 0) at
+//! its end.
 
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
 use std::sync::{Arc, Mutex};
@@ -15,23 +17,19 @@ use std::time::Duration;
 
 use thiserror::Error;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio::net::{TcpListener, UdpSocket};
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
 pub use crate::address::{AddressError, Carries, DEFAULT_BAUD, LinkAddress};
+pub use crate::live_input::LinkCounters;
+use crate::live_input::WriterWatch;
 use crate::replay::{LineTime, LogReplay};
+pub use crate::tcp::{BACKOFF_MAX, BACKOFF_MIN, BACKOFF_RESET_AFTER, WRITER_QUEUE_CHUNKS};
+use crate::tcp::{Clock, LiveInput, Readers};
 
-/// First reconnection delay; doubled after each failure up to [`BACKOFF_MAX`].
-pub const BACKOFF_MIN: Duration = Duration::from_millis(100);
-/// 5 s: a receiver or multiplexer that restarts is back within one retry of coming up, and a
-/// dead one costs one connection attempt per 5 s.
-pub const BACKOFF_MAX: Duration = Duration::from_secs(5);
-/// Chunks queued for one TCP reader (or the TCP client's connection) before it counts as
-/// slow: 256 publications, 51 s of the plant's 5 Hz epochs, after the kernel's socket buffer.
-pub const WRITER_QUEUE_CHUNKS: usize = 256;
-/// Chunks queued from background readers before they wait for `recv`.
+/// Chunks queued from a replay before it waits for `recv`.
 const READER_QUEUE_CHUNKS: usize = 64;
 const READ_CHUNK: usize = 4096;
 
@@ -117,27 +115,14 @@ pub struct Received {
     log_s: Option<f64>,
 }
 
-impl Received {
-    fn untimed(bytes: Vec<u8>) -> Self {
-        Self { bytes, log_s: None }
-    }
-}
-
 /// Where the bytes of an [`Link::Outgoing`] go.
 pub enum Sink {
     /// A TCP client's connection task.
     Connection(mpsc::Sender<Chunk>),
     /// A TCP server's readers.
-    Readers(Arc<Mutex<Vec<Reader>>>),
+    Readers(Arc<Mutex<Readers>>),
     /// A log file.
     File(std::fs::File),
-}
-
-/// One connected reader of a sending `tcp-server://` link: its address and its queue, which
-/// a writer task drains into its connection.
-pub struct Reader {
-    peer: SocketAddr,
-    tx: mpsc::Sender<Chunk>,
 }
 
 /// An open link.
@@ -156,6 +141,11 @@ pub enum Link {
         /// Who sent the last datagram taken: where a receiving link's replies go (the
         /// ADAM-4024 modules answer the host that wrote).
         last_sender: Option<SocketAddr>,
+        /// A receiving link without `from`: its senders told apart (two at once are warned
+        /// of, and counted).
+        writers: WriterWatch,
+        /// The link's clock, for `writers`.
+        clock: Clock,
         /// The link's name for logs (its address as printed).
         name: String,
     },
@@ -166,7 +156,15 @@ pub enum Link {
         /// The link's name for logs (its address as printed).
         name: String,
     },
-    /// Bytes from background tasks (TCP, gpsd, a replayed file).
+    /// Whole lines from a live TCP input's tasks (a `tcp://` or `gpsd://` client, a
+    /// `tcp-server://`'s writers), at most two epochs behind.
+    Live {
+        /// What the tasks share with the link: the queue, the writers, the counters.
+        input: Arc<LiveInput>,
+        /// The reading or accepting tasks, stopped when the link is dropped.
+        tasks: Tasks,
+    },
+    /// Bytes from a background task (a replayed file).
     Incoming {
         /// Chunks from the tasks, or the error that ended them; closed when the source has
         /// ended (`recv` then returns 0).
@@ -285,170 +283,6 @@ fn incoming(
         name,
         tasks,
     })
-}
-
-/// Waits `delay`, then doubles it up to [`BACKOFF_MAX`].
-async fn back_off(delay: &mut Duration) {
-    tokio::time::sleep(*delay).await;
-    *delay = (*delay * 2).min(BACKOFF_MAX);
-}
-
-/// Connects to `target` until it works, logging the first failure of each outage.
-async fn connect(target: SocketAddr, name: &str, delay: &mut Duration) -> TcpStream {
-    let mut warned = false;
-    loop {
-        match TcpStream::connect(target).await {
-            Ok(s) => {
-                let _ = s.set_nodelay(true);
-                tracing::info!("{name}: connected");
-                *delay = BACKOFF_MIN;
-                return s;
-            }
-            Err(e) => {
-                if !warned {
-                    tracing::warn!(
-                        "{name}: cannot connect ({e}); retrying, at most every {} s",
-                        BACKOFF_MAX.as_secs()
-                    );
-                    warned = true;
-                }
-                back_off(delay).await;
-            }
-        }
-    }
-}
-
-/// Reads a TCP connection (re-established whenever it ends) into `tx`; `hello` is written
-/// first on each connection (gpsd's `?WATCH`).
-async fn read_reconnecting(
-    target: SocketAddr,
-    name: String,
-    hello: Option<String>,
-    tx: mpsc::Sender<std::io::Result<Received>>,
-) {
-    let mut delay = BACKOFF_MIN;
-    loop {
-        let mut stream = connect(target, &name, &mut delay).await;
-        if let Some(h) = &hello
-            && let Err(e) = stream.write_all(h.as_bytes()).await
-        {
-            tracing::warn!("{name}: {e}; reconnecting");
-            back_off(&mut delay).await;
-            continue;
-        }
-        let mut buf = vec![0u8; READ_CHUNK];
-        loop {
-            match stream.read(&mut buf).await {
-                Ok(0) => {
-                    tracing::warn!("{name}: the server closed the connection; reconnecting");
-                    break;
-                }
-                Ok(n) => {
-                    if tx
-                        .send(Ok(Received::untimed(buf[..n].to_vec())))
-                        .await
-                        .is_err()
-                    {
-                        return;
-                    }
-                }
-                Err(e) => {
-                    tracing::warn!("{name}: {e}; reconnecting");
-                    break;
-                }
-            }
-        }
-        back_off(&mut delay).await;
-    }
-}
-
-/// Writes what arrives on `rx` to a TCP connection, re-established whenever it fails; what
-/// arrives while there is none is dropped.
-async fn write_reconnecting(target: SocketAddr, name: String, mut rx: mpsc::Receiver<Chunk>) {
-    let mut delay = BACKOFF_MIN;
-    loop {
-        let mut stream = tokio::select! {
-            s = connect(target, &name, &mut delay) => s,
-            // Drained while away: the chunks are stale by the time a connection exists.
-            c = async { while rx.recv().await.is_some() {} } => return c,
-        };
-        loop {
-            let Some(chunk) = rx.recv().await else { return };
-            if let Err(e) = stream.write_all(&chunk).await {
-                tracing::warn!("{name}: {e}; reconnecting");
-                break;
-            }
-        }
-        back_off(&mut delay).await;
-    }
-}
-
-/// The next connection; a failed accept (out of descriptors, say) is logged and retried.
-async fn accept(listener: &TcpListener, name: &str) -> (TcpStream, SocketAddr) {
-    loop {
-        match listener.accept().await {
-            Ok(c) => return c,
-            Err(e) => {
-                tracing::warn!("{name}: accept: {e}");
-                tokio::time::sleep(BACKOFF_MIN).await;
-            }
-        }
-    }
-}
-
-/// Accepts TCP readers for a sending server; each gets a writer task with its own queue.
-async fn accept_readers(listener: TcpListener, name: String, readers: Arc<Mutex<Vec<Reader>>>) {
-    loop {
-        let (mut stream, peer) = accept(&listener, &name).await;
-        let _ = stream.set_nodelay(true);
-        tracing::info!("{name}: reader {peer} connected");
-        let (tx, mut rx) = mpsc::channel::<Chunk>(WRITER_QUEUE_CHUNKS);
-        if let Ok(mut r) = readers.lock() {
-            r.push(Reader { peer, tx });
-        }
-        let name = name.clone();
-        tokio::spawn(async move {
-            while let Some(chunk) = rx.recv().await {
-                if let Err(e) = stream.write_all(&chunk).await {
-                    tracing::info!("{name}: reader {peer} left ({e})");
-                    return;
-                }
-            }
-        });
-    }
-}
-
-/// Accepts TCP writers for a receiving server; what any of them writes goes to `tx`.
-async fn accept_writers(
-    listener: TcpListener,
-    name: String,
-    tx: mpsc::Sender<std::io::Result<Received>>,
-) {
-    loop {
-        let (mut stream, peer) = accept(&listener, &name).await;
-        tracing::info!("{name}: writer {peer} connected");
-        let (tx, name) = (tx.clone(), name.clone());
-        tokio::spawn(async move {
-            let mut buf = vec![0u8; READ_CHUNK];
-            loop {
-                match stream.read(&mut buf).await {
-                    Ok(0) | Err(_) => {
-                        tracing::info!("{name}: writer {peer} left");
-                        return;
-                    }
-                    Ok(n) => {
-                        if tx
-                            .send(Ok(Received::untimed(buf[..n].to_vec())))
-                            .await
-                            .is_err()
-                        {
-                            return;
-                        }
-                    }
-                }
-            }
-        });
-    }
 }
 
 /// What a replay reads: a file opened, or a FIFO to open once a writer does.
@@ -618,6 +452,8 @@ impl Link {
                     from: *from,
                     foreign: 0,
                     last_sender: None,
+                    writers: WriterWatch::new(),
+                    clock: Clock::start(),
                     name,
                 })
             }
@@ -634,14 +470,21 @@ impl Link {
                 let target = resolve(host, *port).await.map_err(tcp_err)?;
                 Ok(match role {
                     Role::Receive => {
-                        let (tx, link) = incoming(name.clone(), false);
-                        link(Tasks(vec![tokio::spawn(read_reconnecting(
-                            target, name, None, tx,
-                        ))]))
+                        let input = LiveInput::new(name);
+                        let task = tokio::spawn(crate::tcp::read_reconnecting(
+                            target,
+                            None,
+                            input.clone(),
+                        ));
+                        Link::Live {
+                            input,
+                            tasks: Tasks(vec![task]),
+                        }
                     }
                     Role::Send => {
                         let (tx, rx) = mpsc::channel(WRITER_QUEUE_CHUNKS);
-                        let task = tokio::spawn(write_reconnecting(target, name.clone(), rx));
+                        let task =
+                            tokio::spawn(crate::tcp::write_reconnecting(target, name.clone(), rx));
                         Link::Outgoing {
                             sink: Sink::Connection(tx),
                             name,
@@ -656,15 +499,21 @@ impl Link {
                 let listener = TcpListener::bind(at).await.map_err(tcp_err)?;
                 Ok(match role {
                     Role::Receive => {
-                        let (tx, link) = incoming(name.clone(), false);
-                        link(Tasks(vec![tokio::spawn(accept_writers(
-                            listener, name, tx,
-                        ))]))
+                        let input = LiveInput::new(name);
+                        let task =
+                            tokio::spawn(crate::tcp::accept_writers(listener, input.clone()));
+                        Link::Live {
+                            input,
+                            tasks: Tasks(vec![task]),
+                        }
                     }
                     Role::Send => {
-                        let readers = Arc::new(Mutex::new(Vec::new()));
-                        let task =
-                            tokio::spawn(accept_readers(listener, name.clone(), readers.clone()));
+                        let readers = Arc::new(Mutex::new(Readers::default()));
+                        let task = tokio::spawn(crate::tcp::accept_readers(
+                            listener,
+                            name.clone(),
+                            readers.clone(),
+                        ));
                         Link::Outgoing {
                             sink: Sink::Readers(readers),
                             name,
@@ -688,13 +537,16 @@ impl Link {
                 }
                 let target = resolve(host, *port).await.map_err(tcp_err)?;
                 let hello = protocol::gpsd::watch_command(*nmea, device.as_deref());
-                let (tx, link) = incoming(name.clone(), false);
-                Ok(link(Tasks(vec![tokio::spawn(read_reconnecting(
+                let input = LiveInput::new(name);
+                let task = tokio::spawn(crate::tcp::read_reconnecting(
                     target,
-                    name,
                     Some(hello),
-                    tx,
-                ))])))
+                    input.clone(),
+                ));
+                Ok(Link::Live {
+                    input,
+                    tasks: Tasks(vec![task]),
+                })
             }
             LinkAddress::File { path, rate } => {
                 let file_err = |error| LinkError::File {
@@ -740,15 +592,41 @@ impl Link {
             from: None,
             foreign: 0,
             last_sender: None,
+            writers: WriterWatch::new(),
+            clock: Clock::start(),
             name: name.into(),
         }
     }
 
     /// Datagrams dropped for coming from a sender other than `?from=`.
     pub fn foreign(&self) -> u64 {
+        self.counters().foreign
+    }
+
+    /// Episodes of a second writer sending while another was live: a `tcp-server://` input's
+    /// connections, a receiving `udp://` link's senders (without `?from=`).
+    pub fn second_writers(&self) -> u64 {
+        self.counters().second_writers
+    }
+
+    /// What the link counted of its traffic and its peers (zeros where a scheme counts none).
+    pub fn counters(&self) -> LinkCounters {
         match self {
-            Link::Udp { foreign, .. } => *foreign,
-            _ => 0,
+            Link::Udp {
+                foreign, writers, ..
+            } => LinkCounters {
+                foreign: *foreign,
+                second_writers: writers.episodes,
+                ..Default::default()
+            },
+            Link::Live { input, .. } => input.counters(),
+            Link::Outgoing {
+                sink: Sink::Readers(r),
+                ..
+            } => r
+                .lock()
+                .map_or_else(|e| e.into_inner().counters(), |r| r.counters()),
+            _ => LinkCounters::default(),
         }
     }
 
@@ -768,6 +646,7 @@ impl Link {
             | Link::Serial { name, .. }
             | Link::Incoming { name, .. }
             | Link::Outgoing { name, .. } => name,
+            Link::Live { input, .. } => input.name(),
         }
     }
 
@@ -790,7 +669,7 @@ impl Link {
             Link::Outgoing {
                 sink: Sink::Readers(r),
                 ..
-            } => r.lock().map_or(0, |r| r.len()),
+            } => r.lock().map_or_else(|e| e.into_inner().len(), |r| r.len()),
             _ => 0,
         }
     }
@@ -821,10 +700,23 @@ impl Link {
                 socket,
                 from: None,
                 last_sender,
+                writers,
+                clock,
+                name,
                 ..
             } => loop {
                 let (n, sender) = socket.recv_from(buf).await?;
                 if n > 0 {
+                    if let Some(w) = writers.on_data(sender, clock.now()) {
+                        tracing::warn!(
+                            "{name}: a second sender: {} sends while {} is live (it sent {:.1} s \
+                             ago); the datagrams of both are taken. Add ?from=IP:PORT naming the \
+                             receiver's address to take it alone (counted as second_writers)",
+                            w.second,
+                            w.live,
+                            w.live_sent_ago.as_secs_f64()
+                        );
+                    }
                     *last_sender = Some(sender);
                     return Ok(n);
                 }
@@ -853,6 +745,7 @@ impl Link {
                 }
             },
             Link::Serial { port, .. } => port.read(buf).await,
+            Link::Live { input, .. } => Ok(input.recv(buf).await),
             Link::Incoming {
                 rx,
                 pending,
@@ -909,6 +802,10 @@ impl Link {
             Link::Incoming { name, .. } => Err(std::io::Error::other(format!(
                 "link {name} was opened for receiving"
             ))),
+            Link::Live { input, .. } => Err(std::io::Error::other(format!(
+                "link {} was opened for receiving",
+                input.name()
+            ))),
             Link::Outgoing {
                 sink,
                 name,
@@ -931,20 +828,10 @@ impl Link {
                     }
                     Sink::Readers(readers) => {
                         let chunk: Chunk = bytes.into();
-                        if let Ok(mut r) = readers.lock() {
-                            r.retain(|reader| match reader.tx.try_send(chunk.clone()) {
-                                Ok(()) => true,
-                                Err(mpsc::error::TrySendError::Full(_)) => {
-                                    tracing::warn!(
-                                        "{name}: reader {} is too slow ({} chunks behind): dropped",
-                                        reader.peer,
-                                        WRITER_QUEUE_CHUNKS
-                                    );
-                                    false
-                                }
-                                Err(mpsc::error::TrySendError::Closed(_)) => false,
-                            });
-                        }
+                        readers
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .send(name, &chunk);
                         Ok(())
                     }
                 }
