@@ -121,6 +121,13 @@ pub struct Counters {
     /// Writes for the jets dropped: those that missed their deadline, and those that came
     /// while the link was left alone.
     pub jets_writes_dropped: u64,
+    /// Episodes of a second writer on an input link: a `tcp-server://` connection, or a
+    /// `udp://` sender without `?from=`, sending while another was live (filled by the shell
+    /// from its links; see `links::live_input::WriterWatch`).
+    pub second_writers: u64,
+    /// Lines a live TCP input dropped because the controller was behind (busy or stopped):
+    /// more than two epochs unread, the older ones go, as a pty's (filled by the shell).
+    pub input_backlog_dropped_lines: u64,
 }
 
 impl Counters {

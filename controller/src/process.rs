@@ -402,6 +402,11 @@ pub async fn run_to_end(
             core.counters.log_events_dropped
         );
     }
+    for input in std::iter::once(&links.position).chain(links.heading.as_ref()) {
+        let c = input.counters();
+        core.counters.second_writers += c.second_writers;
+        core.counters.input_backlog_dropped_lines += c.backlog_lines_dropped;
+    }
     core.counters.peak_rss_mb = links::supervision::peak_rss_mb();
     tracing::info!("controller stopped: {}", core.counters.human());
     Ok(RunEnd {

@@ -305,6 +305,10 @@ pub async fn run(
         let n = m.finish()?;
         tracing::info!("MCAP log: {n} sentences");
     }
+    let inputs: Vec<_> = std::iter::once(&input)
+        .chain(cmd_in.as_ref())
+        .map(|l| l.counters())
+        .collect();
     let (qc, qb) = outlet
         .baud
         .as_ref()
@@ -317,6 +321,8 @@ pub async fn run(
         queue_dropped_bytes: qb,
         latency_dropped_chunks: outlet.delay_dropped(),
         pty_backlog_dropped_bytes: pty_backlog_dropped,
+        second_writers: inputs.iter().map(|c| c.second_writers).sum(),
+        input_backlog_dropped_lines: inputs.iter().map(|c| c.backlog_lines_dropped).sum(),
         peak_rss_mb: links::supervision::peak_rss_mb(),
         injector: gps.injector.counters,
     })

@@ -56,6 +56,14 @@ pub struct BridgeSummary {
     /// Bytes a pty held for a reader that was not there, discarded (see `PTY_BACKLOG_BYTES`).
     #[serde(default)]
     pub pty_backlog_dropped_bytes: u64,
+    /// Episodes of a second writer on `--from` or `--commands-from` (a `tcp-server://`
+    /// connection, or a `udp://` sender without `?from=`, sending while another was live).
+    #[serde(default)]
+    pub second_writers: u64,
+    /// Lines a live TCP `--from` or `--commands-from` dropped because the bridge was behind
+    /// (more than two epochs unread, the older ones go).
+    #[serde(default)]
+    pub input_backlog_dropped_lines: u64,
     /// The bridge process's peak resident memory, MB.
     #[serde(default)]
     pub peak_rss_mb: Option<f64>,

@@ -27,7 +27,7 @@ pub use crate::live_input::LinkCounters;
 use crate::live_input::WriterWatch;
 use crate::replay::{LineTime, LogReplay};
 pub use crate::tcp::{BACKOFF_MAX, BACKOFF_MIN, BACKOFF_RESET_AFTER, WRITER_QUEUE_CHUNKS};
-use crate::tcp::{Clock, LiveInput, Readers};
+use crate::tcp::{Clock, LiveInput, Readers, UnsaidOnDrop};
 
 /// Chunks queued from a replay before it waits for `recv`.
 const READER_QUEUE_CHUNKS: usize = 64;
@@ -119,8 +119,8 @@ pub struct Received {
 pub enum Sink {
     /// A TCP client's connection task.
     Connection(mpsc::Sender<Chunk>),
-    /// A TCP server's readers.
-    Readers(Arc<Mutex<Readers>>),
+    /// A TCP server's readers (and the last word of its connection log, said when dropped).
+    Readers(Arc<Mutex<Readers>>, UnsaidOnDrop),
     /// A log file.
     File(std::fs::File),
 }
@@ -163,6 +163,8 @@ pub enum Link {
         input: Arc<LiveInput>,
         /// The reading or accepting tasks, stopped when the link is dropped.
         tasks: Tasks,
+        /// A server's: the last word of its connection log, said when the link is dropped.
+        unsaid: Option<UnsaidOnDrop>,
     },
     /// Bytes from a background task (a replayed file).
     Incoming {
@@ -479,6 +481,7 @@ impl Link {
                         Link::Live {
                             input,
                             tasks: Tasks(vec![task]),
+                            unsaid: None,
                         }
                     }
                     Role::Send => {
@@ -503,19 +506,23 @@ impl Link {
                         let task =
                             tokio::spawn(crate::tcp::accept_writers(listener, input.clone()));
                         Link::Live {
+                            unsaid: Some(UnsaidOnDrop::input(&input)),
                             input,
                             tasks: Tasks(vec![task]),
                         }
                     }
                     Role::Send => {
                         let readers = Arc::new(Mutex::new(Readers::default()));
+                        let clock = Clock::start();
                         let task = tokio::spawn(crate::tcp::accept_readers(
                             listener,
                             name.clone(),
                             readers.clone(),
+                            clock,
                         ));
+                        let unsaid = UnsaidOnDrop::readers(name.clone(), &readers, clock);
                         Link::Outgoing {
-                            sink: Sink::Readers(readers),
+                            sink: Sink::Readers(readers, unsaid),
                             name,
                             dropped: 0,
                             tasks: Tasks(vec![task]),
@@ -546,6 +553,7 @@ impl Link {
                 Ok(Link::Live {
                     input,
                     tasks: Tasks(vec![task]),
+                    unsaid: None,
                 })
             }
             LinkAddress::File { path, rate } => {
@@ -621,7 +629,7 @@ impl Link {
             },
             Link::Live { input, .. } => input.counters(),
             Link::Outgoing {
-                sink: Sink::Readers(r),
+                sink: Sink::Readers(r, _),
                 ..
             } => r
                 .lock()
@@ -667,7 +675,7 @@ impl Link {
     pub fn readers(&self) -> usize {
         match self {
             Link::Outgoing {
-                sink: Sink::Readers(r),
+                sink: Sink::Readers(r, _),
                 ..
             } => r.lock().map_or_else(|e| e.into_inner().len(), |r| r.len()),
             _ => 0,
@@ -826,7 +834,7 @@ impl Link {
                         }
                         Ok(())
                     }
-                    Sink::Readers(readers) => {
+                    Sink::Readers(readers, _) => {
                         let chunk: Chunk = bytes.into();
                         readers
                             .lock()

@@ -452,15 +452,34 @@ const LOG_EVENTS_PER_WINDOW: u32 = 8;
 /// The window connection logs are counted over: 10 s.
 pub const LOG_WINDOW: Duration = Duration::from_secs(10);
 
-/// Connections and departures not said one by one over a window, to say in one line.
+/// What a connection log is told of.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConnectionEvent {
+    /// A connection taken.
+    Connected,
+    /// A connection refused at the cap.
+    Refused,
+    /// A connection ended (left, timed out, or closed to make room).
+    Left,
+}
+
+/// Connections and departures not said one by one over a window, to say in one line.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Unsaid {
-    /// Connections taken (or refused) and not said.
+    /// Connections taken and not said.
     pub connections: u64,
+    /// Connections refused at the cap and not said.
+    pub refused: u64,
     /// Connections ended and not said.
     pub departures: u64,
     /// The window they came in.
     pub window: Duration,
+}
+
+impl Unsaid {
+    fn any(&self) -> bool {
+        self.connections + self.refused + self.departures > 0
+    }
 }
 
 /// Rate-limits a server's connection logs (see [`LOG_EVENTS_PER_WINDOW`]): [`Self::event`]
@@ -471,7 +490,7 @@ pub struct ConnectionLog {
     window_start: Duration,
     said: u32,
     flooded: bool,
-    unsaid: (u64, u64),
+    unsaid: Unsaid,
 }
 
 impl ConnectionLog {
@@ -480,8 +499,8 @@ impl ConnectionLog {
         Self::default()
     }
 
-    /// A connection (`departure` false) or its end at `now`: whether to log it on its own line.
-    pub fn event(&mut self, now: Duration, departure: bool) -> bool {
+    /// `event` at `now`: whether to log it on its own line.
+    pub fn event(&mut self, now: Duration, event: ConnectionEvent) -> bool {
         if now.saturating_sub(self.window_start) >= LOG_WINDOW && !self.flooded {
             self.window_start = now;
             self.said = 0;
@@ -490,10 +509,10 @@ impl ConnectionLog {
             self.said += 1;
             return true;
         }
-        if departure {
-            self.unsaid.1 += 1;
-        } else {
-            self.unsaid.0 += 1;
+        match event {
+            ConnectionEvent::Connected => self.unsaid.connections += 1,
+            ConnectionEvent::Refused => self.unsaid.refused += 1,
+            ConnectionEvent::Left => self.unsaid.departures += 1,
         }
         false
     }
@@ -507,12 +526,18 @@ impl ConnectionLog {
         }
         self.window_start = now;
         self.said = 0;
-        let (connections, departures) = std::mem::take(&mut self.unsaid);
-        self.flooded = connections + departures > 0;
-        self.flooded.then_some(Unsaid {
-            connections,
-            departures,
-            window,
+        let unsaid = std::mem::take(&mut self.unsaid);
+        self.flooded = unsaid.any();
+        self.flooded.then_some(Unsaid { window, ..unsaid })
+    }
+
+    /// At the end (the link dropped): what the log did not say one by one since its window
+    /// began, if anything.
+    pub fn take_unsaid(&mut self, now: Duration) -> Option<Unsaid> {
+        let unsaid = std::mem::take(&mut self.unsaid);
+        unsaid.any().then(|| Unsaid {
+            window: now.saturating_sub(self.window_start),
+            ..unsaid
         })
     }
 }
@@ -759,8 +784,8 @@ mod tests {
                 summaries.push(u);
             }
             for _ in 0..5 {
-                said += log.event(now, false) as u32;
-                said += log.event(now, true) as u32;
+                said += log.event(now, ConnectionEvent::Connected) as u32;
+                said += log.event(now, ConnectionEvent::Left) as u32;
             }
         }
         assert_eq!(
@@ -769,9 +794,13 @@ mod tests {
         );
         assert_eq!(summaries.len(), 5, "{summaries:?}");
         assert!(summaries[1].connections == 50_000 && summaries[1].departures == 50_000);
+        // At the end, what the last window has not said yet.
+        let last = log.take_unsaid(Duration::from_millis(60_000)).unwrap();
+        assert_eq!((last.connections, last.window), (50_000, s(10)));
         // A quiet window after the churn: events are said one by one again.
+        log.event(s(61), ConnectionEvent::Refused);
         assert!(log.summary(s(70)).is_some());
         assert!(log.summary(s(80)).is_none());
-        assert!(log.event(s(81), false));
+        assert!(log.event(s(81), ConnectionEvent::Connected));
     }
 }

@@ -14,8 +14,8 @@ use tokio::sync::{Notify, mpsc};
 use tokio::task::AbortHandle;
 
 use crate::live_input::{
-    Admission, ConnectionLog, Connections, FreshQueue, IDLE_TIMEOUT, LIVE_WINDOW, LineCutter,
-    LinkCounters, MAX_CONNECTIONS, READ_BYTES, WriterWatch, oldest_droppable,
+    Admission, ConnectionEvent, ConnectionLog, Connections, FreshQueue, IDLE_TIMEOUT, LIVE_WINDOW,
+    LineCutter, LinkCounters, MAX_CONNECTIONS, READ_BYTES, WriterWatch, oldest_droppable,
 };
 
 /// First reconnection delay; doubled after each failure up to [`BACKOFF_MAX`].
@@ -53,6 +53,39 @@ impl Clock {
     /// The time since [`Self::start`].
     pub fn now(&self) -> Duration {
         self.0.elapsed()
+    }
+}
+
+/// When a server's link is dropped (its program ends), says what its connection log has not
+/// said yet: the last window's churn is not lost with it.
+pub struct UnsaidOnDrop(Option<Box<dyn FnOnce() + Send + Sync>>);
+
+impl UnsaidOnDrop {
+    /// For a receiving server's `input`.
+    pub fn input(input: &Arc<LiveInput>) -> Self {
+        let input = input.clone();
+        Self(Some(Box::new(move || {
+            let now = input.clock.now();
+            let unsaid = input.lock().log.take_unsaid(now);
+            tell_unsaid(&input.name, unsaid);
+        })))
+    }
+
+    /// For a sending server's `readers`, opened at `clock`'s start.
+    pub fn readers(name: String, readers: &Arc<Mutex<Readers>>, clock: Clock) -> Self {
+        let readers = readers.clone();
+        Self(Some(Box::new(move || {
+            let unsaid = lock_readers(&readers).log.take_unsaid(clock.now());
+            tell_unsaid(&name, unsaid);
+        })))
+    }
+}
+
+impl Drop for UnsaidOnDrop {
+    fn drop(&mut self) {
+        if let Some(say) = self.0.take() {
+            say();
+        }
     }
 }
 
@@ -338,11 +371,16 @@ async fn accept(listener: &TcpListener, name: &str) -> (TcpStream, SocketAddr) {
 
 /// Says what a server's connection log left out over its last window, if anything.
 fn say_unsaid(name: &str, log: &mut ConnectionLog, now: Duration) {
-    if let Some(u) = log.summary(now) {
+    tell_unsaid(name, log.summary(now));
+}
+
+fn tell_unsaid(name: &str, unsaid: Option<crate::live_input::Unsaid>) {
+    if let Some(u) = unsaid {
         tracing::info!(
-            "{name}: {} connection(s) and {} departure(s) in the last {:.0} s, not said one \
-             by one",
+            "{name}: {} connection(s), {} refused at the cap of {MAX_CONNECTIONS}, and {} \
+             departure(s) in the last {:.0} s, not said one by one",
             u.connections,
+            u.refused,
             u.departures,
             u.window.as_secs_f64()
         );
@@ -365,7 +403,7 @@ pub async fn accept_writers(listener: TcpListener, input: Arc<LiveInput>) {
                 match s.conns.admit(peer, now) {
                     Admission::Refuse => {
                         s.counters.connections_refused += 1;
-                        if s.log.event(now, false) {
+                        if s.log.event(now, ConnectionEvent::Refused) {
                             tracing::warn!(
                                 "{name}: writer {peer} refused: {MAX_CONNECTIONS} connections, \
                                  every one live (sent within {} s)",
@@ -382,14 +420,14 @@ pub async fn accept_writers(listener: TcpListener, input: Arc<LiveInput>) {
                             }
                             s.writers.forget(old_peer);
                             s.counters.connections_evicted += 1;
-                            if s.log.event(now, true) {
+                            if s.log.event(now, ConnectionEvent::Left) {
                                 tracing::info!(
                                     "{name}: writer {old_peer} closed: idle, and the \
                                      {MAX_CONNECTIONS} connections taken"
                                 );
                             }
                         }
-                        if s.log.event(now, false) {
+                        if s.log.event(now, ConnectionEvent::Connected) {
                             tracing::info!("{name}: writer {peer} connected");
                         }
                         let task = tokio::spawn(serve_writer(stream, peer, id, input.clone()));
@@ -406,7 +444,7 @@ pub async fn accept_writers(listener: TcpListener, input: Arc<LiveInput>) {
                     }
                     s.writers.forget(peer);
                     s.counters.connections_timed_out += 1;
-                    if s.log.event(now, true) {
+                    if s.log.event(now, ConnectionEvent::Left) {
                         tracing::info!(
                             "{name}: writer {peer} closed: nothing sent for {} s",
                             IDLE_TIMEOUT.as_secs()
@@ -427,7 +465,7 @@ async fn serve_writer(mut stream: TcpStream, peer: SocketAddr, id: u64, input: A
     let mut s = input.lock();
     s.conns.remove(id);
     s.writers.forget(peer);
-    if s.log.event(now, true) {
+    if s.log.event(now, ConnectionEvent::Left) {
         let name = &input.name;
         match end {
             End::Error(e) => tracing::info!("{name}: writer {peer} left ({e})"),
@@ -510,8 +548,12 @@ fn lock_readers(r: &Mutex<Readers>) -> std::sync::MutexGuard<'_, Readers> {
 /// Accepts TCP readers for a sending server; each gets a writer task with its own queue. At
 /// [`MAX_CONNECTIONS`] the oldest reader that is not reading makes room for a newcomer; when
 /// every one is reading, the newcomer is refused.
-pub async fn accept_readers(listener: TcpListener, name: String, readers: Arc<Mutex<Readers>>) {
-    let clock = Clock::start();
+pub async fn accept_readers(
+    listener: TcpListener,
+    name: String,
+    readers: Arc<Mutex<Readers>>,
+    clock: Clock,
+) {
     let mut tick = tokio::time::interval(SERVER_TICK);
     loop {
         tokio::select! {
@@ -523,7 +565,7 @@ pub async fn accept_readers(listener: TcpListener, name: String, readers: Arc<Mu
                         Some(i) => {
                             let old = r.readers.swap_remove(i);
                             r.counters.connections_evicted += 1;
-                            if r.log.event(now, true) {
+                            if r.log.event(now, ConnectionEvent::Left) {
                                 tracing::info!(
                                     "{name}: reader {} closed: not reading, and the \
                                      {MAX_CONNECTIONS} connections taken",
@@ -533,7 +575,7 @@ pub async fn accept_readers(listener: TcpListener, name: String, readers: Arc<Mu
                         }
                         None => {
                             r.counters.connections_refused += 1;
-                            if r.log.event(now, false) {
+                            if r.log.event(now, ConnectionEvent::Refused) {
                                 tracing::warn!(
                                     "{name}: reader {peer} refused: {MAX_CONNECTIONS} readers, \
                                      every one reading"
@@ -545,7 +587,7 @@ pub async fn accept_readers(listener: TcpListener, name: String, readers: Arc<Mu
                 }
                 let _ = stream.set_nodelay(true);
                 r.counters.connections += 1;
-                if r.log.event(now, false) {
+                if r.log.event(now, ConnectionEvent::Connected) {
                     tracing::info!("{name}: reader {peer} connected");
                 }
                 let (tx, rx) = mpsc::channel::<Arc<[u8]>>(WRITER_QUEUE_CHUNKS);
@@ -605,7 +647,7 @@ async fn feed_reader(
             .iter()
             .position(|x| x.id == id)
             .map(|i| r.readers.swap_remove(i));
-        if r.log.event(clock.now(), true) {
+        if r.log.event(clock.now(), ConnectionEvent::Left) {
             match why {
                 Some(e) => tracing::info!("{name}: reader {peer} left ({e})"),
                 None => tracing::info!("{name}: reader {peer} left"),

@@ -47,6 +47,10 @@ pub struct CommandCounters {
     /// Datagrams from a sender other than the command link's `?from=`, dropped by the link
     /// before any decoding (the shell fills it in).
     pub foreign: u64,
+    /// Episodes of a second writer on the command link (a `tcp-server://` connection, or a
+    /// `udp://` sender without `?from=`, sending while another was live); the shell fills it
+    /// in.
+    pub second_writers: u64,
 }
 
 impl CommandCounters {

@@ -384,6 +384,7 @@ pub async fn run(
         .finish(opts.clock.name(), wall.elapsed().as_secs_f64())
         .context("closing the truth log")?;
     summary.commands.foreign = links.commands.foreign();
+    summary.commands.second_writers = links.commands.second_writers();
     summary.interrupted = interrupted;
     summary.peak_rss_mb = links::supervision::peak_rss_mb();
     if opts.clock == Clock::Realtime {
