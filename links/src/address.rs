@@ -6,7 +6,7 @@
 //! | `udp://GROUP:PORT?iface=ADDR` (224/4, ff00::/8) | joins GROUP on ADDR | to GROUP via ADDR |
 //! | `serial:///dev/PATH?baud=N` | reads the device | writes it |
 //! | `tcp://HOST:PORT` | connects, reconnects with back-off | the same |
-//! | `tcp-server://HOST:PORT` | accepts writers, merges them | accepts readers, each gets all |
+//! | `tcp-server://HOST:PORT` | accepts writers (16 at most), merges their whole lines | accepts readers (16 at most), each gets all |
 //! | `gpsd://HOST[:PORT][?nmea][&device=PATH]` | gpsd's TPV/ATT (or its NMEA) | — |
 //! | `file://PATH[?rate=R]` | replays a log (R × its own timing; 0: at once) | writes a log |
 
@@ -43,14 +43,20 @@ Links (any input or output above):
   udp://GROUP:PORT?iface=IP  multicast (224.0.0.0/4, ff00::/8): join GROUP on the interface with
                              address IP (default: the kernel's choice) / send to it from there
   serial:///dev/PATH?baud=N  a serial device (default 9600 baud)
-  tcp://HOST:PORT            connect, and reconnect with back-off (0.1 s doubling to 5 s) when
-                             the server goes away; what is sent meanwhile is dropped
-  tcp-server://HOST:PORT     listen (NMEA over TCP's usual port: 10110); send: every reader
-                             gets the stream, a reader 256 chunks behind is dropped; receive:
-                             what every connected writer sends
+  tcp://HOST:PORT            connect, and reconnect with back-off (0.1 s doubling to 5 s, back
+                             to 0.1 s only after a connection that lasted 5 s) when the server
+                             goes away, or is silent for 20 s; what is sent meanwhile is dropped
+  tcp-server://HOST:PORT     listen (NMEA over TCP's usual port: 10110), 16 connections at most:
+                             at the cap the oldest idle one makes room for a newcomer, which is
+                             refused if every one is live; send: every reader gets the stream,
+                             a reader 256 chunks behind is dropped; receive: every writer's
+                             whole lines (a writer silent for 20 s is closed; a second writer
+                             sending while another is live is warned of and counted)
   gpsd://HOST[:PORT]         a running gpsd (port 2947): its TPV reports as fixes, ATT as
                              heading (receive only); options ?nmea (the NMEA it relays
                              instead) and ?device=PATH (one of its devices), joined by &
+                             (tcp, tcp-server and gpsd inputs keep at most two epochs unread: a
+                             reader that fell behind gets the newest, not the backlog)
   file://PATH?rate=R         receive: replay a log at R times its own timing (default 1; 0: as
                              fast as it can be read), ending at its end; send: write a log";
 
@@ -110,8 +116,9 @@ pub enum LinkAddress {
         /// The server's port.
         port: u16,
     },
-    /// A TCP server: listens; sending, every connected reader gets the stream; receiving,
-    /// what every connected writer sends is merged.
+    /// A TCP server: listens (at most `live_input::MAX_CONNECTIONS` at once); sending, every
+    /// connected reader gets the stream; receiving, the whole lines every connected writer
+    /// sends are merged.
     TcpServer {
         /// The local address to listen on (`0.0.0.0` or `[::]` for every interface).
         host: String,
