@@ -152,7 +152,8 @@ pub struct Backlog {
 /// one read: a receiver writes it at once): the queue keeps at most twice the largest of the
 /// last [`RECENT_READS`] reads, and at least [`MIN_KEEP_BYTES`], newest whole lines first, and
 /// always the newest line. More means the reader is behind: the older lines are dropped,
-/// counted in [`Backlog`]. The first [`LEARNING_READS`] reads are taken whole.
+/// counted in [`Backlog`]. The first [`LEARNING_READS`] reads are taken whole (of a link, and
+/// of each connection of a client: [`Self::new_source`]).
 #[derive(Debug, Default)]
 pub struct FreshQueue {
     unread: Vec<u8>,
@@ -183,16 +184,28 @@ impl FreshQueue {
         if lines.is_empty() {
             return false;
         }
-        let keep = self.keep_bytes();
+        let learning = self.reads < LEARNING_READS;
+        let limit = if learning {
+            MAX_KEEP_BYTES
+        } else {
+            self.keep_bytes()
+        };
         // A backlog read counts as at most what was kept, so one stall does not teach the
         // queue that an epoch is the whole backlog; a source whose epochs really grew is
-        // learnt within a few reads (the bound doubles each time).
-        self.recent[self.reads as usize % RECENT_READS] = lines.len().min(keep);
+        // learnt within a few reads (the bound doubles each time). A buffered burst taken
+        // while learning is forgotten after RECENT_READS reads.
+        self.recent[self.reads as usize % RECENT_READS] = lines.len().min(limit);
         self.reads = self.reads.saturating_add(1);
         self.unread.extend_from_slice(lines);
-        let learning = self.reads <= LEARNING_READS;
-        let limit = if learning { MAX_KEEP_BYTES } else { keep };
         self.trim(limit)
+    }
+
+    /// A new connection of a client (a new source, or one that restarted): its first
+    /// [`LEARNING_READS`] reads are taken whole again (what a multiplexer buffered while it
+    /// was away). Not for a server's connections: a peer reconnecting over and over would
+    /// keep the queue learning.
+    pub fn new_source(&mut self) {
+        self.reads = 0;
     }
 
     /// Drops the oldest whole lines until at most `limit` bytes are unread (the newest line

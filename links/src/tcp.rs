@@ -299,7 +299,11 @@ pub async fn read_reconnecting(target: SocketAddr, hello: Option<String>, input:
     loop {
         let mut stream = connect(target, &name, &mut delay).await;
         let since = input.clock.now();
-        input.lock().counters.connections += 1;
+        {
+            let mut s = input.lock();
+            s.counters.connections += 1;
+            s.queue.new_source();
+        }
         let end = match &hello {
             Some(h) => match stream.write_all(h.as_bytes()).await {
                 Ok(()) => None,
