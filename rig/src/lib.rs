@@ -7,6 +7,7 @@
 
 #![warn(missing_docs)]
 
+pub mod acceptance;
 pub mod bench_ipc;
 pub mod campaign;
 pub mod capability;
