@@ -283,6 +283,13 @@ pub async fn run(
                 }
             } => {
                 let n = r.context("reading --commands-from")?;
+                if n == 0 {
+                    // The command source ended for good (a serial stream's end): read no more
+                    // (every later recv would return 0 at once, a busy loop); the GPS path goes on.
+                    tracing::warn!("--commands-from closed: no more commands are forwarded");
+                    cmd_in = None;
+                    continue;
+                }
                 if let (Some(p), Some(o)) = (cmd_path.as_mut(), cmd_out.as_mut()) {
                     p.on_input(&cbuf[..n], &mut chunks);
                     for c in chunks.drain(..) {
@@ -305,6 +312,10 @@ pub async fn run(
         let n = m.finish()?;
         tracing::info!("MCAP log: {n} sentences");
     }
+    let inputs: Vec<_> = std::iter::once(&input)
+        .chain(cmd_in.as_ref())
+        .map(|l| l.counters())
+        .collect();
     let (qc, qb) = outlet
         .baud
         .as_ref()
@@ -317,6 +328,8 @@ pub async fn run(
         queue_dropped_bytes: qb,
         latency_dropped_chunks: outlet.delay_dropped(),
         pty_backlog_dropped_bytes: pty_backlog_dropped,
+        second_writers: inputs.iter().map(|c| c.second_writers).sum(),
+        input_backlog_dropped_lines: inputs.iter().map(|c| c.backlog_lines_dropped).sum(),
         peak_rss_mb: links::supervision::peak_rss_mb(),
         injector: gps.injector.counters,
     })

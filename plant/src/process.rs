@@ -466,6 +466,7 @@ pub async fn run(
         summary.log_error = mcap.error;
     }
     summary.commands.foreign = links.commands.foreign();
+    summary.commands.second_writers = links.commands.second_writers();
     summary.interrupted = interrupted;
     summary.peak_rss_mb = links::supervision::peak_rss_mb();
     if opts.clock == Clock::Realtime {
