@@ -195,7 +195,7 @@ impl Failure {
 /// Keys of a scenario file that belong to the rig, not the plant (the controller's `omega_n`,
 /// the bridge's `[faults]`): the plant reads the same files and passes over these, and only
 /// these.
-pub const RIG_KEYS: [&str; 2] = ["omega_n", "faults"];
+pub const RIG_KEYS: [&str; 3] = ["omega_n", "faults", "acceptance"];
 
 /// The longest run accepted, s: 10⁶ s (11.6 days of platform time) takes about 80 s in one
 /// process and a few minutes as processes on this kind of machine (3 600 s: 0.3 s), memory

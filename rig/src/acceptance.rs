@@ -197,6 +197,44 @@ pub fn judge(criteria: &[Criterion], summary: &serde_json::Value) -> Verdict {
     }
 }
 
+/// A run judged and found wanting: exit status 1 ([`exit_code`]).
+#[derive(Debug, Error)]
+#[error("acceptance not met: {}", .0.join("; "))]
+pub struct NotMet(pub Vec<String>);
+
+/// The rig itself failed while acceptance criteria were in force: exit status 2, so CI tells a
+/// controller that missed its criteria from a rig that could not judge it.
+#[derive(Debug, Error)]
+#[error("the rig failed, so the acceptance criteria were not judged (exit status 2)")]
+pub struct RigFailed;
+
+/// Ok when `verdict` (if any) was met, else [`NotMet`] with what failed.
+pub fn met(verdict: Option<&Verdict>) -> anyhow::Result<()> {
+    match verdict {
+        Some(v) if !v.passed => Err(NotMet(v.failures()).into()),
+        _ => Ok(()),
+    }
+}
+
+/// Runs `f`; under acceptance (`judged`), an error other than [`NotMet`] is marked
+/// [`RigFailed`].
+pub fn under(judged: bool, f: impl FnOnce() -> anyhow::Result<()>) -> anyhow::Result<()> {
+    match f() {
+        Err(e) if judged && e.downcast_ref::<NotMet>().is_none() => Err(e.context(RigFailed)),
+        r => r,
+    }
+}
+
+/// The exit status for a command's result: 0, 1 (an error, or acceptance not met), 2 (the rig
+/// failed under acceptance).
+pub fn exit_code(result: &anyhow::Result<()>) -> u8 {
+    match result {
+        Ok(()) => 0,
+        Err(e) if e.downcast_ref::<RigFailed>().is_some() => 2,
+        Err(_) => 1,
+    }
+}
+
 /// One suite of a JUnit report: a run (or a campaign seed, a sweep row) and its verdict.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Suite {

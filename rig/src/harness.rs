@@ -149,6 +149,7 @@ impl RigResult {
             bridge: self.bridge.clone(),
             controller: self.controller,
             cpu: None,
+            acceptance: None,
         }
     }
 }

@@ -832,6 +832,7 @@ async fn run_once(
         bridge,
         controller: controller_counters,
         cpu: opts.cpu,
+        acceptance: None,
     };
     let mut failure = ended.failure;
     if let (Some(out), Some(parts), None) = (&opts.mcap, &plan.mcap_parts, &failure) {

@@ -58,7 +58,14 @@ impl Passthrough {
 }
 
 fn main() -> std::process::ExitCode {
-    links::supervision::exit_status(run(Cli::parse()))
+    let result = run(Cli::parse());
+    match rig::acceptance::exit_code(&result) {
+        2 => {
+            links::supervision::say(&format!("error: {:#}", result.unwrap_err()));
+            std::process::ExitCode::from(2)
+        }
+        _ => links::supervision::exit_status(result),
+    }
 }
 
 fn run(cli: Cli) -> Result<()> {

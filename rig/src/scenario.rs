@@ -8,6 +8,14 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use hil_bridge::faults::FaultConfig;
 
+/// A scenario's `[acceptance]` table.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AcceptanceTable {
+    /// `KEY<=LIMIT` (or `<`, `>=`, `>`, `==`) over the run's summary keys.
+    criteria: Vec<String>,
+}
+
 /// A scenario file as the rig reads it: the plant's scenario with what the rig adds (the
 /// controller's ω_n, the bridge's faults), so one file describes a whole run.
 #[derive(Debug, Clone)]
@@ -18,6 +26,9 @@ pub struct RigScenario {
     pub omega_n: f64,
     /// What the bridge does to the GPS path (`[faults]`; none by default).
     pub faults: FaultConfig,
+    /// What a run of it must meet (`[acceptance] criteria = ["settle_s<=300", …]`; none by
+    /// default): see [`crate::acceptance`].
+    pub acceptance: Vec<crate::acceptance::Criterion>,
 }
 
 impl RigScenario {
@@ -48,10 +59,25 @@ impl RigScenario {
             }
             None => FaultConfig::default(),
         };
+        let acceptance = match table.get("acceptance") {
+            Some(t) => {
+                let a: AcceptanceTable = t
+                    .clone()
+                    .try_into()
+                    .with_context(|| format!("the [acceptance] of {path}"))?;
+                a.criteria
+                    .iter()
+                    .map(|c| crate::acceptance::parse_criterion(c))
+                    .collect::<Result<Vec<_>, _>>()
+                    .with_context(|| format!("the [acceptance] of {path}"))?
+            }
+            None => vec![],
+        };
         Ok(Self {
             plant,
             omega_n,
             faults,
+            acceptance,
         })
     }
 

@@ -30,6 +30,10 @@ pub struct RunSummary {
     /// `hil run`: the CPU its three children were pinned to, if they were.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cpu: Option<usize>,
+    /// The acceptance criteria's verdict (`--accept`, a scenario's `[acceptance]`), when any
+    /// were given: what failed and by how much.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub acceptance: Option<crate::acceptance::Verdict>,
 }
 
 pub use plant::metrics::significant3;

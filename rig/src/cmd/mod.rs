@@ -123,15 +123,77 @@ pub struct OutputArgs {
     /// Print the result as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Acceptance criteria over the summary's keys, comma-separated, e.g.
+    /// `settle_s<=300,max_pos_error_second_half_m<=5,controller.resyncs==0` (<=, <, >=, >, ==;
+    /// dots reach into `controller`, `bridge`…), added to the scenario's `[acceptance]`. With
+    /// criteria the exit status is 0 when all are met, 1 when one is not, 2 when the rig itself
+    /// failed; the summary's `acceptance` says what failed and by how much.
+    #[arg(long, value_parser = parse_accept)]
+    pub accept: Option<Criteria>,
+    /// Write the verdict as JUnit XML here (one test case per criterion), for CI systems that
+    /// show it (GitLab, Jenkins, GitHub Actions). Needs criteria.
+    #[arg(long)]
+    pub junit: Option<PathBuf>,
+}
+
+/// `--accept`'s list, one value to clap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Criteria(pub Vec<crate::acceptance::Criterion>);
+
+fn parse_accept(text: &str) -> Result<Criteria, String> {
+    crate::acceptance::parse_criteria(text)
+        .map(Criteria)
+        .map_err(|e| e.to_string())
 }
 
 impl OutputArgs {
     /// Fails now, not after an hour's run, if `--report` cannot take the report's files.
     pub fn check(&self) -> Result<()> {
+        if let Some(p) = &self.junit {
+            check_output_file("--junit", p)?;
+        }
         match &self.report {
             Some(dir) => check_report_dir(dir),
             None => Ok(()),
         }
+    }
+
+    /// The criteria of a run of `s`: the scenario's `[acceptance]`, then `--accept`'s.
+    pub fn criteria(
+        &self,
+        s: &crate::scenario::RigScenario,
+    ) -> Result<Vec<crate::acceptance::Criterion>> {
+        let mut c = s.acceptance.clone();
+        c.extend(self.accept.iter().flat_map(|a| a.0.iter().cloned()));
+        anyhow::ensure!(
+            self.junit.is_none() || !c.is_empty(),
+            "--junit needs acceptance criteria: --accept KEY<=LIMIT,… or the scenario's [acceptance]"
+        );
+        Ok(c)
+    }
+
+    /// Judges `v` by `criteria` (none: nothing to judge), writes `--junit`, and returns
+    /// whether they were met; the verdict goes into the summary.
+    pub fn judge(
+        &self,
+        v: &mut crate::summary::RunSummary,
+        criteria: &[crate::acceptance::Criterion],
+    ) -> Result<Option<crate::acceptance::Verdict>> {
+        if criteria.is_empty() {
+            return Ok(None);
+        }
+        let verdict = crate::acceptance::judge(criteria, &serde_json::to_value(&*v)?);
+        v.acceptance = Some(verdict.clone());
+        if let Some(p) = &self.junit {
+            let suite = crate::acceptance::Suite {
+                name: v.plant.scenario.clone(),
+                verdict: verdict.clone(),
+                time_s: v.plant.wall_s,
+            };
+            let xml = crate::acceptance::junit_xml(&format!("hil {}", v.mode), &[suite]);
+            std::fs::write(p, xml).with_context(|| format!("--junit {}", p.display()))?;
+        }
+        Ok(Some(verdict))
     }
 }
 

@@ -82,6 +82,19 @@ fn read_truth(path: &std::path::Path, every: usize) -> Result<Vec<plant::truth::
 pub fn run(run: &RunArgs) -> Result<()> {
     let a = &run.common;
     let (s, noise) = a.prepare()?;
+    let criteria = a.output.criteria(&s)?;
+    crate::acceptance::under(!criteria.is_empty(), || {
+        run_judged(run, s, noise, &criteria)
+    })
+}
+
+fn run_judged(
+    run: &RunArgs,
+    s: crate::scenario::RigScenario,
+    noise: crate::harness::NoiseOptions,
+    criteria: &[crate::acceptance::Criterion],
+) -> Result<()> {
+    let a = &run.common;
     let scratch = Scratch::new()?;
     // The report draws from the truth record: a scratch one when none is kept.
     let truth = match (&a.logs.truth_log, &a.output.report) {
@@ -105,7 +118,7 @@ pub fn run(run: &RunArgs) -> Result<()> {
         .enable_all()
         .build()?;
     let cc = a.controller.config(&s)?;
-    let v = match rt.block_on(run_processes(
+    let mut v = match rt.block_on(run_processes(
         &s,
         &cc,
         &opts,
@@ -123,6 +136,7 @@ pub fn run(run: &RunArgs) -> Result<()> {
             return Err(e);
         }
     };
+    let verdict = a.output.judge(&mut v, criteria)?;
     // The summary before the report: a report that cannot be written must not lose it.
     print_summary(&v, a.output.json)?;
     if let (Some(dir), Some(t)) = (&a.output.report, &truth) {
@@ -146,5 +160,5 @@ pub fn run(run: &RunArgs) -> Result<()> {
         drop(scratch);
         std::process::exit(130);
     }
-    Ok(())
+    crate::acceptance::met(verdict.as_ref())
 }

@@ -201,14 +201,28 @@ pub fn print_summary(v: &RunSummary, json: bool) -> Result<()> {
 /// `hil sim`.
 pub fn run(a: &SimArgs) -> Result<()> {
     let (s, noise) = a.prepare()?;
+    let criteria = a.output.criteria(&s)?;
+    crate::acceptance::under(!criteria.is_empty(), || {
+        run_judged(a, &s, &noise, &criteria)
+    })
+}
+
+fn run_judged(
+    a: &SimArgs,
+    s: &Scenario,
+    noise: &NoiseOptions,
+    criteria: &[crate::acceptance::Criterion],
+) -> Result<()> {
+    let s = s.clone();
     let cc = a.controller.config(&s)?;
     let outputs = RigOutputs {
         truth_csv: a.logs.truth_log.clone(),
         keep_rows: a.output.report.is_some(),
         mcap: a.logs.mcap.clone(),
     };
-    let mut r = InProcessRig::new(&s, cc, &noise, outputs)?.run_to_end()?;
-    let v = r.run_summary();
+    let mut r = InProcessRig::new(&s, cc, noise, outputs)?.run_to_end()?;
+    let mut v = r.run_summary();
+    let verdict = a.output.judge(&mut v, criteria)?;
     // The summary first: an output that cannot be written must not lose it. Then each
     // output's failure, the first one the error.
     print_summary(&v, a.output.json)?;
@@ -236,5 +250,5 @@ pub fn run(a: &SimArgs) -> Result<()> {
     if let Some(e) = &v.plant.log_error {
         anyhow::bail!("--truth-log: {e} (the run's summary is above)");
     }
-    Ok(())
+    crate::acceptance::met(verdict.as_ref())
 }
