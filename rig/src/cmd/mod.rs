@@ -123,6 +123,11 @@ pub struct OutputArgs {
     /// Print the result as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--accept` and `--junit`: verdicts for CI (`hil sim`, `hil run`).
+#[derive(Args, Debug, Clone, Default)]
+pub struct VerdictArgs {
     /// Acceptance criteria over the summary's keys, comma-separated, e.g.
     /// `settle_s<=300,max_pos_error_second_half_m<=5,controller.resyncs==0` (<=, <, >=, >, ==;
     /// dots reach into `controller`, `bridge`…), added to the scenario's `[acceptance]`. With
@@ -136,24 +141,11 @@ pub struct OutputArgs {
     pub junit: Option<PathBuf>,
 }
 
-/// `--accept`'s list, one value to clap.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Criteria(pub Vec<crate::acceptance::Criterion>);
-
-fn parse_accept(text: &str) -> Result<Criteria, String> {
-    crate::acceptance::parse_criteria(text)
-        .map(Criteria)
-        .map_err(|e| e.to_string())
-}
-
-impl OutputArgs {
-    /// Fails now, not after an hour's run, if `--report` cannot take the report's files.
+impl VerdictArgs {
+    /// Fails now if `--junit` cannot be written.
     pub fn check(&self) -> Result<()> {
-        if let Some(p) = &self.junit {
-            check_output_file("--junit", p)?;
-        }
-        match &self.report {
-            Some(dir) => check_report_dir(dir),
+        match &self.junit {
+            Some(p) => check_output_file("--junit", p),
             None => Ok(()),
         }
     }
@@ -194,6 +186,26 @@ impl OutputArgs {
             std::fs::write(p, xml).with_context(|| format!("--junit {}", p.display()))?;
         }
         Ok(Some(verdict))
+    }
+}
+
+/// `--accept`'s list, one value to clap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Criteria(pub Vec<crate::acceptance::Criterion>);
+
+fn parse_accept(text: &str) -> Result<Criteria, String> {
+    crate::acceptance::parse_criteria(text)
+        .map(Criteria)
+        .map_err(|e| e.to_string())
+}
+
+impl OutputArgs {
+    /// Fails now, not after an hour's run, if `--report` cannot take the report's files.
+    pub fn check(&self) -> Result<()> {
+        match &self.report {
+            Some(dir) => check_report_dir(dir),
+            None => Ok(()),
+        }
     }
 }
 

@@ -82,7 +82,7 @@ fn read_truth(path: &std::path::Path, every: usize) -> Result<Vec<plant::truth::
 pub fn run(run: &RunArgs) -> Result<()> {
     let a = &run.common;
     let (s, noise) = a.prepare()?;
-    let criteria = a.output.criteria(&s)?;
+    let criteria = a.verdict.criteria(&s)?;
     crate::acceptance::under(!criteria.is_empty(), || {
         run_judged(run, s, noise, &criteria)
     })
@@ -136,7 +136,7 @@ fn run_judged(
             return Err(e);
         }
     };
-    let verdict = a.output.judge(&mut v, criteria)?;
+    let verdict = a.verdict.judge(&mut v, criteria)?;
     // The summary before the report: a report that cannot be written must not lose it.
     print_summary(&v, a.output.json)?;
     if let (Some(dir), Some(t)) = (&a.output.report, &truth) {

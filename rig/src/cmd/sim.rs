@@ -9,7 +9,7 @@ use controller::ControllerConfig;
 use controller::config::{AllocationKind, EstimatorKind, JetsFormat};
 use hil_bridge::faults::FaultConfig;
 
-use super::{NoiseChoice, OutputArgs, ScenarioArgs, check_output_file, outln};
+use super::{NoiseChoice, OutputArgs, ScenarioArgs, VerdictArgs, check_output_file, outln};
 use crate::harness::{
     InProcessRig, NoiseOptions, RigOutputs, controller_config_from, controller_config_from_file,
 };
@@ -163,6 +163,9 @@ pub struct SimArgs {
     /// `--truth-log` and `--mcap`.
     #[command(flatten)]
     pub logs: RunLogArgs,
+    /// `--accept` and `--junit`.
+    #[command(flatten)]
+    pub verdict: VerdictArgs,
 }
 
 impl SimArgs {
@@ -170,6 +173,7 @@ impl SimArgs {
     /// bridge's options, before anything runs.
     pub fn prepare(&self) -> Result<(Scenario, NoiseOptions)> {
         self.output.check()?;
+        self.verdict.check()?;
         if let Some(p) = &self.logs.truth_log {
             check_output_file("--truth-log", p)?;
         }
@@ -201,7 +205,7 @@ pub fn print_summary(v: &RunSummary, json: bool) -> Result<()> {
 /// `hil sim`.
 pub fn run(a: &SimArgs) -> Result<()> {
     let (s, noise) = a.prepare()?;
-    let criteria = a.output.criteria(&s)?;
+    let criteria = a.verdict.criteria(&s)?;
     crate::acceptance::under(!criteria.is_empty(), || {
         run_judged(a, &s, &noise, &criteria)
     })
@@ -222,7 +226,7 @@ fn run_judged(
     };
     let mut r = InProcessRig::new(&s, cc, noise, outputs)?.run_to_end()?;
     let mut v = r.run_summary();
-    let verdict = a.output.judge(&mut v, criteria)?;
+    let verdict = a.verdict.judge(&mut v, criteria)?;
     // The summary first: an output that cannot be written must not lose it. Then each
     // output's failure, the first one the error.
     print_summary(&v, a.output.json)?;
