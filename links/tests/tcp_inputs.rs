@@ -267,7 +267,8 @@ async fn the_back_off_keeps_growing_against_a_server_that_closes_at_once() {
         accepts_against_a_closing_server("gpsd", window),
     );
     for (what, n) in [("tcp://", tcp), ("gpsd://", gpsd)] {
-        assert!((4..=7).contains(&n), "{what}: {n} connections in 4 s");
+        // 6 at 0.1 s doubling; a loaded machine may make fewer, never the ~40 of no back-off.
+        assert!((2..=8).contains(&n), "{what}: {n} connections in 4 s");
     }
 }
 

@@ -115,7 +115,9 @@ fn churn_on_the_gps_output_gives_bounded_descriptors_and_log_lines() {
         lines.len(),
         ggas.len()
     );
-    assert!(made >= 1000, "only {made} connections made");
+    // Enough churn to matter: many times the cap. Not a speed: a loaded CI machine made 902 in
+    // these 5 s, an idle one 8 000; the bounds below are what is asserted.
+    assert!(made >= 10 * MAX_CONNECTIONS, "only {made} connections made");
     assert!(
         most <= baseline + MAX_CONNECTIONS + 4,
         "descriptors: {baseline} before the churn, {most} during it"

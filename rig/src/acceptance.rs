@@ -216,6 +216,40 @@ pub fn met(verdict: Option<&Verdict>) -> anyhow::Result<()> {
     }
 }
 
+/// Ok when every suite (if any) met its criteria, else [`NotMet`] naming each failure with
+/// its suite.
+pub fn all_met(suites: Option<&[Suite]>) -> anyhow::Result<()> {
+    let failures: Vec<String> = suites
+        .unwrap_or_default()
+        .iter()
+        .flat_map(|s| {
+            s.verdict
+                .failures()
+                .into_iter()
+                .map(move |f| format!("{}: {f}", s.name))
+        })
+        .collect();
+    if failures.is_empty() {
+        Ok(())
+    } else {
+        Err(NotMet(failures).into())
+    }
+}
+
+/// How many of `suites` met their criteria, and how many there are, for a summary line.
+pub fn tally(suites: &[Suite]) -> serde_json::Value {
+    let failed: Vec<&str> = suites
+        .iter()
+        .filter(|s| !s.verdict.passed)
+        .map(|s| s.name.as_str())
+        .collect();
+    serde_json::json!({
+        "passed": failed.is_empty(),
+        "runs": suites.len(),
+        "runs_failed": failed,
+    })
+}
+
 /// Runs `f`; under acceptance (`judged`), an error other than [`NotMet`] is marked
 /// [`RigFailed`].
 pub fn under(judged: bool, f: impl FnOnce() -> anyhow::Result<()>) -> anyhow::Result<()> {

@@ -145,3 +145,75 @@ fn a_scenarios_acceptance_table_is_judged_and_a_rig_failure_is_exit_2() {
     assert!(err.contains("--junit needs acceptance criteria"), "{err}");
     let _ = std::fs::remove_file(&scenario);
 }
+
+/// Every suite of a JUnit file as Python's xml.etree reads it: (name, tests, failures).
+fn junit_suites(path: &std::path::Path) -> Vec<(String, u64, u64)> {
+    const PY: &str = r#"
+import sys, json, xml.etree.ElementTree as ET
+root = ET.parse(sys.argv[1]).getroot()
+print(json.dumps([(s.get("name"), int(s.get("tests")), int(s.get("failures")))
+                  for s in root.findall("testsuite")]))
+"#;
+    let out = Command::new("python3")
+        .args(["-c", PY])
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn each_campaign_seed_and_each_sweep_row_is_a_suite() {
+    let xml = scratch("many.xml");
+    let x = xml.to_str().unwrap();
+    let (code, v, err) = hil(&[
+        "campaign",
+        "--seeds",
+        "3",
+        "--duration",
+        "600",
+        "--json",
+        "--accept",
+        "max_pos_error_second_half_m<=5,settle_s<=600",
+        "--junit",
+        x,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(v["acceptance"]["runs"], 3, "{v}");
+    let suites = junit_suites(&xml);
+    assert_eq!(suites.len(), 3, "{suites:?}");
+    assert!(suites[0].0.contains("seed 16"), "{suites:?}");
+    assert!(suites.iter().all(|s| s.1 == 2 && s.2 == 0), "{suites:?}");
+    // A sweep over two ω_n with a criterion only one row meets: exit 1, that row failed.
+    let (code, v, err) = hil(&[
+        "sweep",
+        "--sets",
+        "1",
+        "--omega-n",
+        "0.04,0.06",
+        "--json",
+        "--accept",
+        "omega_n<=0.05",
+        "--junit",
+        x,
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert_eq!(
+        v["acceptance"]["runs_failed"],
+        serde_json::json!(["set 1 ω_n 0.060"]),
+        "{v}"
+    );
+    let suites = junit_suites(&xml);
+    let _ = std::fs::remove_file(&xml);
+    assert_eq!(
+        suites.iter().map(|s| s.2).collect::<Vec<_>>(),
+        [0, 1],
+        "{suites:?}"
+    );
+    assert!(err.contains("set 1 ω_n 0.060: omega_n<=0.05"), "{err}");
+}

@@ -4,7 +4,7 @@ use anyhow::Result;
 use clap::Args;
 use controller::config::EstimatorKind;
 
-use super::{NoiseChoice, OutputArgs, ScenarioArgs, out, outln, with_progress};
+use super::{NoiseChoice, OutputArgs, ScenarioArgs, VerdictArgs, out, outln, with_progress};
 use crate::harness::NoiseOptions;
 use crate::sweep::parse_grid;
 
@@ -31,12 +31,26 @@ pub struct CampaignArgs {
     /// `--report` and `--json`.
     #[command(flatten)]
     pub output: OutputArgs,
+    /// `--accept` (judged on each run's metrics: settle_s, max_pos_error_second_half_m, …)
+    /// and `--junit` (a suite per run).
+    #[command(flatten)]
+    pub verdict: VerdictArgs,
 }
 
 /// `hil campaign`.
 pub fn run(a: &CampaignArgs) -> Result<()> {
     a.output.check()?;
+    a.verdict.check()?;
     let s = a.scenario.load()?;
+    let criteria = a.verdict.criteria(&s)?;
+    crate::acceptance::under(!criteria.is_empty(), || run_judged(a, s, &criteria))
+}
+
+fn run_judged(
+    a: &CampaignArgs,
+    s: crate::scenario::RigScenario,
+    criteria: &[crate::acceptance::Criterion],
+) -> Result<()> {
     let omegas = match &a.omega_n {
         Some(g) => parse_grid(g)?,
         None => vec![],
@@ -52,16 +66,34 @@ pub fn run(a: &CampaignArgs) -> Result<()> {
         crate::campaign::campaign(&s, a.seeds, &omegas, &a.estimators, &noise, tick)
     });
     let stats = stats?;
+    // Each run by the seed it ran with (crate::campaign::seeded), in its group.
+    let mut judged = vec![];
+    for g in &stats {
+        for (k, m) in g.per_run.iter().enumerate() {
+            let seed = s.plant.seed.wrapping_add(k as u64);
+            let name = format!(
+                "{} seed {seed} (ω_n {}, {})",
+                s.name, g.omega_n, g.estimator
+            );
+            judged.push((name, serde_json::to_value(m)?, 0.0));
+        }
+    }
+    let suites = a.verdict.judge_many("hil campaign", criteria, judged)?;
     if let Some(dir) = &a.output.report {
         crate::report::campaign_report(dir, &s.name, &stats, wall_s)?;
     }
     if a.output.json {
-        let v = match stats.as_slice() {
+        let mut v = match stats.as_slice() {
             [one] => serde_json::to_value(one)?,
             many => serde_json::json!({ "groups": many }),
         };
-        return outln(&v.to_string());
+        if let Some(suites) = &suites {
+            v["acceptance"] = crate::acceptance::tally(suites);
+        }
+        outln(&v.to_string())?;
+    } else {
+        out(&crate::report::campaign_table(&stats))?;
+        outln(&format!("{runs} runs in {wall_s:.1} s"))?;
     }
-    out(&crate::report::campaign_table(&stats))?;
-    outln(&format!("{runs} runs in {wall_s:.1} s"))
+    crate::acceptance::all_met(suites.as_deref())
 }

@@ -125,7 +125,8 @@ pub struct OutputArgs {
     pub json: bool,
 }
 
-/// `--accept` and `--junit`: verdicts for CI (`hil sim`, `hil run`).
+/// `--accept` and `--junit`: verdicts for CI (`hil sim`, `hil run`; and each run of `hil
+/// campaign` and each row of `hil sweep`).
 #[derive(Args, Debug, Clone, Default)]
 pub struct VerdictArgs {
     /// Acceptance criteria over the summary's keys, comma-separated, e.g.
@@ -142,6 +143,33 @@ pub struct VerdictArgs {
 }
 
 impl VerdictArgs {
+    /// Judges many runs (a campaign's seeds, a sweep's rows): `runs` holds each one's name,
+    /// summary (a run's metrics, or its whole summary) and wall time. Writes `--junit` with a
+    /// suite per run; returns the verdicts (None without criteria).
+    pub fn judge_many(
+        &self,
+        command: &str,
+        criteria: &[crate::acceptance::Criterion],
+        runs: Vec<(String, serde_json::Value, f64)>,
+    ) -> Result<Option<Vec<crate::acceptance::Suite>>> {
+        if criteria.is_empty() {
+            return Ok(None);
+        }
+        let suites: Vec<crate::acceptance::Suite> = runs
+            .into_iter()
+            .map(|(name, summary, time_s)| crate::acceptance::Suite {
+                name,
+                verdict: crate::acceptance::judge(criteria, &summary),
+                time_s,
+            })
+            .collect();
+        if let Some(p) = &self.junit {
+            let xml = crate::acceptance::junit_xml(command, &suites);
+            std::fs::write(p, xml).with_context(|| format!("--junit {}", p.display()))?;
+        }
+        Ok(Some(suites))
+    }
+
     /// Fails now if `--junit` cannot be written.
     pub fn check(&self) -> Result<()> {
         match &self.junit {

@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use controller::config::{AllocationKind, EstimatorKind};
 
-use super::{NoiseChoice, OutputArgs, outln, with_progress};
+use super::{NoiseChoice, OutputArgs, VerdictArgs, outln, with_progress};
 use crate::harness::{NoiseOptions, fixtures_dir};
 use crate::report::sweep_report;
 use crate::sweep::{findings, load_sets, parse_grid, sweep_seeds};
@@ -45,10 +45,29 @@ pub struct SweepArgs {
     /// `--report` and `--json`.
     #[command(flatten)]
     pub output: OutputArgs,
+    /// `--accept` (judged on each row's run summary) and `--junit` (a suite per row). A set's
+    /// own `[acceptance]` is not read: the sets are the paper's, their criteria the user's.
+    #[command(flatten)]
+    pub verdict: VerdictArgs,
 }
 
 /// `hil sweep`.
 pub fn run(a: &SweepArgs) -> Result<()> {
+    a.verdict.check()?;
+    let criteria: Vec<crate::acceptance::Criterion> = a
+        .verdict
+        .accept
+        .iter()
+        .flat_map(|c| c.0.iter().cloned())
+        .collect();
+    anyhow::ensure!(
+        a.verdict.junit.is_none() || !criteria.is_empty(),
+        "--junit needs acceptance criteria: --accept KEY<=LIMIT,…"
+    );
+    crate::acceptance::under(!criteria.is_empty(), || run_judged(a, &criteria))
+}
+
+fn run_judged(a: &SweepArgs, criteria: &[crate::acceptance::Criterion]) -> Result<()> {
     let grid = parse_grid(&a.omega_n)?;
     a.output.check()?;
     let dir = a
@@ -79,12 +98,25 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         )
     });
     let rows = rows?;
+    let judged = rows
+        .iter()
+        .map(|r| {
+            let name = format!("set {} ω_n {:.3}", r.set, r.omega_n());
+            Ok((name, serde_json::to_value(&r.run)?, r.run.plant.wall_s))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let suites = a.verdict.judge_many("hil sweep", criteria, judged)?;
     let text = findings(&rows);
     if let Some(dir) = &a.output.report {
         sweep_report(dir, &rows, &text)?;
     }
     if a.output.json {
-        return outln(&serde_json::json!({ "rows": rows, "wall_s": wall_s }).to_string());
+        let mut v = serde_json::json!({ "rows": rows, "wall_s": wall_s });
+        if let Some(suites) = &suites {
+            v["acceptance"] = crate::acceptance::tally(suites);
+        }
+        outln(&v.to_string())?;
+        return crate::acceptance::all_met(suites.as_deref());
     }
     outln("set  ω_n    Ē (kJ)      ē (m)   PI      2nd-half max (m)  thrust σ (N)")?;
     for r in &rows {
@@ -99,5 +131,6 @@ pub fn run(a: &SweepArgs) -> Result<()> {
             r.run.plant.metrics.jet_thrust_std_n
         ))?;
     }
-    outln(&format!("{text}{} runs in {wall_s:.2} s", rows.len()))
+    outln(&format!("{text}{} runs in {wall_s:.2} s", rows.len()))?;
+    crate::acceptance::all_met(suites.as_deref())
 }
