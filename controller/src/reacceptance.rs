@@ -125,11 +125,25 @@ impl CandidateRun {
 
 /// How fast believed fixes arrive per second of the receivers' clock: 1 in real time (and in
 /// a replay, judged by the log's clock), far less in lockstep, where the wall clock that
-/// stamps arrivals races the receivers'. The median of the last [`PACE_WINDOW`] intervals.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// stamps arrivals races the receivers'. The median of the last [`PACE_WINDOW`] intervals,
+/// taken once a believed fix (on a copy on the stack), read at every report.
+#[derive(Debug, Clone, PartialEq)]
 pub struct ArrivalPace {
-    recent: Vec<f64>,
+    recent: [f64; PACE_WINDOW],
+    len: usize,
     next: usize,
+    median: f64,
+}
+
+impl Default for ArrivalPace {
+    fn default() -> Self {
+        Self {
+            recent: [0.0; PACE_WINDOW],
+            len: 0,
+            next: 0,
+            median: 1.0,
+        }
+    }
 }
 
 impl ArrivalPace {
@@ -138,23 +152,18 @@ impl ArrivalPace {
         if !(receiver_dt_s > 0.0 && arrival_dt_s.is_finite() && arrival_dt_s >= 0.0) {
             return;
         }
-        let ratio = arrival_dt_s / receiver_dt_s;
-        if self.recent.len() < PACE_WINDOW {
-            self.recent.push(ratio);
-        } else {
-            self.recent[self.next] = ratio;
-        }
+        self.recent[self.next] = arrival_dt_s / receiver_dt_s;
         self.next = (self.next + 1) % PACE_WINDOW;
+        self.len = (self.len + 1).min(PACE_WINDOW);
+        let mut v = self.recent;
+        let v = &mut v[..self.len];
+        v.sort_unstable_by(f64::total_cmp);
+        self.median = v[v.len() / 2];
     }
 
     /// Arrival seconds per receiver second: the median seen, or 1 (real time) before any.
     pub fn pace(&self) -> f64 {
-        if self.recent.is_empty() {
-            return 1.0;
-        }
-        let mut v = self.recent.clone();
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
+        self.median
     }
 }
 
