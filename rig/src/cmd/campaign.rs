@@ -42,7 +42,7 @@ pub fn run(a: &CampaignArgs) -> Result<()> {
     a.output.check()?;
     a.verdict.check()?;
     let s = a.scenario.load()?;
-    let criteria = a.verdict.criteria(&s)?;
+    let criteria = a.verdict.criteria(&s.acceptance)?;
     crate::acceptance::under(!criteria.is_empty(), || run_judged(a, s, &criteria))
 }
 

@@ -178,12 +178,12 @@ impl VerdictArgs {
         }
     }
 
-    /// The criteria of a run of `s`: the scenario's `[acceptance]`, then `--accept`'s.
+    /// The criteria of a run: `base` (a scenario's `[acceptance]`), then `--accept`'s.
     pub fn criteria(
         &self,
-        s: &crate::scenario::RigScenario,
+        base: &[crate::acceptance::Criterion],
     ) -> Result<Vec<crate::acceptance::Criterion>> {
-        let mut c = s.acceptance.clone();
+        let mut c = base.to_vec();
         c.extend(self.accept.iter().flat_map(|a| a.0.iter().cloned()));
         anyhow::ensure!(
             self.junit.is_none() || !c.is_empty(),
@@ -192,28 +192,21 @@ impl VerdictArgs {
         Ok(c)
     }
 
-    /// Judges `v` by `criteria` (none: nothing to judge), writes `--junit`, and returns
-    /// whether they were met; the verdict goes into the summary.
+    /// Judges one run's summary `v` by `criteria` (none: nothing to judge) as
+    /// [`Self::judge_many`] does; the verdict goes into the summary too.
     pub fn judge(
         &self,
         v: &mut crate::summary::RunSummary,
         criteria: &[crate::acceptance::Criterion],
     ) -> Result<Option<crate::acceptance::Verdict>> {
-        if criteria.is_empty() {
-            return Ok(None);
-        }
-        let verdict = crate::acceptance::judge(criteria, &serde_json::to_value(&*v)?);
-        v.acceptance = Some(verdict.clone());
-        if let Some(p) = &self.junit {
-            let suite = crate::acceptance::Suite {
-                name: v.plant.scenario.clone(),
-                verdict: verdict.clone(),
-                time_s: v.plant.wall_s,
-            };
-            let xml = crate::acceptance::junit_xml(&format!("hil {}", v.mode), &[suite]);
-            std::fs::write(p, xml).with_context(|| format!("--junit {}", p.display()))?;
-        }
-        Ok(Some(verdict))
+        let run = (
+            v.plant.scenario.clone(),
+            serde_json::to_value(&*v)?,
+            v.plant.wall_s,
+        );
+        let suites = self.judge_many(&format!("hil {}", v.mode), criteria, vec![run])?;
+        v.acceptance = suites.and_then(|mut s| s.pop()).map(|s| s.verdict);
+        Ok(v.acceptance.clone())
     }
 }
 

@@ -82,7 +82,7 @@ fn read_truth(path: &std::path::Path, every: usize) -> Result<Vec<plant::truth::
 pub fn run(run: &RunArgs) -> Result<()> {
     let a = &run.common;
     let (s, noise) = a.prepare()?;
-    let criteria = a.verdict.criteria(&s)?;
+    let criteria = a.verdict.criteria(&s.acceptance)?;
     crate::acceptance::under(!criteria.is_empty(), || {
         run_judged(run, s, noise, &criteria)
     })

@@ -205,7 +205,7 @@ pub fn print_summary(v: &RunSummary, json: bool) -> Result<()> {
 /// `hil sim`.
 pub fn run(a: &SimArgs) -> Result<()> {
     let (s, noise) = a.prepare()?;
-    let criteria = a.verdict.criteria(&s)?;
+    let criteria = a.verdict.criteria(&s.acceptance)?;
     crate::acceptance::under(!criteria.is_empty(), || {
         run_judged(a, &s, &noise, &criteria)
     })

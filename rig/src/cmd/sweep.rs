@@ -54,16 +54,7 @@ pub struct SweepArgs {
 /// `hil sweep`.
 pub fn run(a: &SweepArgs) -> Result<()> {
     a.verdict.check()?;
-    let criteria: Vec<crate::acceptance::Criterion> = a
-        .verdict
-        .accept
-        .iter()
-        .flat_map(|c| c.0.iter().cloned())
-        .collect();
-    anyhow::ensure!(
-        a.verdict.junit.is_none() || !criteria.is_empty(),
-        "--junit needs acceptance criteria: --accept KEY<=LIMIT,…"
-    );
+    let criteria = a.verdict.criteria(&[])?;
     crate::acceptance::under(!criteria.is_empty(), || run_judged(a, &criteria))
 }
 
