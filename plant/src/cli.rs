@@ -53,6 +53,11 @@ struct Cli {
     /// Lockstep: what to do when that wait runs out.
     #[arg(long, value_enum, default_value = "fail")]
     unanswered: Unanswered,
+    /// A controller that says it is ready only by answering (an external one): the first
+    /// fix is sent again every 0.5 s until a command answers it, for at most this many
+    /// seconds, whatever --unanswered says; in real time the clock starts then.
+    #[arg(long, value_name = "SECONDS")]
+    first_answer_within: Option<f64>,
     /// Real time: seconds without a valid command before the jets go to idle.
     #[arg(long, default_value_t = 2.0)]
     command_timeout: f64,
@@ -118,6 +123,10 @@ where
         truth_log: cli.log.clone(),
         commands_format: cli.commands_format,
         mcap: cli.mcap.clone(),
+        first_answer_within: cli
+            .first_answer_within
+            .map(|s| seconds("first-answer-within", s))
+            .transpose()?,
         frame_key: match &cli.auth_key_file {
             Some(p) => Some(links::supervision::load_frame_key(p)?),
             None => None,

@@ -61,6 +61,11 @@ pub struct Options {
     pub commands_format: protocol::jets::JetsFormat,
     /// Write the plant's part of an MCAP log here.
     pub mcap: Option<PathBuf>,
+    /// A controller the plant knows nothing of (`hil run --controller-cmd`), ready when it
+    /// first answers: the first fix is sent again every [`STARTUP_RESEND`] until a command
+    /// answers it, for at most this long, whatever `unanswered` says; in real time the clock
+    /// starts then. None: the first fix is waited for as any other.
+    pub first_answer_within: Option<Duration>,
 }
 
 /// The plant's open links.
@@ -193,6 +198,30 @@ async fn send_epoch(links: &mut Links, e: &Epoch) -> Result<()> {
 /// dice again.
 const STARTUP_RESEND: Duration = Duration::from_millis(500);
 
+/// Why a run whose controller never answered its first fix ends (see
+/// [`Options::first_answer_within`]).
+fn first_answer_missing(run: &PlantRun, links: &Links, within: Option<Duration>) -> String {
+    let c = run.command_counters();
+    let heard = if c.applied + c.rejected() + c.skipped_bytes > 0 {
+        format!(
+            " ({} command(s) applied, {} refused, {} byte(s) that made no command: see the \
+             summary's commands for why)",
+            c.applied,
+            c.rejected(),
+            c.skipped_bytes
+        )
+    } else {
+        " (nothing at all came)".into()
+    };
+    format!(
+        "no command answering the first fix arrived on {} within {:.1} s{heard}: is the \
+         controller up, reading its position link and writing to this one in the jets format \
+         the plant reads?",
+        links.commands.name(),
+        within.unwrap_or_default().as_secs_f64()
+    )
+}
+
 /// The emulated modules' replies, back on the link the commands came on; returns their
 /// length.
 async fn send_replies(run: &mut PlantRun, link: &mut Link, replies: &mut Vec<u8>) -> Result<usize> {
@@ -294,7 +323,7 @@ pub async fn run(
     let mut failed: Option<String> = None;
     tokio::pin!(shutdown);
     let mut buf = vec![0u8; 2048];
-    let wall = Instant::now();
+    let mut wall = Instant::now();
     let mut jitter_ms = vec![];
     let mut intake = RealtimeIntake {
         published: Default::default(),
@@ -319,18 +348,64 @@ pub async fn run(
     // Whatever ends the run, its summary is written: an error (a link that fails, a write
     // that cannot go out) ends it as `failed` would.
     let ran: Result<()> = async {
+        if opts.clock == Clock::Realtime
+            && let Some(within) = opts.first_answer_within
+        {
+            let deadline = Instant::now() + within;
+            let first = publish(&mut run, &mut links, &mut mcap).await?;
+            let mut resend_at = Instant::now() + STARTUP_RESEND;
+            while run.next() != Next::Step {
+                tokio::select! {
+                    _ = sleep_until(resend_at) => {
+                        send_epoch(&mut links, &first).await?;
+                        resend_at += STARTUP_RESEND;
+                    }
+                    r = links.commands.recv(&mut buf) => {
+                        let n = match command_bytes(r, &links.commands) {
+                            Ok(n) => n,
+                            Err(e) => {
+                                failed = Some(e);
+                                return Ok(());
+                            }
+                        };
+                        run.on_commands(&buf[..n], links.commands.is_datagram());
+                        send_replies(&mut run, &mut links.commands, &mut intake.replies).await?;
+                    }
+                    _ = sleep_until(deadline) => {
+                        let e = first_answer_missing(&run, &links, Some(within));
+                        tracing::error!("{e}");
+                        failed = Some(e);
+                        return Ok(());
+                    }
+                    _ = &mut shutdown => {
+                        interrupted = true;
+                        return Ok(());
+                    }
+                }
+            }
+            // The clock starts now, one step in: the first fix was published and answered.
+            let row = run.step().context("writing the truth log")?;
+            mcap.write(|m| m.on_run_step(&run, &row));
+            intake.last_command = Instant::now();
+            let now = Instant::now();
+            wall = now.checked_sub(Duration::from_secs_f64(run.time())).unwrap_or(now);
+        }
         'outer: while !run.done() {
             match opts.clock {
                 Clock::Lockstep => match run.next() {
                     Next::Done => break,
                     Next::Publish => pending = Some(publish(&mut run, &mut links, &mut mcap).await?),
                     Next::AwaitCommand { .. } => {
-                        let deadline = Instant::now() + opts.lockstep_timeout;
+                        let starting = !answered_once && opts.first_answer_within.is_some();
+                        let deadline = Instant::now() + match opts.first_answer_within {
+                            Some(within) if starting => within,
+                            _ => opts.lockstep_timeout,
+                        };
                         let unauthenticated = run.command_counters().unauthenticated;
                         let mut resend_at = Instant::now() + STARTUP_RESEND;
                         while run.next() != Next::Step {
                             tokio::select! {
-                                _ = sleep_until(resend_at), if !answered_once && opts.unanswered == Unanswered::Fail => {
+                                _ = sleep_until(resend_at), if starting || (!answered_once && opts.unanswered == Unanswered::Fail) => {
                                     if let Some(e) = pending.as_ref() {
                                         tracing::info!("no answer yet to the fix at t = {:.1} s: sending it again (are the bridge and the controller up?)", run.time());
                                         send_epoch(&mut links, e).await?;
@@ -349,6 +424,12 @@ pub async fn run(
                                     send_replies(&mut run, &mut links.commands, &mut intake.replies).await?;
                                 }
                                 _ = sleep_until(deadline) => match opts.unanswered {
+                                    _ if starting => {
+                                        let e = first_answer_missing(&run, &links, opts.first_answer_within);
+                                        tracing::error!("{e}");
+                                        failed = Some(e);
+                                        break 'outer;
+                                    }
                                     Unanswered::Fail => {
                                         let why = unanswered_because(run.command_counters().unauthenticated - unauthenticated);
                                         let e = format!(

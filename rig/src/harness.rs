@@ -150,6 +150,7 @@ impl RigResult {
             controller: self.controller,
             cpu: None,
             acceptance: None,
+            controller_cmd: None,
         }
     }
 }

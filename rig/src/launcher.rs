@@ -56,25 +56,25 @@ fn free_udp_port() -> Result<u16> {
 
 /// A child with its stderr forwarded (prefixed) and its last lines kept for error reports.
 struct Managed {
-    name: &'static str,
+    name: String,
     child: Child,
+    /// Stopped as a process group (an external controller: a shell script's children too).
+    group: bool,
     tail: Arc<Mutex<VecDeque<String>>>,
 }
 
 impl Managed {
-    /// Spawns with `--ready-file` and waits until the child writes it (once its links are
-    /// open); returns what it wrote. Readiness is a file, not a log line, so it holds whatever
-    /// `RUST_LOG` says.
-    async fn start(
-        name: &'static str,
+    /// Spawns `cmd` in its own process group, ending with hil (see
+    /// `links::supervision::exit_with_parent`), its stderr forwarded with `[name]` before each
+    /// line (unless `quiet`) and its last lines kept.
+    fn spawn(
+        name: String,
         mut cmd: Command,
-        ready_file: &Path,
         quiet: bool,
         cpu: Option<usize>,
-    ) -> Result<(Self, serde_json::Value)> {
-        cmd.arg("--ready-file")
-            .arg(ready_file)
-            .stdin(Stdio::null())
+        group: bool,
+    ) -> Result<Self> {
+        cmd.stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             // Its own process group: a Ctrl-C at the terminal reaches hil alone, which stops
@@ -88,7 +88,7 @@ impl Managed {
             .kill_on_drop(true);
         let mut child = cmd.spawn().with_context(|| format!("starting {name}"))?;
         if let Some(cpu) = cpu {
-            pin(child.id(), cpu, name);
+            pin(child.id(), cpu, &name);
         }
         let stderr = child
             .stderr
@@ -96,12 +96,13 @@ impl Managed {
             .ok_or_else(|| anyhow!("{name}: no stderr"))?;
         let tail = Arc::new(Mutex::new(VecDeque::new()));
         let t2 = tail.clone();
+        let prefix = format!("[{name}] ");
         tokio::spawn(async move {
             let mut lines = BufReader::new(stderr).lines();
             while let Ok(Some(l)) = lines.next_line().await {
                 if !quiet {
                     // Drained whether or not hil's own stderr is still open.
-                    links::supervision::say(&format!("[{name}] {l}"));
+                    links::supervision::say(&format!("{prefix}{l}"));
                 }
                 let mut t = t2.lock().unwrap_or_else(|e| e.into_inner());
                 t.push_back(l);
@@ -110,7 +111,34 @@ impl Managed {
                 }
             }
         });
-        let mut m = Managed { name, child, tail };
+        Ok(Managed {
+            name,
+            child,
+            group,
+            tail,
+        })
+    }
+
+    /// Spawns one of hil's own programs with `--ready-file` and waits until it writes it (once
+    /// its links are open); returns what it wrote. Readiness is a file, not a log line, so it
+    /// holds whatever `RUST_LOG` says.
+    async fn start(
+        name: String,
+        mut cmd: Command,
+        ready_file: &Path,
+        quiet: bool,
+        cpu: Option<usize>,
+    ) -> Result<(Self, serde_json::Value)> {
+        cmd.arg("--ready-file").arg(ready_file);
+        let mut m = Self::spawn(name, cmd, quiet, cpu, false)?;
+        let info = m.ready(ready_file).await?;
+        Ok((m, info))
+    }
+
+    /// Waits for the child's ready file (20 s at most, or until it dies); returns what it holds
+    /// as JSON (any text that is not JSON, or an empty file: null).
+    async fn ready(&mut self, ready_file: &Path) -> Result<serde_json::Value> {
+        let name = self.name.clone();
         let poll = async {
             loop {
                 if let Ok(text) = std::fs::read_to_string(ready_file) {
@@ -122,20 +150,23 @@ impl Managed {
         let text = tokio::select! {
             biased;
             t = poll => t,
-            s = m.child.wait() => match std::fs::read_to_string(ready_file) {
+            s = self.child.wait() => match std::fs::read_to_string(ready_file) {
                 // Ready, and already done (a short lockstep run): its exit status is read later.
                 Ok(t) => t,
                 Err(_) => {
                     // Let the stderr reader catch the child's last words.
                     tokio::time::sleep(Duration::from_millis(50)).await;
-                    bail!("{name} exited ({}) before it was ready: {}", s.map(|s| s.to_string()).unwrap_or_default(), m.tail_text())
+                    bail!("{name} exited ({}) before it was ready: {}", s.map(|s| s.to_string()).unwrap_or_default(), self.tail_text())
                 }
             },
-            _ = tokio::time::sleep(Duration::from_secs(20)) => bail!("{name} was not ready within 20 s: {}", m.tail_text()),
+            _ = tokio::time::sleep(Duration::from_secs(20)) => bail!("{name} was not ready within 20 s: {}", self.tail_text()),
         };
-        let info = serde_json::from_str(&text)
-            .with_context(|| format!("{name} wrote {text:?} as its ready file"))?;
-        Ok((m, info))
+        if self.group {
+            // A user's program may write anything, or nothing, to say it is ready.
+            return Ok(serde_json::from_str(&text).unwrap_or(serde_json::Value::Null));
+        }
+        serde_json::from_str(&text)
+            .with_context(|| format!("{name} wrote {text:?} as its ready file"))
     }
 
     /// The child's error for a report: from its last "error:" line (what
@@ -170,15 +201,28 @@ impl Managed {
     /// period; returns how it ended.
     async fn stop(&mut self) -> Option<std::process::ExitStatus> {
         if let Some(pid) = self.child.id() {
+            // A group is its leader's pid, negated (the child leads its own: `process_group(0)`).
+            let target = if self.group {
+                format!("-{pid}")
+            } else {
+                pid.to_string()
+            };
             for signal in ["-TERM", "-CONT"] {
                 let _ = std::process::Command::new("kill")
-                    .args([signal, &pid.to_string()])
+                    .args([signal, "--", &target])
                     .status();
             }
         }
         match tokio::time::timeout(Duration::from_secs(3), self.child.wait()).await {
             Ok(s) => s.ok(),
             Err(_) => {
+                if self.group
+                    && let Some(pid) = self.child.id()
+                {
+                    let _ = std::process::Command::new("kill")
+                        .args(["-KILL", "--", &format!("-{pid}")])
+                        .status();
+                }
                 let _ = self.child.kill().await;
                 self.child.wait().await.ok()
             }
@@ -205,6 +249,182 @@ pub struct RunOptions {
     pub mcap: Option<PathBuf>,
     /// Do not forward the children's logs.
     pub quiet: bool,
+    /// A program of the user's in the controller's place (`--controller-cmd`); None: hil's own.
+    pub external: Option<ExternalController>,
+}
+
+/// How the rig knows an external controller is ready for the first fix.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControllerReady {
+    /// It answers the first fix: the plant sends that fix again every 0.5 s until a command
+    /// answers it (20 s at most), and only then goes on (in real time, starts its clock).
+    Answer,
+    /// It writes the file named by `{ready_file}` (`DP_HIL_READY_FILE`) once its links are
+    /// open; the bridge and the plant start after that (20 s at most).
+    File,
+}
+
+/// A controller program of the user's run in the place of hil's own (`hil run
+/// --controller-cmd`): its command line with the placeholders still in, how it says it is
+/// ready, and how long the plant waits in lockstep for its answer to a fix.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExternalController {
+    /// The command line as the user gave it (for the summary).
+    pub text: String,
+    /// The command line as words (split as a POSIX shell would, no shell run), with
+    /// [`PLACEHOLDERS`] in them.
+    pub words: Vec<String>,
+    /// How it says it is ready.
+    pub ready: ControllerReady,
+    /// Lockstep: wall-clock seconds the plant waits for the command answering a fix before it
+    /// holds the last one (counted as `fixes_unanswered`).
+    pub answer_timeout_s: f64,
+}
+
+/// What `--controller-cmd` replaces in its words, and the environment variable each is also
+/// given as: the links are addresses in hil's syntax (README, "Links").
+pub const PLACEHOLDERS: [(&str, &str, &str); 9] = [
+    (
+        "{position}",
+        "DP_HIL_POSITION",
+        "where the GPS sentences (GGA, RMC, HDT) arrive",
+    ),
+    (
+        "{heading}",
+        "DP_HIL_HEADING",
+        "where the heading sentences arrive (in hil run, the position link)",
+    ),
+    (
+        "{jets}",
+        "DP_HIL_JETS",
+        "where the jet commands go, in --jets-format",
+    ),
+    (
+        "{feedback}",
+        "DP_HIL_FEEDBACK",
+        "where the jets' answers come back (the jets link for trc, modbus, adam4024; none for frame)",
+    ),
+    (
+        "{jets_format}",
+        "DP_HIL_JETS_FORMAT",
+        "frame, adam4024, trc or modbus",
+    ),
+    (
+        "{ready_file}",
+        "DP_HIL_READY_FILE",
+        "the file to write once ready (with --controller-ready file)",
+    ),
+    (
+        "{config}",
+        "DP_HIL_CONFIG",
+        "the configuration hil's own controller would be given (TOML)",
+    ),
+    (
+        "{scenario}",
+        "DP_HIL_SCENARIO",
+        "the scenario being run (TOML)",
+    ),
+    ("{hil}", "DP_HIL_EXE", "the running hil executable"),
+];
+
+/// The links and files an external controller is given, by placeholder (see [`PLACEHOLDERS`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExternalLaunch {
+    /// The command line as the user gave it.
+    pub text: String,
+    /// The user's words, placeholders in.
+    pub words: Vec<String>,
+    /// How it says it is ready.
+    pub ready: ControllerReady,
+    /// Each placeholder's value but `{position}` and `{heading}` over serial (the bridge's pty,
+    /// known once the bridge is ready: [`ExternalLaunch::values`] takes it then).
+    pub values: Vec<(&'static str, String)>,
+    /// The station, for the program's environment: `DP_HIL_TARGET_*`, `DP_HIL_SITE_*`, the fix
+    /// rate and ω_n.
+    pub station: Vec<(&'static str, String)>,
+}
+
+impl ExternalLaunch {
+    /// Every placeholder's value, `position` filling `{position}` and `{heading}` when the plan
+    /// left them open.
+    fn values(&self, position: Option<&str>) -> Vec<(&'static str, String)> {
+        let mut v = self.values.clone();
+        if let Some(p) = position {
+            v.retain(|(k, _)| *k != "{position}" && *k != "{heading}");
+            v.push(("{position}", p.to_string()));
+            v.push(("{heading}", p.to_string()));
+        }
+        v
+    }
+
+    /// The program and its arguments, placeholders replaced (`position`: see
+    /// [`ExternalLaunch::values`]).
+    pub fn argv(&self, position: Option<&str>) -> Vec<String> {
+        let values = self.values(position);
+        self.words
+            .iter()
+            .map(|w| values.iter().fold(w.clone(), |w, (k, v)| w.replace(k, v)))
+            .collect()
+    }
+
+    /// The variables added to its environment: each placeholder's, and the station's.
+    pub fn env(&self, position: Option<&str>) -> Vec<(String, String)> {
+        let values = self.values(position);
+        PLACEHOLDERS
+            .iter()
+            .filter_map(|(k, var, _)| {
+                let v = values.iter().find(|(p, _)| p == k)?;
+                Some((var.to_string(), v.1.clone()))
+            })
+            .chain(self.station.iter().map(|(k, v)| (k.to_string(), v.clone())))
+            .collect()
+    }
+
+    /// How it is named in logs and errors: `controller (PROGRAM)`.
+    pub fn label(&self) -> String {
+        let argv = self.argv(None);
+        let program = argv.first().map(String::as_str).unwrap_or("?");
+        let base = Path::new(program)
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or(program);
+        format!("controller ({base})")
+    }
+}
+
+/// Splits `--controller-cmd`'s text into words as a POSIX shell would (quotes and
+/// backslashes; no expansion, no shell run: the addresses carry `?` and `&`).
+pub fn controller_words(text: &str) -> Result<Vec<String>> {
+    let words = shlex::split(text).ok_or_else(|| {
+        anyhow!("--controller-cmd {text:?}: an unclosed quote or a trailing backslash")
+    })?;
+    if words.is_empty() {
+        bail!("--controller-cmd is empty: give the program to run and its arguments");
+    }
+    for w in &words {
+        let mut rest = w.as_str();
+        while let Some(i) = rest.find('{') {
+            let tail = &rest[i..];
+            let end = tail.find('}').map_or(tail.len(), |j| j + 1);
+            let p = &tail[..end];
+            // Only `{name}` is taken for a placeholder: other braces (a shell snippet's `{}`,
+            // awk's `{print $1}`) are the program's own.
+            let named = p.len() > 2
+                && p.ends_with('}')
+                && p[1..p.len() - 1]
+                    .chars()
+                    .all(|c| c.is_ascii_lowercase() || c == '_');
+            if named && !PLACEHOLDERS.iter().any(|(k, _, _)| *k == p) {
+                let known: Vec<_> = PLACEHOLDERS.iter().map(|(k, _, _)| *k).collect();
+                bail!(
+                    "--controller-cmd: {p:?} is no placeholder (they are {})",
+                    known.join(", ")
+                );
+            }
+            rest = &tail[1..];
+        }
+    }
+    Ok(words)
 }
 
 /// The CPU for a lockstep run's children: the last one this process may run on. A lockstep
@@ -426,6 +646,9 @@ pub struct ChildPlan {
     pub pty_input: Option<PtyInput>,
     /// Where it writes its ready file (with `--ready-file`).
     pub ready_file: PathBuf,
+    /// A program of the user's in this child's place (the controller's): `args` are then its
+    /// whole command line as far as the plan knows it.
+    pub external: Option<ExternalLaunch>,
 }
 
 impl ChildPlan {
@@ -543,7 +766,9 @@ pub fn plan(
     // controller's (a real bench has the RS-485 adapter there), which the plant's emulated
     // devices open.
     let jets_format = controller.jets_format;
-    let jets_pty = jets_format.answers() && serial;
+    let external = opts.external.as_ref();
+    // A program of the user's is not asked to open a pty: its jets stay on loopback.
+    let jets_pty = jets_format.answers() && serial && external.is_none();
     let mcap_parts = opts
         .mcap
         .as_ref()
@@ -625,14 +850,23 @@ pub fn plan(
         "lockstep"
     };
     plant.extend(args([&"--clock", &clock]));
-    if opts.noise.faults.may_lose_fixes() {
-        // A lossy GPS path loses fixes: lockstep keeps the last command and goes on.
+    // A lossy GPS path loses fixes: lockstep keeps the last command and goes on. So does a
+    // program of the user's that leaves a fix unanswered, after its own timeout.
+    let lossy = opts.noise.faults.may_lose_fixes().then_some(0.1);
+    let hold_after = match (external.map(|e| e.answer_timeout_s), lossy) {
+        (Some(a), Some(l)) => Some(a.min(l)),
+        (a, l) => a.or(l),
+    };
+    if let Some(t) = hold_after {
         plant.extend(args([
             &"--unanswered",
             &"hold",
             &"--lockstep-timeout",
-            &"0.1",
+            &t.to_string(),
         ]));
+    }
+    if external.is_some_and(|e| e.ready == ControllerReady::Answer) {
+        plant.extend(args([&"--first-answer-within", &"20"]));
     }
     if let Some(l) = &opts.truth_log {
         plant.extend(args([&"--log", l]));
@@ -646,6 +880,7 @@ pub fn plan(
         args,
         pty_input,
         ready_file: dir.join(format!("{}.ready", kind.name())),
+        external: None,
     };
     let bridge = child(ChildKind::Bridge, bridge, None);
     let controller_pty = serial.then_some(PtyInput {
@@ -653,7 +888,50 @@ pub fn plan(
         from: ChildKind::Bridge,
         key: "pty",
     });
-    let control = child(ChildKind::Controller, control, controller_pty);
+    let mut control = child(ChildKind::Controller, control, controller_pty);
+    if let Some(e) = external {
+        let jets = sender(p.commands, p.controller_out)
+            .to_string_lossy()
+            .into_owned();
+        let path = |f: &OsString| f.to_string_lossy().into_owned();
+        let mut values = vec![
+            ("{jets}", jets.clone()),
+            (
+                "{feedback}",
+                if jets_format.answers() {
+                    jets
+                } else {
+                    "none".into()
+                },
+            ),
+            ("{jets_format}", jets_format.name().into()),
+            ("{ready_file}", control.ready_file.display().to_string()),
+            ("{config}", path(&controller_file)),
+            ("{scenario}", path(&scenario_file)),
+            (
+                "{hil}",
+                std::env::current_exe()
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_else(|_| "hil".into()),
+            ),
+        ];
+        if !serial {
+            let position = receiver(p.controller_in, p.bridge_out)
+                .to_string_lossy()
+                .into_owned();
+            values.push(("{position}", position.clone()));
+            values.push(("{heading}", position));
+        }
+        let launch = ExternalLaunch {
+            text: e.text.clone(),
+            words: e.words.clone(),
+            ready: e.ready,
+            values,
+            station: station(scenario, controller, clock),
+        };
+        control.args = launch.argv(None).into_iter().map(OsString::from).collect();
+        control.external = Some(launch);
+    }
     let plant_pty = jets_pty.then_some(PtyInput {
         flag: "--commands",
         from: ChildKind::Controller,
@@ -675,6 +953,45 @@ pub fn plan(
         controller_summary,
         mcap_parts,
     })
+}
+
+/// The station and the receivers' rate, for an external controller's environment: the target
+/// in {I} (east and north of the site, m) and on the globe, its heading as a compass gives it
+/// (degrees clockwise from true north: 90° − ψ), the site, the fix rate, the rig's ω_n and
+/// clock.
+fn station(
+    scenario: &Scenario,
+    controller: &ControllerConfig,
+    clock: &str,
+) -> Vec<(&'static str, String)> {
+    let t = &controller.target;
+    let site = &controller.site;
+    let (lat, lon, _) = site.frame().to_geodetic(t.x_m, t.y_m, 0.0);
+    let jet = &scenario.plant.jets;
+    vec![
+        ("DP_HIL_TARGET_X_M", t.x_m.to_string()),
+        ("DP_HIL_TARGET_Y_M", t.y_m.to_string()),
+        (
+            "DP_HIL_TARGET_HEADING_DEG",
+            (90.0 - t.psi_deg).rem_euclid(360.0).to_string(),
+        ),
+        ("DP_HIL_TARGET_LAT_DEG", format!("{lat:.9}")),
+        ("DP_HIL_TARGET_LON_DEG", format!("{lon:.9}")),
+        ("DP_HIL_SITE_LAT_DEG", site.lat_deg.to_string()),
+        ("DP_HIL_SITE_LON_DEG", site.lon_deg.to_string()),
+        (
+            "DP_HIL_FIX_RATE_HZ",
+            controller.estimator.fix_rate_hz.to_string(),
+        ),
+        ("DP_HIL_OMEGA_N", controller.omega_n.to_string()),
+        ("DP_HIL_CLOCK", clock.to_string()),
+        (
+            "DP_HIL_JET_MAX_THRUST_N",
+            jet.bollard_thrust_at_max_speed_n.to_string(),
+        ),
+        ("DP_HIL_JET_MIN_RPM", jet.min_shaft_speed_rpm.to_string()),
+        ("DP_HIL_JET_MAX_RPM", jet.max_shaft_speed_rpm.to_string()),
+    ]
 }
 
 /// A child's ready file's `key`, as a pty path.
@@ -712,15 +1029,29 @@ async fn spawn(
     let result: Result<()> = async {
         let mut ready = HashMap::new();
         for c in &plan.children {
+            let pty = match &c.pty_input {
+                Some(input) => Some(format!("serial://{}?baud=115200", pty_of(&ready, input)?)),
+                None => None,
+            };
+            if let Some(e) = &c.external {
+                let (m, info) = start_external(e, pty.as_deref(), &c.ready_file, opts).await?;
+                children.push(m);
+                ready.insert(c.kind, info);
+                continue;
+            }
             let mut cmd = program(c.kind.name())?;
             cmd.args(&c.args);
-            if let Some(input) = &c.pty_input {
-                let pty = pty_of(&ready, input)?;
-                cmd.arg(input.flag)
-                    .arg(format!("serial://{pty}?baud=115200"));
+            if let (Some(input), Some(pty)) = (&c.pty_input, &pty) {
+                cmd.arg(input.flag).arg(pty);
             }
-            let (m, info) =
-                Managed::start(c.kind.name(), cmd, &c.ready_file, opts.quiet, opts.cpu).await?;
+            let (m, info) = Managed::start(
+                c.kind.name().into(),
+                cmd,
+                &c.ready_file,
+                opts.quiet,
+                opts.cpu,
+            )
+            .await?;
             children.push(m);
             ready.insert(c.kind, info);
         }
@@ -768,7 +1099,13 @@ async fn spawn(
     let mut failure = result.err();
     for c in children.iter_mut().rev() {
         let status = c.stop().await;
-        if let Some(s) = status.filter(|s| !s.success())
+        // A program of the user's that the stop's SIGTERM ends (its default action) ended as
+        // asked; hil's own children catch it and exit 0.
+        let stopped_as_asked = |s: &std::process::ExitStatus| {
+            use std::os::unix::process::ExitStatusExt;
+            c.group && s.signal() == Some(15)
+        };
+        if let Some(s) = status.filter(|s| !s.success() && !stopped_as_asked(s))
             && failure.is_none()
             && !interrupted
         {
@@ -781,6 +1118,33 @@ async fn spawn(
         interrupted,
         failure,
     }
+}
+
+/// Starts a user's controller program: through `hil exec-supervised` (which asks the kernel
+/// to end it with hil, then becomes the program), in its own process group, its links in its
+/// arguments and environment; waits for its ready file if it writes one.
+async fn start_external(
+    e: &ExternalLaunch,
+    position: Option<&str>,
+    ready_file: &Path,
+    opts: &RunOptions,
+) -> Result<(Managed, serde_json::Value)> {
+    let argv = e.argv(position);
+    let mut cmd = program("exec-supervised")?;
+    cmd.arg("--").args(&argv).envs(e.env(position));
+    tracing::info!(
+        "starting {}: {}",
+        e.label(),
+        shlex::try_join(argv.iter().map(String::as_str)).unwrap_or_default()
+    );
+    // Not pinned: the user's program may want more than the lockstep chain's CPU.
+    let _ = std::fs::remove_file(ready_file);
+    let mut m = Managed::spawn(e.label(), cmd, opts.quiet, None, true)?;
+    let info = match e.ready {
+        ControllerReady::File => m.ready(ready_file).await?,
+        ControllerReady::Answer => serde_json::Value::Null,
+    };
+    Ok((m, info))
 }
 
 /// A JSON file a child wrote.
@@ -811,7 +1175,13 @@ async fn run_once(
     plant.interrupted |= ended.interrupted;
     // Written by the bridge and the controller as they stop (SIGTERM in `spawn`); a failed
     // run's summary takes what there is.
+    let external = opts.external.is_some();
     let (bridge, controller_counters) = match &ended.failure {
+        // A program of the user's writes no summary: its counters are its own business.
+        None if external => (
+            read_json(&plan.bridge_summary, "the bridge's summary")?,
+            controller::Counters::default(),
+        ),
         None => (
             read_json(&plan.bridge_summary, "the bridge's summary")?,
             read_json(&plan.controller_summary, "the controller's summary")?,
@@ -833,9 +1203,16 @@ async fn run_once(
         controller: controller_counters,
         cpu: opts.cpu,
         acceptance: None,
+        controller_cmd: plan
+            .child(ChildKind::Controller)
+            .external
+            .as_ref()
+            .map(|e| e.text.clone()),
     };
     let mut failure = ended.failure;
     if let (Some(out), Some(parts), None) = (&opts.mcap, &plan.mcap_parts, &failure) {
+        // A program of the user's leaves no part: the log is the plant's (and what it applied).
+        let parts = if external { &parts[..1] } else { &parts[..] };
         failure = record::mcap_log::merge(parts, out)
             .with_context(|| format!("merging the processes' MCAP logs into {}", out.display()))
             .err();
@@ -869,6 +1246,7 @@ mod tests {
             controller_log: None,
             mcap: None,
             quiet: true,
+            external: None,
         }
     }
 
@@ -1015,6 +1393,95 @@ mod tests {
         );
     }
 
+    fn external(transport: Transport, ready: ControllerReady) -> RunOptions {
+        let text = "my-dp --gps {position} --out {jets} --back {feedback} -f {jets_format}";
+        RunOptions {
+            external: Some(ExternalController {
+                text: text.into(),
+                words: controller_words(text).unwrap(),
+                ready,
+                answer_timeout_s: 0.5,
+            }),
+            ..options(transport)
+        }
+    }
+
+    #[test]
+    fn an_external_controller_gets_the_links_hils_own_would_and_the_plant_holds_for_it() {
+        let mut adam = controller_config_for(&scenario());
+        adam.jets_format = controller::config::JetsFormat::Adam4024;
+        let p = plan_of(&adam, &external(Transport::Udp, ControllerReady::Answer));
+        let c = p.child(ChildKind::Controller);
+        let e = c.external.as_ref().unwrap();
+        assert_eq!(
+            e.argv(None),
+            [
+                "my-dp",
+                "--gps",
+                "udp://127.0.0.1:1002?from=127.0.0.1:1005",
+                "--out",
+                "udp://127.0.0.1:1003?bind=127.0.0.1:1006",
+                "--back",
+                "udp://127.0.0.1:1003?bind=127.0.0.1:1006",
+                "-f",
+                "adam4024"
+            ]
+        );
+        assert_eq!(e.label(), "controller (my-dp)");
+        let env = e.env(None);
+        let var = |k: &str| env.iter().find(|(n, _)| n == k).map(|(_, v)| v.as_str());
+        assert_eq!(
+            var("DP_HIL_JETS"),
+            Some("udp://127.0.0.1:1003?bind=127.0.0.1:1006")
+        );
+        assert_eq!(var("DP_HIL_READY_FILE"), Some("/scratch/controller.ready"));
+        assert_eq!(var("DP_HIL_CONFIG"), Some("/scratch/controller.toml"));
+        assert_eq!(var("DP_HIL_TARGET_X_M"), Some("0"));
+        // No pty for a program of the user's: its jets stay on UDP, answered there.
+        let plant = p.child(ChildKind::Plant);
+        assert_eq!(
+            plant.arg("--commands").unwrap(),
+            "udp://127.0.0.1:1003?from=127.0.0.1:1006"
+        );
+        assert_eq!(plant.arg("--unanswered").unwrap(), "hold");
+        assert_eq!(plant.arg("--lockstep-timeout").unwrap(), "0.5");
+        assert_eq!(plant.arg("--first-answer-within").unwrap(), "20");
+        // Over serial its position is the bridge's pty, filled in once the bridge is ready.
+        let p = plan_of(&adam, &external(Transport::Serial, ControllerReady::File));
+        let c = p.child(ChildKind::Controller);
+        assert_eq!(c.pty_input.as_ref().unwrap().from, ChildKind::Bridge);
+        let e = c.external.as_ref().unwrap();
+        assert_eq!(e.argv(None)[2], "{position}");
+        let pty = "serial:///dev/pts/7?baud=115200";
+        assert_eq!(e.argv(Some(pty))[2], pty);
+        assert!(
+            e.env(Some(pty))
+                .contains(&("DP_HIL_HEADING".into(), pty.into()))
+        );
+        assert!(!p.child(ChildKind::Plant).has("--first-answer-within"));
+    }
+
+    #[test]
+    fn controller_words_are_a_shells_words_and_unknown_placeholders_are_refused() {
+        assert_eq!(
+            controller_words("python3 'my dp.py' --gps \"{position}\" awk '{print $1}' {}")
+                .unwrap(),
+            [
+                "python3",
+                "my dp.py",
+                "--gps",
+                "{position}",
+                "awk",
+                "{print $1}",
+                "{}"
+            ]
+        );
+        let e = controller_words("dp --gps {gps}").unwrap_err().to_string();
+        assert!(e.contains("\"{gps}\" is no placeholder"), "{e}");
+        assert!(controller_words("  ").is_err());
+        assert!(controller_words("dp 'open").is_err());
+    }
+
     /// The arguments a child is started with, as `spawn` assembles them.
     fn argv(c: &ChildPlan) -> Vec<OsString> {
         let mut v = vec![OsString::from(c.kind.name())];
@@ -1042,6 +1509,8 @@ mod tests {
         let mut realtime = options(Transport::Serial);
         realtime.realtime = true;
         let plans = [
+            plan_of(&adam, &external(Transport::Serial, ControllerReady::Answer)),
+            plan_of(&adam, &external(Transport::Udp, ControllerReady::File)),
             plan_for(Transport::Udp),
             plan_for(Transport::Serial),
             plan_of(&adam, &options(Transport::Serial)),
@@ -1050,7 +1519,7 @@ mod tests {
             plan_of(&controller_config_for(&scenario()), &realtime),
         ];
         for (i, p) in plans.iter().enumerate() {
-            for c in &p.children {
+            for c in p.children.iter().filter(|c| c.external.is_none()) {
                 let args = argv(c);
                 let parsed = match c.kind {
                     ChildKind::Plant => plant::cli::check_args(&args),

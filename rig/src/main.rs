@@ -38,6 +38,10 @@ enum Cmd {
     /// The bridge process, as the `hil-bridge` binary (`hil hil-bridge --help`).
     #[command(name = "hil-bridge")]
     HilBridge(Passthrough),
+    /// `hil run --controller-cmd`'s program, started by it: asks the kernel to end the program
+    /// with hil, then becomes it (PROGRAM ARGS…).
+    #[command(name = "exec-supervised", hide = true)]
+    ExecSupervised(Passthrough),
     /// One relay of `hil bench-ipc` (LISTEN_PORT TO_PORT REPLY_BYTES); started by it.
     #[command(name = "bench-ipc-node", hide = true)]
     BenchIpcNode(NodeArgs),
@@ -77,6 +81,7 @@ fn run(cli: Cli) -> Result<()> {
         Some(Cmd::Controller(p)) => return controller::cli::main_from(p.with_name("controller")),
         Some(Cmd::HilBridge(p)) => return hil_bridge::cli::main_from(p.with_name("hil-bridge")),
         Some(Cmd::BenchIpcNode(a)) => return rig::cmd::bench_ipc::node(a),
+        Some(Cmd::ExecSupervised(p)) => return exec_supervised(p.args),
     };
     // The in-process controller's refusal warnings come at simulated time, thousands of
     // times faster than a person reads: its counters are in the summary's `controller`
@@ -84,6 +89,19 @@ fn run(cli: Cli) -> Result<()> {
     links::supervision::init_tracing("warn,controller::control_loop=error");
     rig::fixtures::init(cli.fixtures.as_deref())?;
     cmd.run()
+}
+
+/// Becomes `argv` (PROGRAM ARGS…, after an optional `--`) with the parent-death signal set
+/// (`links::supervision::exit_with_parent`), which an exec keeps: the user's controller ends
+/// with the `hil run` that started it, however that ends.
+fn exec_supervised(argv: Vec<OsString>) -> Result<()> {
+    use anyhow::Context;
+    use std::os::unix::process::CommandExt;
+    links::supervision::exit_with_parent();
+    let mut words = argv.into_iter().skip_while(|a| a == "--");
+    let program = words.next().context("exec-supervised: no program to run")?;
+    let e = std::process::Command::new(&program).args(words).exec();
+    Err(e).with_context(|| format!("starting {}", program.to_string_lossy()))
 }
 
 #[cfg(test)]

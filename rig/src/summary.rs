@@ -34,6 +34,10 @@ pub struct RunSummary {
     /// were given: what failed and by how much.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub acceptance: Option<crate::acceptance::Verdict>,
+    /// `hil run --controller-cmd`: the user's program that was the controller (its counters,
+    /// then, are its own: `controller` holds none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller_cmd: Option<String>,
 }
 
 pub use plant::metrics::significant3;
@@ -102,6 +106,14 @@ impl RunSummary {
         }
     }
 
+    /// The controller's line: its counters, or the user's program that was the controller.
+    fn controller_line(&self) -> String {
+        match &self.controller_cmd {
+            Some(cmd) => format!("`{cmd}` (--controller-cmd: its counters are its own)"),
+            None => self.controller.human(),
+        }
+    }
+
     /// A few lines for the terminal: the rig's, then the plant's own rendering.
     pub fn human(&self) -> String {
         format!(
@@ -112,7 +124,7 @@ impl RunSummary {
             self.estimator,
             self.plant.human(),
             self.noise(),
-            self.controller.human(),
+            self.controller_line(),
             self.memory()
         )
     }
@@ -156,7 +168,7 @@ impl RunSummary {
             m.max_heading_error_second_half_deg,
             significant3(m.jet_thrust_std_n),
             self.noise(),
-            self.controller.human(),
+            self.controller_line(),
             p.trajectory_sha256
         )
     }

@@ -33,6 +33,36 @@ pub struct RunArgs {
     /// Leave the children's placement to the OS, in lockstep too.
     #[arg(long)]
     pub no_pin: bool,
+    /// Run this program as the controller instead of hil's own (README, "Any controller under
+    /// test"): its command line, split into words as a shell would (no shell is run), in which
+    /// {position}, {heading}, {jets}, {feedback}, {jets_format}, {ready_file}, {config},
+    /// {scenario} and {hil} are replaced by the links and files it is to use (also in its
+    /// environment as DP_HIL_POSITION, DP_HIL_HEADING, DP_HIL_JETS, DP_HIL_FEEDBACK, …, with the
+    /// station as DP_HIL_TARGET_*). It speaks --jets-format on the jets link. It is supervised
+    /// as hil's own children are: its own process group, ended with hil, and its death ends
+    /// the run naming it.
+    #[arg(long, value_name = "COMMAND")]
+    pub controller_cmd: Option<String>,
+    /// How the program says it is ready: `answer` (it answers the first fix, sent again every
+    /// 0.5 s until it does, 20 s at most) or `file` (it writes {ready_file}).
+    #[arg(
+        long,
+        value_enum,
+        default_value = "answer",
+        requires = "controller_cmd"
+    )]
+    pub controller_ready: crate::launcher::ControllerReady,
+    /// Lockstep, with --controller-cmd: wall-clock seconds the plant waits for the program's
+    /// command answering a fix before it holds the last command and goes on (counted as
+    /// fixes_unanswered). 1 s: a controller answers a fix in milliseconds here, and one that
+    /// misses every fix still ends a 600-s run within an hour.
+    #[arg(
+        long,
+        default_value_t = 1.0,
+        value_name = "SECONDS",
+        requires = "controller_cmd"
+    )]
+    pub answer_timeout: f64,
 }
 
 impl Default for RunArgs {
@@ -55,6 +85,28 @@ impl RunArgs {
             (None, true, _) | (None, false, true) => None,
             (None, false, false) => crate::launcher::lockstep_cpu_lease(),
         }
+    }
+}
+
+impl RunArgs {
+    /// `--controller-cmd` as the launcher takes it, checked (its words, its placeholders, a
+    /// positive finite answer timeout).
+    pub fn external(&self) -> Result<Option<crate::launcher::ExternalController>> {
+        let Some(text) = &self.controller_cmd else {
+            return Ok(None);
+        };
+        if !(self.answer_timeout.is_finite() && self.answer_timeout > 0.0) {
+            anyhow::bail!(
+                "--answer-timeout {}: give a positive number of seconds",
+                self.answer_timeout
+            );
+        }
+        Ok(Some(crate::launcher::ExternalController {
+            text: text.clone(),
+            words: crate::launcher::controller_words(text)?,
+            ready: self.controller_ready,
+            answer_timeout_s: self.answer_timeout,
+        }))
     }
 }
 
@@ -112,6 +164,7 @@ fn run_judged(
         controller_log: None,
         mcap: a.logs.mcap.clone(),
         quiet: run.quiet,
+        external: run.external()?,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
