@@ -179,6 +179,8 @@ pub struct FixRecord {
     pub lat_deg: f64,
     /// The fix's longitude as received, degrees.
     pub lon_deg: f64,
+    /// The antenna's altitude above mean sea level as received (GGA), m.
+    pub altitude_m: Option<f64>,
     /// The measured pose of G (x, y in {I}, m; unwrapped ψ, rad).
     pub measured: Vector3<f64>,
     /// The estimated pose η the law fed back.
@@ -685,6 +687,7 @@ impl MeasurementSink for Answer<'_> {
             fix_time_s: t,
             lat_deg: fix.lat_deg,
             lon_deg: fix.lon_deg,
+            altitude_m: fix.altitude_m,
             measured: fix.measured,
             filtered: out.pose,
             rate: out.pose_rate,

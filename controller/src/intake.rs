@@ -49,6 +49,9 @@ pub struct Measurement {
     pub lat_deg: f64,
     /// The fix's longitude, degrees.
     pub lon_deg: f64,
+    /// The antenna's altitude above mean sea level as the report gives it (GGA; None for RMC
+    /// and gpsd's TPV), m.
+    pub altitude_m: Option<f64>,
     /// The pose of G: the antenna's position less the lever arm R(ψ) r, and the unwrapped ψ
     /// (counter-clockwise from east), in the site's local frame.
     pub measured: Vector3<f64>,
@@ -121,9 +124,27 @@ fn timed_fix(
     time: Option<protocol::nmea::TimeOfDay>,
     lat: Option<f64>,
     lon: Option<f64>,
-) -> Option<(f64, u32, f64, f64)> {
+    altitude_m: Option<f64>,
+) -> Option<ReportedFix> {
     let (t, lat, lon) = (time?, lat?, lon?);
-    Some((t.0, t.millis(), lat, lon))
+    Some(ReportedFix {
+        time_of_day_s: t.0,
+        time_ms: t.millis(),
+        lat,
+        lon,
+        altitude_m,
+    })
+}
+
+/// A position report's fix, whatever reported it: its UTC time of day (and in ms), where, and
+/// the altitude above mean sea level when the report gives one (GGA).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ReportedFix {
+    time_of_day_s: f64,
+    time_ms: u32,
+    lat: f64,
+    lon: f64,
+    altitude_m: Option<f64>,
 }
 
 /// A signed span of time for a person: seconds, hours, or days.
@@ -409,7 +430,13 @@ impl Intake {
             Ok(GpsdReport::Heading(h)) => self.on_heading(h, None, now_s, sink),
             Ok(GpsdReport::Fix(f)) if input == Input::Position => {
                 self.note_receiver_time(Some(protocol::nmea::TimeOfDay(f.time_of_day_s)));
-                let fix = (f.time_of_day_s, f.time_ms, f.lat_deg, f.lon_deg);
+                let fix = ReportedFix {
+                    time_of_day_s: f.time_of_day_s,
+                    time_ms: f.time_ms,
+                    lat: f.lat_deg,
+                    lon: f.lon_deg,
+                    altitude_m: None,
+                };
                 let what = || String::from("gpsd's TPV");
                 self.on_position(true, f.quality, Some(fix), f.date, now_s, what, sink);
             }
@@ -535,7 +562,7 @@ impl Intake {
                     && input == Input::Position
                     && self.cfg.position_sentence == PositionSentence::Gga =>
             {
-                let fix = timed_fix(gga.time, gga.lat_deg, gga.lon_deg);
+                let fix = timed_fix(gga.time, gga.lat_deg, gga.lon_deg, gga.altitude_m);
                 let what = || format!("GGA {}", quoted(line));
                 self.on_position(gga.has_fix(), gga.quality, fix, None, now_s, what, sink)
             }
@@ -545,7 +572,7 @@ impl Intake {
                     && self.cfg.position_sentence == PositionSentence::Rmc =>
             {
                 // The RMC's mode judged by the same list as GGA's quality (E → 6, S → 8…).
-                let fix = timed_fix(rmc.time, rmc.lat_deg, rmc.lon_deg);
+                let fix = timed_fix(rmc.time, rmc.lat_deg, rmc.lon_deg, None);
                 let what = || {
                     format!(
                         "RMC with mode {}: {}",
@@ -597,7 +624,7 @@ impl Intake {
         &mut self,
         has_fix: bool,
         quality: u8,
-        fix: Option<(f64, u32, f64, f64)>,
+        fix: Option<ReportedFix>,
         date: Option<protocol::nmea::Date>,
         now_s: f64,
         what: impl FnOnce() -> String,
@@ -616,9 +643,9 @@ impl Intake {
                     )
                 })
             }
-            Some((tod, ms, lat, lon)) => {
-                let dated = date.map(|d| d.unix_days() as f64 * 86_400.0 + tod);
-                self.on_fix(tod, ms, lat, lon, dated, now_s, sink)
+            Some(fix) => {
+                let dated = date.map(|d| d.unix_days() as f64 * 86_400.0 + fix.time_of_day_s);
+                self.on_fix(fix, dated, now_s, sink)
             }
             None => self.refuse(sink.counters(), Refusal::NoFix, now_s, |_| {
                 format!("the receiver reports no fix: {}", what())
@@ -850,17 +877,20 @@ impl Intake {
 
     /// A fix at `time_of_day_s` (UTC; `dated_s`: the same as Unix seconds, when the report
     /// has a date: RMC, gpsd's TPV), judged by the plausibility checks and believed or refused.
-    #[allow(clippy::too_many_arguments)]
     fn on_fix(
         &mut self,
-        time_of_day_s: f64,
-        time_ms: u32,
-        lat: f64,
-        lon: f64,
+        fix: ReportedFix,
         dated_s: Option<f64>,
         now_s: f64,
         sink: &mut dyn MeasurementSink,
     ) {
+        let ReportedFix {
+            time_of_day_s,
+            time_ms,
+            lat,
+            lon,
+            altitude_m,
+        } = fix;
         // A site to be captured is captured by the first fix that will be believed: one with
         // a fresh heading (the target's heading is the heading there).
         let captured = self.capture_pending;
@@ -1068,6 +1098,7 @@ impl Intake {
             t_s: t,
             lat_deg: lat,
             lon_deg: lon,
+            altitude_m,
             measured,
             dt_s: dt,
             start,

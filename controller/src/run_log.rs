@@ -300,7 +300,16 @@ fn write(log: &mut McapLog, adam: bool, t: u64, event: &Event) -> Result<(), Mca
             log.write(
                 &GPS_RECEIVED_FIX,
                 t,
-                &location_fix(t, "antenna", r.lat_deg, r.lon_deg, 0.0, None),
+                // The altitude the receiver gave (GGA's, above mean sea level); 0 from one that gives
+                // none (RMC).
+                &location_fix(
+                    t,
+                    "antenna",
+                    r.lat_deg,
+                    r.lon_deg,
+                    r.altitude_m.unwrap_or(0.0),
+                    None,
+                ),
             )
         }
         Event::Command { frame: f, wire, .. } => {

@@ -80,6 +80,8 @@ pub struct Epoch {
     pub lat_deg: f64,
     /// The position antenna's true longitude, degrees WGS84.
     pub lon_deg: f64,
+    /// The position antenna's altitude above mean sea level, m: GGA's.
+    pub altitude_m: f64,
     /// True heading sent, degrees clockwise from north (90° − ψ, in [0, 360)).
     pub heading_deg: f64,
 }
@@ -279,6 +281,7 @@ impl GpsEmulator {
             fix_time_ms: time.millis(),
             lat_deg: lat,
             lon_deg: lon,
+            altitude_m: g.antenna_height_m,
             heading_deg,
         }
     }

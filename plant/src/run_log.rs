@@ -124,7 +124,14 @@ impl PlantLog {
         self.log.write(
             &GPS_PUBLISHED_FIX,
             t,
-            &location_fix(t, "antenna", epoch.lat_deg, epoch.lon_deg, 0.0, None),
+            &location_fix(
+                t,
+                "antenna",
+                epoch.lat_deg,
+                epoch.lon_deg,
+                epoch.altitude_m,
+                None,
+            ),
         )
     }
 

@@ -15,6 +15,8 @@ struct Read {
     times: Vec<u64>,
     truth: Vec<serde_json::Value>,
     schemas: BTreeMap<String, String>,
+    /// The altitudes of the fixes published and received.
+    altitudes: BTreeMap<String, Vec<f64>>,
 }
 
 fn read(path: &Path) -> Read {
@@ -24,6 +26,7 @@ fn read(path: &Path) -> Read {
         times: vec![],
         truth: vec![],
         schemas: BTreeMap::new(),
+        altitudes: BTreeMap::new(),
     };
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
@@ -35,6 +38,10 @@ fn read(path: &Path) -> Read {
         assert_eq!(m.channel.message_encoding, "json");
         r.schemas.insert(topic.clone(), schema.name.clone());
         let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        if topic.ends_with("/fix") && schema.name == "foxglove.LocationFix" {
+            let a = v["altitude"].as_f64().unwrap();
+            r.altitudes.entry(topic.clone()).or_default().push(a);
+        }
         if topic == "/truth/state" {
             r.truth.push(v);
         }
@@ -82,6 +89,12 @@ fn a_sim_log_has_every_topic_per_fix_and_step_and_the_truth_of_the_csv() {
     .collect();
     assert_eq!(r.counts, want);
     assert_eq!(r.schemas["/gps/published/fix"], "foxglove.LocationFix");
+    // Each fix at the altitude its GGA gives: the scenario's antenna, 3 m above mean sea level.
+    for topic in ["/gps/published/fix", "/gps/received/fix"] {
+        let a = &r.altitudes[topic];
+        assert_eq!(a.len() as u64, fixes, "{topic}");
+        assert!(a.iter().all(|&a| a == 3.0), "{topic}: {:?}", &a[..3]);
+    }
     assert_eq!(r.schemas["/truth/pose"], "foxglove.PoseInFrame");
     // Simulated time: 2026-06-01 12:00:00 UTC (the scenario's) to 59.95 s later, in order.
     assert!(r.times.windows(2).all(|w| w[0] <= w[1]));
