@@ -342,6 +342,9 @@ pub struct ControllerConfig {
     /// Keep every jet at or above its idle thrust through the null space of J (see
     /// [`crate::allocation`]); off = plain minimum norm.
     pub idle_null_space: bool,
+    /// Hold the law's integral while the allocation saturates (conditional integration, see
+    /// [`crate::law::control_law`]). The paper's law (20) has none; off = the paper's.
+    pub anti_windup: bool,
     /// A file holding the key shared with the jets' side (at least 16 bytes): every command
     /// frame then carries an HMAC-SHA-256 tag (frame version 2) and the plant or jet controller
     /// applies nothing it cannot verify. Without it, frames are version 1 (CRC only).
@@ -388,6 +391,7 @@ impl Default for ControllerConfig {
             position_sentence: PositionSentence::Gga,
             paper_rdot_term: false,
             idle_null_space: true,
+            anti_windup: true,
             auth_key_file: None,
             jets_format: JetsFormat::Frame,
             failed_jet: None,

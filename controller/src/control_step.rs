@@ -27,6 +27,9 @@ pub struct ControlStep {
     pub target: Vector3<f64>,
     /// Whether (19) keeps the paper's ṙ term (see [`ControllerConfig::paper_rdot_term`]).
     pub paper_rdot_term: bool,
+    /// Whether the integral is held while the allocation saturates (see
+    /// [`ControllerConfig::anti_windup`]).
+    pub anti_windup: bool,
 }
 
 /// What one step needs besides the stages' state.
@@ -64,6 +67,7 @@ impl ControlStep {
             gains: Gains::from_omega_n(cfg.omega_n),
             target,
             paper_rdot_term: cfg.paper_rdot_term,
+            anti_windup: cfg.anti_windup,
         }
     }
 
@@ -82,7 +86,7 @@ impl ControlStep {
             pose_rate,
             target: self.target,
             dt_s: input.dt_s,
-            saturated: input.saturated,
+            saturated: self.anti_windup && input.saturated,
         };
         let demand = control_law(
             &self.model,

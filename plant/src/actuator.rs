@@ -130,3 +130,77 @@ impl JetModel {
         s.engine_torque_nm * s.shaft_speed_radps
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Seconds a bollard jet's thrust takes from `from_n` to 95 % of the way to `to_n`, by
+    /// RK4 at the plant's 0.05 s step.
+    fn thrust_rise_s(p: &JetParams, from_n: f64, to_n: f64) -> f64 {
+        let m = JetModel::new(p);
+        let w0 = m.pump.shaft_speed_for_thrust(from_n);
+        let mut x = [0.0, m.pump.load_torque(w0), w0];
+        let h = 0.05;
+        for k in 0..20_000 {
+            let f = m.pump.bollard_thrust(x[2]);
+            if f >= from_n + 0.95 * (to_n - from_n) {
+                return k as f64 * h;
+            }
+            let d = |_: f64, x: &[f64; 3]| {
+                let s = JetState {
+                    azimuth_rad: x[0],
+                    engine_torque_nm: x[1],
+                    shaft_speed_radps: x[2],
+                };
+                m.derivative(&s, to_n, 0.0)
+            };
+            x = crate::rk4::rk4_step(d, 0.0, &x, h);
+            let mut s = JetState {
+                azimuth_rad: x[0],
+                engine_torque_nm: x[1],
+                shaft_speed_radps: x[2],
+            };
+            m.enforce_limits(&mut s);
+            x = [s.azimuth_rad, s.engine_torque_nm, s.shaft_speed_radps];
+        }
+        f64::INFINITY
+    }
+
+    /// Fig. 14's transient (README, "Departures from the paper"): Table 1's rotor inertia and
+    /// engine torque alone bound the spin-up from idle to full speed below by
+    /// I_r Δω / T_eng,max = 150 × 125.7 / 1323 = 14.25 s, whatever the load; the linear load
+    /// chosen here (1200 N m at full speed) makes it 40 s to 95 % of full thrust. τ_d = 0.25 s is
+    /// the engine's torque lag, not the thrust's.
+    #[test]
+    fn table_1s_inertia_and_torque_make_the_spin_up_slow_whatever_the_load() {
+        let paper = JetParams::default();
+        let rpm = std::f64::consts::PI / 30.0;
+        let bound = paper.rotor_inertia_kgm2
+            * (paper.max_shaft_speed_rpm - paper.min_shaft_speed_rpm)
+            * rpm
+            / paper.max_engine_torque_nm;
+        assert!((bound - 14.25).abs() < 0.01, "{bound}");
+        let idle = JetModel::new(&paper).pump.idle_thrust();
+        let full = paper.bollard_thrust_at_max_speed_n;
+        let rise = thrust_rise_s(&paper, idle, full);
+        let from_5 = thrust_rise_s(&paper, 5000.0, full);
+        eprintln!("idle → full 95 %: {rise:.1} s; 5 → 20 kN: {from_5:.1} s (bound {bound:.2} s)");
+        assert!((38.0..43.0).contains(&rise), "{rise}");
+        assert!((31.0..36.0).contains(&from_5), "{from_5}");
+        // A near-frictionless load is still slower than the bound: the bound is the paper's.
+        let light = JetParams {
+            load_torque_at_max_speed_nm: 1.0,
+            ..paper
+        };
+        let r = thrust_rise_s(&light, idle, full);
+        assert!(r > 0.95 * bound && r < 1.2 * bound, "{r}");
+        // A tenth of the inertia: a few seconds.
+        let light_rotor = JetParams {
+            rotor_inertia_kgm2: 15.0,
+            ..paper
+        };
+        let r = thrust_rise_s(&light_rotor, idle, full);
+        assert!(r < 5.0, "{r}");
+    }
+}

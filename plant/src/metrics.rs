@@ -51,6 +51,8 @@ pub struct Metrics {
     energy_kj: [f64; 3],
     /// Welford's running (count, mean, M2) of each jet's applied thrust in the second half.
     thrust_second_half: [(f64, f64, f64); 3],
+    /// The largest distance from the target so far, m, and when, s.
+    max_pos: (f64, f64),
 }
 
 /// The end-of-run figures.
@@ -76,6 +78,13 @@ pub struct MetricSummary {
     /// The mean over the three jets of the standard deviation of the thrust they developed
     /// in the second half, N: how busy the jets are holding station (noise and waves chased).
     pub jet_thrust_std_n: f64,
+    /// The largest distance from the target over the whole run, m: a start's transient
+    /// excursion (Fig. 14's), where the start's own distance is the floor.
+    #[serde(default)]
+    pub max_pos_error_m: f64,
+    /// When that distance was reached, s.
+    #[serde(default)]
+    pub max_pos_error_at_s: f64,
 }
 
 impl Metrics {
@@ -101,6 +110,7 @@ impl Metrics {
             max_heading_second_half_deg: 0.0,
             energy_kj: [0.0; 3],
             thrust_second_half: [(0.0, 0.0, 0.0); 3],
+            max_pos: (0.0, 0.0),
         }
     }
 
@@ -108,6 +118,9 @@ impl Metrics {
     pub fn record(&mut self, row: &TruthRow) {
         let (tx, ty, tpsi) = self.target;
         let pos = (tx - row.x_m).hypot(ty - row.y_m);
+        if pos > self.max_pos.0 {
+            self.max_pos = (pos, row.t_s);
+        }
         let head = wrap_pi(tpsi - row.psi_rad).to_degrees().abs();
         self.error_integral += pos * self.step_s;
         self.duration = row.t_s + self.step_s;
@@ -153,6 +166,8 @@ impl Metrics {
             max_heading_error_after_settle_deg: settled.then_some(self.max_heading_after_deg),
             max_pos_error_second_half_m: self.max_pos_second_half,
             max_heading_error_second_half_deg: self.max_heading_second_half_deg,
+            max_pos_error_m: self.max_pos.0,
+            max_pos_error_at_s: self.max_pos.1,
             jet_thrust_std_n: self
                 .thrust_second_half
                 .iter()
