@@ -32,6 +32,60 @@ pub fn significant3(x: f64) -> String {
     format!("{rounded:.decimals$}")
 }
 
+/// A reversal of an azimuth drive: the direction of turning changes after at least this much
+/// turning the other way, degrees. 1°: the azimuth limit turns a jet 9.6° in one 0.2 s fix
+/// interval, so a drive that reverses for a tenth of a fix's reach counts, and a jitter of a few
+/// tenths of a degree does not.
+pub const REVERSAL_HYSTERESIS_DEG: f64 = 1.0;
+
+/// One azimuth drive's wear so far: its unwrapped travel and its reversals (a zigzag with
+/// [`REVERSAL_HYSTERESIS_DEG`] of hysteresis).
+#[derive(Debug, Clone, Copy, Default)]
+struct AzimuthWear {
+    /// The last azimuth seen, rad (None before the first row).
+    last: Option<f64>,
+    /// The azimuth unwrapped from the first row on, rad.
+    unwrapped: f64,
+    /// The extreme reached in the current direction (unwrapped), rad.
+    extreme: f64,
+    /// The current direction of turning: +1, −1, or 0 before the first turn past the
+    /// hysteresis.
+    direction: i8,
+    /// ∫|φ̇| dt, rad.
+    travel_rad: f64,
+    /// Direction changes.
+    reversals: u64,
+}
+
+impl AzimuthWear {
+    fn record(&mut self, azimuth_rad: f64) {
+        let Some(last) = self.last.replace(azimuth_rad) else {
+            return;
+        };
+        let d = wrap_pi(azimuth_rad - last);
+        self.travel_rad += d.abs();
+        self.unwrapped += d;
+        let h = REVERSAL_HYSTERESIS_DEG.to_radians();
+        let u = self.unwrapped;
+        match self.direction {
+            0 if (u - self.extreme).abs() >= h => {
+                self.direction = if u > self.extreme { 1 } else { -1 };
+                self.extreme = u;
+            }
+            0 => {}
+            1 if u > self.extreme => self.extreme = u,
+            -1 if u < self.extreme => self.extreme = u,
+            dir => {
+                if (u - self.extreme).abs() >= h {
+                    self.reversals += 1;
+                    self.direction = -dir;
+                    self.extreme = u;
+                }
+            }
+        }
+    }
+}
+
 /// The metrics of one run, accumulated from its truth rows: the position error's integral for
 /// ē and the jets' energies for Ē (25), when the platform last left the station, and the
 /// second half's maxima and thrust statistics.
@@ -53,6 +107,8 @@ pub struct Metrics {
     thrust_second_half: [(f64, f64, f64); 3],
     /// The largest distance from the target so far, m, and when, s.
     max_pos: (f64, f64),
+    /// Each jet's azimuth drive.
+    azimuth_wear: [AzimuthWear; 3],
 }
 
 /// The end-of-run figures.
@@ -85,6 +141,17 @@ pub struct MetricSummary {
     /// When that distance was reached, s.
     #[serde(default)]
     pub max_pos_error_at_s: f64,
+    /// The azimuth drives' travel, degrees per hour of the run, the mean over the jets: how
+    /// much the jets turn (wear, and the waves chased).
+    #[serde(default)]
+    pub azimuth_travel_deg_per_h: f64,
+    /// The same per jet A, B, C.
+    #[serde(default)]
+    pub azimuth_travel_deg_per_h_per_jet: [f64; 3],
+    /// Reversals of the azimuth drives' direction (past 1° of hysteresis) per hour, the mean
+    /// over the jets.
+    #[serde(default)]
+    pub azimuth_reversals_per_h: f64,
 }
 
 impl Metrics {
@@ -111,6 +178,7 @@ impl Metrics {
             energy_kj: [0.0; 3],
             thrust_second_half: [(0.0, 0.0, 0.0); 3],
             max_pos: (0.0, 0.0),
+            azimuth_wear: [AzimuthWear::default(); 3],
         }
     }
 
@@ -146,6 +214,9 @@ impl Metrics {
             }
         }
         self.energy_kj = row.jets.map(|j| j.energy_kj);
+        for (w, jet) in self.azimuth_wear.iter_mut().zip(&row.jets) {
+            w.record(jet.azimuth_rad);
+        }
     }
 
     /// The figures so far (the end-of-run ones once the last row is recorded).
@@ -157,6 +228,14 @@ impl Metrics {
             0.0
         };
         let settled = self.inside_since_last_exit;
+        let per_hour = if self.duration > 0.0 {
+            3600.0 / self.duration
+        } else {
+            0.0
+        };
+        let per_jet = self
+            .azimuth_wear
+            .map(|w| w.travel_rad.to_degrees() * per_hour);
         MetricSummary {
             energy_avg_kj,
             pos_error_avg_m,
@@ -168,6 +247,14 @@ impl Metrics {
             max_heading_error_second_half_deg: self.max_heading_second_half_deg,
             max_pos_error_m: self.max_pos.0,
             max_pos_error_at_s: self.max_pos.1,
+            azimuth_travel_deg_per_h: per_jet.iter().sum::<f64>() / 3.0,
+            azimuth_travel_deg_per_h_per_jet: per_jet,
+            azimuth_reversals_per_h: self
+                .azimuth_wear
+                .iter()
+                .map(|w| w.reversals as f64 * per_hour)
+                .sum::<f64>()
+                / 3.0,
             jet_thrust_std_n: self
                 .thrust_second_half
                 .iter()
@@ -236,5 +323,35 @@ mod tests {
         m.record(&row(0.0, 1.0, 0.0, 0.0));
         m.record(&row(1.0, 9.0, 0.0, 0.0));
         assert_eq!(m.summary().settle_s, None);
+    }
+
+    #[test]
+    fn azimuth_travel_is_unwrapped_and_reversals_need_the_hysteresis() {
+        // 3600 rows of 1 s: jet A sweeps +10° a row through ±180° for 100 rows, back 100, …;
+        // jet B jitters ±0.4° (below the hysteresis); jet C holds still.
+        let mut m = Metrics::new(0.0, 0.0, 0.0, 1.0, 3600.0);
+        let mut a = 170.0f64;
+        for k in 0..3600 {
+            let leg = (k / 100) % 2;
+            if k > 0 {
+                a += if leg == 0 { 10.0 } else { -10.0 };
+            }
+            let mut r = row(f64::from(k), 0.0, 0.0, 0.0);
+            r.jets[0].azimuth_rad = wrap_pi(a.to_radians());
+            r.jets[1].azimuth_rad = if k % 2 == 0 { 0.4f64 } else { -0.4 }.to_radians();
+            m.record(&r);
+        }
+        let s = m.summary();
+        let [ta, tb, tc] = s.azimuth_travel_deg_per_h_per_jet;
+        assert!((ta - 35_990.0).abs() < 1e-6, "{ta}");
+        assert!((tb - 0.8 * 3599.0).abs() < 1e-6, "{tb}");
+        assert_eq!(tc, 0.0);
+        assert!((s.azimuth_travel_deg_per_h - (ta + tb) / 3.0).abs() < 1e-9);
+        // A: 35 turnarounds (every 100 rows after the first leg); B: none, under 1°.
+        assert!(
+            (s.azimuth_reversals_per_h - 35.0 / 3.0).abs() < 1e-9,
+            "{}",
+            s.azimuth_reversals_per_h
+        );
     }
 }

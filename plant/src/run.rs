@@ -190,7 +190,7 @@ impl Summary {
         format!(
             "{} ({}), seed {}{stopped}\n\
              {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}{latency}\n\
-             Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half\n\
+             Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half; azimuths {}°/h, {} reversals/h\n\
              {settled}; second half within {:.2} m and {:.1}°{adam}\n\
              trajectory sha256 {}{trouble}",
             self.scenario,
@@ -206,6 +206,8 @@ impl Summary {
             m.pos_error_avg_m,
             m.pi,
             significant3(m.jet_thrust_std_n),
+            significant3(m.azimuth_travel_deg_per_h),
+            significant3(m.azimuth_reversals_per_h),
             m.max_pos_error_second_half_m,
             m.max_heading_error_second_half_deg,
             self.trajectory_sha256

@@ -93,6 +93,10 @@ pub struct CampaignStats {
     pub max_heading_error_second_half_deg: Stat,
     /// The jets' thrust standard deviation, N (how busy the jets are).
     pub jet_thrust_std_n: Stat,
+    /// The azimuth drives' travel, degrees per hour (the mean over the jets).
+    pub azimuth_travel_deg_per_h: Stat,
+    /// The azimuth drives' reversals per hour (the mean over the jets).
+    pub azimuth_reversals_per_h: Stat,
     /// Runs that settled for good (within 5 m and ±10° to their end).
     pub settled: usize,
     /// The runs' own figures, in seed order (for the histograms; not in the JSON).
@@ -115,6 +119,8 @@ impl CampaignStats {
             max_pos_error_second_half_m: stat(&|m| m.max_pos_error_second_half_m),
             max_heading_error_second_half_deg: stat(&|m| m.max_heading_error_second_half_deg),
             jet_thrust_std_n: stat(&|m| m.jet_thrust_std_n),
+            azimuth_travel_deg_per_h: stat(&|m| m.azimuth_travel_deg_per_h),
+            azimuth_reversals_per_h: stat(&|m| m.azimuth_reversals_per_h),
             settled: runs.iter().filter(|m| m.settle_s.is_some()).count(),
             per_run: runs,
         }

@@ -927,11 +927,11 @@ pub fn campaign_table(groups: &[crate::campaign::CampaignStats]) -> String {
         format!("{:.d$} [{:.d$}, {:.d$}]", s.mean, s.ci95_low, s.ci95_high)
     };
     let mut out = String::from(
-        "| ω_n | estimator | runs | ē (m) | Ē (kJ) | PI | 2nd-half max (m) | settled |\n|---|---|---|---|---|---|---|---|\n",
+        "| ω_n | estimator | runs | ē (m) | Ē (kJ) | PI | 2nd-half max (m) | azimuth travel (°/h) | settled |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for g in groups {
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             g.omega_n,
             g.estimator,
             g.runs,
@@ -939,6 +939,7 @@ pub fn campaign_table(groups: &[crate::campaign::CampaignStats]) -> String {
             f(&g.energy_avg_kj, 0),
             f(&g.pi, 4),
             f(&g.max_pos_error_second_half_m, 2),
+            f(&g.azimuth_travel_deg_per_h, 0),
             g.settled
         ));
     }

@@ -17,6 +17,8 @@ fn a_campaign_reports_each_metric_with_its_interval_and_repeats_itself() {
         "max_pos_error_second_half_m",
         "max_heading_error_second_half_deg",
         "jet_thrust_std_n",
+        "azimuth_travel_deg_per_h",
+        "azimuth_reversals_per_h",
     ] {
         let s = &v[k];
         let (mean, std, lo, hi) = (

@@ -292,10 +292,22 @@ fn sweep_prints_the_rows_as_json() {
             "settle_s",
             "max_pos_error_second_half_m",
             "jet_thrust_std_n",
+            "azimuth_travel_deg_per_h",
+            "azimuth_reversals_per_h",
+            "max_pos_error_m",
             "fixes_sent",
         ] {
             assert!(r[k].is_number(), "{k} in {r}");
         }
+        // The jets turn (waves chased), and the mean is the per-jet figures' mean.
+        let per_jet: Vec<f64> = r["azimuth_travel_deg_per_h_per_jet"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let mean = r["azimuth_travel_deg_per_h"].as_f64().unwrap();
+        assert!(mean > 0.0 && (per_jet.iter().sum::<f64>() / 3.0 - mean).abs() < 1e-6 * mean);
         assert!(r["trajectory_sha256"].is_string());
         // §5.1 runs without measurement noise the way §5 was run: exact fixes.
         assert_eq!(r["estimator"], "none");

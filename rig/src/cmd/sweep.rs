@@ -109,17 +109,20 @@ fn run_judged(a: &SweepArgs, criteria: &[crate::acceptance::Criterion]) -> Resul
         outln(&v.to_string())?;
         return crate::acceptance::all_met(suites.as_deref());
     }
-    outln("set  ω_n    Ē (kJ)      ē (m)   PI      2nd-half max (m)  thrust σ (N)")?;
+    outln(
+        "set  ω_n    Ē (kJ)      ē (m)   PI      2nd-half max (m)  thrust σ (N)  azimuths (°/h)",
+    )?;
     for r in &rows {
         outln(&format!(
-            "{:>3}  {:.2}  {:>10.0}  {:>6.3}  {:.4}  {:>16.3}  {:>12.0}",
+            "{:>3}  {:.2}  {:>10.0}  {:>6.3}  {:.4}  {:>16.3}  {:>12.0}  {:>14.0}",
             r.set,
             r.omega_n(),
             r.energy_avg_kj(),
             r.pos_error_avg_m(),
             r.pi(),
             r.run.plant.metrics.max_pos_error_second_half_m,
-            r.run.plant.metrics.jet_thrust_std_n
+            r.run.plant.metrics.jet_thrust_std_n,
+            r.run.plant.metrics.azimuth_travel_deg_per_h
         ))?;
     }
     outln(&format!("{text}{} runs in {wall_s:.2} s", rows.len()))?;
