@@ -16,6 +16,7 @@ pub mod fixtures;
 pub mod harness;
 pub mod launcher;
 pub mod parallel;
+pub mod plot;
 pub mod report;
 pub mod scenario;
 pub mod summary;

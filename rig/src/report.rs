@@ -1,6 +1,9 @@
-//! Reports: PNG plots and a `summary.md` for a run (the path with the 5 m circle, pose and
-//! velocities as Figs. 18/24, jets as Figs. 17/23, disturbances as Figs. 6–9) and for a sweep
-//! (Figs. 12–13). Text is drawn with an embedded DejaVu Sans through plotters' `ab_glyph`
+//! Reports: PNG plots and a `summary.md` for a run (the path with the 5 m circle as Fig. 16,
+//! pose and velocities as Fig. 18, jets as Fig. 17, disturbances as Figs. 6–9), a sweep
+//! (Figs. 12–13), the loop analysis (an s-plane pole map, damping, Bode with margins), the
+//! capability envelope and a campaign's histograms. What each panel shows is decided here;
+//! how a panel is laid out and drawn (legends off the data, envelopes, ticks) is
+//! [`crate::plot`]'s. Text is drawn with an embedded DejaVu Sans through plotters' `ab_glyph`
 //! path, so no system font or fontconfig is needed.
 
 use std::path::Path;
@@ -12,6 +15,8 @@ use plotters::style::FontStyle;
 
 use plant::truth::TruthRow;
 
+use crate::plot::{self, Axis, COLORS, Curve, GREY, Item, Kind, Layout, Panel};
+
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
@@ -21,93 +26,43 @@ fn fonts() {
     });
 }
 
-const COLORS: [RGBColor; 4] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-];
-
-type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
-type Curve = Vec<(f64, f64)>;
-/// One curve of the capability plot: name, points, colour, line width.
-type Envelope<'a> = (&'a str, Curve, RGBColor, u32);
-/// A panel: title, y label, named curves.
-type Panel<'a> = (&'a str, &'a str, Vec<(&'a str, Curve)>);
-
-/// The finite extent (x0, x1, y0, y1) of some series; the unit square when there is none.
-fn bounds(series: &[(&str, Curve)]) -> (f64, f64, f64, f64) {
-    let (mut x0, mut x1, mut y0, mut y1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
-    for &(x, y) in series.iter().flat_map(|s| s.1.iter()) {
-        if x.is_finite() && y.is_finite() {
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-    }
-    if x0.is_finite() {
-        (x0, x1, y0, y1)
-    } else {
-        (0.0, 1.0, 0.0, 1.0)
-    }
+/// One PNG as drawn: its file name and its panels' layouts.
+#[derive(Debug, Clone)]
+pub struct Image {
+    /// The file's name in the report's folder.
+    pub file: String,
+    /// Each panel as laid out and drawn.
+    pub panels: Vec<Layout>,
 }
 
-/// One panel: named series of (x, y) against each other.
-fn panel(
-    area: &Area,
-    title: &str,
-    xlabel: &str,
-    ylabel: &str,
-    series: &[(&str, Vec<(f64, f64)>)],
-) -> Result<()> {
-    let (x0, x1, y0, y1) = bounds(series);
-    let pad = ((y1 - y0) * 0.08).max(1e-6);
-    let (y0, y1) = (y0 - pad, y1 + pad);
-    let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 18))
-        .margin(8)
-        .x_label_area_size(36)
-        .y_label_area_size(64)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| anyhow!("{e}"))?;
-    chart
-        .configure_mesh()
-        .x_desc(xlabel)
-        .y_desc(ylabel)
-        .label_style(("sans-serif", 13))
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    for (i, (name, data)) in series.iter().enumerate() {
-        let c = COLORS[i % COLORS.len()];
-        chart
-            .draw_series(LineSeries::new(data.iter().copied(), c.stroke_width(1)))
-            .map_err(|e| anyhow!("{e}"))?
-            .label(*name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+/// Draws `panels` on a `size` px PNG split evenly into `grid` (rows, columns).
+fn image(
+    dir: &Path,
+    file: &str,
+    size: (u32, u32),
+    grid: (usize, usize),
+    panels: &[Panel],
+) -> Result<Image> {
+    let path = dir.join(file);
+    let root = BitMapBackend::new(&path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let areas = root.split_evenly(grid);
+    let mut out = vec![];
+    for (a, p) in areas.iter().zip(panels) {
+        out.push(plot::panel(a, p).with_context(|| format!("{file}: {}", p.title))?);
     }
-    if series.len() > 1 || !series.first().is_some_and(|s| s.0.is_empty()) {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
-    }
-    Ok(())
+    root.present()
+        .map_err(|e| anyhow!("{e}"))
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(Image {
+        file: file.into(),
+        panels: out,
+    })
 }
 
-/// A time series of at most ~2400 points (a plot is 600 px wide; more only fattens the PNG).
-fn ts(rows: &[TruthRow], f: impl Fn(&TruthRow) -> f64) -> Vec<(f64, f64)> {
-    let stride = rows.len().div_ceil(2400).max(1);
-    rows.iter().step_by(stride).map(|r| (r.t_s, f(r))).collect()
+/// Every row's (t, f(row)): the layout decimates long ones to envelopes.
+fn ts(rows: &[TruthRow], f: impl Fn(&TruthRow) -> f64) -> Curve {
+    rows.iter().map(|r| (r.t_s, f(r))).collect()
 }
 
 /// Azimuths in 0..360°: the jets mostly push near φ = 180°, where ±180° would wrap.
@@ -115,104 +70,73 @@ fn deg360(rad: f64) -> f64 {
     rad.to_degrees().rem_euclid(360.0)
 }
 
-/// The path with the 5 m station circle, the start and the target.
-fn path_plot(file: &Path, rows: &[TruthRow], target: (f64, f64)) -> Result<()> {
-    let root = BitMapBackend::new(file, (800, 800)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+/// A time-series panel: one trace per named curve.
+fn time_panel(title: &str, unit: &str, curves: Vec<(&str, Curve)>) -> Panel {
+    let mut p = Panel::new(title, Axis::new("t (s)"), Axis::new(unit));
+    for (i, (name, c)) in curves.into_iter().enumerate() {
+        p.items.push(Item::trace(name, COLORS[i % COLORS.len()], c));
+    }
+    p
+}
+
+/// Fig. 16: the path with the 5 m station circle, the start and the target.
+fn path_panel(rows: &[TruthRow], target: (f64, f64)) -> Panel {
     let r = rows.iter().fold(6.0f64, |m, p| {
         m.max((p.x_m - target.0).abs())
             .max((p.y_m - target.1).abs())
     }) * 1.1;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Platform path (CM) and the 5 m station circle",
-            ("sans-serif", 20),
-        )
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(56)
-        .build_cartesian_2d(
-            (target.0 - r)..(target.0 + r),
-            (target.1 - r)..(target.1 + r),
-        )
-        .map_err(|e| anyhow!("{e}"))?;
-    chart
-        .configure_mesh()
-        .x_desc("east x (m)")
-        .y_desc("north y (m)")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    let circle: Vec<(f64, f64)> = (0..=360)
+    let circle: Curve = (0..=360)
         .map(|d| {
-            (
-                target.0 + 5.0 * (d as f64).to_radians().cos(),
-                target.1 + 5.0 * (d as f64).to_radians().sin(),
-            )
+            let a = (d as f64).to_radians();
+            (target.0 + 5.0 * a.cos(), target.1 + 5.0 * a.sin())
         })
         .collect();
-    chart
-        .draw_series(LineSeries::new(circle, BLACK.stroke_width(1)))
-        .map_err(|e| anyhow!("{e}"))?
-        .label("5 m")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
-    chart
-        .draw_series(LineSeries::new(
-            rows.iter().map(|p| (p.x_m, p.y_m)),
-            COLORS[0].stroke_width(2),
-        ))
-        .map_err(|e| anyhow!("{e}"))?
-        .label("path")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], COLORS[0].stroke_width(2)));
-    if let Some(s) = rows.first() {
-        chart
-            .draw_series(std::iter::once(Circle::new(
-                (s.x_m, s.y_m),
-                6,
-                COLORS[1].filled(),
-            )))
-            .map_err(|e| anyhow!("{e}"))?
-            .label("start")
-            .legend(|(x, y)| Circle::new((x + 8, y), 5, COLORS[1].filled()));
-    }
-    chart
-        .draw_series(std::iter::once(Cross::new(
-            target,
-            8,
-            BLACK.stroke_width(2),
-        )))
-        .map_err(|e| anyhow!("{e}"))?
-        .label("target")
-        .legend(|(x, y)| Cross::new((x + 8, y), 5, BLACK));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
-    Ok(())
-}
-
-fn grid(file: &Path, rows_cols: (usize, usize), panels: Vec<Panel>) -> Result<()> {
-    let root = BitMapBackend::new(file, (600 * rows_cols.1 as u32, 300 * rows_cols.0 as u32))
-        .into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let areas = root.split_evenly(rows_cols);
-    for (a, (title, ylabel, series)) in areas.iter().zip(panels) {
-        panel(a, title, "t (s)", ylabel, &series)?;
-    }
-    root.present().map_err(|e| anyhow!("{e}"))?;
-    Ok(())
+    let mut p = Panel::new(
+        "Fig. 16: platform path (CM) and the 5 m station circle",
+        Axis::over("east x (m)", target.0 - r, target.0 + r),
+        Axis::over("north y (m)", target.1 - r, target.1 + r),
+    );
+    p.equal_aspect = true;
+    p.title_px = 20;
+    p.with(Item::data(
+        "5 m circle",
+        BLACK,
+        Kind::Line {
+            pts: circle,
+            width: 1,
+            marked: false,
+        },
+    ))
+    .with(Item::data(
+        "path",
+        COLORS[0],
+        Kind::Line {
+            pts: rows.iter().map(|p| (p.x_m, p.y_m)).collect(),
+            width: 2,
+            marked: false,
+        },
+    ))
+    .with(Item::data(
+        "start",
+        COLORS[1],
+        Kind::Points {
+            pts: rows.first().map(|s| (s.x_m, s.y_m)).into_iter().collect(),
+            size: 6,
+        },
+    ))
+    .with(Item::data(
+        "target",
+        BLACK,
+        Kind::Crosses {
+            pts: vec![target],
+            size: 8,
+        },
+    ))
 }
 
 /// A real-time run's timing: the publication jitter and the fix-to-applied-command latency,
 /// as histograms (counts per bin; the last bin is everything beyond).
-fn timing_plot(file: &Path, h: &plant::run::TimingHistograms) -> Result<()> {
-    let root = BitMapBackend::new(file, (1200, 400)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let areas = root.split_evenly((1, 2));
+fn timing_panels(h: &plant::run::TimingHistograms) -> Vec<Panel> {
     let steps = |counts: &[u64]| -> Curve {
         counts
             .iter()
@@ -223,22 +147,25 @@ fn timing_plot(file: &Path, h: &plant::run::TimingHistograms) -> Result<()> {
             })
             .collect()
     };
-    panel(
-        &areas[0],
-        "publication jitter (late by)",
-        "ms",
-        "fixes",
-        &[("", steps(&h.publish_jitter))],
-    )?;
-    panel(
-        &areas[1],
-        "fix published → its command applied",
-        "ms",
-        "fixes",
-        &[("", steps(&h.command_latency))],
-    )?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
-    Ok(())
+    let line = |pts| Kind::Line {
+        pts,
+        width: 1,
+        marked: false,
+    };
+    vec![
+        Panel::new(
+            "publication jitter (late by)",
+            Axis::new("ms"),
+            Axis::new("fixes"),
+        )
+        .with(Item::data("", COLORS[0], line(steps(&h.publish_jitter)))),
+        Panel::new(
+            "fix published → its command applied",
+            Axis::new("ms"),
+            Axis::new("fixes"),
+        )
+        .with(Item::data("", COLORS[0], line(steps(&h.command_latency)))),
+    ]
 }
 
 /// Plots of one run, and `summary.md` with the summary's figures.
@@ -248,59 +175,69 @@ pub fn run_report(
     rows: &[TruthRow],
     target: (f64, f64),
 ) -> Result<()> {
+    run_images(dir, summary, rows, target).map(drop)
+}
+
+/// [`run_report`], giving back what each image's panels are.
+pub fn run_images(
+    dir: &Path,
+    summary: &crate::summary::RunSummary,
+    rows: &[TruthRow],
+    target: (f64, f64),
+) -> Result<Vec<Image>> {
     fonts();
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    path_plot(&dir.join("path.png"), rows, target)?;
-    grid(
-        &dir.join("pose_velocities.png"),
+    let mut images = vec![image(
+        dir,
+        "path.png",
+        (800, 800),
+        (1, 1),
+        &[path_panel(rows, target)],
+    )?];
+    let pose = vec![
+        time_panel("Fig. 18a: position x", "m", vec![("", ts(rows, |r| r.x_m))]),
+        time_panel(
+            "Fig. 18b: surge velocity u",
+            "m/s",
+            vec![("", ts(rows, |r| r.u_mps))],
+        ),
+        time_panel("Fig. 18c: position y", "m", vec![("", ts(rows, |r| r.y_m))]),
+        time_panel(
+            "Fig. 18d: sway velocity v",
+            "m/s",
+            vec![("", ts(rows, |r| r.v_mps))],
+        ),
+        time_panel(
+            "Fig. 18e: heading ψ",
+            "deg",
+            vec![("", ts(rows, |r| r.psi_rad.to_degrees()))],
+        ),
+        time_panel(
+            "Fig. 18f: yaw rate r",
+            "deg/s",
+            vec![("", ts(rows, |r| r.r_radps.to_degrees()))],
+        ),
+    ];
+    images.push(image(
+        dir,
+        "pose_velocities.png",
+        (1200, 900),
         (3, 2),
-        vec![
-            ("x (Fig. 18a)", "m", vec![("", ts(rows, |r| r.x_m))]),
-            (
-                "surge u (Fig. 18b)",
-                "m/s",
-                vec![("", ts(rows, |r| r.u_mps))],
-            ),
-            ("y (Fig. 18c)", "m", vec![("", ts(rows, |r| r.y_m))]),
-            (
-                "sway v (Fig. 18d)",
-                "m/s",
-                vec![("", ts(rows, |r| r.v_mps))],
-            ),
-            (
-                "heading ψ (Fig. 18e)",
-                "deg",
-                vec![("", ts(rows, |r| r.psi_rad.to_degrees()))],
-            ),
-            (
-                "yaw rate r (Fig. 18f)",
-                "deg/s",
-                vec![("", ts(rows, |r| r.r_radps.to_degrees()))],
-            ),
-        ],
-    )?;
-    let mut jet_panels = vec![];
-    for i in 0..3 {
-        let thrust = [
-            "jet A thrust (Fig. 17a)",
-            "jet B thrust (Fig. 17c)",
-            "jet C thrust (Fig. 17e)",
-        ][i];
-        let azimuth = [
-            "jet A azimuth φ, 0–360° (Fig. 17b)",
-            "jet B azimuth φ, 0–360° (Fig. 17d)",
-            "jet C azimuth φ, 0–360° (Fig. 17f)",
-        ][i];
-        jet_panels.push((
-            thrust,
+        &pose,
+    )?);
+    let mut jets = vec![];
+    for (i, jet) in ["A", "B", "C"].iter().enumerate() {
+        let (ft, fa) = [("17a", "17b"), ("17c", "17d"), ("17e", "17f")][i];
+        jets.push(time_panel(
+            &format!("Fig. {ft}: jet {jet} thrust"),
             "kN",
             vec![
                 ("commanded", ts(rows, |r| r.jets[i].thrust_cmd_n / 1e3)),
                 ("actual", ts(rows, |r| r.jets[i].thrust_n / 1e3)),
             ],
         ));
-        jet_panels.push((
-            azimuth,
+        jets.push(time_panel(
+            &format!("Fig. {fa}: jet {jet} angle φ, 0–360°"),
             "deg",
             vec![
                 ("commanded", ts(rows, |r| deg360(r.jets[i].azimuth_cmd_rad))),
@@ -308,54 +245,57 @@ pub fn run_report(
             ],
         ));
     }
-    grid(&dir.join("jets.png"), (3, 2), jet_panels)?;
-    grid(
-        &dir.join("disturbances.png"),
-        (3, 2),
-        vec![
-            (
-                "current speed (Fig. 6)",
-                "m/s",
-                vec![("", ts(rows, |r| r.current_speed_mps))],
-            ),
-            (
-                "current direction (toward, from east)",
-                "deg",
-                vec![("", ts(rows, |r| deg360(r.current_direction_rad)))],
-            ),
-            (
-                "wind speed (Fig. 7)",
-                "m/s",
-                vec![("", ts(rows, |r| r.wind_speed_mps))],
-            ),
-            (
-                "wind direction (toward, from east)",
-                "deg",
-                vec![("", ts(rows, |r| deg360(r.wind_direction_rad)))],
-            ),
-            (
-                "wave elevation at the CM (Fig. 8)",
-                "m",
-                vec![("", ts(rows, |r| r.wave_elevation_m))],
-            ),
-            (
-                "wind loads in {B} (Fig. 9)",
-                "kN, kN·m/10",
-                vec![
-                    ("f_x", ts(rows, |r| r.wind_load[0] / 1e3)),
-                    ("f_y", ts(rows, |r| r.wind_load[1] / 1e3)),
-                    ("n_z / 10 m", ts(rows, |r| r.wind_load[2] / 1e4)),
-                ],
-            ),
-        ],
-    )?;
+    images.push(image(dir, "jets.png", (1200, 900), (3, 2), &jets)?);
+    let dist = vec![
+        time_panel(
+            "Fig. 6: sea current speed",
+            "m/s",
+            vec![("", ts(rows, |r| r.current_speed_mps))],
+        ),
+        time_panel(
+            "Fig. 6: current direction (toward, from east)",
+            "deg",
+            vec![("", ts(rows, |r| deg360(r.current_direction_rad)))],
+        ),
+        time_panel(
+            "Fig. 7: wind speed",
+            "m/s",
+            vec![("", ts(rows, |r| r.wind_speed_mps))],
+        ),
+        time_panel(
+            "Fig. 7: wind direction (toward, from east)",
+            "deg",
+            vec![("", ts(rows, |r| deg360(r.wind_direction_rad)))],
+        ),
+        time_panel(
+            "Fig. 8: wave elevation at the CM",
+            "m",
+            vec![("", ts(rows, |r| r.wave_elevation_m))],
+        ),
+        time_panel(
+            "Fig. 9: wind loads in {B}",
+            "kN, kN·m/10",
+            vec![
+                ("f_x", ts(rows, |r| r.wind_load[0] / 1e3)),
+                ("f_y", ts(rows, |r| r.wind_load[1] / 1e3)),
+                ("n_z / 10 m", ts(rows, |r| r.wind_load[2] / 1e4)),
+            ],
+        ),
+    ];
+    images.push(image(dir, "disturbances.png", (1200, 900), (3, 2), &dist)?);
     let mut md = summary.markdown();
     if let Some(h) = &summary.plant.timing {
-        timing_plot(&dir.join("timing.png"), h)?;
+        images.push(image(
+            dir,
+            "timing.png",
+            (1200, 400),
+            (1, 2),
+            &timing_panels(h),
+        )?);
         md.push_str("\n![real-time timing](timing.png)\n");
     }
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
-    Ok(())
+    Ok(images)
 }
 
 /// One row of a sweep: the set and the run's whole summary (flattened, so `omega_n`,
@@ -393,86 +333,78 @@ impl SweepRow {
 
 /// Figs. 12 and 13 for a sweep, and `summary.md` with the table and the PI argmin per set.
 pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()> {
+    sweep_images(dir, rows, findings).map(drop)
+}
+
+/// [`sweep_report`], giving back what each image's panels are.
+pub fn sweep_images(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<Vec<Image>> {
     fonts();
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let sets: Vec<u32> = {
-        let mut s: Vec<u32> = rows.iter().map(|r| r.set).collect();
-        s.dedup();
-        s.sort();
-        s.dedup();
-        s
-    };
-    let by = |f: fn(&SweepRow) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
-        sets.iter()
-            .map(|&s| {
-                (
-                    format!("set {s}"),
-                    rows.iter()
-                        .filter(|r| r.set == s)
-                        .map(|r| (r.omega_n(), f(r)))
-                        .collect(),
-                )
-            })
-            .collect()
-    };
-    // With seeds: the means, and each set's 95 % interval as two thin curves around them.
-    let with_interval = |f: fn(&crate::campaign::CampaignStats) -> crate::campaign::Stat,
-                         scale: f64,
-                         plain: Vec<(String, Vec<(f64, f64)>)>|
-     -> Vec<(String, Vec<(f64, f64)>)> {
-        if rows.iter().any(|r| r.seeds.is_none()) {
-            return plain;
-        }
+    let mut sets: Vec<u32> = rows.iter().map(|r| r.set).collect();
+    sets.sort();
+    sets.dedup();
+    let seeded = !rows.is_empty() && rows.iter().all(|r| r.seeds.is_some());
+    // Each set's curve with a marker at every sampled ω_n; with seeds, the means and each
+    // set's 95 % interval as a band around them.
+    let curves = |plain: fn(&SweepRow) -> f64,
+                  stat: fn(&crate::campaign::CampaignStats) -> crate::campaign::Stat,
+                  scale: f64|
+     -> Vec<Item> {
         let mut out = vec![];
-        for &s in &sets {
-            let of = |g: fn(&crate::campaign::Stat) -> f64| -> Vec<(f64, f64)> {
-                rows.iter()
-                    .filter(|r| r.set == s)
-                    .filter_map(|r| r.seeds.as_ref().map(|st| (r.omega_n(), g(&f(st)) / scale)))
-                    .collect()
-            };
-            out.push((format!("set {s} mean"), of(|x| x.mean)));
-            out.push((format!("set {s} 95 % low"), of(|x| x.ci95_low)));
-            out.push((format!("set {s} 95 % high"), of(|x| x.ci95_high)));
+        for (k, &s) in sets.iter().enumerate() {
+            let c = COLORS[k % COLORS.len()];
+            let of = rows.iter().filter(|r| r.set == s);
+            if seeded {
+                let st = |r: &SweepRow| r.seeds.as_ref().map(stat);
+                out.push(Item::data(
+                    &format!("set {s} 95 %"),
+                    c,
+                    Kind::Band(
+                        of.clone()
+                            .filter_map(|r| {
+                                st(r)
+                                    .map(|x| (r.omega_n(), x.ci95_low / scale, x.ci95_high / scale))
+                            })
+                            .collect(),
+                    ),
+                ));
+                out.push(Item::marked(
+                    &format!("set {s} mean"),
+                    c,
+                    of.filter_map(|r| st(r).map(|x| (r.omega_n(), x.mean / scale)))
+                        .collect(),
+                ));
+            } else {
+                out.push(Item::marked(
+                    &format!("set {s}"),
+                    c,
+                    of.map(|r| (r.omega_n(), plain(r))).collect(),
+                ));
+            }
         }
         out
     };
-    let fig12 = dir.join("fig12_energy_error.png");
-    let root = BitMapBackend::new(&fig12, (1200, 450)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let (l, r) = root.split_horizontally(600);
-    let e = with_interval(|s| s.energy_avg_kj, 1e3, by(|r| r.energy_avg_kj() / 1e3));
-    let p = with_interval(|s| s.pos_error_avg_m, 1.0, by(|r| r.pos_error_avg_m()));
-    fn as_ref(v: &[(String, Vec<(f64, f64)>)]) -> Vec<(&str, Vec<(f64, f64)>)> {
-        v.iter().map(|(n, d)| (n.as_str(), d.clone())).collect()
-    }
-    panel(
-        &l,
-        "Fig. 12: mean jet energy Ē",
-        "ω_n (rad/s)",
-        "MJ",
-        &as_ref(&e),
-    )?;
-    panel(
-        &r,
-        "Fig. 12: mean position error ē",
-        "ω_n (rad/s)",
-        "m",
-        &as_ref(&p),
-    )?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
-    let fig13 = dir.join("fig13_pi.png");
-    let root = BitMapBackend::new(&fig13, (700, 450)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let pi = with_interval(|s| s.pi, 1.0, by(|r| r.pi()));
-    panel(
-        &root,
+    let w = || Axis::new("ω_n (rad/s)");
+    let mut energy = Panel::new("Fig. 12: mean jet energy Ē", w(), Axis::new("MJ"));
+    energy.items = curves(|r| r.energy_avg_kj() / 1e3, |s| s.energy_avg_kj, 1e3);
+    let mut error = Panel::new("Fig. 12: mean position error ē", w(), Axis::new("m"));
+    error.items = curves(|r| r.pos_error_avg_m(), |s| s.pos_error_avg_m, 1.0);
+    let mut pi = Panel::new(
         "Fig. 13: PI = Ē/2·10⁵ + ē/8 (Ē in kJ)",
-        "ω_n (rad/s)",
-        "PI",
-        &as_ref(&pi),
-    )?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
+        w(),
+        Axis::new("PI"),
+    );
+    pi.items = curves(|r| r.pi(), |s| s.pi, 1.0);
+    let images = vec![
+        image(
+            dir,
+            "fig12_energy_error.png",
+            (1200, 450),
+            (1, 2),
+            &[energy, error],
+        )?,
+        image(dir, "fig13_pi.png", (700, 450), (1, 1), &[pi])?,
+    ];
     let mut md = String::from(
         "# Sweep (§5.1)\n\n| set | estimator | ω_n (rad/s) | Ē (kJ) | ē (m) | PI | second-half max (m) | thrust σ (N) |\n|---|---|---|---|---|---|---|---|\n",
     );
@@ -494,103 +426,337 @@ pub fn sweep_report(dir: &Path, rows: &[SweepRow], findings: &str) -> Result<()>
         "\n{findings}\n\n![Fig. 12](fig12_energy_error.png)\n\n![Fig. 13](fig13_pi.png)\n"
     ));
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
-    Ok(())
+    Ok(images)
 }
 
-/// `hil analyze --report`: the slow closed-loop poles against ω_n (real part and damping),
-/// a Bode plot of each axis's loop at the chosen ω_n, and `summary.md` with the table.
+/// A colour per ω_n, dark (slow) to light (fast), the way a colour map reads.
+fn ramp(f: f64) -> RGBColor {
+    const STOPS: [(u8, u8, u8); 5] = [
+        (68, 1, 84),
+        (59, 82, 139),
+        (33, 145, 140),
+        (94, 181, 78),
+        (222, 160, 20),
+    ];
+    let f = f.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
+    let (i, t) = (
+        (f.floor() as usize).min(STOPS.len() - 2),
+        f - f.floor().min(3.0),
+    );
+    let mix = |a: u8, b: u8| (a as f64 + (b as f64 - a as f64) * t).round() as u8;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// The damping ratio of a pole s.
+fn zeta(p: [f64; 2]) -> f64 {
+    -p[0] / p[0].hypot(p[1])
+}
+
+/// `poles.png`: the s-plane map of the slow poles (s = ln z / T, scaled by ω_n) with lines of
+/// constant ζ, beside ζ against ω_n.
+fn pole_panels(rows: &[controller::loop_analysis::AnalysisRow]) -> Vec<Panel> {
+    // The poles that decide the loop: slower than 10 ω_n (jets' and filters' own fast poles
+    // are in the JSON).
+    let slow = |row: &controller::loop_analysis::AnalysisRow| -> Vec<[f64; 2]> {
+        row.poles
+            .iter()
+            .filter(|p| p[0].hypot(p[1]) < 10.0 * row.omega_n)
+            .map(|p| [p[0] / row.omega_n, p[1] / row.omega_n])
+            .collect()
+    };
+    let all: Vec<[f64; 2]> = rows.iter().flat_map(slow).collect();
+    let re_min = all.iter().map(|p| p[0]).fold(-1.5f64, f64::min) * 1.08;
+    let im_max = all.iter().map(|p| p[1].abs()).fold(1.0f64, f64::max) * 1.1;
+    let re_max = -re_min * 0.12;
+    let mut map = Panel::new(
+        format!(
+            "slow closed-loop poles s/ω_n, s = ln z / T ({})",
+            rows.first().map_or("", |r| r.estimator)
+        ),
+        Axis::over("Re s/ω_n", re_min, re_max),
+        Axis::over("Im s/ω_n", -im_max, im_max),
+    );
+    map.equal_aspect = true;
+    map.items.push(Item::furniture(GREY, Kind::VLine(0.0)));
+    map.items.push(Item::furniture(GREY, Kind::HLine(0.0)));
+    // |s| = ω_n: where (22) puts the design's triple pole, at −1.
+    let unit: Curve = (90..=270)
+        .map(|d| {
+            let a = (d as f64).to_radians();
+            (a.cos(), a.sin())
+        })
+        .collect();
+    map.items.push(Item::furniture(
+        RGBColor(200, 200, 200),
+        Kind::Line {
+            pts: unit,
+            width: 1,
+            marked: false,
+        },
+    ));
+    for z in [0.3, 0.5, 0.7, 0.9] {
+        let s = (1.0f64 - z * z).sqrt();
+        // Out to the range's edge: the ray (−ζ, ±√(1−ζ²)) t.
+        let t = (-re_min / z).min(im_max / s);
+        for sign in [1.0, -1.0] {
+            map.items.push(Item::furniture(
+                GREY,
+                Kind::Line {
+                    pts: vec![(0.0, 0.0), (-z * t, sign * s * t)],
+                    width: 1,
+                    marked: false,
+                },
+            ));
+        }
+        map.items.push(Item::furniture(
+            RGBColor(90, 90, 90),
+            Kind::Text {
+                at: (-z * t, s * t),
+                offset: (2, 2),
+                text: format!("ζ {z}"),
+            },
+        ));
+    }
+    let n = rows.len().max(2) - 1;
+    for (k, row) in rows.iter().enumerate() {
+        let pts: Curve = slow(row)
+            .iter()
+            .flat_map(|p| [(p[0], p[1]), (p[0], -p[1])])
+            .collect();
+        map.items.push(Item::data(
+            &format!("ω_n {}", row.omega_n),
+            ramp(k as f64 / n as f64),
+            Kind::Points { pts, size: 4 },
+        ));
+    }
+    map.items.push(Item::data(
+        "design −ω_n (22)",
+        BLACK,
+        Kind::Crosses {
+            pts: vec![(-1.0, 0.0)],
+            size: 7,
+        },
+    ));
+    let damping = Panel::new(
+        "damping ratio ζ of the closed loop",
+        Axis::new("ω_n (rad/s)"),
+        Axis::new("ζ"),
+    )
+    .with(Item::data(
+        "each slow complex pole",
+        GREY,
+        Kind::Points {
+            pts: rows
+                .iter()
+                .flat_map(|r| {
+                    slow(r)
+                        .into_iter()
+                        .filter(|p| p[1] > 1e-9)
+                        .map(move |p| (r.omega_n, zeta(p)))
+                })
+                .collect(),
+            size: 3,
+        },
+    ))
+    .with(Item::marked(
+        "smallest ζ (all poles)",
+        COLORS[0],
+        rows.iter().map(|r| (r.omega_n, r.damping)).collect(),
+    ));
+    vec![map, damping]
+}
+
+/// The loop's phase in degrees, unwrapped, referred as `LinearLoop::margins` refers it (the
+/// low-frequency triple integrator's −270°).
+fn unwrapped_phase(g: &[nalgebra::Complex<f64>]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(g.len());
+    let mut prev = f64::NAN;
+    for z in g {
+        let mut p = z.arg().to_degrees();
+        if prev.is_nan() {
+            if p > -90.0 {
+                p -= 360.0;
+            }
+        } else {
+            while p - prev > 180.0 {
+                p -= 360.0;
+            }
+            while p - prev < -180.0 {
+                p += 360.0;
+            }
+        }
+        out.push(p);
+        prev = p;
+    }
+    out
+}
+
+/// The first crossing of −180° (mod 360°) above `from` rad/s: (ω, |L| in dB there).
+fn phase_crossing(omegas: &[f64], phase: &[f64], mag_db: &[f64], from: f64) -> Option<(f64, f64)> {
+    (1..omegas.len())
+        .filter(|&i| omegas[i] > from)
+        .find_map(|i| {
+            let k0 = ((phase[i - 1] + 180.0) / 360.0).floor();
+            let k1 = ((phase[i] + 180.0) / 360.0).floor();
+            (k0 != k1).then(|| {
+                let level = k0.max(k1) * 360.0 - 180.0;
+                let f = ((level - phase[i - 1]) / (phase[i] - phase[i - 1])).clamp(0.0, 1.0);
+                let w = omegas[i - 1] * (omegas[i] / omegas[i - 1]).powf(f);
+                (w, mag_db[i - 1] + f * (mag_db[i] - mag_db[i - 1]))
+            })
+        })
+}
+
+/// `bode.png`: |L| in dB and its phase on logarithmic frequency axes, each axis's loop
+/// broken at the law's output, with the worst axis's phase margin (at the gain crossover
+/// ω_c) and gain margin (at the phase crossover ω₁₈₀ above it) marked.
+fn bode_panels(bode: &controller::loop_analysis::LinearLoop) -> Vec<Panel> {
+    let nyq = std::f64::consts::PI / bode.sample_s;
+    let (lo, hi) = (1e-3, nyq * 0.999);
+    let omegas: Vec<f64> = (0..400)
+        .map(|i| lo * (hi / lo).powf(i as f64 / 399.0))
+        .collect();
+    let mut mag = Panel::new(
+        format!("loop gain |L(e^jωT)| at ω_n = {}", bode.omega_n),
+        Axis::log("ω (rad/s)", lo, hi),
+        Axis::new("dB"),
+    );
+    let mut phase = Panel::new(
+        "phase of L",
+        Axis::log("ω (rad/s)", lo, hi),
+        Axis::new("deg"),
+    );
+    mag.items.push(Item::furniture(GREY, Kind::HLine(0.0)));
+    phase.items.push(Item::furniture(GREY, Kind::HLine(-180.0)));
+    let mut curves = vec![];
+    for (axis, name) in ["surge", "sway", "yaw"].iter().enumerate() {
+        let g = bode.loop_gain(axis, &omegas);
+        let db: Vec<f64> = g.iter().map(|g| 20.0 * g.norm().log10()).collect();
+        let ph = unwrapped_phase(&g);
+        // Widest first: the three loops nearly coincide, and each stays visible.
+        let line = |v: &[f64]| Kind::Line {
+            pts: omegas.iter().copied().zip(v.iter().copied()).collect(),
+            width: 3 - axis as u32,
+            marked: false,
+        };
+        mag.items.push(Item::data(name, COLORS[axis], line(&db)));
+        phase.items.push(Item::data(name, COLORS[axis], line(&ph)));
+        curves.push((bode.margins(axis), db, ph));
+    }
+    let worst = |f: fn(&controller::loop_analysis::AxisMargins) -> Option<f64>| {
+        curves
+            .iter()
+            .filter(|c| f(&c.0).is_some())
+            .min_by(|a, b| f(&a.0).unwrap_or(0.0).total_cmp(&f(&b.0).unwrap_or(0.0)))
+    };
+    let mark = BLACK;
+    if let Some((m, _, ph)) = worst(|m| m.phase_margin_deg) {
+        let (wc, pm) = (
+            m.crossover_radps.unwrap_or(f64::NAN),
+            m.phase_margin_deg.unwrap_or(0.0),
+        );
+        let text = format!("PM {pm:.1}° at ω_c {wc:.3} rad/s ({})", m.axis);
+        let top = ph.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        for p in [&mut mag, &mut phase] {
+            p.items.push(Item::data("", mark, Kind::VLine(wc)));
+        }
+        phase.items.push(Item::data(
+            &text,
+            mark,
+            Kind::Line {
+                pts: vec![(wc, -180.0), (wc, -180.0 + pm)],
+                width: 4,
+                marked: false,
+            },
+        ));
+        phase.items.push(Item::data(
+            "",
+            mark,
+            Kind::Text {
+                at: (wc, top),
+                offset: (5, -18),
+                text: format!("ω_c, PM {pm:.1}°"),
+            },
+        ));
+    }
+    if curves.iter().all(|c| c.0.gain_margin_db.is_none()) {
+        // Said, not left out: no gain margin below Nyquist is a finding, not a gap.
+        let end = curves
+            .iter()
+            .filter_map(|c| c.1.last().copied())
+            .fold(f64::NEG_INFINITY, f64::max);
+        mag.items.push(Item::data(
+            "",
+            mark,
+            Kind::Text {
+                at: (hi, end),
+                offset: (-400, -40),
+                text: format!(
+                    "no −180° crossing below π/T = {nyq:.1} rad/s: GM > {:.0} dB",
+                    -end
+                ),
+            },
+        ));
+    }
+    if let Some((m, db, ph)) = worst(|m| m.gain_margin_db) {
+        let gm = m.gain_margin_db.unwrap_or(0.0);
+        let from = m.crossover_radps.unwrap_or(0.0);
+        if let Some((w180, at_db)) = phase_crossing(&omegas, ph, db, from) {
+            let text = format!("GM {gm:.1} dB at ω₁₈₀ {w180:.2} rad/s ({})", m.axis);
+            for p in [&mut mag, &mut phase] {
+                p.items.push(Item::data("", mark, Kind::VLine(w180)));
+            }
+            mag.items.push(Item::data(
+                &text,
+                mark,
+                Kind::Line {
+                    pts: vec![(w180, at_db), (w180, 0.0)],
+                    width: 4,
+                    marked: false,
+                },
+            ));
+            mag.items.push(Item::data(
+                "",
+                mark,
+                Kind::Text {
+                    at: (w180, 0.0),
+                    offset: (-110, -22),
+                    text: format!("ω₁₈₀, GM {gm:.1} dB"),
+                },
+            ));
+        }
+    }
+    vec![mag, phase]
+}
+
+/// `hil analyze --report`: the slow closed-loop poles as an s-plane map and their damping
+/// against ω_n, a Bode plot of each axis's loop at the chosen ω_n with its margins, and
+/// `summary.md` with the table.
 pub fn analysis_report(
     dir: &Path,
     rows: &[controller::loop_analysis::AnalysisRow],
     bode: &controller::loop_analysis::LinearLoop,
 ) -> Result<()> {
+    analysis_images(dir, rows, bode).map(drop)
+}
+
+/// [`analysis_report`], giving back what each image's panels are.
+pub fn analysis_images(
+    dir: &Path,
+    rows: &[controller::loop_analysis::AnalysisRow],
+    bode: &controller::loop_analysis::LinearLoop,
+) -> Result<Vec<Image>> {
     fonts();
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let poles = dir.join("poles.png");
-    let root = BitMapBackend::new(&poles, (1200, 450)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let (l, r) = root.split_horizontally(600);
-    // The poles that decide the loop: slower than 10 ω_n (jets' and filters' own fast poles
-    // are in the JSON).
-    let mut re = vec![];
-    let mut im = vec![];
-    for row in rows {
-        for p in row
-            .poles
-            .iter()
-            .filter(|p| p[0].hypot(p[1]) < 10.0 * row.omega_n)
-        {
-            re.push((row.omega_n, p[0] / row.omega_n));
-            im.push((row.omega_n, p[1] / row.omega_n));
-        }
-    }
-    let damping: Curve = rows.iter().map(|r| (r.omega_n, r.damping)).collect();
-    let design: Curve = rows.iter().map(|r| (r.omega_n, -1.0)).collect();
-    scatter_panel(
-        &l,
-        &format!(
-            "slow closed-loop poles / ω_n ({})",
-            rows.first().map_or("", |r| r.estimator)
-        ),
-        &[("Re s/ω_n", re), ("Im s/ω_n", im), ("design −1", design)],
-    )?;
-    panel(
-        &r,
-        "smallest damping ratio of the closed loop",
-        "ω_n (rad/s)",
-        "ζ",
-        &[("ζ", damping)],
-    )?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
-
-    let bode_png = dir.join("bode.png");
-    let root = BitMapBackend::new(&bode_png, (1200, 450)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let (l, r) = root.split_horizontally(600);
-    let nyq = std::f64::consts::PI / bode.sample_s;
-    let omegas: Vec<f64> = (0..400)
-        .map(|i| 1e-3 * (nyq * 0.999 / 1e-3).powf(i as f64 / 399.0))
-        .collect();
-    let names = ["surge", "sway", "yaw"];
-    let mut mags = vec![];
-    let mut phases = vec![];
-    for (axis, name) in names.iter().enumerate() {
-        let g = bode.loop_gain(axis, &omegas);
-        mags.push((
-            *name,
-            omegas
-                .iter()
-                .zip(&g)
-                .map(|(w, g)| (w.log10(), 20.0 * g.norm().log10()))
-                .collect::<Curve>(),
-        ));
-        let mut prev = -270.0;
-        let ph: Curve = omegas
-            .iter()
-            .zip(&g)
-            .map(|(w, g)| {
-                let mut p = g.arg().to_degrees();
-                while p - prev > 180.0 {
-                    p -= 360.0;
-                }
-                while p - prev < -180.0 {
-                    p += 360.0;
-                }
-                prev = p;
-                (w.log10(), p)
-            })
-            .collect();
-        phases.push((*name, ph));
-    }
-    let title = format!("loop gain |L| at ω_n = {}", bode.omega_n);
-    panel(&l, &title, "log10 ω (rad/s)", "dB", &mags)?;
-    panel(&r, "phase of L", "log10 ω (rad/s)", "°", &phases)?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
-
+    let images = vec![
+        image(dir, "poles.png", (1300, 560), (1, 2), &pole_panels(rows))?,
+        image(dir, "bode.png", (1300, 500), (1, 2), &bode_panels(bode))?,
+    ];
     let mut md = format!("# Closed-loop analysis\n\n{}", analysis_table(rows));
     md.push_str("\n![poles](poles.png)\n\n![Bode](bode.png)\n");
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
-    Ok(())
+    Ok(images)
 }
 
 /// The analysis rows as a Markdown table (for `summary.md` and the terminal).
@@ -615,42 +781,6 @@ pub fn analysis_table(rows: &[controller::loop_analysis::AnalysisRow]) -> String
     md
 }
 
-/// Points, not lines: several poles share each ω_n.
-fn scatter_panel(area: &Area, title: &str, series: &[(&str, Curve)]) -> Result<()> {
-    let (x0, x1, y0, y1) = bounds(series);
-    let pad = |a: f64, b: f64| ((b - a).abs() * 0.05).max(1e-6);
-    let (px, py) = (pad(x0, x1), pad(y0, y1));
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 18))
-        .margin(10)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d((x0 - px)..(x1 + px), (y0 - py)..(y1 + py))
-        .map_err(|e| anyhow!("{e}"))?;
-    chart
-        .configure_mesh()
-        .x_desc("ω_n (rad/s)")
-        .label_style(("sans-serif", 13))
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    for (i, (name, pts)) in series.iter().enumerate() {
-        let c = COLORS[i % COLORS.len()];
-        chart
-            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
-            .map_err(|e| anyhow!("{e}"))?
-            .label(*name)
-            .legend(move |(x, y)| Circle::new((x + 10, y), 3, c.filled()));
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    Ok(())
-}
-
 /// `capability.png`, in the manner of a DNV-ST-0111 capability plot: the largest wind held
 /// (kn, radially) against the direction it comes from (0°, the bow, at the top;
 /// counter-clockwise to port as the angles are in {B}), intact and after the worst single
@@ -661,10 +791,10 @@ pub fn capability_report(
     opts: &crate::capability::CapabilityOptions,
     wall_s: f64,
 ) -> Result<()> {
-    fonts();
-    let file = dir.join("capability.png");
-    let root = BitMapBackend::new(&file, (860, 900)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    capability_images(dir, rows, opts, wall_s).map(drop)
+}
+
+fn capability_panel(rows: &[crate::capability::CapabilityRow]) -> Panel {
     let r_max = rows
         .iter()
         .flat_map(|r| [r.max_wind_kn, r.quasi_static_max_wind_kn])
@@ -675,101 +805,102 @@ pub fn capability_report(
         // 0° up, counter-clockwise (to port) to the left.
         (-r * a.sin(), r * a.cos())
     };
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "DP capability: largest wind held within 5 m and ±10° (kn)",
-            ("sans-serif", 20),
-        )
-        .margin(16)
-        .build_cartesian_2d(-r_max * 1.4..r_max * 1.4, -r_max * 1.4..r_max * 1.4)
-        .map_err(|e| anyhow!("{e}"))?;
+    let e = r_max * 1.25;
+    let mut p = Panel::new(
+        "DP capability: largest wind held within 5 m and ±10° (kn)",
+        Axis::over("", -e, e),
+        Axis::over("", -e, e),
+    );
+    p.no_mesh = true;
+    p.equal_aspect = true;
+    p.title_px = 20;
+    let line = |pts: Curve, width: u32| Kind::Line {
+        pts,
+        width,
+        marked: false,
+    };
     // Rings every 10 kn, spokes every 30°.
     let mut ring = 10.0;
     while ring <= r_max + 1e-9 {
-        let pts: Vec<(f64, f64)> = (0..=360).map(|d| to_xy(d as f64, ring)).collect();
-        chart
-            .draw_series(LineSeries::new(
-                pts,
-                RGBColor(200, 200, 200).stroke_width(1),
-            ))
-            .map_err(|e| anyhow!("{e}"))?;
-        let (x, y) = to_xy(0.0, ring);
-        chart
-            .draw_series(std::iter::once(Text::new(
-                format!("{ring:.0}"),
-                (x + r_max * 0.01, y),
-                ("sans-serif", 13),
-            )))
-            .map_err(|e| anyhow!("{e}"))?;
+        let pts: Curve = (0..=360).map(|d| to_xy(d as f64, ring)).collect();
+        p.items
+            .push(Item::furniture(RGBColor(200, 200, 200), line(pts, 1)));
+        p.items.push(Item::furniture(
+            BLACK,
+            Kind::Text {
+                at: to_xy(0.0, ring),
+                offset: (3, -15),
+                text: format!("{ring:.0}"),
+            },
+        ));
         ring += 10.0;
     }
     for d in (0..360).step_by(30) {
-        chart
-            .draw_series(LineSeries::new(
-                [(0.0, 0.0), to_xy(d as f64, r_max)],
-                RGBColor(220, 220, 220).stroke_width(1),
-            ))
-            .map_err(|e| anyhow!("{e}"))?;
-        let (x, y) = to_xy(d as f64, r_max * 1.08);
-        chart
-            .draw_series(std::iter::once(Text::new(
-                format!("{d}°"),
-                (x - r_max * 0.03, y + r_max * 0.02),
-                ("sans-serif", 14),
-            )))
-            .map_err(|e| anyhow!("{e}"))?;
+        p.items.push(Item::furniture(
+            RGBColor(220, 220, 220),
+            line(vec![(0.0, 0.0), to_xy(d as f64, r_max)], 1),
+        ));
+        p.items.push(Item::furniture(
+            BLACK,
+            Kind::Text {
+                at: to_xy(d as f64, r_max * 1.1),
+                offset: (-12, -7),
+                text: format!("{d}°"),
+            },
+        ));
     }
-    let closed = |f: &dyn Fn(&crate::capability::CapabilityRow) -> f64| -> Vec<(f64, f64)> {
-        let mut v: Vec<(f64, f64)> = rows.iter().map(|r| to_xy(r.heading_deg, f(r))).collect();
-        if let Some(&p) = v.first() {
-            v.push(p);
+    let closed = |f: &dyn Fn(&crate::capability::CapabilityRow) -> f64| -> Curve {
+        let mut v: Curve = rows.iter().map(|r| to_xy(r.heading_deg, f(r))).collect();
+        if let Some(&q) = v.first() {
+            v.push(q);
         }
         v
     };
-    let curves: [Envelope; 4] = [
-        (
-            "intact, time domain",
-            closed(&|r| r.max_wind_kn),
-            COLORS[0],
-            3,
-        ),
+    type Of = fn(&crate::capability::CapabilityRow) -> f64;
+    let curves: [(&str, Of, RGBColor, u32); 4] = [
+        ("intact, time domain", |r| r.max_wind_kn, COLORS[0], 3),
         (
             "worst jet lost, time domain",
-            closed(&|r| r.max_wind_kn_one_jet_failed),
+            |r| r.max_wind_kn_one_jet_failed,
             COLORS[1],
             3,
         ),
         (
             "intact, quasi-static",
-            closed(&|r| r.quasi_static_max_wind_kn),
+            |r| r.quasi_static_max_wind_kn,
             COLORS[0],
             1,
         ),
         (
             "worst jet lost, quasi-static",
-            closed(&|r| r.quasi_static_max_wind_kn_one_jet_failed),
+            |r| r.quasi_static_max_wind_kn_one_jet_failed,
             COLORS[1],
             1,
         ),
     ];
-    for (name, pts, color, width) in curves {
-        chart
-            .draw_series(LineSeries::new(pts, color.stroke_width(width)))
-            .map_err(|e| anyhow!("{e}"))?
-            .label(name)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(width))
-            });
+    for (name, f, color, width) in curves {
+        p.items
+            .push(Item::data(name, color, line(closed(&f), width)));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
+    p
+}
+
+/// [`capability_report`], giving back what its image's panel is.
+pub fn capability_images(
+    dir: &Path,
+    rows: &[crate::capability::CapabilityRow],
+    opts: &crate::capability::CapabilityOptions,
+    wall_s: f64,
+) -> Result<Vec<Image>> {
+    fonts();
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let images = vec![image(
+        dir,
+        "capability.png",
+        (860, 900),
+        (1, 1),
+        &[capability_panel(rows)],
+    )?];
     let md = format!(
         "# DP capability\n\n\
          Largest steady wind at 10 m held within 5 m and ±10° over the second half of {:.0} s \
@@ -794,7 +925,7 @@ pub fn capability_report(
         capability_table(rows)
     );
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
-    Ok(())
+    Ok(images)
 }
 
 /// The capability rows as a Markdown table.
@@ -828,20 +959,28 @@ pub fn campaign_report(
     groups: &[crate::campaign::CampaignStats],
     wall_s: f64,
 ) -> Result<()> {
+    campaign_images(dir, scenario, groups, wall_s).map(drop)
+}
+
+/// [`campaign_report`], giving back what its image's panels are.
+pub fn campaign_images(
+    dir: &Path,
+    scenario: &str,
+    groups: &[crate::campaign::CampaignStats],
+    wall_s: f64,
+) -> Result<Vec<Image>> {
     fonts();
-    let file = dir.join("histograms.png");
-    let root = BitMapBackend::new(&file, (1200, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let areas = root.split_evenly((1, 3));
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     type Metric = fn(&plant::metrics::MetricSummary) -> f64;
-    let metrics: [(&str, Metric); 3] = [
-        ("ē, mean position error (m)", |m| m.pos_error_avg_m),
-        ("Ē (kJ)", |m| m.energy_avg_kj),
-        ("2nd half max position error (m)", |m| {
+    let metrics: [(&str, &str, Metric); 3] = [
+        ("ē, mean position error", "m", |m| m.pos_error_avg_m),
+        ("Ē, mean jet energy", "kJ", |m| m.energy_avg_kj),
+        ("2nd half max position error", "m", |m| {
             m.max_pos_error_second_half_m
         }),
     ];
-    for (area, (title, f)) in areas.iter().zip(metrics) {
+    let mut panels = vec![];
+    for (title, unit, f) in metrics {
         let all: Vec<f64> = groups
             .iter()
             .flat_map(|g| g.per_run.iter().map(f))
@@ -855,61 +994,52 @@ pub fn campaign_report(
         let (lo, hi) = if lo.is_finite() && hi > lo {
             (lo, hi)
         } else {
-            (lo.min(0.0), lo.max(0.0) + 1.0)
+            let c = if lo.is_finite() { lo } else { 0.0 };
+            (c - 0.5, c + 0.5)
         };
         const BINS: usize = 12;
         let width = (hi - lo) / BINS as f64;
-        let counts: Vec<Vec<usize>> = groups
-            .iter()
-            .map(|g| {
-                let mut c = vec![0usize; BINS];
-                for v in g.per_run.iter().map(f) {
-                    let b = (((v - lo) / width) as usize).min(BINS - 1);
-                    c[b] += 1;
-                }
-                c
-            })
-            .collect();
-        let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1);
-        let mut chart = ChartBuilder::on(area)
-            .caption(title, ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(36)
-            .y_label_area_size(40)
-            .build_cartesian_2d(lo..hi + width * 1e-9, 0..top + 1)
-            .map_err(|e| anyhow!("{e}"))?;
-        chart
-            .configure_mesh()
-            .y_desc("runs")
-            .x_labels(5)
-            .label_style(("sans-serif", 12))
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
-        for (k, (g, c)) in groups.iter().zip(&counts).enumerate() {
-            let color = COLORS[k % COLORS.len()];
+        let mut p = Panel::new(title, Axis::over(unit, lo, hi), Axis::new("runs"));
+        p.title_px = 16;
+        for (k, g) in groups.iter().enumerate() {
+            let mut c = vec![0usize; BINS];
+            for v in g.per_run.iter().map(f).filter(|v| v.is_finite()) {
+                c[(((v - lo) / width) as usize).min(BINS - 1)] += 1;
+            }
             let share = width / groups.len() as f64;
-            chart
-                .draw_series(c.iter().enumerate().map(|(b, &n)| {
+            let bars = c
+                .iter()
+                .enumerate()
+                .filter(|(_, n)| **n > 0)
+                .map(|(b, &n)| {
                     let x0 = lo + b as f64 * width + k as f64 * share;
-                    Rectangle::new([(x0, 0), (x0 + share * 0.9, n)], color.mix(0.7).filled())
-                }))
-                .map_err(|e| anyhow!("{e}"))?
-                .label(format!("ω_n {} {}", g.omega_n, g.estimator))
-                .legend(move |(x, y)| {
-                    Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled())
-                });
+                    [(x0, 0.0), (x0 + share * 0.9, n as f64)]
+                })
+                .collect();
+            let label = if groups.len() > 1 {
+                format!("ω_n {} {}", g.omega_n, g.estimator)
+            } else {
+                String::new()
+            };
+            p.items.push(Item::data(
+                &label,
+                COLORS[k % COLORS.len()],
+                Kind::Bars(bars),
+            ));
         }
-        if groups.len() > 1 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 12))
-                .draw()
-                .map_err(|e| anyhow!("{e}"))?;
-        }
+        // Counts from zero, with room above the tallest bar.
+        let top = p
+            .items
+            .iter()
+            .flat_map(|i| match &i.kind {
+                Kind::Bars(b) => b.iter().map(|r| r[1].1).collect::<Vec<_>>(),
+                _ => vec![],
+            })
+            .fold(1.0f64, f64::max);
+        p.y.range = Some((0.0, top * 1.15));
+        panels.push(p);
     }
-    root.present().map_err(|e| anyhow!("{e}"))?;
+    let images = vec![image(dir, "histograms.png", (1200, 420), (1, 3), &panels)?];
     let md = format!(
         "# Campaign `{scenario}`\n\n{} group(s) of {} runs (seed k moves the noise and the \
          disturbances on by k), {wall_s:.1} s.\n\n{}\n![histograms](histograms.png)\n",
@@ -918,7 +1048,7 @@ pub fn campaign_report(
         campaign_table(groups)
     );
     std::fs::write(dir.join("summary.md"), md).context("writing summary.md")?;
-    Ok(())
+    Ok(images)
 }
 
 /// A campaign's groups as a Markdown table: mean [95 % interval] of each metric.
