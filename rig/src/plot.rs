@@ -55,6 +55,8 @@ pub struct Axis {
     pub range: Option<(f64, f64)>,
     /// A logarithmic axis (decades); the range must be positive.
     pub log: bool,
+    /// At most this many labels (plotters' hint; 10 when none): counts want whole steps.
+    pub labels: Option<usize>,
 }
 
 impl Axis {
@@ -70,7 +72,7 @@ impl Axis {
         Self {
             desc: desc.into(),
             range: Some((lo, hi)),
-            log: false,
+            ..Default::default()
         }
     }
     /// A logarithmic axis over `lo..hi` (both > 0).
@@ -79,6 +81,7 @@ impl Axis {
             desc: desc.into(),
             range: Some((lo, hi)),
             log: true,
+            ..Default::default()
         }
     }
 }
@@ -249,10 +252,12 @@ impl Rect {
             y1: self.y1 + by,
         }
     }
-    fn width(&self) -> i32 {
+    /// Width, px.
+    pub fn width(&self) -> i32 {
         self.x1 - self.x0
     }
-    fn height(&self) -> i32 {
+    /// Height, px.
+    pub fn height(&self) -> i32 {
         self.y1 - self.y0
     }
 }
@@ -267,13 +272,19 @@ pub enum LegendPlace {
 }
 
 /// A legend entry's sample.
-#[derive(Debug, Clone, Copy)]
-enum Glyph {
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Glyph {
+    /// A line of this width.
     Line(u32),
+    /// A line with a marker (a curve through sampled points).
     MarkedLine,
+    /// A disc.
     Disc,
+    /// A cross.
     Cross,
+    /// A filled swatch (a band, bars).
     Swatch,
+    /// A light swatch under a line: a min/max envelope and its means.
     Envelope,
 }
 
@@ -303,8 +314,9 @@ pub struct Layout {
     pub tick_labels: Vec<String>,
     /// Whether some trace was drawn as an envelope.
     pub envelopes: usize,
+    /// The legend's entries: label, colour, sample.
+    pub legend_entries: Vec<(String, RGBColor, Glyph)>,
     panel: Panel,
-    legend_entries: Vec<(String, RGBColor, Glyph)>,
     texts: Vec<(Rect, String, RGBColor)>,
 }
 
@@ -660,9 +672,28 @@ impl Layout {
                     }
                 }
                 Kind::Band(b) => {
-                    for &(x, lo, hi) in b.iter() {
-                        let (a, c) = (m.px((x, lo)), m.px((x, hi)));
-                        line(pts, a, c);
+                    // The fill between samples too: a sweep's band has a few columns only.
+                    let cols: Vec<_> = b
+                        .iter()
+                        .filter(|s| finite(&(s.0, s.1)) && finite(&(s.0, s.2)))
+                        .map(|&(x, lo, hi)| (m.px((x, lo)), m.px((x, hi))))
+                        .collect();
+                    for w in cols.windows(2) {
+                        let ((a0, a1), (b0, b1)) = (w[0], w[1]);
+                        let n = ((b0.0 - a0.0).abs() / 3).max(1);
+                        for k in 0..=n {
+                            let f = k as f64 / n as f64;
+                            let at = |p: (i32, i32), q: (i32, i32)| {
+                                (
+                                    p.0 + ((q.0 - p.0) as f64 * f).round() as i32,
+                                    p.1 + ((q.1 - p.1) as f64 * f).round() as i32,
+                                )
+                            };
+                            line(pts, at(a0, b0), at(a1, b1));
+                        }
+                    }
+                    if let [(lo, hi)] = cols[..] {
+                        line(pts, lo, hi);
                     }
                 }
                 Kind::Bars(rs) => {
@@ -803,7 +834,7 @@ pub fn draw(area: &Area, lay: &mut Layout) -> Result<()> {
             .y_label_area_size(left as u32)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|x| e(&x))?;
-        let step = label_step(x0, x1, X_LABELS);
+        let step = label_step(x0, x1, lay.panel.x.labels.unwrap_or(X_LABELS));
         draw_chart(chart, lay, &|v| tick_label(*v, step))?
     };
     lay.tick_labels = labels;
@@ -848,7 +879,11 @@ where
     }
     let seen = RefCell::new(vec![]);
     let (y0, y1) = lay.y_range;
-    let y_step = label_step(y0, y1, Y_LABELS);
+    let (x_labels, y_labels) = (
+        lay.panel.x.labels.unwrap_or(X_LABELS),
+        lay.panel.y.labels.unwrap_or(Y_LABELS),
+    );
+    let y_step = label_step(y0, y1, y_labels);
     if !lay.panel.no_mesh {
         let xf = |v: &f64| {
             let s = x_fmt(v);
@@ -864,8 +899,8 @@ where
             .configure_mesh()
             .x_desc(lay.panel.x.desc.as_str())
             .y_desc(lay.panel.y.desc.as_str())
-            .x_labels(X_LABELS)
-            .y_labels(Y_LABELS)
+            .x_labels(x_labels)
+            .y_labels(y_labels)
             .x_label_formatter(&xf)
             .y_label_formatter(&yf)
             .label_style(("sans-serif", 13))
@@ -999,4 +1034,74 @@ pub fn panel(area: &Area, panel: &Panel) -> Result<Layout> {
     let mut lay = layout(panel, area.get_base_pixel(), (w, h));
     draw(area, &mut lay)?;
     Ok(lay)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_labels_never_read_minus_zero() {
+        assert_eq!(tick_label(-0.0, 1.0), "0");
+        assert_eq!(tick_label(-1e-17, 0.1), "0.0");
+        assert_eq!(tick_label(-0.30000000000000004, 0.1), "-0.3");
+        assert_eq!(tick_label(2500.0, 500.0), "2500");
+        assert_eq!(tick_label(0.025, 0.005), "0.025");
+        assert_eq!(log_tick_label(0.001), "0.001");
+        assert_eq!(log_tick_label(0.1), "0.1");
+        assert_eq!(log_tick_label(10.0), "10");
+    }
+
+    #[test]
+    fn an_envelope_keeps_each_columns_extremes_and_mean() {
+        // A fast oscillation on a slow ramp: the band holds the oscillation, the means the ramp.
+        let pts: Curve = (0..20_000)
+            .map(|i| {
+                let t = i as f64 * 0.05;
+                (t, t / 100.0 + (t * 6.0).sin())
+            })
+            .collect();
+        let (band, mean) = envelope(&pts, 0.0, 1000.0, 500);
+        assert_eq!((band.len(), mean.len()), (500, 500));
+        for ((x, lo, hi), (_, m)) in band.iter().zip(&mean) {
+            assert!(
+                *lo < x / 100.0 - 0.9 && *hi > x / 100.0 + 0.9,
+                "{x}: {lo}..{hi}"
+            );
+            assert!((m - x / 100.0).abs() < 0.2, "{x}: mean {m}");
+        }
+    }
+
+    fn legend_place(items: Vec<Item>) -> Layout {
+        let mut p = Panel::new("t", Axis::over("x", 0.0, 1.0), Axis::over("y", 0.0, 1.0));
+        p.items = items;
+        layout(&p, (0, 0), (600, 300))
+    }
+
+    #[test]
+    fn the_legend_takes_an_empty_corner_or_else_a_strip() {
+        // A diagonal from lower left to upper right: the upper left is empty.
+        let diag = Item::data(
+            "diag",
+            COLORS[0],
+            Kind::Line {
+                pts: vec![(0.0, 0.0), (1.0, 1.0)],
+                width: 1,
+                marked: false,
+            },
+        );
+        let l = legend_place(vec![diag.clone()]);
+        assert_eq!(l.legend_place, Some(LegendPlace::Corner("upper left")));
+        // Data everywhere: beside the plot, outside it.
+        let full = Item::data(
+            "full",
+            COLORS[1],
+            Kind::Band(vec![(0.0, 0.0, 1.0), (1.0, 0.0, 1.0)]),
+        );
+        let l = legend_place(vec![diag, full]);
+        assert_eq!(l.legend_place, Some(LegendPlace::Strip));
+        let b = l.legend.unwrap();
+        assert!(b.x0 >= l.plot.x1, "{b:?} beside {:?}", l.plot);
+        assert!(!l.points.iter().any(|q| b.contains(*q)));
+    }
 }

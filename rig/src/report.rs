@@ -974,7 +974,7 @@ pub fn campaign_images(
     type Metric = fn(&plant::metrics::MetricSummary) -> f64;
     let metrics: [(&str, &str, Metric); 3] = [
         ("ē, mean position error", "m", |m| m.pos_error_avg_m),
-        ("Ē, mean jet energy", "kJ", |m| m.energy_avg_kj),
+        ("Ē, mean jet energy", "MJ", |m| m.energy_avg_kj / 1e3),
         ("2nd half max position error", "m", |m| {
             m.max_pos_error_second_half_m
         }),
@@ -1001,6 +1001,8 @@ pub fn campaign_images(
         let width = (hi - lo) / BINS as f64;
         let mut p = Panel::new(title, Axis::over(unit, lo, hi), Axis::new("runs"));
         p.title_px = 16;
+        // A third of the width each: fewer labels, or they run into each other.
+        p.x.labels = Some(6);
         for (k, g) in groups.iter().enumerate() {
             let mut c = vec![0usize; BINS];
             for v in g.per_run.iter().map(f).filter(|v| v.is_finite()) {
@@ -1037,6 +1039,7 @@ pub fn campaign_images(
             })
             .fold(1.0f64, f64::max);
         p.y.range = Some((0.0, top * 1.15));
+        p.y.labels = Some((top as usize + 1).min(10));
         panels.push(p);
     }
     let images = vec![image(dir, "histograms.png", (1200, 420), (1, 3), &panels)?];
@@ -1073,4 +1076,240 @@ pub fn campaign_table(groups: &[crate::campaign::CampaignStats]) -> String {
         ));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::harness::{NoiseOptions, controller_config_for, fixtures_dir, simulate};
+    use crate::scenario::RigScenario;
+    use controller::config::EstimatorKind;
+    use controller::loop_analysis::{LinearLoop, OperatingPoint, analyze};
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("report-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    fn fig16(duration_s: f64) -> RigScenario {
+        let mut s = RigScenario::load(&fixtures_dir().join("scenarios/paper-fig16.toml")).unwrap();
+        s.plant.duration_s = duration_s;
+        s
+    }
+
+    /// What every panel of every report must keep: no plotted point under its legend, no
+    /// "-0" tick label, something plotted.
+    fn assert_readable(images: &[Image]) {
+        for im in images {
+            for p in &im.panels {
+                let what = format!("{}: {:?}", im.file, p.title);
+                assert!(!p.points.is_empty(), "{what}: nothing plotted");
+                if let Some(b) = p.legend {
+                    let under: Vec<_> = p.points.iter().filter(|q| b.contains(**q)).collect();
+                    assert!(
+                        under.is_empty(),
+                        "{what}: legend {b:?} ({:?}) covers {} plotted points, e.g. {:?}",
+                        p.legend_place,
+                        under.len(),
+                        under.first()
+                    );
+                }
+                for t in &p.tick_labels {
+                    let negative_zero = t
+                        .strip_prefix('-')
+                        .is_some_and(|r| r.chars().all(|c| c == '0' || c == '.'));
+                    assert!(!negative_zero, "{what}: tick label {t:?}");
+                }
+            }
+        }
+    }
+
+    fn panel<'a>(images: &'a [Image], file: &str, title: &str) -> &'a Layout {
+        images
+            .iter()
+            .find(|i| i.file == file)
+            .and_then(|i| i.panels.iter().find(|p| p.title.starts_with(title)))
+            .unwrap_or_else(|| panic!("{file}: no panel {title:?}"))
+    }
+
+    #[test]
+    fn every_panel_of_a_runs_report_keeps_its_legend_off_the_data() {
+        let s = fig16(900.0);
+        let r = simulate(
+            &s,
+            controller_config_for(&s),
+            &NoiseOptions::none(),
+            None,
+            true,
+        )
+        .unwrap();
+        let dir = scratch("run");
+        let images = run_images(
+            &dir,
+            &r.run_summary(),
+            &r.rows,
+            (s.plant.target.x_m, s.plant.target.y_m),
+        )
+        .unwrap();
+        assert_readable(&images);
+        let files: Vec<&str> = images.iter().map(|i| i.file.as_str()).collect();
+        assert_eq!(
+            files,
+            [
+                "path.png",
+                "pose_velocities.png",
+                "jets.png",
+                "disturbances.png"
+            ]
+        );
+        // 900 s of fixes at 5 Hz is several samples per pixel column: envelopes, whose
+        // legends (two or three series) had sat on the data.
+        for (file, title) in [
+            ("pose_velocities.png", "Fig. 18b: surge velocity u"),
+            ("pose_velocities.png", "Fig. 18d: sway velocity v"),
+            ("pose_velocities.png", "Fig. 18f: yaw rate r"),
+            ("disturbances.png", "Fig. 8: wave elevation"),
+            ("jets.png", "Fig. 17a: jet A thrust"),
+            ("jets.png", "Fig. 17f: jet C angle"),
+        ] {
+            assert!(panel(&images, file, title).envelopes > 0, "{file}: {title}");
+        }
+        for (file, title) in [
+            ("jets.png", "Fig. 17a"),
+            ("jets.png", "Fig. 17d"),
+            ("disturbances.png", "Fig. 9: wind loads"),
+        ] {
+            assert!(
+                panel(&images, file, title).legend.is_some(),
+                "{file}: {title}"
+            );
+        }
+        assert!(
+            panel(&images, "path.png", "Fig. 16: platform path")
+                .legend
+                .is_some()
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_analysis_draws_log_frequency_bode_plots_and_an_s_plane_map() {
+        let grid = [0.02, 0.04, 0.07, 0.11];
+        for kind in [EstimatorKind::Kalman, EstimatorKind::Butterworth] {
+            let mut cfg = controller::ControllerConfig::default();
+            cfg.estimator.kind = kind;
+            let rows = analyze(&cfg, &grid, OperatingPoint::default()).unwrap();
+            let mut c = cfg.clone();
+            c.omega_n = 0.04;
+            let l = LinearLoop::new(&c, OperatingPoint::default()).unwrap();
+            let dir = scratch(&format!("analysis-{}", kind.name()));
+            let images = analysis_images(&dir, &rows, &l).unwrap();
+            assert_readable(&images);
+            let bode = &images.iter().find(|i| i.file == "bode.png").unwrap().panels;
+            assert_eq!(bode.len(), 2);
+            for p in bode {
+                assert!(
+                    p.x_log && !p.y_log,
+                    "{}: the frequency axis is logarithmic",
+                    p.title
+                );
+                for decade in ["0.01", "0.1", "1", "10"] {
+                    assert!(
+                        p.tick_labels.iter().any(|t| t == decade),
+                        "{}: {:?}",
+                        p.title,
+                        p.tick_labels
+                    );
+                }
+                assert!(p.legend.is_some());
+            }
+            let entries = |i: usize| -> Vec<&str> {
+                bode[i]
+                    .legend_entries
+                    .iter()
+                    .map(|e| e.0.as_str())
+                    .collect()
+            };
+            assert!(
+                entries(1).iter().any(|e| e.starts_with("PM ")),
+                "{:?}",
+                entries(1)
+            );
+            // The Kalman loop's phase never falls through −180° below Nyquist; the
+            // Butterworth loop's does, and its gain margin is marked there.
+            let gm = entries(0).iter().any(|e| e.starts_with("GM "));
+            assert_eq!(gm, kind == EstimatorKind::Butterworth, "{:?}", entries(0));
+            let map = panel(&images, "poles.png", "slow closed-loop poles");
+            assert!(!map.x_log && !map.y_log);
+            // Equal scales, so the lines of constant ζ have their true angles.
+            let upp_x = (map.x_range.1 - map.x_range.0) / map.plot.width() as f64;
+            let upp_y = (map.y_range.1 - map.y_range.0) / map.plot.height() as f64;
+            assert!((upp_x / upp_y - 1.0).abs() < 1e-9, "{upp_x} vs {upp_y}");
+            assert_eq!(
+                map.legend_entries.len(),
+                grid.len() + 1,
+                "a colour per ω_n and the design"
+            );
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
+
+    #[test]
+    fn a_sweep_a_campaign_and_the_capability_keep_their_legends_off_the_data() {
+        let sets = crate::sweep::load_sets(&fixtures_dir().join("scenarios"), &[1, 3]).unwrap();
+        let sets: Vec<_> = sets
+            .into_iter()
+            .map(|(k, mut s)| {
+                s.plant.duration_s = 300.0;
+                (k, s)
+            })
+            .collect();
+        let grid = [0.03, 0.05, 0.08];
+        let rows = crate::sweep::sweep(
+            &sets,
+            &grid,
+            &NoiseOptions::none(),
+            EstimatorKind::None,
+            || {},
+        )
+        .unwrap();
+        let dir = scratch("sweep");
+        let images = sweep_images(&dir, &rows, "").unwrap();
+        assert_readable(&images);
+        // A marker at every sampled ω_n.
+        let fig13 = panel(&images, "fig13_pi.png", "Fig. 13");
+        assert_eq!(fig13.legend_entries.len(), 2);
+        assert!(
+            fig13
+                .legend_entries
+                .iter()
+                .all(|e| matches!(e.2, plot::Glyph::MarkedLine))
+        );
+
+        let s = fig16(300.0);
+        let stats =
+            crate::campaign::campaign(&s, 3, &[0.03, 0.06], &[], &NoiseOptions::none(), || {})
+                .unwrap();
+        let dir = scratch("campaign");
+        let images = campaign_images(&dir, "paper-fig16", &stats, 0.0).unwrap();
+        assert_readable(&images);
+        assert!(images[0].panels.iter().all(|p| p.legend.is_some()));
+
+        let opts = crate::capability::CapabilityOptions {
+            duration_s: 60.0,
+            current_kn: 1.0,
+            max_wind_kn: 40.0,
+            resolution_kn: 5.0,
+            step_deg: 120.0,
+            allocation: controller::config::AllocationKind::Pinv,
+            noise: NoiseOptions::none(),
+        };
+        let caps = crate::capability::capability(&s, &opts, || {}).unwrap();
+        let dir = scratch("capability");
+        let images = capability_images(&dir, &caps, &opts, 0.0).unwrap();
+        assert_readable(&images);
+        assert!(images[0].panels[0].legend.is_some());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
