@@ -693,8 +693,7 @@ fn bode_panels(bode: &controller::loop_analysis::LinearLoop) -> Vec<Panel> {
                 at: (hi, end),
                 offset: (-400, -40),
                 text: format!(
-                    "no −180° crossing below π/T = {nyq:.1} rad/s: GM > {:.0} dB",
-                    -end
+                    "no −180° crossing below π/T = {nyq:.1} rad/s (|L| {end:.0} dB there)"
                 ),
             },
         ));
@@ -1004,7 +1003,7 @@ pub fn campaign_images(
         // A third of the width each: fewer labels, or they run into each other.
         p.x.labels = Some(6);
         for (k, g) in groups.iter().enumerate() {
-            let mut c = vec![0usize; BINS];
+            let mut c = [0usize; BINS];
             for v in g.per_run.iter().map(f).filter(|v| v.is_finite()) {
                 c[(((v - lo) / width) as usize).min(BINS - 1)] += 1;
             }
