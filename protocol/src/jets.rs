@@ -1,6 +1,6 @@
 //! What a jets link carries: the one list of the jet-command formats, shared by the controller
 //! (which writes one) and the plant (which reads it). A new format is a variant here, its codec
-//! in a module of its own beside [`crate::frame`] and [`crate::adam4024`].
+//! in a module of its own beside [`crate::frame`], [`crate::adam4024`] and [`crate::trc`].
 
 use serde::{Deserialize, Serialize};
 
@@ -15,27 +15,32 @@ pub enum JetsFormat {
     /// The paper's bench: ASCII commands to ADAM-4024 analog-output modules on RS-485, one
     /// per channel per fix (`[adam4024]` says which).
     Adam4024,
+    /// The standard jet interface of DP systems: IEC 61162-1 (NMEA 0183) TRC thruster demands,
+    /// one per jet per fix, answered by TRD responses on the same line (`[trc]` says which
+    /// thruster number is which jet).
+    Trc,
 }
 
 impl JetsFormat {
     /// Every format, in the order `--help` lists them.
-    pub const ALL: [JetsFormat; 2] = [JetsFormat::Frame, JetsFormat::Adam4024];
+    pub const ALL: [JetsFormat; 3] = [JetsFormat::Frame, JetsFormat::Adam4024, JetsFormat::Trc];
 
     /// Its name in configurations and on command lines (`jets_format`, `--commands-format`).
     pub fn name(self) -> &'static str {
         match self {
             Self::Frame => "frame",
             Self::Adam4024 => "adam4024",
+            Self::Trc => "trc",
         }
     }
 
     /// Whether the far end answers on the same line (the ADAM-4024 modules' replies on their
-    /// half-duplex bus): the plant then writes back on the link it reads, and over serial the
+    /// half-duplex bus, the thruster drives' TRD): the plant then writes back on the link it reads, and over serial the
     /// rig gives the line its own pty pair, opened by the plant's emulated devices.
     pub fn answers(self) -> bool {
         match self {
             Self::Frame => false,
-            Self::Adam4024 => true,
+            Self::Adam4024 | Self::Trc => true,
         }
     }
 }
@@ -69,7 +74,7 @@ mod tests {
             assert_eq!(f.name().parse::<JetsFormat>(), Ok(f));
             assert_eq!(f.to_string(), f.name());
         }
-        let e = "trc".parse::<JetsFormat>().unwrap_err();
-        assert_eq!(e, "unknown jets format \"trc\": frame or adam4024");
+        let e = "pwm".parse::<JetsFormat>().unwrap_err();
+        assert_eq!(e, "unknown jets format \"pwm\": frame or adam4024 or trc");
     }
 }

@@ -17,6 +17,7 @@ pub mod geodesy;
 pub mod gpsd;
 pub mod jets;
 pub mod nmea;
+pub mod trc;
 
 pub use frame::{FrameDecoder, FrameError, JetCommandFrame};
 pub use geodesy::{LocalFrame, Site};
