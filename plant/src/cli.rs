@@ -30,9 +30,11 @@ struct Cli {
     /// Where jet-command frames arrive: udp://HOST:PORT (bound), a serial device, or any link.
     #[arg(long)]
     commands: LinkAddress,
-    /// What the commands are: `frame` (the rig's jet-command frames) or `adam4024` (ASCII
+    /// What the commands are: `frame` (the rig's jet-command frames), `adam4024` (ASCII
     /// commands to emulated ADAM-4024 analog-output modules, laid out by the scenario's
-    /// `[adam4024]`; their replies go back on the same link).
+    /// `[adam4024]`; their replies go back on the same link) or `trc` (IEC 61162-1 TRC thruster
+    /// demands to emulated drives, numbered by the scenario's `[trc]`; TRD responses go back on
+    /// the same link).
     #[arg(long, default_value = "frame")]
     commands_format: protocol::jets::JetsFormat,
     /// lockstep: deterministic, as fast as the loop goes; realtime: paced by the wall clock.
@@ -125,6 +127,9 @@ where
     };
     if opts.frame_key.is_some() && cli.commands_format == protocol::jets::JetsFormat::Adam4024 {
         anyhow::bail!("{}", protocol::adam4024::NO_ROOM_FOR_A_MAC);
+    }
+    if opts.frame_key.is_some() && cli.commands_format == protocol::jets::JetsFormat::Trc {
+        anyhow::bail!("{}", protocol::trc::NO_ROOM_FOR_A_MAC);
     }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

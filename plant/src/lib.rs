@@ -24,6 +24,7 @@ pub mod run;
 pub mod run_log;
 pub mod scenario;
 pub mod simulation;
+pub mod trc_intake;
 pub mod truth;
 pub mod waves;
 pub mod wind;

@@ -282,7 +282,12 @@ pub async fn run(
     let mut run = PlantRun::new(scenario, sink).context("building the plant")?;
     run.set_frame_key(opts.frame_key.clone());
     run.set_commands_format(opts.commands_format)
-        .context("the ADAM-4024 table ([adam4024])")?;
+        .with_context(|| {
+            format!(
+                "the scenario's table for --commands-format {}",
+                opts.commands_format
+            )
+        })?;
     let mut mcap = McapPart {
         log: match &opts.mcap {
             Some(p) => Some(crate::run_log::PlantLog::create(p)?),

@@ -13,6 +13,7 @@ use crate::gps::{Epoch, GpsEmulator};
 use crate::metrics::{MetricSummary, Metrics};
 use crate::scenario::Scenario;
 use crate::simulation::{Plant, PlantError};
+use crate::trc_intake::{TrcCounters, TrcIntake};
 use crate::truth::TruthRecorder;
 use protocol::adam4024::{Adam4024Bus, BusCounters, BusEvent, ChannelRef};
 use protocol::jets::JetsFormat;
@@ -110,6 +111,9 @@ pub struct Summary {
     /// bits a character, at `[adam4024] baud`), measured over the run's simulated time.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adam4024_line_load: Option<f64>,
+    /// With `--commands-format trc`: what the thruster drives counted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trc: Option<TrcCounters>,
     /// The first write to the plant's logs (the truth CSV, its MCAP part) that failed, a full
     /// disk say: that log stops there, the run goes on, and the program exits non-zero after
     /// its summary.
@@ -170,6 +174,24 @@ impl Summary {
             ),
             _ => String::new(),
         };
+        let trc = match &self.trc {
+            Some(c) => format!(
+                "\nTRC drives: {} demands in {} complete sets, {} reports ignored, {} refused (checksum {}, malformed {}, unknown thruster {}, talker {}, incomplete {}), {} clamped, {} watchdog trips, {} TRD responses",
+                c.demands,
+                c.sets,
+                c.reports,
+                c.bad_checksum + c.malformed + c.unknown_thruster + c.refused_talker + c.incomplete,
+                c.bad_checksum,
+                c.malformed,
+                c.unknown_thruster,
+                c.refused_talker,
+                c.incomplete,
+                c.clamped,
+                c.watchdog_trips,
+                c.responses
+            ),
+            None => String::new(),
+        };
         let stopped = if self.interrupted {
             ", INTERRUPTED before the scenario's end"
         } else if self.failed.is_some() {
@@ -191,7 +213,7 @@ impl Summary {
             "{} ({}), seed {}{stopped}\n\
              {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}{latency}\n\
              Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half\n\
-             {settled}; second half within {:.2} m and {:.1}°{adam}\n\
+             {settled}; second half within {:.2} m and {:.1}°{adam}{trc}\n\
              trajectory sha256 {}{trouble}",
             self.scenario,
             self.clock,
@@ -251,6 +273,8 @@ pub struct PlantRun {
     gps: GpsEmulator,
     intake: CommandIntake,
     adam: Option<AdamIntake>,
+    /// The TRC/TRD drives and their responses not yet sent.
+    trc: Option<(TrcIntake, Vec<u8>)>,
     recorder: TruthRecorder,
     metrics: Metrics,
     steps_per_fix: u64,
@@ -281,6 +305,7 @@ impl PlantRun {
             gps: GpsEmulator::new(&scenario.gps, &scenario.site),
             intake: CommandIntake::new(plant.model().jet.pump.max_thrust_n),
             adam: None,
+            trc: None,
             metrics: Metrics::new(
                 scenario.target.x_m,
                 scenario.target.y_m,
@@ -434,6 +459,9 @@ impl PlantRun {
         self.published_at_step = Some(self.steps);
         self.gave_up = false;
         self.intake.published(e.fix_time_ms);
+        if let Some((t, _)) = self.trc.as_mut() {
+            t.published();
+        }
         self.fixes_sent += 1;
         e
     }
@@ -466,10 +494,28 @@ impl PlantRun {
     /// once, as the module's DAC does, and **in lockstep the write to the last channel of the
     /// table (jet C's azimuth) answers the fix published last**: the controller writes the
     /// channels in the table's order once per fix, and nothing on the ADAM line says which fix
-    /// a write is for.
+    /// a write is for. With `trc` the scenario's `[trc]` thruster drives read TRC demands (see
+    /// [`crate::trc_intake`]: **in lockstep the first complete set of demands after a fix,
+    /// every jet's at least once, answers it**) and answer each set with TRD.
     pub fn set_commands_format(&mut self, format: JetsFormat) -> Result<(), PlantError> {
+        self.trc = None;
+        if format == JetsFormat::Trc {
+            let cfg = &self.scenario.trc;
+            cfg.validate()?;
+            let p = &self.scenario.jets;
+            let curve = protocol::trc::ShaftCurve {
+                min_rpm: p.min_shaft_speed_rpm,
+                max_rpm: p.max_shaft_speed_rpm,
+                max_thrust_n: p.bollard_thrust_at_max_speed_n,
+            };
+            let c = self.plant.command();
+            self.trc = Some((
+                TrcIntake::new(cfg, curve, c.thrust_n, c.azimuth_rad),
+                Vec::new(),
+            ));
+        }
         self.adam = match format {
-            JetsFormat::Frame => None,
+            JetsFormat::Frame | JetsFormat::Trc => None,
             JetsFormat::Adam4024 => {
                 let cfg = &self.scenario.adam4024;
                 cfg.validate()?;
@@ -487,6 +533,47 @@ impl PlantRun {
     pub fn take_replies(&mut self, out: &mut Vec<u8>) {
         if let Some(a) = self.adam.as_mut() {
             out.append(&mut a.replies);
+        }
+        if let Some((_, r)) = self.trc.as_mut() {
+            out.append(r);
+        }
+    }
+
+    /// The thruster drives' counters (TRC only).
+    pub fn trc_counters(&self) -> Option<TrcCounters> {
+        self.trc.as_ref().map(|t| t.0.counters)
+    }
+
+    fn on_trc(&mut self, bytes: &[u8]) -> bool {
+        let Some((t, replies)) = self.trc.as_mut() else {
+            return false;
+        };
+        let fed = t.feed(bytes, self.plant.time());
+        if fed.changed {
+            let (thrust_n, azimuth_rad) = t.command();
+            self.plant.set_command(JetCommand {
+                thrust_n,
+                azimuth_rad,
+            });
+        }
+        if fed.sets == 0 {
+            return false;
+        }
+        let jets = &self.plant.state().jets;
+        for _ in 0..fed.sets {
+            t.respond(
+                jets.map(|j| j.shaft_speed_radps),
+                jets.map(|j| j.azimuth_rad),
+                replies,
+            );
+        }
+        self.intake.counters.applied += fed.sets;
+        match self.pending_fix_ms.take() {
+            Some(ms) => {
+                self.intake.note_applied(ms);
+                true
+            }
+            None => false,
         }
     }
 
@@ -536,6 +623,10 @@ impl PlantRun {
             // The ADAM line is a byte stream whatever carries it.
             return self.on_adam(bytes);
         }
+        if self.trc.is_some() {
+            // So is the TRC line: sentences split across datagrams are joined.
+            return self.on_trc(bytes);
+        }
         let mut answered = false;
         let (plant, pending) = (&mut self.plant, &mut self.pending_fix_ms);
         let on_accepted = |a: crate::commands::Accepted| {
@@ -579,6 +670,20 @@ impl PlantRun {
                     azimuth_rad: j.azimuth_rad,
                 });
             }
+        }
+        if let Some((t, _)) = self.trc.as_mut()
+            && t.tick(self.plant.time())
+        {
+            tracing::warn!(
+                "t = {:.1} s: the thruster drives' watchdog fired (no TRC demand for {} s): every jet to idle, azimuths held",
+                self.plant.time(),
+                t.config().watchdog_s
+            );
+            let (thrust_n, azimuth_rad) = t.command();
+            self.plant.set_command(JetCommand {
+                thrust_n,
+                azimuth_rad,
+            });
         }
         let row = self.plant.step();
         self.metrics.record(&row);
@@ -630,6 +735,7 @@ impl PlantRun {
                 let bits = (c.bytes_in + c.bytes_out) as f64 * 10.0;
                 bits / f64::from(a.bus.config().baud) / self.plant.time().max(1e-9)
             }),
+            trc: self.trc.as_ref().map(|t| t.0.counters),
             log_error: truth_error.map(|e| format!("the truth log: {e}: it stops there")),
             failed: None,
         })
@@ -795,5 +901,57 @@ mod tests {
                 "{c:?}"
             );
         }
+    }
+
+    #[test]
+    fn over_trc_the_first_complete_set_after_a_fix_answers_it_with_three_responses() {
+        use protocol::nmea::thruster::{RpmMode, Trc, TrcStatus, write_trc};
+        let mut s = Scenario::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../fixtures/scenarios/calm-short.toml"
+        )))
+        .unwrap();
+        s.duration_s = 1.0;
+        let mut run = PlantRun::new(&s, None).unwrap();
+        run.set_commands_format(JetsFormat::Trc).unwrap();
+        let demand = |thruster| {
+            write_trc(
+                "RC",
+                &Trc {
+                    thruster,
+                    rpm: Some((1131.0, RpmMode::Rpm)),
+                    pitch: None,
+                    azimuth_deg: Some(0.0),
+                    location: Some('B'),
+                    status: TrcStatus::Command,
+                },
+            )
+            .into_bytes()
+        };
+        let e = run.publish();
+        assert!(!run.on_command_bytes(&demand(1)));
+        assert!(!run.on_command_bytes(&demand(3)));
+        assert!(matches!(run.next(), Next::AwaitCommand { .. }));
+        assert!(run.on_command_bytes(&demand(2)));
+        assert_eq!(run.next(), Next::Step);
+        assert_eq!(run.last_applied_fix_ms(), Some(e.fix_time_ms));
+        let c = run.plant().command();
+        for i in 0..3 {
+            assert!((c.thrust_n[i] - 20_000.0 * (1131.0f64 / 1600.0).powi(2)).abs() < 1e-6);
+            assert!((c.azimuth_rad[i] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        }
+        let mut replies = Vec::new();
+        run.take_replies(&mut replies);
+        let text = String::from_utf8(replies).unwrap();
+        let numbers: Vec<_> = text
+            .lines()
+            .map(|l| l.split(',').nth(1).unwrap().to_string())
+            .collect();
+        assert_eq!(numbers, ["1", "2", "3"], "{text}");
+        assert!(text.lines().all(|l| l.starts_with("$RCTRD,")), "{text}");
+        let summary = run.finish("lockstep", 0.0).unwrap();
+        let t = summary.trc.unwrap();
+        assert_eq!((t.demands, t.sets, t.responses), (3, 1, 3));
+        assert_eq!(summary.commands_applied, 1);
     }
 }

@@ -159,6 +159,10 @@ pub struct Scenario {
     /// adam4024`): the same table as the controller's `[adam4024]`.
     #[serde(default)]
     pub adam4024: protocol::adam4024::Adam4024Config,
+    /// The jets' thruster drives on a TRC/TRD line (with `--commands-format trc`): the same
+    /// table as the controller's `[trc]`.
+    #[serde(default)]
+    pub trc: protocol::trc::TrcConfig,
 }
 
 /// `[failure]`: jet `jet` stops producing thrust at `at_s` (its azimuth and shaft freeze),

@@ -32,6 +32,9 @@ pub enum PlantError {
     /// The scenario's `[adam4024]` table cannot be a bench's.
     #[error("scenario: {0}")]
     Adam4024(#[from] protocol::adam4024::Adam4024ConfigError),
+    /// The scenario's `[trc]` table cannot be a line's.
+    #[error("scenario: {0}")]
+    Trc(#[from] protocol::trc::TrcConfigError),
 }
 
 pub use record::seeds::{Stream, rng_for};

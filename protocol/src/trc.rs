@@ -18,6 +18,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::nmea::thruster::RpmMode;
 
+/// Why a frame key and the TRC path do not go together (the controller's config and the
+/// plant's command line refuse the pair with it).
+pub const NO_ROOM_FOR_A_MAC: &str = "a frame key (auth_key_file, --auth-key-file) cannot \
+    authenticate the TRC path: IEC 61162-1's TRC has eight fixed fields and a one-byte XOR \
+    checksum, no field a MAC could travel in, and a thruster drive would not check one. Keep \
+    the line inside the platform and drop the key, or use jets_format = \"frame\" \
+    (HMAC-SHA-256 tagged) to a gateway that speaks TRC to the drives";
+
 /// A `[trc]` table no line could carry, as [`TrcConfig::validate`] finds it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TrcConfigError {
