@@ -346,7 +346,8 @@ pub struct ControllerConfig {
     /// frame then carries an HMAC-SHA-256 tag (frame version 2) and the plant or jet controller
     /// applies nothing it cannot verify. Without it, frames are version 1 (CRC only).
     pub auth_key_file: Option<std::path::PathBuf>,
-    /// `frame` (the default) or `adam4024` (`[adam4024]` says which channel carries what).
+    /// `frame` (the default), `adam4024` (`[adam4024]` says which channel carries what) or
+    /// `trc` (IEC 61162-1 TRC demands, TRD read back; `[trc]` numbers the thrusters).
     pub jets_format: JetsFormat,
     /// A jet lost (`[failed_jet]`); none by default.
     pub failed_jet: Option<FailedJet>,
@@ -354,6 +355,8 @@ pub struct ControllerConfig {
     pub allocation: AllocationKind,
     /// The ADAM-4024 modules' channels and scaling, with `jets_format = "adam4024"`.
     pub adam4024: protocol::adam4024::Adam4024Config,
+    /// The thruster numbers, talker and watchdog of a TRC/TRD line, with `jets_format = "trc"`.
+    pub trc: protocol::trc::TrcConfig,
     /// The site's origin (latitude, longitude, height): the local frame {I} fixes are taken to.
     pub site: Site,
     /// The station to keep, η_d in {I}: its heading as a compass gives it (`heading_deg`), or
@@ -393,6 +396,7 @@ impl Default for ControllerConfig {
             failed_jet: None,
             allocation: AllocationKind::Pinv,
             adam4024: Default::default(),
+            trc: Default::default(),
             site: Site::default(),
             target: Target::default(),
             antenna: LeverArm::default(),
@@ -506,6 +510,23 @@ impl ControllerConfig {
                 return Err(ConfigError::Invalid(format!(
                     "[adam4024] watchdog_s {} must exceed fix_timeout_s + the 0.1 s tick ({} s): the modules would idle the jets before the controller's own safe state",
                     self.adam4024.watchdog_s,
+                    self.fix_timeout_s + 0.1
+                )));
+            }
+        }
+        if self.jets_format == JetsFormat::Trc {
+            if self.auth_key_file.is_some() {
+                return Err(ConfigError::Invalid(
+                    protocol::trc::NO_ROOM_FOR_A_MAC.into(),
+                ));
+            }
+            self.trc
+                .validate()
+                .map_err(|e| ConfigError::Invalid(e.to_string()))?;
+            if self.trc.watchdog_s <= self.fix_timeout_s + 0.1 {
+                return Err(ConfigError::Invalid(format!(
+                    "[trc] watchdog_s {} must exceed fix_timeout_s + the 0.1 s tick ({} s): the drives would idle the jets before the controller's own safe state",
+                    self.trc.watchdog_s,
                     self.fix_timeout_s + 0.1
                 )));
             }

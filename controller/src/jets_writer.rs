@@ -1,6 +1,7 @@
-//! What goes on the jets line for each command: the rig's postcard frame, or the ADAM-4024
-//! modules' channel writes with the host's reply bookkeeping; one [`JetsLine`] variant per
-//! format.
+//! What goes on the jets line for each command: the rig's postcard frame, the ADAM-4024
+//! modules' channel writes with the host's reply bookkeeping, or three TRC thruster demands
+//! with the drives' TRD responses read back ([`crate::trc_line`]); one [`JetsLine`] variant
+//! per format.
 //!
 //! A format to come (an NMEA TRC thruster-control sentence, Modbus registers) is one more
 //! [`JetsLine`] variant here, its arm in each `match` below, and its case in [`JetsWriter::new`]:
@@ -13,6 +14,7 @@ use protocol::frame::FrameKey;
 
 use crate::config::{ControllerConfig, JetsFormat};
 use crate::control_loop::Counters;
+use crate::trc_line::TrcLine;
 
 /// The jets line's format and its state.
 pub enum JetsLine {
@@ -30,6 +32,8 @@ pub enum JetsLine {
         /// written in their set-up before the first command.
         idle: JetSignals,
     },
+    /// IEC 61162-1 TRC demands, one per jet per command, and the drives' TRD read back.
+    Trc(Box<TrcLine>),
 }
 
 /// Turns each jet command into the bytes of the configured format, kept until taken.
@@ -45,6 +49,7 @@ impl JetsWriter {
     pub fn new(cfg: &ControllerConfig, geometry: &Geometry, idle_thrust_n: f64) -> Self {
         let line = match cfg.jets_format {
             JetsFormat::Frame => JetsLine::Frame { key: None },
+            JetsFormat::Trc => JetsLine::Trc(Box::new(TrcLine::new(&cfg.trc, &cfg.jets))),
             JetsFormat::Adam4024 => {
                 // Out from the point the cylinders are seen 120° apart from: three equal pushes
                 // whose directions sum to zero and whose lines meet there, so three idle jets
@@ -100,6 +105,10 @@ impl JetsWriter {
                 host.write(&jets, now_s, &mut self.out);
                 self.sync_counters(counters);
             }
+            JetsLine::Trc(line) => {
+                line.write(&frame.thrust_n, &frame.azimuth_rad, &mut self.out);
+                self.sync_counters(counters);
+            }
         }
     }
 
@@ -110,6 +119,10 @@ impl JetsWriter {
         match &mut self.line {
             JetsLine::Frame { .. } => Vec::new(),
             JetsLine::Adam4024 { host, .. } => host.on_replies(bytes, now_s),
+            JetsLine::Trc(line) => {
+                line.on_bytes(bytes, now_s);
+                Vec::new()
+            }
         }
     }
 
@@ -126,7 +139,7 @@ impl JetsWriter {
     /// (see [`Adam4024Host::unanswered_for_s`]); None for a line that is not answered.
     pub fn unanswered_for_s(&self, now_s: f64) -> Option<f64> {
         match &self.line {
-            JetsLine::Frame { .. } => None,
+            JetsLine::Frame { .. } | JetsLine::Trc(_) => None,
             JetsLine::Adam4024 { host, .. } => host.unanswered_for_s(now_s),
         }
     }
@@ -134,14 +147,14 @@ impl JetsWriter {
     /// Commands timed out since the last one answered (0 for a line that is not answered).
     pub fn unanswered_in_a_row(&self) -> u64 {
         match &self.line {
-            JetsLine::Frame { .. } => 0,
+            JetsLine::Frame { .. } | JetsLine::Trc(_) => 0,
             JetsLine::Adam4024 { host, .. } => host.unanswered_in_a_row(),
         }
     }
 
     /// Whether the line answers (its replies are to be read and fed to [`Self::on_replies`]).
     pub fn answers(&self) -> bool {
-        matches!(self.line, JetsLine::Adam4024 { .. })
+        matches!(self.line, JetsLine::Adam4024 { .. } | JetsLine::Trc(_))
     }
 
     /// The bytes written and not yet taken, without taking them.
@@ -163,6 +176,12 @@ impl JetsWriter {
     /// The modules' counters into the loop's (theirs are the count), warning as the unanswered
     /// ones double.
     pub fn sync_counters(&self, counters: &mut Counters) {
+        if let JetsLine::Trc(line) = &self.line {
+            let c = line.counters;
+            counters.jets_commands = c.demands;
+            counters.jets_acknowledged = c.responses;
+            counters.jets_unexpected_replies = c.unexpected();
+        }
         if let JetsLine::Adam4024 { host, .. } = &self.line {
             let c = host.counters;
             let timed_out = c.timeouts > counters.jets_timeouts;

@@ -31,6 +31,7 @@ pub mod reacceptance;
 pub mod refusals;
 #[cfg(feature = "shell")]
 pub mod run_log;
+pub mod trc_line;
 
 pub use config::ControllerConfig;
 pub use control_loop::{ControlLoop, Counters, Event, Input};

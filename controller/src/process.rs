@@ -324,7 +324,7 @@ pub async fn run_to_end(
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let (mut pbuf, mut hbuf, mut jbuf) = (vec![0u8; 4096], vec![0u8; 4096], vec![0u8; 1024]);
-    let replies = core.config().jets_format == crate::config::JetsFormat::Adam4024;
+    let replies = core.config().jets_format.answers();
     let mut out = Vec::with_capacity(1024);
     tokio::pin!(shutdown);
     tracing::info!(

@@ -238,14 +238,14 @@ pub struct ControllerLog {
 
 impl ControllerLog {
     /// Creates the log file at `path`; its times fall back to `start` (see the module's
-    /// documentation); `jets` says how the commands' wire bytes read (ADAM-4024's as text,
+    /// documentation); `jets` says how the commands' wire bytes read (ADAM-4024's and TRC's as text,
     /// frames in hex).
     pub fn create(path: &Path, start: LogStart, jets: JetsFormat) -> Result<Self, McapLogError> {
         Ok(Self {
             log: McapLog::create(path)?,
             clock: LogClock::new(start),
             dated: Vec::new(),
-            adam: jets == JetsFormat::Adam4024,
+            adam: matches!(jets, JetsFormat::Adam4024 | JetsFormat::Trc),
         })
     }
 

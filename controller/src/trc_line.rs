@@ -1,0 +1,202 @@
+//! The controller's side of a TRC/TRD jets line (`jets_format = "trc"`), sans-IO: each jet
+//! command becomes three IEC 61162-1 TRC demands (jets A, B, C in that order, status C, the
+//! shaft speed in rpm by the inverse of the jets' thrust curve, the azimuth as the direction
+//! of thrust clockwise from the bow; see `protocol::trc`), and the drives' TRD responses read
+//! back are counted and kept as what each jet last said it achieved.
+
+use platform::{JetParams, PumpJet};
+use protocol::nmea::thruster::{RpmMode, Trc, TrcStatus, write_trc};
+use protocol::nmea::{LineFramer, NmeaError, Sentence, parse_sentence};
+use protocol::trc::{ShaftCurve, TrcConfig, jet_azimuth_rad, trc_azimuth_deg};
+
+/// What the controller counts on its TRC line.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TrcLineCounters {
+    /// TRC demands written (three a command).
+    pub demands: u64,
+    /// TRD responses read for a thruster of `[trc] thrusters`.
+    pub responses: u64,
+    /// TRD for a thruster number `[trc] thrusters` does not list.
+    pub unknown_thruster: u64,
+    /// Lines with a wrong or missing checksum.
+    pub bad_checksum: u64,
+    /// Lines that are no sentence, too long, or a TRD with a malformed field; lines cut short.
+    pub malformed: u64,
+    /// Well-formed sentences that are not TRD.
+    pub other_sentences: u64,
+}
+
+impl TrcLineCounters {
+    /// Everything read back that is not a TRD response of one of the jets.
+    pub fn unexpected(&self) -> u64 {
+        self.unknown_thruster + self.bad_checksum + self.malformed + self.other_sentences
+    }
+}
+
+/// What one jet's drive last said it achieved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Achieved {
+    /// The bollard thrust of the shaft speed it reported, N (by the controller's own curve).
+    pub thrust_n: f64,
+    /// The shaft speed it reported, rpm.
+    pub rpm: f64,
+    /// The azimuth it reported as the paper's φ, rad; None when the field was empty.
+    pub azimuth_rad: Option<f64>,
+    /// When it was read, the controller's monotonic time, s.
+    pub at_s: f64,
+}
+
+/// The TRC/TRD line's state.
+#[derive(Debug)]
+pub struct TrcLine {
+    cfg: TrcConfig,
+    curve: ShaftCurve,
+    framer: LineFramer,
+    /// Per jet A, B, C: the last TRD response.
+    pub achieved: [Option<Achieved>; 3],
+    /// What the line counted.
+    pub counters: TrcLineCounters,
+}
+
+impl TrcLine {
+    /// The line for `cfg`'s thruster numbers and talker, speeds from the controller's model of
+    /// its jets (`jets`: n_min, n_max and the bollard thrust at n_max).
+    pub fn new(cfg: &TrcConfig, jets: &JetParams) -> Self {
+        let pump = PumpJet::new(jets);
+        let rpm = |radps: f64| radps * 60.0 / std::f64::consts::TAU;
+        Self {
+            cfg: cfg.clone(),
+            curve: ShaftCurve {
+                min_rpm: rpm(pump.min_shaft_speed_radps),
+                max_rpm: rpm(pump.max_shaft_speed_radps),
+                max_thrust_n: pump.max_thrust_n,
+            },
+            framer: LineFramer::new(),
+            achieved: [None; 3],
+            counters: TrcLineCounters::default(),
+        }
+    }
+
+    /// The curve demands are written by.
+    pub fn curve(&self) -> ShaftCurve {
+        self.curve
+    }
+
+    /// Three TRC demands, jets A, B, C, appended to `out`.
+    pub fn write(&mut self, thrust_n: &[f64; 3], azimuth_rad: &[f64; 3], out: &mut Vec<u8>) {
+        for jet in 0..3 {
+            let trc = Trc {
+                thruster: self.cfg.thrusters[jet],
+                rpm: Some((self.curve.rpm_for_thrust(thrust_n[jet]), RpmMode::Rpm)),
+                // Pump-jets have no pitch: the field is there, marked invalid.
+                pitch: None,
+                azimuth_deg: Some(trc_azimuth_deg(if azimuth_rad[jet].is_finite() {
+                    azimuth_rad[jet]
+                } else {
+                    0.0
+                })),
+                location: Some(self.cfg.location),
+                status: TrcStatus::Command,
+            };
+            out.extend_from_slice(write_trc(&self.cfg.talker, &trc).as_bytes());
+            self.counters.demands += 1;
+        }
+    }
+
+    /// Bytes read back from the line at monotonic time `now_s`.
+    pub fn on_bytes(&mut self, bytes: &[u8], now_s: f64) {
+        let mut framer = std::mem::take(&mut self.framer);
+        let before = framer.stats.overlong + framer.stats.truncated;
+        framer.push(bytes, |line| self.on_line(line, now_s));
+        self.counters.malformed += framer.stats.overlong + framer.stats.truncated - before;
+        self.framer = framer;
+    }
+
+    fn on_line(&mut self, line: &[u8], now_s: f64) {
+        let c = &mut self.counters;
+        let trd = match parse_sentence(line) {
+            Ok(Sentence::Trd { trd, .. }) => trd,
+            Ok(_) => {
+                c.other_sentences += 1;
+                return;
+            }
+            Err(NmeaError::ChecksumMismatch { .. } | NmeaError::MissingChecksum) => {
+                c.bad_checksum += 1;
+                return;
+            }
+            Err(_) => {
+                c.malformed += 1;
+                return;
+            }
+        };
+        let Some(jet) = self.cfg.jet_of(trd.thruster) else {
+            c.unknown_thruster += 1;
+            return;
+        };
+        c.responses += 1;
+        let rpm = trd
+            .rpm
+            .map(|(v, m)| self.curve.rpm_of_demand(v, m).0)
+            .unwrap_or(self.curve.min_rpm);
+        self.achieved[jet] = Some(Achieved {
+            thrust_n: self.curve.thrust_for_rpm(rpm),
+            rpm,
+            azimuth_rad: trd.azimuth_deg.map(jet_azimuth_rad),
+            at_s: now_s,
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::nmea::sentence;
+
+    #[test]
+    fn a_command_is_three_demands_in_rpm_by_the_inverse_of_the_thrust_curve() {
+        let mut line = TrcLine::new(&TrcConfig::default(), &JetParams::default());
+        let mut out = Vec::new();
+        line.write(
+            &[5000.0, 20_000.0, 0.0],
+            &[std::f64::consts::FRAC_PI_2, 0.0, std::f64::consts::PI],
+            &mut out,
+        );
+        let text = String::from_utf8(out).unwrap();
+        let want: String = [
+            "RCTRC,1,800,R,,V,0.0,B,C",
+            "RCTRC,2,1600,R,,V,90.0,B,C",
+            "RCTRC,3,400,R,,V,270.0,B,C",
+        ]
+        .map(sentence)
+        .concat();
+        assert_eq!(text, want);
+        assert_eq!(line.counters.demands, 3);
+    }
+
+    #[test]
+    fn responses_are_kept_per_jet_and_anything_else_is_counted() {
+        let mut line = TrcLine::new(&TrcConfig::default(), &JetParams::default());
+        let mut bytes = sentence("RCTRD,2,800,R,,V,90.0").into_bytes();
+        bytes.extend(sentence("RCTRD,9,800,R,,V,90.0").into_bytes());
+        bytes.extend(b"$RCTRD,1,800,R,,V,90.0*00\r\n");
+        bytes.extend(sentence("RCTRD,1,800,R,,V,400.0").into_bytes());
+        bytes.extend(sentence("RCTRC,1,800,R,,V,90.0,B,C").into_bytes());
+        line.on_bytes(&bytes, 7.0);
+        let c = line.counters;
+        assert_eq!(
+            (
+                c.responses,
+                c.unknown_thruster,
+                c.bad_checksum,
+                c.malformed,
+                c.other_sentences
+            ),
+            (1, 1, 1, 1, 1)
+        );
+        assert_eq!(c.unexpected(), 4);
+        let a = line.achieved[1].unwrap();
+        assert!((a.thrust_n - 5000.0).abs() < 1e-9 && a.rpm == 800.0 && a.at_s == 7.0);
+        assert!(a.azimuth_rad.unwrap().abs() < 1e-12, "90° is φ = 0");
+        assert_eq!((line.achieved[0], line.achieved[2]), (None, None));
+    }
+}
