@@ -304,8 +304,10 @@ mod tests {
 
     #[test]
     fn reports_refusals_and_garbage_are_counted_and_change_nothing() {
-        let mut cfg = TrcConfig::default();
-        cfg.accepted_talkers = vec!["RC".into()];
+        let cfg = TrcConfig {
+            accepted_talkers: vec!["RC".into()],
+            ..Default::default()
+        };
         let mut t = TrcIntake::new(&cfg, CURVE, [0.0; 3], [0.0; 3]);
         let good = demand(1, 800.0, 10.0);
         let mut bad_sum = good.clone();
@@ -372,8 +374,10 @@ mod tests {
 
     #[test]
     fn responses_give_each_jets_achieved_speed_and_azimuth_in_thruster_order() {
-        let mut cfg = TrcConfig::default();
-        cfg.thrusters = [11, 12, 13];
+        let cfg = TrcConfig {
+            thrusters: [11, 12, 13],
+            ..Default::default()
+        };
         let mut t = TrcIntake::new(&cfg, CURVE, [0.0; 3], [0.0; 3]);
         let rpm = |n: f64| n * std::f64::consts::TAU / 60.0;
         let mut out = Vec::new();
