@@ -134,6 +134,9 @@ pub struct Counters {
     /// commands timed out ([`SafeReason::JetsUnanswered`]): each entered the safe state, with
     /// an error; the program exits non-zero after its summary.
     pub jets_unanswered_escalations: u64,
+    /// With `[trc] feedback`: times a jet's TRD stayed off its demand for `feedback_alarm_s`
+    /// (see [`crate::trc_line`]).
+    pub jets_feedback_alarms: u64,
     /// Episodes of a second writer on an input link: a `tcp-server://` connection, or a
     /// `udp://` sender without `?from=`, sending while another was live (filled by the shell
     /// from its links; see `links::live_input::WriterWatch`).

@@ -181,6 +181,7 @@ impl JetsWriter {
             counters.jets_commands = c.demands;
             counters.jets_acknowledged = c.responses;
             counters.jets_unexpected_replies = c.unexpected();
+            counters.jets_feedback_alarms = c.feedback_alarms;
         }
         if let JetsLine::Adam4024 { host, .. } = &self.line {
             let c = host.counters;

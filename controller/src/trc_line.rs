@@ -2,7 +2,10 @@
 //! command becomes three IEC 61162-1 TRC demands (jets A, B, C in that order, status C, the
 //! shaft speed in rpm by the inverse of the jets' thrust curve, the azimuth as the direction
 //! of thrust clockwise from the bow; see `protocol::trc`), and the drives' TRD responses read
-//! back are counted and kept as what each jet last said it achieved.
+//! back are counted and kept as what each jet last said it achieved. With `[trc] feedback`
+//! each response is compared with the demand last written, and a jet that stays off it for
+//! `feedback_alarm_s` raises an alarm (a warning, counted): a jet lost, stuck or overridden
+//! at the drive.
 
 use platform::{JetParams, PumpJet};
 use protocol::nmea::thruster::{RpmMode, Trc, TrcStatus, write_trc};
@@ -24,6 +27,8 @@ pub struct TrcLineCounters {
     pub malformed: u64,
     /// Well-formed sentences that are not TRD.
     pub other_sentences: u64,
+    /// With `[trc] feedback`: times a jet stayed off its demand for `feedback_alarm_s`.
+    pub feedback_alarms: u64,
 }
 
 impl TrcLineCounters {
@@ -54,6 +59,10 @@ pub struct TrcLine {
     framer: LineFramer,
     /// Per jet A, B, C: the last TRD response.
     pub achieved: [Option<Achieved>; 3],
+    /// Per jet: the demand last written (rpm, φ rad).
+    demanded: [Option<(f64, f64)>; 3],
+    /// Per jet: since when its responses have been off its demand, and whether that alarmed.
+    off_since: [Option<(f64, bool)>; 3],
     /// What the line counted.
     pub counters: TrcLineCounters,
 }
@@ -73,6 +82,8 @@ impl TrcLine {
             },
             framer: LineFramer::new(),
             achieved: [None; 3],
+            demanded: [None; 3],
+            off_since: [None; 3],
             counters: TrcLineCounters::default(),
         }
     }
@@ -85,16 +96,19 @@ impl TrcLine {
     /// Three TRC demands, jets A, B, C, appended to `out`.
     pub fn write(&mut self, thrust_n: &[f64; 3], azimuth_rad: &[f64; 3], out: &mut Vec<u8>) {
         for jet in 0..3 {
+            let rpm = self.curve.rpm_for_thrust(thrust_n[jet]);
+            let phi = if azimuth_rad[jet].is_finite() {
+                azimuth_rad[jet]
+            } else {
+                0.0
+            };
+            self.demanded[jet] = Some((rpm, phi));
             let trc = Trc {
                 thruster: self.cfg.thrusters[jet],
-                rpm: Some((self.curve.rpm_for_thrust(thrust_n[jet]), RpmMode::Rpm)),
+                rpm: Some((rpm, RpmMode::Rpm)),
                 // Pump-jets have no pitch: the field is there, marked invalid.
                 pitch: None,
-                azimuth_deg: Some(trc_azimuth_deg(if azimuth_rad[jet].is_finite() {
-                    azimuth_rad[jet]
-                } else {
-                    0.0
-                })),
+                azimuth_deg: Some(trc_azimuth_deg(phi)),
                 location: Some(self.cfg.location),
                 status: TrcStatus::Command,
             };
@@ -138,12 +152,56 @@ impl TrcLine {
             .rpm
             .map(|(v, m)| self.curve.rpm_of_demand(v, m).0)
             .unwrap_or(self.curve.min_rpm);
-        self.achieved[jet] = Some(Achieved {
+        let achieved = Achieved {
             thrust_n: self.curve.thrust_for_rpm(rpm),
             rpm,
             azimuth_rad: trd.azimuth_deg.map(jet_azimuth_rad),
             at_s: now_s,
+        };
+        self.achieved[jet] = Some(achieved);
+        if self.cfg.feedback {
+            self.judge(jet, &achieved);
+        }
+    }
+
+    /// Compares a jet's response with its demand: off for `feedback_alarm_s` alarms, once
+    /// until it follows again.
+    fn judge(&mut self, jet: usize, a: &Achieved) {
+        let Some((rpm, phi)) = self.demanded[jet] else {
+            return;
+        };
+        let az_off_deg = a.azimuth_rad.map_or(0.0, |ach| {
+            let d = (phi - ach + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            d.abs().to_degrees()
         });
+        let rpm_off = (rpm - a.rpm).abs();
+        let off = az_off_deg > self.cfg.feedback_azimuth_deg || rpm_off > self.cfg.feedback_rpm;
+        let name = ["A", "B", "C"][jet];
+        match (off, self.off_since[jet]) {
+            (false, Some((_, alarmed))) => {
+                if alarmed {
+                    tracing::info!("jet {name} follows its demand again");
+                }
+                self.off_since[jet] = None;
+            }
+            (false, None) => {}
+            (true, None) => self.off_since[jet] = Some((a.at_s, false)),
+            (true, Some((since, false))) if a.at_s - since > self.cfg.feedback_alarm_s => {
+                self.off_since[jet] = Some((since, true));
+                self.counters.feedback_alarms += 1;
+                tracing::warn!(
+                    "jet {name} (thruster {}) has been off its demand for {:.1} s: it reports {:.0} rpm and {:.1}° against {:.0} rpm and {:.1}° demanded (a jet lost, stuck or overridden at the drive?)",
+                    self.cfg.thrusters[jet],
+                    a.at_s - since,
+                    a.rpm,
+                    a.azimuth_rad.map_or(f64::NAN, trc_azimuth_deg),
+                    rpm,
+                    trc_azimuth_deg(phi)
+                );
+            }
+            (true, Some(_)) => {}
+        }
     }
 }
 
@@ -198,5 +256,45 @@ mod tests {
         assert!((a.thrust_n - 5000.0).abs() < 1e-9 && a.rpm == 800.0 && a.at_s == 7.0);
         assert!(a.azimuth_rad.unwrap().abs() < 1e-12, "90° is φ = 0");
         assert_eq!((line.achieved[0], line.achieved[2]), (None, None));
+    }
+
+    #[test]
+    fn a_jet_that_stays_off_its_demand_alarms_once_and_one_that_follows_never() {
+        let cfg = TrcConfig {
+            feedback: true,
+            ..Default::default()
+        };
+        let mut line = TrcLine::new(&cfg, &JetParams::default());
+        let mut out = Vec::new();
+        // Jet A demanded 800 rpm ahead; B and C idle to starboard.
+        line.write(
+            &[5000.0, 0.0, 0.0],
+            &[std::f64::consts::FRAC_PI_2, 0.0, 0.0],
+            &mut out,
+        );
+        let mut t = 0.0;
+        for _ in 0..100 {
+            let mut b = sentence("RCTRD,1,800,R,,V,5.0").into_bytes();
+            // B still turning (30° off), then there; C stuck at idle but 120° off.
+            let b_az = if t < 4.0 { "120.0" } else { "90.0" };
+            b.extend(sentence(&format!("RCTRD,2,400,R,,V,{b_az}")).into_bytes());
+            b.extend(sentence("RCTRD,3,400,R,,V,210.0").into_bytes());
+            line.on_bytes(&b, t);
+            t += 0.2;
+        }
+        assert_eq!(line.counters.feedback_alarms, 1, "jet C only, once");
+        assert!(line.off_since[2].is_some_and(|(_, alarmed)| alarmed));
+        assert_eq!(line.off_since[0], None, "5° is within 15°");
+        assert_eq!(line.off_since[1], None);
+        // Off by default: the same responses raise nothing.
+        let mut quiet = TrcLine::new(&TrcConfig::default(), &JetParams::default());
+        quiet.write(&[5000.0, 0.0, 0.0], &[0.0; 3], &mut Vec::new());
+        for i in 0..100 {
+            quiet.on_bytes(
+                &sentence("RCTRD,3,1600,R,,V,210.0").into_bytes(),
+                f64::from(i),
+            );
+        }
+        assert_eq!(quiet.counters.feedback_alarms, 0);
     }
 }

@@ -41,6 +41,9 @@ pub enum TrcConfigError {
     /// `watchdog_s` not a positive number of seconds.
     #[error("[trc] watchdog_s must be positive and finite, got {0}")]
     Watchdog(f64),
+    /// A feedback threshold not a positive number.
+    #[error("[trc] {0} must be positive and finite, got {1}")]
+    Feedback(&'static str, f64),
 }
 
 /// `[trc]`: the same table in the controller's config and the plant's scenario (`hil` gives
@@ -68,6 +71,21 @@ pub struct TrcConfig {
     /// modules' watchdog: a controller without fixes goes safe itself and keeps writing idle,
     /// so this fires only for a dead controller or a cut line.
     pub watchdog_s: f64,
+    /// The controller's only (the plant ignores it): compare each TRD with the demand last
+    /// written and alarm (a warning, counted as `jets_feedback_alarms`) when a jet stays off
+    /// its demand. Off by default: the rig's drives always follow.
+    pub feedback: bool,
+    /// How far a reported azimuth may be from the demand, degrees: 15, a third of what the
+    /// jets turn in a second (0.84 rad/s), so a jet still turning is not off for long.
+    pub feedback_azimuth_deg: f64,
+    /// How far a reported shaft speed may be from the demand, rpm: 200, a sixth of the range.
+    /// With the diesel's 10 % torque margin near full speed a shaft takes many seconds to
+    /// climb the last few hundred rpm (README "Standard jet interfaces: TRC/TRD": 100 rpm and
+    /// 8 s raised 56 alarms on a healthy paper-fig16, 200 rpm and 15 s none).
+    pub feedback_rpm: f64,
+    /// How long a jet must stay off its demand to alarm, s: 15, well past the slowest turn the
+    /// rate limit allows (180° at 0.84 rad/s is 3.7 s) and the shaft's climb to full speed.
+    pub feedback_alarm_s: f64,
 }
 
 impl Default for TrcConfig {
@@ -79,6 +97,10 @@ impl Default for TrcConfig {
             accepted_talkers: Vec::new(),
             location: 'B',
             watchdog_s: 3.0,
+            feedback: false,
+            feedback_azimuth_deg: 15.0,
+            feedback_rpm: 200.0,
+            feedback_alarm_s: 15.0,
         }
     }
 }
@@ -108,6 +130,15 @@ impl TrcConfig {
         }
         if !(self.watchdog_s.is_finite() && self.watchdog_s > 0.0) {
             return Err(TrcConfigError::Watchdog(self.watchdog_s));
+        }
+        for (k, v) in [
+            ("feedback_azimuth_deg", self.feedback_azimuth_deg),
+            ("feedback_rpm", self.feedback_rpm),
+            ("feedback_alarm_s", self.feedback_alarm_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(TrcConfigError::Feedback(k, v));
+            }
         }
         Ok(())
     }

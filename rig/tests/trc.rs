@@ -263,3 +263,39 @@ fn every_trc_and_trd_field_both_ends_write_and_read_is_the_readmes() {
     assert_eq!(line.counters.responses, 3);
     assert_eq!(line.counters.unexpected(), 0);
 }
+
+#[test]
+fn thruster_feedback_alarms_on_a_lost_jet_and_never_on_healthy_ones() {
+    let healthy = common::paper_fig16_with("trc-feedback", "[trc]\nfeedback = true");
+    let lost = common::paper_fig16_with(
+        "trc-feedback-lost",
+        "[trc]\nfeedback = true\n[failure]\njet = \"A\"\nat_s = 600.0",
+    );
+    let run = |s: &std::path::Path| {
+        hil(&[
+            "sim",
+            "--json",
+            "--jets-format",
+            "trc",
+            "--scenario",
+            s.to_str().unwrap(),
+        ])
+    };
+    let (on, off) = (
+        run(&healthy),
+        hil(&["sim", "--json", "--jets-format", "trc"]),
+    );
+    assert_eq!(
+        on["controller"]["jets_feedback_alarms"], 0,
+        "{}",
+        on["controller"]
+    );
+    // An alarm only: the commands, and so the trajectory, are the same.
+    assert_eq!(on["trajectory_sha256"], off["trajectory_sha256"]);
+    let v = run(&lost);
+    let alarms = v["controller"]["jets_feedback_alarms"].as_u64().unwrap();
+    assert!(alarms >= 1, "a jet frozen from 600 s: {}", v["controller"]);
+    for p in [healthy, lost] {
+        let _ = std::fs::remove_dir_all(p.parent().unwrap());
+    }
+}
