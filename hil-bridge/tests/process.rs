@@ -250,9 +250,7 @@ fn latency_delays_every_datagram() {
     let _ = child.wait();
     assert_eq!(delays.len(), 5);
     assert!(
-        delays
-            .iter()
-            .all(|d| *d >= Duration::from_millis(300)),
+        delays.iter().all(|d| *d >= Duration::from_millis(300)),
         "{delays:?}"
     );
 }

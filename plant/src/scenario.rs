@@ -82,6 +82,13 @@ pub struct StartPose {
     /// Yaw rate r, rad/s (Table 1: 0.01; 0 when absent).
     #[serde(default)]
     pub r_radps: f64,
+    /// The jets' azimuths φ at the start, degrees, A, B, C (each idling at 400 rpm). The paper
+    /// gives none; absent: all at 0, which pushes the three idle thrusts the same way (along
+    /// −y_b, 3.75 kN) until the first commands have turned them. `[90, 210, -30]` points them out
+    /// from the triangle's Fermat point, where the three idle thrusts cancel (the ADAM-4024
+    /// modules' emergency values).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jet_azimuth_deg: Option<[f64; 3]>,
 }
 
 /// The station to keep (the metrics measure the error from it).
@@ -332,6 +339,13 @@ impl Scenario {
         ];
         if finite.iter().any(|v| !v.is_finite()) {
             return bad("start and target must be finite".into());
+        }
+        if let Some(a) = self.start.jet_azimuth_deg
+            && a.iter().any(|v| !v.is_finite() || v.abs() > 360.0)
+        {
+            return bad(format!(
+                "start.jet_azimuth_deg = {a:?}: three finite angles within ±360°"
+            ));
         }
         let g = &self.gps;
         if !(g.rate_hz.is_finite() && g.rate_hz > 0.0 && g.rate_hz <= 50.0) {

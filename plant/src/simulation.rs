@@ -98,7 +98,10 @@ impl Plant {
         let state = State {
             pose: Vector3::new(s.x_m, s.y_m, s.psi_deg.to_radians()),
             nu: Vector3::new(s.u_mps, s.v_mps, s.r_radps),
-            jets: [jet.idle_state(0.0); 3],
+            jets: s
+                .jet_azimuth_deg
+                .unwrap_or([0.0; 3])
+                .map(|a| jet.idle_state(platform::wrap_pi(a.to_radians()))),
             energy_j: [0.0; 3],
         };
         Ok(Self {

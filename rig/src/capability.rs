@@ -105,6 +105,7 @@ pub fn scenario_for(
         u_mps: 0.0,
         v_mps: 0.0,
         r_radps: 0.0,
+        jet_azimuth_deg: p.start.jet_azimuth_deg,
     };
     // Toward = from + 180°, in {I} (the target heading turns the body's angles into {I}'s).
     let toward = (heading_deg + p.target.psi_deg + 180.0).rem_euclid(360.0);
