@@ -198,6 +198,57 @@ async fn send_epoch(links: &mut Links, e: &Epoch) -> Result<()> {
 /// dice again.
 const STARTUP_RESEND: Duration = Duration::from_millis(500);
 
+/// How a wait for the command answering the pending fix ended.
+enum Waited {
+    /// A command answered it.
+    Answered,
+    /// The deadline passed first.
+    TimedOut,
+    /// The command link failed or closed (said as an error).
+    LinkFailed(String),
+    /// The run was asked to stop.
+    Interrupted,
+}
+
+/// Waits until a command answers the pending fix or `deadline` passes, taking commands (and
+/// sending the replies of the formats that answer) as they come; `resend`: the epoch to send
+/// again every [`STARTUP_RESEND`] meanwhile (a start, while the peers may not listen yet).
+// The deadline and the resends are wall-clock times.
+#[allow(clippy::disallowed_methods)]
+async fn await_answer(
+    run: &mut PlantRun,
+    links: &mut Links,
+    buf: &mut [u8],
+    replies: &mut Vec<u8>,
+    deadline: Instant,
+    resend: Option<&Epoch>,
+    shutdown: &mut std::pin::Pin<&mut impl std::future::Future<Output = ()>>,
+) -> Result<Waited> {
+    let mut resend_at = Instant::now() + STARTUP_RESEND;
+    while run.next() != Next::Step {
+        tokio::select! {
+            _ = sleep_until(resend_at), if resend.is_some() => {
+                if let Some(e) = resend {
+                    tracing::info!("no answer yet to the fix at t = {:.1} s: sending it again (are the bridge and the controller up?)", run.time());
+                    send_epoch(links, e).await?;
+                }
+                resend_at += STARTUP_RESEND;
+            }
+            r = links.commands.recv(buf) => {
+                let n = match command_bytes(r, &links.commands) {
+                    Ok(n) => n,
+                    Err(e) => return Ok(Waited::LinkFailed(e)),
+                };
+                run.on_commands(&buf[..n], links.commands.is_datagram());
+                send_replies(run, &mut links.commands, replies).await?;
+            }
+            _ = sleep_until(deadline) => return Ok(Waited::TimedOut),
+            _ = shutdown.as_mut() => return Ok(Waited::Interrupted),
+        }
+    }
+    Ok(Waited::Answered)
+}
+
 /// Why a run whose controller never answered its first fix ends (see
 /// [`Options::first_answer_within`]).
 fn first_answer_missing(run: &PlantRun, links: &Links, within: Option<Duration>) -> String {
@@ -358,34 +409,22 @@ pub async fn run(
         {
             let deadline = Instant::now() + within;
             let first = publish(&mut run, &mut links, &mut mcap).await?;
-            let mut resend_at = Instant::now() + STARTUP_RESEND;
-            while run.next() != Next::Step {
-                tokio::select! {
-                    _ = sleep_until(resend_at) => {
-                        send_epoch(&mut links, &first).await?;
-                        resend_at += STARTUP_RESEND;
-                    }
-                    r = links.commands.recv(&mut buf) => {
-                        let n = match command_bytes(r, &links.commands) {
-                            Ok(n) => n,
-                            Err(e) => {
-                                failed = Some(e);
-                                return Ok(());
-                            }
-                        };
-                        run.on_commands(&buf[..n], links.commands.is_datagram());
-                        send_replies(&mut run, &mut links.commands, &mut intake.replies).await?;
-                    }
-                    _ = sleep_until(deadline) => {
-                        let e = first_answer_missing(&run, &links, Some(within));
-                        tracing::error!("{e}");
-                        failed = Some(e);
-                        return Ok(());
-                    }
-                    _ = &mut shutdown => {
-                        interrupted = true;
-                        return Ok(());
-                    }
+            let waited = await_answer(&mut run, &mut links, &mut buf, &mut intake.replies, deadline, Some(&first), &mut shutdown).await?;
+            match waited {
+                Waited::Answered => {}
+                Waited::TimedOut => {
+                    let e = first_answer_missing(&run, &links, Some(within));
+                    tracing::error!("{e}");
+                    failed = Some(e);
+                    return Ok(());
+                }
+                Waited::LinkFailed(e) => {
+                    failed = Some(e);
+                    return Ok(());
+                }
+                Waited::Interrupted => {
+                    interrupted = true;
+                    return Ok(());
                 }
             }
             // The clock starts now, one step in: the first fix was published and answered.
@@ -407,51 +446,38 @@ pub async fn run(
                             _ => opts.lockstep_timeout,
                         };
                         let unauthenticated = run.command_counters().unauthenticated;
-                        let mut resend_at = Instant::now() + STARTUP_RESEND;
-                        while run.next() != Next::Step {
-                            tokio::select! {
-                                _ = sleep_until(resend_at), if starting || (!answered_once && opts.unanswered == Unanswered::Fail) => {
-                                    if let Some(e) = pending.as_ref() {
-                                        tracing::info!("no answer yet to the fix at t = {:.1} s: sending it again (are the bridge and the controller up?)", run.time());
-                                        send_epoch(&mut links, e).await?;
-                                    }
-                                    resend_at += STARTUP_RESEND;
-                                }
-                                r = links.commands.recv(&mut buf) => {
-                                    let n = match command_bytes(r, &links.commands) {
-                                        Ok(n) => n,
-                                        Err(e) => {
-                                            failed = Some(e);
-                                            break 'outer;
-                                        }
-                                    };
-                                    run.on_commands(&buf[..n], links.commands.is_datagram());
-                                    send_replies(&mut run, &mut links.commands, &mut intake.replies).await?;
-                                }
-                                _ = sleep_until(deadline) => match opts.unanswered {
-                                    _ if starting => {
-                                        let e = first_answer_missing(&run, &links, opts.first_answer_within);
-                                        tracing::error!("{e}");
-                                        failed = Some(e);
-                                        break 'outer;
-                                    }
-                                    Unanswered::Fail => {
-                                        let why = unanswered_because(run.command_counters().unauthenticated - unauthenticated);
-                                        let e = format!(
-                                            "lockstep: no command answering the fix at t = {:.1} s arrived on {} within {:.1} s{why}",
-                                            run.time(), links.commands.name(), opts.lockstep_timeout.as_secs_f64()
-                                        );
-                                        tracing::error!("{e}");
-                                        failed = Some(e);
-                                        break 'outer;
-                                    }
-                                    Unanswered::Hold => run.give_up(),
-                                },
-                                _ = &mut shutdown => {
-                                    interrupted = true;
+                        let resend = (starting || (!answered_once && opts.unanswered == Unanswered::Fail))
+                            .then_some(pending.as_ref())
+                            .flatten();
+                        match await_answer(&mut run, &mut links, &mut buf, &mut intake.replies, deadline, resend, &mut shutdown).await? {
+                            Waited::Answered => {}
+                            Waited::LinkFailed(e) => {
+                                failed = Some(e);
+                                break 'outer;
+                            }
+                            Waited::Interrupted => {
+                                interrupted = true;
+                                break 'outer;
+                            }
+                            Waited::TimedOut => match opts.unanswered {
+                                _ if starting => {
+                                    let e = first_answer_missing(&run, &links, opts.first_answer_within);
+                                    tracing::error!("{e}");
+                                    failed = Some(e);
                                     break 'outer;
                                 }
-                            }
+                                Unanswered::Fail => {
+                                    let why = unanswered_because(run.command_counters().unauthenticated - unauthenticated);
+                                    let e = format!(
+                                        "lockstep: no command answering the fix at t = {:.1} s arrived on {} within {:.1} s{why}",
+                                        run.time(), links.commands.name(), opts.lockstep_timeout.as_secs_f64()
+                                    );
+                                    tracing::error!("{e}");
+                                    failed = Some(e);
+                                    break 'outer;
+                                }
+                                Unanswered::Hold => run.give_up(),
+                            },
                         }
                     }
                     Next::Step => {
