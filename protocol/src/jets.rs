@@ -15,17 +15,21 @@ pub enum JetsFormat {
     /// The paper's bench: ASCII commands to ADAM-4024 analog-output modules on RS-485, one
     /// per channel per fix (`[adam4024]` says which).
     Adam4024,
+    /// Modbus registers (`protocol::modbus`): one write of the demands and a heartbeat per
+    /// command, to a server on Modbus TCP or RTU (`[modbus]` says its unit id and watchdog).
+    Modbus,
 }
 
 impl JetsFormat {
     /// Every format, in the order `--help` lists them.
-    pub const ALL: [JetsFormat; 2] = [JetsFormat::Frame, JetsFormat::Adam4024];
+    pub const ALL: [JetsFormat; 3] = [JetsFormat::Frame, JetsFormat::Adam4024, JetsFormat::Modbus];
 
     /// Its name in configurations and on command lines (`jets_format`, `--commands-format`).
     pub fn name(self) -> &'static str {
         match self {
             Self::Frame => "frame",
             Self::Adam4024 => "adam4024",
+            Self::Modbus => "modbus",
         }
     }
 
@@ -35,7 +39,7 @@ impl JetsFormat {
     pub fn answers(self) -> bool {
         match self {
             Self::Frame => false,
-            Self::Adam4024 => true,
+            Self::Adam4024 | Self::Modbus => true,
         }
     }
 }
@@ -70,6 +74,6 @@ mod tests {
             assert_eq!(f.to_string(), f.name());
         }
         let e = "trc".parse::<JetsFormat>().unwrap_err();
-        assert_eq!(e, "unknown jets format \"trc\": frame or adam4024");
+        assert_eq!(e, "unknown jets format \"trc\": frame or adam4024 or modbus");
     }
 }

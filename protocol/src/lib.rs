@@ -1,7 +1,8 @@
 //! What crosses the rig's wires, and nothing of how it travels: NMEA 0183 sentences (parsing
 //! with checksums and limits, writing, line framing), gpsd's JSON reports, WGS84 lat/lon ⇄
 //! local metres (the one unit conversion at the wire's edge that needs a model), the
-//! jet-command frame, and the ADAM-4024 analog-output modules' ASCII protocol.
+//! jet-command frame, the ADAM-4024 analog-output modules' ASCII protocol, and Modbus (TCP and
+//! RTU) with the jets' register map.
 //!
 //! Everything here is sans-IO, by construction: the crate depends on no async runtime and
 //! opens nothing; its parsers are fed bytes, never panic and hold a bounded number of them
@@ -16,6 +17,7 @@ pub mod frame;
 pub mod geodesy;
 pub mod gpsd;
 pub mod jets;
+pub mod modbus;
 pub mod nmea;
 
 pub use frame::{FrameDecoder, FrameError, JetCommandFrame};
