@@ -12,6 +12,8 @@
 
 pub mod address;
 #[cfg(feature = "io")]
+pub mod duplex;
+#[cfg(feature = "io")]
 pub mod link;
 pub mod live_input;
 pub mod replay;

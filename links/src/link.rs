@@ -184,6 +184,9 @@ pub enum Link {
         /// The reading tasks, stopped when the link is dropped.
         tasks: Tasks,
     },
+    /// TCP both ways, bytes as they came, answered on their connection (Modbus TCP; see
+    /// [`Link::open_duplex`]).
+    Duplex(Box<crate::duplex::Duplex>),
     /// Bytes to background writers or a file.
     Outgoing {
         /// Where sent bytes go.
@@ -592,6 +595,43 @@ impl Link {
         }
     }
 
+    /// Opens `addr` for a request-response protocol (Modbus): `tcp://` connects and
+    /// `tcp-server://` listens with [`crate::duplex::Duplex`] (bytes both ways, as they came,
+    /// each answer on its request's connection); any other address as [`Link::open`] with
+    /// `role` (a serial line is both ways already; UDP answers its last sender).
+    pub async fn open_duplex(addr: &LinkAddress, role: Role) -> Result<Link, LinkError> {
+        let name = addr.to_string();
+        let tcp_err = |error| LinkError::Tcp {
+            addr: name.clone(),
+            error,
+        };
+        match addr {
+            LinkAddress::Tcp { host, port } => {
+                let target = resolve(host, *port).await.map_err(tcp_err)?;
+                Ok(Link::Duplex(Box::new(crate::duplex::Duplex::client(
+                    target, name,
+                ))))
+            }
+            LinkAddress::TcpServer { host, port } => {
+                let at = resolve(host, *port).await.map_err(tcp_err)?;
+                let listener = TcpListener::bind(at).await.map_err(tcp_err)?;
+                Ok(Link::Duplex(Box::new(crate::duplex::Duplex::server(
+                    listener, name,
+                ))))
+            }
+            _ => Link::open(addr, role).await,
+        }
+    }
+
+    /// Which connection the bytes `recv` returned last came on: a duplex server's client (see
+    /// [`Link::open_duplex`]); 0 for every other link, which has one peer.
+    pub fn last_peer(&self) -> u64 {
+        match self {
+            Link::Duplex(d) => d.last_peer(),
+            _ => 0,
+        }
+    }
+
     /// Wraps an open UDP socket: sending to `peer`, or (without one) receiving from anyone.
     pub fn udp(socket: UdpSocket, peer: Option<SocketAddr>, name: impl Into<String>) -> Link {
         Link::Udp {
@@ -655,6 +695,7 @@ impl Link {
             | Link::Incoming { name, .. }
             | Link::Outgoing { name, .. } => name,
             Link::Live { input, .. } => input.name(),
+            Link::Duplex(d) => d.name(),
         }
     }
 
@@ -754,6 +795,7 @@ impl Link {
             },
             Link::Serial { port, .. } => port.read(buf).await,
             Link::Live { input, .. } => Ok(input.recv(buf).await),
+            Link::Duplex(d) => d.recv(buf).await,
             Link::Incoming {
                 rx,
                 pending,
@@ -807,6 +849,10 @@ impl Link {
                 "link {name} was opened for receiving and nobody has written to it yet"
             ))),
             Link::Serial { port, .. } => port.write_all(bytes).await,
+            Link::Duplex(d) => {
+                d.send(bytes);
+                Ok(())
+            }
             Link::Incoming { name, .. } => Err(std::io::Error::other(format!(
                 "link {name} was opened for receiving"
             ))),

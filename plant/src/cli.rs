@@ -30,9 +30,11 @@ struct Cli {
     /// Where jet-command frames arrive: udp://HOST:PORT (bound), a serial device, or any link.
     #[arg(long)]
     commands: LinkAddress,
-    /// What the commands are: `frame` (the rig's jet-command frames) or `adam4024` (ASCII
+    /// What the commands are: `frame` (the rig's jet-command frames), `adam4024` (ASCII
     /// commands to emulated ADAM-4024 analog-output modules, laid out by the scenario's
-    /// `[adam4024]`; their replies go back on the same link).
+    /// `[adam4024]`; their replies go back on the same link) or `modbus` (the plant is the
+    /// jets' Modbus server, unit `[modbus] unit_id`: Modbus TCP on `tcp-server://HOST:PORT`,
+    /// RTU on a serial line; README "Standard jet interfaces: Modbus").
     #[arg(long, default_value = "frame")]
     commands_format: protocol::jets::JetsFormat,
     /// lockstep: deterministic, as fast as the loop goes; realtime: paced by the wall clock.
@@ -126,12 +128,21 @@ where
     if opts.frame_key.is_some() && cli.commands_format == protocol::jets::JetsFormat::Adam4024 {
         anyhow::bail!("{}", protocol::adam4024::NO_ROOM_FOR_A_MAC);
     }
+    if opts.frame_key.is_some() && cli.commands_format == protocol::jets::JetsFormat::Modbus {
+        anyhow::bail!("{}", protocol::modbus::NO_AUTHENTICATION);
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("starting the runtime")?;
     let summary = rt.block_on(async {
-        let links = Links::open(&cli.gps, cli.heading_gps.as_ref(), &cli.commands).await?;
+        let links = Links::open_for(
+            &cli.gps,
+            cli.heading_gps.as_ref(),
+            &cli.commands,
+            cli.commands_format,
+        )
+        .await?;
         links::supervision::announce_ready(cli.ready_file.as_deref(), &[])
             .context("writing --ready-file")?;
         run(

@@ -80,9 +80,23 @@ impl Links {
         heading: Option<&LinkAddress>,
         commands: &LinkAddress,
     ) -> Result<Self> {
-        let commands = Link::open(commands, Role::Receive)
-            .await
-            .context("opening --commands")?;
+        Self::open_for(gps, heading, commands, protocol::jets::JetsFormat::Frame).await
+    }
+
+    /// [`Links::open`] for commands in `format`: a Modbus server's `tcp-server://` serves
+    /// each client on its own connection ([`Link::open_duplex`]).
+    pub async fn open_for(
+        gps: &LinkAddress,
+        heading: Option<&LinkAddress>,
+        commands: &LinkAddress,
+        format: protocol::jets::JetsFormat,
+    ) -> Result<Self> {
+        let commands = if format == protocol::jets::JetsFormat::Modbus {
+            Link::open_duplex(commands, Role::Receive).await
+        } else {
+            Link::open(commands, Role::Receive).await
+        }
+        .context("opening --commands")?;
         Ok(Self {
             gps: Link::open(gps, Role::Send).await.context("opening --gps")?,
             heading: match heading {
@@ -233,7 +247,7 @@ impl RealtimeIntake {
     ) -> Result<usize> {
         let (applied_before, answered_before) =
             (run.command_counters().applied, run.last_applied_fix_ms());
-        run.on_commands(bytes, datagram);
+        run.on_commands_from(bytes, datagram, link.last_peer());
         let replied = send_replies(run, link, &mut self.replies).await?;
         if run.command_counters().applied > applied_before {
             self.last_command = Instant::now();
@@ -280,9 +294,13 @@ pub async fn run(
         })
         .transpose()?;
     let mut run = PlantRun::new(scenario, sink).context("building the plant")?;
+    // Modbus on a serial line is RTU; on anything else, Modbus TCP's MBAP.
+    if matches!(links.commands, Link::Serial { .. }) {
+        run.scenario.modbus.framing = protocol::modbus::Framing::Rtu;
+    }
     run.set_frame_key(opts.frame_key.clone());
     run.set_commands_format(opts.commands_format)
-        .context("the ADAM-4024 table ([adam4024])")?;
+        .context("the jets' table ([adam4024] or [modbus])")?;
     let mut mcap = McapPart {
         log: match &opts.mcap {
             Some(p) => Some(crate::run_log::PlantLog::create(p)?),
@@ -345,7 +363,7 @@ pub async fn run(
                                             break 'outer;
                                         }
                                     };
-                                    run.on_commands(&buf[..n], links.commands.is_datagram());
+                                    run.on_commands_from(&buf[..n], links.commands.is_datagram(), links.commands.last_peer());
                                     send_replies(&mut run, &mut links.commands, &mut intake.replies).await?;
                                 }
                                 _ = sleep_until(deadline) => match opts.unanswered {

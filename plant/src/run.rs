@@ -16,6 +16,7 @@ use crate::simulation::{Plant, PlantError};
 use crate::truth::TruthRecorder;
 use protocol::adam4024::{Adam4024Bus, BusCounters, BusEvent, ChannelRef};
 use protocol::jets::JetsFormat;
+use protocol::modbus::{ModbusServer, ServerCounters, ServerEvent};
 
 /// Counts per bin of [`TimingHistograms::BIN_MS`] from 0, the last bin holding everything
 /// beyond.
@@ -110,6 +111,9 @@ pub struct Summary {
     /// bits a character, at `[adam4024] baud`), measured over the run's simulated time.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adam4024_line_load: Option<f64>,
+    /// With `--commands-format modbus`: what the jets' Modbus server counted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modbus: Option<ServerCounters>,
     /// The first write to the plant's logs (the truth CSV, its MCAP part) that failed, a full
     /// disk say: that log stops there, the run goes on, and the program exits non-zero after
     /// its summary.
@@ -170,6 +174,25 @@ impl Summary {
             ),
             _ => String::new(),
         };
+        let modbus = match &self.modbus {
+            Some(c) => format!(
+                "\nModbus server: {} requests, {} writes ({} with the heartbeat), {} reads, {} exceptions (function {}, address {}, value {}), {} not answered (other unit {}, bad CRC {}, bad MBAP header {}), {} watchdog trips",
+                c.requests,
+                c.writes,
+                c.heartbeats,
+                c.reads,
+                c.illegal_function + c.illegal_address + c.illegal_value,
+                c.illegal_function,
+                c.illegal_address,
+                c.illegal_value,
+                c.other_unit + c.bad_crc + c.bad_headers,
+                c.other_unit,
+                c.bad_crc,
+                c.bad_headers,
+                c.watchdog_trips
+            ),
+            None => String::new(),
+        };
         let stopped = if self.interrupted {
             ", INTERRUPTED before the scenario's end"
         } else if self.failed.is_some() {
@@ -191,7 +214,7 @@ impl Summary {
             "{} ({}), seed {}{stopped}\n\
              {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}{latency}\n\
              Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half\n\
-             {settled}; second half within {:.2} m and {:.1}°{adam}\n\
+             {settled}; second half within {:.2} m and {:.1}°{adam}{modbus}\n\
              trajectory sha256 {}{trouble}",
             self.scenario,
             self.clock,
@@ -240,6 +263,12 @@ struct AdamIntake {
     last_channel: ChannelRef,
 }
 
+/// The jets' Modbus server and its responses not yet sent.
+struct ModbusIntake {
+    server: ModbusServer,
+    replies: Vec<u8>,
+}
+
 /// A whole plant run, sans-IO: the [`Plant`], the emulated receivers, the command intake
 /// (frames or the ADAM-4024 modules), the truth record and the metrics, and the lockstep
 /// schedule of [`Next`]. Driven by the plant process's shell, `hil sim`, the sweep and the
@@ -251,6 +280,7 @@ pub struct PlantRun {
     gps: GpsEmulator,
     intake: CommandIntake,
     adam: Option<AdamIntake>,
+    modbus: Option<ModbusIntake>,
     recorder: TruthRecorder,
     metrics: Metrics,
     steps_per_fix: u64,
@@ -281,6 +311,7 @@ impl PlantRun {
             gps: GpsEmulator::new(&scenario.gps, &scenario.site),
             intake: CommandIntake::new(plant.model().jet.pump.max_thrust_n),
             adam: None,
+            modbus: None,
             metrics: Metrics::new(
                 scenario.target.x_m,
                 scenario.target.y_m,
@@ -386,7 +417,7 @@ impl PlantRun {
                     let epoch = self.publish();
                     bytes.clear();
                     at_fix(t, &epoch, &mut bytes);
-                    if self.adam.is_some() {
+                    if self.adam.is_some() || self.modbus.is_some() {
                         self.on_command_bytes(&bytes);
                         self.take_replies(&mut replies);
                         if !replies.is_empty() {
@@ -467,9 +498,24 @@ impl PlantRun {
     /// table (jet C's azimuth) answers the fix published last**: the controller writes the
     /// channels in the table's order once per fix, and nothing on the ADAM line says which fix
     /// a write is for.
+    ///
+    /// With `modbus` the plant is the jets' Modbus server of the scenario's `[modbus]` (its
+    /// `framing` set by the shell from the link): the demands apply as they are written, and
+    /// **in lockstep a write that includes the heartbeat register answers the fix published
+    /// last** (the controller writes the demands and the heartbeat in one write-multiple a
+    /// command).
     pub fn set_commands_format(&mut self, format: JetsFormat) -> Result<(), PlantError> {
+        self.modbus = None;
+        if format == JetsFormat::Modbus {
+            let cfg = &self.scenario.modbus;
+            cfg.validate()?;
+            self.modbus = Some(ModbusIntake {
+                server: ModbusServer::new(cfg, self.plant.model().jet.pump.max_thrust_n),
+                replies: Vec::new(),
+            });
+        }
         self.adam = match format {
-            JetsFormat::Frame => None,
+            JetsFormat::Frame | JetsFormat::Modbus => None,
             JetsFormat::Adam4024 => {
                 let cfg = &self.scenario.adam4024;
                 cfg.validate()?;
@@ -488,6 +534,74 @@ impl PlantRun {
         if let Some(a) = self.adam.as_mut() {
             out.append(&mut a.replies);
         }
+        if let Some(m) = self.modbus.as_mut() {
+            out.append(&mut m.replies);
+        }
+    }
+
+    /// The jets' Modbus server's counters (Modbus only).
+    pub fn modbus_counters(&self) -> Option<ServerCounters> {
+        self.modbus.as_ref().map(|m| m.server.counters)
+    }
+
+    /// The jets' Modbus server (Modbus only): its registers as a client would read them.
+    pub fn modbus_server(&self) -> Option<&ModbusServer> {
+        self.modbus.as_ref().map(|m| &m.server)
+    }
+
+    /// As [`PlantRun::on_command_bytes`], for a link with several clients (a Modbus TCP
+    /// server's connections): `peer` tells apart their byte streams, so one client's partial
+    /// request is never joined to another's. Other formats ignore it.
+    pub fn on_commands_from(&mut self, bytes: &[u8], datagram: bool, peer: u64) -> bool {
+        if self.modbus.is_some() {
+            return self.on_modbus(bytes, peer);
+        }
+        self.on_commands(bytes, datagram)
+    }
+
+    fn on_modbus(&mut self, bytes: &[u8], peer: u64) -> bool {
+        let Some(m) = self.modbus.as_mut() else {
+            return false;
+        };
+        let now = self.plant.time();
+        let (mut changed, mut completed) = (false, false);
+        m.server.feed(peer, bytes, now, &mut m.replies, |e| {
+            if let ServerEvent::Written { heartbeat } = e {
+                changed = true;
+                completed |= heartbeat;
+            }
+        });
+        if changed {
+            self.apply_modbus_demands();
+        }
+        if !completed {
+            return false;
+        }
+        self.intake.counters.applied += 1;
+        match self.pending_fix_ms.take() {
+            Some(ms) => {
+                self.intake.note_applied(ms);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The Modbus demands onto the jets, or zero thrust on the held azimuths while the
+    /// server's watchdog has tripped.
+    fn apply_modbus_demands(&mut self) {
+        let Some(m) = self.modbus.as_ref() else {
+            return;
+        };
+        if m.server.tripped() {
+            self.idle_jets();
+            return;
+        }
+        let (thrust_n, azimuth_rad) = m.server.demands();
+        self.plant.set_command(JetCommand {
+            thrust_n,
+            azimuth_rad,
+        });
     }
 
     /// The emulated modules' counters (ADAM-4024 only).
@@ -536,6 +650,9 @@ impl PlantRun {
             // The ADAM line is a byte stream whatever carries it.
             return self.on_adam(bytes);
         }
+        if self.modbus.is_some() {
+            return self.on_modbus(bytes, 0);
+        }
         let mut answered = false;
         let (plant, pending) = (&mut self.plant, &mut self.pending_fix_ms);
         let on_accepted = |a: crate::commands::Accepted| {
@@ -580,7 +697,32 @@ impl PlantRun {
                 });
             }
         }
+        let now = self.plant.time();
+        if let Some(m) = self.modbus.as_mut() {
+            let mut tripped = false;
+            m.server.tick(now, |_| tripped = true);
+            let mut written = false;
+            m.server.poll(now, &mut m.replies, |e| {
+                written |= matches!(e, ServerEvent::Written { .. })
+            });
+            if tripped {
+                tracing::warn!(
+                    "t = {now:.1} s: the Modbus heartbeat has not changed for the watchdog's {} s: jets to zero thrust, azimuths held",
+                    f64::from(m.server.holding(protocol::modbus::hr::WATCHDOG)) / 10.0
+                );
+            }
+            if tripped || written {
+                self.apply_modbus_demands();
+            }
+        }
         let row = self.plant.step();
+        if let Some(m) = self.modbus.as_mut() {
+            m.server.set_feedback(
+                row.jets.map(|j| j.shaft_speed_rpm),
+                row.jets.map(|j| j.azimuth_rad),
+                row.jets.map(|j| j.thrust_n),
+            );
+        }
         self.metrics.record(&row);
         self.recorder.record(&row)?;
         self.steps += 1;
@@ -630,6 +772,7 @@ impl PlantRun {
                 let bits = (c.bytes_in + c.bytes_out) as f64 * 10.0;
                 bits / f64::from(a.bus.config().baud) / self.plant.time().max(1e-9)
             }),
+            modbus: self.modbus.as_ref().map(|m| m.server.counters),
             log_error: truth_error.map(|e| format!("the truth log: {e}: it stops there")),
             failed: None,
         })

@@ -159,6 +159,10 @@ pub struct Scenario {
     /// adam4024`): the same table as the controller's `[adam4024]`.
     #[serde(default)]
     pub adam4024: protocol::adam4024::Adam4024Config,
+    /// The jets' Modbus server as the plant runs it (with `--commands-format modbus`): the
+    /// same table as the controller's `[modbus]`.
+    #[serde(default)]
+    pub modbus: protocol::modbus::ModbusConfig,
 }
 
 /// `[failure]`: jet `jet` stops producing thrust at `at_s` (its azimuth and shaft freeze),

@@ -32,6 +32,9 @@ pub enum PlantError {
     /// The scenario's `[adam4024]` table cannot be a bench's.
     #[error("scenario: {0}")]
     Adam4024(#[from] protocol::adam4024::Adam4024ConfigError),
+    /// The scenario's `[modbus]` table cannot be a server's.
+    #[error("scenario: {0}")]
+    Modbus(#[from] protocol::modbus::ModbusConfigError),
 }
 
 pub use record::seeds::{Stream, rng_for};

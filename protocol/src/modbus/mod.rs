@@ -28,6 +28,14 @@ pub use map::{
 };
 pub use server::{ModbusServer, ServerCounters, ServerEvent};
 
+/// Why a frame key cannot go with the Modbus path (refused at start by the controller and the
+/// plant): Modbus has no field for a MAC and no server checks one; anyone who reaches the port
+/// or the bus can write the demands.
+pub const NO_AUTHENTICATION: &str = "a frame key (auth_key_file, --auth-key-file) cannot \
+    authenticate the Modbus path: Modbus TCP and RTU carry no MAC and a drive could not check \
+    one. Keep the Modbus network or bus inside the platform (a VLAN or a firewall for TCP), and \
+    drop the key, or use jets_format = \"frame\" (HMAC-SHA-256 tagged) to a gateway";
+
 /// Read holding registers.
 pub const READ_HOLDING: u8 = 0x03;
 /// Read input registers.
