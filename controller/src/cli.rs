@@ -32,7 +32,8 @@ struct Cli {
     #[arg(long)]
     heading: Option<LinkAddress>,
     /// Jet-command output: udp://HOST:PORT (sent to), a serial device, or any link. With
-    /// `--jets-format adam4024` the modules' replies are read back from it.
+    /// `--jets-format adam4024` the modules' replies are read back from it, with `modbus` the
+    /// server's responses (`tcp://HOST:PORT` for Modbus TCP, 502 on a real drive).
     #[arg(long, required_unless_present = "jets_pty")]
     jets: Option<LinkAddress>,
     /// Instead of --jets: create a pty pair and write the commands to it (its path on stderr,
@@ -40,9 +41,11 @@ struct Cli {
     /// plant emulating the ADAM-4024 modules: `plant --commands serial://PATH`).
     #[arg(long, conflicts_with = "jets")]
     jets_pty: bool,
-    /// What goes on --jets: `frame` (the rig's jet-command frame) or `adam4024` (ASCII
+    /// What goes on --jets: `frame` (the rig's jet-command frame), `adam4024` (ASCII
     /// commands to ADAM-4024 analog-output modules, as the paper's bench had on RS-485;
-    /// channels, range and watchdog in the config's `[adam4024]`); overrides the config.
+    /// channels, range and watchdog in the config's `[adam4024]`) or `modbus` (a Modbus client
+    /// of the jets' server, unit `[modbus] unit_id`: Modbus TCP to `--jets tcp://HOST:PORT`,
+    /// RTU on a serial device or `--jets-pty`); overrides the config.
     #[arg(long)]
     jets_format: Option<crate::config::JetsFormat>,
     /// Controller configuration (TOML): model, target, site, filter, antenna lever arm,
@@ -262,7 +265,13 @@ where
         .build()
         .context("starting the runtime")?;
     let result = rt.block_on(async {
-        let links = Links::open(&cli.position, cli.heading.as_ref(), cli.jets.as_ref()).await?;
+        let links = Links::open_for(
+            &cli.position,
+            cli.heading.as_ref(),
+            cli.jets.as_ref(),
+            cfg.jets_format,
+        )
+        .await?;
         let pty: Vec<(&str, &str)> = links
             .jets_pty
             .as_ref()

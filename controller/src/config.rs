@@ -346,7 +346,8 @@ pub struct ControllerConfig {
     /// frame then carries an HMAC-SHA-256 tag (frame version 2) and the plant or jet controller
     /// applies nothing it cannot verify. Without it, frames are version 1 (CRC only).
     pub auth_key_file: Option<std::path::PathBuf>,
-    /// `frame` (the default) or `adam4024` (`[adam4024]` says which channel carries what).
+    /// `frame` (the default), `adam4024` (`[adam4024]` says which channel carries what) or
+    /// `modbus` (`[modbus]`: the jets' Modbus server).
     pub jets_format: JetsFormat,
     /// A jet lost (`[failed_jet]`); none by default.
     pub failed_jet: Option<FailedJet>,
@@ -354,6 +355,9 @@ pub struct ControllerConfig {
     pub allocation: AllocationKind,
     /// The ADAM-4024 modules' channels and scaling, with `jets_format = "adam4024"`.
     pub adam4024: protocol::adam4024::Adam4024Config,
+    /// The jets' Modbus server (unit id, watchdog, reply timeout), with `jets_format =
+    /// "modbus"`.
+    pub modbus: protocol::modbus::ModbusConfig,
     /// The site's origin (latitude, longitude, height): the local frame {I} fixes are taken to.
     pub site: Site,
     /// The station to keep, η_d in {I}: its heading as a compass gives it (`heading_deg`), or
@@ -393,6 +397,7 @@ impl Default for ControllerConfig {
             failed_jet: None,
             allocation: AllocationKind::Pinv,
             adam4024: Default::default(),
+            modbus: Default::default(),
             site: Site::default(),
             target: Target::default(),
             antenna: LeverArm::default(),
@@ -506,6 +511,24 @@ impl ControllerConfig {
                 return Err(ConfigError::Invalid(format!(
                     "[adam4024] watchdog_s {} must exceed fix_timeout_s + the 0.1 s tick ({} s): the modules would idle the jets before the controller's own safe state",
                     self.adam4024.watchdog_s,
+                    self.fix_timeout_s + 0.1
+                )));
+            }
+        }
+        if self.jets_format == JetsFormat::Modbus {
+            if self.auth_key_file.is_some() {
+                return Err(ConfigError::Invalid(
+                    protocol::modbus::NO_AUTHENTICATION.into(),
+                ));
+            }
+            self.modbus
+                .validate()
+                .map_err(|e| ConfigError::Invalid(e.to_string()))?;
+            // As the ADAM modules' watchdog: for a dead controller, not for one without fixes.
+            if self.modbus.watchdog_s <= self.fix_timeout_s + 0.1 {
+                return Err(ConfigError::Invalid(format!(
+                    "[modbus] watchdog_s {} must exceed fix_timeout_s + the 0.1 s tick ({} s): the server would idle the jets before the controller's own safe state",
+                    self.modbus.watchdog_s,
                     self.fix_timeout_s + 0.1
                 )));
             }

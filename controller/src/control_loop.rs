@@ -97,7 +97,8 @@ pub struct Counters {
     pub saturated: u64,
     /// Bytes outside any sentence line (binary protocols, line noise).
     pub bytes_skipped: u64,
-    /// With `jets_format = "adam4024"`: commands written to the modules, and how they were
+    /// With `jets_format = "adam4024"` (or `"modbus"`, its requests): commands written to the
+    /// modules, and how they were
     /// answered (`>`/`!`, `?AA`, nothing within `reply_timeout_s`, a reply matching nothing).
     pub jets_commands: u64,
     /// Commands the modules acknowledged.
@@ -108,6 +109,9 @@ pub struct Counters {
     pub jets_timeouts: u64,
     /// Replies that matched no command, or failed their checksum.
     pub jets_unexpected_replies: u64,
+    /// With `jets_format = "modbus"`: reads of the server's input registers (the jets'
+    /// achieved speed, azimuth and thrust) answered.
+    pub jets_feedback_reads: u64,
     /// The controller process's peak resident memory, MB (filled by its shell at the end).
     pub peak_rss_mb: Option<f64>,
     /// The site taken from the first believed fix (`[site] capture = "first-fix"`):

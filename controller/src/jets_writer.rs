@@ -1,6 +1,6 @@
-//! What goes on the jets line for each command: the rig's postcard frame, or the ADAM-4024
-//! modules' channel writes with the host's reply bookkeeping; one [`JetsLine`] variant per
-//! format.
+//! What goes on the jets line for each command: the rig's postcard frame, the ADAM-4024
+//! modules' channel writes with the host's reply bookkeeping, or a Modbus write of the demands
+//! and the heartbeat with the client's; one [`JetsLine`] variant per format.
 //!
 //! A format to come (an NMEA TRC thruster-control sentence, Modbus registers) is one more
 //! [`JetsLine`] variant here, its arm in each `match` below, and its case in [`JetsWriter::new`]:
@@ -10,6 +10,7 @@ use platform::Geometry;
 use protocol::JetCommandFrame;
 use protocol::adam4024::{Adam4024Host, JetSignals};
 use protocol::frame::FrameKey;
+use protocol::modbus::ModbusClient;
 
 use crate::config::{ControllerConfig, JetsFormat};
 use crate::control_loop::Counters;
@@ -30,6 +31,12 @@ pub enum JetsLine {
         /// written in their set-up before the first command.
         idle: JetSignals,
     },
+    /// A Modbus server (a PLC or drive, or the plant): one write-multiple of the demands and
+    /// the heartbeat a command, then a read of the feedback.
+    Modbus {
+        /// The client: the requests in flight and how they were answered.
+        client: Box<ModbusClient>,
+    },
 }
 
 /// Turns each jet command into the bytes of the configured format, kept until taken.
@@ -45,6 +52,9 @@ impl JetsWriter {
     pub fn new(cfg: &ControllerConfig, geometry: &Geometry, idle_thrust_n: f64) -> Self {
         let line = match cfg.jets_format {
             JetsFormat::Frame => JetsLine::Frame { key: None },
+            JetsFormat::Modbus => JetsLine::Modbus {
+                client: Box::new(ModbusClient::new(&cfg.modbus)),
+            },
             JetsFormat::Adam4024 => {
                 // Out from the point the cylinders are seen 120° apart from: three equal pushes
                 // whose directions sum to zero and whose lines meet there, so three idle jets
@@ -100,6 +110,10 @@ impl JetsWriter {
                 host.write(&jets, now_s, &mut self.out);
                 self.sync_counters(counters);
             }
+            JetsLine::Modbus { client } => {
+                client.write_demands(frame.thrust_n, frame.azimuth_rad, now_s, &mut self.out);
+                self.sync_counters(counters);
+            }
         }
     }
 
@@ -110,14 +124,19 @@ impl JetsWriter {
         match &mut self.line {
             JetsLine::Frame { .. } => Vec::new(),
             JetsLine::Adam4024 { host, .. } => host.on_replies(bytes, now_s),
+            // An RTU line's next request goes out as the last is answered.
+            JetsLine::Modbus { client } => client.on_bytes(bytes, now_s, &mut self.out),
         }
     }
 
     /// Counts the commands left unanswered past their reply timeout at `now_s`.
     pub fn expire(&mut self, now_s: f64, counters: &mut Counters) {
-        if let JetsLine::Adam4024 { host, .. } = &mut self.line
-            && host.expire(now_s) > 0
-        {
+        let expired = match &mut self.line {
+            JetsLine::Frame { .. } => 0,
+            JetsLine::Adam4024 { host, .. } => host.expire(now_s),
+            JetsLine::Modbus { client } => client.expire(now_s, &mut self.out),
+        };
+        if expired > 0 {
             self.sync_counters(counters);
         }
     }
@@ -128,6 +147,7 @@ impl JetsWriter {
         match &self.line {
             JetsLine::Frame { .. } => None,
             JetsLine::Adam4024 { host, .. } => host.unanswered_for_s(now_s),
+            JetsLine::Modbus { client } => client.unanswered_for_s(now_s),
         }
     }
 
@@ -136,12 +156,16 @@ impl JetsWriter {
         match &self.line {
             JetsLine::Frame { .. } => 0,
             JetsLine::Adam4024 { host, .. } => host.unanswered_in_a_row(),
+            JetsLine::Modbus { client } => client.unanswered_in_a_row(),
         }
     }
 
     /// Whether the line answers (its replies are to be read and fed to [`Self::on_replies`]).
     pub fn answers(&self) -> bool {
-        matches!(self.line, JetsLine::Adam4024 { .. })
+        matches!(
+            self.line,
+            JetsLine::Adam4024 { .. } | JetsLine::Modbus { .. }
+        )
     }
 
     /// The bytes written and not yet taken, without taking them.
@@ -176,6 +200,23 @@ impl JetsWriter {
                     "{} command(s) to the jets' modules unanswered within {} s (a wrong checksum, a dead module or a cut line)",
                     c.timeouts,
                     host.config().reply_timeout_s
+                );
+            }
+        }
+        if let JetsLine::Modbus { client } = &self.line {
+            let c = client.counters;
+            let timed_out = c.timeouts > counters.jets_timeouts;
+            counters.jets_commands = c.requests;
+            counters.jets_acknowledged = c.acknowledged;
+            counters.jets_refused = c.refused;
+            counters.jets_timeouts = c.timeouts;
+            counters.jets_unexpected_replies = c.unexpected;
+            counters.jets_feedback_reads = c.feedback_reads;
+            if timed_out && c.timeouts.is_power_of_two() {
+                tracing::warn!(
+                    "{} Modbus request(s) to the jets unanswered within {} s (a dead server, a cut line, a wrong unit id or baud)",
+                    c.timeouts,
+                    client.config().reply_timeout_s
                 );
             }
         }

@@ -46,6 +46,17 @@ impl Links {
         heading: Option<&LinkAddress>,
         jets: Option<&LinkAddress>,
     ) -> Result<Self> {
+        Self::open_for(position, heading, jets, crate::config::JetsFormat::Frame).await
+    }
+
+    /// [`Links::open`] for a jets line in `format`: a Modbus client's `tcp://` is read as
+    /// well as written, its responses on the request's connection ([`Link::open_duplex`]).
+    pub async fn open_for(
+        position: &LinkAddress,
+        heading: Option<&LinkAddress>,
+        jets: Option<&LinkAddress>,
+        format: crate::config::JetsFormat,
+    ) -> Result<Self> {
         let (position_addr, heading_addr) = (position, heading);
         let position = Link::open(position, Role::Receive)
             .await
@@ -60,7 +71,12 @@ impl Links {
         };
         let (jets, jets_pty) = match jets {
             Some(j) => (
-                Link::open(j, Role::Send).await.context("opening --jets")?,
+                if format == crate::config::JetsFormat::Modbus {
+                    Link::open_duplex(j, Role::Send).await
+                } else {
+                    Link::open(j, Role::Send).await
+                }
+                .context("opening --jets")?,
                 None,
             ),
             None => {
@@ -296,6 +312,11 @@ pub async fn run_to_end(
         Some(p) => Some(links::supervision::load_frame_key(p)?),
         None => None,
     };
+    let mut cfg = cfg;
+    // Modbus on a serial line (or the jets pty) is RTU; on anything else, Modbus TCP.
+    if matches!(links.jets, Link::Serial { .. }) {
+        cfg.modbus.framing = protocol::modbus::Framing::Rtu;
+    }
     let mut core = ControlLoop::new(cfg)?;
     core.set_frame_key(key);
     core.describe_links(links.inputs.clone());
@@ -324,7 +345,7 @@ pub async fn run_to_end(
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let (mut pbuf, mut hbuf, mut jbuf) = (vec![0u8; 4096], vec![0u8; 4096], vec![0u8; 1024]);
-    let replies = core.config().jets_format == crate::config::JetsFormat::Adam4024;
+    let replies = core.config().jets_format.answers();
     let mut out = Vec::with_capacity(1024);
     tokio::pin!(shutdown);
     tracing::info!(

@@ -138,14 +138,21 @@ impl Duplex {
 
     /// A client of `target`, connecting in the background and again whenever the connection
     /// ends (0.1 s doubling to 5 s between attempts); what is sent while it is away is
-    /// dropped (a request the server never saw times out at the protocol's level).
+    /// dropped (a request the server never saw times out at the protocol's level), but for
+    /// what is sent before the first connection, which waits for it.
     pub fn client(target: SocketAddr, name: String) -> Self {
         let (tx, rx) = mpsc::channel(INCOMING_CHUNKS);
         let writers: Writers = Arc::default();
+        // Until the first connection what is sent waits for it (at most OUTGOING_CHUNKS): a
+        // client started beside its server (`hil run`) writes its first answer before it has
+        // connected. Attempts are then every 20 ms (a refused loopback connect costs nothing).
+        let (first_tx, first_rx) = mpsc::channel(OUTGOING_CHUNKS);
+        lock(&writers).insert(1, first_tx);
         let (w, n) = (writers.clone(), name.clone());
         let task = tokio::spawn(async move {
             let mut delay = BACKOFF_MIN;
-            let mut id = 0u64;
+            let mut first = Some(first_rx);
+            let mut id = 1u64;
             let mut warned = false;
             loop {
                 match TcpStream::connect(target).await {
@@ -153,15 +160,21 @@ impl Duplex {
                         tracing::info!("{n}: connected");
                         warned = false;
                         delay = BACKOFF_MIN;
-                        id += 1;
-                        let (otx, orx) = mpsc::channel(OUTGOING_CHUNKS);
-                        lock(&w).insert(id, otx);
+                        let orx = match first.take() {
+                            Some(r) => r,
+                            None => {
+                                id += 1;
+                                let (otx, orx) = mpsc::channel(OUTGOING_CHUNKS);
+                                lock(&w).insert(id, otx);
+                                orx
+                            }
+                        };
                         serve(stream, id, tx.clone(), orx).await;
                         lock(&w).remove(&id);
                         tracing::warn!("{n}: the connection ended; reconnecting");
                     }
                     Err(e) => {
-                        if !warned {
+                        if !warned && first.is_none() {
                             tracing::warn!(
                                 "{n}: cannot connect ({e}); retrying, at most every {} s",
                                 BACKOFF_MAX.as_secs()
@@ -169,6 +182,10 @@ impl Duplex {
                             warned = true;
                         }
                     }
+                }
+                if first.is_some() {
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                    continue;
                 }
                 tokio::time::sleep(delay).await;
                 delay = (delay * 2).min(BACKOFF_MAX);

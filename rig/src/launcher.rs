@@ -544,6 +544,8 @@ pub fn plan(
     // devices open.
     let jets_format = controller.jets_format;
     let jets_pty = jets_format.answers() && serial;
+    // Modbus off the pty is Modbus TCP: the plant the server, the controller its client.
+    let modbus_tcp = jets_format == controller::config::JetsFormat::Modbus && !serial;
     let mcap_parts = opts
         .mcap
         .as_ref()
@@ -583,6 +585,8 @@ pub fn plan(
     let mut control = args([&"--config", &controller_file, &"--stop-on-jets-stall"]);
     if jets_pty {
         control.push("--jets-pty".into());
+    } else if modbus_tcp {
+        control.extend(args([&"--jets", &format!("tcp://127.0.0.1:{}", p.commands)]));
     } else {
         control.extend(args([&"--jets", &sender(p.commands, p.controller_out)]));
     }
@@ -610,7 +614,12 @@ pub fn plan(
         plant.extend(args([&"--auth-key-file", k]));
     }
     plant.extend(args([&"--gps", &sender(p.bridge_in, p.plant_out)]));
-    if !jets_pty {
+    if modbus_tcp {
+        plant.extend(args([
+            &"--commands",
+            &format!("tcp-server://127.0.0.1:{}", p.commands),
+        ]));
+    } else if !jets_pty {
         plant.extend(args([
             &"--commands",
             &receiver(p.commands, p.controller_out),
@@ -949,6 +958,27 @@ mod tests {
         );
         assert_eq!(plant.arg("--commands-format").unwrap(), "adam4024");
         assert!(!plant.has("--commands"));
+    }
+
+    #[test]
+    fn modbus_is_tcp_to_the_plants_server_or_rtu_on_the_jets_pty() {
+        let mut c = controller_config_for(&scenario());
+        c.jets_format = controller::config::JetsFormat::Modbus;
+        let p = plan_of(&c, &options(Transport::Udp));
+        let (plant, control) = (p.child(ChildKind::Plant), p.child(ChildKind::Controller));
+        let port = plant.arg("--commands").unwrap();
+        let port = port.strip_prefix("tcp-server://127.0.0.1:").unwrap();
+        assert_eq!(
+            control.arg("--jets").unwrap(),
+            format!("tcp://127.0.0.1:{port}")
+        );
+        assert_eq!(plant.arg("--commands-format").unwrap(), "modbus");
+        let p = plan_of(&c, &options(Transport::Serial));
+        assert!(p.child(ChildKind::Controller).has("--jets-pty"));
+        assert_eq!(
+            p.child(ChildKind::Plant).pty_input.as_ref().unwrap().key,
+            "jets_pty"
+        );
     }
 
     #[test]

@@ -90,9 +90,11 @@ pub struct ControllerArgs {
     /// idle and azimuth-rate limits; README "Allocation").
     #[arg(long)]
     pub allocation: Option<AllocationKind>,
-    /// What the controller sends the jets: `frame` (the rig's jet-command frame, the default)
-    /// or `adam4024` (ASCII commands to the scenario's `[adam4024]` ADAM-4024 modules, which
-    /// the plant emulates; over `--transport serial` on a second pty pair).
+    /// What the controller sends the jets: `frame` (the rig's jet-command frame, the default),
+    /// `adam4024` (ASCII commands to the scenario's `[adam4024]` ADAM-4024 modules, which
+    /// the plant emulates; over `--transport serial` on a second pty pair) or `modbus` (the
+    /// demands and a heartbeat in Modbus registers of the plant's server: Modbus TCP, or RTU
+    /// on a second pty pair with `--transport serial`).
     #[arg(long)]
     pub jets_format: Option<JetsFormat>,
     /// The controller's configuration (TOML, as `controller --config`). The scenario's target,
@@ -122,6 +124,7 @@ impl ControllerArgs {
         }
         // The plant emulates the scenario's modules: the controller writes to the same table.
         c.adam4024 = s.plant.adam4024.clone();
+        c.modbus = s.plant.modbus.clone();
         if let Some(p) = &self.auth_key_file {
             // Checked now, and absolute: the children run wherever hil does, but say it plainly.
             links::supervision::load_frame_key(p)?;
