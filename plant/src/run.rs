@@ -939,4 +939,80 @@ mod tests {
             );
         }
     }
+
+    fn modbus_run(duration_s: f64) -> PlantRun {
+        let mut s = Scenario::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../fixtures/scenarios/calm-short.toml"
+        )))
+        .unwrap();
+        s.duration_s = duration_s;
+        let mut run = PlantRun::new(&s, None).unwrap();
+        run.set_commands_format(JetsFormat::Modbus).unwrap();
+        run
+    }
+
+    fn modbus_write(address: u16, values: &[u16]) -> Vec<u8> {
+        use protocol::modbus::{Framing, Request, encode_adu};
+        let mut pdu = vec![];
+        Request::WriteMultiple {
+            address,
+            values: values.to_vec(),
+        }
+        .encode_into(&mut pdu);
+        let mut out = vec![];
+        encode_adu(Framing::Tcp, 1, 1, &pdu, &mut out);
+        out
+    }
+
+    #[test]
+    fn over_modbus_the_write_with_the_heartbeat_answers_the_fix() {
+        let mut run = modbus_run(1.0);
+        let e = run.publish();
+        // Demands without the heartbeat apply, but do not answer the fix.
+        assert!(!run.on_command_bytes(&modbus_write(0, &[600, 9000])));
+        assert_eq!(run.plant().command().thrust_n[0], 6000.0);
+        assert!(matches!(run.next(), Next::AwaitCommand { .. }));
+        assert!(run.on_command_bytes(&modbus_write(0, &[700, 9000, 10, 0, 20, 18000, 1])));
+        assert_eq!(run.next(), Next::Step);
+        assert_eq!(run.last_applied_fix_ms(), Some(e.fix_time_ms));
+        let c = run.plant().command();
+        assert_eq!(c.thrust_n, [7000.0, 100.0, 200.0]);
+        assert!((c.azimuth_rad[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!((c.azimuth_rad[2] - std::f64::consts::PI).abs() < 1e-12);
+        let mut replies = vec![];
+        run.take_replies(&mut replies);
+        assert_eq!(replies.len(), 2 * 12, "two write responses");
+        // Over the rated thrust: exception 0x03, nothing applied, counted.
+        assert!(!run.on_command_bytes(&modbus_write(0, &[2001, 0, 0, 0, 0, 0, 2])));
+        assert_eq!(run.plant().command().thrust_n[0], 7000.0);
+        assert_eq!(run.modbus_counters().unwrap().illegal_value, 1);
+        replies.clear();
+        run.take_replies(&mut replies);
+        assert_eq!(&replies[7..], [0x90, 3]);
+    }
+
+    #[test]
+    fn the_modbus_watchdog_idles_the_jets_when_the_heartbeat_stops() {
+        let mut run = modbus_run(6.0);
+        run.next_fix().unwrap();
+        run.on_command_bytes(&modbus_write(0, &[900, 4500, 900, 4500, 900, 4500, 1]));
+        let mut tripped_at = None;
+        while run.next_fix().unwrap().is_some() {
+            if tripped_at.is_none() && run.modbus_counters().unwrap().watchdog_trips > 0 {
+                tripped_at = Some(run.time());
+            }
+        }
+        // 3 s by default, on plant time.
+        let t = tripped_at.expect("the watchdog fired");
+        assert!(t > 3.0 && t <= 3.25, "tripped at {t}");
+        let c = run.plant().command();
+        assert_eq!(c.thrust_n, [0.0; 3]);
+        assert!((c.azimuth_rad[0] - std::f64::consts::FRAC_PI_4).abs() < 1e-12, "held");
+        let s = run.modbus_server().unwrap();
+        assert_eq!(s.input(protocol::modbus::ir::WATCHDOG_TRIPS), 1);
+        // The feedback is the plant's: jet A's azimuth turned to the 45° demanded.
+        let a = f64::from(s.input(protocol::modbus::ir::azimuth(0))) / 100.0;
+        assert!((a - 45.0).abs() < 1.0, "{a}°");
+    }
 }
