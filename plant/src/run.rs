@@ -1008,7 +1008,10 @@ mod tests {
         assert!(t > 3.0 && t <= 3.25, "tripped at {t}");
         let c = run.plant().command();
         assert_eq!(c.thrust_n, [0.0; 3]);
-        assert!((c.azimuth_rad[0] - std::f64::consts::FRAC_PI_4).abs() < 1e-12, "held");
+        assert!(
+            (c.azimuth_rad[0] - std::f64::consts::FRAC_PI_4).abs() < 1e-12,
+            "held"
+        );
         let s = run.modbus_server().unwrap();
         assert_eq!(s.input(protocol::modbus::ir::WATCHDOG_TRIPS), 1);
         // The feedback is the plant's: jet A's azimuth turned to the 45° demanded.

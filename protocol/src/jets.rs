@@ -74,6 +74,9 @@ mod tests {
             assert_eq!(f.to_string(), f.name());
         }
         let e = "trc".parse::<JetsFormat>().unwrap_err();
-        assert_eq!(e, "unknown jets format \"trc\": frame or adam4024 or modbus");
+        assert_eq!(
+            e,
+            "unknown jets format \"trc\": frame or adam4024 or modbus"
+        );
     }
 }

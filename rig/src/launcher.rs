@@ -586,7 +586,10 @@ pub fn plan(
     if jets_pty {
         control.push("--jets-pty".into());
     } else if modbus_tcp {
-        control.extend(args([&"--jets", &format!("tcp://127.0.0.1:{}", p.commands)]));
+        control.extend(args([
+            &"--jets",
+            &format!("tcp://127.0.0.1:{}", p.commands),
+        ]));
     } else {
         control.extend(args([&"--jets", &sender(p.commands, p.controller_out)]));
     }

@@ -37,7 +37,10 @@ fn assert_keeps_station_through_modbus(v: &serde_json::Value) {
     // A write and a feedback read a fix; the last fix's may be in flight at the end.
     let acked = c["jets_acknowledged"].as_u64().unwrap();
     assert!(acked + 2 >= 2 * fixes && acked <= 2 * fixes, "{c}");
-    assert!(c["jets_feedback_reads"].as_u64().unwrap() + 1 >= fixes, "{c}");
+    assert!(
+        c["jets_feedback_reads"].as_u64().unwrap() + 1 >= fixes,
+        "{c}"
+    );
 }
 
 #[test]
@@ -77,12 +80,22 @@ impl Drop for Child {
 /// `mbpoll` against loopback `port`, unit 1, once; its stdout and whether it succeeded.
 fn mbpoll(port: u16, args: &[&str]) -> (String, bool) {
     let out = Command::new("mbpoll")
-        .args(["-m", "tcp", "-p", &port.to_string(), "-a", "1", "-1", "-o", "2"])
+        .args([
+            "-m",
+            "tcp",
+            "-p",
+            &port.to_string(),
+            "-a",
+            "1",
+            "-1",
+            "-o",
+            "2",
+        ])
         .args(args)
         .output()
         .expect("running mbpoll");
-    let text = String::from_utf8_lossy(&out.stdout).into_owned()
-        + &String::from_utf8_lossy(&out.stderr);
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
     (text, out.status.success())
 }
 
@@ -130,7 +143,10 @@ fn mbpoll_reads_and_writes_a_running_plants_registers_by_the_documented_map() {
     );
     let start = Instant::now();
     while !ready.exists() {
-        assert!(start.elapsed() < Duration::from_secs(20), "the plant never got ready");
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the plant never got ready"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     // The watchdog to 60 s (holding register 7, reference 8), then the demands and the
@@ -138,7 +154,20 @@ fn mbpoll_reads_and_writes_a_running_plants_registers_by_the_documented_map() {
     assert!(mbpoll(port, &["-t", "4", "-r", "8", "127.0.0.1", "600"]).1);
     let (out, ok) = mbpoll(
         port,
-        &["-t", "4", "-r", "1", "127.0.0.1", "500", "9000", "0", "0", "0", "0", "1"],
+        &[
+            "-t",
+            "4",
+            "-r",
+            "1",
+            "127.0.0.1",
+            "500",
+            "9000",
+            "0",
+            "0",
+            "0",
+            "0",
+            "1",
+        ],
     );
     assert!(ok, "{out}");
     let (out, ok) = mbpoll(port, &["-t", "4", "-r", "1", "-c", "8", "127.0.0.1"]);
@@ -176,12 +205,9 @@ fn mbpoll_reads_and_writes_a_running_plants_registers_by_the_documented_map() {
     assert_eq!(values(&out), [(2, 9000)], "nothing written: {out}");
     // The plant's summary counts them.
     let mut plant = plant;
-    let out = std::mem::replace(
-        &mut plant.0,
-        Command::new("true").spawn().unwrap(),
-    )
-    .wait_with_output()
-    .unwrap();
+    let out = std::mem::replace(&mut plant.0, Command::new("true").spawn().unwrap())
+        .wait_with_output()
+        .unwrap();
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let m = &v["modbus"];
     assert_eq!(m["illegal_value"], 1, "{m}");

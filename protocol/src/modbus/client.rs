@@ -231,15 +231,20 @@ impl ModbusClient {
 
     /// Responses from the line at `now_s` (an RTU line's next request, if any, goes to `out`);
     /// returns the requests refused, each with the exception, for the log.
-    pub fn on_bytes(&mut self, bytes: &[u8], now_s: f64, out: &mut Vec<u8>) -> Vec<(String, String)> {
+    pub fn on_bytes(
+        &mut self,
+        bytes: &[u8],
+        now_s: f64,
+        out: &mut Vec<u8>,
+    ) -> Vec<(String, String)> {
         self.counters.bytes_read += bytes.len() as u64;
         self.expire(now_s, out);
         let mut adus = Vec::new();
         let before = self.framer.counters();
         self.framer.push(bytes, now_s, |a| adus.push(a));
         let after = self.framer.counters();
-        self.counters.unexpected += (after.bad_headers - before.bad_headers)
-            + (after.bad_crc - before.bad_crc);
+        self.counters.unexpected +=
+            (after.bad_headers - before.bad_headers) + (after.bad_crc - before.bad_crc);
         let mut refused = Vec::new();
         for adu in adus {
             self.on_adu(adu, now_s, &mut refused);
@@ -271,7 +276,10 @@ impl ModbusClient {
                 self.answered(now_s);
                 refused.push((describe(&w.request), exception.to_string()));
             }
-            Some(Response::Registers { function: f, values }) if f == function => {
+            Some(Response::Registers {
+                function: f,
+                values,
+            }) if f == function => {
                 self.waiting.remove(i);
                 self.counters.acknowledged += 1;
                 self.answered(now_s);
@@ -280,7 +288,9 @@ impl ModbusClient {
                     let v = |a: u16| f64::from(values[usize::from(a)]);
                     self.feedback = Some(Feedback {
                         shaft_rpm: std::array::from_fn(|j| v(ir::shaft_speed(j))),
-                        azimuth_rad: std::array::from_fn(|j| (v(ir::azimuth(j)) / 100.0).to_radians()),
+                        azimuth_rad: std::array::from_fn(|j| {
+                            (v(ir::azimuth(j)) / 100.0).to_radians()
+                        }),
                         thrust_n: std::array::from_fn(|j| v(ir::thrust(j)) * 10.0),
                         status: values[usize::from(ir::STATUS)],
                         at_s: now_s,

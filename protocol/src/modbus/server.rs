@@ -208,7 +208,12 @@ impl ModbusServer {
 
     /// RTU: ends a frame that the line's silence ends by `now_s` (the shell's timer calls it at
     /// [`Self::silence_due_s`]).
-    pub fn poll(&mut self, now_s: f64, replies: &mut Vec<u8>, mut on_event: impl FnMut(ServerEvent)) {
+    pub fn poll(
+        &mut self,
+        now_s: f64,
+        replies: &mut Vec<u8>,
+        mut on_event: impl FnMut(ServerEvent),
+    ) {
         let mut adus = Vec::new();
         for i in 0..self.framers.len() {
             if let Framer::Rtu(f) = &mut self.framers[i].1 {

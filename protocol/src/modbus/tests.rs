@@ -143,10 +143,7 @@ fn requests_beyond_the_specs_quantities_are_exception_3_and_unknown_functions_1(
         Request::decode(&[0x05, 0, 1, 0xFF, 0]),
         Err((0x05, Exception::IllegalFunction))
     );
-    assert_eq!(
-        Request::decode(&[]),
-        Err((0, Exception::IllegalFunction))
-    );
+    assert_eq!(Request::decode(&[]), Err((0, Exception::IllegalFunction)));
     // The encoder never writes more than the spec allows.
     let mut p = vec![];
     Request::WriteMultiple {
@@ -173,21 +170,33 @@ fn ask(s: &mut ModbusServer, pdu: &[u8], now: f64) -> Vec<u8> {
 fn the_server_answers_by_the_map() {
     let mut s = server(Framing::Tcp);
     // Demands and heartbeat in one write: 12 kN at 90°, 0.5 kN at 359.99°, 20 kN at 0°.
-    let w = [0x10, 0, 0, 0, 7, 14, 0x04, 0xB0, 0x23, 0x28, 0, 50, 0x8C, 0x9F, 0x07, 0xD0, 0, 0, 0, 1];
+    let w = [
+        0x10, 0, 0, 0, 7, 14, 0x04, 0xB0, 0x23, 0x28, 0, 50, 0x8C, 0x9F, 0x07, 0xD0, 0, 0, 0, 1,
+    ];
     assert_eq!(ask(&mut s, &w, 0.0), [0x10, 0, 0, 0, 7]);
     let (t, a) = s.demands();
     assert_eq!(t, [12_000.0, 500.0, 20_000.0]);
     assert!((a[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
-    assert!((a[1] - (-0.01f64).to_radians()).abs() < 1e-12, "359.99° is −0.01°");
+    assert!(
+        (a[1] - (-0.01f64).to_radians()).abs() < 1e-12,
+        "359.99° is −0.01°"
+    );
     assert_eq!(a[2], 0.0);
     assert_eq!(
         ask(&mut s, &[0x03, 0, 6, 0, 2], 0.0),
         [0x03, 4, 0, 1, 0, 30],
         "heartbeat 1, watchdog 3.0 s"
     );
-    s.set_feedback([1500.4, 0.0, 99.6], [-std::f64::consts::FRAC_PI_2, 0.0, 0.0], [11_996.0, -5.0, 0.0]);
+    s.set_feedback(
+        [1500.4, 0.0, 99.6],
+        [-std::f64::consts::FRAC_PI_2, 0.0, 0.0],
+        [11_996.0, -5.0, 0.0],
+    );
     let r = ask(&mut s, &[0x04, 0, 0, 0, 13], 0.0);
-    let v: Vec<u16> = r[2..].chunks(2).map(|c| u16::from_be_bytes([c[0], c[1]])).collect();
+    let v: Vec<u16> = r[2..]
+        .chunks(2)
+        .map(|c| u16::from_be_bytes([c[0], c[1]]))
+        .collect();
     assert_eq!(v[..9], [1500, 27_000, 1200, 0, 0, 0, 100, 0, 0]);
     assert_eq!(v[9], map::STATUS_COMMANDED);
     assert_eq!(v[12], 2000, "rated 20 kN");
@@ -195,15 +204,30 @@ fn the_server_answers_by_the_map() {
     assert_eq!(ask(&mut s, &[0x03, 0, 7, 0, 2], 0.0), [0x83, 2]);
     assert_eq!(ask(&mut s, &[0x04, 0, 13, 0, 1], 0.0), [0x84, 2]);
     assert_eq!(ask(&mut s, &[0x06, 0, 20, 0, 1], 0.0), [0x86, 2]);
-    assert_eq!(ask(&mut s, &[0x06, 0, 1, 0x8C, 0xA0], 0.0), [0x86, 3], "36000");
-    assert_eq!(ask(&mut s, &[0x06, 0, 0, 0x07, 0xD1], 0.0), [0x86, 3], "2001: over rated");
-    assert_eq!(ask(&mut s, &[0x06, 0, 7, 0, 0], 0.0), [0x86, 3], "watchdog off");
+    assert_eq!(
+        ask(&mut s, &[0x06, 0, 1, 0x8C, 0xA0], 0.0),
+        [0x86, 3],
+        "36000"
+    );
+    assert_eq!(
+        ask(&mut s, &[0x06, 0, 0, 0x07, 0xD1], 0.0),
+        [0x86, 3],
+        "2001: over rated"
+    );
+    assert_eq!(
+        ask(&mut s, &[0x06, 0, 7, 0, 0], 0.0),
+        [0x86, 3],
+        "watchdog off"
+    );
     let half_bad = [0x10, 0, 0, 0, 2, 4, 0, 10, 0x8C, 0xA0];
     assert_eq!(ask(&mut s, &half_bad, 0.0), [0x90, 3]);
     assert_eq!(s.demands().0[0], 12_000.0, "all or nothing");
     assert_eq!(ask(&mut s, &[0x01, 0, 0, 0, 1], 0.0), [0x81, 1]);
     let c = s.counters;
-    assert_eq!((c.illegal_address, c.illegal_value, c.illegal_function), (3, 4, 1));
+    assert_eq!(
+        (c.illegal_address, c.illegal_value, c.illegal_function),
+        (3, 4, 1)
+    );
     assert_eq!(s.input(map::ir::REFUSED), 8);
     // Another unit's request is not answered; a broadcast write is applied, unanswered.
     let mut out = vec![];
@@ -249,11 +273,18 @@ fn client_and_server_agree_over_both_framings() {
         let mut events = vec![];
         s.set_feedback([1200.0; 3], [0.5; 3], [5_990.0; 3]);
         s.feed(0, &wire, 0.0, &mut replies, |e| events.push(e));
-        assert_eq!(events, [ServerEvent::Written { heartbeat: true }], "{framing:?}");
+        assert_eq!(
+            events,
+            [ServerEvent::Written { heartbeat: true }],
+            "{framing:?}"
+        );
         let (t, a) = s.demands();
         assert_eq!(t, [6_000.0, 0.0, 20_000.0]);
         for (got, want) in a.iter().zip([1.0f64, -1.0, 7.0 - std::f64::consts::TAU]) {
-            assert!((got - want).abs() <= 0.005f64.to_radians() + 1e-12, "{got} {want}");
+            assert!(
+                (got - want).abs() <= 0.005f64.to_radians() + 1e-12,
+                "{got} {want}"
+            );
         }
         let mut next = vec![];
         assert!(c.on_bytes(&replies, 0.001, &mut next).is_empty());
