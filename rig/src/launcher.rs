@@ -969,10 +969,14 @@ mod tests {
         c.jets_format = controller::config::JetsFormat::Modbus;
         let p = plan_of(&c, &options(Transport::Udp));
         let (plant, control) = (p.child(ChildKind::Plant), p.child(ChildKind::Controller));
-        let port = plant.arg("--commands").unwrap();
-        let port = port.strip_prefix("tcp-server://127.0.0.1:").unwrap();
+        let server = plant
+            .arg("--commands")
+            .unwrap()
+            .to_string_lossy()
+            .into_owned();
+        let port = server.strip_prefix("tcp-server://127.0.0.1:").unwrap();
         assert_eq!(
-            control.arg("--jets").unwrap(),
+            control.arg("--jets").unwrap().to_string_lossy(),
             format!("tcp://127.0.0.1:{port}")
         );
         assert_eq!(plant.arg("--commands-format").unwrap(), "modbus");

@@ -611,7 +611,7 @@ impl RtuFramer {
                 }
                 return;
             };
-            if n > MAX_RTU_ADU || n < 4 {
+            if !(4..=MAX_RTU_ADU).contains(&n) {
                 self.counters.dropped_bytes += 1;
                 self.buf.remove(0);
                 continue;
