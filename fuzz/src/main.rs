@@ -33,7 +33,7 @@ struct Cli {
     /// Seconds per target.
     #[arg(long, default_value_t = 5.0)]
     seconds: f64,
-    /// Only these targets (default: all): nmea, frame, gpsd, replay, controller, recording,
+    /// Only these targets (default: all): nmea, frame, modbus, gpsd, replay, controller, recording,
     /// scenario, config.
     #[arg(long, value_delimiter = ',')]
     targets: Vec<String>,
@@ -47,9 +47,10 @@ struct Cli {
     json: bool,
 }
 
-const TARGETS: [&str; 8] = [
+const TARGETS: [&str; 9] = [
     "nmea",
     "frame",
+    "modbus",
     "gpsd",
     "replay",
     "controller",
@@ -138,6 +139,30 @@ fn frames() -> Vec<Vec<u8>> {
             .encode()
         })
         .collect()
+}
+
+/// Requests of every function the jets' server takes, and some it refuses, in both framings.
+fn modbus_adus() -> Vec<Vec<u8>> {
+    use protocol::modbus::{Framing, encode_adu};
+    let pdus: [&[u8]; 6] = [
+        &[0x03, 0, 0, 0, 8],
+        &[0x04, 0, 0, 0, 13],
+        &[0x06, 0, 6, 0, 1],
+        &[
+            0x10, 0, 0, 0, 7, 14, 1, 0xF4, 0x23, 0x28, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1,
+        ],
+        &[0x06, 0, 1, 0x8C, 0xA0],
+        &[0x2B, 0x0E, 1, 0],
+    ];
+    let mut v = Vec::new();
+    for framing in [Framing::Tcp, Framing::Rtu] {
+        for (i, pdu) in pdus.iter().enumerate() {
+            let mut adu = Vec::new();
+            encode_adu(framing, i as u16, 1, pdu, &mut adu);
+            v.push(adu);
+        }
+    }
+    v
 }
 
 fn files(dir: &Path, exts: &[&str], out: &mut Vec<Vec<u8>>) {
@@ -342,6 +367,42 @@ impl Campaign {
                         .expect("the default configuration");
                 }
             }
+            "modbus" => {
+                use protocol::modbus::{
+                    Framing, MAX_TCP_ADU, ModbusClient, ModbusConfig, ModbusServer,
+                };
+                for framing in [Framing::Tcp, Framing::Rtu] {
+                    let cfg = ModbusConfig {
+                        framing,
+                        ..Default::default()
+                    };
+                    let mut server = ModbusServer::new(&cfg, 20_000.0);
+                    let mut client = ModbusClient::new(&cfg);
+                    let (mut replies, mut out, mut t) = (Vec::new(), Vec::new(), 0.0);
+                    for p in pieces(rng, input) {
+                        t += rng.random_range(0.0..0.01);
+                        replies.clear();
+                        server.feed(rng.random_range(0..12), p, t, &mut replies, |_| {});
+                        server.poll(t + 0.01, &mut replies, |_| {});
+                        // A request is at least 8 bytes; what a piece completes is at most
+                        // its bytes and one ADU held before them, each answered once.
+                        check(
+                            replies.len() <= ((p.len() + MAX_TCP_ADU) / 8 + 1) * MAX_TCP_ADU,
+                            "the Modbus server's responses per input",
+                        );
+                        let (thrust, azimuth) = server.demands();
+                        check(
+                            thrust.iter().all(|x| (0.0..=20_000.0).contains(x))
+                                && azimuth.iter().all(|a| a.abs() <= std::f64::consts::PI),
+                            "the Modbus demands stay in the map's ranges",
+                        );
+                        out.clear();
+                        client.on_bytes(p, t, &mut out);
+                        client.on_bytes(&replies, t, &mut out);
+                        check(client.waiting() <= 40, "the Modbus client's queue");
+                    }
+                }
+            }
             "recording" => {
                 let _ = hil_bridge::recorded_noise::RecordedNoise::from_bytes(input, "fuzz");
             }
@@ -364,6 +425,7 @@ fn corpus_for(target: &str, fixtures: &Path) -> Vec<Vec<u8>> {
     let mut c = match target {
         "nmea" | "replay" | "recording" => sentences(),
         "frame" => frames(),
+        "modbus" => modbus_adus(),
         "gpsd" => gpsd_reports(),
         "controller" => {
             let mut v = sentences();

@@ -185,7 +185,7 @@ impl ModbusServer {
                         .min_by(|&a, &b| self.framers[a].2.total_cmp(&self.framers[b].2))
                         .unwrap_or(0);
                     let (_, f, _) = self.framers.swap_remove(oldest);
-                    self.fold_framer_counters(&f, None);
+                    self.drop_framer(&f);
                     self.counters.peers_evicted += 1;
                 }
                 let f = Framer::new(self.cfg.framing, RtuReads::Requests, &self.cfg);
@@ -247,8 +247,8 @@ impl ModbusServer {
         self.counters.dropped_bytes += after.dropped_bytes - before.dropped_bytes;
     }
 
-    fn fold_framer_counters(&mut self, f: &Framer, _: Option<()>) {
-        // A forgotten client's unfinished ADU is dropped with it.
+    /// A forgotten client's unfinished ADU is dropped with it.
+    fn drop_framer(&mut self, f: &Framer) {
         let held = match f {
             Framer::Tcp(t) => t.buffered(),
             Framer::Rtu(r) => r.buffered(),
