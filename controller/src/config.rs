@@ -349,8 +349,9 @@ pub struct ControllerConfig {
     /// frame then carries an HMAC-SHA-256 tag (frame version 2) and the plant or jet controller
     /// applies nothing it cannot verify. Without it, frames are version 1 (CRC only).
     pub auth_key_file: Option<std::path::PathBuf>,
-    /// `frame` (the default), `adam4024` (`[adam4024]` says which channel carries what) or
-    /// `trc` (IEC 61162-1 TRC demands, TRD read back; `[trc]` numbers the thrusters).
+    /// `frame` (the default), `adam4024` (`[adam4024]` says which channel carries what),
+    /// `trc` (IEC 61162-1 TRC demands, TRD read back; `[trc]` numbers the thrusters) or
+    /// `modbus` (`[modbus]`: the jets' Modbus server).
     pub jets_format: JetsFormat,
     /// A jet lost (`[failed_jet]`); none by default.
     pub failed_jet: Option<FailedJet>,
@@ -360,6 +361,9 @@ pub struct ControllerConfig {
     pub adam4024: protocol::adam4024::Adam4024Config,
     /// The thruster numbers, talker and watchdog of a TRC/TRD line, with `jets_format = "trc"`.
     pub trc: protocol::trc::TrcConfig,
+    /// The jets' Modbus server (unit id, watchdog, reply timeout), with `jets_format =
+    /// "modbus"`.
+    pub modbus: protocol::modbus::ModbusConfig,
     /// The site's origin (latitude, longitude, height): the local frame {I} fixes are taken to.
     pub site: Site,
     /// The station to keep, η_d in {I}: its heading as a compass gives it (`heading_deg`), or
@@ -401,6 +405,7 @@ impl Default for ControllerConfig {
             allocation: AllocationKind::Pinv,
             adam4024: Default::default(),
             trc: Default::default(),
+            modbus: Default::default(),
             site: Site::default(),
             target: Target::default(),
             antenna: LeverArm::default(),
@@ -499,38 +504,40 @@ impl ControllerConfig {
                 site.lat_deg, site.lon_deg, site.height_m, site.geoid_separation_m
             )));
         }
-        if self.jets_format == JetsFormat::Adam4024 {
-            if self.auth_key_file.is_some() {
-                return Err(ConfigError::Invalid(
-                    protocol::adam4024::NO_ROOM_FOR_A_MAC.into(),
-                ));
-            }
-            self.adam4024
-                .validate()
-                .map_err(|e| ConfigError::Invalid(e.to_string()))?;
-            // The modules' watchdog is for a dead controller; a live one without fixes goes
-            // safe after fix_timeout_s and keeps writing idle every 0.1 s tick.
-            if self.adam4024.watchdog_s <= self.fix_timeout_s + 0.1 {
-                return Err(ConfigError::Invalid(format!(
-                    "[adam4024] watchdog_s {} must exceed fix_timeout_s + the 0.1 s tick ({} s): the modules would idle the jets before the controller's own safe state",
-                    self.adam4024.watchdog_s,
-                    self.fix_timeout_s + 0.1
-                )));
-            }
+        // A jets format without room for a MAC, its table's own checks, and its far end's
+        // watchdog: that is for a dead controller, so it must outlast a live one without fixes
+        // (safe after fix_timeout_s, writing idle every 0.1 s tick).
+        let far_end: Option<(&str, Result<(), String>, f64, &str)> = match self.jets_format {
+            JetsFormat::Frame => None,
+            JetsFormat::Adam4024 => Some((
+                "adam4024",
+                self.adam4024.validate().map_err(|e| e.to_string()),
+                self.adam4024.watchdog_s,
+                "the modules",
+            )),
+            JetsFormat::Trc => Some((
+                "trc",
+                self.trc.validate().map_err(|e| e.to_string()),
+                self.trc.watchdog_s,
+                "the drives",
+            )),
+            JetsFormat::Modbus => Some((
+                "modbus",
+                self.modbus.validate().map_err(|e| e.to_string()),
+                self.modbus.watchdog_s,
+                "the server",
+            )),
+        };
+        if self.auth_key_file.is_some()
+            && let Some(why) = self.jets_format.refuses_a_key()
+        {
+            return Err(ConfigError::Invalid(why.into()));
         }
-        if self.jets_format == JetsFormat::Trc {
-            if self.auth_key_file.is_some() {
-                return Err(ConfigError::Invalid(
-                    protocol::trc::NO_ROOM_FOR_A_MAC.into(),
-                ));
-            }
-            self.trc
-                .validate()
-                .map_err(|e| ConfigError::Invalid(e.to_string()))?;
-            if self.trc.watchdog_s <= self.fix_timeout_s + 0.1 {
+        if let Some((table, valid, watchdog_s, who)) = far_end {
+            valid.map_err(ConfigError::Invalid)?;
+            if watchdog_s <= self.fix_timeout_s + 0.1 {
                 return Err(ConfigError::Invalid(format!(
-                    "[trc] watchdog_s {} must exceed fix_timeout_s + the 0.1 s tick ({} s): the drives would idle the jets before the controller's own safe state",
-                    self.trc.watchdog_s,
+                    "[{table}] watchdog_s {watchdog_s} must exceed fix_timeout_s + the 0.1 s tick ({} s): {who} would idle the jets before the controller's own safe state",
                     self.fix_timeout_s + 0.1
                 )));
             }

@@ -1,7 +1,7 @@
 //! What goes on the jets line for each command: the rig's postcard frame, the ADAM-4024
-//! modules' channel writes with the host's reply bookkeeping, or three TRC thruster demands
-//! with the drives' TRD responses read back ([`crate::trc_line`]); one [`JetsLine`] variant
-//! per format.
+//! modules' channel writes with the host's reply bookkeeping, three TRC thruster demands with
+//! the drives' TRD responses read back ([`crate::trc_line`]), or a Modbus write of the demands
+//! and the heartbeat with the client's; one [`JetsLine`] variant per format.
 //!
 //! A format to come (an NMEA TRC thruster-control sentence, Modbus registers) is one more
 //! [`JetsLine`] variant here, its arm in each `match` below, and its case in [`JetsWriter::new`]:
@@ -11,6 +11,7 @@ use platform::Geometry;
 use protocol::JetCommandFrame;
 use protocol::adam4024::{Adam4024Host, JetSignals};
 use protocol::frame::FrameKey;
+use protocol::modbus::ModbusClient;
 
 use crate::config::{ControllerConfig, JetsFormat};
 use crate::control_loop::Counters;
@@ -34,6 +35,12 @@ pub enum JetsLine {
     },
     /// IEC 61162-1 TRC demands, one per jet per command, and the drives' TRD read back.
     Trc(Box<TrcLine>),
+    /// A Modbus server (a PLC or drive, or the plant): one write-multiple of the demands and
+    /// the heartbeat a command, then a read of the feedback.
+    Modbus {
+        /// The client: the requests in flight and how they were answered.
+        client: Box<ModbusClient>,
+    },
 }
 
 /// Turns each jet command into the bytes of the configured format, kept until taken.
@@ -50,6 +57,9 @@ impl JetsWriter {
         let line = match cfg.jets_format {
             JetsFormat::Frame => JetsLine::Frame { key: None },
             JetsFormat::Trc => JetsLine::Trc(Box::new(TrcLine::new(&cfg.trc, &cfg.jets))),
+            JetsFormat::Modbus => JetsLine::Modbus {
+                client: Box::new(ModbusClient::new(&cfg.modbus)),
+            },
             JetsFormat::Adam4024 => {
                 // Out from the point the cylinders are seen 120° apart from: three equal pushes
                 // whose directions sum to zero and whose lines meet there, so three idle jets
@@ -109,6 +119,10 @@ impl JetsWriter {
                 line.write(&frame.thrust_n, &frame.azimuth_rad, &mut self.out);
                 self.sync_counters(counters);
             }
+            JetsLine::Modbus { client } => {
+                client.write_demands(frame.thrust_n, frame.azimuth_rad, now_s, &mut self.out);
+                self.sync_counters(counters);
+            }
         }
     }
 
@@ -123,14 +137,19 @@ impl JetsWriter {
                 line.on_bytes(bytes, now_s);
                 Vec::new()
             }
+            // An RTU line's next request goes out as the last is answered.
+            JetsLine::Modbus { client } => client.on_bytes(bytes, now_s, &mut self.out),
         }
     }
 
     /// Counts the commands left unanswered past their reply timeout at `now_s`.
     pub fn expire(&mut self, now_s: f64, counters: &mut Counters) {
-        if let JetsLine::Adam4024 { host, .. } = &mut self.line
-            && host.expire(now_s) > 0
-        {
+        let expired = match &mut self.line {
+            JetsLine::Frame { .. } | JetsLine::Trc(_) => 0,
+            JetsLine::Adam4024 { host, .. } => host.expire(now_s),
+            JetsLine::Modbus { client } => client.expire(now_s, &mut self.out),
+        };
+        if expired > 0 {
             self.sync_counters(counters);
         }
     }
@@ -141,6 +160,7 @@ impl JetsWriter {
         match &self.line {
             JetsLine::Frame { .. } | JetsLine::Trc(_) => None,
             JetsLine::Adam4024 { host, .. } => host.unanswered_for_s(now_s),
+            JetsLine::Modbus { client } => client.unanswered_for_s(now_s),
         }
     }
 
@@ -149,12 +169,16 @@ impl JetsWriter {
         match &self.line {
             JetsLine::Frame { .. } | JetsLine::Trc(_) => 0,
             JetsLine::Adam4024 { host, .. } => host.unanswered_in_a_row(),
+            JetsLine::Modbus { client } => client.unanswered_in_a_row(),
         }
     }
 
     /// Whether the line answers (its replies are to be read and fed to [`Self::on_replies`]).
     pub fn answers(&self) -> bool {
-        matches!(self.line, JetsLine::Adam4024 { .. } | JetsLine::Trc(_))
+        matches!(
+            self.line,
+            JetsLine::Adam4024 { .. } | JetsLine::Trc(_) | JetsLine::Modbus { .. }
+        )
     }
 
     /// The bytes written and not yet taken, without taking them.
@@ -196,6 +220,23 @@ impl JetsWriter {
                     "{} command(s) to the jets' modules unanswered within {} s (a wrong checksum, a dead module or a cut line)",
                     c.timeouts,
                     host.config().reply_timeout_s
+                );
+            }
+        }
+        if let JetsLine::Modbus { client } = &self.line {
+            let c = client.counters;
+            let timed_out = c.timeouts > counters.jets_timeouts;
+            counters.jets_commands = c.requests;
+            counters.jets_acknowledged = c.acknowledged;
+            counters.jets_refused = c.refused;
+            counters.jets_timeouts = c.timeouts;
+            counters.jets_unexpected_replies = c.unexpected;
+            counters.jets_feedback_reads = c.feedback_reads;
+            if timed_out && c.timeouts.is_power_of_two() {
+                tracing::warn!(
+                    "{} Modbus request(s) to the jets unanswered within {} s (a dead server, a cut line, a wrong unit id or baud)",
+                    c.timeouts,
+                    client.config().reply_timeout_s
                 );
             }
         }

@@ -17,6 +17,7 @@ use crate::trc_intake::{TrcCounters, TrcIntake};
 use crate::truth::TruthRecorder;
 use protocol::adam4024::{Adam4024Bus, BusCounters, BusEvent, ChannelRef};
 use protocol::jets::JetsFormat;
+use protocol::modbus::{ModbusServer, ServerCounters, ServerEvent};
 
 /// Counts per bin of [`TimingHistograms::BIN_MS`] from 0, the last bin holding everything
 /// beyond.
@@ -114,6 +115,9 @@ pub struct Summary {
     /// With `--commands-format trc`: what the thruster drives counted.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trc: Option<TrcCounters>,
+    /// With `--commands-format modbus`: what the jets' Modbus server counted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modbus: Option<ServerCounters>,
     /// The first write to the plant's logs (the truth CSV, its MCAP part) that failed, a full
     /// disk say: that log stops there, the run goes on, and the program exits non-zero after
     /// its summary.
@@ -192,6 +196,25 @@ impl Summary {
             ),
             None => String::new(),
         };
+        let modbus = match &self.modbus {
+            Some(c) => format!(
+                "\nModbus server: {} requests, {} writes ({} with the heartbeat), {} reads, {} exceptions (function {}, address {}, value {}), {} not answered (other unit {}, bad CRC {}, bad MBAP header {}), {} watchdog trips",
+                c.requests,
+                c.writes,
+                c.heartbeats,
+                c.reads,
+                c.illegal_function + c.illegal_address + c.illegal_value,
+                c.illegal_function,
+                c.illegal_address,
+                c.illegal_value,
+                c.other_unit + c.bad_crc + c.bad_headers,
+                c.other_unit,
+                c.bad_crc,
+                c.bad_headers,
+                c.watchdog_trips
+            ),
+            None => String::new(),
+        };
         let stopped = if self.interrupted {
             ", INTERRUPTED before the scenario's end"
         } else if self.failed.is_some() {
@@ -213,7 +236,7 @@ impl Summary {
             "{} ({}), seed {}{stopped}\n\
              {:.1} s simulated in {:.2} s{speed}; {} fixes, {} commands applied, {} rejected, {} clamped{jitter}{latency}\n\
              Ē {} kJ, ē {:.2} m, PI {:.3}; jets' thrust σ {} N in the second half; azimuths {}°/h, {} reversals/h\n\
-             {settled}; second half within {:.2} m and {:.1}°{adam}{trc}\n\
+             {settled}; second half within {:.2} m and {:.1}°{adam}{trc}{modbus}\n\
              trajectory sha256 {}{trouble}",
             self.scenario,
             self.clock,
@@ -264,6 +287,12 @@ struct AdamIntake {
     last_channel: ChannelRef,
 }
 
+/// The jets' Modbus server and its responses not yet sent.
+struct ModbusIntake {
+    server: ModbusServer,
+    replies: Vec<u8>,
+}
+
 /// A whole plant run, sans-IO: the [`Plant`], the emulated receivers, the command intake
 /// (frames or the ADAM-4024 modules), the truth record and the metrics, and the lockstep
 /// schedule of [`Next`]. Driven by the plant process's shell, `hil sim`, the sweep and the
@@ -277,6 +306,8 @@ pub struct PlantRun {
     adam: Option<AdamIntake>,
     /// The TRC/TRD drives and their responses not yet sent.
     trc: Option<(TrcIntake, Vec<u8>)>,
+    /// The jets' Modbus server and its responses not yet sent.
+    modbus: Option<ModbusIntake>,
     recorder: TruthRecorder,
     metrics: Metrics,
     steps_per_fix: u64,
@@ -308,6 +339,7 @@ impl PlantRun {
             intake: CommandIntake::new(plant.model().jet.pump.max_thrust_n),
             adam: None,
             trc: None,
+            modbus: None,
             metrics: Metrics::new(
                 scenario.target.x_m,
                 scenario.target.y_m,
@@ -413,7 +445,7 @@ impl PlantRun {
                     let epoch = self.publish();
                     bytes.clear();
                     at_fix(t, &epoch, &mut bytes);
-                    if self.adam.is_some() {
+                    if self.adam.is_some() || self.modbus.is_some() {
                         self.on_command_bytes(&bytes);
                         self.take_replies(&mut replies);
                         if !replies.is_empty() {
@@ -499,6 +531,12 @@ impl PlantRun {
     /// a write is for. With `trc` the scenario's `[trc]` thruster drives read TRC demands (see
     /// [`crate::trc_intake`]: **in lockstep the first complete set of demands after a fix,
     /// every jet's at least once, answers it**) and answer each set with TRD.
+    ///
+    /// With `modbus` the plant is the jets' Modbus server of the scenario's `[modbus]` (its
+    /// `framing` set by the shell from the link): the demands apply as they are written, and
+    /// **in lockstep a write that includes the heartbeat register answers the fix published
+    /// last** (the controller writes the demands and the heartbeat in one write-multiple a
+    /// command).
     pub fn set_commands_format(&mut self, format: JetsFormat) -> Result<(), PlantError> {
         self.trc = None;
         if format == JetsFormat::Trc {
@@ -516,8 +554,17 @@ impl PlantRun {
                 Vec::new(),
             ));
         }
+        self.modbus = None;
+        if format == JetsFormat::Modbus {
+            let cfg = &self.scenario.modbus;
+            cfg.validate()?;
+            self.modbus = Some(ModbusIntake {
+                server: ModbusServer::new(cfg, self.plant.model().jet.pump.max_thrust_n),
+                replies: Vec::new(),
+            });
+        }
         self.adam = match format {
-            JetsFormat::Frame | JetsFormat::Trc => None,
+            JetsFormat::Frame | JetsFormat::Trc | JetsFormat::Modbus => None,
             JetsFormat::Adam4024 => {
                 let cfg = &self.scenario.adam4024;
                 cfg.validate()?;
@@ -538,6 +585,9 @@ impl PlantRun {
         }
         if let Some((_, r)) = self.trc.as_mut() {
             out.append(r);
+        }
+        if let Some(m) = self.modbus.as_mut() {
+            out.append(&mut m.replies);
         }
     }
 
@@ -577,6 +627,71 @@ impl PlantRun {
             }
             None => false,
         }
+    }
+
+    /// The jets' Modbus server's counters (Modbus only).
+    pub fn modbus_counters(&self) -> Option<ServerCounters> {
+        self.modbus.as_ref().map(|m| m.server.counters)
+    }
+
+    /// The jets' Modbus server (Modbus only): its registers as a client would read them.
+    pub fn modbus_server(&self) -> Option<&ModbusServer> {
+        self.modbus.as_ref().map(|m| &m.server)
+    }
+
+    /// As [`PlantRun::on_command_bytes`], for a link with several clients (a Modbus TCP
+    /// server's connections): `peer` tells apart their byte streams, so one client's partial
+    /// request is never joined to another's. Other formats ignore it.
+    pub fn on_commands_from(&mut self, bytes: &[u8], datagram: bool, peer: u64) -> bool {
+        if self.modbus.is_some() {
+            return self.on_modbus(bytes, peer);
+        }
+        self.on_commands(bytes, datagram)
+    }
+
+    fn on_modbus(&mut self, bytes: &[u8], peer: u64) -> bool {
+        let Some(m) = self.modbus.as_mut() else {
+            return false;
+        };
+        let now = self.plant.time();
+        let (mut changed, mut completed) = (false, false);
+        m.server.feed(peer, bytes, now, &mut m.replies, |e| {
+            if let ServerEvent::Written { heartbeat } = e {
+                changed = true;
+                completed |= heartbeat;
+            }
+        });
+        if changed {
+            self.apply_modbus_demands();
+        }
+        if !completed {
+            return false;
+        }
+        self.intake.counters.applied += 1;
+        match self.pending_fix_ms.take() {
+            Some(ms) => {
+                self.intake.note_applied(ms);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The Modbus demands onto the jets, or zero thrust on the held azimuths while the
+    /// server's watchdog has tripped.
+    fn apply_modbus_demands(&mut self) {
+        let Some(m) = self.modbus.as_ref() else {
+            return;
+        };
+        if m.server.tripped() {
+            self.idle_jets();
+            return;
+        }
+        let (thrust_n, azimuth_rad) = m.server.demands();
+        self.plant.set_command(JetCommand {
+            thrust_n,
+            azimuth_rad,
+        });
     }
 
     /// The emulated modules' counters (ADAM-4024 only).
@@ -628,6 +743,9 @@ impl PlantRun {
         if self.trc.is_some() {
             // So is the TRC line: sentences split across datagrams are joined.
             return self.on_trc(bytes);
+        }
+        if self.modbus.is_some() {
+            return self.on_modbus(bytes, 0);
         }
         let mut answered = false;
         let (plant, pending) = (&mut self.plant, &mut self.pending_fix_ms);
@@ -687,7 +805,32 @@ impl PlantRun {
                 azimuth_rad,
             });
         }
+        let now = self.plant.time();
+        if let Some(m) = self.modbus.as_mut() {
+            let mut tripped = false;
+            m.server.tick(now, |_| tripped = true);
+            let mut written = false;
+            m.server.poll(now, &mut m.replies, |e| {
+                written |= matches!(e, ServerEvent::Written { .. })
+            });
+            if tripped {
+                tracing::warn!(
+                    "t = {now:.1} s: the Modbus heartbeat has not changed for the watchdog's {} s: jets to zero thrust, azimuths held",
+                    f64::from(m.server.holding(protocol::modbus::hr::WATCHDOG)) / 10.0
+                );
+            }
+            if tripped || written {
+                self.apply_modbus_demands();
+            }
+        }
         let row = self.plant.step();
+        if let Some(m) = self.modbus.as_mut() {
+            m.server.set_feedback(
+                row.jets.map(|j| j.shaft_speed_rpm),
+                row.jets.map(|j| j.azimuth_rad),
+                row.jets.map(|j| j.thrust_n),
+            );
+        }
         self.metrics.record(&row);
         self.recorder.record(&row)?;
         self.steps += 1;
@@ -738,6 +881,7 @@ impl PlantRun {
                 bits / f64::from(a.bus.config().baud) / self.plant.time().max(1e-9)
             }),
             trc: self.trc.as_ref().map(|t| t.0.counters),
+            modbus: self.modbus.as_ref().map(|m| m.server.counters),
             log_error: truth_error.map(|e| format!("the truth log: {e}: it stops there")),
             failed: None,
         })
@@ -903,6 +1047,85 @@ mod tests {
                 "{c:?}"
             );
         }
+    }
+
+    fn modbus_run(duration_s: f64) -> PlantRun {
+        let mut s = Scenario::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../fixtures/scenarios/calm-short.toml"
+        )))
+        .unwrap();
+        s.duration_s = duration_s;
+        let mut run = PlantRun::new(&s, None).unwrap();
+        run.set_commands_format(JetsFormat::Modbus).unwrap();
+        run
+    }
+
+    fn modbus_write(address: u16, values: &[u16]) -> Vec<u8> {
+        use protocol::modbus::{Framing, Request, encode_adu};
+        let mut pdu = vec![];
+        Request::WriteMultiple {
+            address,
+            values: values.to_vec(),
+        }
+        .encode_into(&mut pdu);
+        let mut out = vec![];
+        encode_adu(Framing::Tcp, 1, 1, &pdu, &mut out);
+        out
+    }
+
+    #[test]
+    fn over_modbus_the_write_with_the_heartbeat_answers_the_fix() {
+        let mut run = modbus_run(1.0);
+        let e = run.publish();
+        // Demands without the heartbeat apply, but do not answer the fix.
+        assert!(!run.on_command_bytes(&modbus_write(0, &[600, 9000])));
+        assert_eq!(run.plant().command().thrust_n[0], 6000.0);
+        assert!(matches!(run.next(), Next::AwaitCommand { .. }));
+        assert!(run.on_command_bytes(&modbus_write(0, &[700, 9000, 10, 0, 20, 18000, 1])));
+        assert_eq!(run.next(), Next::Step);
+        assert_eq!(run.last_applied_fix_ms(), Some(e.fix_time_ms));
+        let c = run.plant().command();
+        assert_eq!(c.thrust_n, [7000.0, 100.0, 200.0]);
+        assert!((c.azimuth_rad[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!((c.azimuth_rad[2] - std::f64::consts::PI).abs() < 1e-12);
+        let mut replies = vec![];
+        run.take_replies(&mut replies);
+        assert_eq!(replies.len(), 2 * 12, "two write responses");
+        // Over the rated thrust: exception 0x03, nothing applied, counted.
+        assert!(!run.on_command_bytes(&modbus_write(0, &[2001, 0, 0, 0, 0, 0, 2])));
+        assert_eq!(run.plant().command().thrust_n[0], 7000.0);
+        assert_eq!(run.modbus_counters().unwrap().illegal_value, 1);
+        replies.clear();
+        run.take_replies(&mut replies);
+        assert_eq!(&replies[7..], [0x90, 3]);
+    }
+
+    #[test]
+    fn the_modbus_watchdog_idles_the_jets_when_the_heartbeat_stops() {
+        let mut run = modbus_run(6.0);
+        run.next_fix().unwrap();
+        run.on_command_bytes(&modbus_write(0, &[900, 4500, 900, 4500, 900, 4500, 1]));
+        let mut tripped_at = None;
+        while run.next_fix().unwrap().is_some() {
+            if tripped_at.is_none() && run.modbus_counters().unwrap().watchdog_trips > 0 {
+                tripped_at = Some(run.time());
+            }
+        }
+        // 3 s by default, on plant time.
+        let t = tripped_at.expect("the watchdog fired");
+        assert!(t > 3.0 && t <= 3.25, "tripped at {t}");
+        let c = run.plant().command();
+        assert_eq!(c.thrust_n, [0.0; 3]);
+        assert!(
+            (c.azimuth_rad[0] - std::f64::consts::FRAC_PI_4).abs() < 1e-12,
+            "held"
+        );
+        let s = run.modbus_server().unwrap();
+        assert_eq!(s.input(protocol::modbus::ir::WATCHDOG_TRIPS), 1);
+        // The feedback is the plant's: jet A's azimuth turned to the 45° demanded.
+        let a = f64::from(s.input(protocol::modbus::ir::azimuth(0))) / 100.0;
+        assert!((a - 45.0).abs() < 1.0, "{a}°");
     }
 
     #[test]

@@ -170,6 +170,10 @@ pub struct Scenario {
     /// table as the controller's `[trc]`.
     #[serde(default)]
     pub trc: protocol::trc::TrcConfig,
+    /// The jets' Modbus server as the plant runs it (with `--commands-format modbus`): the
+    /// same table as the controller's `[modbus]`.
+    #[serde(default)]
+    pub modbus: protocol::modbus::ModbusConfig,
 }
 
 /// `[failure]`: jet `jet` stops producing thrust at `at_s` (its azimuth and shaft freeze),

@@ -35,6 +35,9 @@ pub enum PlantError {
     /// The scenario's `[trc]` table cannot be a line's.
     #[error("scenario: {0}")]
     Trc(#[from] protocol::trc::TrcConfigError),
+    /// The scenario's `[modbus]` table cannot be a server's.
+    #[error("scenario: {0}")]
+    Modbus(#[from] protocol::modbus::ModbusConfigError),
 }
 
 pub use record::seeds::{Stream, rng_for};

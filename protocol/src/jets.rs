@@ -19,11 +19,19 @@ pub enum JetsFormat {
     /// one per jet per fix, answered by TRD responses on the same line (`[trc]` says which
     /// thruster number is which jet).
     Trc,
+    /// Modbus registers (`protocol::modbus`): one write of the demands and a heartbeat per
+    /// command, to a server on Modbus TCP or RTU (`[modbus]` says its unit id and watchdog).
+    Modbus,
 }
 
 impl JetsFormat {
     /// Every format, in the order `--help` lists them.
-    pub const ALL: [JetsFormat; 3] = [JetsFormat::Frame, JetsFormat::Adam4024, JetsFormat::Trc];
+    pub const ALL: [JetsFormat; 4] = [
+        JetsFormat::Frame,
+        JetsFormat::Adam4024,
+        JetsFormat::Trc,
+        JetsFormat::Modbus,
+    ];
 
     /// Its name in configurations and on command lines (`jets_format`, `--commands-format`).
     pub fn name(self) -> &'static str {
@@ -31,6 +39,7 @@ impl JetsFormat {
             Self::Frame => "frame",
             Self::Adam4024 => "adam4024",
             Self::Trc => "trc",
+            Self::Modbus => "modbus",
         }
     }
 
@@ -40,7 +49,19 @@ impl JetsFormat {
     pub fn answers(self) -> bool {
         match self {
             Self::Frame => false,
-            Self::Adam4024 | Self::Trc => true,
+            Self::Adam4024 | Self::Trc | Self::Modbus => true,
+        }
+    }
+}
+
+impl JetsFormat {
+    /// Why a frame key cannot be used with this format (it has no room for a MAC), if so.
+    pub fn refuses_a_key(self) -> Option<&'static str> {
+        match self {
+            Self::Frame => None,
+            Self::Adam4024 => Some(crate::adam4024::NO_ROOM_FOR_A_MAC),
+            Self::Trc => Some(crate::trc::NO_ROOM_FOR_A_MAC),
+            Self::Modbus => Some(crate::modbus::NO_AUTHENTICATION),
         }
     }
 }
@@ -75,6 +96,9 @@ mod tests {
             assert_eq!(f.to_string(), f.name());
         }
         let e = "pwm".parse::<JetsFormat>().unwrap_err();
-        assert_eq!(e, "unknown jets format \"pwm\": frame or adam4024 or trc");
+        assert_eq!(
+            e,
+            "unknown jets format \"pwm\": frame or adam4024 or trc or modbus"
+        );
     }
 }

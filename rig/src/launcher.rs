@@ -769,6 +769,15 @@ pub fn plan(
     let external = opts.external.as_ref();
     // A program of the user's is not asked to open a pty: its jets stay on loopback.
     let jets_pty = jets_format.answers() && serial && external.is_none();
+    // Modbus off the pty is Modbus TCP: the plant the server, the controller its client.
+    let modbus_tcp = jets_format == controller::config::JetsFormat::Modbus && !jets_pty;
+    // Where the controller's commands go, when not on the pty: the plant's Modbus TCP server,
+    // or its UDP port (sent from the port it takes commands from).
+    let jets_link: OsString = if modbus_tcp {
+        format!("tcp://127.0.0.1:{}", p.commands).into()
+    } else {
+        sender(p.commands, p.controller_out)
+    };
     let mcap_parts = opts
         .mcap
         .as_ref()
@@ -809,7 +818,7 @@ pub fn plan(
     if jets_pty {
         control.push("--jets-pty".into());
     } else {
-        control.extend(args([&"--jets", &sender(p.commands, p.controller_out)]));
+        control.extend(args([&"--jets", &jets_link]));
     }
     if let Some(l) = &opts.controller_log {
         control.extend(args([&"--log", l]));
@@ -835,7 +844,12 @@ pub fn plan(
         plant.extend(args([&"--auth-key-file", k]));
     }
     plant.extend(args([&"--gps", &sender(p.bridge_in, p.plant_out)]));
-    if !jets_pty {
+    if modbus_tcp {
+        plant.extend(args([
+            &"--commands",
+            &format!("tcp-server://127.0.0.1:{}", p.commands),
+        ]));
+    } else if !jets_pty {
         plant.extend(args([
             &"--commands",
             &receiver(p.commands, p.controller_out),
@@ -890,9 +904,7 @@ pub fn plan(
     });
     let mut control = child(ChildKind::Controller, control, controller_pty);
     if let Some(e) = external {
-        let jets = sender(p.commands, p.controller_out)
-            .to_string_lossy()
-            .into_owned();
+        let jets = jets_link.to_string_lossy().into_owned();
         let path = |f: &OsString| f.to_string_lossy().into_owned();
         let mut values = vec![
             ("{jets}", jets.clone()),
@@ -1327,6 +1339,31 @@ mod tests {
         );
         assert_eq!(plant.arg("--commands-format").unwrap(), "adam4024");
         assert!(!plant.has("--commands"));
+    }
+
+    #[test]
+    fn modbus_is_tcp_to_the_plants_server_or_rtu_on_the_jets_pty() {
+        let mut c = controller_config_for(&scenario());
+        c.jets_format = controller::config::JetsFormat::Modbus;
+        let p = plan_of(&c, &options(Transport::Udp));
+        let (plant, control) = (p.child(ChildKind::Plant), p.child(ChildKind::Controller));
+        let server = plant
+            .arg("--commands")
+            .unwrap()
+            .to_string_lossy()
+            .into_owned();
+        let port = server.strip_prefix("tcp-server://127.0.0.1:").unwrap();
+        assert_eq!(
+            control.arg("--jets").unwrap().to_string_lossy(),
+            format!("tcp://127.0.0.1:{port}")
+        );
+        assert_eq!(plant.arg("--commands-format").unwrap(), "modbus");
+        let p = plan_of(&c, &options(Transport::Serial));
+        assert!(p.child(ChildKind::Controller).has("--jets-pty"));
+        assert_eq!(
+            p.child(ChildKind::Plant).pty_input.as_ref().unwrap().key,
+            "jets_pty"
+        );
     }
 
     #[test]

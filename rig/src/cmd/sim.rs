@@ -92,9 +92,10 @@ pub struct ControllerArgs {
     pub allocation: Option<AllocationKind>,
     /// What the controller sends the jets: `frame` (the rig's jet-command frame, the default),
     /// `adam4024` (ASCII commands to the scenario's `[adam4024]` ADAM-4024 modules, which the
-    /// plant emulates) or `trc` (IEC 61162-1 TRC demands to the scenario's `[trc]` thruster
-    /// drives, which the plant emulates, TRD back); the last two over `--transport serial` on
-    /// a second pty pair.
+    /// plant emulates), `trc` (IEC 61162-1 TRC demands to the scenario's `[trc]` thruster
+    /// drives, which the plant emulates, TRD back) or `modbus` (the demands and a heartbeat in
+    /// Modbus registers of the plant's server: Modbus TCP); all three over `--transport serial`
+    /// on a second pty pair (Modbus there is RTU).
     #[arg(long)]
     pub jets_format: Option<JetsFormat>,
     /// The controller's configuration (TOML, as `controller --config`). The scenario's target,
@@ -125,6 +126,7 @@ impl ControllerArgs {
         // The plant emulates the scenario's modules: the controller writes to the same table.
         c.adam4024 = s.plant.adam4024.clone();
         c.trc = s.plant.trc.clone();
+        c.modbus = s.plant.modbus.clone();
         if let Some(p) = &self.auth_key_file {
             // Checked now, and absolute: the children run wherever hil does, but say it plainly.
             links::supervision::load_frame_key(p)?;
