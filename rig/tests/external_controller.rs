@@ -245,3 +245,31 @@ fn what_cannot_run_is_said_before_the_run() {
     let e = run("my-dp", &["--answer-timeout", "0"]);
     assert!(e.contains("--answer-timeout"), "{e}");
 }
+
+#[test]
+fn the_standard_jet_interfaces_reach_a_program_as_they_reach_hils_own() {
+    for format in ["trc", "modbus"] {
+        let own = hil(&[
+            "run",
+            "--json",
+            "--quiet",
+            "--duration",
+            "120",
+            "--jets-format",
+            format,
+        ]);
+        let through = hil(&[
+            "run",
+            "--json",
+            "--quiet",
+            "--duration",
+            "120",
+            "--jets-format",
+            format,
+            "--controller-cmd",
+            OWN,
+        ]);
+        assert_eq!(hash(&through), hash(&own), "{format}: {through}");
+        assert_eq!(through["fixes_unanswered"], 0, "{format}: {through}");
+    }
+}
