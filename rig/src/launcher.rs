@@ -1003,6 +1003,8 @@ fn station(
         ),
         ("DP_HIL_JET_MIN_RPM", jet.min_shaft_speed_rpm.to_string()),
         ("DP_HIL_JET_MAX_RPM", jet.max_shaft_speed_rpm.to_string()),
+        ("DP_HIL_ANTENNA_X_M", controller.antenna.x_m.to_string()),
+        ("DP_HIL_ANTENNA_Y_M", controller.antenna.y_m.to_string()),
     ]
 }
 

@@ -121,6 +121,10 @@ fn the_program_gets_its_links_and_the_station_in_its_environment() {
     assert_eq!(var("DP_HIL_JETS_FORMAT"), "frame");
     assert_eq!(var("DP_HIL_CLOCK"), "lockstep");
     assert_eq!(var("DP_HIL_FIX_RATE_HZ"), "5");
+    assert_eq!(
+        (var("DP_HIL_ANTENNA_X_M"), var("DP_HIL_ANTENNA_Y_M")),
+        ("0".into(), "0".into())
+    );
     // paper-fig16's station: the site itself, heading ψ 0 (east): 90° on a compass.
     assert_eq!(var("DP_HIL_TARGET_HEADING_DEG"), "90");
     let lat: f64 = var("DP_HIL_TARGET_LAT_DEG").parse().unwrap();
