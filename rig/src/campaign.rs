@@ -136,17 +136,24 @@ pub fn seeded(s: &Scenario, k: u64) -> Scenario {
     s
 }
 
-/// Runs `seeds` seeds of `scenario` for each (ω_n, estimator) of the grid (the scenario's
-/// ω_n and the controller's default estimator when a list is empty), with `noise` (its seed
-/// replaced by each run's).
-pub fn campaign(
+/// A campaign's runs, in the order one machine runs them: group g's seed k is run
+/// g · seeds + k (the shards of `--shard` are cut from this order).
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// Each group's (ω_n, estimator).
+    pub groups: Vec<(f64, EstimatorKind)>,
+    /// Runs per group.
+    pub seeds: u64,
+}
+
+/// The runs of `seeds` seeds of `scenario` for each (ω_n, estimator) of the grid (the
+/// scenario's ω_n and the controller's default estimator when a list is empty).
+pub fn plan(
     scenario: &Scenario,
     seeds: u64,
     omegas: &[f64],
     estimators: &[EstimatorKind],
-    noise: &NoiseOptions,
-    progress: impl Fn() + Sync,
-) -> Result<Vec<CampaignStats>> {
+) -> Result<Plan> {
     if seeds == 0 || seeds > MAX_SEEDS {
         bail!("--seeds must be 1 to {MAX_SEEDS}, got {seeds}");
     }
@@ -161,37 +168,67 @@ pub fn campaign(
     } else {
         estimators.to_vec()
     };
-    let groups: Vec<(f64, EstimatorKind)> = omegas
+    let groups = omegas
         .iter()
         .flat_map(|&w| estimators.iter().map(move |&e| (w, e)))
         .collect();
-    let jobs: Vec<(usize, u64)> = (0..groups.len())
-        .flat_map(|g| (0..seeds).map(move |k| (g, k)))
-        .collect();
-    let metrics = crate::parallel::map(
-        &jobs,
-        |&(g, k)| {
-            let (w, e) = groups[g];
-            let mut s = seeded(scenario, k);
-            s.omega_n = w;
-            let mut c = controller_config_for(&s);
-            c.estimator.kind = e;
-            let n = NoiseOptions {
-                seed: s.plant.seed,
-                ..noise.clone()
-            };
-            Ok(simulate(&s, c, &n, None, false)?.summary.metrics)
-        },
-        progress,
-    )?;
-    Ok(groups
-        .iter()
-        .enumerate()
-        .map(|(g, &(w, e))| {
-            let runs = metrics[g * seeds as usize..(g + 1) * seeds as usize].to_vec();
-            CampaignStats::of(w, e.name(), runs)
-        })
-        .collect())
+    Ok(Plan { groups, seeds })
+}
+
+impl Plan {
+    /// How many runs.
+    pub fn runs(&self) -> usize {
+        self.groups.len() * self.seeds as usize
+    }
+
+    /// Run `i` with `noise` (its seed replaced by the run's).
+    pub fn run(
+        &self,
+        scenario: &Scenario,
+        noise: &NoiseOptions,
+        i: usize,
+    ) -> Result<MetricSummary> {
+        let (g, k) = (i / self.seeds as usize, i as u64 % self.seeds);
+        let (w, e) = self.groups[g];
+        let mut s = seeded(scenario, k);
+        s.omega_n = w;
+        let mut c = controller_config_for(&s);
+        c.estimator.kind = e;
+        let n = NoiseOptions {
+            seed: s.plant.seed,
+            ..noise.clone()
+        };
+        Ok(simulate(&s, c, &n, None, false)?.summary.metrics)
+    }
+
+    /// The groups' figures from every run's metrics, in run order.
+    pub fn stats(&self, metrics: &[MetricSummary]) -> Vec<CampaignStats> {
+        let seeds = self.seeds as usize;
+        self.groups
+            .iter()
+            .enumerate()
+            .map(|(g, &(w, e))| {
+                CampaignStats::of(w, e.name(), metrics[g * seeds..(g + 1) * seeds].to_vec())
+            })
+            .collect()
+    }
+}
+
+/// Runs `seeds` seeds of `scenario` for each (ω_n, estimator) of the grid (see [`plan`]), with
+/// `noise` (its seed replaced by each run's), on `workers` threads.
+pub fn campaign(
+    scenario: &Scenario,
+    seeds: u64,
+    omegas: &[f64],
+    estimators: &[EstimatorKind],
+    noise: &NoiseOptions,
+    workers: usize,
+    progress: impl Fn() + Sync,
+) -> Result<Vec<CampaignStats>> {
+    let p = plan(scenario, seeds, omegas, estimators)?;
+    let runs: Vec<usize> = (0..p.runs()).collect();
+    let metrics = crate::parallel::map(&runs, workers, |&i| p.run(scenario, noise, i), progress)?;
+    Ok(p.stats(&metrics))
 }
 
 #[cfg(test)]

@@ -225,13 +225,24 @@ pub fn quasi_static_limit(
     })
 }
 
-/// The whole analysis, the time-domain bisections spread over the cores; `progress` is told
-/// each finished bisection (36 directions × 4 cases).
-pub fn capability(
-    base: &Scenario,
-    opts: &CapabilityOptions,
-    progress: impl Fn() + Sync,
-) -> Result<Vec<CapabilityRow>> {
+/// The analysis's time-domain work, in the order one machine runs it: each direction's four
+/// bisections (intact, then A, B, C lost) are four runs of the plan. A bisection is sequential
+/// (each step's wind depends on the last step's verdict), so it is the unit the cores and the
+/// shards of `--shard` share: 36 directions × 4 cases at the default step.
+pub struct Plan<'a> {
+    base: &'a Scenario,
+    opts: &'a CapabilityOptions,
+    controller: ControllerConfig,
+    geometry: Geometry,
+    intact: Allocator,
+    /// The directions, °.
+    pub headings: Vec<f64>,
+    /// (direction, the jet lost) per bisection.
+    pub runs: Vec<(f64, Option<usize>)>,
+}
+
+/// The plan of [`capability`], once the options are checked.
+pub fn plan<'a>(base: &'a Scenario, opts: &'a CapabilityOptions) -> Result<Plan<'a>> {
     if !(opts.step_deg > 0.0 && opts.step_deg <= 360.0) {
         bail!("the direction step must be in (0, 360] degrees");
     }
@@ -250,47 +261,78 @@ pub fn capability(
     let mut controller = controller_config_for(base);
     controller.allocation = opts.allocation;
     let (geometry, intact) = Allocator::for_config(&controller)?;
-    let without: Vec<Allocator> = (0..3).map(|i| intact.without_jet(&geometry, i)).collect();
     let n = (360.0 / opts.step_deg).round() as usize;
     let headings: Vec<f64> = (0..n).map(|k| k as f64 * opts.step_deg).collect();
-    let jobs: Vec<(f64, Option<usize>)> = headings
+    let runs = headings
         .iter()
         .flat_map(|&h| [None, Some(0), Some(1), Some(2)].map(|l| (h, l)))
         .collect();
-    let limits = crate::parallel::map(
-        &jobs,
-        |&(h, lost)| {
-            bisect(opts.max_wind_kn, opts.resolution_kn, |u| {
-                keeps_station(base, opts, &controller, h, u, lost)
-            })
-        },
-        progress,
-    )?;
-    headings
-        .iter()
-        .enumerate()
-        .map(|(k, &h)| {
-            let l = &limits[4 * k..4 * k + 4];
-            let per_jet = [l[1], l[2], l[3]];
-            let worst = (0..3)
-                .min_by(|&a, &b| per_jet[a].total_cmp(&per_jet[b]))
-                .unwrap_or(0);
-            let qs_failed = without
-                .iter()
-                .map(|a| quasi_static_limit(base, opts, a, h))
-                .collect::<Result<Vec<f64>>>()?;
-            Ok(CapabilityRow {
-                heading_deg: h,
-                max_wind_kn: l[0],
-                max_wind_kn_one_jet_failed: per_jet[worst],
-                failed_jet_worst: JETS[worst],
-                max_wind_kn_jet_failed: per_jet,
-                quasi_static_max_wind_kn: quasi_static_limit(base, opts, &intact, h)?,
-                quasi_static_max_wind_kn_one_jet_failed: qs_failed
-                    .iter()
-                    .copied()
-                    .fold(f64::INFINITY, f64::min),
-            })
+    Ok(Plan {
+        base,
+        opts,
+        controller,
+        geometry,
+        intact,
+        headings,
+        runs,
+    })
+}
+
+impl Plan<'_> {
+    /// Bisection `i`: the largest wind held, kn.
+    pub fn run(&self, i: usize) -> Result<f64> {
+        let (h, lost) = self.runs[i];
+        bisect(self.opts.max_wind_kn, self.opts.resolution_kn, |u| {
+            keeps_station(self.base, self.opts, &self.controller, h, u, lost)
         })
-        .collect()
+    }
+
+    /// The rows from every bisection's limit, in run order, beside the quasi-static envelope.
+    pub fn rows(&self, limits: &[f64]) -> Result<Vec<CapabilityRow>> {
+        let (base, opts) = (self.base, self.opts);
+        let without: Vec<Allocator> = (0..3)
+            .map(|i| self.intact.without_jet(&self.geometry, i))
+            .collect();
+        self.headings
+            .iter()
+            .enumerate()
+            .map(|(k, &h)| {
+                let l = &limits[4 * k..4 * k + 4];
+                let per_jet = [l[1], l[2], l[3]];
+                let worst = (0..3)
+                    .min_by(|&a, &b| per_jet[a].total_cmp(&per_jet[b]))
+                    .unwrap_or(0);
+                let qs_failed = without
+                    .iter()
+                    .map(|a| quasi_static_limit(base, opts, a, h))
+                    .collect::<Result<Vec<f64>>>()?;
+                Ok(CapabilityRow {
+                    heading_deg: h,
+                    max_wind_kn: l[0],
+                    max_wind_kn_one_jet_failed: per_jet[worst],
+                    failed_jet_worst: JETS[worst],
+                    max_wind_kn_jet_failed: per_jet,
+                    quasi_static_max_wind_kn: quasi_static_limit(base, opts, &self.intact, h)?,
+                    quasi_static_max_wind_kn_one_jet_failed: qs_failed
+                        .iter()
+                        .copied()
+                        .fold(f64::INFINITY, f64::min),
+                })
+            })
+            .collect()
+    }
+}
+
+/// The whole analysis, the time-domain bisections spread over `workers` threads; `progress`
+/// is told each finished bisection (36 directions × 4 cases).
+pub fn capability(
+    base: &Scenario,
+    opts: &CapabilityOptions,
+    workers: usize,
+    progress: impl Fn() + Sync,
+) -> Result<Vec<CapabilityRow>> {
+    let p = plan(base, opts)?;
+    let runs: Vec<usize> = (0..p.runs.len()).collect();
+    let limits = crate::parallel::map(&runs, workers, |&i| p.run(i), progress)?;
+    p.rows(&limits)
 }

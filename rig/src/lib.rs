@@ -19,5 +19,6 @@ pub mod parallel;
 pub mod plot;
 pub mod report;
 pub mod scenario;
+pub mod shard;
 pub mod summary;
 pub mod sweep;

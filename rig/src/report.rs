@@ -1289,7 +1289,7 @@ mod tests {
 
         let s = fig16(300.0);
         let stats =
-            crate::campaign::campaign(&s, 3, &[0.03, 0.06], &[], &NoiseOptions::none(), || {})
+            crate::campaign::campaign(&s, 3, &[0.03, 0.06], &[], &NoiseOptions::none(), 2, || {})
                 .unwrap();
         let dir = scratch("campaign");
         let images = campaign_images(&dir, "paper-fig16", &stats, 0.0).unwrap();
@@ -1305,7 +1305,7 @@ mod tests {
             allocation: controller::config::AllocationKind::Pinv,
             noise: NoiseOptions::none(),
         };
-        let caps = crate::capability::capability(&s, &opts, || {}).unwrap();
+        let caps = crate::capability::capability(&s, &opts, 2, || {}).unwrap();
         let dir = scratch("capability");
         let images = capability_images(&dir, &caps, &opts, 0.0).unwrap();
         assert_readable(&images);

@@ -67,64 +67,108 @@ pub fn sweep(
         noise,
         (estimator, controller::config::AllocationKind::Pinv),
         1,
+        crate::parallel::cores(),
         progress,
     )
 }
 
-/// [`sweep`] with each pair run over `seeds` seeds (see [`crate::campaign::seeded`]): the
-/// row's run is seed 0's, and with more than one its `seeds` holds every metric's mean,
-/// spread and 95 % interval.
-pub fn sweep_seeds(
-    scenarios: &[(u32, Scenario)],
+/// A sweep's runs, in the order one machine runs them: each set, each ω_n, each seed (the
+/// shards of `--shard` are cut from this order).
+#[derive(Debug, Clone)]
+pub struct Plan<'a> {
+    /// (the set, its scenario, ω_n, seed) per run.
+    pub runs: Vec<(u32, &'a Scenario, f64, u64)>,
+    /// Seeds per (set, ω_n).
+    pub seeds: u64,
+    /// The controller's estimator and allocation on every run.
+    pub controller: (EstimatorKind, controller::config::AllocationKind),
+    /// The GPS noise (its seed moved on by each run's seed).
+    pub noise: NoiseOptions,
+}
+
+/// The runs of [`sweep_seeds`].
+pub fn plan<'a>(
+    scenarios: &'a [(u32, Scenario)],
     grid: &[f64],
     noise: &NoiseOptions,
-    (estimator, allocation): (EstimatorKind, controller::config::AllocationKind),
+    controller: (EstimatorKind, controller::config::AllocationKind),
     seeds: u64,
-    progress: impl Fn() + Sync,
-) -> Result<Vec<SweepRow>> {
+) -> Result<Plan<'a>> {
     if seeds == 0 || seeds > crate::campaign::MAX_SEEDS {
         bail!("--seeds must be 1 to {}", crate::campaign::MAX_SEEDS);
     }
-    let jobs: Vec<(u32, &Scenario, f64, u64)> = scenarios
+    let runs = scenarios
         .iter()
         .flat_map(|(k, s)| {
             grid.iter()
                 .flat_map(move |&w| (0..seeds).map(move |seed| (*k, s, w, seed)))
         })
         .collect();
-    let runs = crate::parallel::map(
-        &jobs,
-        |&(_, s, w, seed)| {
-            let mut sc = crate::campaign::seeded(s, seed);
-            sc.omega_n = w;
-            let mut cc = controller_config_for(&sc);
-            cc.estimator.kind = estimator;
-            cc.allocation = allocation;
-            let n = NoiseOptions {
-                seed: noise.seed.wrapping_add(seed),
-                ..noise.clone()
-            };
-            Ok(simulate(&sc, cc, &n, None, false)?.run_summary())
-        },
-        progress,
-    )?;
-    let mut rows: Vec<SweepRow> = jobs
-        .chunks(seeds as usize)
-        .zip(runs.chunks(seeds as usize))
-        .map(|(j, r)| SweepRow {
-            set: j[0].0,
-            run: r[0].clone(),
-            seeds: (seeds > 1).then(|| {
-                crate::campaign::CampaignStats::of(
-                    j[0].2,
-                    estimator.name(),
-                    r.iter().map(|x| x.plant.metrics).collect(),
-                )
-            }),
-        })
-        .collect();
-    rows.sort_by(|a, b| a.set.cmp(&b.set).then(a.omega_n().total_cmp(&b.omega_n())));
-    Ok(rows)
+    Ok(Plan {
+        runs,
+        seeds,
+        controller,
+        noise: noise.clone(),
+    })
+}
+
+impl Plan<'_> {
+    /// Run `i`'s whole summary.
+    pub fn run(&self, i: usize) -> Result<crate::summary::RunSummary> {
+        let (_, s, w, seed) = self.runs[i];
+        let (estimator, allocation) = self.controller;
+        let mut sc = crate::campaign::seeded(s, seed);
+        sc.omega_n = w;
+        let mut cc = controller_config_for(&sc);
+        cc.estimator.kind = estimator;
+        cc.allocation = allocation;
+        let n = NoiseOptions {
+            seed: self.noise.seed.wrapping_add(seed),
+            ..self.noise.clone()
+        };
+        Ok(simulate(&sc, cc, &n, None, false)?.run_summary())
+    }
+
+    /// The rows from every run's summary, in run order: sorted by set, then ω_n.
+    pub fn rows(&self, runs: &[crate::summary::RunSummary]) -> Vec<SweepRow> {
+        let seeds = self.seeds as usize;
+        let mut rows: Vec<SweepRow> = self
+            .runs
+            .chunks(seeds)
+            .zip(runs.chunks(seeds))
+            .map(|(j, r)| SweepRow {
+                set: j[0].0,
+                run: r[0].clone(),
+                seeds: (seeds > 1).then(|| {
+                    crate::campaign::CampaignStats::of(
+                        j[0].2,
+                        self.controller.0.name(),
+                        r.iter().map(|x| x.plant.metrics).collect(),
+                    )
+                }),
+            })
+            .collect();
+        rows.sort_by(|a, b| a.set.cmp(&b.set).then(a.omega_n().total_cmp(&b.omega_n())));
+        rows
+    }
+}
+
+/// [`sweep`] with each pair run over `seeds` seeds (see [`crate::campaign::seeded`]) on
+/// `workers` threads: the row's run is seed 0's, and with more than one its `seeds` holds
+/// every metric's mean, spread and 95 % interval.
+pub fn sweep_seeds(
+    scenarios: &[(u32, Scenario)],
+    grid: &[f64],
+    noise: &NoiseOptions,
+    controller: (EstimatorKind, controller::config::AllocationKind),
+    seeds: u64,
+    workers: usize,
+    progress: impl Fn() + Sync,
+) -> Result<Vec<SweepRow>> {
+    let p = plan(scenarios, grid, noise, controller, seeds)?;
+    let runs: Vec<usize> = (0..p.runs.len()).collect();
+    let summaries = crate::parallel::map(&runs, workers, |&i| p.run(i), progress)?;
+    Ok(p.rows(&summaries))
 }
 
 /// The shape checks of the paper's §5.1, per set, as text for the report and the README.

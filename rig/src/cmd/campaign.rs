@@ -4,7 +4,9 @@ use anyhow::Result;
 use clap::Args;
 use controller::config::EstimatorKind;
 
-use super::{NoiseChoice, OutputArgs, ScenarioArgs, VerdictArgs, out, outln, with_progress};
+use super::progress::RunnerArgs;
+use super::shards::{Runs, ShardArgs, Source};
+use super::{NoiseChoice, OutputArgs, ScenarioArgs, VerdictArgs, out, outln};
 use crate::harness::NoiseOptions;
 use crate::sweep::parse_grid;
 
@@ -35,21 +37,35 @@ pub struct CampaignArgs {
     /// and `--junit` (a suite per run).
     #[command(flatten)]
     pub verdict: VerdictArgs,
+    /// `--jobs` and `--progress`.
+    #[command(flatten)]
+    pub runner: RunnerArgs,
+    /// `--shard` and `--part`.
+    #[command(flatten)]
+    pub shard: ShardArgs,
 }
 
 /// `hil campaign`.
 pub fn run(a: &CampaignArgs) -> Result<()> {
-    a.output.check()?;
-    a.verdict.check()?;
+    run_from(a, &Source::of(&a.shard))
+}
+
+/// `hil campaign` with its runs from `source` (`hil merge` gives the parts).
+pub fn run_from(a: &CampaignArgs, source: &Source) -> Result<()> {
+    if !source.is_shard() {
+        a.output.check()?;
+        a.verdict.check()?;
+    }
     let s = a.scenario.load()?;
     let criteria = a.verdict.criteria(&s.acceptance)?;
-    crate::acceptance::under(!criteria.is_empty(), || run_judged(a, s, &criteria))
+    crate::acceptance::under(!criteria.is_empty(), || run_judged(a, s, &criteria, source))
 }
 
 fn run_judged(
     a: &CampaignArgs,
     s: crate::scenario::RigScenario,
     criteria: &[crate::acceptance::Criterion],
+    source: &Source,
 ) -> Result<()> {
     let omegas = match &a.omega_n {
         Some(g) => parse_grid(g)?,
@@ -60,12 +76,20 @@ fn run_judged(
         faults: s.faults.clone(),
         ..NoiseOptions::none()
     };
-    let groups = omegas.len().max(1) * a.estimators.len().max(1);
-    let runs = groups as u64 * a.seeds;
-    let (stats, wall_s) = with_progress(runs, "runs", |tick| {
-        crate::campaign::campaign(&s, a.seeds, &omegas, &a.estimators, &noise, tick)
-    });
-    let stats = stats?;
+    let plan = crate::campaign::plan(&s, a.seeds, &omegas, &a.estimators)?;
+    let runs = plan.runs();
+    let files = [Some(a.scenario.path()), noise.noise.clone()];
+    let exec = Runs {
+        command: "campaign",
+        unit: "runs",
+        runner: &a.runner,
+        source,
+        files: files.into_iter().flatten().collect(),
+    };
+    let Some((metrics, wall_s)) = exec.execute(runs, |i| plan.run(&s, &noise, i))? else {
+        return Ok(());
+    };
+    let stats = plan.stats(&metrics);
     // Each run by the seed it ran with (crate::campaign::seeded), in its group.
     let mut judged = vec![];
     for g in &stats {

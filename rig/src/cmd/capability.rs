@@ -6,7 +6,9 @@ use anyhow::Result;
 use clap::Args;
 use controller::config::AllocationKind;
 
-use super::{NoiseChoice, OutputArgs, load_scenario, out, outln, with_progress};
+use super::progress::RunnerArgs;
+use super::shards::{Runs, ShardArgs, Source};
+use super::{NoiseChoice, OutputArgs, load_scenario, out, outln};
 use crate::capability::CapabilityOptions;
 use crate::harness::NoiseOptions;
 
@@ -43,11 +45,24 @@ pub struct CapabilityArgs {
     /// `--report` and `--json`.
     #[command(flatten)]
     pub output: OutputArgs,
+    /// `--jobs` and `--progress`.
+    #[command(flatten)]
+    pub runner: RunnerArgs,
+    /// `--shard` and `--part` (a shard is a set of whole bisections: each is sequential).
+    #[command(flatten)]
+    pub shard: ShardArgs,
 }
 
 /// `hil capability`.
 pub fn run(a: &CapabilityArgs) -> Result<()> {
-    a.output.check()?;
+    run_from(a, &Source::of(&a.shard))
+}
+
+/// `hil capability` with its bisections from `source` (`hil merge` gives the parts).
+pub fn run_from(a: &CapabilityArgs, source: &Source) -> Result<()> {
+    if !source.is_shard() {
+        a.output.check()?;
+    }
     let base = load_scenario(a.scenario.as_deref())?;
     let opts = CapabilityOptions {
         duration_s: a.duration,
@@ -63,11 +78,25 @@ pub fn run(a: &CapabilityArgs) -> Result<()> {
         },
     };
     // Each direction: intact and each of the three jets lost.
-    let bisections = (360.0 / a.step_deg.max(1e-3)).round() as u64 * 4;
-    let (rows, wall_s) = with_progress(bisections, "bisections", |tick| {
-        crate::capability::capability(&base, &opts, tick)
-    });
-    let rows = rows?;
+    let plan = crate::capability::plan(&base, &opts)?;
+    let scenario = a
+        .scenario
+        .clone()
+        .unwrap_or_else(super::default_scenario_path);
+    let exec = Runs {
+        command: "capability",
+        unit: "bisections",
+        runner: &a.runner,
+        source,
+        files: [Some(scenario), opts.noise.noise.clone()]
+            .into_iter()
+            .flatten()
+            .collect(),
+    };
+    let Some((limits, wall_s)) = exec.execute(plan.runs.len(), |i| plan.run(i))? else {
+        return Ok(());
+    };
+    let rows = plan.rows(&limits)?;
     if let Some(dir) = &a.output.report {
         crate::report::capability_report(dir, &rows, &opts, wall_s)?;
     }

@@ -13,7 +13,11 @@ pub mod analyze;
 pub mod bench_ipc;
 pub mod campaign;
 pub mod capability;
+pub mod merge;
+pub mod plan;
+pub mod progress;
 pub mod run;
+pub mod shards;
 pub mod sim;
 pub mod sweep;
 
@@ -65,6 +69,13 @@ pub enum RigCommand {
         "Print the figures as JSON: one group's object, or {\"groups\": [...]}"
     )))]
     Campaign(campaign::CampaignArgs),
+    /// The shards' parts of a `hil campaign|capability|sweep --shard K/N` put together: prints
+    /// (and with --report draws) what the whole command run on one machine prints.
+    Merge(merge::MergeArgs),
+    /// Writes what a cluster runs for a sharded `hil campaign|capability|sweep`: DIR/submit (a
+    /// Slurm array script, a Kubernetes Indexed Job's submission, or GNU parallel over the
+    /// cores or ssh hosts) and DIR/merge (prints the merged result once the shards are done).
+    Plan(plan::PlanArgs),
 }
 
 impl RigCommand {
@@ -78,6 +89,8 @@ impl RigCommand {
             RigCommand::BenchIpc(a) => bench_ipc::run(&a),
             RigCommand::Capability(a) => capability::run(&a),
             RigCommand::Campaign(a) => campaign::run(&a),
+            RigCommand::Merge(a) => merge::run(&a),
+            RigCommand::Plan(a) => plan::run(&a),
         }
     }
 }
@@ -252,8 +265,13 @@ pub fn check_output_file(what: &str, path: &Path) -> Result<()> {
 pub fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
     match path {
         Some(p) => Scenario::load(p),
-        None => Scenario::load(&crate::harness::fixtures_dir().join("scenarios/paper-fig16.toml")),
+        None => Scenario::load(&default_scenario_path()),
     }
+}
+
+/// The paper's HIL case, the scenario when none is given.
+pub fn default_scenario_path() -> PathBuf {
+    crate::harness::fixtures_dir().join("scenarios/paper-fig16.toml")
 }
 
 /// The scenario a one-scenario command runs, and how long.
@@ -268,6 +286,11 @@ pub struct ScenarioArgs {
 }
 
 impl ScenarioArgs {
+    /// The scenario file read: `--scenario`, or the fixtures' paper-fig16.
+    pub fn path(&self) -> PathBuf {
+        self.scenario.clone().unwrap_or_else(default_scenario_path)
+    }
+
     /// The scenario, with `--duration` over its own (checked as the plant checks it).
     pub fn load(&self) -> Result<Scenario> {
         let mut s = load_scenario(self.scenario.as_deref())?;
@@ -287,32 +310,4 @@ pub fn outln(text: &str) -> Result<()> {
 /// [`outln`] without the newline.
 pub fn out(text: &str) -> Result<()> {
     links::supervision::print_out(text).context("writing to stdout")
-}
-
-/// Runs `work` under a progress bar of `len` `unit`s (ticked by the closure it is given) and
-/// returns its result with the wall time it took, s.
-pub fn with_progress<T>(
-    len: u64,
-    unit: &str,
-    work: impl FnOnce(&(dyn Fn() + Sync)) -> T,
-) -> (T, f64) {
-    let bar = indicatif::ProgressBar::new(len);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{{bar:40}} {{pos}}/{{len}} {unit} {{elapsed_precise}}"
-        ))
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let (r, wall_s) = timed(|| work(&|| bar.inc(1)));
-    bar.finish_and_clear();
-    (r, wall_s)
-}
-
-/// `work`'s result and its wall time, s: the summaries report how long a run took.
-// reason: the wall time of a whole command is what the user is told; nothing is controlled by it.
-#[allow(clippy::disallowed_methods)]
-pub fn timed<T>(work: impl FnOnce() -> T) -> (T, f64) {
-    let start = std::time::Instant::now();
-    let r = work();
-    (r, start.elapsed().as_secs_f64())
 }

@@ -6,10 +6,12 @@ use anyhow::Result;
 use clap::Args;
 use controller::config::{AllocationKind, EstimatorKind};
 
-use super::{NoiseChoice, OutputArgs, VerdictArgs, outln, with_progress};
+use super::progress::RunnerArgs;
+use super::shards::{Runs, ShardArgs, Source};
+use super::{NoiseChoice, OutputArgs, VerdictArgs, outln};
 use crate::harness::{NoiseOptions, fixtures_dir};
 use crate::report::sweep_report;
-use crate::sweep::{findings, load_sets, parse_grid, sweep_seeds};
+use crate::sweep::{findings, load_sets, parse_grid};
 
 /// `hil sweep`'s options.
 #[derive(Args, Debug)]
@@ -49,18 +51,37 @@ pub struct SweepArgs {
     /// own `[acceptance]` is not read: the sets are the paper's, their criteria the user's.
     #[command(flatten)]
     pub verdict: VerdictArgs,
+    /// `--jobs` and `--progress`.
+    #[command(flatten)]
+    pub runner: RunnerArgs,
+    /// `--shard` and `--part`.
+    #[command(flatten)]
+    pub shard: ShardArgs,
 }
 
 /// `hil sweep`.
 pub fn run(a: &SweepArgs) -> Result<()> {
-    a.verdict.check()?;
-    let criteria = a.verdict.criteria(&[])?;
-    crate::acceptance::under(!criteria.is_empty(), || run_judged(a, &criteria))
+    run_from(a, &Source::of(&a.shard))
 }
 
-fn run_judged(a: &SweepArgs, criteria: &[crate::acceptance::Criterion]) -> Result<()> {
+/// `hil sweep` with its runs from `source` (`hil merge` gives the parts).
+pub fn run_from(a: &SweepArgs, source: &Source) -> Result<()> {
+    if !source.is_shard() {
+        a.verdict.check()?;
+    }
+    let criteria = a.verdict.criteria(&[])?;
+    crate::acceptance::under(!criteria.is_empty(), || run_judged(a, &criteria, source))
+}
+
+fn run_judged(
+    a: &SweepArgs,
+    criteria: &[crate::acceptance::Criterion],
+    source: &Source,
+) -> Result<()> {
     let grid = parse_grid(&a.omega_n)?;
-    a.output.check()?;
+    if !source.is_shard() {
+        a.output.check()?;
+    }
     let dir = a
         .scenarios
         .clone()
@@ -77,18 +98,24 @@ fn run_judged(a: &SweepArgs, criteria: &[crate::acceptance::Criterion]) -> Resul
         noise: NoiseChoice::recording(Some(&a.noise)),
         ..NoiseOptions::none()
     };
-    let runs = (sets.len() * grid.len()) as u64 * a.seeds;
-    let (rows, wall_s) = with_progress(runs, "runs", |tick| {
-        sweep_seeds(
-            &sets,
-            &grid,
-            &noise,
-            (a.estimator, a.allocation),
-            a.seeds,
-            tick,
-        )
-    });
-    let rows = rows?;
+    let plan = crate::sweep::plan(&sets, &grid, &noise, (a.estimator, a.allocation), a.seeds)?;
+    let mut files: Vec<_> = a
+        .sets
+        .iter()
+        .map(|k| dir.join(format!("paper-sweep-set{k}.toml")))
+        .collect();
+    files.extend(noise.noise.clone());
+    let exec = Runs {
+        command: "sweep",
+        unit: "runs",
+        runner: &a.runner,
+        source,
+        files,
+    };
+    let Some((runs, wall_s)) = exec.execute(plan.runs.len(), |i| plan.run(i))? else {
+        return Ok(());
+    };
+    let rows = plan.rows(&runs);
     let judged = rows
         .iter()
         .map(|r| {
