@@ -130,9 +130,13 @@ pub fn build_sha256() -> Result<String> {
         .get_or_init(|| {
             let exe =
                 std::env::current_exe().map_err(|e| format!("finding hil's executable: {e}"))?;
-            let bytes = std::fs::read(&exe)
+            // Streamed, not read whole: the shard's runs report their peak memory, which
+            // a copy of the executable would inflate.
+            let mut h = Sha256::new();
+            std::fs::File::open(&exe)
+                .and_then(|mut f| std::io::copy(&mut f, &mut h))
                 .map_err(|e| format!("reading hil's executable {}: {e}", exe.display()))?;
-            Ok(hex(&Sha256::digest(&bytes)))
+            Ok(hex(&h.finalize()))
         })
         .clone()
         .map_err(anyhow::Error::msg)
