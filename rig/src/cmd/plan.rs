@@ -40,7 +40,8 @@ pub struct PlanOptions {
     #[arg(long)]
     pub parts: Option<PathBuf>,
     /// The hil the shards run (default: this hil's absolute path; for Kubernetes `hil` on the
-    /// image's PATH). DIR/merge runs this hil: the parts merge only with the build that ran them.
+    /// image's PATH). DIR/merge runs it too (for Kubernetes, this hil): parts merge only with
+    /// the build that ran them.
     #[arg(long)]
     pub hil: Option<String>,
     /// Kubernetes: the container image with hil in it (this build).
