@@ -54,6 +54,8 @@ pub struct JetModel {
     pub rotor_inertia: f64,
     /// K_m, the governor's gain of Fig. 4, N m per rad/s of shaft speed error.
     pub governor_gain: f64,
+    /// Whether the governor feeds the load torque at the desired speed forward.
+    pub governor_load_feed_forward: bool,
 }
 
 impl JetModel {
@@ -67,6 +69,7 @@ impl JetModel {
             max_engine_torque: p.max_engine_torque_nm,
             rotor_inertia: p.rotor_inertia_kgm2,
             governor_gain: p.governor_gain_nm_per_radps,
+            governor_load_feed_forward: p.governor_load_feed_forward,
         }
     }
 
@@ -101,8 +104,12 @@ impl JetModel {
         let az_rate = (az_err / self.azimuth_time_constant)
             .clamp(-self.max_azimuth_rate, self.max_azimuth_rate);
         let w_des = self.pump.shaft_speed_for_thrust(thrust_command_n);
-        let torque_demand = (self.pump.load_torque(w_des)
-            + self.governor_gain * (w_des - s.shaft_speed_radps))
+        let feed_forward = if self.governor_load_feed_forward {
+            self.pump.load_torque(w_des)
+        } else {
+            0.0
+        };
+        let torque_demand = (feed_forward + self.governor_gain * (w_des - s.shaft_speed_radps))
             .clamp(0.0, self.max_engine_torque);
         let torque_rate = (torque_demand - s.engine_torque_nm) / self.engine_time_constant;
         let mut w_rate =
@@ -202,5 +209,42 @@ mod tests {
         };
         let r = thrust_rise_s(&light_rotor, idle, full);
         assert!(r < 5.0, "{r}");
+    }
+
+    /// The governor's load feed-forward (README, "Departures from the paper"): with it a steady
+    /// demand is met; without it (Fig. 4's K_m alone) the shaft settles T_f(ω)/K_m below.
+    #[test]
+    fn without_the_feed_forward_the_governor_leaves_a_speed_error_of_the_load_over_its_gain() {
+        let settled_rpm = |feed_forward: bool| {
+            let p = JetParams {
+                governor_load_feed_forward: feed_forward,
+                ..JetParams::default()
+            };
+            let m = JetModel::new(&p);
+            let mut x = [
+                0.0,
+                m.pump.load_torque(m.pump.min_shaft_speed_radps),
+                m.pump.min_shaft_speed_radps,
+            ];
+            for _ in 0..6000 {
+                let d = |_: f64, x: &[f64; 3]| {
+                    let s = JetState {
+                        azimuth_rad: x[0],
+                        engine_torque_nm: x[1],
+                        shaft_speed_radps: x[2],
+                    };
+                    m.derivative(&s, 10_000.0, 0.0)
+                };
+                x = crate::rk4::rk4_step(d, 0.0, &x, 0.05);
+            }
+            (x[2], m.pump.shaft_speed_for_thrust(10_000.0), m)
+        };
+        let (with, want, _) = settled_rpm(true);
+        assert!((with - want).abs() < 1e-6, "{with} vs {want}");
+        let (without, want, m) = settled_rpm(false);
+        // ω = K_m ω_des / (K_m + b): short by b ω / K_m.
+        let expected = want * m.governor_gain / (m.governor_gain + m.pump.load_coefficient);
+        assert!((without - expected).abs() < 1e-6, "{without} vs {expected}");
+        assert!(want - without > 2.0, "{} rad/s short", want - without);
     }
 }

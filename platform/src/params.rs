@@ -104,6 +104,12 @@ pub struct JetParams {
     /// source and gave a 2.6 s lag (I_r / (b + K_m)), an overdamped governor slower than the
     /// jets' 1 s azimuth lag.
     pub governor_gain_nm_per_radps: f64,
+    /// The governor asks the load torque at the desired speed, T_f(ω_des), besides its
+    /// proportional term (Fig. 4 shows K_m alone). Without it a proportional governor holds
+    /// each speed below its demand by T_f(ω)/K_m (at full speed 1200/290 = 4.1 rad/s, 2.5 % of the
+    /// speed and 4.9 % of the thrust) and so each thrust below its demand; true by default (the README's departures table measures
+    /// both).
+    pub governor_load_feed_forward: bool,
 }
 
 impl JetParams {
@@ -188,6 +194,7 @@ impl Default for JetParams {
             jet_velocity_at_max_speed_mps: 12.8,
             load_torque_at_max_speed_nm: 1200.0,
             governor_gain_nm_per_radps: 290.0,
+            governor_load_feed_forward: true,
         }
     }
 }
