@@ -57,15 +57,21 @@ pub enum EstimatorKind {
     Butterworth,
     /// Kalman filter on position, velocity and force bias with the commanded thrust as input.
     Kalman,
+    /// The Kalman filter's LF states plus a wave-frequency resonator per axis (Fossen): the
+    /// law fed the low-frequency estimate only (see [`crate::wave_filter`]).
+    #[serde(rename = "wave-filter")]
+    WaveFilter,
 }
 
 impl EstimatorKind {
-    /// Its name in configurations and reports (`none`, `butterworth`, `kalman`).
+    /// Its name in configurations and reports (`none`, `butterworth`, `kalman`,
+    /// `wave-filter`).
     pub fn name(self) -> &'static str {
         match self {
             Self::None => "none",
             Self::Butterworth => "butterworth",
             Self::Kalman => "kalman",
+            Self::WaveFilter => "wave-filter",
         }
     }
 }
@@ -77,8 +83,9 @@ impl std::str::FromStr for EstimatorKind {
             "none" => Ok(Self::None),
             "butterworth" => Ok(Self::Butterworth),
             "kalman" => Ok(Self::Kalman),
+            "wave-filter" => Ok(Self::WaveFilter),
             _ => Err(format!(
-                "unknown estimator {s:?}: none, butterworth or kalman"
+                "unknown estimator {s:?}: none, butterworth, kalman or wave-filter"
             )),
         }
     }
@@ -142,6 +149,56 @@ impl Default for KalmanConfig {
     }
 }
 
+/// The wave-filtering observer of [`crate::wave_filter`] (`[estimator.wave_filter]`): its
+/// resonator and its LF part's bandwidths (the receivers' σ and the jets' lag are
+/// `[estimator.kalman]`'s: they are the receivers' and the jets', not a filter's).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WaveFilterConfig {
+    /// ω₀, the resonator's frequency: the sea's spectral peak, rad/s. The rig gives it from
+    /// the scenario's sea (`SeaState::peak_frequency`); the default is the peak of the
+    /// paper's sea, Pierson–Moskowitz fully developed at 15 kn (T_z 4.40 s, ω_p 1.013 rad/s).
+    /// Not estimated online: the wave motion in the fixes (σ 0.08–0.09 m in x and y on
+    /// paper-fig16, README) is 16 times below the ZED-F9P's 1.42 m, so its frequency cannot
+    /// be told from the fixes; a sea-state estimate needs a motion sensor, and the rig knows
+    /// the sea it makes.
+    pub peak_frequency_radps: f64,
+    /// λ, the resonator's relative damping: 0.1, Fossen's usual value (a spectral peak as
+    /// broad as a Pierson–Moskowitz sea's, with the notch it makes in the LF estimate deep at
+    /// ω₀ and ±λω₀ wide).
+    pub relative_damping: f64,
+    /// d, the notch: the LF velocity's answer to a sine at ω₀ in the fixes as a fraction of
+    /// the Kalman filter's. 0.1 (−20 dB). It sets the resonator's intensity against the fixes'
+    /// noise: the steady-state (causal) filter keeps the square root of Wiener's ratio
+    /// 1/(1 + S_w(ω₀)/R) (the module's test measures it within 10 % for d = 0.1–0.5), so
+    /// S_w(ω₀) = σ_w²/(λω₀) = (1/d² − 1) r T, r the receiver's variance, T the fix interval:
+    /// σ_w = 2.0 m in x and y. That is a design intensity, not the sea's: the real wave motion
+    /// is 0.08–0.09 m on paper-fig16 without noise (README), and a resonator that small would
+    /// hide under the 1.42 m noise and notch almost nothing (d = 0.91). At the crossover
+    /// ω_c = 0.12 rad/s (ω_n 0.04) the resonator's density is 6 % of the noise's, so the LF
+    /// estimate there is within 3 % of the Kalman filter's and the loop keeps its margins
+    /// (README's analysis table: the test `the_wave_filter_keeps_the_loops_damping`).
+    pub notch_depth: f64,
+    /// The LF position/velocity bandwidth as a multiple of the loop's crossover, as
+    /// [`KalmanConfig::bandwidth_per_crossover`].
+    pub bandwidth_per_crossover: f64,
+    /// The LF bias bandwidth as a multiple of ω_n, as
+    /// [`KalmanConfig::bias_bandwidth_per_omega_n`].
+    pub bias_bandwidth_per_omega_n: f64,
+}
+
+impl Default for WaveFilterConfig {
+    fn default() -> Self {
+        Self {
+            peak_frequency_radps: 1.013,
+            relative_damping: 0.1,
+            notch_depth: 0.1,
+            bandwidth_per_crossover: 2.0,
+            bias_bandwidth_per_omega_n: 4.0,
+        }
+    }
+}
+
 /// The estimator between the receivers and the law (`[estimator]`), and its tuning.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -156,8 +213,11 @@ pub struct EstimatorConfig {
     pub fix_rate_hz: f64,
     /// §6.1's Butterworth, when `kind = "butterworth"`.
     pub butterworth: ButterworthConfig,
-    /// The Kalman filter's tuning, when `kind = "kalman"`.
+    /// The Kalman filter's tuning, when `kind = "kalman"` (and the receivers' σ and the
+    /// jets' lag for `kind = "wave-filter"`).
     pub kalman: KalmanConfig,
+    /// The wave-filtering observer's tuning, when `kind = "wave-filter"`.
+    pub wave_filter: WaveFilterConfig,
 }
 
 impl Default for EstimatorConfig {
@@ -167,6 +227,7 @@ impl Default for EstimatorConfig {
             fix_rate_hz: 5.0,
             butterworth: ButterworthConfig::default(),
             kalman: KalmanConfig::default(),
+            wave_filter: WaveFilterConfig::default(),
         }
     }
 }
@@ -579,6 +640,48 @@ impl ControllerConfig {
         {
             return Err(ConfigError::Invalid(format!(
                 "estimator.kalman.actuator_lag_s must be 0 or more, got {l}"
+            )));
+        }
+        let w = &e.wave_filter;
+        pos(
+            "estimator.wave_filter.peak_frequency_radps",
+            w.peak_frequency_radps,
+        )?;
+        pos(
+            "estimator.wave_filter.bandwidth_per_crossover",
+            w.bandwidth_per_crossover,
+        )?;
+        pos(
+            "estimator.wave_filter.bias_bandwidth_per_omega_n",
+            w.bias_bandwidth_per_omega_n,
+        )?;
+        if !(w.notch_depth.is_finite() && w.notch_depth > 0.0 && w.notch_depth < 1.0) {
+            return Err(ConfigError::Invalid(format!(
+                "estimator.wave_filter.notch_depth {} is not within (0, 1): the fraction of the Kalman filter's answer at the waves' peak the LF estimate keeps",
+                w.notch_depth
+            )));
+        }
+        if !(w.relative_damping.is_finite() && w.relative_damping > 0.0 && w.relative_damping < 1.0)
+        {
+            return Err(ConfigError::Invalid(format!(
+                "estimator.wave_filter.relative_damping {} is not within (0, 1): the resonator must be underdamped to have a peak",
+                w.relative_damping
+            )));
+        }
+        // The resonator must sit between the loop's crossover and the fixes' Nyquist rate: at
+        // or below the crossover it would take the platform's own motion for waves; above
+        // Nyquist the fixes cannot show it.
+        let wc = crate::estimator::CROSSOVER_PER_OMEGA_N * self.omega_n;
+        let nyquist = std::f64::consts::PI * e.fix_rate_hz;
+        if e.kind == EstimatorKind::WaveFilter
+            && !(w.peak_frequency_radps > 2.0 * wc && w.peak_frequency_radps < nyquist)
+        {
+            return Err(ConfigError::Invalid(format!(
+                "estimator.wave_filter.peak_frequency_radps {} must lie between twice the loop's crossover ({:.3} rad/s at omega_n {}) and the fixes' Nyquist frequency ({:.2} rad/s)",
+                w.peak_frequency_radps,
+                2.0 * wc,
+                self.omega_n,
+                nyquist
             )));
         }
         if !(12..=protocol::nmea::MAX_LINE_BYTES).contains(&self.max_sentence_chars) {

@@ -4,9 +4,10 @@
 //! The estimator turns each believed fix (x, y of G and the unwrapped ψ, at the fix's own
 //! time) into the pose η and pose rate η̇ the law (19)–(20) feeds back, and may take the
 //! acceleration the last command asked for as its known input. [`PerAxis`] is today's
-//! estimator: one [`AxisEstimator`] per axis, independent. A coupled estimator (a 3-DOF
-//! wave-filtering observer, say) implements [`PoseEstimator`] and is handed to
-//! [`crate::ControlLoop::with_estimator`]; neither the loop nor the analysis changes.
+//! estimator: one [`AxisEstimator`] per axis, independent. Another estimator (the
+//! wave-filtering observer, [`crate::wave_filter::WaveFilter`]) implements [`PoseEstimator`]
+//! and is built by [`build`] or handed to [`crate::ControlLoop::with_estimator`]; neither the
+//! loop nor the analysis changes.
 
 use nalgebra::Vector3;
 
@@ -168,13 +169,20 @@ impl PoseEstimator for PerAxis {
 }
 
 /// The pose estimator a configuration asks for, at the loop's ω_n and the jets' thrust lag:
-/// the one place an [`EstimatorKind`] is matched. Today every kind is [`PerAxis`]; a coupled
-/// estimator's kind gets its arm here (`return Box::new(…)`), and nothing else changes.
+/// the one place an [`EstimatorKind`] is matched: the per-axis kinds are [`PerAxis`], the
+/// wave-filtering observer is [`crate::wave_filter::WaveFilter`].
 pub fn build(cfg: &EstimatorConfig, omega_n: f64, actuator_lag_s: f64) -> Box<dyn PoseEstimator> {
     let axes = match cfg.kind {
         EstimatorKind::None => estimator::differencing(cfg),
         EstimatorKind::Butterworth => estimator::butterworth(cfg, omega_n),
         EstimatorKind::Kalman => estimator::kalman(cfg, omega_n, actuator_lag_s),
+        EstimatorKind::WaveFilter => {
+            return Box::new(crate::wave_filter::WaveFilter::new(
+                cfg,
+                omega_n,
+                actuator_lag_s,
+            ));
+        }
     };
     Box::new(PerAxis(axes))
 }

@@ -35,7 +35,24 @@ pub fn controller_config_for(s: &Scenario) -> ControllerConfig {
     controller_config_from(ControllerConfig::default(), s)
 }
 
-/// `base` with what the scenario decides: target, site, lever arm, ω_n and the fix rate.
+/// The peak frequency of the scenario's sea, rad/s, as the plant makes it (the fully developed
+/// sea of the initial wind, `plant::simulation`); `None` without waves or without wind.
+pub fn sea_peak_frequency(s: &Scenario) -> Option<f64> {
+    let env_cfg = s.plant.environment();
+    if env_cfg.wave_components == 0 {
+        return None;
+    }
+    let mut rng = plant::simulation::rng_for(
+        s.plant.disturbance_seed(),
+        plant::simulation::Stream::Environment,
+    );
+    let w0 = plant::environment::Environment::new(&env_cfg, &mut rng).weather(0.0);
+    let sea = plant::waves::SeaState::fully_developed(w0.wind_speed_mps, w0.wind_direction_rad);
+    Some(sea.peak_frequency()).filter(|w| w.is_finite() && *w > 0.0)
+}
+
+/// `base` with what the scenario decides: target, site, lever arm, ω_n, the fix rate and the
+/// sea's peak frequency (the wave filter's ω₀; the other estimators do not read it).
 pub fn controller_config_from(base: ControllerConfig, s: &Scenario) -> ControllerConfig {
     let mut c = ControllerConfig {
         omega_n: s.omega_n,
@@ -46,6 +63,11 @@ pub fn controller_config_from(base: ControllerConfig, s: &Scenario) -> Controlle
     c.antenna.x_m = s.gps.antenna_x_m;
     c.antenna.y_m = s.gps.antenna_y_m;
     c.estimator.fix_rate_hz = s.gps.rate_hz;
+    // The rig knows the sea it makes; a calm scenario keeps the configured ω₀ (a resonator
+    // with nothing to absorb only costs the LF estimate a little phase near ω₀).
+    if let Some(w0) = sea_peak_frequency(s) {
+        c.estimator.wave_filter.peak_frequency_radps = w0;
+    }
     // The plant's lost jet, known to the controller from the same moment on the receivers'
     // clock (no fault detection is simulated).
     if let Some(f) = s.plant.failure {
@@ -58,7 +80,7 @@ pub fn controller_config_from(base: ControllerConfig, s: &Scenario) -> Controlle
 }
 
 /// A controller configuration file under a scenario: the file wins where it sets `target`,
-/// `site`, `antenna` or `omega_n` (unless `omega_n_given`: a command-line ω_n, already in the
+/// `site`, `antenna`, the wave filter's `peak_frequency_radps` or `omega_n` (unless `omega_n_given`: a command-line ω_n, already in the
 /// scenario, wins over both); the scenario decides the rest of what
 /// [`controller_config_from`] takes from it.
 pub fn controller_config_from_file(
@@ -84,6 +106,14 @@ pub fn controller_config_from_file(
     }
     if keys.contains_key("omega_n") && !omega_n_given {
         c.omega_n = file.omega_n;
+    }
+    let file_w0 = keys
+        .get("estimator")
+        .and_then(|e| e.get("wave_filter"))
+        .is_some_and(|w| w.get("peak_frequency_radps").is_some());
+    if file_w0 {
+        c.estimator.wave_filter.peak_frequency_radps =
+            file.estimator.wave_filter.peak_frequency_radps;
     }
     Ok(c)
 }

@@ -22,7 +22,8 @@ pub struct CampaignArgs {
     /// A grid of ω_n (START:END:STEP or a comma list); default the scenario's.
     #[arg(long)]
     pub omega_n: Option<String>,
-    /// Estimators to compare, comma-separated (none, butterworth, kalman); default the
+    /// Estimators to compare, comma-separated (none, butterworth, kalman,
+    /// wave-filter); default the
     /// controller's.
     #[arg(long, value_delimiter = ',')]
     pub estimators: Vec<EstimatorKind>,

@@ -78,8 +78,9 @@ pub struct ControllerArgs {
     /// Controller natural frequency ω_n, rad/s (default: the scenario's).
     #[arg(long)]
     pub omega_n: Option<f64>,
-    /// The controller's estimator: kalman (the default), butterworth (§6.1) or none (exact
-    /// fixes, differenced).
+    /// The controller's estimator: kalman (the default), butterworth (§6.1), none (exact
+    /// fixes, differenced) or wave-filter (the Kalman filter's LF states and a wave resonator
+    /// at the scenario's spectral peak).
     #[arg(long)]
     pub estimator: Option<EstimatorKind>,
     /// A key file (≥ 16 bytes) the controller and the plant share: every command frame is
