@@ -539,6 +539,7 @@ mod tests {
             EstimatorKind::None,
             EstimatorKind::Butterworth,
             EstimatorKind::Kalman,
+            EstimatorKind::WaveFilter,
         ] {
             for q0 in [Vector3::zeros(), Vector3::new(8000.0, -3000.0, 2e4)] {
                 let eq = Equilibrium::new(
@@ -649,5 +650,32 @@ mod tests {
         c.jets.governor_gain_nm_per_radps = 50.0;
         let r = &analyze(&c, &[0.04], OperatingPoint::default()).unwrap()[0];
         assert!(r.stable && r.damping < 0.5, "ζ {}", r.damping);
+    }
+
+    #[test]
+    fn the_wave_filter_keeps_the_loops_damping() {
+        // The resonator sits 8 crossovers above the loop at ω_n = 0.04 (config.rs, notch_depth):
+        // the loop is stable over the analysed range, ζ ≥ 0.6 at 0.04 and its phase margin
+        // within 2° of the Kalman filter's, whose LF part it shares.
+        let grid = [0.02, 0.04, 0.07, 0.11];
+        let wave = analyze(
+            &cfg(EstimatorKind::WaveFilter, 0.04),
+            &grid,
+            OperatingPoint::default(),
+        )
+        .unwrap();
+        let kalman = analyze(
+            &cfg(EstimatorKind::Kalman, 0.04),
+            &grid,
+            OperatingPoint::default(),
+        )
+        .unwrap();
+        for (w, k) in wave.iter().zip(&kalman) {
+            assert!(w.stable, "ω_n {}", w.omega_n);
+            assert_eq!(w.estimator, "wave-filter");
+            let (pw, pk) = (w.phase_margin_deg.unwrap(), k.phase_margin_deg.unwrap());
+            assert!((pw - pk).abs() < 2.0, "ω_n {}: PM {pw} vs {pk}", w.omega_n);
+        }
+        assert!(wave[1].damping >= 0.6, "ζ {}", wave[1].damping);
     }
 }

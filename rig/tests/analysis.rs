@@ -47,6 +47,7 @@ fn calm_water_step_responses_match_the_analysed_loop() {
             EstimatorKind::Kalman,
             EstimatorKind::Butterworth,
             EstimatorKind::None,
+            EstimatorKind::WaveFilter,
         ] {
             for w in [0.04, 0.07, 0.11] {
                 let duration: f64 = (12.0_f64 / w).ceil();
