@@ -503,4 +503,41 @@ mod tests {
         assert_eq!((pose.z, rate.z), (3.0, 0.0));
         assert!(pose.x != 1.2 && rate.x != 0.0, "{pose} {rate}");
     }
+
+    #[test]
+    fn the_configuration_refuses_what_cannot_be_a_wave_filter() {
+        use crate::config::{ControllerConfig, EstimatorKind};
+        let mut c = ControllerConfig::default();
+        c.estimator.kind = EstimatorKind::WaveFilter;
+        assert!(c.validate().is_ok());
+        for (what, set) in [
+            (
+                "notch_depth",
+                (|c: &mut ControllerConfig| c.estimator.wave_filter.notch_depth = f64::NAN)
+                    as fn(&mut ControllerConfig),
+            ),
+            ("relative_damping", |c| {
+                c.estimator.wave_filter.relative_damping = 1.5
+            }),
+            ("peak_frequency_radps", |c| {
+                c.estimator.wave_filter.peak_frequency_radps = f64::INFINITY
+            }),
+            // At the loop's crossover the resonator would take the platform's motion for waves.
+            ("peak_frequency_radps", |c| {
+                c.estimator.wave_filter.peak_frequency_radps = 0.15
+            }),
+        ] {
+            let mut bad = c.clone();
+            set(&mut bad);
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.contains(what), "{e}");
+        }
+        let parsed =
+            ControllerConfig::from_toml_str("[estimator]\nkind = \"wave-filter\"\n", "t").unwrap();
+        assert_eq!(parsed.estimator.kind, EstimatorKind::WaveFilter);
+        assert_eq!(
+            "wave-filter".parse::<EstimatorKind>(),
+            Ok(EstimatorKind::WaveFilter)
+        );
+    }
 }

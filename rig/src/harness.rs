@@ -594,4 +594,35 @@ mod tests {
         assert!(format!("{e:#}").contains("missing.toml"));
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    #[test]
+    fn the_wave_filter_is_tuned_to_the_scenarios_sea() {
+        // Set B's initial 15 kn wind: the fully developed sea's peak, which is also the
+        // controller's default ω₀ (the paper's sea); a calm scenario has none and keeps it.
+        let s = Scenario::load(&fixtures_dir().join("scenarios/paper-fig16.toml")).unwrap();
+        let w0 = sea_peak_frequency(&s).unwrap();
+        assert!((w0 - 1.0133).abs() < 1e-3, "{w0}");
+        let default_w0 = ControllerConfig::default()
+            .estimator
+            .wave_filter
+            .peak_frequency_radps;
+        assert!((w0 - default_w0).abs() < 1e-3);
+        assert_eq!(
+            controller_config_for(&s)
+                .estimator
+                .wave_filter
+                .peak_frequency_radps,
+            w0
+        );
+        let calm = Scenario::load(&fixtures_dir().join("scenarios/calm-short.toml")).unwrap();
+        assert_eq!(sea_peak_frequency(&calm), None);
+        // A configuration file's own ω₀ wins over the scenario's.
+        let dir = std::env::temp_dir().join(format!("wf-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("c.toml");
+        std::fs::write(&f, "[estimator.wave_filter]\npeak_frequency_radps = 0.8\n").unwrap();
+        let c = controller_config_from_file(&f, &s, false).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(c.estimator.wave_filter.peak_frequency_radps, 0.8);
+    }
 }
