@@ -82,7 +82,8 @@ fn the_python_controller_keeps_station_in_real_time() {
         eprintln!("no python3 at /usr/bin or /usr/local/bin: skipped");
         return;
     };
-    // 120 s of wall time: it settles in about 70 s, then holds for the rest.
+    // 100 s of wall time: it settles in about 70 s, then holds for the rest (a real-time test
+    // costs CI its duration).
     let v = hil(&[
         "run",
         "--json",
@@ -92,7 +93,7 @@ fn the_python_controller_keeps_station_in_real_time() {
         "--clock",
         "realtime",
         "--duration",
-        "120",
+        "100",
         "--controller-cmd",
         &command(py),
     ]);
