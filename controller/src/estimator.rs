@@ -91,22 +91,7 @@ impl KalmanAxis {
                 fp[i][j] = (0..3).map(|k| f[i][k] * self.p[k][j]).sum();
             }
         }
-        let (d2, d3, d4, d5) = (dt * dt, dt.powi(3), dt.powi(4), dt.powi(5));
-        let qa = self.q_accel;
-        let qb = self.q_bias;
-        let q = [
-            [
-                qa * d3 / 3.0 + qb * d5 / 20.0,
-                qa * d2 / 2.0 + qb * d4 / 8.0,
-                qb * d3 / 6.0,
-            ],
-            [
-                qa * d2 / 2.0 + qb * d4 / 8.0,
-                qa * dt + qb * d3 / 3.0,
-                qb * d2 / 2.0,
-            ],
-            [qb * d3 / 6.0, qb * d2 / 2.0, qb * dt],
-        ];
+        let q = low_frequency_process_noise(dt, self.q_accel, self.q_bias);
         for i in 0..3 {
             for j in 0..3 {
                 self.p[i][j] = (0..3).map(|k| fp[i][k] * f[j][k]).sum::<f64>() + q[i][j];
@@ -340,6 +325,26 @@ pub fn kalman(cfg: &EstimatorConfig, omega_n: f64, actuator_lag_s: f64) -> [Axis
     let lag = cfg.kalman.actuator_lag_s.unwrap_or(actuator_lag_s);
     kalman_noise(&cfg.kalman, omega_n)
         .map(|(qa, qb, r)| AxisEstimator::Kalman(KalmanAxis::new(qa, qb, r, lag)))
+}
+
+/// The discrete process noise of the low-frequency states (position, velocity, force bias) over
+/// `dt`: white acceleration of density `qa` on the velocity and a random-walk bias of density
+/// `qb` (Van Loan's integral of the continuous model, exact for this chain).
+pub(crate) fn low_frequency_process_noise(dt: f64, qa: f64, qb: f64) -> [[f64; 3]; 3] {
+    let (d2, d3, d4, d5) = (dt * dt, dt.powi(3), dt.powi(4), dt.powi(5));
+    [
+        [
+            qa * d3 / 3.0 + qb * d5 / 20.0,
+            qa * d2 / 2.0 + qb * d4 / 8.0,
+            qb * d3 / 6.0,
+        ],
+        [
+            qa * d2 / 2.0 + qb * d4 / 8.0,
+            qa * dt + qb * d3 / 3.0,
+            qb * d2 / 2.0,
+        ],
+        [qb * d3 / 6.0, qb * d2 / 2.0, qb * dt],
+    ]
 }
 
 #[cfg(test)]

@@ -197,18 +197,52 @@ impl JetsWriter {
         self.out.clear();
     }
 
-    /// The modules' counters into the loop's (theirs are the count), warning as the unanswered
+    /// The line's counters into the loop's (theirs are the count), warning as the unanswered
     /// ones double.
     pub fn sync_counters(&self, counters: &mut Counters) {
-        if let JetsLine::Trc(line) = &self.line {
-            let c = line.counters;
-            counters.jets_commands = c.demands;
-            counters.jets_acknowledged = c.responses;
-            counters.jets_unexpected_replies = c.unexpected();
-            counters.jets_feedback_alarms = c.feedback_alarms;
-        }
-        if let JetsLine::Adam4024 { host, .. } = &self.line {
-            let c = host.counters;
+        let answered = match &self.line {
+            JetsLine::Frame { .. } => None,
+            JetsLine::Trc(line) => {
+                let c = line.counters;
+                counters.jets_commands = c.demands;
+                counters.jets_acknowledged = c.responses;
+                counters.jets_unexpected_replies = c.unexpected();
+                counters.jets_feedback_alarms = c.feedback_alarms;
+                None
+            }
+            JetsLine::Adam4024 { host, .. } => {
+                let c = host.counters;
+                Some((
+                    AnsweredCounts {
+                        commands: c.commands,
+                        acknowledged: c.acknowledged,
+                        refused: c.refused,
+                        timeouts: c.timeouts,
+                        unexpected: c.unexpected,
+                    },
+                    host.config().reply_timeout_s,
+                    "command(s) to the jets' modules",
+                    "a wrong checksum, a dead module or a cut line",
+                ))
+            }
+            JetsLine::Modbus { client } => {
+                let c = client.counters;
+                counters.jets_feedback_reads = c.feedback_reads;
+                Some((
+                    AnsweredCounts {
+                        commands: c.requests,
+                        acknowledged: c.acknowledged,
+                        refused: c.refused,
+                        timeouts: c.timeouts,
+                        unexpected: c.unexpected,
+                    },
+                    client.config().reply_timeout_s,
+                    "Modbus request(s) to the jets",
+                    "a dead server, a cut line, a wrong unit id or baud",
+                ))
+            }
+        };
+        if let Some((c, reply_timeout_s, what, why)) = answered {
             let timed_out = c.timeouts > counters.jets_timeouts;
             counters.jets_commands = c.commands;
             counters.jets_acknowledged = c.acknowledged;
@@ -217,30 +251,21 @@ impl JetsWriter {
             counters.jets_unexpected_replies = c.unexpected;
             if timed_out && c.timeouts.is_power_of_two() {
                 tracing::warn!(
-                    "{} command(s) to the jets' modules unanswered within {} s (a wrong checksum, a dead module or a cut line)",
-                    c.timeouts,
-                    host.config().reply_timeout_s
-                );
-            }
-        }
-        if let JetsLine::Modbus { client } = &self.line {
-            let c = client.counters;
-            let timed_out = c.timeouts > counters.jets_timeouts;
-            counters.jets_commands = c.requests;
-            counters.jets_acknowledged = c.acknowledged;
-            counters.jets_refused = c.refused;
-            counters.jets_timeouts = c.timeouts;
-            counters.jets_unexpected_replies = c.unexpected;
-            counters.jets_feedback_reads = c.feedback_reads;
-            if timed_out && c.timeouts.is_power_of_two() {
-                tracing::warn!(
-                    "{} Modbus request(s) to the jets unanswered within {} s (a dead server, a cut line, a wrong unit id or baud)",
-                    c.timeouts,
-                    client.config().reply_timeout_s
+                    "{} {what} unanswered within {reply_timeout_s} s ({why})",
+                    c.timeouts
                 );
             }
         }
     }
+}
+
+/// What a line whose far end answers each command (ADAM-4024 modules, a Modbus server) counted.
+struct AnsweredCounts {
+    commands: u64,
+    acknowledged: u64,
+    refused: u64,
+    timeouts: u64,
+    unexpected: u64,
 }
 
 /// The Fermat point of a triangle with no angle of 120° or more: where the three vertices are

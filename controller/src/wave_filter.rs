@@ -123,21 +123,7 @@ impl WaveAxis {
         phi[(V, V)] = 1.0;
         phi[(V, B)] = dt;
         phi[(B, B)] = 1.0;
-        let (d2, d3, d4, d5) = (dt * dt, dt.powi(3), dt.powi(4), dt.powi(5));
-        let (qa, qb) = (self.q_accel, self.q_bias);
-        let lf = [
-            [
-                qa * d3 / 3.0 + qb * d5 / 20.0,
-                qa * d2 / 2.0 + qb * d4 / 8.0,
-                qb * d3 / 6.0,
-            ],
-            [
-                qa * d2 / 2.0 + qb * d4 / 8.0,
-                qa * dt + qb * d3 / 3.0,
-                qb * d2 / 2.0,
-            ],
-            [qb * d3 / 6.0, qb * d2 / 2.0, qb * dt],
-        ];
+        let lf = crate::estimator::low_frequency_process_noise(dt, self.q_accel, self.q_bias);
         for (i, row) in lf.iter().enumerate() {
             for (j, v) in row.iter().enumerate() {
                 q[(P + i, P + j)] = *v;

@@ -619,7 +619,13 @@ impl PlantRun {
                 replies,
             );
         }
-        self.intake.counters.applied += fed.sets;
+        self.completed(fed.sets)
+    }
+
+    /// `sets` whole commands came on a line that says not which fix they are for (ADAM-4024,
+    /// TRC, Modbus): counted as applied, and the first answers the fix pending, if one is.
+    fn completed(&mut self, sets: u64) -> bool {
+        self.intake.counters.applied += sets;
         match self.pending_fix_ms.take() {
             Some(ms) => {
                 self.intake.note_applied(ms);
@@ -667,14 +673,7 @@ impl PlantRun {
         if !completed {
             return false;
         }
-        self.intake.counters.applied += 1;
-        match self.pending_fix_ms.take() {
-            Some(ms) => {
-                self.intake.note_applied(ms);
-                true
-            }
-            None => false,
-        }
+        self.completed(1)
     }
 
     /// The Modbus demands onto the jets, or zero thrust on the held azimuths while the
@@ -722,14 +721,7 @@ impl PlantRun {
         if !completed {
             return false;
         }
-        self.intake.counters.applied += 1;
-        match self.pending_fix_ms.take() {
-            Some(ms) => {
-                self.intake.note_applied(ms);
-                true
-            }
-            None => false,
-        }
+        self.completed(1)
     }
 
     /// As [`PlantRun::on_command_bytes`], for bytes of a link of either kind: a datagram
