@@ -551,8 +551,11 @@ fn time_of_day(s: &'static str, f: &Fields, i: usize) -> Result<Option<TimeOfDay
         .ok_or_else(err)?
         .parse()
         .map_err(|_| err())?;
+    // hhmmss[.s…]: two digits of seconds, always ("12345" is not 12:34:05).
+    let two_digit_seconds = digits(v, 4..6).is_some();
     if hh > 23
         || mm > 59
+        || !two_digit_seconds
         || !(0.0..61.0).contains(&secs)
         || v.as_bytes().get(6).is_some_and(|&b| b != b'.')
     {
@@ -908,5 +911,24 @@ mod tests {
             parse_sentence(b"$GP\xffDT*00"),
             Err(NmeaError::NotAscii)
         ));
+    }
+
+    #[test]
+    fn a_time_has_two_digits_of_seconds() {
+        let gga = |time: &str| {
+            let body = format!("GPGGA,{time},4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,");
+            let line = format!("${body}*{:02X}", super::super::checksum(body.as_bytes()));
+            parse_sentence(line.as_bytes()).map(|s| match s {
+                Sentence::Gga { gga, .. } => gga.time,
+                _ => None,
+            })
+        };
+        assert_eq!(gga("123405").unwrap(), Some(TimeOfDay(45_245.0)));
+        assert_eq!(gga("123405.25").unwrap(), Some(TimeOfDay(45_245.25)));
+        // One digit of seconds is not 12:34:05: refused, naming the field.
+        for t in ["12345", "12345.0", "1234.5", "1234"] {
+            let e = gga(t).unwrap_err().to_string();
+            assert!(e.contains("time"), "{t}: {e}");
+        }
     }
 }
