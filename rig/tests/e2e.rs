@@ -12,6 +12,8 @@ use std::path::PathBuf;
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
+mod common;
+
 fn bin_dir() -> PathBuf {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
@@ -633,4 +635,32 @@ fn a_real_time_report_draws_the_jitter_and_latency_histograms() {
     let md = std::fs::read_to_string(dir.join("summary.md")).unwrap();
     assert!(md.contains("timing.png"));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The independent Python controller of `examples/python-dp/` keeps station in real time
+/// through `hil run --controller-cmd` (its lockstep runs: `example_controller.rs`). Here, not
+/// there: cargo runs test binaries one after another, and its 100 s of wall time, mostly
+/// waiting, overlap this binary's build of the other binaries and its other tests.
+#[test]
+fn the_python_controller_keeps_station_in_real_time() {
+    use common::python_dp::{assert_keeps_station, command, python};
+    let Some(py) = python() else {
+        eprintln!("no python3 at /usr/bin or /usr/local/bin: skipped");
+        return;
+    };
+    // 100 s: it settles in about 70 s, then holds for the rest.
+    let v = common::hil(&[
+        "run",
+        "--json",
+        "--quiet",
+        "--jets-format",
+        "trc",
+        "--clock",
+        "realtime",
+        "--duration",
+        "100",
+        "--controller-cmd",
+        &command(py),
+    ]);
+    assert_keeps_station(&v);
 }

@@ -2,6 +2,8 @@
 
 use std::process::Command;
 
+pub mod python_dp;
+
 pub const HIL: &str = env!("CARGO_BIN_EXE_hil");
 
 /// Runs `hil ARGS`, which must succeed, and parses its stdout as one JSON object.
