@@ -640,9 +640,10 @@ fn a_real_time_report_draws_the_jitter_and_latency_histograms() {
 /// The independent Python controller of `examples/python-dp/` keeps station in real time
 /// through `hil run --controller-cmd` (its lockstep runs: `example_controller.rs`). Here, not
 /// there: cargo runs test binaries one after another, and its 100 s of wall time, mostly
-/// waiting, overlap this binary's build of the other binaries and its other tests.
+/// waiting, overlap this binary's build of the other binaries and its other tests. Named to
+/// sort first: libtest starts tests in name order, and the next ones wait for that build.
 #[test]
-fn the_python_controller_keeps_station_in_real_time() {
+fn a_0_python_controller_keeps_station_in_real_time() {
     use common::python_dp::{assert_keeps_station, command, python};
     let Some(py) = python() else {
         eprintln!("no python3 at /usr/bin or /usr/local/bin: skipped");
