@@ -75,12 +75,7 @@ impl KalmanAxis {
     }
 
     fn predict(&mut self, dt: f64) {
-        let lag = if self.actuator_lag_s > 0.0 {
-            1.0 - (-dt / self.actuator_lag_s).exp()
-        } else {
-            1.0
-        };
-        self.a_eff += lag * (self.a_cmd - self.a_eff);
+        self.a_eff = thrust_lagged(self.a_eff, self.a_cmd, dt, self.actuator_lag_s);
         let [p, v, b] = self.x;
         let a = self.a_eff + b;
         self.x = [p + v * dt + 0.5 * dt * dt * a, v + dt * a, b];
@@ -325,6 +320,17 @@ pub fn kalman(cfg: &EstimatorConfig, omega_n: f64, actuator_lag_s: f64) -> [Axis
     let lag = cfg.kalman.actuator_lag_s.unwrap_or(actuator_lag_s);
     kalman_noise(&cfg.kalman, omega_n)
         .map(|(qa, qb, r)| AxisEstimator::Kalman(KalmanAxis::new(qa, qb, r, lag)))
+}
+
+/// The acceleration the jets deliver after `dt` of the first-order thrust lag `lag_s` (0: none)
+/// from `a_eff` toward the commanded `a_cmd`, exactly (the lag's step response over `dt`).
+pub(crate) fn thrust_lagged(a_eff: f64, a_cmd: f64, dt: f64, lag_s: f64) -> f64 {
+    let lag = if lag_s > 0.0 {
+        1.0 - (-dt / lag_s).exp()
+    } else {
+        1.0
+    };
+    a_eff + lag * (a_cmd - a_eff)
 }
 
 /// The discrete process noise of the low-frequency states (position, velocity, force bias) over

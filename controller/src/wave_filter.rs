@@ -149,12 +149,8 @@ impl WaveAxis {
     }
 
     fn predict(&mut self, dt: f64) {
-        let lag = if self.actuator_lag_s > 0.0 {
-            1.0 - (-dt / self.actuator_lag_s).exp()
-        } else {
-            1.0
-        };
-        self.a_eff += lag * (self.a_cmd - self.a_eff);
+        self.a_eff =
+            crate::estimator::thrust_lagged(self.a_eff, self.a_cmd, dt, self.actuator_lag_s);
         let (phi, _) = self.transition(dt);
         let mut x = phi * self.x;
         x[P] += 0.5 * dt * dt * self.a_eff;

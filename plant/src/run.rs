@@ -939,7 +939,8 @@ mod tests {
         assert_eq!((summary.fixes_sent, summary.fixes_unanswered), (2, 1));
     }
 
-    fn adam_run(duration_s: f64) -> PlantRun {
+    /// calm-short for `duration_s`, its commands in `format`.
+    fn run_taking(format: JetsFormat, duration_s: f64) -> PlantRun {
         let mut s = Scenario::load(std::path::Path::new(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../fixtures/scenarios/calm-short.toml"
@@ -947,8 +948,12 @@ mod tests {
         .unwrap();
         s.duration_s = duration_s;
         let mut run = PlantRun::new(&s, None).unwrap();
-        run.set_commands_format(JetsFormat::Adam4024).unwrap();
+        run.set_commands_format(format).unwrap();
         run
+    }
+
+    fn adam_run(duration_s: f64) -> PlantRun {
+        run_taking(JetsFormat::Adam4024, duration_s)
     }
 
     fn adam_command(run: &PlantRun, thrust_n: f64, azimuth_rad: f64) -> Vec<u8> {
@@ -1042,15 +1047,7 @@ mod tests {
     }
 
     fn modbus_run(duration_s: f64) -> PlantRun {
-        let mut s = Scenario::load(std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../fixtures/scenarios/calm-short.toml"
-        )))
-        .unwrap();
-        s.duration_s = duration_s;
-        let mut run = PlantRun::new(&s, None).unwrap();
-        run.set_commands_format(JetsFormat::Modbus).unwrap();
-        run
+        run_taking(JetsFormat::Modbus, duration_s)
     }
 
     fn modbus_write(address: u16, values: &[u16]) -> Vec<u8> {
@@ -1123,14 +1120,7 @@ mod tests {
     #[test]
     fn over_trc_the_first_complete_set_after_a_fix_answers_it_with_three_responses() {
         use protocol::nmea::thruster::{RpmMode, Trc, TrcStatus, write_trc};
-        let mut s = Scenario::load(std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../fixtures/scenarios/calm-short.toml"
-        )))
-        .unwrap();
-        s.duration_s = 1.0;
-        let mut run = PlantRun::new(&s, None).unwrap();
-        run.set_commands_format(JetsFormat::Trc).unwrap();
+        let mut run = run_taking(JetsFormat::Trc, 1.0);
         let demand = |thruster| {
             write_trc(
                 "RC",
