@@ -441,6 +441,10 @@ pub struct ControllerConfig {
     /// The controller's model of its jets (limits, lags): the allocation's limits, the Kalman
     /// filter's thrust lag and the analysis's jet dynamics.
     pub jets: JetParams,
+    /// Further position references and the gyro, and the voting between them (none by
+    /// default: the primary receiver alone, as the paper's).
+    #[serde(skip_serializing_if = "crate::voting::VotingConfig::is_default")]
+    pub voting: crate::voting::VotingConfig,
 }
 
 /// The ω_n a configuration may give, rad/s.
@@ -474,6 +478,7 @@ impl Default for ControllerConfig {
             plausibility: Plausibility::default(),
             model: PlatformParams::default(),
             jets: JetParams::default(),
+            voting: crate::voting::VotingConfig::default(),
         }
     }
 }
@@ -701,6 +706,7 @@ impl ControllerConfig {
             )));
         }
         pos("plausibility.position_gate_m", pl.position_gate_m)?;
+        self.voting.validate().map_err(ConfigError::Invalid)?;
         pos("plausibility.max_fix_lead_s", pl.max_fix_lead_s)?;
         pos("plausibility.max_yaw_rate_dps", pl.max_yaw_rate_dps)?;
         pos(

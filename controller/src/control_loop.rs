@@ -303,6 +303,8 @@ pub struct ControlLoop {
     pub last_record: Option<FixRecord>,
     /// What happened since the last drain, when kept for a log.
     events: Events,
+    /// One line framer per further reference (index 1…) and one for the gyro (last).
+    sensor_framers: Vec<protocol::nmea::LineFramer>,
 }
 
 /// The stages after the intake.
@@ -318,6 +320,8 @@ struct Stages {
     /// intake's silence drives).
     jets_lost: bool,
     seq: u32,
+    /// The voting between position references and the gyro's cross-check, when configured.
+    voting: Option<crate::voting::Voting>,
 }
 
 /// The stages after the intake with the loop's public state: where the intake's fixes go.
@@ -351,8 +355,19 @@ impl ControlLoop {
             cfg.target.y_m,
             cfg.target.psi_deg.to_radians(),
         );
+        let voting = cfg.voting.enabled().then(|| {
+            crate::voting::Voting::new(
+                &cfg.voting,
+                nalgebra::Vector2::new(cfg.antenna.x_m, cfg.antenna.y_m),
+                &cfg.accepted_gga_qualities,
+            )
+        });
+        let sensor_framers = (0..cfg.voting.references.len() + 1)
+            .map(|_| protocol::nmea::LineFramer::new())
+            .collect();
         Ok(Self {
             intake: Intake::new(&cfg),
+            sensor_framers,
             stages: Stages {
                 step: ControlStep::new(&cfg, geometry, target),
                 estimator,
@@ -362,6 +377,7 @@ impl ControlLoop {
                 safe: None,
                 jets_lost: false,
                 seq: 0,
+                voting,
             },
             last_command: None,
             counters: Counters::default(),
@@ -440,6 +456,47 @@ impl ControlLoop {
                 events: &mut self.events,
             },
         )
+    }
+
+    /// Feeds bytes from a named sensor of the suite, received at monotonic time `now_s`: a
+    /// further position reference of `[[voting.references]]` (its GGA or RMC, voted with at
+    /// the primary's next fix) or `gyro` (HDT or THS, cross-checked against the compass).
+    /// Bytes of a name that is neither are passed over (a wind sensor: the law has no wind
+    /// feed-forward).
+    pub fn on_sensor_bytes(&mut self, name: &str, bytes: &[u8], now_s: f64) {
+        let Some(v) = self.stages.voting.as_mut() else {
+            return;
+        };
+        let gyro = name == "gyro" && self.cfg.voting.gyro;
+        let index = v.index(name).filter(|&i| i > 0);
+        let framer = match (gyro, index) {
+            (true, _) => self.sensor_framers.last_mut(),
+            (false, Some(i)) => self.sensor_framers.get_mut(i - 1),
+            (false, None) => None,
+        };
+        let Some(framer) = framer else {
+            return;
+        };
+        let local = self.intake.local_frame();
+        framer.push(bytes, |line| {
+            if gyro {
+                v.on_gyro_line(line, now_s);
+            } else if let Some(i) = index {
+                v.on_reference_line(i, line, local);
+            }
+        });
+    }
+
+    /// The voting between position references, when configured (`[voting]`).
+    pub fn voting(&self) -> Option<&crate::voting::Voting> {
+        self.stages.voting.as_ref()
+    }
+
+    /// Appends the voting's events since the last call to `buf` (none without voting).
+    pub fn drain_voting_events_into(&mut self, buf: &mut Vec<crate::voting::VotingEvent>) {
+        if let Some(v) = self.stages.voting.as_mut() {
+            v.drain_events_into(buf);
+        }
     }
 
     /// Feeds bytes from one input, received at monotonic time `now_s`.
@@ -660,9 +717,30 @@ impl MeasurementSink for Answer<'_> {
         }
         let t = fix.t_s;
         st.allocation.lose_jet_at(t);
+        let mut measured = fix.measured;
+        if let Some(v) = st.voting.as_mut() {
+            // The estimator's prediction of G at this fix, along a continuing track.
+            let predicted = match (fix.start, *self.record) {
+                (Start::Continuing, Some(r)) => {
+                    Some((r.filtered.xy() + r.rate.xy() * (t - r.fix_time_s)).into())
+                }
+                _ => None,
+            };
+            let voted = v.vote(
+                t,
+                fix.time_of_day_s,
+                fix.measured.xy().into(),
+                (fix.lat_deg, fix.lon_deg),
+                fix.measured.z,
+                predicted,
+                now_s,
+            );
+            measured.x = voted.x;
+            measured.y = voted.y;
+        }
         let input = StepInput {
             t_s: t,
-            measured: fix.measured,
+            measured,
             dt_s: fix.law_dt_s(),
             saturated: st.allocation.last_saturated,
         };
@@ -695,7 +773,7 @@ impl MeasurementSink for Answer<'_> {
             lat_deg: fix.lat_deg,
             lon_deg: fix.lon_deg,
             altitude_m: fix.altitude_m,
-            measured: fix.measured,
+            measured,
             filtered: out.pose,
             rate: out.pose_rate,
             allocation,

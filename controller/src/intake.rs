@@ -277,6 +277,11 @@ impl Intake {
         self.links = links;
     }
 
+    /// The site's local frame {I} the fixes are taken to (the captured site's, once captured).
+    pub fn local_frame(&self) -> &LocalFrame {
+        &self.local
+    }
+
     /// The input links as described.
     pub fn links(&self) -> &InputLinks {
         &self.links

@@ -32,6 +32,7 @@ pub mod refusals;
 #[cfg(feature = "shell")]
 pub mod run_log;
 pub mod trc_line;
+pub mod voting;
 pub mod wave_filter;
 
 pub use config::ControllerConfig;

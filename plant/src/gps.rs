@@ -84,6 +84,9 @@ pub struct Epoch {
     pub altitude_m: f64,
     /// True heading sent, degrees clockwise from north (90° − ψ, in [0, 360)).
     pub heading_deg: f64,
+    /// What the suite's other sensors sent at this fix, each a stream of its own (empty
+    /// without `[sensors]`; see [`crate::sensors`]).
+    pub suite: Vec<crate::sensors::SensorOutput>,
 }
 
 /// UTC date of t = 0 unless a scenario says otherwise.
@@ -226,26 +229,51 @@ impl GpsEmulator {
 
     /// The sentences of the epoch at simulated time t for state `s`.
     pub fn epoch(&self, t_s: f64, s: &State) -> Epoch {
-        let g = &self.settings;
+        self.epoch_with(t_s, s, |a| a)
+    }
+
+    /// An antenna at lever arm `arm` in {B}: its position and velocity in {I} for state `s`.
+    pub fn antenna_motion(s: &State, arm: Vector2<f64>) -> (Vector2<f64>, Vector2<f64>) {
         let psi = s.pose.z;
         let (sn, cs) = psi.sin_cos();
-        let arm = Vector2::new(g.antenna_x_m, g.antenna_y_m);
         let arm_i = Vector2::new(cs * arm.x - sn * arm.y, sn * arm.x + cs * arm.y);
         let antenna = s.pose.xy() + arm_i;
-        let (lat, lon, _) = self.local.to_geodetic(antenna.x, antenna.y, 0.0);
         // Antenna velocity in {I}: R (v + r × arm).
         let v_b = Vector2::new(s.nu.x - s.nu.z * arm.y, s.nu.y + s.nu.z * arm.x);
         let v_i = Vector2::new(cs * v_b.x - sn * v_b.y, sn * v_b.x + cs * v_b.y);
+        (antenna, v_i)
+    }
+
+    /// The position sentences (`[gps] sentences`' GGA and RMC, in its order) of a receiver
+    /// with `talker` whose antenna is at `antenna` in {I}, moving at `v_i`, at time t.
+    pub fn position_sentences(
+        &self,
+        talker: &str,
+        t_s: f64,
+        antenna: Vector2<f64>,
+        v_i: Vector2<f64>,
+    ) -> String {
+        let (lat, lon, _) = self.local.to_geodetic(antenna.x, antenna.y, 0.0);
+        self.position_sentences_at(talker, t_s, lat, lon, v_i)
+    }
+
+    fn position_sentences_at(
+        &self,
+        talker: &str,
+        t_s: f64,
+        lat: f64,
+        lon: f64,
+        v_i: Vector2<f64>,
+    ) -> String {
+        let g = &self.settings;
         let sog_kn = v_i.norm() / platform::KNOT_MPS;
         let cog_deg = v_i.x.atan2(v_i.y).to_degrees().rem_euclid(360.0);
-        let heading_deg = (90.0 - psi.to_degrees()).rem_euclid(360.0);
         let (date, time) = self.utc(t_s);
         let mut position = String::with_capacity(200);
-        let mut heading = String::with_capacity(40);
         for kind in &g.sentences {
             match kind.as_str() {
                 "GGA" => position.push_str(&write_gga(
-                    &g.talker,
+                    talker,
                     &GgaFields {
                         time,
                         lat_deg: lat,
@@ -258,7 +286,7 @@ impl GpsEmulator {
                     },
                 )),
                 "RMC" => position.push_str(&write_rmc(
-                    &g.talker,
+                    talker,
                     &RmcFields {
                         time,
                         valid: true,
@@ -270,6 +298,31 @@ impl GpsEmulator {
                         mode: g.fix_quality.rmc_mode(),
                     },
                 )),
+                _ => {}
+            }
+        }
+        position
+    }
+
+    /// [`GpsEmulator::epoch`] with the position antenna moved by `antenna` (a receiver error,
+    /// [`crate::sensors`]): the heading receiver is not.
+    pub fn epoch_with(
+        &self,
+        t_s: f64,
+        s: &State,
+        antenna: impl FnOnce(Vector2<f64>) -> Vector2<f64>,
+    ) -> Epoch {
+        let g = &self.settings;
+        let psi = s.pose.z;
+        let (at, v_i) = Self::antenna_motion(s, Vector2::new(g.antenna_x_m, g.antenna_y_m));
+        let at = antenna(at);
+        let (lat, lon, _) = self.local.to_geodetic(at.x, at.y, 0.0);
+        let heading_deg = (90.0 - psi.to_degrees()).rem_euclid(360.0);
+        let (_, time) = self.utc(t_s);
+        let position = self.position_sentences_at(&g.talker, t_s, lat, lon, v_i);
+        let mut heading = String::with_capacity(40);
+        for kind in &g.sentences {
+            match kind.as_str() {
                 "HDT" => heading.push_str(&write_hdt(&g.heading_talker, heading_deg)),
                 "THS" => heading.push_str(&write_ths(&g.heading_talker, heading_deg, 'A')),
                 _ => {}
@@ -283,6 +336,7 @@ impl GpsEmulator {
             lon_deg: lon,
             altitude_m: g.antenna_height_m,
             heading_deg,
+            suite: Vec::new(),
         }
     }
 

@@ -23,6 +23,7 @@ pub mod run;
 #[cfg(feature = "shell")]
 pub mod run_log;
 pub mod scenario;
+pub mod sensors;
 pub mod simulation;
 pub mod trc_intake;
 pub mod truth;

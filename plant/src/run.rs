@@ -302,6 +302,8 @@ pub struct PlantRun {
     pub scenario: Scenario,
     plant: Plant,
     gps: GpsEmulator,
+    /// The sensors beyond `[gps]`'s two (None without `[sensors]`: nothing changes).
+    suite: Option<crate::sensors::SuiteEmulator>,
     intake: CommandIntake,
     adam: Option<AdamIntake>,
     /// The TRC/TRD drives and their responses not yet sent.
@@ -336,6 +338,9 @@ impl PlantRun {
         let recorder = TruthRecorder::new(truth_csv).map_err(PlantError::Io)?;
         Ok(Self {
             gps: GpsEmulator::new(&scenario.gps, &scenario.site),
+            suite: (!scenario.sensors.is_empty()).then(|| {
+                crate::sensors::SuiteEmulator::new(&scenario.sensors, &scenario.gps, scenario.seed)
+            }),
             intake: CommandIntake::new(plant.model().jet.pump.max_thrust_n),
             adam: None,
             trc: None,
@@ -485,7 +490,29 @@ impl PlantRun {
 
     /// The sentences for now; the run then expects the command answering this fix.
     pub fn publish(&mut self) -> Epoch {
-        let e = self.gps.epoch(self.plant.time(), self.plant.state());
+        let t = self.plant.time();
+        let e = match self.suite.as_mut() {
+            None => self.gps.epoch(t, self.plant.state()),
+            Some(suite) => {
+                let primary = crate::sensors::PRIMARY_GNSS;
+                let mut e = if suite.has_error_for(primary) {
+                    self.gps
+                        .epoch_with(t, self.plant.state(), |a| suite.errored(primary, t, a))
+                } else {
+                    self.gps.epoch(t, self.plant.state())
+                };
+                let weather = self.plant.weather();
+                suite.publish(
+                    &self.gps,
+                    self.fixes_sent,
+                    t,
+                    self.plant.state(),
+                    &weather,
+                    &mut e.suite,
+                );
+                e
+            }
+        };
         if self.pending_fix_ms.is_some() {
             self.fixes_unanswered += 1;
         }

@@ -159,6 +159,10 @@ pub struct Scenario {
     /// The emulated receivers: sentences, rate, talkers, antenna, UTC start.
     #[serde(default)]
     pub gps: GpsSettings,
+    /// The sensors beyond `[gps]`'s two receivers: more position receivers, a gyrocompass, a
+    /// wind sensor, and receiver errors for trials (none by default: the paper's two).
+    #[serde(default, skip_serializing_if = "crate::sensors::SensorSuite::is_empty")]
+    pub sensors: crate::sensors::SensorSuite,
     /// One jet lost during the run (none by default).
     #[serde(default)]
     pub failure: Option<Failure>,
@@ -375,6 +379,9 @@ impl Scenario {
             if t.len() != 2 || !t.bytes().all(|b| b.is_ascii_uppercase()) {
                 return bad(format!("gps talker {t:?} must be two capital letters"));
             }
+        }
+        if let Err(e) = self.sensors.validate(g.rate_hz) {
+            return bad(e);
         }
         if crate::gps::parse_date(&g.start_date).is_none() {
             return bad(format!(

@@ -62,6 +62,22 @@ pub fn controller_config_from(base: ControllerConfig, s: &Scenario) -> Controlle
     };
     c.antenna.x_m = s.gps.antenna_x_m;
     c.antenna.y_m = s.gps.antenna_y_m;
+    // The suite's receivers are the controller's further references, at the lever arms the
+    // plant puts them; its gyro is cross-checked. Without `[sensors]` nothing changes.
+    if !s.plant.sensors.gnss.is_empty() || s.plant.sensors.gyro.is_some() {
+        c.voting.references = s
+            .plant
+            .sensors
+            .gnss
+            .iter()
+            .map(|g| controller::voting::ReferenceConfig {
+                name: g.name.clone(),
+                antenna_x_m: g.antenna_x_m,
+                antenna_y_m: g.antenna_y_m,
+            })
+            .collect();
+        c.voting.gyro = s.plant.sensors.gyro.is_some();
+    }
     c.estimator.fix_rate_hz = s.gps.rate_hz;
     // The rig knows the sea it makes; a calm scenario keeps the configured ω₀ (a resonator
     // with nothing to absorb only costs the LF estimate a little phase near ω₀).
@@ -165,6 +181,8 @@ pub struct RigResult {
     /// Why the MCAP log could not be written whole (the first write that failed, a full disk;
     /// the run went on without it), if it could not.
     pub mcap_error: Option<anyhow::Error>,
+    /// With a sensor suite: the voting's record (each reference, the disagreements).
+    pub references: Option<controller::voting::ReferencesSummary>,
 }
 
 impl RigResult {
@@ -181,6 +199,7 @@ impl RigResult {
             cpu: None,
             acceptance: None,
             controller_cmd: None,
+            references: self.references.clone(),
         }
     }
 }
@@ -280,6 +299,10 @@ impl Logs {
 pub struct InProcessRig {
     run: PlantRun,
     gps: hil_bridge::pipeline::GpsPath,
+    /// Each further receiver's own GPS path (its own offset into the recording), by name.
+    suite_paths: Vec<(String, hil_bridge::pipeline::GpsPath)>,
+    /// The voting's events drained so far (kept for the summary, bounded as the voting's).
+    voting_events: Vec<controller::voting::VotingEvent>,
     noise_summary: hil_bridge::process::NoiseSummary,
     core: ControlLoop,
     /// The jets line answers (ADAM-4024 writes and the modules' replies) rather than carrying
@@ -326,6 +349,27 @@ impl InProcessRig {
             noise.seed,
             &noise.faults,
         )?;
+        // Each further receiver through a GPS path of its own: the same recording (the one
+        // stationary receiver there is) from its own offset, drawn from its own seed, so the
+        // receivers' noises are independent (their multipath is; the atmosphere they share is
+        // a common error no voting can see, left out). No faults: `[faults]` is the primary's.
+        let suite_paths = scenario
+            .plant
+            .sensors
+            .gnss
+            .iter()
+            .enumerate()
+            .map(|(i, g)| {
+                let (path, _) = hil_bridge::setup::gps_path(
+                    noise.noise.as_deref(),
+                    None,
+                    1.0,
+                    record::seeds::receiver_seed(noise.seed, i),
+                    &FaultConfig::default(),
+                )?;
+                Ok((g.name.clone(), path))
+            })
+            .collect::<Result<Vec<_>>>()?;
         let key = match &controller.auth_key_file {
             Some(p) => Some(links::supervision::load_frame_key(p)?),
             None => None,
@@ -363,6 +407,8 @@ impl InProcessRig {
         Ok(Self {
             run,
             gps,
+            suite_paths,
+            voting_events: Vec::new(),
             noise_summary,
             core,
             answers: jets_format.answers(),
@@ -440,6 +486,20 @@ impl InProcessRig {
             let r = l.plant.on_publish(self.clock.utc_ns(t), &epoch);
             l.note(r);
         }
+        // The suite's sensors first: the voting has their samples when the primary's fix comes.
+        for out in &epoch.suite {
+            match self.suite_paths.iter_mut().find(|(n, _)| *n == out.name) {
+                Some((_, path)) => {
+                    self.chunks.clear();
+                    path.on_input(&out.bytes, &mut self.chunks);
+                    for c in &self.chunks {
+                        self.core.on_sensor_bytes(&out.name, c, t);
+                    }
+                }
+                // The gyro and the wind sensor model their own errors in the plant.
+                None => self.core.on_sensor_bytes(&out.name, &out.bytes, t),
+            }
+        }
         self.chunks.clear();
         self.gps
             .on_input(&plant::gps::GpsEmulator::combined(&epoch), &mut self.chunks);
@@ -455,6 +515,11 @@ impl InProcessRig {
                 let r = l.controller.on_event(e);
                 l.note(r);
             }
+        }
+        if self.voting_events.len() < controller::voting::MAX_VOTING_EVENTS {
+            self.core.drain_voting_events_into(&mut self.voting_events);
+            self.voting_events
+                .truncate(controller::voting::MAX_VOTING_EVENTS);
         }
         if !self.commands.is_empty() {
             self.answered = Some(epoch.fix_time_ms);
@@ -507,7 +572,16 @@ impl InProcessRig {
             injector: self.gps.injector.counters,
             ..Default::default()
         };
+        let references = self.core.voting().map(|v| {
+            let mut r = v.summary();
+            let mut events = self.voting_events;
+            events.append(&mut r.events);
+            events.truncate(controller::voting::MAX_VOTING_EVENTS);
+            r.events = events;
+            r
+        });
         Ok(RigResult {
+            references,
             summary,
             omega_n: self.omega_n,
             rows: self.rows,

@@ -1222,6 +1222,7 @@ async fn run_once(
             .external
             .as_ref()
             .map(|e| e.text.clone()),
+        references: None,
     };
     let mut failure = ended.failure;
     if let (Some(out), Some(parts), None) = (&opts.mcap, &plan.mcap_parts, &failure) {

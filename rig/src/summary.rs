@@ -38,6 +38,10 @@ pub struct RunSummary {
     /// then, are its own: `controller` holds none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub controller_cmd: Option<String>,
+    /// With a sensor suite (`[sensors]`): each position reference accepted or rejected, with
+    /// times, and the disagreements (see `controller::voting`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub references: Option<controller::voting::ReferencesSummary>,
 }
 
 pub use plant::metrics::significant3;
@@ -117,7 +121,7 @@ impl RunSummary {
     /// A few lines for the terminal: the rig's, then the plant's own rendering.
     pub fn human(&self) -> String {
         format!(
-            "{}, {}, ω_n {} rad/s, estimator {}\n{}\n{}\ncontroller: {}{}",
+            "{}, {}, ω_n {} rad/s, estimator {}\n{}\n{}\ncontroller: {}{}{}",
             self.mode,
             self.transport,
             self.omega_n,
@@ -125,6 +129,9 @@ impl RunSummary {
             self.plant.human(),
             self.noise(),
             self.controller_line(),
+            self.references
+                .as_ref()
+                .map_or(String::new(), |r| format!("\n{}", r.human())),
             self.memory()
         )
     }

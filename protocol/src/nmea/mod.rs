@@ -19,7 +19,7 @@ pub use parse::{
 };
 pub use write::{
     GgaFields, RmcFields, format_lat, format_lon, format_time, push_heading, rewrite_fields,
-    rewrite_fields_into, sentence, write_gga, write_hdt, write_rmc, write_ths,
+    rewrite_fields_into, sentence, write_gga, write_hdt, write_mwv, write_rmc, write_ths,
 };
 
 #[cfg(test)]

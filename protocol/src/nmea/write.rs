@@ -248,6 +248,22 @@ pub fn write_ths(talker: &str, heading_deg: f64, mode: char) -> String {
     write_heading(talker, "THS", heading_deg, mode)
 }
 
+/// `$--MWV,a.a,R,s.s,M,A`: relative wind (field 2 `R`), the angle it comes from in degrees
+/// clockwise from the bow (0 ≤ a < 360, one decimal: an anemometer's resolution) and its speed
+/// in m/s (unit `M`, one decimal), status A; checksummed and CRLF-ended (a wind sensor writes
+/// talker `WI`). A negative or non-finite speed is written as 0.
+pub fn write_mwv(talker: &str, angle_deg: f64, speed_mps: f64) -> String {
+    let mut b = String::with_capacity(32);
+    b.push_str(talker);
+    b.push_str("MWV,");
+    let a = angle_deg.rem_euclid(360.0);
+    push_fixed(&mut b, if a.is_finite() && a < 359.95 { a } else { 0.0 }, 1);
+    b.push_str(",R,");
+    push_fixed(&mut b, if speed_mps.is_finite() { speed_mps.max(0.0) } else { 0.0 }, 1);
+    b.push_str(",M,A");
+    sentence(&b)
+}
+
 /// Replaces fields `first..` of a sentence line (without CR/LF) with `new` (each may hold
 /// commas, as "ddmm.mmmmmm,N" stands for two fields), keeps every other field as it came,
 /// and re-checksums it; CRLF-ended. None when the line has no `*` or too few fields.
@@ -309,6 +325,19 @@ pub fn rewrite_fields_into(
 mod tests {
     use super::*;
     use crate::nmea::{Sentence, parse_sentence};
+
+    #[test]
+    fn mwv_is_relative_wind_in_metres_a_second_and_checksums() {
+        let s = write_mwv("WI", 359.97, 7.94);
+        assert_eq!(s, sentence("WIMWV,0.0,R,7.9,M,A"));
+        assert!(matches!(
+            parse_sentence(s.trim_end().as_bytes()),
+            Ok(Sentence::Other { address: "WIMWV" })
+        ));
+        // What a sensor would never send is written as calm, never as garbage.
+        assert_eq!(write_mwv("WI", f64::NAN, -1.0), sentence("WIMWV,0.0,R,0.0,M,A"));
+        assert_eq!(write_mwv("WI", -90.0, 3.0), sentence("WIMWV,270.0,R,3.0,M,A"));
+    }
 
     #[test]
     fn rewritten_fields_get_a_new_checksum_and_the_rest_stays() {
