@@ -239,6 +239,12 @@ pub struct ReferenceReport {
     pub last_suspicion: Suspicion,
     /// Its σ about the consensus as the weights use it, m.
     pub sigma_m: f64,
+    /// The largest distance from the median it was judged against while accepted, m (what
+    /// `reject_m` must stay above without a fault).
+    pub max_residual_m: f64,
+    /// The largest distance from the estimator's prediction while accepted, m (what
+    /// `prediction_gate_m` must stay above).
+    pub max_prediction_error_m: f64,
 }
 
 /// The voting's record of a run, as the rig's summary carries it (key `references`).
@@ -657,6 +663,11 @@ impl Voting {
             clear[i] = !frozen
                 && residual.is_some_and(|r| r < cfg.accept_m)
                 && pred.is_none_or(|e| e < 0.5 * cfg.prediction_gate_m);
+            if !rejected {
+                let rep = &mut self.refs[i].report;
+                rep.max_residual_m = rep.max_residual_m.max(residual.unwrap_or(0.0));
+                rep.max_prediction_error_m = rep.max_prediction_error_m.max(pred.unwrap_or(0.0));
+            }
             // The variance about the consensus, for the weights.
             if let (Some(r), true) = (residual, dt > 0.0) {
                 let a = (dt / cfg.variance_time_constant_s).min(1.0);

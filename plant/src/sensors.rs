@@ -134,7 +134,9 @@ impl Default for WindSensorSettings {
 pub enum ReceiverErrorKind {
     /// The antenna's position walks away at `rate_mps` toward `direction_deg`.
     Drift,
-    /// The position stays where it was at `at_s` (the time goes on).
+    /// The receiver's output repeats what it sent at `at_s`, its noise with it, the time going
+    /// on (a stuck receiver repeats itself, noise and all). Applied where the noise is, after
+    /// the receiver's GPS path (`rig::harness`): the plant's sentences are unchanged by it.
     Freeze,
     /// The position is offset by `offset_m` toward `direction_deg`.
     Jump,
@@ -165,7 +167,8 @@ pub struct ReceiverError {
 }
 
 impl ReceiverError {
-    fn active(&self, t_s: f64) -> bool {
+    /// Whether the error acts at simulated time `t_s`.
+    pub fn active(&self, t_s: f64) -> bool {
         t_s >= self.at_s && self.for_s.is_none_or(|d| t_s < self.at_s + d)
     }
 }
@@ -325,18 +328,16 @@ fn check_talker(what: &str, t: &str) -> Result<(), String> {
     }
 }
 
-/// One receiver's error with what a freeze holds.
+/// One receiver's error.
 #[derive(Debug, Clone)]
 struct ErrorState {
     error: ReceiverError,
-    frozen: Option<Vector2<f64>>,
 }
 
 impl ErrorState {
     /// The antenna's position in {I} with the error applied at `t_s`.
     fn apply(&mut self, t_s: f64, antenna: Vector2<f64>) -> Vector2<f64> {
         if !self.error.active(t_s) {
-            self.frozen = None;
             return antenna;
         }
         let (s, c) = self.error.direction_deg.to_radians().sin_cos();
@@ -344,7 +345,8 @@ impl ErrorState {
         match self.error.kind {
             ReceiverErrorKind::Drift => antenna + dir * (self.error.rate_mps * (t_s - self.error.at_s)),
             ReceiverErrorKind::Jump => antenna + dir * self.error.offset_m,
-            ReceiverErrorKind::Freeze => *self.frozen.get_or_insert(antenna),
+            // After the noise, in the rig (see the variant).
+            ReceiverErrorKind::Freeze => antenna,
         }
     }
 }
@@ -389,7 +391,6 @@ impl SuiteEmulator {
                         e.sensor.clone(),
                         ErrorState {
                             error: e.clone(),
-                            frozen: None,
                         },
                     )
                 })
@@ -553,7 +554,6 @@ mod tests {
                 offset_m: 10.0,
                 direction_deg: 90.0,
             },
-            frozen: None,
         };
         let p = Vector2::new(1.0, 2.0);
         let mut d = mk(ReceiverErrorKind::Drift, None);
@@ -563,8 +563,8 @@ mod tests {
         assert!((j.apply(12.0, p) - Vector2::new(1.0, 12.0)).norm() < 1e-12);
         assert_eq!(j.apply(15.0, p), p, "over after for_s");
         let mut f = mk(ReceiverErrorKind::Freeze, None);
-        assert_eq!(f.apply(10.0, p), p);
-        assert_eq!(f.apply(11.0, Vector2::new(9.0, 9.0)), p, "held");
+        let q = Vector2::new(9.0, 9.0);
+        assert_eq!(f.apply(11.0, q), q, "a freeze is the rig's, after the noise");
     }
 
     #[test]

@@ -163,6 +163,118 @@ impl NoiseOptions {
     }
 }
 
+/// A receiver's `freeze` errors (`[[sensors.errors]]`), applied to its output after its GPS
+/// path: from `at_s` its position sentences are those it sent last before, noise and all,
+/// with the time of the sentence they stand for (a stuck receiver repeats its last solution
+/// with the time going on).
+#[derive(Debug, Default)]
+pub struct FrozenOutput {
+    windows: Vec<plant::sensors::ReceiverError>,
+    /// The last position sentences before the freeze, GGA and RMC.
+    held: [Option<Vec<u8>>; 2],
+}
+
+impl FrozenOutput {
+    /// The freezes of receiver `name` in `scenario` (none: nothing is done).
+    pub fn of(scenario: &Scenario, name: &str) -> Self {
+        Self {
+            windows: scenario
+                .plant
+                .sensors
+                .errors
+                .iter()
+                .filter(|e| e.sensor == name && e.kind == plant::sensors::ReceiverErrorKind::Freeze)
+                .cloned()
+                .collect(),
+            held: [None, None],
+        }
+    }
+
+    /// `chunks` as the receiver sends them at simulated time `t_s`: each GGA and RMC line
+    /// replaced by the one held while a freeze acts, and held while none does.
+    pub fn apply(&mut self, t_s: f64, chunks: &mut [Vec<u8>]) {
+        if self.windows.is_empty() {
+            return;
+        }
+        let frozen = self.windows.iter().any(|e| e.active(t_s));
+        for c in chunks.iter_mut() {
+            let mut out = Vec::with_capacity(c.len());
+            for line in c.split_inclusive(|&b| b == b'\n') {
+                let text = line.strip_suffix(b"\r\n").unwrap_or(line);
+                use protocol::nmea::Sentence;
+                let (slot, time) = match protocol::nmea::parse_sentence(text) {
+                    Ok(Sentence::Gga { gga, .. }) => (Some(0), gga.time),
+                    Ok(Sentence::Rmc { rmc, .. }) => (Some(1), rmc.time),
+                    _ => (None, None),
+                };
+                let repeated = match (slot, time, frozen) {
+                    (Some(k), Some(t), true) => self.held[k].as_ref().and_then(|h| {
+                        protocol::nmea::rewrite_fields(h, 1, &[&protocol::nmea::format_time(t)])
+                    }),
+                    (Some(k), _, false) => {
+                        self.held[k] = Some(text.to_vec());
+                        None
+                    }
+                    _ => None,
+                };
+                match repeated {
+                    Some(r) => out.extend_from_slice(r.as_bytes()),
+                    None => out.extend_from_slice(line),
+                }
+            }
+            *c = out;
+        }
+    }
+}
+
+/// Each further receiver's GPS path (`[[sensors.gnss]]`), by name: the same recording (the
+/// one stationary receiver there is) played from its own offset, spread evenly round the
+/// recording's ping-pong loop from the primary's (`primary_offset_s`): with three receivers
+/// 436 s apart in the 654 s ZED-F9P record, far beyond its noise's correlation time (offsets
+/// drawn at random can land a second apart, as seed 16's did: the same noise twice, which no
+/// vote can tell from agreement). Side by side on one platform the receivers see different
+/// multipath, which the offsets stand for; the atmosphere they share is a common error that no
+/// voting can see, and it is left out. No faults: `[faults]` is the primary's path's.
+pub fn suite_paths(
+    scenario: &Scenario,
+    noise: &NoiseOptions,
+    primary_offset_s: f64,
+) -> Result<Vec<(String, hil_bridge::pipeline::GpsPath)>> {
+    let gnss = &scenario.plant.sensors.gnss;
+    let series = match noise.noise.as_deref() {
+        Some(p) => {
+            let rec = hil_bridge::recorded_noise::RecordedNoise::load(p)?;
+            Some(rec.require_position()?.clone())
+        }
+        None => None,
+    };
+    let n = gnss.len() + 1;
+    Ok(gnss
+        .iter()
+        .enumerate()
+        .map(|(i, g)| {
+            let offset_s = series.as_ref().map_or(0.0, |s| {
+                let lap = 2.0 * s.duration();
+                (primary_offset_s + (i + 1) as f64 * lap / n as f64).rem_euclid(lap)
+            });
+            let injector = hil_bridge::noise_injector::NoiseInjector::new(
+                series.clone(),
+                None,
+                1.0,
+                offset_s,
+                0.0,
+                None,
+            );
+            let path = hil_bridge::pipeline::GpsPath::new(
+                injector,
+                &FaultConfig::default(),
+                record::seeds::receiver_seed(noise.seed, i),
+            );
+            (g.name.clone(), path)
+        })
+        .collect())
+}
+
 /// What a rig run gives back: the plant's summary, the rows at fix times (for plots), what
 /// noise was used.
 pub struct RigResult {
@@ -300,7 +412,9 @@ pub struct InProcessRig {
     run: PlantRun,
     gps: hil_bridge::pipeline::GpsPath,
     /// Each further receiver's own GPS path (its own offset into the recording), by name.
-    suite_paths: Vec<(String, hil_bridge::pipeline::GpsPath)>,
+    suite_paths: Vec<(String, hil_bridge::pipeline::GpsPath, FrozenOutput)>,
+    /// The primary's freezes, after its path.
+    primary_frozen: FrozenOutput,
     /// The voting's events drained so far (kept for the summary, bounded as the voting's).
     voting_events: Vec<controller::voting::VotingEvent>,
     noise_summary: hil_bridge::process::NoiseSummary,
@@ -349,27 +463,13 @@ impl InProcessRig {
             noise.seed,
             &noise.faults,
         )?;
-        // Each further receiver through a GPS path of its own: the same recording (the one
-        // stationary receiver there is) from its own offset, drawn from its own seed, so the
-        // receivers' noises are independent (their multipath is; the atmosphere they share is
-        // a common error no voting can see, left out). No faults: `[faults]` is the primary's.
-        let suite_paths = scenario
-            .plant
-            .sensors
-            .gnss
-            .iter()
-            .enumerate()
-            .map(|(i, g)| {
-                let (path, _) = hil_bridge::setup::gps_path(
-                    noise.noise.as_deref(),
-                    None,
-                    1.0,
-                    record::seeds::receiver_seed(noise.seed, i),
-                    &FaultConfig::default(),
-                )?;
-                Ok((g.name.clone(), path))
+        let suite_paths = suite_paths(scenario, noise, noise_summary.position_offset_s)?
+            .into_iter()
+            .map(|(n, p)| {
+                let f = FrozenOutput::of(scenario, &n);
+                (n, p, f)
             })
-            .collect::<Result<Vec<_>>>()?;
+            .collect();
         let key = match &controller.auth_key_file {
             Some(p) => Some(links::supervision::load_frame_key(p)?),
             None => None,
@@ -408,6 +508,7 @@ impl InProcessRig {
             run,
             gps,
             suite_paths,
+            primary_frozen: FrozenOutput::of(scenario, plant::sensors::PRIMARY_GNSS),
             voting_events: Vec::new(),
             noise_summary,
             core,
@@ -488,10 +589,11 @@ impl InProcessRig {
         }
         // The suite's sensors first: the voting has their samples when the primary's fix comes.
         for out in &epoch.suite {
-            match self.suite_paths.iter_mut().find(|(n, _)| *n == out.name) {
-                Some((_, path)) => {
+            match self.suite_paths.iter_mut().find(|(n, _, _)| *n == out.name) {
+                Some((_, path, frozen)) => {
                     self.chunks.clear();
                     path.on_input(&out.bytes, &mut self.chunks);
+                    frozen.apply(t, &mut self.chunks);
                     for c in &self.chunks {
                         self.core.on_sensor_bytes(&out.name, c, t);
                     }
@@ -503,6 +605,7 @@ impl InProcessRig {
         self.chunks.clear();
         self.gps
             .on_input(&plant::gps::GpsEmulator::combined(&epoch), &mut self.chunks);
+        self.primary_frozen.apply(t, &mut self.chunks);
         for c in &self.chunks {
             self.core.on_bytes(Input::Position, c, t);
         }
