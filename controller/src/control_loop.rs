@@ -722,14 +722,14 @@ impl MeasurementSink for Answer<'_> {
             // The estimator's prediction of G at this fix, along a continuing track.
             let predicted = match (fix.start, *self.record) {
                 (Start::Continuing, Some(r)) => {
-                    Some((r.filtered.xy() + r.rate.xy() * (t - r.fix_time_s)).into())
+                    Some(r.filtered.xy() + r.rate.xy() * (t - r.fix_time_s))
                 }
                 _ => None,
             };
             let voted = v.vote(
                 t,
                 fix.time_of_day_s,
-                fix.measured.xy().into(),
+                fix.measured.xy(),
                 (fix.lat_deg, fix.lon_deg),
                 fix.measured.z,
                 predicted,

@@ -48,16 +48,16 @@ pub struct VotingConfig {
     pub gyro: bool,
     /// A reference farther than this from the median of the accepted ones (three or more) is
     /// suspect, m. 5 m: above the largest distance of a receiver from the median of three
-    /// under the recorded noise (3.3 m over paper-fig16's hour with three receivers: see the
-    /// README), and low enough that a 0.05 m/s drift, a third of the weighted mean until it is
+    /// under the recorded noise (2.84 m over three-gnss.toml's hour, the README's table), and low enough that a 0.05 m/s drift, a third of the weighted mean until it is
     /// suspect, has pulled the platform by 5/3 = 1.7 m < 2 m when it is dropped.
     pub reject_m: f64,
     /// A rejected reference closer than this to the consensus is clear, m (hysteresis: half
     /// of `reject_m`, so a receiver at the edge does not flap).
     pub accept_m: f64,
-    /// A reference farther than this from the estimator's prediction is suspect, m. 8 m: the
-    /// prediction over one fix is good to the voted noise (about 1 m), and each receiver's own
-    /// noise reaches 4.7 m at most in the recording; a 10 m jump passes it with two references.
+    /// A reference farther than this from the estimator's prediction is suspect, m. 8 m: a
+    /// receiver's distance from the prediction stays within 3.27 m over three-gnss.toml's hour
+    /// (its noise; the prediction over one fix is good to centimetres); a 10 m jump goes
+    /// through it, which isolates the jumper when two references cannot vote.
     pub prediction_gate_m: f64,
     /// Suspect this long in a row → rejected, s. 2 s (10 fixes at 5 Hz): one multipath spike
     /// does not reject; a 10 m jump is out within 2 s.
@@ -66,9 +66,9 @@ pub struct VotingConfig {
     /// correlation time, so a receiver wandering at the limit is not taken back and dropped
     /// again every few seconds.
     pub accept_after_s: f64,
-    /// Two accepted references farther apart than this disagree, m. 6 m: the difference of two
-    /// receivers' noise, √2 × 1.42 m σ, reaches 4.6 m at most in the recording; above it, a
-    /// fault the pair cannot isolate.
+    /// Two accepted references farther apart than this disagree, m. 6 m: two receivers each within
+    /// 2.84 m of the median (the recorded noise over an hour) are within 5.7 m of each other;
+    /// a 0.05 m/s drift goes through it in two minutes (the README's table).
     pub disagreement_m: f64,
     /// A reference whose output repeats bit for bit this long while another's changes is
     /// frozen, s. 1 s: at 5 Hz five equal fixes; a live receiver's noise changes the last digit
@@ -137,7 +137,10 @@ impl VotingConfig {
             }
             names.push(&r.name);
             if !(r.antenna_x_m.is_finite() && r.antenna_y_m.is_finite()) {
-                return Err(format!("voting.references {}: antenna must be finite", r.name));
+                return Err(format!(
+                    "voting.references {}: antenna must be finite",
+                    r.name
+                ));
             }
         }
         if self.references.len() > 8 {
@@ -155,7 +158,10 @@ impl VotingConfig {
             ("noise_floor_m", self.noise_floor_m),
             ("variance_time_constant_s", self.variance_time_constant_s),
             ("heading_disagreement_deg", self.heading_disagreement_deg),
-            ("heading_disagreement_after_s", self.heading_disagreement_after_s),
+            (
+                "heading_disagreement_after_s",
+                self.heading_disagreement_after_s,
+            ),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("voting.{k} must be positive, got {v}"));
@@ -442,7 +448,8 @@ impl Voting {
 
     /// Whether reference `name` is rejected now (false for a name that is none).
     pub fn rejected(&self, name: &str) -> bool {
-        self.index(name).is_some_and(|i| self.refs[i].report.rejected)
+        self.index(name)
+            .is_some_and(|i| self.refs[i].report.rejected)
     }
 
     /// Whether the two accepted references disagree now (two cannot vote).
@@ -520,7 +527,7 @@ impl Voting {
             self.lines.refused += 1;
             return;
         };
-        if !self.accepted_qualities.contains(&q) || !(lat.is_finite() && lon.is_finite()) {
+        if !(self.accepted_qualities.contains(&q) && lat.is_finite() && lon.is_finite()) {
             self.lines.refused += 1;
             return;
         }
@@ -614,17 +621,28 @@ impl Voting {
                 }
             }
         }
-        let any_moved = self.refs.iter().zip(&g).any(|(r, p)| p.is_some() && r.moved);
+        let any_moved = self
+            .refs
+            .iter()
+            .zip(&g)
+            .any(|(r, p)| p.is_some() && r.moved);
         let accepted: Vec<usize> = (0..self.refs.len())
             .filter(|&i| g[i].is_some() && !self.refs[i].report.rejected)
             .collect();
         let consensus = |set: &[usize]| -> Option<Vector2<f64>> {
             match set.len() {
                 0 => None,
-                1 | 2 => Some(set.iter().map(|&i| g[i].unwrap_or_default()).sum::<Vector2<f64>>() / set.len() as f64),
+                1 | 2 => Some(
+                    set.iter()
+                        .map(|&i| g[i].unwrap_or_default())
+                        .sum::<Vector2<f64>>()
+                        / set.len() as f64,
+                ),
                 _ => {
-                    let mut xs: Vec<f64> = set.iter().map(|&i| g[i].unwrap_or_default().x).collect();
-                    let mut ys: Vec<f64> = set.iter().map(|&i| g[i].unwrap_or_default().y).collect();
+                    let mut xs: Vec<f64> =
+                        set.iter().map(|&i| g[i].unwrap_or_default().x).collect();
+                    let mut ys: Vec<f64> =
+                        set.iter().map(|&i| g[i].unwrap_or_default().y).collect();
                     Some(Vector2::new(median(&mut xs), median(&mut ys)))
                 }
             }
@@ -743,10 +761,17 @@ impl Voting {
             .copied()
             .filter(|&i| suspect[i] == Suspicion::None)
             .collect();
-        let set = if unsuspected.is_empty() { &accepted } else { &unsuspected };
+        let set = if unsuspected.is_empty() {
+            &accepted
+        } else {
+            &unsuspected
+        };
         let (mut sum, mut w) = (Vector2::zeros(), 0.0);
         for &i in set {
-            let wi = 1.0 / self.refs[i].var_m2.max(cfg.noise_floor_m * cfg.noise_floor_m);
+            let wi = 1.0
+                / self.refs[i]
+                    .var_m2
+                    .max(cfg.noise_floor_m * cfg.noise_floor_m);
             sum += g[i].unwrap_or_default() * wi;
             w += wi;
         }
@@ -841,4 +866,180 @@ impl Voting {
 fn wrap_day(d: f64) -> f64 {
     let h = 43_200.0;
     h - (h - d).rem_euclid(2.0 * h)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::nmea::{GgaFields, TimeOfDay, write_gga};
+
+    const SITE: (f64, f64) = (36.62, 21.58);
+
+    fn cfg() -> VotingConfig {
+        VotingConfig {
+            references: ["gnss2", "gnss3"]
+                .iter()
+                .map(|n| ReferenceConfig {
+                    name: (*n).into(),
+                    antenna_x_m: 0.0,
+                    antenna_y_m: 0.0,
+                })
+                .collect(),
+            ..Default::default()
+        }
+    }
+
+    /// A GGA of reference `i` at (east, north) m from the site at time of day `tod`.
+    fn feed(v: &mut Voting, local: &LocalFrame, i: usize, tod: f64, e: f64, n: f64) {
+        let (lat, lon, _) = local.to_geodetic(e, n, 0.0);
+        let line = write_gga(
+            "GP",
+            &GgaFields {
+                time: TimeOfDay(tod),
+                lat_deg: lat,
+                lon_deg: lon,
+                quality: 1,
+                satellites: 12,
+                hdop: 0.8,
+                altitude_m: 3.0,
+                geoid_separation_m: 0.0,
+            },
+        );
+        v.on_reference_line(i, line.trim_end().as_bytes(), local);
+    }
+
+    /// Runs `fixes` fixes at 5 Hz: the primary at `p(k)`, gnss2 at `q(k)`, gnss3 at `r(k)`.
+    fn run(
+        v: &mut Voting,
+        fixes: usize,
+        p: impl Fn(usize) -> f64,
+        q: impl Fn(usize) -> f64,
+        r: impl Fn(usize) -> f64,
+    ) {
+        let local = LocalFrame::new(SITE.0, SITE.1, 0.0);
+        for k in 0..fixes {
+            let tod = 43_200.0 + k as f64 * 0.2;
+            feed(v, &local, 1, tod, q(k), 0.0);
+            feed(v, &local, 2, tod, r(k), 0.0);
+            let (lat, lon, _) = local.to_geodetic(p(k), 0.0, 0.0);
+            v.vote(
+                tod,
+                tod,
+                Vector2::new(p(k), 0.0),
+                (lat, lon),
+                0.0,
+                None,
+                tod,
+            );
+        }
+    }
+
+    /// A live receiver's noise: a different value every fix.
+    fn wiggle(k: usize) -> f64 {
+        0.3 * ((k * 7919) % 13) as f64 / 13.0
+    }
+
+    #[test]
+    fn a_receiver_repeating_itself_while_the_others_move_is_frozen_and_rejected() {
+        let mut v = Voting::new(&cfg(), Vector2::zeros(), &[1, 2, 4, 5]);
+        run(&mut v, 50, wiggle, wiggle, |k| wiggle(k.min(10)));
+        assert!(v.rejected("gnss3") && !v.rejected("gnss1") && !v.rejected("gnss2"));
+        let r = &v.reports()[2];
+        assert_eq!(r.last_suspicion, Suspicion::Frozen);
+        // Frozen from fix 11: suspect 1 s later, rejected 2 s after that, at fix 26.
+        assert_eq!(r.first_rejected_at_s, Some(43_200.0 + 26.0 * 0.2));
+        let mut events = Vec::new();
+        v.drain_events_into(&mut events);
+        assert_eq!(events.len(), 1);
+        assert_eq!(events[0].kind, VotingEventKind::Rejected);
+    }
+
+    #[test]
+    fn receivers_all_still_are_not_frozen_and_the_mean_is_steered_by() {
+        let mut v = Voting::new(&cfg(), Vector2::zeros(), &[1]);
+        let local = LocalFrame::new(SITE.0, SITE.1, 0.0);
+        let (lat, lon, _) = local.to_geodetic(1.0, 0.0, 0.0);
+        for k in 0..50 {
+            let tod = 43_200.0 + k as f64 * 0.2;
+            feed(&mut v, &local, 1, tod, 2.0, 0.0);
+            feed(&mut v, &local, 2, tod, 3.0, 0.0);
+            let g = v.vote(tod, tod, Vector2::new(1.0, 0.0), (lat, lon), 0.0, None, tod);
+            // Equal weights (each σ at the floor): the mean of the three.
+            assert!((g.x - 2.0).abs() < 1e-3 && g.y.abs() < 1e-3, "{k}: {g}");
+        }
+        assert!(
+            v.reports()
+                .iter()
+                .all(|r| !r.rejected && r.last_suspicion == Suspicion::None)
+        );
+    }
+
+    #[test]
+    fn one_far_from_the_median_is_weighted_out_at_once_and_rejected_after_two_seconds() {
+        let mut v = Voting::new(&cfg(), Vector2::zeros(), &[1]);
+        let local = LocalFrame::new(SITE.0, SITE.1, 0.0);
+        let mut steered = Vec::new();
+        for k in 0..20 {
+            let tod = 43_200.0 + k as f64 * 0.2;
+            feed(&mut v, &local, 1, tod, wiggle(k), 0.0);
+            feed(
+                &mut v,
+                &local,
+                2,
+                tod,
+                wiggle(k) + if k >= 5 { 10.0 } else { 0.0 },
+                0.0,
+            );
+            steered.push(v.vote(
+                tod,
+                tod,
+                Vector2::new(wiggle(k), 0.0),
+                (k as f64, 0.0),
+                0.0,
+                None,
+                tod,
+            ));
+        }
+        assert!(
+            steered[5].x < 1.0,
+            "a suspect is out of the mean at once: {}",
+            steered[5]
+        );
+        let r = &v.reports()[2];
+        assert_eq!(r.first_rejected_at_s, Some(43_200.0 + 15.0 * 0.2));
+        assert_eq!(r.last_suspicion, Suspicion::Median);
+    }
+
+    #[test]
+    fn limits_are_checked_and_names_unique() {
+        assert!(cfg().validate().is_ok());
+        let mut c = cfg();
+        c.references[1].name = "gnss2".into();
+        assert!(c.validate().unwrap_err().contains("unique"));
+        let mut c = cfg();
+        c.accept_m = 6.0;
+        assert!(c.validate().unwrap_err().contains("hysteresis"));
+        let mut c = cfg();
+        c.reject_after_s = f64::NAN;
+        assert!(c.validate().unwrap_err().contains("reject_after_s"));
+        assert!(VotingConfig::default().is_default() && !cfg().is_default());
+    }
+
+    #[test]
+    fn garbage_on_a_reference_line_is_counted_never_a_sample() {
+        let mut v = Voting::new(&cfg(), Vector2::zeros(), &[1]);
+        let local = LocalFrame::new(SITE.0, SITE.1, 0.0);
+        for line in [
+            &b"$GPGGA,garbage*00"[..],
+            b"\xff\xfe",
+            b"",
+            b"$GPGGA,,,,,,0,,,,,,,,*66",
+        ] {
+            v.on_reference_line(1, line, &local);
+        }
+        v.on_reference_line(99, b"$GPHDT,1.0,T*00", &local);
+        assert_eq!(v.lines.lines, 5);
+        assert!(v.refs[1].sample.is_none());
+        assert!(v.on_gyro_line(b"$HEHDT,nan,T*00", 0.0).is_none());
+    }
 }

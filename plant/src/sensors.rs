@@ -227,7 +227,9 @@ impl SensorSuite {
             let n = g.name.as_str();
             if n.is_empty()
                 || n.len() > 16
-                || !n.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+                || !n
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
             {
                 return Err(format!(
                     "sensors.gnss name {n:?}: 1 to 16 letters, digits, '-' or '_'"
@@ -343,7 +345,9 @@ impl ErrorState {
         let (s, c) = self.error.direction_deg.to_radians().sin_cos();
         let dir = Vector2::new(c, s);
         match self.error.kind {
-            ReceiverErrorKind::Drift => antenna + dir * (self.error.rate_mps * (t_s - self.error.at_s)),
+            ReceiverErrorKind::Drift => {
+                antenna + dir * (self.error.rate_mps * (t_s - self.error.at_s))
+            }
             ReceiverErrorKind::Jump => antenna + dir * self.error.offset_m,
             // After the noise, in the rig (see the variant).
             ReceiverErrorKind::Freeze => antenna,
@@ -386,14 +390,7 @@ impl SuiteEmulator {
             errors: suite
                 .errors
                 .iter()
-                .map(|e| {
-                    (
-                        e.sensor.clone(),
-                        ErrorState {
-                            error: e.clone(),
-                        },
-                    )
-                })
+                .map(|e| (e.sensor.clone(), ErrorState { error: e.clone() }))
                 .collect(),
             gyro: suite.gyro.clone().map(|g| {
                 let rng = record::seeds::rng_for(seed, record::seeds::Stream::Gyro);
@@ -516,12 +513,11 @@ pub fn relative_wind(s: &State, weather: &Weather) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Vector3;
 
     fn still(psi_rad: f64) -> State {
-        let mut s = State::default();
-        s.pose = Vector3::new(0.0, 0.0, psi_rad);
-        s
+        let mut a = [0.0; crate::dynamics::STATE_LEN];
+        a[2] = psi_rad;
+        State::from_array(&a)
     }
 
     #[test]
@@ -564,7 +560,11 @@ mod tests {
         assert_eq!(j.apply(15.0, p), p, "over after for_s");
         let mut f = mk(ReceiverErrorKind::Freeze, None);
         let q = Vector2::new(9.0, 9.0);
-        assert_eq!(f.apply(11.0, q), q, "a freeze is the rig's, after the noise");
+        assert_eq!(
+            f.apply(11.0, q),
+            q,
+            "a freeze is the rig's, after the noise"
+        );
     }
 
     #[test]

@@ -750,6 +750,14 @@ pub fn plan(
     ports: &Ports,
     dir: &Path,
 ) -> Result<LaunchPlan> {
+    // The processes carry the primary receiver and the compass only: the plant's shell does
+    // not open a link per sensor yet, so a suite would run with its references silent.
+    anyhow::ensure!(
+        scenario.plant.sensors.is_empty(),
+        "scenario {}: `hil run` does not carry a sensor suite ([sensors]) as processes yet; \
+         run it in one process with `hil sim --scenario`",
+        scenario.plant.name
+    );
     let toml_file = |name: &str, text: Result<String, toml::ser::Error>| -> Result<_> {
         Ok((dir.join(name), text.context("serialising a configuration")?))
     };

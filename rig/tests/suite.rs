@@ -89,7 +89,11 @@ fn three_receivers_with_no_fault_raise_nothing_and_average_the_noise() {
         assert!(x.max_prediction_error_m < 0.5 * 8.0, "{x:?}");
     }
     // The paper-fig16 sea with one receiver: ē 1.68 m; the vote of three averages the noise.
-    assert!(r.summary.metrics.pos_error_avg_m < 1.5, "{}", r.summary.metrics.pos_error_avg_m);
+    assert!(
+        r.summary.metrics.pos_error_avg_m < 1.5,
+        "{}",
+        r.summary.metrics.pos_error_avg_m
+    );
     assert!(r.summary.metrics.max_pos_error_second_half_m < 5.0);
 }
 
@@ -98,15 +102,26 @@ fn a_receiver_drifting_at_5_cm_a_second_is_rejected_before_the_platform_moves_2_
     let clean = run(&three_gnss(900.0, ""));
     let s = three_gnss(
         900.0,
-        &error("gnss2", "drift", 300.0, "rate_mps = 0.05\ndirection_deg = 30.0"),
+        &error(
+            "gnss2",
+            "drift",
+            300.0,
+            "rate_mps = 0.05\ndirection_deg = 30.0",
+        ),
     );
     let r = run(&s);
     let g2 = reference(&r, "gnss2");
     let t = sim_time(&s, g2.first_rejected_at_s.expect("gnss2 rejected"));
     let moved = moved_at(&r, &clean, t);
-    eprintln!("drift: rejected {:.1} s after it began, the platform moved {moved:.2} m", t - 300.0);
+    eprintln!(
+        "drift: rejected {:.1} s after it began, the platform moved {moved:.2} m",
+        t - 300.0
+    );
     // reject_m = 5 m of drift, give or take the noise's 2.8 m at most, then 2 s.
-    assert!(t > 300.0 + 2.2 / 0.05 && t < 300.0 + 7.8 / 0.05 + 2.0, "{t}");
+    assert!(
+        t > 300.0 + 2.2 / 0.05 && t < 300.0 + 7.8 / 0.05 + 2.0,
+        "{t}"
+    );
     assert!(moved < 2.0, "{moved}");
     // And it stays out: the platform never follows the drift.
     assert!(g2.rejected && g2.rejections == 1, "{g2:?}");
@@ -114,7 +129,10 @@ fn a_receiver_drifting_at_5_cm_a_second_is_rejected_before_the_platform_moves_2_
     eprintln!("drift: at most {most:.2} m from the clean run's platform after it began");
     assert!(most < 2.0, "{most}");
     assert!(!reference(&r, "gnss1").rejected && !reference(&r, "gnss3").rejected);
-    assert!(r.summary.metrics.max_pos_error_second_half_m < 5.0, "station held");
+    assert!(
+        r.summary.metrics.max_pos_error_second_half_m < 5.0,
+        "station held"
+    );
 }
 
 #[test]
@@ -130,7 +148,7 @@ fn a_10_m_jump_on_the_primary_is_rejected_within_its_persistence_time() {
         moved_at(&r, &clean, t)
     );
     // reject_after_s = 2 s of suspicion, weighted out at once meanwhile.
-    assert!(t >= 302.0 - 1e-6 && t <= 302.5, "{t}");
+    assert!((302.0 - 1e-6..=302.5).contains(&t), "{t}");
     // Out of the mean from its first fix: what differs after is two receivers' noise
     // averaged instead of three's.
     let most = max_moved_from(&r, &clean, 300.0);
@@ -186,7 +204,10 @@ fn two_receivers_cannot_vote_a_drift_is_a_disagreement() {
         .iter()
         .find(|e| e.kind == controller::voting::VotingEventKind::Disagreement)
         .expect("a disagreement");
-    eprintln!("two receivers: disagreement {:.1} s after the drift began", at.t_s - 43_200.0 - 300.0);
+    eprintln!(
+        "two receivers: disagreement {:.1} s after the drift began",
+        at.t_s - 43_200.0 - 300.0
+    );
     assert!(v.disagreement && v.disagreements >= 1);
     assert!(at.t_s - 43_200.0 < 300.0 + 6.0 / 0.05 + 10.0);
 }
@@ -200,7 +221,10 @@ fn with_two_receivers_a_jump_is_isolated_by_the_prediction_test() {
     let text = format!("{}{}", &text[..cut], &text[end..])
         .replace("duration_s = 3600.0", "duration_s = 600.0");
     let s = RigScenario::from_toml_str(
-        &format!("{text}\n{}", error("gnss2", "jump", 300.0, "offset_m = 10.0")),
+        &format!(
+            "{text}\n{}",
+            error("gnss2", "jump", 300.0, "offset_m = 10.0")
+        ),
         "two-gnss-jump",
     )
     .unwrap();
@@ -239,15 +263,18 @@ fn a_gyro_off_by_5_degrees_disagrees_with_the_compass() {
     let s = RigScenario::from_toml_str(&text, "gyro-off").unwrap();
     let r = run(&s);
     let v = r.references.as_ref().unwrap();
-    assert!(v.heading_disagreement && v.heading_disagreements == 1, "{v:?}");
+    assert!(
+        v.heading_disagreement && v.heading_disagreements == 1,
+        "{v:?}"
+    );
     // The compass is steered by: the heading is held as without the gyro.
     assert!(r.summary.metrics.max_heading_error_second_half_deg < 10.0);
 }
 
 #[test]
 fn without_sensors_there_is_no_voting_and_no_references_key() {
-    let s = RigScenario::load(&rig::harness::fixtures_dir().join("scenarios/calm-short.toml"))
-        .unwrap();
+    let s =
+        RigScenario::load(&rig::harness::fixtures_dir().join("scenarios/calm-short.toml")).unwrap();
     assert!(controller_config_for(&s).voting.is_default());
     let r = run(&s);
     assert!(r.references.is_none());

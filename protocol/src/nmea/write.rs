@@ -259,7 +259,15 @@ pub fn write_mwv(talker: &str, angle_deg: f64, speed_mps: f64) -> String {
     let a = angle_deg.rem_euclid(360.0);
     push_fixed(&mut b, if a.is_finite() && a < 359.95 { a } else { 0.0 }, 1);
     b.push_str(",R,");
-    push_fixed(&mut b, if speed_mps.is_finite() { speed_mps.max(0.0) } else { 0.0 }, 1);
+    push_fixed(
+        &mut b,
+        if speed_mps.is_finite() {
+            speed_mps.max(0.0)
+        } else {
+            0.0
+        },
+        1,
+    );
     b.push_str(",M,A");
     sentence(&b)
 }
@@ -335,8 +343,14 @@ mod tests {
             Ok(Sentence::Other { address: "WIMWV" })
         ));
         // What a sensor would never send is written as calm, never as garbage.
-        assert_eq!(write_mwv("WI", f64::NAN, -1.0), sentence("WIMWV,0.0,R,0.0,M,A"));
-        assert_eq!(write_mwv("WI", -90.0, 3.0), sentence("WIMWV,270.0,R,3.0,M,A"));
+        assert_eq!(
+            write_mwv("WI", f64::NAN, -1.0),
+            sentence("WIMWV,0.0,R,0.0,M,A")
+        );
+        assert_eq!(
+            write_mwv("WI", -90.0, 3.0),
+            sentence("WIMWV,270.0,R,3.0,M,A")
+        );
     }
 
     #[test]
