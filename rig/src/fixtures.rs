@@ -31,6 +31,7 @@ static EMBEDDED: &[(&str, &[u8])] = embed!(
     "scenarios/paper-sweep-set1.toml",
     "scenarios/paper-sweep-set2.toml",
     "scenarios/paper-sweep-set3.toml",
+    "scenarios/three-gnss.toml",
     "controller/default.toml",
     "gps-noise/gpsd_ublox-zed-f9p_hpg1.11.log",
     "gps-noise/bosch_nmea_navsat_driver_trimble.log",
