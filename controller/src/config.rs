@@ -180,11 +180,30 @@ pub struct WaveFilterConfig {
     /// (README's analysis table: the test `the_wave_filter_keeps_the_loops_damping`).
     pub notch_depth: f64,
     /// The LF position/velocity bandwidth as a multiple of the loop's crossover, as
-    /// [`KalmanConfig::bandwidth_per_crossover`].
+    /// [`KalmanConfig::bandwidth_per_crossover`]. 1.0 (the Kalman filter's 2.0 halved): the
+    /// receivers' wander inside the crossover is what turns the jets once the waves are
+    /// filtered out (README, "Azimuth travel"), and the LF estimate's bandwidth is where it gets
+    /// in. On paper-fig16 with the ZED-F9P noise (`hil sim --estimator wave-filter`, the other
+    /// keys at their defaults): 2.0 → 12 289 °/h, 1.5 → 9 932, 1.0 → 7 221, 0.9 → 6 604, with
+    /// the second-half maximum error 3.47, 3.63, 3.96, 4.07 m; 1.0 is the lowest within
+    /// 0.5 m of the Kalman filter's 3.53 m (issue 25's bound), and it damps the loop more, not
+    /// less (ζ 0.72 at ω_n 0.04 against 0.68 at 2.0: `hil analyze --estimator wave-filter`).
     pub bandwidth_per_crossover: f64,
     /// The LF bias bandwidth as a multiple of ω_n, as
-    /// [`KalmanConfig::bias_bandwidth_per_omega_n`].
+    /// [`KalmanConfig::bias_bandwidth_per_omega_n`]. 0.5: ω_b = 0.02 rad/s at ω_n 0.04, a sixth
+    /// of the crossover ω_c = 0.12 rad/s. The Kalman filter's 4.0 puts the bias at 0.16 rad/s,
+    /// above the crossover, where it passes the receivers' noise into the demand as the law's
+    /// integral would: with 2.0 above, 4.0 → 0.5 alone takes the azimuth travel from 15 602 to
+    /// 12 289 °/h, the energy from 191 807 to 187 873 kJ and the second-half maximum from 3.64
+    /// to 3.47 m; below 0.5 nothing more moves (0.25: 12 288 °/h).
     pub bias_bandwidth_per_omega_n: f64,
+    /// The yaw axis's LF bandwidth as a multiple of the crossover (x and y have
+    /// `bandwidth_per_crossover`). 0.7: the heading receiver's noise (the
+    /// Trimble's 0.46°, 30 m from each jet) turns the jets by differential thrust; without it
+    /// the travel is 6 384 °/h against 7 221. 0.7 → 6 656 °/h at ζ 0.694 (ω_n 0.04); 0.5 →
+    /// 6 427 at ζ 0.625, 0.2 → 6 171: below 0.7 the yaw loop's damping goes faster than the
+    /// travel. The second-half heading error 2.09° (station limit 10°).
+    pub yaw_bandwidth_per_crossover: f64,
 }
 
 impl Default for WaveFilterConfig {
@@ -193,8 +212,9 @@ impl Default for WaveFilterConfig {
             peak_frequency_radps: 1.013,
             relative_damping: 0.1,
             notch_depth: 0.1,
-            bandwidth_per_crossover: 2.0,
-            bias_bandwidth_per_omega_n: 4.0,
+            bandwidth_per_crossover: 1.0,
+            bias_bandwidth_per_omega_n: 0.5,
+            yaw_bandwidth_per_crossover: 0.7,
         }
     }
 }
@@ -654,6 +674,10 @@ impl ControllerConfig {
         pos(
             "estimator.wave_filter.bias_bandwidth_per_omega_n",
             w.bias_bandwidth_per_omega_n,
+        )?;
+        pos(
+            "estimator.wave_filter.yaw_bandwidth_per_crossover",
+            w.yaw_bandwidth_per_crossover,
         )?;
         if !(w.notch_depth.is_finite() && w.notch_depth > 0.0 && w.notch_depth < 1.0) {
             return Err(ConfigError::Invalid(format!(

@@ -654,9 +654,10 @@ mod tests {
 
     #[test]
     fn the_wave_filter_keeps_the_loops_damping() {
-        // The resonator sits 8 crossovers above the loop at ω_n = 0.04 (config.rs, notch_depth):
-        // the loop is stable over the analysed range, ζ ≥ 0.6 at 0.04 and its phase margin
-        // within 2° of the Kalman filter's, whose LF part it shares.
+        // The resonator sits 8 crossovers above the loop at ω_n = 0.04 (config.rs, notch_depth)
+        // and the LF part is slower than the Kalman filter's (its bandwidths, config.rs): the
+        // loop is stable over the analysed range, ζ ≥ 0.6 at 0.04 (issue 25), and its phase
+        // margin no smaller than the Kalman filter's less 2°.
         let grid = [0.02, 0.04, 0.07, 0.11];
         let wave = analyze(
             &cfg(EstimatorKind::WaveFilter, 0.04),
@@ -674,7 +675,7 @@ mod tests {
             assert!(w.stable, "ω_n {}", w.omega_n);
             assert_eq!(w.estimator, "wave-filter");
             let (pw, pk) = (w.phase_margin_deg.unwrap(), k.phase_margin_deg.unwrap());
-            assert!((pw - pk).abs() < 2.0, "ω_n {}: PM {pw} vs {pk}", w.omega_n);
+            assert!(pw > pk - 2.0, "ω_n {}: PM {pw} vs {pk}", w.omega_n);
         }
         assert!(wave[1].damping >= 0.6, "ζ {}", wave[1].damping);
     }

@@ -276,7 +276,10 @@ impl WaveFilter {
         lf.bandwidth_per_crossover = w.bandwidth_per_crossover;
         lf.bias_bandwidth_per_omega_n = w.bias_bandwidth_per_omega_n;
         let lag = cfg.kalman.actuator_lag_s.unwrap_or(actuator_lag_s);
-        let noise = kalman_noise(&lf, omega_n);
+        let mut noise = kalman_noise(&lf, omega_n);
+        let mut yaw = lf;
+        yaw.bandwidth_per_crossover = w.yaw_bandwidth_per_crossover;
+        noise[2] = kalman_noise(&yaw, omega_n)[2];
         let sample_s = 1.0 / cfg.fix_rate_hz;
         Self(noise.map(|(qa, qb, r)| {
             let sigma = wave_sigma(

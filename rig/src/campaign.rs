@@ -144,6 +144,8 @@ pub struct Plan {
     pub groups: Vec<(f64, EstimatorKind)>,
     /// Runs per group.
     pub seeds: u64,
+    /// The allocation of every run (None: the controller's).
+    pub allocation: Option<controller::config::AllocationKind>,
 }
 
 /// The runs of `seeds` seeds of `scenario` for each (ω_n, estimator) of the grid (the
@@ -172,7 +174,11 @@ pub fn plan(
         .iter()
         .flat_map(|&w| estimators.iter().map(move |&e| (w, e)))
         .collect();
-    Ok(Plan { groups, seeds })
+    Ok(Plan {
+        groups,
+        seeds,
+        allocation: None,
+    })
 }
 
 impl Plan {
@@ -194,6 +200,9 @@ impl Plan {
         s.omega_n = w;
         let mut c = controller_config_for(&s);
         c.estimator.kind = e;
+        if let Some(a) = self.allocation {
+            c.allocation = a;
+        }
         let n = NoiseOptions {
             seed: s.plant.seed,
             ..noise.clone()

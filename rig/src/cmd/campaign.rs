@@ -27,6 +27,10 @@ pub struct CampaignArgs {
     /// controller's.
     #[arg(long, value_delimiter = ',')]
     pub estimators: Vec<EstimatorKind>,
+    /// The allocation every run uses, `pinv` or `qp` (as `hil sim --allocation`); default the
+    /// controller's.
+    #[arg(long)]
+    pub allocation: Option<controller::config::AllocationKind>,
     /// A stationary receiver's recording for the GPS noise, or "none"; default the ZED-F9P's,
     /// as `hil sim`.
     #[arg(long)]
@@ -77,7 +81,8 @@ fn run_judged(
         faults: s.faults.clone(),
         ..NoiseOptions::none()
     };
-    let plan = crate::campaign::plan(&s, a.seeds, &omegas, &a.estimators)?;
+    let mut plan = crate::campaign::plan(&s, a.seeds, &omegas, &a.estimators)?;
+    plan.allocation = a.allocation;
     let runs = plan.runs();
     let files = [Some(a.scenario.path()), noise.noise.clone()];
     let exec = Runs {
