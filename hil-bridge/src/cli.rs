@@ -4,6 +4,10 @@ use std::path::PathBuf;
 
 use crate::faults::FaultConfig;
 use crate::process::{Options, announce_ready, run};
+use crate::sensor_faults::{
+    DEFAULT_HEADING_SENSOR, DEFAULT_POSITION_SENSOR, DEFAULT_WIND_SENSOR, SensorFaultEntry,
+    SensorNames,
+};
 use anyhow::{Context, Result};
 use clap::Parser;
 use links::LinkAddress;
@@ -12,9 +16,9 @@ use links::LinkAddress;
 /// noise of a real stationary receiver's recording at that time, and to each heading (HDT,
 /// THS) the noise of a heading recording, re-encodes the sentences with correct checksums,
 /// and can inject faults: dropouts, latency, corrupted bytes, a position jump, duplicated and
-/// reordered datagrams, a baud-rate limit with a bounded queue. With --pty it makes a
-/// pseudo-terminal, prints "pty: /dev/pts/N" on stderr and writes there, for the controller to open as
-/// a serial port.
+/// reordered datagrams, a baud-rate limit with a bounded queue, and faults of its named
+/// sensors on a timeline (--sensor-fault). With --pty it makes a pseudo-terminal, prints
+/// "pty: /dev/pts/N" on stderr and writes there, for the controller to open as a serial port.
 #[derive(Parser, Debug)]
 #[command(name = "hil-bridge", version, about, long_about, after_help = links::address::LINKS_HELP)]
 struct Cli {
@@ -82,6 +86,23 @@ struct Cli {
     /// Bound of the baud-limited queue, bytes.
     #[arg(long)]
     queue_bytes: Option<usize>,
+    /// A fault of a named sensor on a timeline, SENSOR:KIND@AT[+FOR][,KEY=VALUE…]: kinds
+    /// drift (rate=M/S,dir=DEG or dps=°/S), freeze, offset (m=M,dir=DEG or deg=DEG), noise
+    /// (factor=K), loss, talker (talker=GN), quality (quality=0); e.g.
+    /// gnss1:drift@300,rate=0.05,dir=0 or compass:freeze@300+60. Repeatable; added to the
+    /// --faults file's [[sensor]] entries. Entries for sensors this bridge does not carry are
+    /// ignored.
+    #[arg(long, value_parser = SensorFaultEntry::from_flag)]
+    sensor_fault: Vec<SensorFaultEntry>,
+    /// The name of the position receiver whose GGA, RMC and GNS this bridge carries.
+    #[arg(long, default_value = DEFAULT_POSITION_SENSOR)]
+    position_sensor: String,
+    /// The name of the heading sensor whose HDT, THS and $PTNL,AVR this bridge carries.
+    #[arg(long, default_value = DEFAULT_HEADING_SENSOR)]
+    heading_sensor: String,
+    /// The name of the wind sensor whose MWV this bridge carries.
+    #[arg(long, default_value = DEFAULT_WIND_SENSOR)]
+    wind_sensor: String,
     /// Pass jet commands through from this link (with the same faults)...
     #[arg(long, requires = "commands_to")]
     commands_from: Option<LinkAddress>,
@@ -200,6 +221,16 @@ where
     if let Some(v) = cli.queue_bytes {
         faults.queue_bytes = v;
     }
+    faults.sensor.extend(cli.sensor_fault.iter().cloned());
+    let sensor_names = SensorNames {
+        position: cli.position_sensor.clone(),
+        heading: cli.heading_sensor.clone(),
+        wind: cli.wind_sensor.clone(),
+    };
+    sensor_names
+        .validate()
+        .map_err(anyhow::Error::msg)
+        .context("--position-sensor, --heading-sensor, --wind-sensor")?;
     anyhow::ensure!(
         cli.heading_noise_scale.is_finite() && cli.heading_noise_scale >= 0.0,
         "--heading-noise-scale must be ≥ 0"
@@ -215,6 +246,7 @@ where
         commands_from: cli.commands_from,
         commands_to: cli.commands_to,
         mcap: cli.mcap.clone(),
+        sensor_names,
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -1,7 +1,8 @@
 //! Faults on the GPS path (and, optionally, the command path), decided by a seeded RNG so a
 //! run is reproducible: dropouts (a probability per epoch, or scheduled windows), corrupted
 //! bytes at a rate, duplicated and reordered datagrams. Latency and the baud-rate limit are
-//! applied by the shell (`links::SerialLine` holds the sans-IO part of the latter).
+//! applied by the shell (`links::SerialLine` holds the sans-IO part of the latter); faults of
+//! named sensors on a timeline are [`crate::sensor_faults`]'s, listed here as `sensor`.
 
 use serde::{Deserialize, Serialize};
 
@@ -57,6 +58,10 @@ pub struct FaultConfig {
     pub baud: Option<u32>,
     /// Bytes the baud-limited queue may hold before it drops whole chunks.
     pub queue_bytes: usize,
+    /// Faults of named sensors on a timeline (`[[faults.sensor]]`): see
+    /// [`crate::sensor_faults`]; a path acts on its own sensors' entries.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub sensor: Vec<crate::sensor_faults::SensorFaultEntry>,
 }
 
 impl Default for FaultConfig {
@@ -84,6 +89,7 @@ impl Default for FaultConfig {
             reorder_probability: 0.0,
             baud: None,
             queue_bytes: 2048,
+            sensor: vec![],
         }
     }
 }
@@ -121,6 +127,9 @@ pub enum FaultConfigError {
     /// A line of zero baud, or a queue of zero bytes.
     #[error("baud and queue_bytes must be positive")]
     ZeroLine,
+    /// A `[[faults.sensor]]` entry refused (it names the entry).
+    #[error(transparent)]
+    Sensor(#[from] crate::sensor_faults::SensorFaultError),
 }
 
 impl FaultConfig {
@@ -184,6 +193,7 @@ impl FaultConfig {
         if self.baud == Some(0) || self.queue_bytes == 0 {
             return Err(FaultConfigError::ZeroLine);
         }
+        crate::sensor_faults::check_all(&self.sensor)?;
         Ok(())
     }
 
@@ -198,6 +208,8 @@ impl FaultConfig {
             || (self.jump_m > 0.0 && self.jump_for_s > 0.0)
             || !self.heading_flip_windows.is_empty()
             || (self.time_shift_s != 0.0 && self.time_shift_for_s > 0.0)
+            // A lost or refused sensor leaves its fixes unanswered.
+            || !self.sensor.is_empty()
     }
 
     /// True when GPS time `t` (s from the first fix) is within a scheduled dropout window.

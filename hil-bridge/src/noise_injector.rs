@@ -38,7 +38,7 @@ fn parse_time_field(sentence: &str) -> Option<f64> {
 /// Appends a GGA or RMC `line` (without CR/LF) with its position (`lat_deg`, `lon_deg`, the
 /// latitude at field `lat_field`) moved by `offset` and its time by `shift` s, CRLF-ended.
 /// None (nothing appended) when a field cannot be rewritten.
-fn position_line(
+pub(crate) fn position_line(
     line: &[u8],
     lat_deg: f64,
     lon_deg: f64,
@@ -69,6 +69,17 @@ fn position_line(
             Some(())
         }
     }
+}
+
+/// The time of day of a GGA or RMC that [`NoiseInjector::classify`] takes as a position
+/// (time and both coordinates present); None for anything else.
+fn position_time_of_day(line: &[u8]) -> Option<TimeOfDay> {
+    let (time, lat, lon) = match parse_sentence_with_limit(line, protocol::nmea::MAX_LINE_BYTES) {
+        Ok(Sentence::Gga { gga, .. }) => (gga.time, gga.lat_deg, gga.lon_deg),
+        Ok(Sentence::Rmc { rmc, .. }) => (rmc.time, rmc.lat_deg, rmc.lon_deg),
+        _ => return None,
+    };
+    lat.and(lon).and(time)
 }
 
 /// Deliberate lies (see `FaultConfig`): heading flips by 180° in windows of noise time, and
@@ -216,6 +227,39 @@ impl NoiseInjector {
             o = o + j.offset;
         }
         o
+    }
+
+    /// The recorded position noise alone at noise time t (no jump): what a sensor fault's
+    /// `noise` factor scales.
+    pub fn position_noise(&self, t: f64) -> EastNorth {
+        self.position
+            .as_ref()
+            .map_or(EastNorth::default(), |s| s.at(self.position_offset_s, t))
+    }
+
+    /// For each of `lines`, in order, the noise time [`NoiseInjector::classify`] will give
+    /// the first position sentence from it on (itself, or the next), taking nothing in: a
+    /// heading sent before its epoch's GGA (as the plant sends it) is dated by that GGA.
+    /// None where no position sentence follows in `lines`.
+    pub fn forecast_times(&self, lines: &[Vec<u8>]) -> Vec<Option<f64>> {
+        let (mut clock, mut first) = (self.clock, self.first_time);
+        let mut own: Vec<Option<f64>> = lines
+            .iter()
+            .map(|line| {
+                position_time_of_day(line).map(|tod| {
+                    let t = clock.unwrap(tod.0);
+                    t - *first.get_or_insert(t)
+                })
+            })
+            .collect();
+        let mut next = None;
+        for t in own.iter_mut().rev() {
+            if t.is_some() {
+                next = *t;
+            }
+            *t = next;
+        }
+        own
     }
 
     /// The heading offset at noise time t, degrees.

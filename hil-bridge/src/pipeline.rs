@@ -1,7 +1,8 @@
 //! The bridge's sans-IO paths: bytes in, chunks out. The GPS path frames sentences, decides
-//! dropouts per epoch, adds recorded noise (and a jump), corrupts bytes, duplicates and
-//! reorders chunks. The command path applies the byte- and chunk-level faults to COBS frames.
-//! The baud queue models a serial line's capacity with a bounded buffer.
+//! dropouts per epoch, adds recorded noise (and a jump), applies the named sensors' faults,
+//! corrupts bytes, duplicates and reorders chunks. The command path applies the byte- and
+//! chunk-level faults to COBS frames. The baud queue models a serial line's capacity with a
+//! bounded buffer.
 
 use rand::RngExt;
 use rand::rngs::ChaCha8Rng;
@@ -12,6 +13,7 @@ use protocol::nmea::LineFramer;
 
 use crate::faults::FaultConfig;
 use crate::noise_injector::{Kind, NoiseInjector};
+use crate::sensor_faults::SensorTimeline;
 
 /// What one path ([`GpsPath`] or [`CommandPath`]) did to its traffic since the start; in the
 /// bridge's summary. On the command path a "line" is one COBS frame.
@@ -105,28 +107,46 @@ pub struct GpsPath {
     framer: LineFramer,
     /// Adds the recorded noise (and any jump or lie) to the sentences; public for its counters.
     pub injector: NoiseInjector,
+    /// The faults of this path's named sensors; public for its counters.
+    pub sensors: SensorTimeline,
     faults: FaultConfig,
     chunk: ChunkFaults,
     dropping: bool,
     /// GPS time of the last dropout decision: GGA and RMC of one epoch share it.
     decided_at: Option<f64>,
+    /// Lines of one input, held while the sensor faults date them (reused).
+    lines: Vec<Vec<u8>>,
+    /// One line as the injector wrote it, before the sensor faults (reused).
+    written: Vec<u8>,
     /// What this path did so far.
     pub counters: PathCounters,
 }
 
 impl GpsPath {
     /// A path with its injector and faults; the fault draws come from `seed`'s GPS-faults stream,
-    /// apart from the noise's, so a seed gives the same faults whatever noise is added.
+    /// apart from the noise's, so a seed gives the same faults whatever noise is added. The
+    /// sensor faults (`faults.sensor`) come with [`GpsPath::with_sensor_faults`], checked
+    /// against the path's sensor names.
     pub fn new(injector: NoiseInjector, faults: &FaultConfig, seed: u64) -> Self {
         Self {
             framer: LineFramer::new(),
             injector,
+            sensors: SensorTimeline::default(),
             chunk: ChunkFaults::new(faults, rng_for(seed, Stream::GpsFaults)),
             faults: faults.clone(),
             dropping: false,
             decided_at: None,
+            lines: Vec::new(),
+            written: Vec::new(),
             counters: PathCounters::default(),
         }
+    }
+
+    /// The path with these sensor faults (the entries for its sensors, from
+    /// [`SensorTimeline::for_path`]).
+    pub fn with_sensor_faults(mut self, sensors: SensorTimeline) -> Self {
+        self.sensors = sensors;
+        self
     }
 
     /// Feeds received bytes; appends the chunks to forward (one per input that produced
@@ -134,41 +154,82 @@ impl GpsPath {
     pub fn on_input(&mut self, bytes: &[u8], out: &mut Vec<Vec<u8>>) {
         let mut chunk = Vec::with_capacity(bytes.len() + 64);
         let mut framer = std::mem::take(&mut self.framer);
-        framer.push(bytes, |line| {
-            self.counters.lines_in += 1;
-            let kind = self.injector.classify(line);
-            if let Kind::Position { t, .. } = kind
-                && self.decided_at != Some(t)
-            {
-                self.decided_at = Some(t);
-                let was = self.dropping;
-                self.dropping = self.faults.in_window(t)
-                    || (self.faults.dropout_probability > 0.0
-                        && self.chunk.rng.random::<f64>() < self.faults.dropout_probability);
-                if self.dropping && !was {
-                    tracing::debug!("dropout from t = {t:.1} s");
+        if self.sensors.is_empty() {
+            framer.push(bytes, |line| self.pass_line(line, None, &mut chunk));
+        } else {
+            // Sensor faults date each line by its epoch: a heading sent before its epoch's GGA
+            // (as the plant sends HDT, GGA, RMC) belongs to that GGA, so the input's lines
+            // are all framed before the first is passed on.
+            let mut lines = std::mem::take(&mut self.lines);
+            let mut used = 0;
+            framer.push(bytes, |line| {
+                if used == lines.len() {
+                    lines.push(Vec::new());
                 }
-                if self.dropping {
-                    self.counters.epochs_dropped += 1;
-                }
+                lines[used].clear();
+                lines[used].extend_from_slice(line);
+                used += 1;
+            });
+            let times = self.injector.forecast_times(&lines[..used]);
+            for (line, t) in lines[..used].iter().zip(times) {
+                self.pass_line(line, Some(t), &mut chunk);
             }
-            if self.dropping {
-                self.counters.lines_dropped += 1;
-                return;
-            }
-            let start = chunk.len();
-            self.injector.rewrite(line, &kind, &mut chunk);
-            let flipped = self.chunk.corrupt(&mut chunk[start..]);
-            if flipped > 0 {
-                self.counters.bytes_corrupted += flipped;
-                self.counters.lines_corrupted += 1;
-            }
-            self.counters.lines_out += 1;
-        });
+            // Only as many kept as one input held, each as long as one line (≤ the framer's
+            // limit).
+            self.lines = lines;
+        }
         self.framer = framer;
         if !chunk.is_empty() {
             self.chunk.emit(chunk, out, &mut self.counters);
         }
+    }
+
+    /// One line through the dropout decision, the noise, the sensor faults (when `dated`:
+    /// the time of the position sentence it belongs to, None for the latest) and corruption.
+    fn pass_line(&mut self, line: &[u8], dated: Option<Option<f64>>, chunk: &mut Vec<u8>) {
+        self.counters.lines_in += 1;
+        let kind = self.injector.classify(line);
+        if let Kind::Position { t, .. } = kind
+            && self.decided_at != Some(t)
+        {
+            self.decided_at = Some(t);
+            let was = self.dropping;
+            self.dropping = self.faults.in_window(t)
+                || (self.faults.dropout_probability > 0.0
+                    && self.chunk.rng.random::<f64>() < self.faults.dropout_probability);
+            if self.dropping && !was {
+                tracing::debug!("dropout from t = {t:.1} s");
+            }
+            if self.dropping {
+                self.counters.epochs_dropped += 1;
+            }
+        }
+        if self.dropping {
+            self.counters.lines_dropped += 1;
+            return;
+        }
+        let start = chunk.len();
+        match dated {
+            None => self.injector.rewrite(line, &kind, chunk),
+            Some(t) => {
+                let mut written = std::mem::take(&mut self.written);
+                written.clear();
+                self.injector.rewrite(line, &kind, &mut written);
+                let t = t.unwrap_or_else(|| self.injector.now_s());
+                self.sensors.apply(&written, t, &self.injector, chunk);
+                self.written = written;
+                if chunk.len() == start {
+                    // Lost to its sensor's fault (counted there).
+                    return;
+                }
+            }
+        }
+        let flipped = self.chunk.corrupt(&mut chunk[start..]);
+        if flipped > 0 {
+            self.counters.bytes_corrupted += flipped;
+            self.counters.lines_corrupted += 1;
+        }
+        self.counters.lines_out += 1;
     }
 }
 

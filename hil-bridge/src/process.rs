@@ -40,6 +40,9 @@ pub struct Options {
     pub commands_to: Option<LinkAddress>,
     /// Log the sentences passed on (after noise and faults) to this MCAP file.
     pub mcap: Option<PathBuf>,
+    /// The names of the sensors whose sentences this bridge carries (which
+    /// `[[faults.sensor]]` entries are its own).
+    pub sensor_names: crate::sensor_faults::SensorNames,
 }
 
 /// Bytes the latency queue may hold (about 20 minutes of the plant's sentences at 5 Hz).
@@ -181,12 +184,13 @@ pub async fn run(
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<BridgeSummary> {
     opts.faults.validate().context("fault options")?;
-    let (mut gps, noise) = crate::setup::gps_path(
+    let (mut gps, noise) = crate::setup::gps_path_named(
         opts.noise.as_deref(),
         opts.heading_noise.as_deref(),
         opts.heading_scale,
         opts.seed,
         &opts.faults,
+        &opts.sensor_names,
     )?;
     if opts.from.carries() == links::address::Carries::GpsdJson {
         anyhow::bail!(
@@ -332,6 +336,7 @@ pub async fn run(
         input_backlog_dropped_lines: inputs.iter().map(|c| c.backlog_lines_dropped).sum(),
         peak_rss_mb: links::supervision::peak_rss_mb(),
         injector: gps.injector.counters,
+        sensor_faults: gps.sensors.counters,
     })
 }
 

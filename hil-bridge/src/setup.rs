@@ -12,6 +12,7 @@ use crate::faults::FaultConfig;
 use crate::noise_injector::{Jump, NoiseInjector};
 use crate::pipeline::{PathCounters, Stream, rng_for};
 use crate::recorded_noise::{EastNorth, RecordedNoise, horizontal_std};
+use crate::sensor_faults::{SensorFaultCounters, SensorNames, SensorTimeline};
 
 /// The recording used when a position recording has no heading: Trimble's moving-baseline
 /// yaw (`$PTNL,AVR`, 0.31 m baseline, σ ≈ 0.46°), looked for next to the position recording.
@@ -69,10 +70,14 @@ pub struct BridgeSummary {
     pub peak_rss_mb: Option<f64>,
     /// What the noise injector did.
     pub injector: crate::noise_injector::InjectorCounters,
+    /// What the named sensors' faults did (`[[faults.sensor]]`, `--sensor-fault`).
+    #[serde(default)]
+    pub sensor_faults: SensorFaultCounters,
 }
 
-/// The GPS path with the noise and faults of these options, and what noise it carries: what
-/// the bridge process and `hil sim` both put between the plant and the controller.
+/// The GPS path with the noise and faults of these options, its sensors under the default
+/// names (`gnss1`, `compass`, `wind`): what the bridge process and `hil sim` both put between
+/// the plant and the controller.
 pub fn gps_path(
     noise: Option<&Path>,
     heading_noise: Option<&Path>,
@@ -80,9 +85,30 @@ pub fn gps_path(
     seed: u64,
     faults: &FaultConfig,
 ) -> Result<(crate::pipeline::GpsPath, NoiseSummary)> {
+    gps_path_named(
+        noise,
+        heading_noise,
+        heading_scale,
+        seed,
+        faults,
+        &SensorNames::default(),
+    )
+}
+
+/// [`gps_path`] for a path whose sensors have these names: it takes the `[[faults.sensor]]`
+/// entries that name them, and refuses one that does not fit its sensor.
+pub fn gps_path_named(
+    noise: Option<&Path>,
+    heading_noise: Option<&Path>,
+    heading_scale: f64,
+    seed: u64,
+    faults: &FaultConfig,
+    names: &SensorNames,
+) -> Result<(crate::pipeline::GpsPath, NoiseSummary)> {
+    let sensors = SensorTimeline::for_path(&faults.sensor, names)?;
     let (injector, summary) = build_injector(noise, heading_noise, heading_scale, seed, faults)?;
     Ok((
-        crate::pipeline::GpsPath::new(injector, faults, seed),
+        crate::pipeline::GpsPath::new(injector, faults, seed).with_sensor_faults(sensors),
         summary,
     ))
 }

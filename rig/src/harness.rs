@@ -505,6 +505,7 @@ impl InProcessRig {
             noise: self.noise_summary,
             gps: self.gps.counters,
             injector: self.gps.injector.counters,
+            sensor_faults: self.gps.sensors.counters,
             ..Default::default()
         };
         Ok(RigResult {

@@ -17,6 +17,7 @@ pub use parse::{
     Avr, Date, Gga, Heading, NmeaError, Rmc, Sentence, TimeOfDay, parse_sentence,
     parse_sentence_with_limit,
 };
+pub use write::field;
 pub use write::{
     GgaFields, RmcFields, format_lat, format_lon, format_time, push_heading, rewrite_fields,
     rewrite_fields_into, sentence, write_gga, write_hdt, write_rmc, write_ths,

@@ -305,10 +305,35 @@ pub fn rewrite_fields_into(
     Some(())
 }
 
+/// The text of field `index` of a sentence line (without CR/LF): 0 is the address (`GPGGA`,
+/// `PTNL`), the last field ends at the `*`; the same numbering as [`rewrite_fields`]. None when
+/// the line has no `*` or fewer fields. The checksum is not checked: it reads lines a parse has
+/// taken, to copy a field as it came (a time of day with the receiver's own decimals).
+pub fn field(line: &[u8], index: usize) -> Option<&[u8]> {
+    let rest = line.get(1..)?;
+    let star = rest.iter().rposition(|&b| b == b'*')?;
+    rest[..star].split(|&b| b == b',').nth(index)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::nmea::{Sentence, parse_sentence};
+
+    #[test]
+    fn a_field_is_read_as_it_came() {
+        let line = b"$GNGGA,011903.00,4552.65550,S,17030.00756,E,1,12,1.17,16.7,M,1.8,M,,*5C";
+        assert_eq!(field(line, 0), Some(&b"GNGGA"[..]));
+        assert_eq!(field(line, 1), Some(&b"011903.00"[..]));
+        assert_eq!(
+            field(line, 14),
+            Some(&b""[..]),
+            "the last field ends at the '*'"
+        );
+        assert_eq!(field(line, 15), None);
+        assert_eq!(field(b"$GPHDT,1,T", 1), None, "no checksum");
+        assert_eq!(field(b"", 0), None);
+    }
 
     #[test]
     fn rewritten_fields_get_a_new_checksum_and_the_rest_stays() {

@@ -8,6 +8,7 @@ use clap::Args;
 use controller::ControllerConfig;
 use controller::config::{AllocationKind, EstimatorKind, JetsFormat};
 use hil_bridge::faults::FaultConfig;
+use hil_bridge::sensor_faults::SensorFaultEntry;
 
 use super::{NoiseChoice, OutputArgs, ScenarioArgs, VerdictArgs, check_output_file, outln};
 use crate::harness::{
@@ -37,6 +38,12 @@ pub struct NoiseArgs {
     /// scenario's [faults] table, if any.
     #[arg(long)]
     pub faults: Option<PathBuf>,
+    /// A fault of a named sensor on a timeline (as hil-bridge --sensor-fault):
+    /// SENSOR:KIND@AT[+FOR][,KEY=VALUE…], e.g. gnss1:drift@300,rate=0.05,dir=0 or
+    /// compass:freeze@300+60; kinds drift, freeze, offset, noise, loss, talker, quality.
+    /// Repeatable; added to the scenario's (or --faults') [[faults.sensor]] entries.
+    #[arg(long, value_parser = SensorFaultEntry::from_flag)]
+    pub sensor_fault: Vec<SensorFaultEntry>,
 }
 
 impl NoiseArgs {
@@ -48,7 +55,7 @@ impl NoiseArgs {
             "--heading-noise-scale must be within 0..=100, got {}",
             self.heading_noise_scale
         );
-        let faults = match &self.faults {
+        let mut faults = match &self.faults {
             Some(p) => {
                 let text = links::supervision::read_text_bounded(
                     p,
@@ -62,6 +69,8 @@ impl NoiseArgs {
             }
             None => s.faults.clone(),
         };
+        faults.sensor.extend(self.sensor_fault.iter().cloned());
+        faults.validate()?;
         Ok(NoiseOptions {
             noise: NoiseChoice::recording(self.noise.as_ref()),
             heading_noise: self.heading_noise.clone(),
