@@ -58,12 +58,14 @@ fn each_kind_of_sensor_fault_does_to_the_run_what_the_controller_makes_of_it() {
     let mut failed: Vec<String> = vec![];
     macro_rules! check {
         ($c:expr) => {
-            if !$c {
+            let ok: bool = $c;
+            if !ok {
                 failed.push(stringify!($c).to_string());
             }
         };
         ($c:expr, $($m:tt)+) => {
-            if !$c {
+            let ok: bool = $c;
+            if !ok {
                 failed.push(format!("{}: {}", stringify!($c), format!($($m)+)));
             }
         };
