@@ -31,6 +31,10 @@ pub enum Input {
     Heading,
 }
 
+fn no_alarms(by_jet: &[u64; 3]) -> bool {
+    by_jet.iter().all(|&n| n == 0)
+}
+
 /// Why sentences and fixes were refused; every refusal is counted, none is fatal.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
@@ -141,6 +145,9 @@ pub struct Counters {
     /// With `[trc] feedback`: times a jet's TRD stayed off its demand for `feedback_alarm_s`
     /// (see [`crate::trc_line`]).
     pub jets_feedback_alarms: u64,
+    /// The same per jet A, B, C (which jets' feedback alarmed); absent when none did.
+    #[serde(skip_serializing_if = "no_alarms")]
+    pub jets_feedback_alarms_by_jet: [u64; 3],
     /// Episodes of a second writer on an input link: a `tcp-server://` connection, or a
     /// `udp://` sender without `?from=`, sending while another was live (filled by the shell
     /// from its links; see `links::live_input::WriterWatch`).

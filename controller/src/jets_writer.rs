@@ -208,6 +208,7 @@ impl JetsWriter {
                 counters.jets_acknowledged = c.responses;
                 counters.jets_unexpected_replies = c.unexpected();
                 counters.jets_feedback_alarms = c.feedback_alarms;
+                counters.jets_feedback_alarms_by_jet = c.feedback_alarms_by_jet;
                 None
             }
             JetsLine::Adam4024 { host, .. } => {

@@ -29,6 +29,8 @@ pub struct TrcLineCounters {
     pub other_sentences: u64,
     /// With `[trc] feedback`: times a jet stayed off its demand for `feedback_alarm_s`.
     pub feedback_alarms: u64,
+    /// The same per jet A, B, C: which jets alarmed.
+    pub feedback_alarms_by_jet: [u64; 3],
 }
 
 impl TrcLineCounters {
@@ -190,6 +192,7 @@ impl TrcLine {
             (true, Some((since, false))) if a.at_s - since > self.cfg.feedback_alarm_s => {
                 self.off_since[jet] = Some((since, true));
                 self.counters.feedback_alarms += 1;
+                self.counters.feedback_alarms_by_jet[jet] += 1;
                 tracing::warn!(
                     "jet {name} (thruster {}) has been off its demand for {:.1} s: it reports {:.0} rpm and {:.1}° against {:.0} rpm and {:.1}° demanded (a jet lost, stuck or overridden at the drive?)",
                     self.cfg.thrusters[jet],
@@ -283,6 +286,7 @@ mod tests {
             t += 0.2;
         }
         assert_eq!(line.counters.feedback_alarms, 1, "jet C only, once");
+        assert_eq!(line.counters.feedback_alarms_by_jet, [0, 0, 1]);
         assert!(line.off_since[2].is_some_and(|(_, alarmed)| alarmed));
         assert_eq!(line.off_since[0], None, "5° is within 15°");
         assert_eq!(line.off_since[1], None);

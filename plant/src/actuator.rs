@@ -6,6 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use platform::{JetParams, PumpJet, wrap_pi};
 
+use crate::jet_failures::JetCondition;
+
 /// What the controller asks of the three jets A, B, C: thrust (N) and azimuth (rad, the
 /// paper's φ of (7c)).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -96,14 +98,51 @@ impl JetModel {
         thrust_command_n: f64,
         azimuth_command_rad: f64,
     ) -> [f64; 3] {
-        let az_err = if azimuth_command_rad.is_finite() {
-            wrap_pi(azimuth_command_rad - s.azimuth_rad)
-        } else {
+        self.derivative_in(
+            s,
+            thrust_command_n,
+            azimuth_command_rad,
+            &JetCondition::HEALTHY,
+        )
+    }
+
+    /// [`JetModel::derivative`] of a jet in `condition` (a failure mode of
+    /// [`crate::jet_failures`]): a held azimuth or shaft does not move; a runaway governor asks
+    /// for n_sh,max whatever the demand; φ̇_max is multiplied by the azimuth's factor and the
+    /// engine's and shaft's derivatives by the thrust's (the thrust chain's time scale
+    /// stretched by its inverse); the azimuth settles `azimuth_offset_rad` beside its demand.
+    /// Healthy, every multiplication is by 1 and nothing is added: the same bits.
+    pub fn derivative_in(
+        &self,
+        s: &JetState,
+        thrust_command_n: f64,
+        azimuth_command_rad: f64,
+        condition: &JetCondition,
+    ) -> [f64; 3] {
+        let az_rate = if condition.azimuth_held {
             0.0
+        } else {
+            let target = if condition.azimuth_offset_rad != 0.0 {
+                azimuth_command_rad + condition.azimuth_offset_rad
+            } else {
+                azimuth_command_rad
+            };
+            let az_err = if target.is_finite() {
+                wrap_pi(target - s.azimuth_rad)
+            } else {
+                0.0
+            };
+            let max_rate = self.max_azimuth_rate * condition.azimuth_rate_factor;
+            (az_err / self.azimuth_time_constant).clamp(-max_rate, max_rate)
         };
-        let az_rate = (az_err / self.azimuth_time_constant)
-            .clamp(-self.max_azimuth_rate, self.max_azimuth_rate);
-        let w_des = self.pump.shaft_speed_for_thrust(thrust_command_n);
+        if condition.shaft_held {
+            return [az_rate, 0.0, 0.0];
+        }
+        let w_des = if condition.runaway {
+            self.pump.max_shaft_speed_radps
+        } else {
+            self.pump.shaft_speed_for_thrust(thrust_command_n)
+        };
         let feed_forward = if self.governor_load_feed_forward {
             self.pump.load_torque(w_des)
         } else {
@@ -119,7 +158,8 @@ impl JetModel {
         {
             w_rate = 0.0;
         }
-        [az_rate, torque_rate, w_rate]
+        let k = condition.thrust_response_factor;
+        [az_rate, torque_rate * k, w_rate * k]
     }
 
     /// Holds a state inside its limits after an integration step (RK4's intermediate stages

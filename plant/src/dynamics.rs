@@ -9,6 +9,7 @@ use platform::{Geometry, jet_force_body, point_velocity};
 use crate::actuator::{JetCommand, JetModel, JetState};
 use crate::environment::Weather;
 use crate::hydrodynamics::{WaterAtCylinder, water_load};
+use crate::jet_failures::JetCondition;
 use crate::waves::{WaveField, WavePhasors};
 use crate::wind::WindCoefficients;
 
@@ -93,9 +94,12 @@ pub struct PlantModel {
     pub wind: WindCoefficients,
     /// The wave components of (14) and their water kinematics at the cylinders.
     pub waves: WaveField,
-    /// A jet lost (`[failure]`, from its time on): it gives no thrust, draws no power, and its
+    /// A jet lost (`[failure]` or a `lost` entry of `[[jet_failures]]`, from its time on): it gives no thrust, draws no power, and its
     /// azimuth and shaft stay where they were.
     pub failed_jet: Option<usize>,
+    /// Each jet's failure mode other than a loss (`[[jet_failures]]`, in force now): all
+    /// healthy but for a scenario's timeline.
+    pub jet_conditions: [JetCondition; 3],
 }
 
 fn rot2(psi: f64) -> Matrix2<f64> {
@@ -186,8 +190,12 @@ impl PlantModel {
             let jd = if self.failed_jet == Some(i) {
                 [0.0; 3]
             } else {
-                self.jet
-                    .derivative(&x.jets[i], command.thrust_n[i], command.azimuth_rad[i])
+                self.jet.derivative_in(
+                    &x.jets[i],
+                    command.thrust_n[i],
+                    command.azimuth_rad[i],
+                    &self.jet_conditions[i],
+                )
             };
             d[6 + 3 * i..9 + 3 * i].copy_from_slice(&jd);
             d[15 + i] = loads.jet_power_w[i].abs();

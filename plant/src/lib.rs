@@ -15,6 +15,7 @@ pub mod dynamics;
 pub mod environment;
 pub mod gps;
 pub mod hydrodynamics;
+pub mod jet_failures;
 pub mod metrics;
 #[cfg(feature = "shell")]
 pub mod process;

@@ -127,6 +127,10 @@ pub struct Summary {
     /// fix); the summary is the run as far as it went, and the program exits non-zero.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failed: Option<String>,
+    /// The jet failures that happened (`[failure]`, `[[jet_failures]]`, `--jet-failure`):
+    /// each with when it began and, if it was restored, ended; absent with none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub jet_failures: Vec<crate::jet_failures::JetFailureEvent>,
 }
 
 impl Summary {
@@ -227,6 +231,18 @@ impl Summary {
             trouble += &format!(
                 "\n{} command frames failed authentication (a wrong or missing tag)",
                 self.commands.unauthenticated
+            );
+        }
+        for e in &self.jet_failures {
+            let ended = e
+                .ended_s
+                .map_or(String::from(" to the end"), |t| format!(" to {t:.1} s"));
+            trouble += &format!(
+                "\njet failure {}: jet {} {} from {:.1} s{ended}",
+                e.failure,
+                e.jet.name(),
+                e.mode,
+                e.began_s
             );
         }
         for e in [&self.failed, &self.log_error].into_iter().flatten() {
@@ -611,13 +627,9 @@ impl PlantRun {
         if fed.sets == 0 {
             return false;
         }
-        let jets = &self.plant.state().jets;
+        let (shaft_radps, azimuth_rad) = self.plant.drive_feedback();
         for _ in 0..fed.sets {
-            t.respond(
-                jets.map(|j| j.shaft_speed_radps),
-                jets.map(|j| j.azimuth_rad),
-                replies,
-            );
+            t.respond(shaft_radps, azimuth_rad, replies);
         }
         self.completed(fed.sets)
     }
@@ -817,9 +829,12 @@ impl PlantRun {
         }
         let row = self.plant.step();
         if let Some(m) = self.modbus.as_mut() {
+            let offset = self.plant.encoder_offset_rad();
             m.server.set_feedback(
                 row.jets.map(|j| j.shaft_speed_rpm),
-                row.jets.map(|j| j.azimuth_rad),
+                std::array::from_fn(|i| {
+                    crate::simulation::encoder_reading(row.jets[i].azimuth_rad, offset[i])
+                }),
                 row.jets.map(|j| j.thrust_n),
             );
         }
@@ -876,6 +891,7 @@ impl PlantRun {
             modbus: self.modbus.as_ref().map(|m| m.server.counters),
             log_error: truth_error.map(|e| format!("the truth log: {e}: it stops there")),
             failed: None,
+            jet_failures: self.plant.jet_failure_events(),
         })
     }
 }

@@ -10,6 +10,7 @@ pub use protocol::Site;
 
 use crate::environment::{EnvironmentConfig, SAMPLE_TIME_S};
 pub use crate::gps::GpsSettings;
+use crate::jet_failures::{JetFailure, JetFailureMode, MAX_JET_FAILURES};
 
 /// Why a scenario file could not be taken. Each variant names the file.
 #[derive(Debug, Error)]
@@ -162,6 +163,11 @@ pub struct Scenario {
     /// One jet lost during the run (none by default).
     #[serde(default)]
     pub failure: Option<Failure>,
+    /// Thruster failure modes on a timeline (`[[jet_failures]]`: lost, azimuth stuck, thrust
+    /// stuck, runaway, slow azimuth or thrust, azimuth offset; none by default). See
+    /// [`crate::jet_failures`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub jet_failures: Vec<JetFailure>,
     /// The jets' ADAM-4024 modules as the plant emulates them (with `--commands-format
     /// adam4024`): the same table as the controller's `[adam4024]`.
     #[serde(default)]
@@ -297,7 +303,43 @@ impl Scenario {
         self.fix_period_in_steps().round().max(1.0) as u64
     }
 
-    fn validate(&self, path: &str) -> Result<(), ScenarioError> {
+    /// The jet lost in the run, if one is (`[failure]`, or a `lost` entry of
+    /// `[[jet_failures]]`): what the rig tells the controller, as the plant loses it.
+    pub fn lost_jet(&self) -> Option<Failure> {
+        self.failure.or_else(|| {
+            self.jet_failures
+                .iter()
+                .find(|f| f.mode == JetFailureMode::Lost)
+                .map(|f| Failure {
+                    jet: f.jet,
+                    at_s: f.at_s,
+                })
+        })
+    }
+
+    /// Every failure of the run on one timeline: `[failure]` as a `lost` entry, then
+    /// `[[jet_failures]]` in their order.
+    pub fn jet_failure_timeline(&self) -> Vec<JetFailure> {
+        let lost = self
+            .failure
+            .map(|f| JetFailure::new(f.jet, JetFailureMode::Lost, f.at_s));
+        lost.into_iter()
+            .chain(self.jet_failures.iter().copied())
+            .collect()
+    }
+
+    /// Adds failures to the timeline (`--jet-failure`), checked as the file's are; `what`
+    /// names where they came from in the error.
+    pub fn add_jet_failures(
+        &mut self,
+        more: &[JetFailure],
+        what: &str,
+    ) -> Result<(), ScenarioError> {
+        self.jet_failures.extend_from_slice(more);
+        self.validate_jet_failures(what)
+    }
+
+    fn validate_jet_failures(&self, path: &str) -> Result<(), ScenarioError> {
         let bad = |what: String| {
             Err(ScenarioError::Invalid {
                 path: path.into(),
@@ -312,6 +354,40 @@ impl Scenario {
                 f.at_s
             ));
         }
+        if self.jet_failures.len() > MAX_JET_FAILURES {
+            return bad(format!(
+                "jet_failures: {} entries, at most {MAX_JET_FAILURES}",
+                self.jet_failures.len()
+            ));
+        }
+        for (i, f) in self.jet_failures.iter().enumerate() {
+            if let Err(e) = f.validate() {
+                return bad(format!("jet_failures[{i}] {e}"));
+            }
+        }
+        // The controller's allocation re-derives itself for one jet lost, and is told of it;
+        // two lost leave one jet, which cannot hold three degrees of freedom.
+        let lost = self
+            .jet_failure_timeline()
+            .iter()
+            .filter(|f| f.mode == JetFailureMode::Lost)
+            .count();
+        if lost > 1 {
+            return bad(format!(
+                "{lost} jets lost ([failure] and jet_failures' \"lost\" entries): at most one"
+            ));
+        }
+        Ok(())
+    }
+
+    fn validate(&self, path: &str) -> Result<(), ScenarioError> {
+        let bad = |what: String| {
+            Err(ScenarioError::Invalid {
+                path: path.into(),
+                what,
+            })
+        };
+        self.validate_jet_failures(path)?;
         if let Err(e) = check_duration("duration_s", self.duration_s) {
             return bad(e.to_string());
         }

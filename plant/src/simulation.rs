@@ -10,6 +10,7 @@ use platform::{Geometry, GeometryError, wrap_pi};
 use crate::actuator::{JetCommand, JetModel};
 use crate::dynamics::{Loads, PlantModel, STATE_LEN, State};
 use crate::environment::{Environment, Weather};
+use crate::jet_failures::{JetCondition, JetFailureEvent, JetFailureTimeline};
 use crate::rk4::rk4_step;
 use crate::scenario::Scenario;
 use crate::truth::{JetRow, TruthRow};
@@ -60,7 +61,8 @@ pub struct Plant {
     /// Wave phasors at the step's start, middle and end, and the rotations between them.
     waves_at: [WavePhasors; 3],
     half_step_rotation: WavePhasors,
-    failure: Option<crate::scenario::ResolvedFailure>,
+    /// `[failure]` and `[[jet_failures]]` in time; what it says goes into the model each step.
+    failures: JetFailureTimeline,
 }
 
 impl Plant {
@@ -115,6 +117,7 @@ impl Plant {
                 wind,
                 waves,
                 failed_jet: None,
+                jet_conditions: [JetCondition::HEALTHY; 3],
             },
             env,
             env_rng,
@@ -125,7 +128,7 @@ impl Plant {
             step_index: 0,
             waves_at: Default::default(),
             half_step_rotation,
-            failure: scenario.failure.map(|f| f.resolved()),
+            failures: JetFailureTimeline::new(&scenario.jet_failure_timeline()),
         })
     }
 
@@ -167,11 +170,13 @@ impl Plant {
 
     /// One RK4 step; returns the truth row of the state the step started from.
     pub fn step(&mut self) -> TruthRow {
-        if let Some(f) = self.failure
-            && self.model.failed_jet.is_none()
-            && self.time() + 0.5 * self.step_s >= f.at_s
-        {
-            self.model.failed_jet = Some(f.jet);
+        if !self.failures.is_empty() {
+            let c = self.failures.at(self.time(), self.step_s);
+            self.model.jet_conditions = c.jets;
+            // Lost for good (a loss takes no `for_s`), as `[failure]` has always been.
+            if self.model.failed_jet.is_none() {
+                self.model.failed_jet = c.lost;
+            }
         }
         if self.step_index > 0 && self.step_index.is_multiple_of(self.steps_per_sample) {
             self.env.next_interval(&mut self.env_rng);
@@ -244,6 +249,30 @@ impl Plant {
         self.row(t, &loads, &weather, elevation)
     }
 
+    /// The failures that have begun so far, with when they began and ended (the summary's
+    /// `jet_failures`).
+    pub fn jet_failure_events(&self) -> Vec<JetFailureEvent> {
+        self.failures.events()
+    }
+
+    /// What the jets' drives read of themselves (what TRD and the Modbus feedback report):
+    /// per jet the shaft speed, rad/s, and the azimuth φ by the drive's encoder, rad: the
+    /// achieved azimuth but for an `azimuth_offset` failure, whose encoder reads the offset
+    /// less (it steers that reading onto the demand).
+    pub fn drive_feedback(&self) -> ([f64; 3], [f64; 3]) {
+        let jets = &self.state.jets;
+        let offset = self.model.jet_conditions.map(|c| c.azimuth_offset_rad);
+        (
+            jets.map(|j| j.shaft_speed_radps),
+            std::array::from_fn(|i| encoder_reading(jets[i].azimuth_rad, offset[i])),
+        )
+    }
+
+    /// Each jet's azimuth encoder's offset now, rad (0 but for an `azimuth_offset` failure).
+    pub fn encoder_offset_rad(&self) -> [f64; 3] {
+        self.model.jet_conditions.map(|c| c.azimuth_offset_rad)
+    }
+
     /// Loads on the current state (what the truth row reports), for inspection.
     pub fn loads_now(&self) -> Loads {
         let mut phasors = WavePhasors::default();
@@ -283,5 +312,15 @@ impl Plant {
             current_direction_rad: weather.current_direction_rad,
             wave_elevation_m,
         }
+    }
+}
+
+/// What an azimuth encoder `offset_rad` off reads of azimuth `azimuth_rad` (wrapped to ±π
+/// when off; the same bits when it is not).
+pub fn encoder_reading(azimuth_rad: f64, offset_rad: f64) -> f64 {
+    if offset_rad != 0.0 {
+        wrap_pi(azimuth_rad - offset_rad)
+    } else {
+        azimuth_rad
     }
 }

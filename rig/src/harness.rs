@@ -68,9 +68,10 @@ pub fn controller_config_from(base: ControllerConfig, s: &Scenario) -> Controlle
     if let Some(w0) = sea_peak_frequency(s) {
         c.estimator.wave_filter.peak_frequency_radps = w0;
     }
-    // The plant's lost jet, known to the controller from the same moment on the receivers'
-    // clock (no fault detection is simulated).
-    if let Some(f) = s.plant.failure {
+    // The plant's lost jet (`[failure]` or a `lost` jet failure), known to the controller
+    // from the same moment on the receivers' clock (no fault detection is simulated). The
+    // other failure modes it is not told of: finding them is what they are for.
+    if let Some(f) = s.plant.lost_jet() {
         c.failed_jet = Some(controller::config::FailedJet {
             jet: f.jet,
             from_time_s: s.plant.gps.start_time_s + f.at_s,

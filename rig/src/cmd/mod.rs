@@ -283,6 +283,12 @@ pub struct ScenarioArgs {
     /// Override the scenario's duration, s.
     #[arg(long)]
     pub duration: Option<f64>,
+    /// A jet failure added to the scenario's `[[jet_failures]]` (repeatable):
+    /// JET:MODE[=VALUE]@AT_S[+FOR_S], MODE one of lost, azimuth_stuck, thrust_stuck, runaway,
+    /// azimuth_slow=FACTOR, thrust_slow=FACTOR (0 < FACTOR ≤ 1), azimuth_offset=DEGREES; e.g.
+    /// `B:azimuth_stuck@600`, `A:thrust_slow=0.2@600+120` (restored after 120 s).
+    #[arg(long = "jet-failure", value_name = "JET:MODE@AT_S")]
+    pub jet_failures: Vec<plant::jet_failures::JetFailure>,
 }
 
 impl ScenarioArgs {
@@ -298,6 +304,10 @@ impl ScenarioArgs {
             plant::scenario::check_duration("--duration", d)?;
             s.duration_s = d;
         }
+        s.plant.add_jet_failures(
+            &self.jet_failures,
+            &format!("{} with --jet-failure", self.path().display()),
+        )?;
         Ok(s)
     }
 }
