@@ -329,6 +329,13 @@ pub struct JetFailureEvent {
     /// Plant time of the first step it no longer held in, s; absent: it held to the end.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ended_s: Option<f64>,
+    /// The largest distance from the target from its beginning to the run's end, m.
+    pub max_pos_error_after_m: f64,
+    /// The largest heading error from its beginning to the run's end, degrees.
+    pub max_heading_error_after_deg: f64,
+    /// Whether the platform stayed on station (within 5 m and 10°, the metrics' station) at
+    /// every step from its beginning to the run's end.
+    pub station_held_after: bool,
 }
 
 /// What the jets' conditions are at a step: per jet, and the jet lost (if one is).
@@ -348,6 +355,8 @@ pub struct JetFailureTimeline {
     /// Per entry: when it began and when it ended, s.
     began_s: Vec<Option<f64>>,
     ended_s: Vec<Option<f64>>,
+    /// Per entry: the largest position (m) and heading (°) errors since it began.
+    worst_after: Vec<(f64, f64)>,
 }
 
 impl JetFailureTimeline {
@@ -360,6 +369,7 @@ impl JetFailureTimeline {
             entries,
             began_s: vec![None; n],
             ended_s: vec![None; n],
+            worst_after: vec![(0.0, 0.0); n],
         }
     }
 
@@ -400,12 +410,24 @@ impl JetFailureTimeline {
         c
     }
 
+    /// The platform's distance from its target (m) and heading error (°) at a step: kept as
+    /// the worst since each failure began.
+    pub fn observe_station_error(&mut self, pos_error_m: f64, heading_error_deg: f64) {
+        for (w, b) in self.worst_after.iter_mut().zip(&self.began_s) {
+            if b.is_some() {
+                w.0 = w.0.max(pos_error_m);
+                w.1 = w.1.max(heading_error_deg);
+            }
+        }
+    }
+
     /// The failures that have begun so far, in the timeline's order.
     pub fn events(&self) -> Vec<JetFailureEvent> {
         self.entries
             .iter()
             .zip(self.began_s.iter().zip(&self.ended_s))
-            .filter_map(|(f, (b, e))| {
+            .zip(&self.worst_after)
+            .filter_map(|((f, (b, e)), &(pos, head))| {
                 b.map(|began_s| JetFailureEvent {
                     failure: f.to_string(),
                     jet: f.jet,
@@ -413,6 +435,10 @@ impl JetFailureTimeline {
                     value: f.value(),
                     began_s,
                     ended_s: *e,
+                    max_pos_error_after_m: pos,
+                    max_heading_error_after_deg: head,
+                    station_held_after: pos <= crate::metrics::STATION_RADIUS_M
+                        && head <= crate::metrics::STATION_HEADING_DEG,
                 })
             })
             .collect()
@@ -501,8 +527,14 @@ mod tests {
         assert!(!c.jets[1].azimuth_held && c.jets[1].thrust_response_factor == 0.5);
         assert_eq!(c.lost, None);
         assert_eq!(at(&mut t, 200).lost, Some(0));
+        t.observe_station_error(6.0, 2.0);
         let e = t.events();
         assert_eq!(e.len(), 3);
+        assert_eq!(
+            (e[0].max_pos_error_after_m, e[0].max_heading_error_after_deg),
+            (6.0, 2.0)
+        );
+        assert!(!e[0].station_held_after, "6 m is off the 5-m station");
         assert_eq!((e[0].began_s, e[0].ended_s), (2.0, Some(3.0)));
         assert_eq!(e[0].failure, "B:azimuth_stuck@2+1");
         assert_eq!((e[1].value, e[1].ended_s), (Some(0.5), None));

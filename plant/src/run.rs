@@ -839,6 +839,14 @@ impl PlantRun {
             );
         }
         self.metrics.record(&row);
+        if self.plant.has_jet_failures() {
+            let t = &self.scenario.target;
+            let pos = (t.x_m - row.x_m).hypot(t.y_m - row.y_m);
+            let head = platform::wrap_pi(t.psi_deg.to_radians() - row.psi_rad)
+                .to_degrees()
+                .abs();
+            self.plant.observe_station_error(pos, head);
+        }
         self.recorder.record(&row)?;
         self.steps += 1;
         Ok(row)

@@ -255,6 +255,18 @@ impl Plant {
         self.failures.events()
     }
 
+    /// The platform's distance from its target (m) and heading error (°) at a step, for the
+    /// failures' worst-since figures (nothing to do without failures).
+    pub fn observe_station_error(&mut self, pos_error_m: f64, heading_error_deg: f64) {
+        self.failures
+            .observe_station_error(pos_error_m, heading_error_deg);
+    }
+
+    /// Whether the run has any jet failure on its timeline.
+    pub fn has_jet_failures(&self) -> bool {
+        !self.failures.is_empty()
+    }
+
     /// What the jets' drives read of themselves (what TRD and the Modbus feedback report):
     /// per jet the shaft speed, rad/s, and the azimuth φ by the drive's encoder, rad: the
     /// achieved azimuth but for an `azimuth_offset` failure, whose encoder reads the offset
