@@ -84,9 +84,10 @@ pub fn controller_config_from(base: ControllerConfig, s: &Scenario) -> Controlle
     if let Some(w0) = sea_peak_frequency(s) {
         c.estimator.wave_filter.peak_frequency_radps = w0;
     }
-    // The plant's lost jet, known to the controller from the same moment on the receivers'
-    // clock (no fault detection is simulated).
-    if let Some(f) = s.plant.failure {
+    // The plant's lost jet (`[failure]` or a `lost` jet failure), known to the controller
+    // from the same moment on the receivers' clock (no fault detection is simulated). The
+    // other failure modes it is not told of: finding them is what they are for.
+    if let Some(f) = s.plant.lost_jet() {
         c.failed_jet = Some(controller::config::FailedJet {
             jet: f.jet,
             from_time_s: s.plant.gps.start_time_s + f.at_s,
@@ -249,8 +250,7 @@ pub fn suite_paths(
         None => None,
     };
     let n = gnss.len() + 1;
-    Ok(gnss
-        .iter()
+    gnss.iter()
         .enumerate()
         .map(|(i, g)| {
             let offset_s = series.as_ref().map_or(0.0, |s| {
@@ -265,14 +265,43 @@ pub fn suite_paths(
                 0.0,
                 None,
             );
+            // The `[[faults.sensor]]` entries naming this receiver act on its path (its
+            // position role; the other two roles' names are its own, so nothing else does).
+            let names = hil_bridge::sensor_faults::SensorNames {
+                position: g.name.clone(),
+                heading: format!("{}-heading", g.name),
+                wind: format!("{}-wind", g.name),
+            };
+            let timeline =
+                hil_bridge::sensor_faults::SensorTimeline::for_path(&noise.faults.sensor, &names)?;
             let path = hil_bridge::pipeline::GpsPath::new(
                 injector,
                 &FaultConfig::default(),
                 record::seeds::receiver_seed(noise.seed, i),
-            );
-            (g.name.clone(), path)
+            )
+            .with_sensor_faults(timeline);
+            Ok((g.name.clone(), path))
         })
-        .collect())
+        .collect::<Result<Vec<_>>>()
+}
+
+/// The path of the suite's gyro and wind sensor: no noise (they model their own errors in the
+/// plant), and the `[[faults.sensor]]` entries naming `gyro` or `wind` (a frozen gyro, a lost
+/// wind sensor).
+pub fn suite_sensor_path(noise: &NoiseOptions) -> Result<hil_bridge::pipeline::GpsPath> {
+    let names = hil_bridge::sensor_faults::SensorNames {
+        position: "suite-position".into(),
+        heading: plant::sensors::GYRO.into(),
+        wind: plant::sensors::WIND.into(),
+    };
+    let timeline =
+        hil_bridge::sensor_faults::SensorTimeline::for_path(&noise.faults.sensor, &names)?;
+    Ok(hil_bridge::pipeline::GpsPath::new(
+        hil_bridge::noise_injector::NoiseInjector::none(),
+        &FaultConfig::default(),
+        noise.seed,
+    )
+    .with_sensor_faults(timeline))
 }
 
 /// What a rig run gives back: the plant's summary, the rows at fix times (for plots), what
@@ -415,6 +444,8 @@ pub struct InProcessRig {
     suite_paths: Vec<(String, hil_bridge::pipeline::GpsPath, FrozenOutput)>,
     /// The primary's freezes, after its path.
     primary_frozen: FrozenOutput,
+    /// The gyro's and the wind sensor's path (sensor faults only).
+    sensor_path: hil_bridge::pipeline::GpsPath,
     /// The voting's events drained so far (kept for the summary, bounded as the voting's).
     voting_events: Vec<controller::voting::VotingEvent>,
     noise_summary: hil_bridge::process::NoiseSummary,
@@ -509,6 +540,7 @@ impl InProcessRig {
             gps,
             suite_paths,
             primary_frozen: FrozenOutput::of(scenario, plant::sensors::PRIMARY_GNSS),
+            sensor_path: suite_sensor_path(noise)?,
             voting_events: Vec::new(),
             noise_summary,
             core,
@@ -599,7 +631,13 @@ impl InProcessRig {
                     }
                 }
                 // The gyro and the wind sensor model their own errors in the plant.
-                None => self.core.on_sensor_bytes(&out.name, &out.bytes, t),
+                None => {
+                    self.chunks.clear();
+                    self.sensor_path.on_input(&out.bytes, &mut self.chunks);
+                    for c in &self.chunks {
+                        self.core.on_sensor_bytes(&out.name, c, t);
+                    }
+                }
             }
         }
         self.chunks.clear();
@@ -673,6 +711,7 @@ impl InProcessRig {
             noise: self.noise_summary,
             gps: self.gps.counters,
             injector: self.gps.injector.counters,
+            sensor_faults: self.gps.sensors.counters,
             ..Default::default()
         };
         let references = self.core.voting().map(|v| {

@@ -281,3 +281,19 @@ fn without_sensors_there_is_no_voting_and_no_references_key() {
     let json = serde_json::to_value(r.run_summary()).unwrap();
     assert!(json.get("references").is_none());
 }
+
+#[test]
+fn the_bridges_sensor_faults_by_name_act_on_the_suites_receivers() {
+    // `[[faults.sensor]]` naming gnss2 goes on gnss2's own path (and nowhere else): the
+    // bridge's freeze (its last sentence repeated, the time going on) is caught as frozen.
+    let s = three_gnss(
+        400.0,
+        "[[faults.sensor]]\nsensor = \"gnss2\"\nkind = \"freeze\"\nat_s = 300\n",
+    );
+    let r = run(&s);
+    let g2 = reference(&r, "gnss2");
+    let t = sim_time(&s, g2.first_rejected_at_s.expect("gnss2 rejected"));
+    assert!((300.0..305.0).contains(&t), "{t}");
+    assert_eq!(g2.last_suspicion, controller::voting::Suspicion::Frozen);
+    assert!(!reference(&r, "gnss1").rejected && !reference(&r, "gnss3").rejected);
+}
