@@ -107,6 +107,9 @@ fn sentences() -> Vec<Vec<u8>> {
         "HEHDT,4.0,T",
         "HCHDG,82.9,,,3.1,E",
         "HCHDM,82.9,M",
+        // The controller's alarm sentences (ALR), active and cleared, with and without a time.
+        "DPALR,120102.50,011,A,V,DP position alarm: 5.3 m from target",
+        "DPALR,,031,V,V,DP loss of position",
     ] {
         v.push(protocol::nmea::sentence(body).into_bytes());
     }

@@ -1,12 +1,13 @@
 //! NMEA 0183: line framing, checksums, parsing of GGA, RMC, HDT and THS from any talker and of
 //! Trimble's `$PTNL,AVR` (HDG and HDM recognised as magnetic), the thruster sentences TRC and
-//! TRD ([`thruster`]), and fixed-precision writing.
+//! TRD ([`thruster`]), the alarm sentence ALR ([`alert`]), and fixed-precision writing.
 //!
 //! Written here rather than taken from the `nmea` crate: that crate has no THS, caps sentences
 //! at 102 characters rather than the standard's 82, and keeps no count of why a sentence was
 //! refused; and the writer has to be hand-made anyway (fixed decimals for centimetres within
 //! 82 characters). The parser borrows, allocates nothing, and never panics on any input.
 
+pub mod alert;
 mod framer;
 mod parse;
 pub mod thruster;

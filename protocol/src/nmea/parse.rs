@@ -362,6 +362,13 @@ pub enum Sentence<'a> {
         /// What the thruster achieved.
         trd: super::thruster::Trd,
     },
+    /// An ALR alarm state (IEC 61162-1; see [`super::alert`]).
+    Alr {
+        /// Two-character talker ID (the alarm source's, e.g. `DP`).
+        talker: &'a str,
+        /// The alarm's state.
+        alr: super::alert::Alr<'a>,
+    },
     /// A well-formed sentence of another type (or proprietary), passed over.
     Other {
         /// The address field as received, e.g. `GPGSV` or `PTNL`.
@@ -444,6 +451,10 @@ pub fn parse_sentence_with_limit(line: &[u8], max_chars: usize) -> Result<Senten
         "TRC" => Ok(Sentence::Trc {
             talker,
             trc: super::thruster::parse_trc(&f)?,
+        }),
+        "ALR" => Ok(Sentence::Alr {
+            talker,
+            alr: super::alert::parse_alr(&f)?,
         }),
         "TRD" => Ok(Sentence::Trd {
             talker,
@@ -535,7 +546,11 @@ fn digits(v: &str, range: std::ops::Range<usize>) -> Option<u32> {
     }
 }
 
-fn time_of_day(s: &'static str, f: &Fields, i: usize) -> Result<Option<TimeOfDay>, NmeaError> {
+pub(super) fn time_of_day(
+    s: &'static str,
+    f: &Fields,
+    i: usize,
+) -> Result<Option<TimeOfDay>, NmeaError> {
     let v = f.get(i);
     if v.is_empty() {
         return Ok(None);
