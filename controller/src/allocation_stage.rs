@@ -17,6 +17,8 @@ pub struct AllocationStage {
     /// With `failed_jet`: the allocator for the two jets left, until it takes over (at the
     /// failure's time), and the lost jet.
     without: Option<(Allocator, usize, f64)>,
+    /// The jet lost, once it is (for the alarms: see [`crate::alarms`]).
+    lost: Option<usize>,
     kind: AllocationKind,
     max_azimuth_rate_radps: f64,
     /// The fix rate in force: the jets have its inverse to turn between two commands.
@@ -42,6 +44,7 @@ impl AllocationStage {
         Self {
             allocator,
             without,
+            lost: None,
             kind: cfg.allocation,
             max_azimuth_rate_radps: cfg.jets.max_azimuth_rate_radps,
             fix_rate_hz: cfg.estimator.fix_rate_hz,
@@ -75,7 +78,13 @@ impl AllocationStage {
                 platform::JETS[lost]
             );
             self.allocator = a;
+            self.lost = Some(lost);
         }
+    }
+
+    /// The jet the allocation has lost (0 A, 1 B, 2 C), once its time has come.
+    pub fn lost_jet(&self) -> Option<usize> {
+        self.lost
     }
 
     /// The jets for `demand` at fix time `t_s`; `commanded_before` says whether the jets have

@@ -441,6 +441,9 @@ pub struct ControllerConfig {
     /// The controller's model of its jets (limits, lags): the allocation's limits, the Kalman
     /// filter's thrust lag and the analysis's jet dynamics.
     pub jets: JetParams,
+    /// The alarm monitor's limits and timings (see [`crate::alarms`]): observed, never acted
+    /// on.
+    pub alarms: crate::alarms::AlarmConfig,
 }
 
 /// The ω_n a configuration may give, rad/s.
@@ -474,6 +477,7 @@ impl Default for ControllerConfig {
             plausibility: Plausibility::default(),
             model: PlatformParams::default(),
             jets: JetParams::default(),
+            alarms: crate::alarms::AlarmConfig::default(),
         }
     }
 }
@@ -532,6 +536,7 @@ impl ControllerConfig {
             )));
         }
         pos("fix_timeout_s", self.fix_timeout_s)?;
+        self.alarms.validate().map_err(ConfigError::Invalid)?;
         self.jets.validate().map_err(ConfigError::Invalid)?;
         pos(
             "jets.bollard_thrust_at_max_speed_n (the allocation's full thrust)",

@@ -12,6 +12,7 @@ use links::address::Carries;
 use protocol::JetCommandFrame;
 use protocol::frame::{FLAG_SAFE_STATE, FLAG_SATURATED, FRAME_VERSION};
 
+pub use crate::alarms::{AlarmId, AlarmMonitor, AlarmsRaised, FixObservation, TickObservation};
 use crate::allocation::{Allocation, Allocator};
 use crate::allocation_stage::AllocationStage;
 use crate::config::{ConfigError, ControllerConfig};
@@ -148,6 +149,14 @@ pub struct Counters {
     /// Lines a live TCP input dropped because the controller was behind (busy or stopped):
     /// more than two epochs unread, the older ones go, as a pty's (filled by the shell).
     pub input_backlog_dropped_lines: u64,
+    /// Times an alarm was raised (normal → active, any alarm; see [`crate::alarms`]).
+    pub alarms_raised: u64,
+    /// ALR sentences not sent: more were waiting than the bound, or the `--alerts` link was
+    /// behind (its queue full).
+    pub alerts_dropped: u64,
+    /// Each alarm raised: its number, name, first time (the receivers' UTC time of day and
+    /// seconds after the first fix) and how often; only those raised, in number order.
+    pub alarms: AlarmsRaised,
 }
 
 impl Counters {
@@ -221,6 +230,14 @@ pub enum Event {
         /// The controller's internals at it.
         record: FixRecord,
         /// Monotonic time, s.
+        now_s: f64,
+    },
+    /// An alarm's ALR sentence (a change, or an active alarm's repeat; see
+    /// [`crate::alarms`]).
+    Alert {
+        /// The sentence without its line end.
+        text: String,
+        /// Monotonic time it was sent at, s.
         now_s: f64,
     },
     /// A command written (an active one or the safe state's).
@@ -303,7 +320,18 @@ pub struct ControlLoop {
     pub last_record: Option<FixRecord>,
     /// What happened since the last drain, when kept for a log.
     events: Events,
+    /// The ALR bytes not yet taken, when kept for an `--alerts` link
+    /// ([`ControlLoop::keep_alerts`]).
+    alerts_out: Option<Vec<u8>>,
+    /// Reused between flushes.
+    alert_lines: Vec<String>,
+    /// ALR sentences the alerts link could not take.
+    alerts_out_dropped: u64,
 }
+
+/// Most ALR bytes held for the `--alerts` link between two takes: every alarm's sentence
+/// twice over at 82 characters. The shells take them after every read and tick.
+pub const MAX_ALERT_BYTES: usize = 2 * crate::alarms::ALARM_COUNT * 82;
 
 /// The stages after the intake.
 struct Stages {
@@ -318,6 +346,8 @@ struct Stages {
     /// intake's silence drives).
     jets_lost: bool,
     seq: u32,
+    /// The alarm monitor: observes, never acts.
+    alarms: AlarmMonitor,
 }
 
 /// The stages after the intake with the loop's public state: where the intake's fixes go.
@@ -362,11 +392,15 @@ impl ControlLoop {
                 safe: None,
                 jets_lost: false,
                 seq: 0,
+                alarms: AlarmMonitor::new(cfg.alarms.clone()),
             },
             last_command: None,
             counters: Counters::default(),
             last_record: None,
             events: Events::default(),
+            alerts_out: None,
+            alert_lines: Vec::new(),
+            alerts_out_dropped: 0,
             cfg,
         })
     }
@@ -423,6 +457,63 @@ impl ControlLoop {
         self.events.on = true;
     }
 
+    /// From now on, keeps the ALR sentences for an alerts link until
+    /// [`Self::drain_alerts_into`] takes them (at most [`MAX_ALERT_BYTES`]; past it they are
+    /// counted in [`Counters::alerts_dropped`]).
+    pub fn keep_alerts(&mut self) {
+        self.alerts_out.get_or_insert_with(Vec::new);
+    }
+
+    /// Appends the ALR bytes (CRLF-ended sentences) kept since the last call to `buf`.
+    pub fn drain_alerts_into(&mut self, buf: &mut Vec<u8>) {
+        if let Some(out) = self.alerts_out.as_mut() {
+            buf.append(out);
+        }
+    }
+
+    /// Whether the alarm `id` is active.
+    pub fn alarm_active(&self, id: AlarmId) -> bool {
+        self.stages.alarms.is_active(id)
+    }
+
+    /// A condition judged outside the loop (the voting between position references:
+    /// [`AlarmId::ReferencesDisagree`]), raised or cleared at monotonic `now_s`; `detail`
+    /// follows the alarm's title in its ALR text.
+    pub fn set_alarm_condition(&mut self, id: AlarmId, active: bool, now_s: f64, detail: &str) {
+        self.stages.alarms.set_condition(id, active, now_s, detail);
+        self.flush_alerts(now_s);
+    }
+
+    /// The monitor's new ALR sentences to the log's events and the alerts link; its
+    /// counts to the counters.
+    fn flush_alerts(&mut self, now_s: f64) {
+        let alarms = &mut self.stages.alarms;
+        alarms.drain_into(&mut self.alert_lines);
+        self.counters.alarms_raised = alarms.raised_count();
+        self.counters.alarms = alarms.raised();
+        for line in self.alert_lines.drain(..) {
+            if let Some(out) = self.alerts_out.as_mut() {
+                if out.len() + line.len() <= MAX_ALERT_BYTES {
+                    out.extend_from_slice(line.as_bytes());
+                } else {
+                    self.alerts_out_dropped += 1;
+                }
+            }
+            self.events.push(&mut self.counters, || Event::Alert {
+                text: line.trim_end().to_string(),
+                now_s,
+            });
+        }
+        self.counters.alerts_dropped = self.stages.alarms.dropped() + self.alerts_out_dropped;
+    }
+
+    /// ALR bytes taken for the alerts link that it could not take (its queue full): counted
+    /// in [`Counters::alerts_dropped`].
+    pub fn count_alerts_dropped(&mut self, sentences: u64) {
+        self.alerts_out_dropped += sentences;
+        self.counters.alerts_dropped = self.stages.alarms.dropped() + self.alerts_out_dropped;
+    }
+
     /// Appends the events kept since the last call to `buf`, in order, and forgets them.
     pub fn drain_events_into(&mut self, buf: &mut Vec<Event>) {
         buf.append(&mut self.events.queue);
@@ -452,6 +543,7 @@ impl ControlLoop {
     pub fn on_input(&mut self, input: Input, carries: Carries, bytes: &[u8], now_s: f64) {
         let (intake, mut answer) = self.split();
         intake.on_input(input, carries, bytes, now_s, &mut answer);
+        self.flush_alerts(now_s);
     }
 
     /// Feeds gpsd's JSON reports (a `gpsd://` link): TPV as fixes, ATT as headings, judged
@@ -523,6 +615,28 @@ impl ControlLoop {
         }
         self.stages.jets.expire(now_s, &mut self.counters);
         self.escalate_unanswered_jets(now_s, timeout, fix_time_ms);
+        self.observe_tick(now_s);
+    }
+
+    /// The alarms a tick judges: the safe state's reasons (loss of position only once a fix
+    /// has been had: a controller waiting for its first has lost nothing), the position
+    /// refusals, the jets.
+    fn observe_tick(&mut self, now_s: f64) {
+        let c = &self.counters;
+        let feedback = self.stages.jets.feedback_alarmed();
+        let lost = self.stages.allocation.lost_jet();
+        let tick = TickObservation {
+            no_fix: self.stages.safe == Some(SafeReason::NoFix) && self.last_record.is_some(),
+            no_heading: self.stages.safe == Some(SafeReason::NoHeading),
+            jets_unanswered: self.stages.jets_lost,
+            position_refusals: c.refused_quality
+                + c.outside_site
+                + c.implausible_position
+                + c.future_fix,
+            thruster_fault: std::array::from_fn(|j| feedback[j] || lost == Some(j)),
+        };
+        self.stages.alarms.on_tick(&tick, now_s);
+        self.flush_alerts(now_s);
     }
 
     /// Modules that stop answering (see [`SafeReason::JetsUnanswered`]): after `timeout_s`
@@ -574,71 +688,9 @@ impl ControlLoop {
 }
 
 impl Answer<'_> {
-    /// Stage 4: one command on the jets line, in its format (see [`crate::jets_writer`]).
-    /// `time_of_day_s`: that of the fix it answers, for the log (None for the safe state's).
-    fn emit(&mut self, frame: &JetCommandFrame, time_of_day_s: Option<f64>, now_s: f64) {
-        *self.command = Some(*frame);
-        self.stages.seq = self.stages.seq.wrapping_add(1);
-        self.counters.frames += 1;
-        let before = self.stages.jets.pending().len();
-        self.stages.jets.write(frame, now_s, self.counters);
-        let jets = &self.stages.jets;
-        self.events.push(self.counters, || Event::Command {
-            frame: *frame,
-            wire: jets.pending().get(before..).unwrap_or_default().to_vec(),
-            time_of_day_s,
-            now_s,
-        });
-    }
-
-    /// The safe state's command: idle thrust on the azimuths held, echoing the last fix's
-    /// time.
-    fn emit_safe(&mut self, fix_time_ms: u32, now_s: f64) {
-        let st = &mut *self.stages;
-        let frame = JetCommandFrame {
-            version: FRAME_VERSION,
-            seq: st.seq,
-            fix_time_ms,
-            flags: FLAG_SAFE_STATE,
-            thrust_n: [st.allocation.allocator().idle_thrust_n; 3],
-            azimuth_rad: st.allocation.last_azimuth,
-        };
-        self.emit(&frame, None, now_s);
-        // The Kalman filter's input is what the jets are told: idle on held azimuths now, so
-        // its prediction across the outage is not driven by the last active command.
-        if let Some(r) = *self.record {
-            let st = &mut *self.stages;
-            let achieved = st
-                .allocation
-                .allocator()
-                .force_of(&frame.thrust_n, &frame.azimuth_rad);
-            st.step
-                .feed_back(st.estimator.as_mut(), &r.filtered, &r.rate, &achieved);
-        }
-    }
-}
-
-impl MeasurementSink for Answer<'_> {
-    fn counters(&mut self) -> &mut Counters {
-        self.counters
-    }
-
-    fn received(&mut self, input: Input, line: &[u8], time: Option<ReceiverTime>, now_s: f64) {
-        self.events.push(self.counters, || Event::Received {
-            input,
-            text: String::from_utf8_lossy(line).into_owned(),
-            time,
-            now_s,
-        });
-    }
-
-    fn on_site_captured(&mut self, target: Vector3<f64>) {
-        self.stages.step.target = target;
-    }
-
     /// Stages 2–4 for one believed fix: the estimate, the law and the allocation (one
     /// [`ControlStep`]), then the command out.
-    fn on_measurement(&mut self, fix: &Measurement, now_s: f64) -> (Vector3<f64>, Vector3<f64>) {
+    fn answer(&mut self, fix: &Measurement, now_s: f64) -> (Vector3<f64>, Vector3<f64>) {
         let st = &mut *self.stages;
         match fix.start {
             // A new time base or a position believed again: the estimates start from here
@@ -709,6 +761,89 @@ impl MeasurementSink for Answer<'_> {
         self.emit(&frame, Some(fix.time_of_day_s), now_s);
         *self.record = Some(record);
         (out.pose, out.pose_rate)
+    }
+
+    /// Stage 4: one command on the jets line, in its format (see [`crate::jets_writer`]).
+    /// `time_of_day_s`: that of the fix it answers, for the log (None for the safe state's).
+    fn emit(&mut self, frame: &JetCommandFrame, time_of_day_s: Option<f64>, now_s: f64) {
+        *self.command = Some(*frame);
+        self.stages.seq = self.stages.seq.wrapping_add(1);
+        self.counters.frames += 1;
+        let before = self.stages.jets.pending().len();
+        self.stages.jets.write(frame, now_s, self.counters);
+        let jets = &self.stages.jets;
+        self.events.push(self.counters, || Event::Command {
+            frame: *frame,
+            wire: jets.pending().get(before..).unwrap_or_default().to_vec(),
+            time_of_day_s,
+            now_s,
+        });
+    }
+
+    /// The safe state's command: idle thrust on the azimuths held, echoing the last fix's
+    /// time.
+    fn emit_safe(&mut self, fix_time_ms: u32, now_s: f64) {
+        let st = &mut *self.stages;
+        let frame = JetCommandFrame {
+            version: FRAME_VERSION,
+            seq: st.seq,
+            fix_time_ms,
+            flags: FLAG_SAFE_STATE,
+            thrust_n: [st.allocation.allocator().idle_thrust_n; 3],
+            azimuth_rad: st.allocation.last_azimuth,
+        };
+        self.emit(&frame, None, now_s);
+        // The Kalman filter's input is what the jets are told: idle on held azimuths now, so
+        // its prediction across the outage is not driven by the last active command.
+        if let Some(r) = *self.record {
+            let st = &mut *self.stages;
+            let achieved = st
+                .allocation
+                .allocator()
+                .force_of(&frame.thrust_n, &frame.azimuth_rad);
+            st.step
+                .feed_back(st.estimator.as_mut(), &r.filtered, &r.rate, &achieved);
+        }
+    }
+}
+
+impl MeasurementSink for Answer<'_> {
+    fn counters(&mut self) -> &mut Counters {
+        self.counters
+    }
+
+    fn received(&mut self, input: Input, line: &[u8], time: Option<ReceiverTime>, now_s: f64) {
+        self.events.push(self.counters, || Event::Received {
+            input,
+            text: String::from_utf8_lossy(line).into_owned(),
+            time,
+            now_s,
+        });
+    }
+
+    fn on_site_captured(&mut self, target: Vector3<f64>) {
+        self.stages.step.target = target;
+    }
+
+    /// Stages 2–4 for one believed fix (see [`Answer::answer`]), then what the alarms make
+    /// of the estimate.
+    fn on_measurement(&mut self, fix: &Measurement, now_s: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let (pose, rate) = self.answer(fix, now_s);
+        let target = self.stages.step.target;
+        let heading_off = (pose.z - target.z + std::f64::consts::PI)
+            .rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        self.stages.alarms.on_fix(
+            &FixObservation {
+                t_s: fix.t_s,
+                time_of_day_s: fix.time_of_day_s,
+                position_error_m: (pose.x - target.x).hypot(pose.y - target.y),
+                heading_error_deg: heading_off.abs().to_degrees(),
+                measured_heading_rad: fix.measured.z,
+            },
+            now_s,
+        );
+        (pose, rate)
     }
 
     fn on_heading_reanchored(&mut self) {

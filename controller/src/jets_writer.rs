@@ -186,6 +186,15 @@ impl JetsWriter {
         &self.out
     }
 
+    /// Per jet A, B, C: its drive's feedback is off its demand and has alarmed (TRC/TRD with
+    /// `[trc] feedback`; never with the other formats, which have no such alarm).
+    pub fn feedback_alarmed(&self) -> [bool; 3] {
+        match &self.line {
+            JetsLine::Trc(line) => line.feedback_alarmed(),
+            _ => [false; 3],
+        }
+    }
+
     /// The bytes written and not yet taken.
     pub fn take(&mut self) -> Vec<u8> {
         std::mem::take(&mut self.out)

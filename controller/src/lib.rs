@@ -9,6 +9,7 @@
 #![warn(missing_docs)]
 
 pub mod advice;
+pub mod alarms;
 pub mod allocation;
 pub mod allocation_stage;
 #[cfg(feature = "shell")]

@@ -34,7 +34,8 @@ use protocol::frame::FLAG_SAFE_STATE;
 use protocol::jets::JetsFormat;
 use protocol::nmea::Date;
 use record::mcap_log::{
-    COMMAND_SENT, CONTROLLER, GPS_RECEIVED, GPS_RECEIVED_FIX, McapLog, McapLogError, location_fix,
+    ALERTS, COMMAND_SENT, CONTROLLER, GPS_RECEIVED, GPS_RECEIVED_FIX, McapLog, McapLogError,
+    location_fix,
 };
 
 use crate::control_loop::Event;
@@ -224,6 +225,8 @@ pub fn stamp(event: &Event) -> (Stamp, f64) {
             now_s,
             ..
         } => (time_of_day_s.map_or(Stamp::Since, at), *now_s),
+        // Sent now, whatever time of change it carries: a repeat is logged when it went out.
+        Event::Alert { now_s, .. } => (Stamp::Since, *now_s),
     }
 }
 
@@ -281,6 +284,24 @@ fn write(log: &mut McapLog, adam: bool, t: u64, event: &Event) -> Result<(), Mca
     match event {
         Event::Received { text, .. } => {
             log.write(&GPS_RECEIVED, t, &serde_json::json!({ "text": text }))
+        }
+        Event::Alert { text, .. } => {
+            let alr = match protocol::nmea::parse_sentence(text.as_bytes()) {
+                Ok(protocol::nmea::Sentence::Alr { alr, .. }) => Some(alr),
+                _ => None,
+            };
+            log.write(
+                &ALERTS,
+                t,
+                &serde_json::json!({
+                    "alarm": alr.map(|a| a.alarm),
+                    "active": alr.map(|a| a.active),
+                    "acknowledged": alr.map(|a| a.acknowledged),
+                    "description": alr.map(|a| a.text),
+                    "changed_time_of_day_s": alr.and_then(|a| a.time).map(|t| t.0),
+                    "text": text,
+                }),
+            )
         }
         Event::Fix { record: r, .. } => {
             let a = &r.allocation;

@@ -88,6 +88,13 @@ impl TrcLine {
         }
     }
 
+    /// Per jet A, B, C: whether it is off its demand and has alarmed (`[trc] feedback`),
+    /// until it follows its demand again.
+    pub fn feedback_alarmed(&self) -> [bool; 3] {
+        self.off_since
+            .map(|o| o.is_some_and(|(_, alarmed)| alarmed))
+    }
+
     /// The curve demands are written by.
     pub fn curve(&self) -> ShaftCurve {
         self.curve

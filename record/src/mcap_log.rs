@@ -150,8 +150,16 @@ pub const COMMAND_APPLIED: Topic = Topic {
     schema: COMMAND,
 };
 
+/// Every alarm sentence (IEC 61162-1 ALR) the controller sent: a change, or an active alarm's
+/// repeat.
+pub const ALERTS: Topic = Topic {
+    name: "/controller/alerts",
+    schema_name: "dp_hil.Alert",
+    schema: r#"{"title":"dp_hil.Alert","description":"One ALR sentence as the controller sent it: the alarm's number and condition, its acknowledge state, its text, the time of its last change (UTC time of day, s) and the sentence itself","type":"object","properties":{"alarm":{"type":"integer"},"active":{"type":"boolean"},"acknowledged":{"type":"boolean"},"description":{"type":"string"},"changed_time_of_day_s":{"type":["number","null"]},"text":{"type":"string"}}}"#,
+};
+
 /// Every topic the rig writes: the names [`topic`] knows, and all that a merge accepts.
-pub const TOPICS: [Topic; 10] = [
+pub const TOPICS: [Topic; 11] = [
     TRUTH,
     TRUTH_POSE,
     GPS_PUBLISHED,
@@ -162,6 +170,7 @@ pub const TOPICS: [Topic; 10] = [
     CONTROLLER,
     COMMAND_SENT,
     COMMAND_APPLIED,
+    ALERTS,
 ];
 
 /// `foxglove.Time` of UTC nanoseconds.
