@@ -356,7 +356,8 @@ pub struct FixObservation {
 pub struct TickObservation {
     /// In the safe state for want of fixes.
     pub no_fix: bool,
-    /// In the safe state for want of a heading.
+    /// In the safe state for want of a heading, or the heading older than the fix timeout
+    /// (with the position, when both are lost on one link).
     pub no_heading: bool,
     /// In the safe state because the jets' modules answer nothing.
     pub jets_unanswered: bool,

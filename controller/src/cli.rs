@@ -80,6 +80,12 @@ struct Cli {
     /// received, each fix's estimate and demand, every command as written.
     #[arg(long)]
     mcap: Option<PathBuf>,
+    /// Send the alarms here as IEC 61162-1 ALR sentences (any link, typically
+    /// udp://HOST:PORT for a bridge's alarm panel): each change, and every active alarm again
+    /// every `[alarms] repeat_s`. Never waits on it: a link that does not take them loses
+    /// them (counted as alerts_dropped), control goes on.
+    #[arg(long, value_name = "ADDR")]
+    alerts: Option<LinkAddress>,
     /// Once the links are open, write {"ready": true} here (for a supervisor such as `hil`).
     #[arg(long)]
     ready_file: Option<PathBuf>,
@@ -288,6 +294,7 @@ where
         let opts = crate::process::ShellOptions {
             log: cli.log,
             mcap: cli.mcap,
+            alerts: cli.alerts,
             stop_on_jets_stall: cli.stop_on_jets_stall,
         };
         let end = run_to_end(cfg, links, opts, links::supervision::shutdown_signal()).await?;

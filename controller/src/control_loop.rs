@@ -627,7 +627,8 @@ impl ControlLoop {
         let lost = self.stages.allocation.lost_jet();
         let tick = TickObservation {
             no_fix: self.stages.safe == Some(SafeReason::NoFix) && self.last_record.is_some(),
-            no_heading: self.stages.safe == Some(SafeReason::NoHeading),
+            no_heading: self.stages.safe == Some(SafeReason::NoHeading)
+                || (self.last_record.is_some() && self.intake.heading_stale(now_s)),
             jets_unanswered: self.stages.jets_lost,
             position_refusals: c.refused_quality
                 + c.outside_site

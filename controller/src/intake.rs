@@ -317,6 +317,17 @@ impl Intake {
         }
     }
 
+    /// The heading is older than the fix timeout at `now_s` (or none has come in that long
+    /// since the start), whatever the fixes do: the alarms' heading lost, which is lost with
+    /// the position too when both come on one link.
+    pub fn heading_stale(&self, now_s: f64) -> bool {
+        let timeout = self.fix_timeout_s();
+        match (self.heading.map(|h| h.mono_s), self.started_s) {
+            (Some(t), _) | (None, Some(t)) => now_s - t > timeout,
+            (None, None) => false,
+        }
+    }
+
     /// The silence after which a fix or heading is missing, s: `fix_timeout_s`, or 2.5 fix
     /// intervals of a slower receiver (see [`crate::fix_rate`]).
     pub fn fix_timeout_s(&self) -> f64 {

@@ -218,6 +218,76 @@ impl JetsOutlet {
     }
 }
 
+/// ALR sentences waiting for the alerts link, at most: one flush's worth each
+/// ([`crate::control_loop::MAX_ALERT_BYTES`]), so 64 flushes; a link that is behind by that
+/// many is not draining, and what comes next is dropped (counted) rather than waited on.
+const ALERTS_QUEUE: usize = 64;
+
+/// Longest a write to the alerts link may take before it is given up (counted): 250 ms, as
+/// the jets' (a write returns once the kernel holds the bytes; only a link that does not
+/// drain waits at all), in the writer's own task, never the loop's.
+const ALERTS_WRITE_DEADLINE: Duration = Duration::from_millis(250);
+
+/// The alerts link, written by a task of its own from a bounded queue: the loop only ever
+/// `try_send`s, so an alerts link nobody reads (a full pty, a TCP peer that stopped
+/// reading) costs the loop nothing and loses alerts, counted.
+struct AlertsOutlet {
+    queue: tokio::sync::mpsc::Sender<Vec<u8>>,
+    writer: tokio::task::JoinHandle<()>,
+}
+
+impl AlertsOutlet {
+    async fn open(addr: &LinkAddress) -> Result<Self> {
+        let mut link = Link::open(addr, Role::Send)
+            .await
+            .context("opening --alerts")?;
+        let (queue, mut rx) = tokio::sync::mpsc::channel::<Vec<u8>>(ALERTS_QUEUE);
+        let writer = tokio::spawn(async move {
+            let mut failures = 0u64;
+            while let Some(bytes) = rx.recv().await {
+                // One datagram a sentence over UDP, as a listener on an alarm panel reads.
+                for line in bytes.split_inclusive(|&b| b == b'\n') {
+                    let sent =
+                        tokio::time::timeout(ALERTS_WRITE_DEADLINE, link.send(line)).await;
+                    if !matches!(sent, Ok(Ok(()))) {
+                        failures += 1;
+                        if failures.is_power_of_two() {
+                            tracing::warn!(
+                                "the alerts link {} did not take an ALR ({failures} so far)",
+                                link.name()
+                            );
+                        }
+                    }
+                }
+            }
+        });
+        Ok(Self { queue, writer })
+    }
+
+    /// Hands `bytes` (whole ALR lines) to the writer without waiting, and clears them.
+    fn offer(&mut self, core: &mut ControlLoop, bytes: &mut Vec<u8>) {
+        if bytes.is_empty() {
+            return;
+        }
+        let n = bytes.iter().filter(|&&b| b == b'\n').count() as u64;
+        if self.queue.try_send(std::mem::take(bytes)).is_err() {
+            core.count_alerts_dropped(n);
+        }
+    }
+
+    /// Lets the writer send what is queued (at most a second), then stops it.
+    async fn finish(self) {
+        drop(self.queue);
+        let mut writer = self.writer;
+        if tokio::time::timeout(Duration::from_secs(1), &mut writer)
+            .await
+            .is_err()
+        {
+            writer.abort();
+        }
+    }
+}
+
 /// A log that cannot be written (a full disk) stops, said once and counted; control goes on
 /// (the run's counters say so, and the program exits non-zero after printing them).
 fn log_failed<T>(
@@ -240,6 +310,9 @@ pub struct ShellOptions {
     pub log: Option<PathBuf>,
     /// The controller's part of an MCAP log (`--mcap`).
     pub mcap: Option<PathBuf>,
+    /// Where the ALR alarm sentences go (`--alerts`), written by a task of their own so the
+    /// loop never waits on them ([`AlertsOutlet`]).
+    pub alerts: Option<LinkAddress>,
     /// End the run at the first jets write that misses its deadline (`--stop-on-jets-stall`):
     /// a supervisor's choice (`hil run` makes it), for whom a jets line that does not drain
     /// has stopped the rig. Without it the controller keeps controlling, the link retried
@@ -297,8 +370,13 @@ pub async fn run_to_end(
     let ShellOptions {
         log,
         mcap,
+        alerts,
         stop_on_jets_stall,
     } = opts;
+    let mut alerts = match &alerts {
+        Some(a) => Some(AlertsOutlet::open(a).await?),
+        None => None,
+    };
     let start = Instant::now();
     let mut mcap = match &mcap {
         Some(p) => Some(ControllerLog::create(
@@ -323,6 +401,10 @@ pub async fn run_to_end(
     if log.is_some() || mcap.is_some() {
         core.keep_events();
     }
+    if alerts.is_some() {
+        core.keep_alerts();
+    }
+    let mut alert_bytes = Vec::new();
     let mut events: Vec<Event> = Vec::new();
     let mut log = match log {
         Some(p) => {
@@ -423,6 +505,10 @@ pub async fn run_to_end(
             );
             break;
         }
+        if let Some(a) = alerts.as_mut() {
+            core.drain_alerts_into(&mut alert_bytes);
+            a.offer(&mut core, &mut alert_bytes);
+        }
         // Every fix, line and command of this read, however many it held.
         core.drain_events_into(&mut events);
         for e in events.drain(..) {
@@ -437,6 +523,9 @@ pub async fn run_to_end(
                 log_failed(&mut core, &mut mcap, "--mcap", &err);
             }
         }
+    }
+    if let Some(a) = alerts {
+        a.finish().await;
     }
     if let Some(mut w) = log
         && let Err(err) = w.flush()

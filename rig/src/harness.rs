@@ -210,6 +210,7 @@ pub fn simulate_logged(
         truth_csv: truth_csv.map(Path::to_path_buf),
         keep_rows,
         mcap: mcap.map(Path::to_path_buf),
+        alerts: None,
     };
     let mut r = InProcessRig::new(scenario, controller, noise, outputs)?.run_to_end()?;
     match r.mcap_error.take() {
@@ -227,6 +228,8 @@ pub struct RigOutputs {
     pub keep_rows: bool,
     /// The run's MCAP log, the plant's and the controller's parts merged.
     pub mcap: Option<PathBuf>,
+    /// The controller's ALR alarm sentences, one a line, as `--alerts` would send them.
+    pub alerts: Option<PathBuf>,
 }
 
 /// The two halves of an in-process run's MCAP log, written as the run goes and merged at its
@@ -288,6 +291,10 @@ pub struct InProcessRig {
     /// The receivers' calendar for the logs: the plant's own GPS emulator's.
     clock: plant::gps::GpsEmulator,
     logs: Option<Logs>,
+    /// `--alerts`' file, and the bytes for it.
+    alerts: Option<(std::io::BufWriter<std::fs::File>, Vec<u8>)>,
+    /// The first write to it that failed.
+    alerts_error: Option<std::io::Error>,
     keep_rows: bool,
     rows: Vec<TruthRow>,
     /// The fix the controller answered at the last publish: its command is applied before the
@@ -360,6 +367,15 @@ impl InProcessRig {
         if logs.is_some() {
             core.keep_events();
         }
+        let alerts = match &outputs.alerts {
+            Some(p) => {
+                core.keep_alerts();
+                let f = std::fs::File::create(p)
+                    .with_context(|| format!("creating --alerts {}", p.display()))?;
+                Some((std::io::BufWriter::new(f), Vec::new()))
+            }
+            None => None,
+        };
         Ok(Self {
             run,
             gps,
@@ -368,6 +384,8 @@ impl InProcessRig {
             answers: jets_format.answers(),
             clock,
             logs,
+            alerts,
+            alerts_error: None,
             keep_rows: outputs.keep_rows,
             rows: Vec::new(),
             answered: None,
@@ -456,6 +474,14 @@ impl InProcessRig {
                 l.note(r);
             }
         }
+        if let Some((w, bytes)) = self.alerts.as_mut() {
+            use std::io::Write as _;
+            self.core.drain_alerts_into(bytes);
+            if let Err(e) = w.write_all(bytes) {
+                self.alerts_error.get_or_insert(e);
+            }
+            bytes.clear();
+        }
         if !self.commands.is_empty() {
             self.answered = Some(epoch.fix_time_ms);
         }
@@ -496,7 +522,16 @@ impl InProcessRig {
 
     /// Ends the run where it is: closes the logs and gives the summaries (an MCAP log that
     /// could not be written is [`RigResult::mcap_error`], the summaries whole all the same).
-    pub fn finish(self) -> Result<RigResult> {
+    pub fn finish(mut self) -> Result<RigResult> {
+        if let Some((mut w, _)) = self.alerts.take() {
+            use std::io::Write as _;
+            if let Err(e) = w.flush() {
+                self.alerts_error.get_or_insert(e);
+            }
+        }
+        if let Some(e) = self.alerts_error.take() {
+            return Err(anyhow::Error::from(e).context("writing --alerts"));
+        }
         let mcap_error = self.logs.and_then(|l| l.finish().err());
         let estimator = self.core.config().estimator.kind.name();
         let mut summary = self.run.finish("lockstep", self.wall_s)?;

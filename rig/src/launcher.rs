@@ -247,6 +247,8 @@ pub struct RunOptions {
     pub controller_log: Option<PathBuf>,
     /// The run's MCAP log: the plant's and the controller's parts, merged here at the end.
     pub mcap: Option<PathBuf>,
+    /// Where the controller sends its ALR alarm sentences (its `--alerts`).
+    pub alerts: Option<links::LinkAddress>,
     /// Do not forward the children's logs.
     pub quiet: bool,
     /// A program of the user's in the controller's place (`--controller-cmd`); None: hil's own.
@@ -826,6 +828,9 @@ pub fn plan(
     if let Some(parts) = &mcap_parts {
         control.extend(args([&"--mcap", &parts[1]]));
     }
+    if let Some(a) = &opts.alerts {
+        control.extend(args([&"--alerts", &a.to_string()]));
+    }
     control.extend(args([&"--summary-file", &controller_summary]));
     if !serial {
         control.extend(args([
@@ -1259,6 +1264,7 @@ mod tests {
             truth_log: None,
             controller_log: None,
             mcap: None,
+            alerts: None,
             quiet: true,
             external: None,
         }

@@ -163,6 +163,13 @@ fn run_judged(
         truth_log: truth.clone(),
         controller_log: None,
         mcap: a.logs.mcap.clone(),
+        alerts: a
+            .logs
+            .alerts
+            .as_deref()
+            .map(str::parse::<links::LinkAddress>)
+            .transpose()
+            .map_err(|e| anyhow::anyhow!("--alerts: {e}"))?,
         quiet: run.quiet,
         external: run.external()?,
     };

@@ -149,6 +149,11 @@ pub struct RunLogArgs {
     /// every command as sent and as applied; log times in simulated time.
     #[arg(long)]
     pub mcap: Option<PathBuf>,
+    /// Send the controller's alarms as IEC 61162-1 ALR sentences (README "Alarms"): `hil
+    /// run` to this link address (udp://HOST:PORT for an alarm panel; the controller's
+    /// `--alerts`), `hil sim` (one process, no sockets) to this file, one sentence a line.
+    #[arg(long, value_name = "ADDR|FILE")]
+    pub alerts: Option<String>,
 }
 
 /// `hil sim`'s options, which `hil run` shares.
@@ -229,7 +234,11 @@ fn run_judged(
         truth_csv: a.logs.truth_log.clone(),
         keep_rows: a.output.report.is_some(),
         mcap: a.logs.mcap.clone(),
+        alerts: a.logs.alerts.as_ref().map(PathBuf::from),
     };
+    if let Some(p) = &outputs.alerts {
+        check_output_file("--alerts", p)?;
+    }
     let mut r = InProcessRig::new(&s, cc, noise, outputs)?.run_to_end()?;
     let mut v = r.run_summary();
     let verdict = a.verdict.judge(&mut v, criteria)?;
