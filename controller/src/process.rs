@@ -247,8 +247,7 @@ impl AlertsOutlet {
             while let Some(bytes) = rx.recv().await {
                 // One datagram a sentence over UDP, as a listener on an alarm panel reads.
                 for line in bytes.split_inclusive(|&b| b == b'\n') {
-                    let sent =
-                        tokio::time::timeout(ALERTS_WRITE_DEADLINE, link.send(line)).await;
+                    let sent = tokio::time::timeout(ALERTS_WRITE_DEADLINE, link.send(line)).await;
                     if !matches!(sent, Ok(Ok(()))) {
                         failures += 1;
                         if failures.is_power_of_two() {

@@ -546,6 +546,8 @@ fn every_line_fix_and_command_of_one_big_read_is_an_event_in_order() {
                 );
                 commands += 1;
             }
+            // An alarm's sentence: after the read's fixes and commands.
+            controller::Event::Alert { .. } => {}
         }
     }
     assert_eq!((lines, fixes, commands), (60, 20, 20));
@@ -553,8 +555,12 @@ fn every_line_fix_and_command_of_one_big_read_is_an_event_in_order() {
     // The safe state's command, when fixes stop, is one too, answering no fix.
     core.on_tick(303.0);
     core.drain_events_into(&mut events);
+    // (Then the alarms it raises: loss of position, heading lost.)
     assert!(matches!(
-        events.last(),
+        events
+            .iter()
+            .rev()
+            .find(|e| !matches!(e, controller::Event::Alert { .. })),
         Some(controller::Event::Command {
             time_of_day_s: None,
             ..
@@ -654,4 +660,37 @@ fn a_date_is_judged_as_the_time_of_day_is() {
         .collect();
     assert_eq!(answered, [0, 0, 0, 0, 1, 1, 1], "{:?}", core.counters);
     assert_eq!((core.counters.future_fix, core.counters.resyncs), (4, 1));
+}
+
+#[test]
+fn a_frozen_heading_raises_its_alarm_after_5_s_of_fixes_and_a_moving_one_clears_it() {
+    use controller::control_loop::AlarmId;
+    let mut core = ControlLoop::new(ControllerConfig::default()).unwrap();
+    core.keep_alerts();
+    // On station, the heading moving by the recorded noise's thousandths of a degree.
+    let mut t = 43_200.0;
+    for k in 0..50 {
+        let noise = if k % 2 == 0 { 0.0 } else { 0.003 };
+        epoch(&mut core, t, 0.0, 0.0, 90.0 + noise);
+        core.on_tick(t - 43_000.0);
+        t += 0.2;
+    }
+    assert!(!core.alarm_active(AlarmId::HeadingFrozen));
+    // The same HDT text from now on while the fixes advance.
+    let frozen_at = t;
+    while !core.alarm_active(AlarmId::HeadingFrozen) {
+        epoch(&mut core, t, 0.0, 0.0, 90.25);
+        core.on_tick(t - 43_000.0);
+        t += 0.2;
+        assert!(t < frozen_at + 10.0, "never raised");
+    }
+    let after = t - 0.2 - frozen_at;
+    assert!((after - 5.0).abs() < 0.21, "raised after {after} s");
+    let mut alerts = Vec::new();
+    core.drain_alerts_into(&mut alerts);
+    let text = String::from_utf8(alerts).unwrap();
+    assert!(text.contains(",302,A,V,DP heading frozen"), "{text}");
+    assert_eq!(core.counters.alarms.get(AlarmId::HeadingFrozen).times, 1);
+    epoch(&mut core, t, 0.0, 0.0, 90.251);
+    assert!(!core.alarm_active(AlarmId::HeadingFrozen));
 }

@@ -181,7 +181,12 @@ fn gpsd_reports_are_events_dated_by_the_tpv_s_own_date() {
     let mut events = Vec::new();
     core.drain_events_into(&mut events);
     assert_eq!(core.counters.fixes, 5, "{:?}", core.counters);
-    assert_eq!(events.len(), 10 + 2 * 5);
+    // And the alarms the loop raised at them (dated by the same clock, checked below).
+    let alerts = events
+        .iter()
+        .filter(|e| matches!(e, Event::Alert { .. }))
+        .count();
+    assert_eq!(events.len() - alerts, 10 + 2 * 5);
     let d = dated(events, Y2K_EVE);
     let june = Date {
         year: 2011,

@@ -1408,6 +1408,23 @@ mod tests {
     }
 
     #[test]
+    fn alerts_go_to_the_controller_alone_and_nowhere_without_them() {
+        let mut o = options(Transport::Udp);
+        let cfg = controller_config_for(&scenario());
+        let none = plan_of(&cfg, &o);
+        assert!(none.child(ChildKind::Controller).arg("--alerts").is_none());
+        o.alerts = Some("udp://127.0.0.1:10110".parse().unwrap());
+        let p = plan_of(&cfg, &o);
+        assert_eq!(
+            p.child(ChildKind::Controller).arg("--alerts").unwrap(),
+            "udp://127.0.0.1:10110"
+        );
+        for other in [ChildKind::Plant, ChildKind::Bridge] {
+            assert!(p.child(other).arg("--alerts").is_none());
+        }
+    }
+
+    #[test]
     fn the_noise_seed_and_recording_go_to_the_bridge_and_mcap_to_both_logs() {
         let mut o = options(Transport::Udp);
         o.noise.seed = 42;

@@ -59,6 +59,7 @@ fn scratch(name: &str) -> PathBuf {
 fn a_sim_log_has_every_topic_per_fix_and_step_and_the_truth_of_the_csv() {
     let dir = scratch("sim");
     let (file, csv) = (dir.join("run.mcap"), dir.join("truth.csv"));
+    let alerts = dir.join("alerts.nmea");
     let v = hil(&[
         "sim",
         "--json",
@@ -68,9 +69,14 @@ fn a_sim_log_has_every_topic_per_fix_and_step_and_the_truth_of_the_csv() {
         file.to_str().unwrap(),
         "--truth-log",
         csv.to_str().unwrap(),
+        "--alerts",
+        alerts.to_str().unwrap(),
     ]);
     let fixes = v["fixes_sent"].as_u64().unwrap();
     assert_eq!(fixes, 300);
+    // Every ALR sent (paper-fig16 starts off station: its alarms, and their repeats).
+    let sent = std::fs::read_to_string(&alerts).unwrap().lines().count() as u64;
+    assert!(sent > 0);
     let r = read(&file);
     let steps = 1200;
     let want: BTreeMap<String, u64> = [
@@ -83,6 +89,7 @@ fn a_sim_log_has_every_topic_per_fix_and_step_and_the_truth_of_the_csv() {
         ("/controller/fix", fixes),
         ("/jets/command/sent", fixes),
         ("/jets/command/applied", fixes),
+        ("/controller/alerts", sent),
     ]
     .into_iter()
     .map(|(k, n)| (k.to_string(), n))
