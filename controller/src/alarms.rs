@@ -143,9 +143,9 @@ pub struct AlarmConfig {
     /// "station keeping (5 m, ±10°)").
     pub position_alarm_m: f64,
     /// How far back inside a position limit the estimate must come to clear it, m: 0.5 m,
-    /// several times the filtered position's fix-to-fix jitter with the recorded receivers'
-    /// noise (README's measured table), so a platform hovering at a limit raises it once,
-    /// not at every other fix.
+    /// so a platform hovering at a limit under the recorded receivers' noise raises it once,
+    /// not at every other fix (no shipped scenario raises an alarm more than 3 times in a
+    /// run: README's table).
     pub position_clear_margin_m: f64,
     /// The heading warning's limit, degrees off the target's heading: 5°, half the alarm's.
     pub heading_warning_deg: f64,
@@ -155,9 +155,9 @@ pub struct AlarmConfig {
     /// recorded dual-antenna heading noise (σ 0.46°) the estimate smooths.
     pub heading_clear_margin_deg: f64,
     /// A rejected position reference clears this long after its last refused report, s:
-    /// 10 s, longer than the refusal runs a jump or a burst of bad reports makes before the
-    /// reference is believed again (re-acceptance takes seconds), so one episode is one
-    /// alarm; shorter than `repeat_s`, so a cleared one is not repeated as active.
+    /// 10 s, so a burst of refusals (a jump, bad reports until the reference is believed
+    /// again) is one alarm, not one a report; shorter than `repeat_s`, so an episode over is
+    /// not repeated as active.
     pub rejected_clear_s: f64,
     /// A heading bit-identical for this long while fixes advance is frozen, s: 5 s, 25 fixes
     /// at 5 Hz. The recorded receivers' headings (σ 0.46° written to 0.001°) never repeat for

@@ -261,3 +261,30 @@ fn hil_run_sends_the_alarms_on_its_alerts_link_and_lists_them_as_hil_sim_does() 
     // One datagram a sentence, the same sentences (in 10 s nothing repeats).
     assert_eq!(got, lines);
 }
+
+#[test]
+fn a_lost_jet_raises_its_thruster_fault_at_the_failure_and_keeps_it() {
+    let toml = std::fs::read_to_string(scenario("paper-fig16")).unwrap()
+        + "\n[failure]\njet = \"B\"\nat_s = 60\n";
+    let path = temp("lost-b.toml");
+    std::fs::write(&path, toml).unwrap();
+    let (v, lines) = sim_with_alerts(
+        &["--scenario", path.to_str().unwrap(), "--duration", "100"],
+        "lost-b.nmea",
+    );
+    let _ = std::fs::remove_file(&path);
+    let b = raised(&v, 402).unwrap_or_else(|| panic!("{}", v["controller"]["alarms"]));
+    assert_eq!(b["first_after_first_fix_s"], 60.0);
+    assert_eq!(b["times"], 1);
+    for id in [401, 403] {
+        assert!(raised(&v, id).is_none(), "only jet B: {}", v["controller"]);
+    }
+    // Active to the end: raised, repeated at 90 s, never cleared.
+    let b_lines: Vec<_> = lines
+        .iter()
+        .map(|l| fields(l))
+        .filter(|f| f.0 == 402)
+        .collect();
+    assert_eq!(b_lines.len(), 2, "{b_lines:?}");
+    assert!(b_lines.iter().all(|f| f.1 && f.2 == START_S + 60.0));
+}
