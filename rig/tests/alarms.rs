@@ -288,3 +288,31 @@ fn a_lost_jet_raises_its_thruster_fault_at_the_failure_and_keeps_it() {
     assert_eq!(b_lines.len(), 2, "{b_lines:?}");
     assert!(b_lines.iter().all(|f| f.1 && f.2 == START_S + 60.0));
 }
+
+#[test]
+fn a_gga_1_km_off_raises_reference_rejected_once_and_it_clears_10_s_later() {
+    let faults = temp("jump.toml");
+    std::fs::write(
+        &faults,
+        "jump_m = 1000.0\njump_at_s = 300.0\njump_for_s = 0.1\n",
+    )
+    .unwrap();
+    let (v, lines) = sim_with_alerts(
+        &["--duration", "400", "--faults", faults.to_str().unwrap()],
+        "jump.nmea",
+    );
+    let _ = std::fs::remove_file(&faults);
+    assert_eq!(v["controller"]["implausible_position"], 1);
+    let r = raised(&v, 202).unwrap_or_else(|| panic!("{}", v["controller"]["alarms"]));
+    assert_eq!(
+        (r["first_after_first_fix_s"].as_f64(), r["times"].as_u64()),
+        (Some(300.0), Some(1))
+    );
+    let changes: Vec<(bool, f64)> = lines
+        .iter()
+        .map(|l| fields(l))
+        .filter(|f| f.0 == 202)
+        .map(|f| (f.1, f.2 - START_S))
+        .collect();
+    assert_eq!(changes, vec![(true, 300.0), (false, 310.0)]);
+}
