@@ -316,3 +316,37 @@ fn a_gga_1_km_off_raises_reference_rejected_once_and_it_clears_10_s_later() {
         .collect();
     assert_eq!(changes, vec![(true, 300.0), (false, 310.0)]);
 }
+
+#[test]
+fn a_frozen_compass_raises_heading_frozen_5_s_in_and_clears_when_it_moves_again() {
+    // The bridge's sensor fault (README "Sensor faults"): the compass's sentences hold their
+    // values from 300 s for 60 s, their times advancing.
+    let (v, lines) = sim_with_alerts(
+        &[
+            "--duration",
+            "400",
+            "--sensor-fault",
+            "compass:freeze@300+60",
+        ],
+        "freeze.nmea",
+    );
+    let r = raised(&v, 302).unwrap_or_else(|| panic!("{}", v["controller"]["alarms"]));
+    assert_eq!(
+        (r["first_after_first_fix_s"].as_f64(), r["times"].as_u64()),
+        (Some(305.0), Some(1))
+    );
+    let changes: BTreeSet<(bool, u64)> = lines
+        .iter()
+        .map(|l| fields(l))
+        .filter(|f| f.0 == 302)
+        .map(|f| (f.1, (f.2 - START_S).round() as u64))
+        .collect();
+    assert_eq!(changes, [(true, 305), (false, 360)].into());
+    // The same run without the fault: never frozen (the recorded noise moves the heading).
+    let (quiet, _) = sim_with_alerts(&["--duration", "400"], "no-freeze.nmea");
+    assert!(
+        raised(&quiet, 302).is_none(),
+        "{}",
+        quiet["controller"]["alarms"]
+    );
+}
