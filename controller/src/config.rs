@@ -465,6 +465,9 @@ pub struct ControllerConfig {
     /// default: the primary receiver alone, as the paper's).
     #[serde(skip_serializing_if = "crate::voting::VotingConfig::is_default")]
     pub voting: crate::voting::VotingConfig,
+    /// The alarm monitor's limits and timings (see [`crate::alarms`]): observed, never acted
+    /// on.
+    pub alarms: crate::alarms::AlarmConfig,
 }
 
 /// The ω_n a configuration may give, rad/s.
@@ -499,6 +502,7 @@ impl Default for ControllerConfig {
             model: PlatformParams::default(),
             jets: JetParams::default(),
             voting: crate::voting::VotingConfig::default(),
+            alarms: crate::alarms::AlarmConfig::default(),
         }
     }
 }
@@ -557,6 +561,7 @@ impl ControllerConfig {
             )));
         }
         pos("fix_timeout_s", self.fix_timeout_s)?;
+        self.alarms.validate().map_err(ConfigError::Invalid)?;
         self.jets.validate().map_err(ConfigError::Invalid)?;
         pos(
             "jets.bollard_thrust_at_max_speed_n (the allocation's full thrust)",

@@ -247,6 +247,8 @@ pub struct RunOptions {
     pub controller_log: Option<PathBuf>,
     /// The run's MCAP log: the plant's and the controller's parts, merged here at the end.
     pub mcap: Option<PathBuf>,
+    /// Where the controller sends its ALR alarm sentences (its `--alerts`).
+    pub alerts: Option<links::LinkAddress>,
     /// Do not forward the children's logs.
     pub quiet: bool,
     /// A program of the user's in the controller's place (`--controller-cmd`); None: hil's own.
@@ -834,6 +836,9 @@ pub fn plan(
     if let Some(parts) = &mcap_parts {
         control.extend(args([&"--mcap", &parts[1]]));
     }
+    if let Some(a) = &opts.alerts {
+        control.extend(args([&"--alerts", &a.to_string()]));
+    }
     control.extend(args([&"--summary-file", &controller_summary]));
     if !serial {
         control.extend(args([
@@ -1268,6 +1273,7 @@ mod tests {
             truth_log: None,
             controller_log: None,
             mcap: None,
+            alerts: None,
             quiet: true,
             external: None,
         }
@@ -1408,6 +1414,23 @@ mod tests {
         let config = p.child(ChildKind::Controller).arg("--config").unwrap();
         let (_, text) = p.files.iter().find(|(f, _)| f == config).unwrap();
         assert!(text.contains("/keys/frame.key"), "{text}");
+    }
+
+    #[test]
+    fn alerts_go_to_the_controller_alone_and_nowhere_without_them() {
+        let mut o = options(Transport::Udp);
+        let cfg = controller_config_for(&scenario());
+        let none = plan_of(&cfg, &o);
+        assert!(none.child(ChildKind::Controller).arg("--alerts").is_none());
+        o.alerts = Some("udp://127.0.0.1:10110".parse().unwrap());
+        let p = plan_of(&cfg, &o);
+        assert_eq!(
+            p.child(ChildKind::Controller).arg("--alerts").unwrap(),
+            "udp://127.0.0.1:10110"
+        );
+        for other in [ChildKind::Plant, ChildKind::Bridge] {
+            assert!(p.child(other).arg("--alerts").is_none());
+        }
     }
 
     #[test]

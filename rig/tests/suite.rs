@@ -209,6 +209,14 @@ fn two_receivers_cannot_vote_a_drift_is_a_disagreement() {
         at.t_s - 43_200.0 - 300.0
     );
     assert!(v.disagreement && v.disagreements >= 1);
+    // And the alarm monitor raises 203, references disagree, from it (none without the fault).
+    let id = controller::alarms::AlarmId::ReferencesDisagree;
+    assert!(
+        r.controller.alarms.ids().contains(&id),
+        "{:?}",
+        r.controller.alarms.ids()
+    );
+    assert!(!clean.controller.alarms.ids().contains(&id));
     assert!(at.t_s - 43_200.0 < 300.0 + 6.0 / 0.05 + 10.0);
 }
 
