@@ -40,10 +40,18 @@ pub enum AlarmId {
     PositionReferenceRejected,
     /// 203: the position references disagree (set by the voting between them).
     ReferencesDisagree,
+    /// 204: the voting has rejected a position reference (it is out of the vote: isolated).
+    ReferenceVotedOut,
+    /// 205: a position reference has sent nothing fresh for the fix timeout (its receiver or
+    /// its link gone; the others steer).
+    ReferenceLost,
     /// 301: no heading for the fix timeout (the safe state's `NoHeading`).
     HeadingLost,
     /// 302: the heading is bit-identical for `heading_frozen_s` while fixes advance.
     HeadingFrozen,
+    /// 303: the gyrocompass and the GNSS compass disagree (set by the voting's cross-check;
+    /// the compass is still steered by).
+    HeadingReferencesDisagree,
     /// 401: jet A's drive does not follow its demand (TRD feedback), or the jet is lost.
     ThrusterA,
     /// 402: jet B likewise.
@@ -55,7 +63,7 @@ pub enum AlarmId {
 }
 
 /// How many alarms there are.
-pub const ALARM_COUNT: usize = 13;
+pub const ALARM_COUNT: usize = 16;
 
 impl AlarmId {
     /// Every alarm, in number order.
@@ -67,8 +75,11 @@ impl AlarmId {
         Self::LossOfPosition,
         Self::PositionReferenceRejected,
         Self::ReferencesDisagree,
+        Self::ReferenceVotedOut,
+        Self::ReferenceLost,
         Self::HeadingLost,
         Self::HeadingFrozen,
+        Self::HeadingReferencesDisagree,
         Self::ThrusterA,
         Self::ThrusterB,
         Self::ThrusterC,
@@ -85,8 +96,11 @@ impl AlarmId {
             Self::LossOfPosition => 201,
             Self::PositionReferenceRejected => 202,
             Self::ReferencesDisagree => 203,
+            Self::ReferenceVotedOut => 204,
+            Self::ReferenceLost => 205,
             Self::HeadingLost => 301,
             Self::HeadingFrozen => 302,
+            Self::HeadingReferencesDisagree => 303,
             Self::ThrusterA => 401,
             Self::ThrusterB => 402,
             Self::ThrusterC => 403,
@@ -104,8 +118,11 @@ impl AlarmId {
             Self::LossOfPosition => "loss_of_position",
             Self::PositionReferenceRejected => "position_reference_rejected",
             Self::ReferencesDisagree => "references_disagree",
+            Self::ReferenceVotedOut => "position_reference_voted_out",
+            Self::ReferenceLost => "position_reference_lost",
             Self::HeadingLost => "heading_lost",
             Self::HeadingFrozen => "heading_frozen",
+            Self::HeadingReferencesDisagree => "heading_references_disagree",
             Self::ThrusterA => "thruster_fault_a",
             Self::ThrusterB => "thruster_fault_b",
             Self::ThrusterC => "thruster_fault_c",
@@ -625,8 +642,11 @@ fn title(id: AlarmId) -> &'static str {
         AlarmId::LossOfPosition => "DP loss of position",
         AlarmId::PositionReferenceRejected => "DP position ref rejected",
         AlarmId::ReferencesDisagree => "DP position references disagree",
+        AlarmId::ReferenceVotedOut => "DP position ref voted out",
+        AlarmId::ReferenceLost => "DP position ref lost",
         AlarmId::HeadingLost => "DP heading lost",
         AlarmId::HeadingFrozen => "DP heading frozen",
+        AlarmId::HeadingReferencesDisagree => "DP gyro and compass disagree",
         AlarmId::ThrusterA => "DP thruster fault jet A",
         AlarmId::ThrusterB => "DP thruster fault jet B",
         AlarmId::ThrusterC => "DP thruster fault jet C",

@@ -357,6 +357,9 @@ struct Stages {
     seq: u32,
     /// The voting between position references and the gyro's cross-check, when configured.
     voting: Option<crate::voting::Voting>,
+    /// How long a reference may be silent before alarm 205: the fix timeout, the time the
+    /// controller gives its own receiver before it holds.
+    reference_silent_s: f64,
     /// The alarm monitor: observes, never acts.
     alarms: AlarmMonitor,
 }
@@ -406,6 +409,7 @@ impl ControlLoop {
             intake: Intake::new(&cfg),
             sensor_framers,
             stages: Stages {
+                reference_silent_s: cfg.fix_timeout_s,
                 step: ControlStep::new(&cfg, geometry, target),
                 estimator,
                 law: LawState::default(),
@@ -917,12 +921,31 @@ impl MeasurementSink for Answer<'_> {
         let (pose, rate) = self.answer(fix, now_s);
         // Two references that cannot vote: the alarm the voting is the judge of.
         if let Some(v) = self.stages.voting.as_ref() {
+            use crate::alarms::AlarmId;
             let (active, detail) = (v.disagreement(), "two references, cannot isolate");
+            self.stages
+                .alarms
+                .set_condition(AlarmId::ReferencesDisagree, active, now_s, detail);
+            let out = v.first_rejected().map(str::to_owned);
             self.stages.alarms.set_condition(
-                crate::alarms::AlarmId::ReferencesDisagree,
-                active,
+                AlarmId::ReferenceVotedOut,
+                out.is_some(),
                 now_s,
-                detail,
+                out.as_deref().unwrap_or(""),
+            );
+            // Silent for as long as the controller gives its own receiver before it holds.
+            let silent = v
+                .first_silent(fix.t_s, self.stages.reference_silent_s)
+                .map(str::to_owned);
+            let gyro = v.heading_disagreement();
+            self.stages
+                .alarms
+                .set_condition(AlarmId::HeadingReferencesDisagree, gyro, now_s, "");
+            self.stages.alarms.set_condition(
+                AlarmId::ReferenceLost,
+                silent.is_some(),
+                now_s,
+                silent.as_deref().unwrap_or(""),
             );
         }
         let target = self.stages.step.target;

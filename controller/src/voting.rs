@@ -326,6 +326,8 @@ struct Reference {
     moved: bool,
     suspect_since: Option<f64>,
     clear_since: Option<f64>,
+    /// Since when (fixes' clock) it has had no fresh sample at a vote.
+    stale_since: Option<f64>,
     var_m2: f64,
     report: ReferenceReport,
 }
@@ -405,6 +407,7 @@ impl Voting {
             moved: false,
             suspect_since: None,
             clear_since: None,
+            stale_since: None,
             var_m2: cfg.noise_floor_m * cfg.noise_floor_m,
             report: ReferenceReport {
                 name: name.into(),
@@ -455,6 +458,23 @@ impl Voting {
     /// Whether the two accepted references disagree now (two cannot vote).
     pub fn disagreement(&self) -> bool {
         self.disagreement
+    }
+
+    /// The first reference rejected now, by name (alarm 204).
+    pub fn first_rejected(&self) -> Option<&str> {
+        self.refs
+            .iter()
+            .find(|r| r.report.rejected)
+            .map(|r| r.report.name.as_str())
+    }
+
+    /// The first reference that has had no fresh sample at any vote for longer than `for_s`
+    /// before fix time `t_s`: a receiver or its link gone silent (alarm 205).
+    pub fn first_silent(&self, t_s: f64, for_s: f64) -> Option<&str> {
+        self.refs
+            .iter()
+            .find(|r| r.stale_since.is_some_and(|since| t_s - since > for_s))
+            .map(|r| r.report.name.as_str())
     }
 
     /// Whether the gyro and the compass disagree now.
@@ -613,10 +633,12 @@ impl Voting {
                             r.same_since.get_or_insert(t_s);
                         }
                     }
+                    r.stale_since = None;
                     g.push(Some(smp.antenna - rot(r.arm)));
                 }
                 None => {
                     r.report.stale_fixes += 1;
+                    r.stale_since.get_or_insert(t_s);
                     g.push(None);
                 }
             }

@@ -13,6 +13,7 @@ pub mod campaign;
 pub mod capability;
 pub mod cmd;
 pub mod fixtures;
+pub mod fmea;
 pub mod harness;
 pub mod launcher;
 pub mod parallel;

@@ -86,7 +86,14 @@ fn run(cli: Cli) -> Result<()> {
     // The in-process controller's refusal warnings come at simulated time, thousands of
     // times faster than a person reads: its counters are in the summary's `controller`
     // instead (RUST_LOG=controller=warn brings them back).
-    links::supervision::init_tracing("warn,controller::control_loop=error");
+    // A proving trial's warnings (the alarms, the refusals, the feedback) are what its table
+    // reports, forty runs at once: only errors are printed.
+    let filter = if matches!(cmd, RigCommand::Fmea(_)) {
+        "error"
+    } else {
+        "warn,controller::control_loop=error"
+    };
+    links::supervision::init_tracing(filter);
     rig::fixtures::init(cli.fixtures.as_deref())?;
     cmd.run()
 }

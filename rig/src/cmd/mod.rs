@@ -13,6 +13,7 @@ pub mod analyze;
 pub mod bench_ipc;
 pub mod campaign;
 pub mod capability;
+pub mod fmea;
 pub mod merge;
 pub mod plan;
 pub mod progress;
@@ -76,6 +77,14 @@ pub enum RigCommand {
     /// Slurm array script, a Kubernetes Indexed Job's submission, or GNU parallel over the
     /// cores or ssh hosts) and DIR/merge (prints the merged result once the shards are done).
     Plan(plan::PlanArgs),
+    /// DP proving trials: the scenario run once per single failure (each GNSS receiver and the
+    /// compass drifting, frozen, jumped, noisy, without a fix, lost; each jet lost, its azimuth
+    /// stuck, its thrust stuck or running away, slowed, its azimuth off), in process and in
+    /// parallel; per row the first alarm and its delay, whether the failed part was isolated,
+    /// the worst position and heading error after the failure, and whether the station held.
+    #[command(mut_arg("report", |a| a.help("Write fmea.md (the proving-trial table) here")))]
+    #[command(mut_arg("json", |a| a.help(ROWS_JSON)))]
+    Fmea(fmea::FmeaArgs),
 }
 
 impl RigCommand {
@@ -91,6 +100,7 @@ impl RigCommand {
             RigCommand::Campaign(a) => campaign::run(&a),
             RigCommand::Merge(a) => merge::run(&a),
             RigCommand::Plan(a) => plan::run(&a),
+            RigCommand::Fmea(a) => fmea::run(&a),
         }
     }
 }

@@ -1,0 +1,99 @@
+//! `hil fmea` on three-gnss.toml: the proving-trial table a DP FMEA asks of it (README,
+//! "Proving trials"): enough rows, the same table whatever `--jobs`, a quiet baseline, and the
+//! rows whose outcome the suite, the alarms and the jets' feedback promise.
+
+mod common;
+use common::hil;
+use serde_json::Value;
+
+fn row<'a>(t: &'a Value, failure: &str, target: &str) -> &'a Value {
+    t["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["failure"] == failure && r["target"] == target)
+        .unwrap_or_else(|| panic!("no row {failure} on {target}"))
+}
+
+fn alarm_after(r: &Value) -> f64 {
+    r["time_to_alarm_s"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("not detected: {r}"))
+}
+
+#[test]
+fn the_proving_trial_table_is_whole_deterministic_and_says_what_each_failure_does() {
+    // 300 s after each failure (the default is 600): every row below decides within it.
+    let args = ["fmea", "--json", "--after", "300", "--progress", "off"];
+    let two = hil(&[&args[..], &["--jobs", "2"]].concat());
+    let one = hil(&[&args[..], &["--jobs", "1"]].concat());
+    assert_eq!(two["rows"], one["rows"], "the table depends on --jobs");
+    let rows = two["rows"].as_array().unwrap();
+    assert!(rows.len() >= 20, "{} rows", rows.len());
+    for r in rows {
+        for key in [
+            "failure",
+            "target",
+            "detected",
+            "alarm",
+            "time_to_alarm_s",
+            "isolated",
+            "max_pos_error_m",
+            "max_heading_error_deg",
+            "station_held",
+        ] {
+            assert!(r.get(key).is_some(), "{key} missing in {r}");
+        }
+    }
+
+    // Nothing fails: nothing but (at most) a warning is raised, and the station holds.
+    let base = row(&two, "none (baseline)", "-");
+    assert_eq!(base["detected"], false, "{base}");
+    assert_eq!(base["station_held"], true, "{base}");
+
+    // Three receivers vote: one drifting, frozen or jumping is voted out (204), isolated,
+    // and the station holds.
+    for target in ["gnss1", "gnss2", "gnss3"] {
+        for failure in ["drift 0.05 m/s", "freeze", "jump 10 m"] {
+            let r = row(&two, failure, target);
+            assert_eq!(r["isolated"], true, "{r}");
+            assert_eq!(r["station_held"], true, "{r}");
+            assert!(r["alarms"].as_array().unwrap().contains(&204.into()), "{r}");
+        }
+    }
+    // A jump or a freeze within the vote's 2 s of suspicion and a fix or two.
+    assert!(alarm_after(row(&two, "jump 10 m", "gnss2")) <= 3.0);
+    assert!(alarm_after(row(&two, "freeze", "gnss3")) <= 4.0);
+
+    // A further receiver's link lost: 205 within the 2 s fix timeout and two fixes; the
+    // others steer. The primary's lost: loss of position (201) within its timeout.
+    let r = row(&two, "link lost", "gnss2");
+    assert_eq!(r["alarm"], "205 position_reference_lost", "{r}");
+    assert!(alarm_after(r) <= 2.0 + 2.0 * 0.2 + 1.0, "{r}");
+    assert_eq!(r["station_held"], true, "{r}");
+    let r = row(&two, "link lost", "gnss1");
+    assert_eq!(r["alarm"], "201 loss_of_position", "{r}");
+    assert!(alarm_after(r) <= 2.0 + 0.5, "{r}");
+
+    // A frozen compass is detected as frozen (302) within its 5 s.
+    let r = row(&two, "freeze", "compass");
+    assert_eq!(r["alarm"], "302 heading_frozen", "{r}");
+    assert!(alarm_after(r) <= 6.0, "{r}");
+
+    // A stuck azimuth and a runaway are alarmed on their own jet (the TRD feedback's 15 s and
+    // the time the demand takes to move away from the stuck value).
+    for jet in ["A", "B", "C"] {
+        for failure in ["azimuth_stuck", "runaway"] {
+            let r = row(&two, failure, &format!("jet {jet}"));
+            assert_eq!(r["detected"], true, "{r}");
+            assert!(
+                r["alarm"]
+                    .as_str()
+                    .unwrap()
+                    .ends_with(&format!("thruster_fault_{}", jet.to_lowercase())),
+                "{r}"
+            );
+            assert!(alarm_after(r) <= 120.0, "{r}");
+        }
+    }
+}
