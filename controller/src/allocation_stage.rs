@@ -17,6 +17,8 @@ pub struct AllocationStage {
     /// With `failed_jet`: the allocator for the two jets left, until it takes over (at the
     /// failure's time), and the lost jet.
     without: Option<(Allocator, usize, f64)>,
+    /// The allocator without each jet, for a jet deselected on its feedback alarm.
+    deselectable: [Allocator; 3],
     /// The jet lost, once it is (for the alarms: see [`crate::alarms`]).
     lost: Option<usize>,
     kind: AllocationKind,
@@ -41,7 +43,9 @@ impl AllocationStage {
             let lost = f.jet.index();
             (allocator.without_jet(geometry, lost), lost, f.from_time_s)
         });
+        let deselectable = std::array::from_fn(|j| allocator.without_jet(geometry, j));
         Self {
+            deselectable,
             allocator,
             without,
             lost: None,
@@ -60,6 +64,22 @@ impl AllocationStage {
     /// receiver gives the jets longer to turn between commands.
     pub fn set_fix_interval(&mut self, interval_s: f64) {
         self.fix_rate_hz = 1.0 / interval_s;
+    }
+
+    /// Deselects jet `jet` (its feedback alarm, with `[trc] deselect_on_alarm`): from now on
+    /// the allocation is over the two others, as for a lost jet. Only one jet can go (two
+    /// cannot hold three degrees of freedom); returns whether this call deselected it.
+    pub fn deselect(&mut self, jet: usize) -> bool {
+        if self.allocator.failed_jet.is_some() || jet > 2 {
+            return false;
+        }
+        tracing::warn!(
+            "jet {} deselected on its thruster fault: allocating over the two others",
+            platform::JETS[jet]
+        );
+        self.allocator = self.deselectable[jet].clone();
+        self.without = None;
+        true
     }
 
     /// The allocator of the moment (the two-jet one once a lost jet is lost).

@@ -357,6 +357,8 @@ struct Stages {
     seq: u32,
     /// The voting between position references and the gyro's cross-check, when configured.
     voting: Option<crate::voting::Voting>,
+    /// `[trc] deselect_on_alarm`: a jet whose azimuth does not follow leaves the allocation.
+    deselect_on_alarm: bool,
     /// How long a reference may be silent before alarm 205: the fix timeout, the time the
     /// controller gives its own receiver before it holds.
     reference_silent_s: f64,
@@ -410,6 +412,7 @@ impl ControlLoop {
             sensor_framers,
             stages: Stages {
                 reference_silent_s: cfg.fix_timeout_s,
+                deselect_on_alarm: cfg.trc.feedback && cfg.trc.deselect_on_alarm,
                 step: ControlStep::new(&cfg, geometry, target),
                 estimator,
                 law: LawState::default(),
@@ -781,6 +784,11 @@ impl Answer<'_> {
         }
         let t = fix.t_s;
         st.allocation.lose_jet_at(t);
+        if st.deselect_on_alarm
+            && let Some(j) = st.jets.azimuth_fault_alarmed().iter().position(|&a| a)
+        {
+            st.allocation.deselect(j);
+        }
         let mut measured = fix.measured;
         if let Some(v) = st.voting.as_mut() {
             // The estimator's prediction of G at this fix, along a continuing track.

@@ -195,6 +195,15 @@ impl JetsWriter {
         }
     }
 
+    /// Per jet: its feedback alarm raised by its azimuth (see
+    /// [`crate::trc_line::TrcLine::azimuth_fault_alarmed`]).
+    pub fn azimuth_fault_alarmed(&self) -> [bool; 3] {
+        match &self.line {
+            JetsLine::Trc(line) => line.azimuth_fault_alarmed(),
+            _ => [false; 3],
+        }
+    }
+
     /// The bytes written and not yet taken.
     pub fn take(&mut self) -> Vec<u8> {
         std::mem::take(&mut self.out)

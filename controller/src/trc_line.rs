@@ -65,6 +65,10 @@ pub struct TrcLine {
     demanded: [Option<(f64, f64)>; 3],
     /// Per jet: since when its responses have been off its demand, and whether that alarmed.
     off_since: [Option<(f64, bool)>; 3],
+    /// Per jet: since when its azimuth alone has been off its demand (response time).
+    azimuth_off_since: [Option<f64>; 3],
+    /// The last response's time per jet.
+    last_response_s: [f64; 3],
     /// What the line counted.
     pub counters: TrcLineCounters,
 }
@@ -86,6 +90,8 @@ impl TrcLine {
             achieved: [None; 3],
             demanded: [None; 3],
             off_since: [None; 3],
+            azimuth_off_since: [None; 3],
+            last_response_s: [0.0; 3],
             counters: TrcLineCounters::default(),
         }
     }
@@ -95,6 +101,16 @@ impl TrcLine {
     pub fn feedback_alarmed(&self) -> [bool; 3] {
         self.off_since
             .map(|o| o.is_some_and(|(_, alarmed)| alarmed))
+    }
+
+    /// Per jet: its azimuth has been off its demand for `feedback_alarm_s` on end (a drive
+    /// stuck or slewing wrong; a jet whose shaft alone is off, or whose azimuth is off only
+    /// while it turns, still points where it is told).
+    pub fn azimuth_fault_alarmed(&self) -> [bool; 3] {
+        std::array::from_fn(|j| {
+            self.azimuth_off_since[j]
+                .is_some_and(|since| self.last_response_s[j] - since > self.cfg.feedback_alarm_s)
+        })
     }
 
     /// The curve demands are written by.
@@ -185,7 +201,14 @@ impl TrcLine {
             d.abs().to_degrees()
         });
         let rpm_off = (rpm - a.rpm).abs();
-        let off = az_off_deg > self.cfg.feedback_azimuth_deg || rpm_off > self.cfg.feedback_rpm;
+        let azimuth_off = az_off_deg > self.cfg.feedback_azimuth_deg;
+        self.last_response_s[jet] = a.at_s;
+        self.azimuth_off_since[jet] = if azimuth_off {
+            Some(self.azimuth_off_since[jet].unwrap_or(a.at_s))
+        } else {
+            None
+        };
+        let off = azimuth_off || rpm_off > self.cfg.feedback_rpm;
         let name = ["A", "B", "C"][jet];
         match (off, self.off_since[jet]) {
             (false, Some((_, alarmed))) => {

@@ -86,6 +86,15 @@ pub struct TrcConfig {
     /// How long a jet must stay off its demand to alarm, s: 15, well past the slowest turn the
     /// rate limit allows (180° at 0.84 rad/s is 3.7 s) and the shaft's climb to full speed.
     pub feedback_alarm_s: f64,
+    /// With `feedback`: a jet whose feedback alarm was raised by its azimuth (stuck, slewing
+    /// wrong) is deselected, taken out of the allocation for good as a lost jet is (the two
+    /// others meet the demand; the jet is told idle, its azimuth held), as a DP system
+    /// deselects a faulty thruster. A jet whose shaft alone is off (a runaway, a stuck thrust)
+    /// still points where it is told, and is kept: deselecting a runaway on paper-fig16 took
+    /// its worst error after the failure from 4.58 to 8.98 m. Off by default: an alarm only,
+    /// the operator's to act on. On paper-fig16 with jet A's azimuth stuck at 600 s it turns a
+    /// lost station (121.6 m) into a held one (README, "Proving trials").
+    pub deselect_on_alarm: bool,
 }
 
 impl Default for TrcConfig {
@@ -101,6 +110,7 @@ impl Default for TrcConfig {
             feedback_azimuth_deg: 15.0,
             feedback_rpm: 200.0,
             feedback_alarm_s: 15.0,
+            deselect_on_alarm: false,
         }
     }
 }

@@ -134,3 +134,53 @@ fn over_trc_the_feedback_alarm_names_a_stuck_azimuth_and_a_runaway_within_their_
         "stuck azimuth alarmed after {a} s"
     );
 }
+
+#[test]
+fn with_deselect_on_alarm_a_stuck_azimuth_is_taken_out_and_the_station_holds() {
+    // `[trc] deselect_on_alarm` (protocol/src/trc.rs): measured on the whole hour, jet A's
+    // azimuth stuck at 600 s loses the station without it (121.6 m) and holds it with it
+    // (3.95 m); a runaway (its azimuth still follows) is kept in the allocation: the same run.
+    let fb = common::paper_fig16_with("desel-off", "[trc]\nfeedback = true\n");
+    let desel = common::paper_fig16_with(
+        "desel-on",
+        "[trc]\nfeedback = true\ndeselect_on_alarm = true\n",
+    );
+    let sim = |scenario: &std::path::Path, failure: &str| {
+        common::hil(&[
+            "sim",
+            "--json",
+            "--jets-format",
+            "trc",
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--jet-failure",
+            failure,
+        ])
+    };
+    let after = |v: &serde_json::Value| {
+        v["jet_failures"][0]["max_pos_error_after_m"]
+            .as_f64()
+            .unwrap()
+    };
+    let stuck_alarm_only = sim(&fb, "A:azimuth_stuck@600");
+    let stuck_deselected = sim(&desel, "A:azimuth_stuck@600");
+    assert!(
+        after(&stuck_alarm_only) > 10.0,
+        "{}",
+        after(&stuck_alarm_only)
+    );
+    assert!(
+        after(&stuck_deselected) < 5.0,
+        "{}",
+        after(&stuck_deselected)
+    );
+    assert_eq!(
+        stuck_deselected["jet_failures"][0]["station_held_after"],
+        true
+    );
+    let runaway = |s: &std::path::Path| sim(s, "A:runaway@600")["trajectory_sha256"].clone();
+    assert_eq!(runaway(&fb), runaway(&desel));
+    for p in [fb, desel] {
+        let _ = std::fs::remove_dir_all(p.parent().unwrap());
+    }
+}
