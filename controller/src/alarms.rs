@@ -52,6 +52,8 @@ pub enum AlarmId {
     /// 303: the gyrocompass and the GNSS compass disagree (set by the voting's cross-check;
     /// the compass is still steered by).
     HeadingReferencesDisagree,
+    /// 304: the gyrocompass's heading bit-identical for `heading_frozen_s` (a frozen gyro).
+    GyroFrozen,
     /// 401: jet A's drive does not follow its demand (TRD feedback), or the jet is lost.
     ThrusterA,
     /// 402: jet B likewise.
@@ -63,7 +65,7 @@ pub enum AlarmId {
 }
 
 /// How many alarms there are.
-pub const ALARM_COUNT: usize = 16;
+pub const ALARM_COUNT: usize = 17;
 
 impl AlarmId {
     /// Every alarm, in number order.
@@ -80,6 +82,7 @@ impl AlarmId {
         Self::HeadingLost,
         Self::HeadingFrozen,
         Self::HeadingReferencesDisagree,
+        Self::GyroFrozen,
         Self::ThrusterA,
         Self::ThrusterB,
         Self::ThrusterC,
@@ -101,6 +104,7 @@ impl AlarmId {
             Self::HeadingLost => 301,
             Self::HeadingFrozen => 302,
             Self::HeadingReferencesDisagree => 303,
+            Self::GyroFrozen => 304,
             Self::ThrusterA => 401,
             Self::ThrusterB => 402,
             Self::ThrusterC => 403,
@@ -123,6 +127,7 @@ impl AlarmId {
             Self::HeadingLost => "heading_lost",
             Self::HeadingFrozen => "heading_frozen",
             Self::HeadingReferencesDisagree => "heading_references_disagree",
+            Self::GyroFrozen => "gyro_frozen",
             Self::ThrusterA => "thruster_fault_a",
             Self::ThrusterB => "thruster_fault_b",
             Self::ThrusterC => "thruster_fault_c",
@@ -647,6 +652,7 @@ fn title(id: AlarmId) -> &'static str {
         AlarmId::HeadingLost => "DP heading lost",
         AlarmId::HeadingFrozen => "DP heading frozen",
         AlarmId::HeadingReferencesDisagree => "DP gyro and compass disagree",
+        AlarmId::GyroFrozen => "DP gyro frozen",
         AlarmId::ThrusterA => "DP thruster fault jet A",
         AlarmId::ThrusterB => "DP thruster fault jet B",
         AlarmId::ThrusterC => "DP thruster fault jet C",

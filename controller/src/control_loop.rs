@@ -359,6 +359,8 @@ struct Stages {
     voting: Option<crate::voting::Voting>,
     /// `[trc] deselect_on_alarm`: a jet whose azimuth does not follow leaves the allocation.
     deselect_on_alarm: bool,
+    /// `[alarms] heading_frozen_s`: how long the gyro may repeat itself before alarm 304.
+    gyro_frozen_s: f64,
     /// How long a reference may be silent before alarm 205: the fix timeout, the time the
     /// controller gives its own receiver before it holds.
     reference_silent_s: f64,
@@ -412,6 +414,7 @@ impl ControlLoop {
             sensor_framers,
             stages: Stages {
                 reference_silent_s: cfg.fix_timeout_s,
+                gyro_frozen_s: cfg.alarms.heading_frozen_s,
                 deselect_on_alarm: cfg.trc.feedback && cfg.trc.deselect_on_alarm,
                 step: ControlStep::new(&cfg, geometry, target),
                 estimator,
@@ -945,6 +948,10 @@ impl MeasurementSink for Answer<'_> {
             let silent = v
                 .first_silent(fix.t_s, self.stages.reference_silent_s)
                 .map(str::to_owned);
+            let frozen = v.gyro_frozen(now_s, self.stages.gyro_frozen_s);
+            self.stages
+                .alarms
+                .set_condition(AlarmId::GyroFrozen, frozen, now_s, "");
             let gyro = v.heading_disagreement();
             self.stages
                 .alarms

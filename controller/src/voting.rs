@@ -339,6 +339,8 @@ struct Gyro {
     since: Option<f64>,
     clear_since: Option<f64>,
     disagreement: bool,
+    /// Since when (monotonic) its heading has been bit-identical, and the value.
+    same_since: Option<(f64, f64)>,
 }
 
 /// What a gyro's line gave (see [`Voting::on_gyro_line`]).
@@ -477,6 +479,19 @@ impl Voting {
             .map(|r| r.report.name.as_str())
     }
 
+    /// Whether the gyro's heading has been bit-identical for more than `for_s` up to
+    /// monotonic `now_s` (a gyrocompass's 0.05° noise written to 0.001° (HDT's h.hhh) never
+    /// repeats a value for seconds: a frozen gyro, or its interface stuck).
+    pub fn gyro_frozen(&self, now_s: f64, for_s: f64) -> bool {
+        self.gyro
+            .same_since
+            .is_some_and(|(since, _)| now_s - since > for_s)
+            && self
+                .gyro
+                .heading_deg
+                .is_some_and(|(_, at)| now_s - at <= self.cfg.max_age_s)
+    }
+
     /// Whether the gyro and the compass disagree now.
     pub fn heading_disagreement(&self) -> bool {
         self.gyro.disagreement
@@ -578,6 +593,10 @@ impl Voting {
         match h.filter(|h| h.is_finite()) {
             Some(h) => {
                 self.gyro.heading_deg = Some((h, now_s));
+                self.gyro.same_since = match self.gyro.same_since {
+                    Some((since, same)) if same.to_bits() == h.to_bits() => Some((since, same)),
+                    _ => Some((now_s, h)),
+                };
                 Some(GyroHeading { heading_deg: h })
             }
             None => {

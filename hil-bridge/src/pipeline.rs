@@ -152,6 +152,17 @@ impl GpsPath {
     /// Feeds received bytes; appends the chunks to forward (one per input that produced
     /// whole lines, plus duplicates or a released reordered chunk).
     pub fn on_input(&mut self, bytes: &[u8], out: &mut Vec<Vec<u8>>) {
+        self.on_input_dated(bytes, None, out);
+    }
+
+    /// [`GpsPath::on_input`] for a path whose sentences carry no time of their own (a gyro's
+    /// HDT, a wind sensor's MWV): its sensor faults are dated `t_s` (s from the first fix, the
+    /// caller's clock), as a GGA would date them.
+    pub fn on_input_at(&mut self, bytes: &[u8], t_s: f64, out: &mut Vec<Vec<u8>>) {
+        self.on_input_dated(bytes, Some(t_s), out);
+    }
+
+    fn on_input_dated(&mut self, bytes: &[u8], at: Option<f64>, out: &mut Vec<Vec<u8>>) {
         let mut chunk = Vec::with_capacity(bytes.len() + 64);
         let mut framer = std::mem::take(&mut self.framer);
         if self.sensors.is_empty() {
@@ -170,7 +181,10 @@ impl GpsPath {
                 lines[used].extend_from_slice(line);
                 used += 1;
             });
-            let times = self.injector.forecast_times(&lines[..used]);
+            let times = match at {
+                Some(t) => vec![Some(t); used],
+                None => self.injector.forecast_times(&lines[..used]),
+            };
             for (line, t) in lines[..used].iter().zip(times) {
                 self.pass_line(line, Some(t), &mut chunk);
             }

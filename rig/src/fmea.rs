@@ -77,7 +77,7 @@ impl Default for Timing {
 /// The trials for `scenario`'s sensors and jets at `timing`: the baseline, each position
 /// receiver (gnss1 and the suite's) drifting at 0.05 m/s, frozen, jumped 10 m, five times as
 /// noisy, reporting no fix, and lost; the compass drifting at 0.05 °/s, frozen, jumped 10°,
-/// lost; each jet in each failure mode.
+/// lost; the gyro (with one) frozen and drifting; each jet in each failure mode.
 pub fn plan(scenario: &RigScenario, timing: Timing) -> Result<Vec<Trial>> {
     let at = timing.failure_at_s;
     let mut rows = vec![Trial {
@@ -123,6 +123,15 @@ pub fn plan(scenario: &RigScenario, timing: Timing) -> Result<Vec<Trial>> {
     sensor("freeze", "compass", format!("compass:freeze@{at}"))?;
     sensor("jump 10°", "compass", format!("compass:offset@{at},deg=10"))?;
     sensor("link lost", "compass", format!("compass:loss@{at}+{lost}"))?;
+    if scenario.sensors.gyro.is_some() {
+        // The gyro is the compass's check, not steered by: frozen or drifting it is seen or not.
+        sensor("freeze", "gyro", format!("gyro:freeze@{at}"))?;
+        sensor(
+            "drift 0.05 °/s",
+            "gyro",
+            format!("gyro:drift@{at},dps=0.05"),
+        )?;
+    }
     for jet in [platform::Jet::A, platform::Jet::B, platform::Jet::C] {
         for mode in JetFailureMode::ALL {
             let mut f = JetFailure::new(jet, mode, at);
@@ -282,6 +291,7 @@ fn isolated(rig: &InProcessRig, trial: &Trial, headings_refused_before: Option<u
     let c = rig.controller();
     match &trial.what {
         Failure::None => false,
+        Failure::Sensor(e) if e.sensor == "gyro" => false,
         Failure::Sensor(e) if e.sensor == "compass" => {
             // The compass is the one heading steered by: refusing its headings (the yaw-rate
             // check), or holding without them (the safe state's no-heading), is isolating it.

@@ -651,7 +651,9 @@ impl InProcessRig {
                 // The gyro and the wind sensor model their own errors in the plant.
                 None => {
                     self.chunks.clear();
-                    self.sensor_path.on_input(&out.bytes, &mut self.chunks);
+                    // Untimed sentences: the fix's time dates their faults.
+                    self.sensor_path
+                        .on_input_at(&out.bytes, t, &mut self.chunks);
                     for c in &self.chunks {
                         self.core.on_sensor_bytes(&out.name, c, t);
                     }

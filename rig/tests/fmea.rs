@@ -80,6 +80,13 @@ fn the_proving_trial_table_is_whole_deterministic_and_says_what_each_failure_doe
     assert_eq!(r["alarm"], "302 heading_frozen", "{r}");
     assert!(alarm_after(r) <= 6.0, "{r}");
 
+    // A frozen gyro (the compass's check) is detected as frozen (304) within its 5 s and a fix;
+    // it steers nothing, so the station holds.
+    let r = row(&two, "freeze", "gyro");
+    assert_eq!(r["alarm"], "304 gyro_frozen", "{r}");
+    assert!(alarm_after(r) <= 6.0, "{r}");
+    assert_eq!(r["station_held"], true, "{r}");
+
     // A stuck azimuth and a runaway are alarmed on their own jet (the TRD feedback's 15 s and
     // the time the demand takes to move away from the stuck value).
     for jet in ["A", "B", "C"] {
