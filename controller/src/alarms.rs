@@ -415,8 +415,8 @@ pub struct AlarmMonitor {
     /// The last fix's time of day and the monotonic time it came at.
     clock: Option<(f64, f64)>,
     first_fix_time_of_day_s: Option<f64>,
-    /// The heading's bits and the fix time since which they have not changed.
-    heading_same_since: Option<(u64, f64)>,
+    /// The measured heading's bits, and since when (fix time) they have not changed.
+    heading_unchanged: Unchanged,
     last_refusals: u64,
     last_refusal_at_s: Option<f64>,
 }
@@ -433,7 +433,7 @@ impl AlarmMonitor {
             dropped: 0,
             clock: None,
             first_fix_time_of_day_s: None,
-            heading_same_since: None,
+            heading_unchanged: Unchanged::default(),
             last_refusals: 0,
             last_refusal_at_s: None,
         }
@@ -584,18 +584,16 @@ impl AlarmMonitor {
             now_s,
             &head,
         );
-        let bits = fix.measured_heading_rad.to_bits();
-        match self.heading_same_since {
-            Some((b, since)) if b == bits => {
-                if fix.t_s - since >= c.heading_frozen_s {
-                    let detail = format!("unchanged for {:.0} s", fix.t_s - since);
-                    self.set_condition(AlarmId::HeadingFrozen, true, now_s, &detail);
-                }
+        match self
+            .heading_unchanged
+            .observe(fix.measured_heading_rad, fix.t_s)
+        {
+            Some(held) if held >= c.heading_frozen_s => {
+                let detail = format!("unchanged for {held:.0} s");
+                self.set_condition(AlarmId::HeadingFrozen, true, now_s, &detail);
             }
-            _ => {
-                self.heading_same_since = Some((bits, fix.t_s));
-                self.set_condition(AlarmId::HeadingFrozen, false, now_s, "");
-            }
+            Some(_) => {}
+            None => self.set_condition(AlarmId::HeadingFrozen, false, now_s, ""),
         }
     }
 
@@ -634,6 +632,32 @@ impl AlarmMonitor {
     /// Appends the ALR lines (CRLF-ended) queued since the last call to `out`, in order.
     pub fn drain_into(&mut self, out: &mut Vec<String>) {
         out.append(&mut self.pending);
+    }
+}
+
+/// Since when a sensor's value has kept its bits: the frozen-sensor test (302 on the heading
+/// steered by, 304 on the gyro's). A receiver's noise changes its last written digit at every
+/// sentence, so bits that hold for seconds mean a sensor or its interface stuck.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Unchanged(Option<(u64, f64)>);
+
+impl Unchanged {
+    /// Takes `value` at time `t_s`: how long its bits have held, or None when they changed
+    /// (the first value included).
+    pub fn observe(&mut self, value: f64, t_s: f64) -> Option<f64> {
+        let bits = value.to_bits();
+        match self.0 {
+            Some((b, since)) if b == bits => Some(t_s - since),
+            _ => {
+                self.0 = Some((bits, t_s));
+                None
+            }
+        }
+    }
+
+    /// How long the last value has held at `t_s` (0 before any).
+    pub fn held_at(&self, t_s: f64) -> f64 {
+        self.0.map_or(0.0, |(_, since)| t_s - since)
     }
 }
 

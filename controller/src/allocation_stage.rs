@@ -14,11 +14,11 @@ use crate::qp_allocation::{QpContext, allocate_qp};
 #[derive(Debug, Clone)]
 pub struct AllocationStage {
     allocator: Allocator,
-    /// With `failed_jet`: the allocator for the two jets left, until it takes over (at the
-    /// failure's time), and the lost jet.
-    without: Option<(Allocator, usize, f64)>,
-    /// The allocator without each jet, for a jet deselected on its feedback alarm.
-    deselectable: [Allocator; 3],
+    /// With `failed_jet`: the lost jet and the fix time from which the allocator without it
+    /// (`without_each`'s) takes over.
+    without: Option<(usize, f64)>,
+    /// The allocator without each jet: a lost jet's, or one deselected on its feedback alarm.
+    without_each: [Allocator; 3],
     /// The jet lost, once it is (for the alarms: see [`crate::alarms`]).
     lost: Option<usize>,
     kind: AllocationKind,
@@ -39,13 +39,10 @@ pub struct AllocationStage {
 impl AllocationStage {
     /// The stage `cfg` configures, around `allocator` on `geometry`.
     pub fn new(cfg: &ControllerConfig, geometry: &Geometry, allocator: Allocator) -> Self {
-        let without = cfg.failed_jet.map(|f| {
-            let lost = f.jet.index();
-            (allocator.without_jet(geometry, lost), lost, f.from_time_s)
-        });
-        let deselectable = std::array::from_fn(|j| allocator.without_jet(geometry, j));
+        let without = cfg.failed_jet.map(|f| (f.jet.index(), f.from_time_s));
+        let without_each = std::array::from_fn(|j| allocator.without_jet(geometry, j));
         Self {
-            deselectable,
+            without_each,
             allocator,
             without,
             lost: None,
@@ -77,7 +74,7 @@ impl AllocationStage {
             "jet {} deselected on its thruster fault: allocating over the two others",
             platform::JETS[jet]
         );
-        self.allocator = self.deselectable[jet].clone();
+        self.allocator = self.without_each[jet].clone();
         self.without = None;
         true
     }
@@ -89,15 +86,15 @@ impl AllocationStage {
 
     /// At fix time `t_s`: a lost jet is lost from its time on (the two others take its share).
     pub fn lose_jet_at(&mut self, t_s: f64) {
-        if let Some((_, lost, from)) = self.without
+        if let Some((lost, from)) = self.without
             && t_s >= from
-            && let Some((a, _, _)) = self.without.take()
         {
+            self.without = None;
             tracing::warn!(
                 "jet {} lost from t = {from} s: allocating over the two others",
                 platform::JETS[lost]
             );
-            self.allocator = a;
+            self.allocator = self.without_each[lost].clone();
             self.lost = Some(lost);
         }
     }

@@ -930,43 +930,42 @@ impl MeasurementSink for Answer<'_> {
     /// of the estimate.
     fn on_measurement(&mut self, fix: &Measurement, now_s: f64) -> (Vector3<f64>, Vector3<f64>) {
         let (pose, rate) = self.answer(fix, now_s);
-        // Two references that cannot vote: the alarm the voting is the judge of.
-        if let Some(v) = self.stages.voting.as_ref() {
+        // The alarms the voting is the judge of (the references named in their text).
+        let st = &mut *self.stages;
+        if let Some(v) = st.voting.as_ref() {
             use crate::alarms::AlarmId;
-            let (active, detail) = (v.disagreement(), "two references, cannot isolate");
-            self.stages
-                .alarms
-                .set_condition(AlarmId::ReferencesDisagree, active, now_s, detail);
-            let out = v.first_rejected().map(str::to_owned);
-            self.stages.alarms.set_condition(
-                AlarmId::ReferenceVotedOut,
-                out.is_some(),
-                now_s,
-                out.as_deref().unwrap_or(""),
-            );
+            let out = v.first_rejected();
             // Silent for as long as the controller gives its own receiver before it holds.
-            let silent = v
-                .first_silent(fix.t_s, self.stages.reference_silent_s)
-                .map(str::to_owned);
-            let frozen = v.gyro_frozen(now_s, self.stages.gyro_frozen_s);
-            self.stages
-                .alarms
-                .set_condition(AlarmId::GyroFrozen, frozen, now_s, "");
-            let gyro = v.heading_disagreement();
-            self.stages
-                .alarms
-                .set_condition(AlarmId::HeadingReferencesDisagree, gyro, now_s, "");
-            self.stages.alarms.set_condition(
-                AlarmId::ReferenceLost,
-                silent.is_some(),
-                now_s,
-                silent.as_deref().unwrap_or(""),
-            );
+            let silent = v.first_silent(fix.t_s, st.reference_silent_s);
+            let conditions = [
+                (
+                    AlarmId::ReferencesDisagree,
+                    v.disagreement(),
+                    "two references, cannot isolate",
+                ),
+                (AlarmId::ReferenceVotedOut, out.is_some(), out.unwrap_or("")),
+                (
+                    AlarmId::GyroFrozen,
+                    v.gyro_frozen(now_s, st.gyro_frozen_s),
+                    "",
+                ),
+                (
+                    AlarmId::HeadingReferencesDisagree,
+                    v.heading_disagreement(),
+                    "",
+                ),
+                (
+                    AlarmId::ReferenceLost,
+                    silent.is_some(),
+                    silent.unwrap_or(""),
+                ),
+            ];
+            for (id, active, detail) in conditions {
+                st.alarms.set_condition(id, active, now_s, detail);
+            }
         }
         let target = self.stages.step.target;
-        let heading_off = (pose.z - target.z + std::f64::consts::PI)
-            .rem_euclid(std::f64::consts::TAU)
-            - std::f64::consts::PI;
+        let heading_off = platform::wrap_pi(pose.z - target.z);
         self.stages.alarms.on_fix(
             &FixObservation {
                 t_s: fix.t_s,

@@ -65,10 +65,8 @@ pub struct TrcLine {
     demanded: [Option<(f64, f64)>; 3],
     /// Per jet: since when its responses have been off its demand, and whether that alarmed.
     off_since: [Option<(f64, bool)>; 3],
-    /// Per jet: since when its azimuth alone has been off its demand (response time).
+    /// Per jet: since when its azimuth has been off its demand (response time).
     azimuth_off_since: [Option<f64>; 3],
-    /// The last response's time per jet.
-    last_response_s: [f64; 3],
     /// What the line counted.
     pub counters: TrcLineCounters,
 }
@@ -91,7 +89,6 @@ impl TrcLine {
             demanded: [None; 3],
             off_since: [None; 3],
             azimuth_off_since: [None; 3],
-            last_response_s: [0.0; 3],
             counters: TrcLineCounters::default(),
         }
     }
@@ -107,9 +104,9 @@ impl TrcLine {
     /// stuck or slewing wrong; a jet whose shaft alone is off, or whose azimuth is off only
     /// while it turns, still points where it is told).
     pub fn azimuth_fault_alarmed(&self) -> [bool; 3] {
-        std::array::from_fn(|j| {
-            self.azimuth_off_since[j]
-                .is_some_and(|since| self.last_response_s[j] - since > self.cfg.feedback_alarm_s)
+        std::array::from_fn(|j| match (self.azimuth_off_since[j], self.achieved[j]) {
+            (Some(since), Some(last)) => last.at_s - since > self.cfg.feedback_alarm_s,
+            _ => false,
         })
     }
 
@@ -195,14 +192,11 @@ impl TrcLine {
         let Some((rpm, phi)) = self.demanded[jet] else {
             return;
         };
-        let az_off_deg = a.azimuth_rad.map_or(0.0, |ach| {
-            let d = (phi - ach + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-                - std::f64::consts::PI;
-            d.abs().to_degrees()
-        });
+        let az_off_deg = a
+            .azimuth_rad
+            .map_or(0.0, |ach| platform::wrap_pi(phi - ach).abs().to_degrees());
         let rpm_off = (rpm - a.rpm).abs();
         let azimuth_off = az_off_deg > self.cfg.feedback_azimuth_deg;
-        self.last_response_s[jet] = a.at_s;
         self.azimuth_off_since[jet] = if azimuth_off {
             Some(self.azimuth_off_since[jet].unwrap_or(a.at_s))
         } else {

@@ -339,8 +339,8 @@ struct Gyro {
     since: Option<f64>,
     clear_since: Option<f64>,
     disagreement: bool,
-    /// Since when (monotonic) its heading has been bit-identical, and the value.
-    same_since: Option<(f64, f64)>,
+    /// Since when (monotonic) its heading has kept its bits.
+    unchanged: crate::alarms::Unchanged,
 }
 
 /// What a gyro's line gave (see [`Voting::on_gyro_line`]).
@@ -483,9 +483,7 @@ impl Voting {
     /// monotonic `now_s` (a gyrocompass's 0.05° noise written to 0.001° (HDT's h.hhh) never
     /// repeats a value for seconds: a frozen gyro, or its interface stuck).
     pub fn gyro_frozen(&self, now_s: f64, for_s: f64) -> bool {
-        self.gyro
-            .same_since
-            .is_some_and(|(since, _)| now_s - since > for_s)
+        self.gyro.unchanged.held_at(now_s) > for_s
             && self
                 .gyro
                 .heading_deg
@@ -593,10 +591,7 @@ impl Voting {
         match h.filter(|h| h.is_finite()) {
             Some(h) => {
                 self.gyro.heading_deg = Some((h, now_s));
-                self.gyro.same_since = match self.gyro.same_since {
-                    Some((since, same)) if same.to_bits() == h.to_bits() => Some((since, same)),
-                    _ => Some((now_s, h)),
-                };
+                self.gyro.unchanged.observe(h, now_s);
                 Some(GyroHeading { heading_deg: h })
             }
             None => {

@@ -239,11 +239,8 @@ pub fn run_trial(
     let mut active_before = [false; AlarmId::ALL.len()];
     let mut raised: Vec<(AlarmId, f64)> = vec![];
     let mut isolated_at: Option<f64> = None;
-    let refused_headings = |rig: &InProcessRig| {
-        let c = &rig.controller().counters;
-        c.implausible_heading
-    };
-    let mut headings_refused_at_failure = None;
+    // The compass's headings refused before the failure: what refusing it adds to.
+    let mut headings_refused_before = 0;
     let (mut worst_m, mut worst_deg) = (0.0f64, 0.0f64);
     while rig.step()? {
         let t = rig.time();
@@ -251,14 +248,12 @@ pub fn run_trial(
             for (i, id) in AlarmId::ALL.iter().enumerate() {
                 active_before[i] = rig.controller().alarm_active(*id);
             }
-            headings_refused_at_failure = Some(refused_headings(&rig));
+            headings_refused_before = rig.controller().counters.implausible_heading;
             continue;
         }
         let pose = rig.plant().plant().state().pose;
         worst_m = worst_m.max((pose.x - tx).hypot(pose.y - ty));
-        let dpsi = (pose.z - tpsi + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-            - std::f64::consts::PI;
-        worst_deg = worst_deg.max(dpsi.abs().to_degrees());
+        worst_deg = worst_deg.max(platform::wrap_pi(pose.z - tpsi).abs().to_degrees());
         for (i, id) in AlarmId::ALL.iter().enumerate() {
             let now = rig.controller().alarm_active(*id);
             if now && !active_before[i] && !raised.iter().any(|(r, _)| r == id) {
@@ -266,7 +261,7 @@ pub fn run_trial(
             }
             active_before[i] = now;
         }
-        if isolated_at.is_none() && isolated(&rig, trial, headings_refused_at_failure) {
+        if isolated_at.is_none() && isolated(&rig, trial, headings_refused_before) {
             isolated_at = Some(t - t_f);
         }
     }
@@ -287,7 +282,7 @@ pub fn run_trial(
 }
 
 /// Whether the controller has taken the trial's failed part out by now.
-fn isolated(rig: &InProcessRig, trial: &Trial, headings_refused_before: Option<u64>) -> bool {
+fn isolated(rig: &InProcessRig, trial: &Trial, headings_refused_before: u64) -> bool {
     let c = rig.controller();
     match &trial.what {
         Failure::None => false,
@@ -295,7 +290,7 @@ fn isolated(rig: &InProcessRig, trial: &Trial, headings_refused_before: Option<u
         Failure::Sensor(e) if e.sensor == "compass" => {
             // The compass is the one heading steered by: refusing its headings (the yaw-rate
             // check), or holding without them (the safe state's no-heading), is isolating it.
-            c.counters.implausible_heading > headings_refused_before.unwrap_or(0)
+            c.counters.implausible_heading > headings_refused_before
                 || c.alarm_active(AlarmId::HeadingLost)
         }
         Failure::Sensor(e) => match c.voting() {
