@@ -54,6 +54,9 @@ pub enum AlarmId {
     HeadingReferencesDisagree,
     /// 304: the gyrocompass's heading bit-identical for `heading_frozen_s` (a frozen gyro).
     GyroFrozen,
+    /// 305: the GNSS compass is isolated (silent, frozen or jumped): the gyro is steered by
+    /// (`[voting] heading_changeover`).
+    CompassIsolated,
     /// 401: jet A's drive does not follow its demand (TRD feedback), or the jet is lost.
     ThrusterA,
     /// 402: jet B likewise.
@@ -65,7 +68,7 @@ pub enum AlarmId {
 }
 
 /// How many alarms there are.
-pub const ALARM_COUNT: usize = 17;
+pub const ALARM_COUNT: usize = 18;
 
 impl AlarmId {
     /// Every alarm, in number order.
@@ -83,6 +86,7 @@ impl AlarmId {
         Self::HeadingFrozen,
         Self::HeadingReferencesDisagree,
         Self::GyroFrozen,
+        Self::CompassIsolated,
         Self::ThrusterA,
         Self::ThrusterB,
         Self::ThrusterC,
@@ -105,6 +109,7 @@ impl AlarmId {
             Self::HeadingFrozen => 302,
             Self::HeadingReferencesDisagree => 303,
             Self::GyroFrozen => 304,
+            Self::CompassIsolated => 305,
             Self::ThrusterA => 401,
             Self::ThrusterB => 402,
             Self::ThrusterC => 403,
@@ -128,6 +133,7 @@ impl AlarmId {
             Self::HeadingFrozen => "heading_frozen",
             Self::HeadingReferencesDisagree => "heading_references_disagree",
             Self::GyroFrozen => "gyro_frozen",
+            Self::CompassIsolated => "compass_isolated",
             Self::ThrusterA => "thruster_fault_a",
             Self::ThrusterB => "thruster_fault_b",
             Self::ThrusterC => "thruster_fault_c",
@@ -677,6 +683,7 @@ fn title(id: AlarmId) -> &'static str {
         AlarmId::HeadingFrozen => "DP heading frozen",
         AlarmId::HeadingReferencesDisagree => "DP gyro and compass disagree",
         AlarmId::GyroFrozen => "DP gyro frozen",
+        AlarmId::CompassIsolated => "DP compass failed, gyro steers",
         AlarmId::ThrusterA => "DP thruster fault jet A",
         AlarmId::ThrusterB => "DP thruster fault jet B",
         AlarmId::ThrusterC => "DP thruster fault jet C",

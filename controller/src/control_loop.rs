@@ -92,8 +92,18 @@ pub struct Counters {
     pub gaps: u64,
     /// Fixes believed: each answered with one command.
     pub fixes: u64,
+    /// Of them, a further position reference's taken while the own receiver was silent
+    /// (`[voting] changeover`).
+    pub substitute_fixes: u64,
     /// Headings taken.
     pub headings: u64,
+    /// Of them, the gyro's, steered by while the compass was isolated (`[voting]
+    /// heading_changeover`).
+    pub gyro_headings: u64,
+    /// The compass's headings judged and not taken while the gyro was steered by.
+    pub compass_headings_passed_over: u64,
+    /// Times the gyro took the compass's place.
+    pub heading_changeovers: u64,
     /// Commands written (the active ones and the safe state's).
     pub frames: u64,
     /// Times the safe state was entered (no fix or no heading for `fix_timeout_s`).
@@ -366,6 +376,9 @@ struct Stages {
     reference_silent_s: f64,
     /// The alarm monitor: observes, never acts.
     alarms: AlarmMonitor,
+    /// Which heading is steered by, the compass's or the gyro's (`[voting] gyro` and
+    /// `heading_changeover`).
+    heading_changeover: Option<crate::heading_changeover::HeadingChangeover>,
 }
 
 /// The stages after the intake with the loop's public state: where the intake's fixes go.
@@ -426,6 +439,12 @@ impl ControlLoop {
                 seq: 0,
                 voting,
                 alarms: AlarmMonitor::new(cfg.alarms.clone()),
+                heading_changeover: (cfg.voting.gyro && cfg.voting.heading_changeover).then(|| {
+                    crate::heading_changeover::HeadingChangeover::new(
+                        cfg.alarms.heading_frozen_s,
+                        cfg.voting.accept_after_s,
+                    )
+                }),
             },
             last_command: None,
             counters: Counters::default(),
@@ -586,13 +605,92 @@ impl ControlLoop {
             return;
         };
         let local = self.intake.local_frame();
+        let mut sample = None;
+        let mut headings = Vec::new();
         framer.push(bytes, |line| {
             if gyro {
-                v.on_gyro_line(line, now_s);
+                if let Some(h) = v.on_gyro_line(line, now_s) {
+                    headings.push(h.heading_deg);
+                }
             } else if let Some(i) = index {
-                v.on_reference_line(i, line, local);
+                sample = v.on_reference_line(i, line, local).or(sample);
             }
         });
+        for h in headings {
+            self.steer_heading(h, now_s);
+        }
+        if let (Some(i), Some(fix)) = (index, sample) {
+            self.change_over(i, fix, now_s);
+        }
+    }
+
+    /// `[voting] heading_changeover`: a gyro heading, judged with the compass's (see
+    /// [`crate::heading_changeover`]), and steered by while the compass is isolated.
+    fn steer_heading(&mut self, heading_deg: f64, now_s: f64) {
+        use crate::heading_changeover::Decision;
+        let interval = self.intake.fix_interval_s();
+        let Some(c) = self.stages.heading_changeover.as_mut() else {
+            return;
+        };
+        let decision = c.on_gyro(heading_deg, now_s, interval);
+        let on_gyro = c.steering_by_gyro();
+        match decision {
+            Decision::ToGyro(why) => {
+                tracing::warn!(
+                    "heading changeover: the compass is isolated ({why:?}); steering by the                      gyro"
+                );
+                self.counters.heading_changeovers += 1;
+                self.intake.steer_by_gyro(true);
+            }
+            Decision::ToCompass => {
+                tracing::info!(
+                    "heading changeover: the compass has agreed with the gyro again; steering                      by the compass"
+                );
+                self.intake.steer_by_gyro(false);
+            }
+            Decision::Keep => {}
+        }
+        if on_gyro {
+            let first = matches!(decision, Decision::ToGyro(_));
+            let (intake, mut answer) = self.split();
+            intake.on_gyro_heading(heading_deg, first, now_s, &mut answer);
+        }
+        let detail = match decision {
+            Decision::ToGyro(why) => format!("{why:?}").to_lowercase(),
+            _ => String::new(),
+        };
+        self.stages
+            .alarms
+            .set_condition(AlarmId::CompassIsolated, on_gyro, now_s, &detail);
+        self.flush_alerts(now_s);
+    }
+
+    /// `[voting] changeover`: a further reference's new sample, taken as the fix when the own
+    /// receiver has missed an epoch and it is the first reference that is accepted and
+    /// current. 1.5 fix intervals: more than one, so the own receiver's fix of an epoch whose
+    /// further samples came first is not pre-empted; less than the gap's 2.5, so the track goes
+    /// on without the estimator's reset (at 5 Hz the first substitute is 0.4 s after the last
+    /// fix, the gap 0.5 s, the safe state 2 s).
+    fn change_over(&mut self, index: usize, fix: crate::intake::ReportedFix, now_s: f64) {
+        const CHANGEOVER_INTERVALS: f64 = 1.5;
+        let within = CHANGEOVER_INTERVALS * self.intake.fix_interval_s();
+        let silent = self
+            .intake
+            .primary_silent_s(fix.time_of_day_s)
+            .is_some_and(|s| s > within);
+        let Some(v) = self.stages.voting.as_ref() else {
+            return;
+        };
+        if !(self.cfg.voting.changeover
+            && silent
+            && v.substitute(fix.time_of_day_s, within) == Some(index))
+        {
+            return;
+        }
+        let arm = v.arm(index);
+        let (intake, mut answer) = self.split();
+        intake.on_substitute_fix(fix, index, arm, now_s, &mut answer);
+        self.flush_alerts(now_s);
     }
 
     /// The voting between position references, when configured (`[voting]`).
@@ -802,6 +900,7 @@ impl Answer<'_> {
                 _ => None,
             };
             let voted = v.vote(
+                fix.source,
                 t,
                 fix.time_of_day_s,
                 fix.measured.xy(),
@@ -981,6 +1080,12 @@ impl MeasurementSink for Answer<'_> {
 
     fn on_heading_reanchored(&mut self) {
         self.stages.estimator.restart_heading();
+    }
+
+    fn on_compass_heading(&mut self, heading_deg: f64, now_s: f64) {
+        if let Some(c) = self.stages.heading_changeover.as_mut() {
+            c.on_compass(heading_deg, now_s);
+        }
     }
 
     fn on_fix_interval(&mut self, change: crate::fix_rate::IntervalChange) -> bool {

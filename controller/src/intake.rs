@@ -59,6 +59,9 @@ pub struct Measurement {
     pub dt_s: Option<f64>,
     /// How the fix continues the track.
     pub start: Start,
+    /// Whose fix it is: 0 the intake's own receiver (`gnss1`), `i` the voting's further
+    /// reference `i` taken in its place while it is silent.
+    pub source: usize,
 }
 
 impl Measurement {
@@ -102,6 +105,12 @@ pub trait MeasurementSink {
     /// is to start again.
     fn on_heading_reanchored(&mut self);
 
+    /// A heading of the own links (the compass: HDT, THS, AVR; true, degrees) at monotonic
+    /// `now_s`, steered by or not: what the heading changeover judges the compass by.
+    fn on_compass_heading(&mut self, heading_deg: f64, now_s: f64) {
+        let _ = (heading_deg, now_s);
+    }
+
     /// The fix interval in force changed (measured, see [`crate::fix_rate`]): what is designed
     /// for a rate is to follow it. Returns whether the estimator was built again (the next fix
     /// then starts its track afresh).
@@ -139,12 +148,29 @@ fn timed_fix(
 /// A position report's fix, whatever reported it: its UTC time of day (and in ms), where, and
 /// the altitude above mean sea level when the report gives one (GGA).
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct ReportedFix {
-    time_of_day_s: f64,
-    time_ms: u32,
-    lat: f64,
-    lon: f64,
-    altitude_m: Option<f64>,
+pub(crate) struct ReportedFix {
+    pub(crate) time_of_day_s: f64,
+    pub(crate) time_ms: u32,
+    pub(crate) lat: f64,
+    pub(crate) lon: f64,
+    pub(crate) altitude_m: Option<f64>,
+}
+
+/// Whose fix the intake judges: its own receiver's, or a further reference's taken in its
+/// place while it is silent (see [`Intake::on_substitute_fix`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum FixSource {
+    Primary,
+    Substitute { index: usize, arm: Vector2<f64> },
+}
+
+impl FixSource {
+    fn index(self) -> usize {
+        match self {
+            Self::Primary => 0,
+            Self::Substitute { index, .. } => index,
+        }
+    }
 }
 
 /// A signed span of time for a person: seconds, hours, or days.
@@ -237,6 +263,14 @@ pub struct Intake {
     heading_advised: bool,
     /// `[site] capture = "first-fix"` and no fix believed yet: the site is still to be taken.
     capture_pending: bool,
+    /// The unwrapped time of the own receiver's last fix that passed the time checks (taken,
+    /// or the epoch a substitute was already taken for): when it last spoke.
+    last_primary_t: Option<f64>,
+    /// Whose the last fix taken was ([`Measurement::source`]).
+    last_fix_source: usize,
+    /// The gyro's headings are steered by (the compass isolated, see
+    /// [`crate::heading_changeover`]): the own links' headings are judged, not taken.
+    heading_from_gyro: bool,
 }
 
 impl Intake {
@@ -267,6 +301,9 @@ impl Intake {
             last_no_heading_mono_s: None,
             heading_advised: false,
             capture_pending: cfg.site.capture == crate::config::SiteCapture::FirstFix,
+            last_primary_t: None,
+            last_fix_source: 0,
+            heading_from_gyro: false,
             cfg: cfg.clone(),
         }
     }
@@ -357,6 +394,35 @@ impl Intake {
     /// The fix rate measured from the believed fixes, Hz (None until three intervals).
     pub fn fix_rate_hz_measured(&self) -> Option<f64> {
         self.fix_rate.measured_hz()
+    }
+
+    /// How long the own receiver has been silent at a report of UTC time of day
+    /// `time_of_day_s`, by the receivers' clock, s (None before its first fix: nothing is
+    /// substituted for a receiver never heard, and the site is its to capture).
+    pub fn primary_silent_s(&self, time_of_day_s: f64) -> Option<f64> {
+        self.last_primary_t
+            .map(|p| self.day_clock.peek(time_of_day_s) - p)
+    }
+
+    /// A further reference's fix (`index` ≥ 1 of the voting, its antenna at `arm` in {B})
+    /// taken in place of the own receiver's while that is silent: judged by every check the
+    /// own receiver's fixes are (time, site, heading, position gate), through its own lever
+    /// arm, and handed on as [`Measurement::source`] `index`.
+    pub(crate) fn on_substitute_fix(
+        &mut self,
+        fix: ReportedFix,
+        index: usize,
+        arm: Vector2<f64>,
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) {
+        self.started_s.get_or_insert(now_s);
+        self.on_fix(fix, None, FixSource::Substitute { index, arm }, now_s, sink);
+    }
+
+    /// The fix interval in force, s (configured, or as measured).
+    pub fn fix_interval_s(&self) -> f64 {
+        self.fix_rate.interval_s()
     }
 
     /// The last fix taken: unwrapped time (s) and UTC ms of day.
@@ -661,7 +727,7 @@ impl Intake {
             }
             Some(fix) => {
                 let dated = date.map(|d| d.unix_days() as f64 * 86_400.0 + fix.time_of_day_s);
-                self.on_fix(fix, dated, now_s, sink)
+                self.on_fix(fix, dated, FixSource::Primary, now_s, sink)
             }
             None => self.refuse(sink.counters(), Refusal::NoFix, now_s, |_| {
                 format!("the receiver reports no fix: {}", what())
@@ -784,6 +850,44 @@ impl Intake {
         now_s: f64,
         sink: &mut dyn MeasurementSink,
     ) {
+        sink.on_compass_heading(heading_deg, now_s);
+        if self.heading_from_gyro {
+            sink.counters().compass_headings_passed_over += 1;
+            return;
+        }
+        self.take_heading(heading_deg, receiver_time, false, now_s, sink);
+    }
+
+    /// Whether the gyro's headings are steered by ([`Self::on_gyro_heading`]) rather than
+    /// the own links'.
+    pub(crate) fn steer_by_gyro(&mut self, on: bool) {
+        self.heading_from_gyro = on;
+    }
+
+    /// The gyro's heading (true, degrees) at monotonic `now_s`, steered by while the compass
+    /// is isolated: taken as the compass's would be, but the first after the changeover is
+    /// taken whatever it differs by from the last (a compass that froze or jumped was wrong;
+    /// the heading's estimate then starts again from the gyro's).
+    pub(crate) fn on_gyro_heading(
+        &mut self,
+        heading_deg: f64,
+        first: bool,
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) {
+        self.started_s.get_or_insert(now_s);
+        self.take_heading(heading_deg, None, first, now_s, sink);
+        sink.counters().gyro_headings += 1;
+    }
+
+    fn take_heading(
+        &mut self,
+        heading_deg: f64,
+        receiver_time: Option<f64>,
+        changeover: bool,
+        now_s: f64,
+        sink: &mut dyn MeasurementSink,
+    ) {
         // NMEA true heading is clockwise from north; ψ is counter-clockwise from east.
         let psi = wrap_pi(std::f64::consts::FRAC_PI_2 - heading_deg.to_radians());
         if let Some(prev) = self.heading {
@@ -792,7 +896,9 @@ impl Intake {
             let dt = (now_s - prev.mono_s).max(self.fix_rate.interval_s());
             let allowed = (pl.max_yaw_rate_dps * dt + pl.heading_noise_margin_deg).to_radians();
             let jump = wrap_pi(psi - prev.psi_unwrapped).abs();
-            if jump > allowed {
+            if jump > allowed && changeover {
+                sink.on_heading_reanchored();
+            } else if jump > allowed {
                 // A heading carries no time: each stands for one fix interval after the last.
                 let interval = self.fix_rate.interval_s();
                 let last = self.candidate(Check::Heading);
@@ -897,6 +1003,7 @@ impl Intake {
         &mut self,
         fix: ReportedFix,
         dated_s: Option<f64>,
+        source: FixSource,
         now_s: f64,
         sink: &mut dyn MeasurementSink,
     ) {
@@ -940,7 +1047,13 @@ impl Intake {
             // A date is judged as the time of day is: a GPS week rollover (1024 weeks back, the
             // time of day right) or a date a day ahead is an old or a future fix.
             let by_date = dated_s.zip(self.last_fix_dated_s).map(|(a, b)| a - b);
-            let verdict = if t == prev {
+            let verdict = if t == prev && source == FixSource::Primary && self.last_fix_source != 0
+            {
+                // The own receiver's fix of an epoch a substitute was taken for: it speaks
+                // again, and takes over from the next epoch.
+                self.last_primary_t = Some(t);
+                return;
+            } else if t == prev {
                 // A repeat is never a new time base (a frozen receiver must time out).
                 self.refuse(sink.counters(), Refusal::DuplicateOrOldFix, now_s, |_| {
                     format!("a second fix at {time_of_day_s:.2} s of day")
@@ -998,10 +1111,14 @@ impl Intake {
         let timeout_s = self.fix_timeout_s();
         let psi_meas = heading.psi_unwrapped;
         // The antenna sits at the lever arm from G: p_G = p_antenna − R(ψ) r.
+        let lever_arm = match source {
+            FixSource::Primary => self.lever_arm,
+            FixSource::Substitute { arm, .. } => arm,
+        };
         let (s, c) = psi_meas.sin_cos();
         let arm = Vector2::new(
-            c * self.lever_arm.x - s * self.lever_arm.y,
-            s * self.lever_arm.x + c * self.lever_arm.y,
+            c * lever_arm.x - s * lever_arm.y,
+            s * lever_arm.x + c * lever_arm.y,
         );
         let measured = Vector3::new(east - arm.x, north - arm.y, psi_meas);
         if captured {
@@ -1104,6 +1221,12 @@ impl Intake {
         }
         self.last_fix = Some((t, time_ms));
         self.last_fix_mono_s = Some(now_s);
+        self.last_fix_source = source.index();
+        if source == FixSource::Primary {
+            self.last_primary_t = Some(t);
+        } else {
+            sink.counters().substitute_fixes += 1;
+        }
         if dated_s.is_some() {
             self.last_fix_dated_s = dated_s;
         }
@@ -1118,6 +1241,7 @@ impl Intake {
             measured,
             dt_s: dt,
             start,
+            source: source.index(),
         };
         self.estimate = Some(sink.on_measurement(&fix, now_s));
     }

@@ -19,6 +19,7 @@ pub mod control_loop;
 pub mod control_step;
 pub mod estimator;
 pub mod fix_rate;
+pub mod heading_changeover;
 pub mod intake;
 pub mod jets_writer;
 pub mod law;

@@ -90,6 +90,18 @@ pub struct VotingConfig {
     pub heading_disagreement_deg: f64,
     /// For this long in a row, s (2 s, as `reject_after_s`).
     pub heading_disagreement_after_s: f64,
+    /// Primary changeover: while the own receiver (`gnss1`, whose fixes the controller
+    /// steps on) is silent, the first accepted further reference's fixes are taken in its
+    /// place, through every check its own are, and voted with the rest; the own receiver takes
+    /// over again at its next fix. On: DP practice keeps station on the references left when
+    /// one fails; off, a silent `gnss1` is the safe state after `fix_timeout_s` however many
+    /// references agree.
+    pub changeover: bool,
+    /// Heading changeover (with `gyro`): the gyro steers while the compass is isolated as
+    /// silent, frozen or jumped, and the compass again once it has agreed with the gyro for
+    /// `accept_after_s` (see [`crate::heading_changeover`]). On, for the same reason as
+    /// `changeover`.
+    pub heading_changeover: bool,
 }
 
 impl Default for VotingConfig {
@@ -109,6 +121,8 @@ impl Default for VotingConfig {
             variance_time_constant_s: 60.0,
             heading_disagreement_deg: 3.0,
             heading_disagreement_after_s: 2.0,
+            changeover: true,
+            heading_changeover: true,
         }
     }
 }
@@ -538,35 +552,63 @@ impl Voting {
         }
     }
 
+    /// The further reference to take the own receiver's place at a sample of time of day
+    /// `time_of_day_s`: the first (in `[[voting.references]]`'s order) not rejected whose last
+    /// sample is within `within_s` of it.
+    pub fn substitute(&self, time_of_day_s: f64, within_s: f64) -> Option<usize> {
+        (1..self.refs.len()).find(|&i| {
+            let r = &self.refs[i];
+            !r.report.rejected
+                && r.sample.is_some_and(|smp| {
+                    (-0.001..=within_s).contains(&wrap_day(time_of_day_s - smp.time_of_day_s))
+                })
+        })
+    }
+
+    /// Reference `index`'s antenna in {B} relative to G, m (zero for a name that is none).
+    pub fn arm(&self, index: usize) -> Vector2<f64> {
+        self.refs.get(index).map_or(Vector2::zeros(), |r| r.arm)
+    }
+
     /// One line (without its line end) from further reference `index` (≥ 1), in the site's
-    /// frame `local`: a GGA or RMC with a fix of a steered quality becomes its sample.
-    pub fn on_reference_line(&mut self, index: usize, line: &[u8], local: &LocalFrame) {
+    /// frame `local`: a GGA or RMC with a fix of a steered quality becomes its sample, which
+    /// is returned when it is new (the fix the own receiver's place may be taken by).
+    pub(crate) fn on_reference_line(
+        &mut self,
+        index: usize,
+        line: &[u8],
+        local: &LocalFrame,
+    ) -> Option<crate::intake::ReportedFix> {
         self.lines.lines += 1;
-        let Some(r) = self.refs.get_mut(index).filter(|_| index > 0) else {
-            return;
-        };
+        let r = self.refs.get_mut(index).filter(|_| index > 0)?;
         let fix = match parse_sentence(line) {
-            Ok(Sentence::Gga { gga, .. }) if gga.has_fix() => {
-                (gga.quality, gga.time, gga.lat_deg, gga.lon_deg)
+            Ok(Sentence::Gga { gga, .. }) if gga.has_fix() => (
+                gga.quality,
+                gga.time,
+                gga.lat_deg,
+                gga.lon_deg,
+                gga.altitude_m,
+            ),
+            Ok(Sentence::Rmc { rmc, .. }) => {
+                (rmc.quality(), rmc.time, rmc.lat_deg, rmc.lon_deg, None)
             }
-            Ok(Sentence::Rmc { rmc, .. }) => (rmc.quality(), rmc.time, rmc.lat_deg, rmc.lon_deg),
-            Ok(_) => return,
+            Ok(_) => return None,
             Err(_) => {
                 self.lines.refused += 1;
-                return;
+                return None;
             }
         };
-        let (q, Some(t), Some(lat), Some(lon)) = fix else {
+        let (q, Some(t), Some(lat), Some(lon), altitude_m) = fix else {
             self.lines.refused += 1;
-            return;
+            return None;
         };
         if !(self.accepted_qualities.contains(&q) && lat.is_finite() && lon.is_finite()) {
             self.lines.refused += 1;
-            return;
+            return None;
         }
         // GGA and RMC of one epoch give one sample.
         if r.sample.is_some_and(|s| s.time_of_day_s == t.0) {
-            return;
+            return None;
         }
         let [e, n, _] = local.to_local(lat, lon, 0.0);
         r.sample = Some(Sample {
@@ -574,6 +616,13 @@ impl Voting {
             antenna: Vector2::new(e, n),
             lat_lon: (lat, lon),
         });
+        Some(crate::intake::ReportedFix {
+            time_of_day_s: t.0,
+            time_ms: t.millis(),
+            lat,
+            lon,
+            altitude_m,
+        })
     }
 
     /// One line from the gyro: an HDT or a valid THS is its heading now.
@@ -609,6 +658,7 @@ impl Voting {
     #[allow(clippy::too_many_arguments)]
     pub fn vote(
         &mut self,
+        source: usize,
         t_s: f64,
         time_of_day_s: f64,
         primary_g: Vector2<f64>,
@@ -622,11 +672,14 @@ impl Voting {
         self.last_t_s = Some(t_s);
         let (s, c) = psi_rad.sin_cos();
         let rot = |a: Vector2<f64>| Vector2::new(c * a.x - s * a.y, s * a.x + c * a.y);
-        self.refs[0].sample = Some(Sample {
-            time_of_day_s,
-            antenna: primary_g + rot(self.refs[0].arm),
-            lat_lon: primary_lat_lon,
-        });
+        // A substitute's sample is in already (its line's); the own receiver's is this fix.
+        if source == 0 {
+            self.refs[0].sample = Some(Sample {
+                time_of_day_s,
+                antenna: primary_g + rot(self.refs[0].arm),
+                lat_lon: primary_lat_lon,
+            });
+        }
         // Each fresh reference's G, and whether its output changed.
         let mut g: Vec<Option<Vector2<f64>>> = Vec::with_capacity(self.refs.len());
         for r in &mut self.refs {
@@ -814,7 +867,8 @@ impl Voting {
         if w > 0.0 {
             sum / w
         } else {
-            // Nothing fresh but the primary is always fresh at its own fix.
+            // Nothing fresh: the fix's own position (the primary is always fresh at its own
+            // fix, a substitute at its).
             primary_g
         }
     }
@@ -959,6 +1013,7 @@ mod tests {
             feed(v, &local, 2, tod, r(k), 0.0);
             let (lat, lon, _) = local.to_geodetic(p(k), 0.0, 0.0);
             v.vote(
+                0,
                 tod,
                 tod,
                 Vector2::new(p(k), 0.0),
@@ -999,7 +1054,16 @@ mod tests {
             let tod = 43_200.0 + k as f64 * 0.2;
             feed(&mut v, &local, 1, tod, 2.0, 0.0);
             feed(&mut v, &local, 2, tod, 3.0, 0.0);
-            let g = v.vote(tod, tod, Vector2::new(1.0, 0.0), (lat, lon), 0.0, None, tod);
+            let g = v.vote(
+                0,
+                tod,
+                tod,
+                Vector2::new(1.0, 0.0),
+                (lat, lon),
+                0.0,
+                None,
+                tod,
+            );
             // Equal weights (each σ at the floor): the mean of the three.
             assert!((g.x - 2.0).abs() < 1e-3 && g.y.abs() < 1e-3, "{k}: {g}");
         }
@@ -1027,6 +1091,7 @@ mod tests {
                 0.0,
             );
             steered.push(v.vote(
+                0,
                 tod,
                 tod,
                 Vector2::new(wiggle(k), 0.0),

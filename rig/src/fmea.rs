@@ -288,9 +288,11 @@ fn isolated(rig: &InProcessRig, trial: &Trial, headings_refused_before: u64) -> 
         Failure::None => false,
         Failure::Sensor(e) if e.sensor == "gyro" => false,
         Failure::Sensor(e) if e.sensor == "compass" => {
-            // The compass is the one heading steered by: refusing its headings (the yaw-rate
-            // check), or holding without them (the safe state's no-heading), is isolating it.
-            c.counters.implausible_heading > headings_refused_before
+            // The compass is the heading steered by: the gyro steering in its place (305),
+            // refusing its headings (the yaw-rate check), or holding without them (the safe
+            // state's no-heading), is isolating it.
+            c.alarm_active(AlarmId::CompassIsolated)
+                || c.counters.implausible_heading > headings_refused_before
                 || c.alarm_active(AlarmId::HeadingLost)
         }
         Failure::Sensor(e) => match c.voting() {

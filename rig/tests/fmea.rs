@@ -65,20 +65,40 @@ fn the_proving_trial_table_is_whole_deterministic_and_says_what_each_failure_doe
     assert!(alarm_after(row(&two, "jump 10 m", "gnss2")) <= 3.0);
     assert!(alarm_after(row(&two, "freeze", "gnss3")) <= 4.0);
 
-    // A further receiver's link lost: 205 within the 2 s fix timeout and two fixes; the
-    // others steer. The primary's lost: loss of position (201) within its timeout.
-    let r = row(&two, "link lost", "gnss2");
-    assert_eq!(r["alarm"], "205 position_reference_lost", "{r}");
-    assert!(alarm_after(r) <= 2.0 + 2.0 * 0.2 + 1.0, "{r}");
-    assert_eq!(r["station_held"], true, "{r}");
-    let r = row(&two, "link lost", "gnss1");
-    assert_eq!(r["alarm"], "201 loss_of_position", "{r}");
-    assert!(alarm_after(r) <= 2.0 + 0.5, "{r}");
+    // A receiver's link lost: 205 within the 2 s fix timeout and two fixes; the others
+    // steer. The primary's too: its place is taken by gnss2's fixes (`[voting] changeover`),
+    // so no loss of position (201, the safe state) though it is the receiver stepped on.
+    for target in ["gnss1", "gnss2"] {
+        let r = row(&two, "link lost", target);
+        assert_eq!(r["alarm"], "205 position_reference_lost", "{r}");
+        assert!(alarm_after(r) <= 2.0 + 2.0 * 0.2 + 1.0, "{r}");
+        assert_eq!(r["station_held"], true, "{r}");
+        assert!(
+            !r["alarms"].as_array().unwrap().contains(&201.into()),
+            "{r}"
+        );
+    }
 
-    // A frozen compass is detected as frozen (302) within its 5 s.
-    let r = row(&two, "freeze", "compass");
-    assert_eq!(r["alarm"], "302 heading_frozen", "{r}");
-    assert!(alarm_after(r) <= 6.0, "{r}");
+    // The compass frozen, jumped or lost: isolated, and the gyro steers (305); the heading
+    // is held within the baseline's error and a degree. A frozen one within its 5 s, a jump
+    // at its next sentence or two, a lost one within 2.5 fix intervals and a sentence.
+    let base_heading = base["max_heading_error_deg"].as_f64().unwrap();
+    for (failure, within) in [("freeze", 6.0), ("jump 10°", 1.0), ("link lost", 1.0)] {
+        let r = row(&two, failure, "compass");
+        assert_eq!(r["alarm"], "305 compass_isolated", "{r}");
+        assert!(alarm_after(r) <= within, "{r}");
+        assert_eq!(r["isolated"], true, "{r}");
+        assert_eq!(r["station_held"], true, "{r}");
+        assert!(
+            r["max_heading_error_deg"].as_f64().unwrap() < base_heading + 1.0,
+            "{r}"
+        );
+    }
+    // A drifting compass cannot be told from a drifting gyro (two sources): alarmed (303),
+    // not isolated.
+    let r = row(&two, "drift 0.05 °/s", "compass");
+    assert_eq!(r["alarm"], "303 heading_references_disagree", "{r}");
+    assert_eq!(r["isolated"], false, "{r}");
 
     // A frozen gyro (the compass's check) is detected as frozen (304) within its 5 s and a fix;
     // it steers nothing, so the station holds.

@@ -305,3 +305,75 @@ fn the_bridges_sensor_faults_by_name_act_on_the_suites_receivers() {
     assert_eq!(g2.last_suspicion, controller::voting::Suspicion::Frozen);
     assert!(!reference(&r, "gnss1").rejected && !reference(&r, "gnss3").rejected);
 }
+
+fn run_with(s: &RigScenario, edit: impl FnOnce(&mut controller::ControllerConfig)) -> RigResult {
+    let noise = NoiseOptions {
+        noise: Some(rig::harness::default_noise()),
+        seed: s.seed,
+        faults: s.faults.clone(),
+        ..NoiseOptions::none()
+    };
+    let mut cfg = controller_config_for(s);
+    edit(&mut cfg);
+    InProcessRig::new(s, cfg, &noise, RigOutputs::default())
+        .unwrap()
+        .run_to_end()
+        .unwrap()
+}
+
+#[test]
+fn the_primary_silent_for_a_minute_the_others_keep_station_and_it_takes_over_again() {
+    // gnss1's fixes are the ones the controller steps on: lost from 300 s for 60 s, gnss2's
+    // (the first accepted further reference) are taken in their place through the intake's
+    // checks and voted with gnss3's; no safe state, and gnss1 steps again when it is back.
+    let lost = "[[faults.sensor]]\nsensor = \"gnss1\"\nkind = \"loss\"\nat_s = 300\nfor_s = 60\n";
+    let s = three_gnss(480.0, lost);
+    let r = run_with(&s, |_| {});
+    let c = &r.controller;
+    assert_eq!(c.safe_state_entries, 0, "{c:?}");
+    // 300 epochs in the outage, less the one before the silence is known (1.5 intervals).
+    assert!((295..=300).contains(&c.substitute_fixes), "{c:?}");
+    assert_eq!(c.gaps, 0, "the track went on: {c:?}");
+    let clean = run_with(&three_gnss(480.0, ""), |_| {});
+    let moved = max_moved_from(&r, &clean, 300.0);
+    assert!(moved < 1.5, "{moved} m from the fault-free run");
+    assert!(r.summary.metrics.max_pos_error_second_half_m < 5.0);
+    // Off, the same outage is the safe state after fix_timeout_s, however many agree.
+    let off = run_with(&s, |cfg| cfg.voting.changeover = false);
+    assert!(
+        off.controller.safe_state_entries >= 1,
+        "{:?}",
+        off.controller
+    );
+    assert_eq!(off.controller.substitute_fixes, 0);
+}
+
+#[test]
+fn the_compass_lost_for_a_minute_the_gyro_steers_and_gives_it_back_after_a_minute_of_agreement() {
+    // `[voting] heading_changeover`: the compass silent from 300 s for 60 s is isolated
+    // within 2.5 fix intervals, the gyro's heading steered by; when the compass is back it
+    // is judged (passed over) for accept_after_s, 60 s of agreement, then steered by again.
+    let lost = "[[faults.sensor]]\nsensor = \"compass\"\nkind = \"loss\"\nat_s = 300\nfor_s = 60\n";
+    let s = three_gnss(600.0, lost);
+    let r = run_with(&s, |_| {});
+    let c = &r.controller;
+    assert_eq!(c.safe_state_entries, 0, "{c:?}");
+    assert_eq!(c.heading_changeovers, 1, "{c:?}");
+    // The minute of agreement at 5 Hz, give or take the sentence the return falls on.
+    assert!(
+        (295..=305).contains(&c.compass_headings_passed_over),
+        "{c:?}"
+    );
+    // The gyro steered for the outage and that minute.
+    assert!((590..=610).contains(&c.gyro_headings), "{c:?}");
+    let clean = run_with(&three_gnss(600.0, ""), |_| {});
+    assert!(max_moved_from(&r, &clean, 300.0) < 1.0);
+    // Off, the same outage is the safe state (no heading) after fix_timeout_s.
+    let off = run_with(&s, |cfg| cfg.voting.heading_changeover = false);
+    assert!(
+        off.controller.safe_state_entries >= 1,
+        "{:?}",
+        off.controller
+    );
+    assert_eq!(off.controller.gyro_headings, 0);
+}
