@@ -51,6 +51,10 @@ pub struct Trial {
 /// The timing every row shares.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Timing {
+    /// `[trc] deselect_on_alarm` for every row: a jet whose azimuth does not follow its
+    /// demand for `feedback_alarm_s` leaves the allocation (off: the alarm only, as the
+    /// controller's default).
+    pub deselect_on_alarm: bool,
     /// When the failure starts, s of simulated time: after the approach has settled (paper-fig16
     /// settles at 114 s with noise), so what follows is the failure's.
     pub failure_at_s: f64,
@@ -67,6 +71,7 @@ impl Default for Timing {
         // scenario's hour holds in its first ten minutes. A link is lost for 60 s: thirty times
         // the controller's 2 s fix timeout.
         Self {
+            deselect_on_alarm: false,
             failure_at_s: 600.0,
             after_s: 600.0,
             link_lost_s: 60.0,
@@ -210,10 +215,11 @@ fn scenario_of(base: &RigScenario, trial: &Trial, timing: Timing) -> Result<RigS
 /// The controller of every row: the scenario's, with the jets on TRC/TRD and the feedback
 /// alarm on, so that a jet that does not follow its demand can be seen at all (the frame path
 /// has no feedback).
-pub fn controller_for(s: &RigScenario) -> ControllerConfig {
+pub fn controller_for(s: &RigScenario, timing: Timing) -> ControllerConfig {
     let mut c = controller_config_for(s);
     c.jets_format = JetsFormat::Trc;
     c.trc.feedback = true;
+    c.trc.deselect_on_alarm = timing.deselect_on_alarm;
     c
 }
 
@@ -229,7 +235,12 @@ pub fn run_trial(
         faults: s.faults.clone(),
         ..noise.clone()
     };
-    let mut rig = InProcessRig::new(&s, controller_for(&s), &noise, RigOutputs::default())?;
+    let mut rig = InProcessRig::new(
+        &s,
+        controller_for(&s, timing),
+        &noise,
+        RigOutputs::default(),
+    )?;
     let t_f = timing.failure_at_s;
     let (tx, ty, tpsi) = (
         s.plant.target.x_m,

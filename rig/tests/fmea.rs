@@ -124,3 +124,36 @@ fn the_proving_trial_table_is_whole_deterministic_and_says_what_each_failure_doe
         }
     }
 }
+
+#[test]
+fn with_deselect_on_alarm_a_stuck_azimuth_is_isolated_and_without_it_only_alarmed() {
+    // `hil fmea --deselect-on-alarm`: the row's controller takes the jet whose azimuth does
+    // not follow out of the allocation (a lost jet) at its thruster alarm.
+    use rig::fmea::{Timing, plan, run_trial};
+    use rig::harness::{NoiseOptions, default_noise, fixtures_dir};
+    let s = rig::scenario::RigScenario::load(&fixtures_dir().join("scenarios/three-gnss.toml"))
+        .unwrap();
+    let noise = NoiseOptions {
+        noise: Some(default_noise()),
+        seed: s.plant.seed,
+        ..NoiseOptions::none()
+    };
+    let timing = |deselect_on_alarm| Timing {
+        deselect_on_alarm,
+        after_s: 300.0,
+        ..Timing::default()
+    };
+    let trials = plan(&s, timing(false)).unwrap();
+    let stuck = trials
+        .iter()
+        .find(|t| t.failure == "azimuth_stuck" && t.target == "jet A")
+        .unwrap();
+    let alarm_only = run_trial(&s, stuck, timing(false), &noise).unwrap();
+    let deselected = run_trial(&s, stuck, timing(true), &noise).unwrap();
+    assert!(alarm_only.detected && !alarm_only.isolated, "{alarm_only:?}");
+    assert!(deselected.detected && deselected.isolated, "{deselected:?}");
+    // Isolated at the alarm (the TRD feedback's 15 s and the demand moving off the stuck
+    // value), and the station held.
+    assert_eq!(deselected.time_to_isolation_s, deselected.time_to_alarm_s);
+    assert!(deselected.station_held, "{deselected:?}");
+}

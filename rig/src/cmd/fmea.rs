@@ -28,6 +28,11 @@ pub struct FmeaArgs {
     /// How long a lost link (and a receiver's no-fix) lasts, s.
     #[arg(long = "link-lost", default_value_t = Timing::default().link_lost_s)]
     pub link_lost_s: f64,
+    /// Run every row with `[trc] deselect_on_alarm = true`: a jet whose azimuth does not
+    /// follow its demand for `feedback_alarm_s` leaves the allocation, as a lost jet (the
+    /// default, as the controller's: the alarm only).
+    #[arg(long = "deselect-on-alarm")]
+    pub deselect_on_alarm: bool,
     /// A stationary receiver's recording for the GPS noise, or "none"; default the ZED-F9P's.
     #[arg(long)]
     pub noise: Option<NoiseChoice>,
@@ -48,6 +53,7 @@ pub fn run(a: &FmeaArgs) -> Result<()> {
         .unwrap_or_else(|| fixtures_dir().join("scenarios/three-gnss.toml"));
     let s = load_scenario(Some(&path))?;
     let timing = Timing {
+        deselect_on_alarm: a.deselect_on_alarm,
         failure_at_s: a.failure_at_s,
         after_s: a.after_s,
         link_lost_s: a.link_lost_s,
