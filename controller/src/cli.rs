@@ -76,6 +76,11 @@ struct Cli {
     /// (`[failed_jet]` in the config can give a time too); overrides the config.
     #[arg(long)]
     failed_jet: Option<platform::Jet>,
+    /// Feed the wind sensor's MWV forward past the law (`[wind_feedforward] enabled`; off by
+    /// default: the paper's law has none). The controller reads MWV where the suite's sensors
+    /// are given it; without a wind sensor the feed-forward stays zero.
+    #[arg(long)]
+    wind_feedforward: bool,
     /// Write the controller's part of an MCAP log here (Foxglove opens it): the sentences as
     /// received, each fix's estimate and demand, every command as written.
     #[arg(long)]
@@ -232,6 +237,9 @@ where
     }
     if let Some(k) = cli.allocation {
         cfg.allocation = k;
+    }
+    if cli.wind_feedforward {
+        cfg.wind_feedforward.enabled = true;
     }
     if let Some(jet) = cli.failed_jet {
         cfg.failed_jet = Some(crate::config::FailedJet {

@@ -468,6 +468,10 @@ pub struct ControllerConfig {
     /// The alarm monitor's limits and timings (see [`crate::alarms`]): observed, never acted
     /// on.
     pub alarms: crate::alarms::AlarmConfig,
+    /// The wind sensor's MWV fed forward past the law (`[wind_feedforward]`; off by default:
+    /// the paper's law has no disturbance feed-forward; see [`crate::wind_feedforward`]).
+    #[serde(skip_serializing_if = "crate::wind_feedforward::WindFeedforwardConfig::is_default")]
+    pub wind_feedforward: crate::wind_feedforward::WindFeedforwardConfig,
 }
 
 /// The ω_n a configuration may give, rad/s.
@@ -503,6 +507,7 @@ impl Default for ControllerConfig {
             jets: JetParams::default(),
             voting: crate::voting::VotingConfig::default(),
             alarms: crate::alarms::AlarmConfig::default(),
+            wind_feedforward: Default::default(),
         }
     }
 }
@@ -736,6 +741,9 @@ impl ControllerConfig {
         }
         pos("plausibility.position_gate_m", pl.position_gate_m)?;
         self.voting.validate().map_err(ConfigError::Invalid)?;
+        self.wind_feedforward
+            .validate()
+            .map_err(ConfigError::Invalid)?;
         pos("plausibility.max_fix_lead_s", pl.max_fix_lead_s)?;
         pos("plausibility.max_yaw_rate_dps", pl.max_yaw_rate_dps)?;
         pos(

@@ -164,6 +164,23 @@ pub struct Counters {
     /// Each alarm raised: its number, name, first time (the receivers' UTC time of day and
     /// seconds after the first fix) and how often; only those raised, in number order.
     pub alarms: AlarmsRaised,
+    /// With `[wind_feedforward] enabled`: the mean horizontal wind force fed forward per fix,
+    /// N (absent without it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wind_feedforward_mean_n: Option<f64>,
+    /// With it: the largest horizontal force fed forward, N.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wind_feedforward_max_n: Option<f64>,
+    /// With it: the wind sensor's MWV sentences taken.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wind_mwv_taken: Option<u64>,
+    /// With it: MWV sentences refused (malformed, invalid, a true wind, faster than 75 m/s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wind_mwv_refused: Option<u64>,
+    /// With it: fixes at which the last MWV was older than `stale_after_s` (the feed-forward
+    /// fading), the fixes before the first included.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wind_feedforward_stale_fixes: Option<u64>,
 }
 
 impl Counters {
@@ -329,6 +346,8 @@ pub struct ControlLoop {
     events: Events,
     /// One line framer per further reference (index 1…) and one for the gyro (last).
     sensor_framers: Vec<protocol::nmea::LineFramer>,
+    /// The wind sensor's line framer.
+    wind_framer: protocol::nmea::LineFramer,
     /// The ALR bytes not yet taken, when kept for an `--alerts` link
     /// ([`ControlLoop::keep_alerts`]).
     alerts_out: Option<Vec<u8>>,
@@ -366,6 +385,8 @@ struct Stages {
     reference_silent_s: f64,
     /// The alarm monitor: observes, never acts.
     alarms: AlarmMonitor,
+    /// `[wind_feedforward]`, when enabled.
+    wind: Option<crate::wind_feedforward::WindFeedforward>,
 }
 
 /// The stages after the intake with the loop's public state: where the intake's fixes go.
@@ -409,9 +430,13 @@ impl ControlLoop {
         let sensor_framers = (0..cfg.voting.references.len() + 1)
             .map(|_| protocol::nmea::LineFramer::new())
             .collect();
+        let wind = cfg.wind_feedforward.enabled.then(|| {
+            crate::wind_feedforward::WindFeedforward::new(&cfg.wind_feedforward, &geometry)
+        });
         Ok(Self {
             intake: Intake::new(&cfg),
             sensor_framers,
+            wind_framer: protocol::nmea::LineFramer::new(),
             stages: Stages {
                 reference_silent_s: cfg.fix_timeout_s,
                 gyro_frozen_s: cfg.alarms.heading_frozen_s,
@@ -426,9 +451,22 @@ impl ControlLoop {
                 seq: 0,
                 voting,
                 alarms: AlarmMonitor::new(cfg.alarms.clone()),
+                wind,
             },
             last_command: None,
-            counters: Counters::default(),
+            counters: if cfg.wind_feedforward.enabled {
+                // Present from the start when enabled: a run without one MWV says so as 0.
+                Counters {
+                    wind_feedforward_mean_n: Some(0.0),
+                    wind_feedforward_max_n: Some(0.0),
+                    wind_mwv_taken: Some(0),
+                    wind_mwv_refused: Some(0),
+                    wind_feedforward_stale_fixes: Some(0),
+                    ..Counters::default()
+                }
+            } else {
+                Counters::default()
+            },
             last_record: None,
             events: Events::default(),
             alerts_out: None,
@@ -568,10 +606,19 @@ impl ControlLoop {
 
     /// Feeds bytes from a named sensor of the suite, received at monotonic time `now_s`: a
     /// further position reference of `[[voting.references]]` (its GGA or RMC, voted with at
-    /// the primary's next fix) or `gyro` (HDT or THS, cross-checked against the compass).
-    /// Bytes of a name that is neither are passed over (a wind sensor: the law has no wind
-    /// feed-forward).
+    /// the primary's next fix), `gyro` (HDT or THS, cross-checked against the compass) or
+    /// `wind` (MWV, fed forward with `[wind_feedforward] enabled`). Bytes of a name that is
+    /// none of these are passed over.
     pub fn on_sensor_bytes(&mut self, name: &str, bytes: &[u8], now_s: f64) {
+        if name == crate::wind_feedforward::WIND_SENSOR {
+            if let Some(w) = self.stages.wind.as_mut() {
+                self.wind_framer.push(bytes, |line| w.on_line(line));
+                let s = w.stats();
+                self.counters.wind_mwv_taken = Some(s.taken);
+                self.counters.wind_mwv_refused = Some(s.refused);
+            }
+            return;
+        }
         let Some(v) = self.stages.voting.as_mut() else {
             return;
         };
@@ -813,11 +860,24 @@ impl Answer<'_> {
             measured.x = voted.x;
             measured.y = voted.y;
         }
+        // The wind sensor's samples since the last fix are dated by this one.
+        let wind_load = match st.wind.as_mut() {
+            Some(w) => {
+                let q = w.at_fix(t, measured.z);
+                let s = w.stats();
+                self.counters.wind_feedforward_mean_n = Some(s.mean_force_n());
+                self.counters.wind_feedforward_max_n = Some(s.force_max_n);
+                self.counters.wind_feedforward_stale_fixes = Some(s.stale_fixes);
+                q
+            }
+            None => Vector3::zeros(),
+        };
         let input = StepInput {
             t_s: t,
             measured,
             dt_s: fix.law_dt_s(),
             saturated: st.allocation.last_saturated,
+            wind_load,
         };
         let commanded_before = self.counters.frames > 0;
         let stage = &mut st.allocation;

@@ -1,6 +1,6 @@
 //! One control step, the composition the loop runs at each fix and the loop analysis
-//! linearises: pose estimator → law (19)–(22) → allocation (23)–(24) → the thrust asked for
-//! fed back as the estimator's input.
+//! linearises: pose estimator → law (19)–(22) → the wind feed-forward taken off the demand →
+//! allocation (23)–(24) → the thrust asked for fed back as the estimator's input.
 //!
 //! [`crate::ControlLoop`] and [`crate::loop_analysis`] both call [`ControlStep::run`], so the
 //! analysis cannot drift from how the loop joins its parts, only from what it holds around
@@ -43,6 +43,10 @@ pub struct StepInput {
     pub dt_s: f64,
     /// The last allocation scaled its demand down (the law's anti-windup holds the integral).
     pub saturated: bool,
+    /// The wind load the jets take up besides the law's demand, in {B} (the wind
+    /// feed-forward's, [`crate::wind_feedforward`]; zero without it, and in the loop analysis:
+    /// it is fed by the wind, not by the pose, so it is outside the loop).
+    pub wind_load: Vector3<f64>,
 }
 
 /// What one step produced.
@@ -52,7 +56,8 @@ pub struct StepOutput {
     pub pose: Vector3<f64>,
     /// The estimated pose rate η̇.
     pub pose_rate: Vector3<f64>,
-    /// The law's output q_c (19), body frame.
+    /// The law's output q_c (19), body frame (before the wind feed-forward: the allocation's
+    /// `demanded` is q_c less [`StepInput::wind_load`]).
     pub demand: Vector3<f64>,
     /// The jets' thrusts and azimuths for it.
     pub allocation: Allocation,
@@ -95,7 +100,10 @@ impl ControlStep {
             &law_input,
             self.paper_rdot_term,
         );
-        let allocation = allocate(&demand);
+        // The feed-forward opposes the wind estimate at once; the integral, whose error the
+        // jets' response then shrinks, learns only what the estimate leaves (the current, the
+        // model's error). Exactly q_c without it (x − 0 is x, so the shipped runs are unchanged).
+        let allocation = allocate(&(demand - input.wind_load));
         self.feed_back(estimator, &pose, &pose_rate, &allocation.achieved);
         StepOutput {
             pose,
@@ -165,6 +173,7 @@ mod tests {
                 measured: r.measured,
                 dt_s: last.map_or(0.0, |(t0, _)| r.fix_time_s - t0),
                 saturated: last.is_some_and(|(_, s)| s),
+                wind_load: Vector3::zeros(),
             };
             let out = step.run(estimator.as_mut(), &mut law, &input, |q| {
                 allocator.allocate_on(q, IdleSide::default())

@@ -35,6 +35,7 @@ pub mod run_log;
 pub mod trc_line;
 pub mod voting;
 pub mod wave_filter;
+pub mod wind_feedforward;
 
 pub use config::ControllerConfig;
 pub use control_loop::{ControlLoop, Counters, Event, Input};

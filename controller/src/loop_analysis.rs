@@ -173,6 +173,8 @@ impl Equilibrium {
             measured: Vector3::new(x[0], x[1], x[2]),
             dt_s: t,
             saturated: false,
+            // The wind feed-forward is fed by the wind, not the state: outside the loop.
+            wind_load: Vector3::zeros(),
         };
         let q0 = self.q0();
         let mut returned = 0.0;

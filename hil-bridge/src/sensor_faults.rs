@@ -516,10 +516,10 @@ fn parse(line: &[u8]) -> Option<Parsed> {
         Sentence::Hdt { heading, .. } => (Type::Hdt, None, heading.heading_deg.map(|h| (h, 1))),
         Sentence::Ths { heading, .. } => (Type::Ths, None, heading.heading_deg.map(|h| (h, 1))),
         Sentence::Avr(avr) => (Type::Avr, None, avr.yaw_deg.map(|h| (h, 3))),
+        Sentence::Mwv { .. } => (Type::Mwv, None, None),
         Sentence::Other { address } if address.len() == 5 && !address.starts_with('P') => {
             match &address[2..] {
                 "GNS" => (Type::Gns, None, None),
-                "MWV" => (Type::Mwv, None, None),
                 _ => return None,
             }
         }

@@ -14,6 +14,7 @@ pub mod geometry;
 pub mod kinematics;
 pub mod params;
 pub mod pump_jet;
+pub mod wind;
 
 pub use allocation_matrix::{
     AllocationMatrix, allocation_matrix, condition_number, jet_force_body,

@@ -28,6 +28,7 @@ static EMBEDDED: &[(&str, &[u8])] = embed!(
     "scenarios/faults-dropout.toml",
     "scenarios/paper-fig14.toml",
     "scenarios/paper-fig16.toml",
+    "scenarios/paper-fig16-wind.toml",
     "scenarios/paper-sweep-set1.toml",
     "scenarios/paper-sweep-set2.toml",
     "scenarios/paper-sweep-set3.toml",

@@ -1,5 +1,5 @@
 //! NMEA 0183: line framing, checksums, parsing of GGA, RMC, HDT and THS from any talker and of
-//! Trimble's `$PTNL,AVR` (HDG and HDM recognised as magnetic), the thruster sentences TRC and
+//! Trimble's `$PTNL,AVR` (HDG and HDM recognised as magnetic), a wind sensor's MWV, the thruster sentences TRC and
 //! TRD ([`thruster`]), the alarm sentence ALR ([`alert`]), and fixed-precision writing.
 //!
 //! Written here rather than taken from the `nmea` crate: that crate has no THS, caps sentences
@@ -15,7 +15,7 @@ mod write;
 
 pub use framer::{LineFramer, MAX_LINE_BYTES};
 pub use parse::{
-    Avr, Date, Gga, Heading, NmeaError, Rmc, Sentence, TimeOfDay, parse_sentence,
+    Avr, Date, Gga, Heading, Mwv, NmeaError, Rmc, Sentence, TimeOfDay, parse_sentence,
     parse_sentence_with_limit,
 };
 pub use write::field;

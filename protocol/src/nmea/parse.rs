@@ -245,6 +245,22 @@ impl Rmc {
     }
 }
 
+/// MWV wind speed and angle: `$--MWV,a.a,R,s.s,M,A` (angle the wind comes from, degrees
+/// clockwise from the bow for `R`elative, from north for `T`rue; speed; its unit `K` km/h,
+/// `M` m/s, `N` knots; status `A` valid, `V` invalid).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mwv {
+    /// The angle the wind comes from, degrees, 0 ≤ a ≤ 360 (field 1); `None` when empty.
+    pub angle_deg: Option<f64>,
+    /// Field 2 is `R` (relative to the bow, what an anemometer on the platform measures);
+    /// false for `T` (true, a computed wind).
+    pub relative: bool,
+    /// The speed in m/s whatever unit field 4 gave it in (0 or more); `None` when empty.
+    pub speed_mps: Option<f64>,
+    /// Status `A` (field 5); false for `V` or an empty status.
+    pub valid: bool,
+}
+
 /// True heading from HDT, or THS with its mode indicator.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Heading {
@@ -369,6 +385,13 @@ pub enum Sentence<'a> {
         /// The alarm's state.
         alr: super::alert::Alr<'a>,
     },
+    /// An MWV wind speed and angle (a wind sensor's, talker `WI`).
+    Mwv {
+        /// Two-character talker ID.
+        talker: &'a str,
+        /// What it says.
+        mwv: Mwv,
+    },
     /// A well-formed sentence of another type (or proprietary), passed over.
     Other {
         /// The address field as received, e.g. `GPGSV` or `PTNL`.
@@ -459,6 +482,10 @@ pub fn parse_sentence_with_limit(line: &[u8], max_chars: usize) -> Result<Senten
         "TRD" => Ok(Sentence::Trd {
             talker,
             trd: super::thruster::parse_trd(&f)?,
+        }),
+        "MWV" => Ok(Sentence::Mwv {
+            talker,
+            mwv: parse_mwv(&f)?,
         }),
         "HDG" | "HDM" => {
             let kind = if kind == "HDG" { "HDG" } else { "HDM" };
@@ -729,6 +756,42 @@ fn parse_ths(f: &Fields) -> Result<Heading, NmeaError> {
     })
 }
 
+/// MWV's five fields: angle, reference, speed, unit, status.
+fn parse_mwv(f: &Fields) -> Result<Mwv, NmeaError> {
+    const S: &str = "MWV";
+    f.need(S, 5)?;
+    let angle_deg = opt_f64(S, f, 0, "wind angle")?;
+    if angle_deg.is_some_and(|a| !(0.0..=360.0).contains(&a)) {
+        return Err(bad(S, 0, "wind angle", f.get(0)));
+    }
+    let relative = match f.get(1) {
+        "R" => true,
+        "T" => false,
+        r => return Err(bad(S, 1, "reference", r)),
+    };
+    let per_unit = match f.get(3) {
+        "M" => 1.0,
+        "N" => 1852.0 / 3600.0,
+        "K" => 1000.0 / 3600.0,
+        u => return Err(bad(S, 3, "speed unit", u)),
+    };
+    let speed = opt_f64(S, f, 2, "wind speed")?;
+    if speed.is_some_and(|v| v < 0.0) {
+        return Err(bad(S, 2, "wind speed", f.get(2)));
+    }
+    let valid = match f.get(4) {
+        "A" => true,
+        "V" | "" => false,
+        v => return Err(bad(S, 4, "status", v)),
+    };
+    Ok(Mwv {
+        angle_deg,
+        relative,
+        speed_mps: speed.map(|v| v * per_unit),
+        valid,
+    })
+}
+
 /// `$PTNL,AVR`'s fields after the address, `AVR` first: the time, the yaw and its `Yaw`
 /// label, the tilt and its label, the roll (Trimble leaves it and its label empty), the
 /// baseline's length, the quality.
@@ -763,6 +826,7 @@ fn parse_avr(f: &Fields) -> Result<Avr, NmeaError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nmea::sentence;
 
     #[test]
     fn days_since_1970_and_back_give_the_same_date() {
@@ -945,5 +1009,59 @@ mod tests {
             let e = gga(t).unwrap_err().to_string();
             assert!(e.contains("time"), "{t}: {e}");
         }
+    }
+
+    #[test]
+    fn mwv_gives_the_relative_wind_in_metres_a_second_and_refuses_garbage() {
+        let knots = sentence("WIMWV,045.0,R,10.0,N,A");
+        match parse_sentence(knots.trim_end().as_bytes()) {
+            Ok(Sentence::Mwv { talker: "WI", mwv }) => {
+                assert_eq!(mwv.angle_deg, Some(45.0));
+                assert!(mwv.relative && mwv.valid);
+                assert!((mwv.speed_mps.unwrap() - 10.0 * 1852.0 / 3600.0).abs() < 1e-12);
+            }
+            other => panic!("{other:?}"),
+        }
+        let invalid = sentence("WIMWV,,R,,M,V");
+        assert!(matches!(
+            parse_sentence(invalid.trim_end().as_bytes()),
+            Ok(Sentence::Mwv {
+                mwv: Mwv {
+                    angle_deg: None,
+                    speed_mps: None,
+                    valid: false,
+                    ..
+                },
+                ..
+            })
+        ));
+        for body in [
+            "WIMWV,400.0,R,5.0,M,A",
+            "WIMWV,10.0,R,-5.0,M,A",
+            "WIMWV,10.0,R,NaN,M,A",
+            "WIMWV,10.0,X,5.0,M,A",
+            "WIMWV,10.0,R,5.0,Q,A",
+            "WIMWV,10.0,R,5.0,M,Z",
+        ] {
+            let line = sentence(body);
+            assert!(
+                matches!(
+                    parse_sentence(line.trim_end().as_bytes()),
+                    Err(NmeaError::BadField {
+                        sentence: "MWV",
+                        ..
+                    })
+                ),
+                "{body}"
+            );
+        }
+        let short = sentence("WIMWV,10.0,R,5.0");
+        assert!(matches!(
+            parse_sentence(short.trim_end().as_bytes()),
+            Err(NmeaError::TooFewFields {
+                sentence: "MWV",
+                ..
+            })
+        ));
     }
 }

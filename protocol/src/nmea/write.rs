@@ -350,7 +350,15 @@ mod tests {
         assert_eq!(s, sentence("WIMWV,0.0,R,7.9,M,A"));
         assert!(matches!(
             parse_sentence(s.trim_end().as_bytes()),
-            Ok(Sentence::Other { address: "WIMWV" })
+            Ok(Sentence::Mwv {
+                talker: "WI",
+                mwv: crate::nmea::Mwv {
+                    angle_deg: Some(0.0),
+                    relative: true,
+                    speed_mps: Some(7.9),
+                    valid: true,
+                },
+            })
         ));
         // What a sensor would never send is written as calm, never as garbage.
         assert_eq!(

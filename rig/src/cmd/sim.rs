@@ -113,6 +113,15 @@ pub struct ControllerArgs {
     /// --estimator win over both.
     #[arg(long)]
     pub controller_config: Option<PathBuf>,
+    /// Feed the wind sensor's MWV forward past the law (`[wind_feedforward] enabled`; the
+    /// scenario needs a `[sensors.wind]`): the jets oppose the estimated wind load at once and
+    /// the integral learns only the rest. Off by default: the paper's law has none.
+    #[arg(long)]
+    pub wind_feedforward: bool,
+    /// The share of the estimated wind load fed forward, 0..=1 (`[wind_feedforward] gain`;
+    /// implies --wind-feedforward).
+    #[arg(long, value_name = "GAIN")]
+    pub wind_feedforward_gain: Option<f64>,
 }
 
 impl ControllerArgs {
@@ -132,6 +141,12 @@ impl ControllerArgs {
         }
         if let Some(k) = self.allocation {
             c.allocation = k;
+        }
+        if self.wind_feedforward || self.wind_feedforward_gain.is_some() {
+            c.wind_feedforward.enabled = true;
+        }
+        if let Some(g) = self.wind_feedforward_gain {
+            c.wind_feedforward.gain = g;
         }
         // The plant emulates the scenario's modules: the controller writes to the same table.
         c.adam4024 = s.plant.adam4024.clone();
