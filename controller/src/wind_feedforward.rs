@@ -38,8 +38,9 @@ pub struct WindFeedforwardConfig {
     pub gain: f64,
     /// The low-pass's time constant, s. 10 s: above 1/ω_c of the paper's loop (crossover
     /// 3.05 ω_n = 0.12 rad/s at ω_n 0.04, 8.2 s). Gusts faster than the crossover the loop
-    /// cannot follow, and need not: the platform's mass (≈ 3.4e6 kg with added mass) moves by
-    /// F/(M ω²) under them, centimetres; fed forward they would only work the jets (1 s lag,
+    /// cannot follow, and need not: the platform's mass (Table 1's 425 t, more with its added
+    /// mass) moves by F/(m ω²) under them, under a centimetre for a 1 kN gust at 0.5 rad/s;
+    /// fed forward they would only work the jets (1 s lag,
     /// rate limits) on the anemometer's own noise (0.2 m/s and 2° each 1 Hz sample: about 5 %
     /// of the load, 1 % after 10 s of smoothing).
     pub time_constant_s: f64,
