@@ -238,9 +238,14 @@ struct AlertsOutlet {
 
 impl AlertsOutlet {
     async fn open(addr: &LinkAddress) -> Result<Self> {
-        let mut link = Link::open(addr, Role::Send)
+        let link = Link::open(addr, Role::Send)
             .await
             .context("opening --alerts")?;
+        Ok(Self::on(link))
+    }
+
+    /// The outlet writing to `link` (opened), its writer a task of its own.
+    fn on(mut link: Link) -> Self {
         let (queue, mut rx) = tokio::sync::mpsc::channel::<Vec<u8>>(ALERTS_QUEUE);
         let writer = tokio::spawn(async move {
             let mut failures = 0u64;
@@ -260,7 +265,7 @@ impl AlertsOutlet {
                 }
             }
         });
-        Ok(Self { queue, writer })
+        Self { queue, writer }
     }
 
     /// Hands `bytes` (whole ALR lines) to the writer without waiting, and clears them.
@@ -556,4 +561,55 @@ pub async fn run_to_end(
         counters: core.counters,
         jets_link: links.jets.name().to_string(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // A test bounds its own wall time: the outlet must never make the loop wait.
+    #[allow(clippy::disallowed_methods)]
+    #[tokio::test]
+    async fn an_alerts_pty_nobody_reads_never_holds_the_loop_and_its_losses_are_counted() {
+        // A pty whose other side nobody reads: its buffer fills within a few hundred ALRs and
+        // every write after waits out ALERTS_WRITE_DEADLINE, in the writer's task.
+        let (_unread, slave) = tokio_serial::SerialStream::pair().expect("pty pair");
+        let mut outlet = AlertsOutlet::on(Link::from_serial(slave, "pty alerts"));
+        let mut core = ControlLoop::new(crate::config::ControllerConfig::default()).unwrap();
+        let alr = "$DPALR,120000.00,102,A,V,DP position alarm: 7.0 m from target*00\r\n";
+        let t0 = std::time::Instant::now();
+        // 5 000 flushes of four sentences (1.3 MB): what a flapping alarm set would offer over
+        // hours, offered at once.
+        for _ in 0..5_000 {
+            let mut bytes = alr.repeat(4).into_bytes();
+            outlet.offer(&mut core, &mut bytes);
+            assert!(
+                bytes.is_empty(),
+                "offered bytes are taken or dropped, never kept"
+            );
+            tokio::task::yield_now().await;
+        }
+        let offering = t0.elapsed();
+        // The writer cannot have sent more than the pty holds and ALERTS_QUEUE flushes: the
+        // rest were dropped and counted, four to a flush.
+        let dropped = core.counters.alerts_dropped;
+        assert!(dropped >= 4 * (5_000 - 1_000), "{dropped} dropped");
+        assert_eq!(dropped % 4, 0, "whole flushes are dropped: {dropped}");
+        let t1 = std::time::Instant::now();
+        outlet.finish().await;
+        let finishing = t1.elapsed();
+        // Bounds far above what the machine takes (milliseconds), far below a loop held up
+        // by 5 000 writes of 250 ms.
+        assert!(
+            offering < Duration::from_secs(5),
+            "offering took {offering:?}"
+        );
+        assert!(
+            finishing < Duration::from_secs(3),
+            "finishing took {finishing:?}"
+        );
+        println!(
+            "alerts pty unread: 20 000 ALR offered in {offering:?}, {dropped} dropped, finished in {finishing:?}"
+        );
+    }
 }
