@@ -116,7 +116,7 @@ impl JetsWriter {
                 self.sync_counters(counters);
             }
             JetsLine::Trc(line) => {
-                line.write(&frame.thrust_n, &frame.azimuth_rad, &mut self.out);
+                line.write(&frame.thrust_n, &frame.azimuth_rad, now_s, &mut self.out);
                 self.sync_counters(counters);
             }
             JetsLine::Modbus { client } => {
@@ -158,7 +158,8 @@ impl JetsWriter {
     /// (see [`Adam4024Host::unanswered_for_s`]); None for a line that is not answered.
     pub fn unanswered_for_s(&self, now_s: f64) -> Option<f64> {
         match &self.line {
-            JetsLine::Frame { .. } | JetsLine::Trc(_) => None,
+            JetsLine::Frame { .. } => None,
+            JetsLine::Trc(line) => line.unanswered_for_s(now_s),
             JetsLine::Adam4024 { host, .. } => host.unanswered_for_s(now_s),
             JetsLine::Modbus { client } => client.unanswered_for_s(now_s),
         }
@@ -167,7 +168,8 @@ impl JetsWriter {
     /// Commands timed out since the last one answered (0 for a line that is not answered).
     pub fn unanswered_in_a_row(&self) -> u64 {
         match &self.line {
-            JetsLine::Frame { .. } | JetsLine::Trc(_) => 0,
+            JetsLine::Frame { .. } => 0,
+            JetsLine::Trc(line) => line.unanswered_in_a_row(),
             JetsLine::Adam4024 { host, .. } => host.unanswered_in_a_row(),
             JetsLine::Modbus { client } => client.unanswered_in_a_row(),
         }

@@ -69,6 +69,11 @@ pub struct TrcLine {
     azimuth_off_since: [Option<f64>; 3],
     /// What the line counted.
     pub counters: TrcLineCounters,
+    /// With `[trc] feedback`: when the first demand after the last response was written, and
+    /// the demand sets written since (the drives' silence, judged as the ADAM-4024 modules'
+    /// is: see [`Self::unanswered_for_s`]).
+    unanswered_since: Option<f64>,
+    unanswered_sets: u64,
 }
 
 impl TrcLine {
@@ -90,6 +95,8 @@ impl TrcLine {
             off_since: [None; 3],
             azimuth_off_since: [None; 3],
             counters: TrcLineCounters::default(),
+            unanswered_since: None,
+            unanswered_sets: 0,
         }
     }
 
@@ -115,8 +122,32 @@ impl TrcLine {
         self.curve
     }
 
-    /// Three TRC demands, jets A, B, C, appended to `out`.
-    pub fn write(&mut self, thrust_n: &[f64; 3], azimuth_rad: &[f64; 3], out: &mut Vec<u8>) {
+    /// With `[trc] feedback` (the drives answer every demand with TRD): how long the demands
+    /// have gone unanswered at `now_s`, from the first written after the last response; None
+    /// while they are answered, and without feedback (drives that never answer are not
+    /// silent). The loop escalates it as the ADAM-4024 modules' silence (alarm 404, safe state
+    /// `JetsUnanswered` after the fix timeout): a cut jets line, or drives gone dead.
+    pub fn unanswered_for_s(&self, now_s: f64) -> Option<f64> {
+        self.unanswered_since.map(|since| (now_s - since).max(0.0))
+    }
+
+    /// Demand sets written since the last response (with `[trc] feedback`).
+    pub fn unanswered_in_a_row(&self) -> u64 {
+        self.unanswered_sets
+    }
+
+    /// Three TRC demands, jets A, B, C, appended to `out`, written at `now_s`.
+    pub fn write(
+        &mut self,
+        thrust_n: &[f64; 3],
+        azimuth_rad: &[f64; 3],
+        now_s: f64,
+        out: &mut Vec<u8>,
+    ) {
+        if self.cfg.feedback {
+            self.unanswered_since.get_or_insert(now_s);
+            self.unanswered_sets += 1;
+        }
         for jet in 0..3 {
             let rpm = self.curve.rpm_for_thrust(thrust_n[jet]);
             let phi = if azimuth_rad[jet].is_finite() {
@@ -181,6 +212,8 @@ impl TrcLine {
             at_s: now_s,
         };
         self.achieved[jet] = Some(achieved);
+        self.unanswered_since = None;
+        self.unanswered_sets = 0;
         if self.cfg.feedback {
             self.judge(jet, &achieved);
         }
@@ -244,6 +277,7 @@ mod tests {
         line.write(
             &[5000.0, 20_000.0, 0.0],
             &[std::f64::consts::FRAC_PI_2, 0.0, std::f64::consts::PI],
+            0.0,
             &mut out,
         );
         let text = String::from_utf8(out).unwrap();
@@ -297,6 +331,7 @@ mod tests {
         line.write(
             &[5000.0, 0.0, 0.0],
             &[std::f64::consts::FRAC_PI_2, 0.0, 0.0],
+            0.0,
             &mut out,
         );
         let mut t = 0.0;
@@ -316,7 +351,7 @@ mod tests {
         assert_eq!(line.off_since[1], None);
         // Off by default: the same responses raise nothing.
         let mut quiet = TrcLine::new(&TrcConfig::default(), &JetParams::default());
-        quiet.write(&[5000.0, 0.0, 0.0], &[0.0; 3], &mut Vec::new());
+        quiet.write(&[5000.0, 0.0, 0.0], &[0.0; 3], 0.0, &mut Vec::new());
         for i in 0..100 {
             quiet.on_bytes(
                 &sentence("RCTRD,3,1600,R,,V,210.0").into_bytes(),
@@ -324,5 +359,28 @@ mod tests {
             );
         }
         assert_eq!(quiet.counters.feedback_alarms, 0);
+    }
+
+    #[test]
+    fn with_feedback_demands_nobody_answers_are_silence_from_the_first_unanswered_one() {
+        let cfg = TrcConfig {
+            feedback: true,
+            ..Default::default()
+        };
+        let mut line = TrcLine::new(&cfg, &JetParams::default());
+        let mut out = Vec::new();
+        assert_eq!(line.unanswered_for_s(5.0), None, "nothing demanded yet");
+        line.write(&[5000.0; 3], &[0.0; 3], 10.0, &mut out);
+        line.write(&[5000.0; 3], &[0.0; 3], 10.2, &mut out);
+        assert_eq!(line.unanswered_for_s(11.0), Some(1.0));
+        assert_eq!(line.unanswered_in_a_row(), 2);
+        // One response from any drive answers them.
+        line.on_bytes(&sentence("RCTRD,2,800,R,,V,90.0").into_bytes(), 11.1);
+        assert_eq!(line.unanswered_for_s(20.0), None);
+        assert_eq!(line.unanswered_in_a_row(), 0);
+        // Without feedback drives are not expected to answer: never silent.
+        let mut quiet = TrcLine::new(&TrcConfig::default(), &JetParams::default());
+        quiet.write(&[5000.0; 3], &[0.0; 3], 0.0, &mut out);
+        assert_eq!(quiet.unanswered_for_s(100.0), None);
     }
 }

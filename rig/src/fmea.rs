@@ -35,6 +35,11 @@ pub enum Failure {
     Sensor(SensorFaultEntry),
     /// A jet failure in the plant (`[[jet_failures]]`).
     Jet(JetFailure),
+    /// The jets link cut for this long, s (commands and replies lost on the way).
+    JetsLink {
+        /// How long, s.
+        for_s: f64,
+    },
 }
 
 /// One row of the table: what fails, and how the row is named.
@@ -137,6 +142,16 @@ pub fn plan(scenario: &RigScenario, timing: Timing) -> Result<Vec<Trial>> {
             format!("gyro:drift@{at},dps=0.05"),
         )?;
     }
+    if scenario.sensors.wind.is_some() {
+        // The wind sensor steers nothing unless the feed-forward is on (off by default).
+        sensor("freeze", "wind", format!("wind:freeze@{at}"))?;
+        sensor("link lost", "wind", format!("wind:loss@{at}+{lost}"))?;
+    }
+    rows.push(Trial {
+        failure: "link lost".into(),
+        target: "jets".into(),
+        what: Failure::JetsLink { for_s: lost },
+    });
     for jet in [platform::Jet::A, platform::Jet::B, platform::Jet::C] {
         for mode in JetFailureMode::ALL {
             let mut f = JetFailure::new(jet, mode, at);
@@ -208,6 +223,7 @@ fn scenario_of(base: &RigScenario, trial: &Trial, timing: Timing) -> Result<RigS
             .plant
             .add_jet_failures(&[*f], "hil fmea")
             .context("hil fmea's jet failure")?,
+        Failure::JetsLink { .. } => {}
     }
     Ok(s)
 }
@@ -242,6 +258,9 @@ pub fn run_trial(
         RigOutputs::default(),
     )?;
     let t_f = timing.failure_at_s;
+    if let Failure::JetsLink { for_s } = trial.what {
+        rig.cut_jets_link(t_f, t_f + for_s);
+    }
     let (tx, ty, tpsi) = (
         s.plant.target.x_m,
         s.plant.target.y_m,
@@ -317,6 +336,8 @@ fn isolated(rig: &InProcessRig, trial: &Trial, headings_refused_before: u64) -> 
             }
         },
         Failure::Jet(f) => c.allocator().failed_jet == Some(f.jet.index()),
+        // Nothing can be taken out of a link: held without it (the safe state) is the best.
+        Failure::JetsLink { .. } => false,
     }
 }
 

@@ -468,6 +468,9 @@ pub struct InProcessRig {
     /// The fix the controller answered at the last publish: its command is applied before the
     /// step that follows, which the plant's log records.
     answered: Option<u32>,
+    /// The jets link cut over [from, until) of simulated time (`cut_jets_link`): nothing the
+    /// controller writes reaches the jets, nothing they answer reaches it.
+    jets_cut: Option<(f64, f64)>,
     /// The next step begins at a fix (one was just published).
     at_fix: bool,
     omega_n: f64,
@@ -568,6 +571,7 @@ impl InProcessRig {
             keep_rows: outputs.keep_rows,
             rows: Vec::new(),
             answered: None,
+            jets_cut: None,
             at_fix: false,
             omega_n: scenario.omega_n,
             chunks: Vec::new(),
@@ -591,6 +595,13 @@ impl InProcessRig {
     /// Simulated time, s.
     pub fn time(&self) -> f64 {
         self.run.time()
+    }
+
+    /// Cuts the jets link from `from_s` until `until_s` of simulated time (a proving trial's
+    /// link lost): the commands of those fixes are lost on the way, the jets' replies too;
+    /// the jets' own watchdog is what acts.
+    pub fn cut_jets_link(&mut self, from_s: f64, until_s: f64) {
+        self.jets_cut = Some((from_s, until_s));
     }
 
     /// True once the scenario's duration is run.
@@ -692,6 +703,12 @@ impl InProcessRig {
         }
         if !self.commands.is_empty() {
             self.answered = Some(epoch.fix_time_ms);
+        }
+        if self
+            .jets_cut
+            .is_some_and(|(from, until)| (from..until).contains(&t))
+        {
+            self.commands.clear();
         }
         if self.answers {
             self.run.on_command_bytes(&self.commands);

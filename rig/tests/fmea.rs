@@ -79,6 +79,12 @@ fn the_proving_trial_table_is_whole_deterministic_and_says_what_each_failure_doe
         );
     }
 
+    // The jets link cut for a minute: the drives' TRD silence is the jets unanswered (404)
+    // within the fix timeout and a fix; the station cannot be held without jets.
+    let r = row(&two, "link lost", "jets");
+    assert_eq!(r["alarm"], "404 jets_unanswered", "{r}");
+    assert!(alarm_after(r) <= 2.0 + 2.0 * 0.2 + 0.5, "{r}");
+
     // The compass frozen, jumped or lost: isolated, and the gyro steers (305); the heading
     // is held within the baseline's error and a degree. A frozen one within its 5 s, a jump
     // at its next sentence or two, a lost one within 2.5 fix intervals and a sentence.

@@ -145,6 +145,7 @@ fn every_trc_and_trd_field_both_ends_write_and_read_is_the_readmes() {
     line.write(
         &[5000.0, 20_000.0, 0.0],
         &[phi(0.0), phi(90.0), phi(225.0)],
+        0.0,
         &mut out,
     );
     let written = String::from_utf8(out).unwrap();
