@@ -516,7 +516,8 @@ fn parse(line: &[u8]) -> Option<Parsed> {
         Sentence::Hdt { heading, .. } => (Type::Hdt, None, heading.heading_deg.map(|h| (h, 1))),
         Sentence::Ths { heading, .. } => (Type::Ths, None, heading.heading_deg.map(|h| (h, 1))),
         Sentence::Avr(avr) => (Type::Avr, None, avr.yaw_deg.map(|h| (h, 3))),
-        Sentence::Mwv { .. } => (Type::Mwv, None, None),
+        // The anemometer's angle off the bow turns as a heading does (a vane mounted askew).
+        Sentence::Mwv { mwv, .. } => (Type::Mwv, None, mwv.angle_deg.map(|a| (a, 1))),
         Sentence::Other { address } if address.len() == 5 && !address.starts_with('P') => {
             match &address[2..] {
                 "GNS" => (Type::Gns, None, None),
@@ -639,8 +640,14 @@ impl SensorTimeline {
             };
             let needs = f.effect.needs();
             let misfit = match role {
-                Role::Wind if needs.is_some() || matches!(f.effect, Effect::NoiseScale(_)) => {
-                    Some("is this path's wind sensor: it takes freeze, loss, talker or quality")
+                Role::Wind
+                    if needs == Some(Role::Position)
+                        || matches!(f.effect, Effect::NoiseScale(_)) =>
+                {
+                    Some(
+                        "is this path's wind sensor: it takes freeze, loss, talker, quality, or \
+                         a drift (rate_dps) or offset (offset_deg) of its angle",
+                    )
                 }
                 Role::Position if needs == Some(Role::Heading) => Some(
                     "is this path's position receiver: its drift takes rate_mps, its offset offset_m",

@@ -593,3 +593,39 @@ direction_deg = 0"#,
             .contains("sensor")
     );
 }
+
+fn mwv(chunk: &[u8]) -> protocol::nmea::Mwv {
+    let l = &lines_of(chunk, "MWV")[0];
+    match parse_sentence_with_limit(l, 200) {
+        Ok(Sentence::Mwv { mwv, .. }) => mwv,
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn a_wind_vanes_offset_or_drift_turns_its_angle_and_leaves_its_speed_and_the_rest() {
+    // A vane mounted askew (30°) from 2 s, then drifting 1 °/s from 4 s as well.
+    let (clean, _) = plain("");
+    let (off, path) = plain(
+        "[[sensor]]\nsensor = \"wind\"\nkind = \"offset\"\nat_s = 2\noffset_deg = 30\n\n\
+         [[sensor]]\nsensor = \"wind\"\nkind = \"drift\"\nat_s = 4\nrate_dps = 1",
+    );
+    for k in 0..EPOCHS {
+        let t = 0.2 * k as f64;
+        let (a, b) = (mwv(&clean[k]), mwv(&off[k]));
+        let want = 45.0 + if t >= 2.0 { 30.0 } else { 0.0 } + if t >= 4.0 { t - 4.0 } else { 0.0 };
+        assert!((b.angle_deg.unwrap() - want).abs() < 1e-3, "k={k}: {b:?}");
+        assert_eq!(
+            (b.speed_mps, b.relative, b.valid),
+            (a.speed_mps, true, true)
+        );
+        for kind in ["GGA", "RMC", "HDT", "THS", "GNS"] {
+            assert_eq!(
+                lines_of(&off[k], kind),
+                lines_of(&clean[k], kind),
+                "k={k} {kind}"
+            );
+        }
+    }
+    assert_eq!(path.sensors.counters.lines_shifted, 30);
+}
