@@ -358,6 +358,8 @@ pub struct ControlLoop {
     sensor_framers: Vec<protocol::nmea::LineFramer>,
     /// The wind sensor's line framer.
     wind_framer: protocol::nmea::LineFramer,
+    /// The gyro's headings of one read, judged after its lines (kept: no allocation a read).
+    gyro_headings: Vec<f64>,
     /// The ALR bytes not yet taken, when kept for an `--alerts` link
     /// ([`ControlLoop::keep_alerts`]).
     alerts_out: Option<Vec<u8>>,
@@ -449,6 +451,7 @@ impl ControlLoop {
         Ok(Self {
             intake: Intake::new(&cfg),
             sensor_framers,
+            gyro_headings: Vec::new(),
             wind_framer: protocol::nmea::LineFramer::new(),
             stages: Stages {
                 reference_silent_s: cfg.fix_timeout_s,
@@ -653,7 +656,7 @@ impl ControlLoop {
         };
         let local = self.intake.local_frame();
         let mut sample = None;
-        let mut headings = Vec::new();
+        let mut headings = std::mem::take(&mut self.gyro_headings);
         framer.push(bytes, |line| {
             if gyro {
                 if let Some(h) = v.on_gyro_line(line, now_s) {
@@ -663,9 +666,11 @@ impl ControlLoop {
                 sample = v.on_reference_line(i, line, local).or(sample);
             }
         });
-        for h in headings {
+        for &h in &headings {
             self.steer_heading(h, now_s);
         }
+        headings.clear();
+        self.gyro_headings = headings;
         if let (Some(i), Some(fix)) = (index, sample) {
             self.change_over(i, fix, now_s);
         }

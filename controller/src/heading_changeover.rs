@@ -18,6 +18,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::alarms::Unchanged;
+use crate::voting::wrap_deg;
 
 /// A step of the compass's heading between two of its sentences that is a jump, degrees.
 /// 5°: the compass's noise (Trimble's 0.46° σ) steps by more than 2° one sentence in a
@@ -82,10 +83,6 @@ pub struct HeadingChangeover {
     gyro_unchanged: Unchanged,
     agree_since: Option<f64>,
     report: ChangeoverReport,
-}
-
-fn wrap_deg(d: f64) -> f64 {
-    (d + 180.0).rem_euclid(360.0) - 180.0
 }
 
 impl HeadingChangeover {

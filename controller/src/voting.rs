@@ -396,7 +396,8 @@ pub struct Voting {
     last_t_s: Option<f64>,
 }
 
-fn wrap_deg(d: f64) -> f64 {
+/// An angle difference in degrees, wrapped to [−180, 180).
+pub(crate) fn wrap_deg(d: f64) -> f64 {
     (d + 180.0).rem_euclid(360.0) - 180.0
 }
 
