@@ -402,6 +402,18 @@ struct Stages {
     heading_changeover: Option<crate::heading_changeover::HeadingChangeover>,
     /// `[wind_feedforward]`, when enabled.
     wind: Option<crate::wind_feedforward::WindFeedforward>,
+    /// The receivers' latest epoch, s on the fixes' unwrapped clock: the newest time of a fix
+    /// taken or of a further reference's sample. The heading changeover judges by it, not by
+    /// the wall clock, so a run over processes in lockstep decides as one in process does.
+    epoch_s: Option<f64>,
+}
+
+impl Stages {
+    fn note_epoch(&mut self, t_s: f64) {
+        if self.epoch_s.is_none_or(|e| t_s > e) {
+            self.epoch_s = Some(t_s);
+        }
+    }
 }
 
 /// The stages after the intake with the loop's public state: where the intake's fixes go.
@@ -467,6 +479,7 @@ impl ControlLoop {
                 seq: 0,
                 voting,
                 alarms: AlarmMonitor::new(cfg.alarms.clone()),
+                epoch_s: None,
                 heading_changeover: (cfg.voting.gyro && cfg.voting.heading_changeover).then(|| {
                     crate::heading_changeover::HeadingChangeover::new(
                         cfg.alarms.heading_frozen_s,
@@ -672,6 +685,8 @@ impl ControlLoop {
         headings.clear();
         self.gyro_headings = headings;
         if let (Some(i), Some(fix)) = (index, sample) {
+            let t = self.intake.unwrapped(fix.time_of_day_s);
+            self.stages.note_epoch(t);
             self.change_over(i, fix, now_s);
         }
     }
@@ -681,10 +696,11 @@ impl ControlLoop {
     fn steer_heading(&mut self, heading_deg: f64, now_s: f64) {
         use crate::heading_changeover::Decision;
         let interval = self.intake.fix_interval_s();
-        let Some(c) = self.stages.heading_changeover.as_mut() else {
+        let (Some(c), Some(epoch)) = (self.stages.heading_changeover.as_mut(), self.stages.epoch_s)
+        else {
             return;
         };
-        let decision = c.on_gyro(heading_deg, now_s, interval);
+        let decision = c.on_gyro(heading_deg, epoch, interval);
         let on_gyro = c.steering_by_gyro();
         match decision {
             Decision::ToGyro(why) => {
@@ -1093,6 +1109,7 @@ impl MeasurementSink for Answer<'_> {
     /// Stages 2–4 for one believed fix (see [`Answer::answer`]), then what the alarms make
     /// of the estimate.
     fn on_measurement(&mut self, fix: &Measurement, now_s: f64) -> (Vector3<f64>, Vector3<f64>) {
+        self.stages.note_epoch(fix.t_s);
         let (pose, rate) = self.answer(fix, now_s);
         // The alarms the voting is the judge of (the references named in their text).
         let st = &mut *self.stages;
@@ -1147,9 +1164,11 @@ impl MeasurementSink for Answer<'_> {
         self.stages.estimator.restart_heading();
     }
 
-    fn on_compass_heading(&mut self, heading_deg: f64, now_s: f64) {
-        if let Some(c) = self.stages.heading_changeover.as_mut() {
-            c.on_compass(heading_deg, now_s);
+    fn on_compass_heading(&mut self, heading_deg: f64, _now_s: f64) {
+        if let (Some(c), Some(epoch)) =
+            (self.stages.heading_changeover.as_mut(), self.stages.epoch_s)
+        {
+            c.on_compass(heading_deg, epoch);
         }
     }
 

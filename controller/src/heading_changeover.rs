@@ -13,7 +13,8 @@
 //!
 //! A slow drift of either cannot be told apart with two sources (303 says they disagree; the
 //! compass stays steered by), as two position references cannot vote. Sans-IO: fed headings
-//! and times.
+//! and times, the receivers' epoch (the loop's newest fix or reference sample), never the wall
+//! clock: over processes in lockstep it decides as in one process.
 
 use serde::{Deserialize, Serialize};
 
@@ -67,7 +68,7 @@ pub struct ChangeoverReport {
     pub returns: u64,
     /// Why the compass was last isolated.
     pub last_failure: Option<CompassFailure>,
-    /// When the gyro first took over (monotonic time of the shell), s.
+    /// When the gyro first took over (the receivers' epoch, s on the fixes' clock).
     pub first_changeover_at_s: Option<f64>,
 }
 
@@ -113,7 +114,7 @@ impl HeadingChangeover {
         self.report
     }
 
-    /// A compass heading (true, degrees) at monotonic `now_s`, steered by or not.
+    /// A compass heading (true, degrees) at the receivers' epoch `now_s`, steered by or not.
     pub fn on_compass(&mut self, heading_deg: f64, now_s: f64) {
         if !heading_deg.is_finite() {
             return;
@@ -125,7 +126,7 @@ impl HeadingChangeover {
         self.compass_unchanged.observe(heading_deg, now_s);
     }
 
-    /// A gyro heading (true, degrees) at monotonic `now_s`, with the fix interval in force
+    /// A gyro heading (true, degrees) at the receivers' epoch `now_s`, with the fix interval in force
     /// (`interval_s`): the decision it makes.
     pub fn on_gyro(&mut self, heading_deg: f64, now_s: f64, interval_s: f64) -> Decision {
         if !heading_deg.is_finite() {

@@ -420,6 +420,12 @@ impl Intake {
         self.on_fix(fix, None, FixSource::Substitute { index, arm }, now_s, sink);
     }
 
+    /// A report's UTC time of day on the fixes' unwrapped clock (across midnight), s, as the
+    /// next fix would be taken at.
+    pub fn unwrapped(&self, time_of_day_s: f64) -> f64 {
+        self.day_clock.peek(time_of_day_s)
+    }
+
     /// The fix interval in force, s (configured, or as measured).
     pub fn fix_interval_s(&self) -> f64 {
         self.fix_rate.interval_s()
