@@ -86,6 +86,20 @@ struct Cli {
     /// them (counted as alerts_dropped), control goes on.
     #[arg(long, value_name = "ADDR")]
     alerts: Option<LinkAddress>,
+    /// A further position reference's input, NAME=ADDR (repeatable): the GGA/RMC of the
+    /// configuration's `[[voting.references]]` NAME (`gnss2`, …), voted with at the primary's
+    /// next fix, e.g. gnss2=udp://127.0.0.1:10113 or a real receiver's
+    /// gnss2=serial:///dev/ttyUSB1?baud=38400. What waits on it when a position fix comes is
+    /// taken first.
+    #[arg(long = "reference", value_name = "NAME=ADDR", value_parser = parse_reference)]
+    references: Vec<(String, LinkAddress)>,
+    /// The gyrocompass's input (HDT or THS, e.g. $HEHDT), cross-checked against the compass
+    /// (`[voting] gyro = true`).
+    #[arg(long, value_name = "ADDR")]
+    gyro: Option<LinkAddress>,
+    /// The wind sensor's input (MWV).
+    #[arg(long, value_name = "ADDR")]
+    wind: Option<LinkAddress>,
     /// Once the links are open, write {"ready": true} here (for a supervisor such as `hil`).
     #[arg(long)]
     ready_file: Option<PathBuf>,
@@ -102,6 +116,21 @@ struct Cli {
     /// on stdout.
     #[arg(long)]
     json: bool,
+}
+
+/// `NAME=ADDR`: a further reference's name and its input link.
+fn parse_reference(s: &str) -> Result<(String, LinkAddress), String> {
+    let (name, addr) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?}: expected NAME=ADDR, e.g. gnss2=udp://127.0.0.1:10113"))?;
+    if name.is_empty() || matches!(name, "gnss1" | "gyro" | "wind") {
+        return Err(format!(
+            "{name:?}: a further reference's name (gnss1 is --position's; the gyro and the \
+             wind sensor have --gyro and --wind)"
+        ));
+    }
+    let addr = addr.parse::<LinkAddress>().map_err(|e| format!("{addr}: {e}"))?;
+    Ok((name.to_string(), addr))
 }
 
 /// `--site LAT,LON[,HEIGHT]` or `--site first-fix`: a station-keeping site given on the
@@ -296,6 +325,13 @@ where
             mcap: cli.mcap,
             alerts: cli.alerts,
             stop_on_jets_stall: cli.stop_on_jets_stall,
+            suite: cli
+                .references
+                .iter()
+                .cloned()
+                .chain(cli.gyro.map(|a| ("gyro".to_string(), a)))
+                .chain(cli.wind.map(|a| ("wind".to_string(), a)))
+                .collect(),
         };
         let end = run_to_end(cfg, links, opts, links::supervision::shutdown_signal()).await?;
         let json = serde_json::to_string(&end.counters)?;

@@ -317,6 +317,10 @@ pub struct ShellOptions {
     /// has stopped the rig. Without it the controller keeps controlling, the link retried
     /// every second, as on a boat.
     pub stop_on_jets_stall: bool,
+    /// The sensor suite's inputs (`--reference NAME=ADDR`, `--gyro`, `--wind`): each further
+    /// position reference, the gyro and the wind sensor on a link of its own, by name.
+    /// Whatever waits on them is taken before each position input is (see [`run_to_end`]).
+    pub suite: Vec<(String, LinkAddress)>,
 }
 
 /// Runs until `shutdown` resolves or a position stream ends; returns the counters.
@@ -357,6 +361,48 @@ pub struct RunEnd {
     pub jets_link: String,
 }
 
+/// Opens the suite's inputs (name, address) to receive on, after checking each name against
+/// `cfg`: a further reference of `[[voting.references]]` (not `gnss1`, the position link's),
+/// `gyro` (with `[voting] gyro`) or `wind`; each once.
+async fn open_suite(
+    cfg: &ControllerConfig,
+    suite: &[(String, LinkAddress)],
+) -> Result<(Vec<String>, Vec<Link>)> {
+    let (mut names, mut links) = (Vec::new(), Vec::new());
+    for (i, (name, addr)) in suite.iter().enumerate() {
+        let known = cfg.voting.references.iter().any(|r| r.name == *name);
+        match name.as_str() {
+            "gyro" => anyhow::ensure!(
+                cfg.voting.gyro,
+                "--gyro {addr}: the configuration does not cross-check a gyro ([voting] gyro = true)"
+            ),
+            "wind" => {}
+            _ => anyhow::ensure!(
+                known,
+                "--reference {name}={addr}: the configuration has no [[voting.references]] named \
+                 {name:?} (it has: {})",
+                cfg.voting
+                    .references
+                    .iter()
+                    .map(|r| r.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        }
+        anyhow::ensure!(
+            !suite[..i].iter().any(|(n, _)| n == name),
+            "the suite's input {name} is given twice"
+        );
+        links.push(
+            Link::open(addr, Role::Receive)
+                .await
+                .with_context(|| format!("opening {name}'s input {addr}"))?,
+        );
+        names.push(name.clone());
+    }
+    Ok((names, links))
+}
+
 /// [`run_logged`], returning also why no fix was steered if none was.
 // The fix watchdog (the safe state when fixes stop) runs on the shell's monotonic clock.
 #[allow(clippy::disallowed_methods)]
@@ -371,7 +417,10 @@ pub async fn run_to_end(
         mcap,
         alerts,
         stop_on_jets_stall,
+        suite,
     } = opts;
+    let (mut suite_names, mut suite_links) = open_suite(&cfg, &suite).await?;
+    let mut suite_bufs = vec![vec![0u8; 4096]; suite_links.len()];
     let mut alerts = match &alerts {
         Some(a) => Some(AlertsOutlet::open(a).await?),
         None => None,
@@ -454,6 +503,18 @@ pub async fn run_to_end(
                 } else {
                     start.elapsed().as_secs_f64()
                 };
+                // The suite's samples sent before this fix are the vote's at it: the bridge
+                // writes an epoch's suite before its primary fix, and loopback delivers a
+                // datagram before its send returns, so they are waiting now (the in-process
+                // rig's order, and so its trajectory, in lockstep).
+                for (k, link) in suite_links.iter_mut().enumerate() {
+                    while let Some(m) = link
+                        .try_recv(&mut suite_bufs[k])
+                        .with_context(|| format!("reading {}", link.name()))?
+                    {
+                        core.on_sensor_bytes(&suite_names[k], &suite_bufs[k][..m], now);
+                    }
+                }
                 core.on_input(Input::Position, links.position_carries, &pbuf[..n], now);
             }
             r = async {
@@ -485,6 +546,19 @@ pub async fn run_to_end(
                 }
                 let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
                 core.on_jets_replies(&jbuf[..n], now);
+            }
+            (k, r) = links::link::recv_any(&mut suite_links, &mut suite_bufs) => {
+                let n = r.with_context(|| format!("reading {}", suite_links[k].name()))?;
+                if n == 0 {
+                    // A stream's end returns 0 at once for ever: read it no more.
+                    tracing::warn!("{} ({}) closed", suite_links[k].name(), suite_names[k]);
+                    suite_links.remove(k);
+                    suite_names.remove(k);
+                    suite_bufs.remove(k);
+                } else {
+                    let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
+                    core.on_sensor_bytes(&suite_names[k], &suite_bufs[k][..n], now);
+                }
             }
             _ = tick.tick() => core.on_tick(if replay { replay_now } else { start.elapsed().as_secs_f64() }),
             _ = &mut shutdown => {

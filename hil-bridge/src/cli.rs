@@ -103,6 +103,15 @@ struct Cli {
     /// The name of the wind sensor whose MWV this bridge carries.
     #[arg(long, default_value = DEFAULT_WIND_SENSOR)]
     wind_sensor: String,
+    /// A suite sensor's path, NAME=IN,OUT (repeatable): the sentences of the scenario's
+    /// sensor NAME (`gnss2`, `gnss3`, …, `gyro`, `wind`) from link IN to link OUT, through a
+    /// path of its own: a further receiver's with the position recording from its own offset
+    /// (spread by the order the receivers are given in, as the scenario lists them), the
+    /// gyro's and wind sensor's without noise; each with its --sensor-fault entries. The
+    /// datagrams waiting on these inputs go on before each of --from's, so a reader that takes
+    /// its suite inputs first has an epoch's suite by its primary fix.
+    #[arg(long = "path", value_name = "NAME=IN,OUT", value_parser = parse_path)]
+    paths: Vec<crate::process::SuitePath>,
     /// Pass jet commands through from this link (with the same faults)...
     #[arg(long, requires = "commands_to")]
     commands_from: Option<LinkAddress>,
@@ -123,6 +132,24 @@ struct Cli {
     /// queues) to this MCAP file, topic /gps/bridged, at the sentences' own UTC times.
     #[arg(long)]
     mcap: Option<PathBuf>,
+}
+
+fn parse_path(s: &str) -> Result<crate::process::SuitePath, String> {
+    let form = "expected NAME=IN,OUT, e.g. gnss2=udp://127.0.0.1:10112,udp://127.0.0.1:10113";
+    let (name, links) = s.split_once('=').ok_or_else(|| format!("{s:?}: {form}"))?;
+    let (from, to) = links.split_once(',').ok_or_else(|| format!("{s:?}: {form}"))?;
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(format!("{name:?} is no sensor name (letters, digits, - and _)"));
+    }
+    Ok(crate::process::SuitePath {
+        name: name.to_string(),
+        from: from.parse().map_err(|e| format!("{from}: {e}"))?,
+        to: to.parse().map_err(|e| format!("{to}: {e}"))?,
+    })
 }
 
 fn parse_window(s: &str) -> Result<[f64; 2], String> {
@@ -231,6 +258,18 @@ where
         .validate()
         .map_err(anyhow::Error::msg)
         .context("--position-sensor, --heading-sensor, --wind-sensor")?;
+    for (i, p) in cli.paths.iter().enumerate() {
+        anyhow::ensure!(
+            !cli.paths[..i].iter().any(|q| q.name == p.name),
+            "--path {}: given twice",
+            p.name
+        );
+        anyhow::ensure!(
+            p.name != sensor_names.position && p.name != sensor_names.heading,
+            "--path {}: that is the --from path's sensor",
+            p.name
+        );
+    }
     anyhow::ensure!(
         cli.heading_noise_scale.is_finite() && cli.heading_noise_scale >= 0.0,
         "--heading-noise-scale must be ≥ 0"
@@ -247,6 +286,7 @@ where
         commands_to: cli.commands_to,
         mcap: cli.mcap.clone(),
         sensor_names,
+        suite: cli.paths.clone(),
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

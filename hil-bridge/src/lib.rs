@@ -4,8 +4,8 @@
 //! It knows NMEA and links (`protocol`), not the plant or the controller: it is the process a
 //! user puts on a real receiver's line. The rig that runs the three together is `rig`.
 //!
-//! [`recorded_noise`], [`noise_injector`], [`faults`], [`sensor_faults`] and [`pipeline`] are
-//! sans-IO; [`process`] is the `hil-bridge` binary's shell.
+//! [`recorded_noise`], [`noise_injector`], [`faults`], [`sensor_faults`], [`pipeline`] and
+//! [`suite`] are sans-IO; [`process`] is the `hil-bridge` binary's shell.
 
 #![warn(missing_docs)]
 
@@ -19,3 +19,4 @@ pub mod process;
 pub mod recorded_noise;
 pub mod sensor_faults;
 pub mod setup;
+pub mod suite;

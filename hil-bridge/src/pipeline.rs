@@ -162,6 +162,20 @@ impl GpsPath {
         self.on_input_dated(bytes, Some(t_s), out);
     }
 
+    /// The time (s from the first fix, the path's own clock) of the first position sentence
+    /// in `bytes` (whole lines, as a datagram holds them), as [`GpsPath::on_input`] would date
+    /// it; None when they hold none. Changes nothing: a caller dates other sensors' untimed
+    /// sentences by the fix before the fix itself is passed on.
+    pub fn fix_time_of(&self, bytes: &[u8]) -> Option<f64> {
+        let mut lines = Vec::new();
+        LineFramer::new().push(bytes, |line| lines.push(line.to_vec()));
+        self.injector
+            .forecast_times(&lines)
+            .into_iter()
+            .flatten()
+            .next()
+    }
+
     fn on_input_dated(&mut self, bytes: &[u8], at: Option<f64>, out: &mut Vec<Vec<u8>>) {
         let mut chunk = Vec::with_capacity(bytes.len() + 64);
         let mut framer = std::mem::take(&mut self.framer);

@@ -43,6 +43,126 @@ pub struct Options {
     /// The names of the sensors whose sentences this bridge carries (which
     /// `[[faults.sensor]]` entries are its own).
     pub sensor_names: crate::sensor_faults::SensorNames,
+    /// The sensor suite's paths (`--path NAME=IN,OUT`), each from its own input to its own
+    /// output, in the scenario's order (see [`crate::suite`]).
+    pub suite: Vec<SuitePath>,
+}
+
+/// One suite sensor's path through the bridge: its name, where its sentences come from and
+/// where they go.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SuitePath {
+    /// The sensor (`gnss2`, …, `gyro`, `wind`).
+    pub name: String,
+    /// Where its sentences come from (the plant's `--sensor NAME=…`).
+    pub from: LinkAddress,
+    /// Where they go (the controller's `--reference NAME=…`, `--gyro`, `--wind`).
+    pub to: LinkAddress,
+}
+
+/// The suite's links and paths in the bridge's loop.
+struct Suite {
+    paths: crate::suite::SuitePaths,
+    /// The inputs still open, each with its buffer and its sensor's index in `which`.
+    inputs: Vec<Link>,
+    which: Vec<usize>,
+    outputs: Vec<Link>,
+    bufs: Vec<Vec<u8>>,
+    out: Vec<(usize, Vec<u8>)>,
+    /// The primary's last fix: its time (s from the first fix) and when it came.
+    last_fix: Option<(f64, Instant)>,
+    /// When the untimed datagrams held now go out undated by a fix.
+    hold_until: Option<Instant>,
+}
+
+impl Suite {
+    async fn open(specs: &[SuitePath], paths: crate::suite::SuitePaths) -> Result<Self> {
+        let (mut inputs, mut outputs) = (Vec::new(), Vec::new());
+        for p in specs {
+            inputs.push(
+                Link::open(&p.from, Role::Receive)
+                    .await
+                    .with_context(|| format!("opening --path {}'s input {}", p.name, p.from))?,
+            );
+            outputs.push(
+                Link::open(&p.to, Role::Send)
+                    .await
+                    .with_context(|| format!("opening --path {}'s output {}", p.name, p.to))?,
+            );
+        }
+        Ok(Self {
+            paths,
+            which: (0..inputs.len()).collect(),
+            bufs: vec![vec![0u8; 4096]; inputs.len()],
+            inputs,
+            outputs,
+            out: Vec::new(),
+            last_fix: None,
+            hold_until: None,
+        })
+    }
+
+    /// Input `k` has ended: it is read no more (its sensor's path stays, idle).
+    fn close(&mut self, k: usize) {
+        self.inputs.remove(k);
+        self.which.remove(k);
+        self.bufs.remove(k);
+    }
+
+    /// One datagram of input `k` through its sensor's path, and what it gave on to its output.
+    // The hold's deadline is wall-clock time.
+    #[allow(clippy::disallowed_methods)]
+    async fn take(&mut self, k: usize, n: usize) -> Result<()> {
+        self.paths
+            .on_input(self.which[k], &self.bufs[k][..n], &mut self.out);
+        if self.paths.has_held() && self.hold_until.is_none() {
+            self.hold_until = Some(Instant::now() + Duration::from_secs_f64(crate::suite::HOLD_S));
+        }
+        self.flush().await
+    }
+
+    /// Every datagram waiting on the suite's inputs now, in their order: called as the
+    /// primary's datagram comes, so the epoch's suite (which the plant wrote first) goes on
+    /// before it.
+    async fn drain(&mut self) -> Result<()> {
+        for i in 0..self.inputs.len() {
+            while let Some(n) = {
+                let (link, buf) = (&mut self.inputs[i], &mut self.bufs[i]);
+                link.try_recv(buf)
+                    .with_context(|| format!("reading {}", link.name()))?
+            } {
+                self.take(i, n).await?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The held untimed datagrams, dated `t_s`, on to their outputs.
+    async fn release(&mut self, t_s: f64) -> Result<()> {
+        self.hold_until = None;
+        self.paths.release(t_s, &mut self.out);
+        self.flush().await
+    }
+
+    /// No primary fix came in [`crate::suite::HOLD_S`]: the held go out dated by the last
+    /// fix's time and the wall time since (the time since the start before any fix).
+    async fn release_undated(&mut self, start: Instant) -> Result<()> {
+        let t = match self.last_fix {
+            Some((t, at)) => t + at.elapsed().as_secs_f64(),
+            None => start.elapsed().as_secs_f64(),
+        };
+        self.release(t).await
+    }
+
+    async fn flush(&mut self) -> Result<()> {
+        for (i, c) in self.out.drain(..) {
+            let link = &mut self.outputs[i];
+            link.send(&c)
+                .await
+                .with_context(|| format!("writing to {}", link.name()))?;
+        }
+        Ok(())
+    }
 }
 
 /// Bytes the latency queue may hold (about 20 minutes of the plant's sentences at 5 Hz).
@@ -237,7 +357,15 @@ pub async fn run(
         (None, None) => (None, None, None),
         _ => anyhow::bail!("--commands-from and --commands-to go together"),
     };
-    tracing::info!(from = input.name(), to = outlet.link.name(), noise = ?noise.position_source, heading = ?noise.heading_source, "bridge running");
+    let suite_paths = crate::suite::SuitePaths::new(
+        &opts.suite.iter().map(|p| p.name.clone()).collect::<Vec<_>>(),
+        opts.noise.as_deref(),
+        opts.seed,
+        &opts.faults,
+        noise.position_offset_s,
+    )?;
+    let mut suite = Suite::open(&opts.suite, suite_paths).await?;
+    tracing::info!(from = input.name(), to = outlet.link.name(), noise = ?noise.position_source, heading = ?noise.heading_source, suite = suite.inputs.len(), "bridge running");
     on_ready(pty_path.as_deref())?;
     tokio::pin!(shutdown);
     let (mut buf, mut cbuf) = (vec![0u8; 4096], vec![0u8; 4096]);
@@ -272,6 +400,16 @@ pub async fn run(
                         }
                     }
                 }
+                if !suite.inputs.is_empty() {
+                    // The epoch's suite before its primary fix (see crate::suite), the untimed
+                    // sensors dated by this fix.
+                    let t = gps.fix_time_of(&buf[..n]);
+                    suite.drain().await?;
+                    if let Some(t) = t {
+                        suite.last_fix = Some((t, Instant::now()));
+                        suite.release(t).await?;
+                    }
+                }
                 gps.on_input(&buf[..n], &mut chunks);
                 for c in chunks.drain(..) {
                     if let Some(m) = mcap.as_mut() {
@@ -301,6 +439,22 @@ pub async fn run(
                     }
                 }
             }
+            (i, r) = links::link::recv_any(&mut suite.inputs, &mut suite.bufs) => {
+                let n = r.with_context(|| format!("reading {}", suite.inputs[i].name()))?;
+                if n == 0 {
+                    // A stream's end returns 0 at once for ever: read it no more.
+                    tracing::warn!("{} closed: its sensor's path stops", suite.inputs[i].name());
+                    suite.close(i);
+                    continue;
+                }
+                suite.take(i, n).await?;
+            }
+            _ = async {
+                match suite.hold_until {
+                    Some(t) => tokio::time::sleep_until(t).await,
+                    None => std::future::pending().await,
+                }
+            } => suite.release_undated(epoch).await?,
             r = gps_timer.sleep_until_some(wake_gps) => {
                 r.context("the latency timer")?;
                 outlet.wake().await?
@@ -337,6 +491,8 @@ pub async fn run(
         peak_rss_mb: links::supervision::peak_rss_mb(),
         injector: gps.injector.counters,
         sensor_faults: gps.sensors.counters,
+        suite: suite.paths.summary(),
+        suite_held_dropped: suite.paths.held_dropped,
     })
 }
 

@@ -73,6 +73,16 @@ pub struct BridgeSummary {
     /// What the named sensors' faults did (`[[faults.sensor]]`, `--sensor-fault`).
     #[serde(default)]
     pub sensor_faults: SensorFaultCounters,
+    /// Each suite sensor's path (`--path`), in order; empty without a suite.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub suite: Vec<crate::suite::SuitePathSummary>,
+    /// Untimed suite datagrams dropped while held for a fix (see `suite::MAX_HELD`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub suite_held_dropped: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// The GPS path with the noise and faults of these options, its sensors under the default
@@ -212,4 +222,82 @@ pub fn build_injector(
         }),
     });
     Ok((injector, summary))
+}
+
+/// The suite's gyrocompass, by the name `[sensors.gyro]` gives it (the plant's `gyro`).
+pub const SUITE_GYRO: &str = "gyro";
+
+/// The position role of the gyro's and wind sensor's shared path: a name no sensor has, so no
+/// `[[faults.sensor]]` entry acts there as a position's.
+const SUITE_SENSOR_POSITION: &str = "suite-position";
+
+/// Each further GNSS receiver's GPS path (`[[sensors.gnss]]`, `names` in the scenario's
+/// order), as the in-process rig and the bridge process both build them: the same recording
+/// (`noise`, the one stationary receiver there is) played from its own offset, spread evenly
+/// round the recording's ping-pong loop from the primary's (`primary_offset_s`): with three
+/// receivers 436 s apart in the 654 s ZED-F9P record, far beyond its noise's correlation time
+/// (offsets drawn at random can land a second apart, as seed 16's did: the same noise twice,
+/// which no vote can tell from agreement). Side by side on one platform the receivers see
+/// different multipath, which the offsets stand for; the atmosphere they share is a common
+/// error that no voting can see, and it is left out. No path faults (`[faults]` is the
+/// primary's path's); the `faults.sensor` entries naming a receiver act on its path.
+pub fn suite_gnss_paths(
+    noise: Option<&Path>,
+    seed: u64,
+    faults: &FaultConfig,
+    names: &[String],
+    primary_offset_s: f64,
+) -> Result<Vec<crate::pipeline::GpsPath>> {
+    let series = match noise {
+        Some(p) => {
+            let rec = RecordedNoise::load(p)?;
+            Some(rec.require_position()?.clone())
+        }
+        None => None,
+    };
+    let n = names.len() + 1;
+    names
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let offset_s = series.as_ref().map_or(0.0, |s| {
+                let lap = 2.0 * s.duration();
+                (primary_offset_s + (i + 1) as f64 * lap / n as f64).rem_euclid(lap)
+            });
+            let injector = NoiseInjector::new(series.clone(), None, 1.0, offset_s, 0.0, None);
+            // Its position role is the receiver; the other two roles' names are its own, so
+            // nothing else acts here.
+            let names = SensorNames {
+                position: name.clone(),
+                heading: format!("{name}-heading"),
+                wind: format!("{name}-wind"),
+            };
+            let timeline = SensorTimeline::for_path(&faults.sensor, &names)?;
+            Ok(crate::pipeline::GpsPath::new(
+                injector,
+                &FaultConfig::default(),
+                record::seeds::receiver_seed(seed, i),
+            )
+            .with_sensor_faults(timeline))
+        })
+        .collect()
+}
+
+/// The path of the suite's gyro and wind sensor (one path for both): no noise (they model
+/// their own errors in the plant), and the `faults.sensor` entries naming `gyro` or `wind` (a
+/// frozen gyro, a lost wind sensor). Their sentences carry no time: the caller dates them
+/// (`GpsPath::on_input_at`).
+pub fn suite_sensor_path(seed: u64, faults: &FaultConfig) -> Result<crate::pipeline::GpsPath> {
+    let names = SensorNames {
+        position: SUITE_SENSOR_POSITION.into(),
+        heading: SUITE_GYRO.into(),
+        wind: crate::sensor_faults::DEFAULT_WIND_SENSOR.into(),
+    };
+    let timeline = SensorTimeline::for_path(&faults.sensor, &names)?;
+    Ok(crate::pipeline::GpsPath::new(
+        NoiseInjector::none(),
+        &FaultConfig::default(),
+        seed,
+    )
+    .with_sensor_faults(timeline))
 }

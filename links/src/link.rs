@@ -827,6 +827,46 @@ impl Link {
         }
     }
 
+    /// A datagram already waiting in a UDP link's socket, taken without waiting: `Ok(None)`
+    /// when none is (and always for the other kinds of link, whose bytes come as `recv` gives
+    /// them). The socket itself is asked (a duplicate of its descriptor, read non-blocking),
+    /// not tokio's readiness, which learns of a datagram only when the runtime next polls the
+    /// kernel: a shell that must take every datagram sent before the one it is handling (the
+    /// sensor suite's, before the primary's fix of their epoch) reads them here. Datagrams from
+    /// a sender other than `?from=` are dropped and counted, as by `recv`.
+    pub fn try_recv(&mut self, buf: &mut [u8]) -> std::io::Result<Option<usize>> {
+        let Link::Udp {
+            socket,
+            from,
+            foreign,
+            last_sender,
+            ..
+        } = self
+        else {
+            return Ok(None);
+        };
+        use std::os::fd::AsFd as _;
+        // The duplicate shares the socket's open file and its O_NONBLOCK: a real recvfrom that
+        // answers WouldBlock when nothing waits.
+        let dup = std::net::UdpSocket::from(socket.as_fd().try_clone_to_owned()?);
+        loop {
+            match dup.recv_from(buf) {
+                Ok((0, _)) => continue,
+                Ok((n, sender)) => {
+                    if from.is_some_and(|f| f != sender) {
+                        *foreign += 1;
+                        continue;
+                    }
+                    *last_sender = Some(sender);
+                    return Ok(Some(n));
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(None),
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
     /// Sends bytes: one datagram to the peer, written whole to a serial port or a file, or
     /// queued for the background writers (never waiting for a slow or absent reader).
     pub async fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
@@ -894,9 +934,54 @@ impl Link {
     }
 }
 
+/// Waits until one of `links` has bytes: returns its index and what its [`Link::recv`] gave,
+/// into `bufs[index]` (one buffer a link). Never resolves when `links` is empty. Cancel-safe as
+/// `recv` is: the links not chosen keep what they have.
+pub async fn recv_any(links: &mut [Link], bufs: &mut [Vec<u8>]) -> (usize, std::io::Result<usize>) {
+    let mut waits: Vec<_> = links
+        .iter_mut()
+        .zip(bufs.iter_mut())
+        .map(|(l, b)| Box::pin(l.recv(b)))
+        .collect();
+    if waits.is_empty() {
+        std::future::pending::<()>().await;
+    }
+    std::future::poll_fn(|cx| {
+        for (i, w) in waits.iter_mut().enumerate() {
+            if let std::task::Poll::Ready(r) = w.as_mut().poll(cx) {
+                return std::task::Poll::Ready((i, r));
+            }
+        }
+        std::task::Poll::Pending
+    })
+    .await
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[tokio::test]
+    async fn try_recv_takes_a_waiting_datagram_at_once_and_nothing_else() {
+        let rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let at = rx.local_addr().unwrap();
+        let mut link = Link::udp(rx, None, "rx");
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut buf = [0u8; 64];
+        assert_eq!(link.try_recv(&mut buf).unwrap(), None, "nothing sent yet");
+        // Loopback delivers before send returns: the datagram is there, though tokio's
+        // readiness has not been polled since.
+        tx.send_to(b"one", at).unwrap();
+        tx.send_to(b"two", at).unwrap();
+        assert_eq!(link.try_recv(&mut buf).unwrap(), Some(3));
+        assert_eq!(&buf[..3], b"one");
+        let mut links = [link];
+        let mut bufs = [vec![0u8; 64]];
+        let (i, n) = recv_any(&mut links, &mut bufs).await;
+        assert_eq!((i, n.unwrap()), (0, 3));
+        assert_eq!(&bufs[0][..3], b"two");
+        assert_eq!(links[0].try_recv(&mut buf).unwrap(), None, "both taken");
+    }
 
     #[tokio::test]
     async fn missing_device_or_file_is_a_clear_error() {

@@ -27,6 +27,12 @@ struct Cli {
     /// A second link for the heading receiver (the paper's two-receiver setup).
     #[arg(long)]
     heading_gps: Option<LinkAddress>,
+    /// A suite sensor's own link, NAME=ADDR (repeatable): where the scenario's `[sensors]`
+    /// sensor NAME (`gnss2`, `gnss3`, …, `gyro`, `wind`) sends, e.g.
+    /// gnss2=udp://127.0.0.1:10112. Its sentences of a fix go out before the primary's. A
+    /// sensor without one sends nowhere.
+    #[arg(long = "sensor", value_name = "NAME=ADDR", value_parser = parse_sensor)]
+    sensors: Vec<(String, LinkAddress)>,
     /// Where jet-command frames arrive: udp://HOST:PORT (bound), a serial device, or any link.
     #[arg(long)]
     commands: LinkAddress,
@@ -79,6 +85,19 @@ struct Cli {
     /// under it (HMAC-SHA-256, frame version 2) are applied.
     #[arg(long)]
     auth_key_file: Option<PathBuf>,
+}
+
+/// `NAME=ADDR`: a suite sensor's name and its link (shared with the bridge's and the
+/// controller's flags of the same form).
+pub fn parse_sensor(s: &str) -> Result<(String, LinkAddress), String> {
+    let (name, addr) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?}: expected NAME=ADDR, e.g. gnss2=udp://127.0.0.1:10112"))?;
+    if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+        return Err(format!("{name:?} is no sensor name (letters, digits, - and _)"));
+    }
+    let addr = addr.parse::<LinkAddress>().map_err(|e| format!("{addr}: {e}"))?;
+    Ok((name.to_string(), addr))
 }
 
 fn seconds(name: &str, v: f64) -> Result<Duration> {
@@ -153,6 +172,8 @@ where
             cli.commands_format,
         )
         .await?;
+        let mut links = links;
+        links.open_sensors(&scenario, &cli.sensors).await?;
         links::supervision::announce_ready(cli.ready_file.as_deref(), &[])
             .context("writing --ready-file")?;
         run(

@@ -76,6 +76,10 @@ pub struct Links {
     pub heading: Option<Link>,
     /// Where the jet commands come from (and the ADAM-4024 replies go back).
     pub commands: Link,
+    /// Each suite sensor's own link (`--sensor NAME=ADDR`), by name: what that sensor sends
+    /// goes there, before the primary's epoch (see [`send_epoch`]). A sensor without one is
+    /// not sent anywhere.
+    pub sensors: Vec<(String, Link)>,
 }
 
 impl Links {
@@ -113,7 +117,34 @@ impl Links {
                 None => None,
             },
             commands,
+            sensors: Vec::new(),
         })
+    }
+
+    /// Opens a link to send on for each suite sensor of `sensors` (name, address), after
+    /// checking that `scenario`'s `[sensors]` has each name, once.
+    pub async fn open_sensors(
+        &mut self,
+        scenario: &Scenario,
+        sensors: &[(String, LinkAddress)],
+    ) -> Result<()> {
+        let known = scenario.sensors.names();
+        for (i, (name, addr)) in sensors.iter().enumerate() {
+            anyhow::ensure!(
+                known.iter().any(|k| k == name),
+                "--sensor {name}={addr}: the scenario's [sensors] has no sensor {name:?} (it has: {})",
+                if known.is_empty() { "none".to_string() } else { known.join(", ") }
+            );
+            anyhow::ensure!(
+                !sensors[..i].iter().any(|(n, _)| n == name),
+                "--sensor {name}: given twice"
+            );
+            let link = Link::open(addr, Role::Send)
+                .await
+                .with_context(|| format!("opening --sensor {name}={addr}"))?;
+            self.sensors.push((name.clone(), link));
+        }
+        Ok(())
     }
 }
 
@@ -175,8 +206,18 @@ fn unanswered_because(unauthenticated_in_wait: u64) -> String {
     )
 }
 
-/// An epoch's sentences on the GPS link (and the heading link, if there is one).
+/// An epoch's sentences on the GPS link (and the heading link, if there is one), each suite
+/// sensor's first on its own link, in the order the in-process rig hands them to the
+/// controller: a reader that takes every suite datagram waiting when the primary's arrives
+/// (loopback UDP delivers before `send` returns) has the epoch's suite samples by then.
 async fn send_epoch(links: &mut Links, e: &Epoch) -> Result<()> {
+    for out in &e.suite {
+        if let Some((_, link)) = links.sensors.iter_mut().find(|(n, _)| *n == out.name) {
+            link.send(&out.bytes)
+                .await
+                .with_context(|| format!("sending {} on {}", out.name, link.name()))?;
+        }
+    }
     match links.heading.as_mut() {
         Some(h) => {
             h.send(&e.heading)

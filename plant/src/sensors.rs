@@ -202,6 +202,20 @@ impl SensorSuite {
         self.gnss.is_empty() && self.gyro.is_none() && self.wind.is_none() && self.errors.is_empty()
     }
 
+    /// The suite's sensors beyond `[gps]`'s, by name, in the order they send at a fix: the
+    /// further GNSS receivers as listed, then `gyro`, then `wind` (each link of `hil run`'s
+    /// suite follows this order).
+    pub fn names(&self) -> Vec<String> {
+        let mut v: Vec<String> = self.gnss.iter().map(|g| g.name.clone()).collect();
+        if self.gyro.is_some() {
+            v.push(GYRO.into());
+        }
+        if self.wind.is_some() {
+            v.push(WIND.into());
+        }
+        v
+    }
+
     /// Checks names, lever arms, rates (each a whole divisor of `primary_rate_hz`) and errors;
     /// the error says which key is wrong.
     pub fn validate(&self, primary_rate_hz: f64) -> Result<(), String> {

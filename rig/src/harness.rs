@@ -228,80 +228,28 @@ impl FrozenOutput {
     }
 }
 
-/// Each further receiver's GPS path (`[[sensors.gnss]]`), by name: the same recording (the
-/// one stationary receiver there is) played from its own offset, spread evenly round the
-/// recording's ping-pong loop from the primary's (`primary_offset_s`): with three receivers
-/// 436 s apart in the 654 s ZED-F9P record, far beyond its noise's correlation time (offsets
-/// drawn at random can land a second apart, as seed 16's did: the same noise twice, which no
-/// vote can tell from agreement). Side by side on one platform the receivers see different
-/// multipath, which the offsets stand for; the atmosphere they share is a common error that no
-/// voting can see, and it is left out. No faults: `[faults]` is the primary's path's.
+/// Each further receiver's GPS path (`[[sensors.gnss]]`), by name: the bridge's own
+/// ([`hil_bridge::setup::suite_gnss_paths`], which the bridge process builds too), each from
+/// its own offset into the recording from the primary's (`primary_offset_s`).
 pub fn suite_paths(
     scenario: &Scenario,
     noise: &NoiseOptions,
     primary_offset_s: f64,
 ) -> Result<Vec<(String, hil_bridge::pipeline::GpsPath)>> {
-    let gnss = &scenario.plant.sensors.gnss;
-    let series = match noise.noise.as_deref() {
-        Some(p) => {
-            let rec = hil_bridge::recorded_noise::RecordedNoise::load(p)?;
-            Some(rec.require_position()?.clone())
-        }
-        None => None,
-    };
-    let n = gnss.len() + 1;
-    gnss.iter()
-        .enumerate()
-        .map(|(i, g)| {
-            let offset_s = series.as_ref().map_or(0.0, |s| {
-                let lap = 2.0 * s.duration();
-                (primary_offset_s + (i + 1) as f64 * lap / n as f64).rem_euclid(lap)
-            });
-            let injector = hil_bridge::noise_injector::NoiseInjector::new(
-                series.clone(),
-                None,
-                1.0,
-                offset_s,
-                0.0,
-                None,
-            );
-            // The `[[faults.sensor]]` entries naming this receiver act on its path (its
-            // position role; the other two roles' names are its own, so nothing else does).
-            let names = hil_bridge::sensor_faults::SensorNames {
-                position: g.name.clone(),
-                heading: format!("{}-heading", g.name),
-                wind: format!("{}-wind", g.name),
-            };
-            let timeline =
-                hil_bridge::sensor_faults::SensorTimeline::for_path(&noise.faults.sensor, &names)?;
-            let path = hil_bridge::pipeline::GpsPath::new(
-                injector,
-                &FaultConfig::default(),
-                record::seeds::receiver_seed(noise.seed, i),
-            )
-            .with_sensor_faults(timeline);
-            Ok((g.name.clone(), path))
-        })
-        .collect::<Result<Vec<_>>>()
+    let names: Vec<String> = scenario.plant.sensors.gnss.iter().map(|g| g.name.clone()).collect();
+    let paths = hil_bridge::setup::suite_gnss_paths(
+        noise.noise.as_deref(),
+        noise.seed,
+        &noise.faults,
+        &names,
+        primary_offset_s,
+    )?;
+    Ok(names.into_iter().zip(paths).collect())
 }
 
-/// The path of the suite's gyro and wind sensor: no noise (they model their own errors in the
-/// plant), and the `[[faults.sensor]]` entries naming `gyro` or `wind` (a frozen gyro, a lost
-/// wind sensor).
+/// The path of the suite's gyro and wind sensor ([`hil_bridge::setup::suite_sensor_path`]).
 pub fn suite_sensor_path(noise: &NoiseOptions) -> Result<hil_bridge::pipeline::GpsPath> {
-    let names = hil_bridge::sensor_faults::SensorNames {
-        position: "suite-position".into(),
-        heading: plant::sensors::GYRO.into(),
-        wind: plant::sensors::WIND.into(),
-    };
-    let timeline =
-        hil_bridge::sensor_faults::SensorTimeline::for_path(&noise.faults.sensor, &names)?;
-    Ok(hil_bridge::pipeline::GpsPath::new(
-        hil_bridge::noise_injector::NoiseInjector::none(),
-        &FaultConfig::default(),
-        noise.seed,
-    )
-    .with_sensor_faults(timeline))
+    hil_bridge::setup::suite_sensor_path(noise.seed, &noise.faults)
 }
 
 /// What a rig run gives back: the plant's summary, the rows at fix times (for plots), what

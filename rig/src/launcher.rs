@@ -666,10 +666,35 @@ impl ChildPlan {
     }
 }
 
+/// One suite sensor's two links (plant → bridge → controller), as [`Ports`]' pairs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SuitePorts {
+    /// The bridge's input for the sensor.
+    pub bridge_in: u16,
+    /// The plant's sending port for it.
+    pub plant_out: u16,
+    /// The controller's input for it.
+    pub controller_in: u16,
+    /// The bridge's sending port for it.
+    pub bridge_out: u16,
+}
+
+impl SuitePorts {
+    /// Four ports free now (see [`Ports::free`]).
+    pub fn free() -> Result<Self> {
+        Ok(Self {
+            bridge_in: free_udp_port()?,
+            plant_out: free_udp_port()?,
+            controller_in: free_udp_port()?,
+            bridge_out: free_udp_port()?,
+        })
+    }
+}
+
 /// The loopback ports of one attempt: each link's receiver and the sender's bound port (each
 /// link's receiver takes datagrams from that port only: nothing else on the machine can steer
 /// the jets or feed the controller fixes).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Ports {
     /// The bridge's input (the plant's sentences).
     pub bridge_in: u16,
@@ -683,13 +708,17 @@ pub struct Ports {
     pub bridge_out: u16,
     /// The controller's sending port.
     pub controller_out: u16,
+    /// Each suite sensor's links, in the order of the scenario's `[sensors]`
+    /// (`SensorSuite::names`); empty without a suite.
+    pub suite: Vec<SuitePorts>,
 }
 
 impl Ports {
-    /// Six ports free now (taken again by the children a moment later; see
-    /// [`run_processes`] for the race).
-    pub fn free() -> Result<Self> {
+    /// Six ports free now, and four for each of `suite` sensors (taken again by the children a
+    /// moment later; see [`run_processes`] for the race).
+    pub fn free(suite: usize) -> Result<Self> {
         Ok(Self {
+            suite: (0..suite).map(|_| SuitePorts::free()).collect::<Result<_>>()?,
             bridge_in: free_udp_port()?,
             controller_in: free_udp_port()?,
             commands: free_udp_port()?,
@@ -752,12 +781,33 @@ pub fn plan(
     ports: &Ports,
     dir: &Path,
 ) -> Result<LaunchPlan> {
-    // The processes carry the primary receiver and the compass only: the plant's shell does
-    // not open a link per sensor yet, so a suite would run with its references silent.
+    // The suite: each sensor on links of its own through the one bridge (see
+    // `hil_bridge::suite` for why one), in the scenario's order.
+    let suite_names = scenario.plant.sensors.names();
     anyhow::ensure!(
-        scenario.plant.sensors.is_empty(),
-        "scenario {}: `hil run` does not carry a sensor suite ([sensors]) as processes yet; \
-         run it in one process with `hil sim --scenario`",
+        ports.suite.len() == suite_names.len(),
+        "the plan has {} suite port sets for {} suite sensors",
+        ports.suite.len(),
+        suite_names.len()
+    );
+    // A receiver's freeze is the in-process rig's (after its GPS path, `FrozenOutput`): the
+    // bridge process does not repeat a frozen solution yet.
+    anyhow::ensure!(
+        !scenario
+            .plant
+            .sensors
+            .errors
+            .iter()
+            .any(|e| e.kind == plant::sensors::ReceiverErrorKind::Freeze),
+        "scenario {}: a receiver's freeze ([[sensors.errors]] kind = \"freeze\") is applied by \
+         the in-process rig only: run it with `hil sim --scenario` (or freeze the sensor on the \
+         bridge: --sensor-fault NAME:freeze@AT)",
+        scenario.plant.name
+    );
+    anyhow::ensure!(
+        suite_names.is_empty() || opts.external.is_none(),
+        "scenario {}: --controller-cmd is given no links for the sensor suite ([sensors]); run \
+         hil's own controller, or a scenario without [sensors]",
         scenario.plant.name
     );
     let toml_file = |name: &str, text: Result<String, toml::ser::Error>| -> Result<_> {
@@ -814,6 +864,14 @@ pub fn plan(
     if let Some(h) = &opts.noise.heading_noise {
         bridge.extend(args([&"--heading-noise", h]));
     }
+    for (name, sp) in suite_names.iter().zip(&ports.suite) {
+        let path = format!(
+            "{name}={},{}",
+            receiver(sp.bridge_in, sp.plant_out).to_string_lossy(),
+            sender(sp.controller_in, sp.bridge_out).to_string_lossy()
+        );
+        bridge.extend(args([&"--path", &path]));
+    }
     // --json: the summary goes to the (discarded) stdout rather than the user's terminal.
     bridge.extend(args([&"--json", &"--summary-file", &bridge_summary]));
     if serial {
@@ -840,6 +898,18 @@ pub fn plan(
         control.extend(args([&"--alerts", &a.to_string()]));
     }
     control.extend(args([&"--summary-file", &controller_summary]));
+    for (name, sp) in suite_names.iter().zip(&ports.suite) {
+        let input = receiver(sp.controller_in, sp.bridge_out);
+        match name.as_str() {
+            plant::sensors::GYRO => control.extend(args([&"--gyro", &input])),
+            plant::sensors::WIND => control.extend(args([&"--wind", &input])),
+            _ => {
+                let mut r = OsString::from(format!("{name}="));
+                r.push(&input);
+                control.extend(args([&"--reference", &r]));
+            }
+        }
+    }
     if !serial {
         control.extend(args([
             &"--position",
@@ -857,6 +927,11 @@ pub fn plan(
         plant.extend(args([&"--auth-key-file", k]));
     }
     plant.extend(args([&"--gps", &sender(p.bridge_in, p.plant_out)]));
+    for (name, sp) in suite_names.iter().zip(&ports.suite) {
+        let mut s = OsString::from(format!("{name}="));
+        s.push(sender(sp.bridge_in, sp.plant_out));
+        plant.extend(args([&"--sensor", &s]));
+    }
     if modbus_tcp {
         plant.extend(args([
             &"--commands",
@@ -1189,7 +1264,8 @@ async fn run_once(
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<RunSummary> {
     let scratch = Scratch::new()?;
-    let plan = plan(scenario, controller, opts, &Ports::free()?, &scratch.0)?;
+    let ports = Ports::free(scenario.plant.sensors.names().len())?;
+    let plan = plan(scenario, controller, opts, &ports, &scratch.0)?;
     for (p, text) in &plan.files {
         std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
     }
@@ -1286,6 +1362,7 @@ mod tests {
         plant_out: 1004,
         bridge_out: 1005,
         controller_out: 1006,
+        suite: Vec::new(),
     };
 
     fn plan_of(c: &ControllerConfig, o: &RunOptions) -> LaunchPlan {
@@ -1566,6 +1643,128 @@ mod tests {
         v
     }
 
+    fn three_gnss() -> Scenario {
+        Scenario::load(&fixtures_dir().join("scenarios/three-gnss.toml")).unwrap()
+    }
+
+    /// The default ports with four more for each of three-gnss's sensors (gnss2, gnss3, gyro,
+    /// wind), from 2001 on: (bridge in, plant out, controller in, bridge out).
+    fn suite_ports() -> Ports {
+        let mut p = PORTS.clone();
+        p.suite = (0..4u16)
+            .map(|k| SuitePorts {
+                bridge_in: 2001 + 4 * k,
+                plant_out: 2002 + 4 * k,
+                controller_in: 2003 + 4 * k,
+                bridge_out: 2004 + 4 * k,
+            })
+            .collect();
+        p
+    }
+
+    fn suite_plan(transport: Transport) -> LaunchPlan {
+        let s = three_gnss();
+        plan(
+            &s,
+            &controller_config_for(&s),
+            &options(transport),
+            &suite_ports(),
+            Path::new("/scratch"),
+        )
+        .unwrap()
+    }
+
+    /// Every value of `flag` in a child's arguments.
+    fn all(c: &ChildPlan, flag: &str) -> Vec<String> {
+        c.args
+            .windows(2)
+            .filter(|w| w[0] == flag)
+            .map(|w| w[1].to_string_lossy().into_owned())
+            .collect()
+    }
+
+    #[test]
+    fn a_suite_sensor_is_a_link_from_the_plant_through_the_bridge_to_the_controller() {
+        let p = suite_plan(Transport::Udp);
+        let (plant, bridge, control) = (
+            p.child(ChildKind::Plant),
+            p.child(ChildKind::Bridge),
+            p.child(ChildKind::Controller),
+        );
+        // gnss2: the plant sends from 2002 to the bridge's 2001, which takes only 2002's and
+        // sends from 2004 to the controller's 2003, which takes only 2004's.
+        assert_eq!(
+            all(plant, "--sensor"),
+            [
+                "gnss2=udp://127.0.0.1:2001?bind=127.0.0.1:2002",
+                "gnss3=udp://127.0.0.1:2005?bind=127.0.0.1:2006",
+                "gyro=udp://127.0.0.1:2009?bind=127.0.0.1:2010",
+                "wind=udp://127.0.0.1:2013?bind=127.0.0.1:2014",
+            ]
+        );
+        assert_eq!(
+            all(bridge, "--path")[0],
+            "gnss2=udp://127.0.0.1:2001?from=127.0.0.1:2002,udp://127.0.0.1:2003?bind=127.0.0.1:2004"
+        );
+        assert_eq!(all(bridge, "--path").len(), 4);
+        assert_eq!(
+            all(control, "--reference"),
+            [
+                "gnss2=udp://127.0.0.1:2003?from=127.0.0.1:2004",
+                "gnss3=udp://127.0.0.1:2007?from=127.0.0.1:2008",
+            ]
+        );
+        assert_eq!(
+            all(control, "--gyro"),
+            ["udp://127.0.0.1:2011?from=127.0.0.1:2012"]
+        );
+        assert_eq!(
+            all(control, "--wind"),
+            ["udp://127.0.0.1:2015?from=127.0.0.1:2016"]
+        );
+        // The controller's configuration votes with the references it is given.
+        let config = control.arg("--config").unwrap();
+        let (_, text) = p.files.iter().find(|(f, _)| f == config).unwrap();
+        let cfg = ControllerConfig::from_toml_str(text, "plan").unwrap();
+        let names: Vec<_> = cfg.voting.references.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(names, ["gnss2", "gnss3"]);
+        assert!(cfg.voting.gyro);
+        // Without a suite, none of it.
+        let p = plan_for(Transport::Udp);
+        assert!(all(p.child(ChildKind::Plant), "--sensor").is_empty());
+        assert!(all(p.child(ChildKind::Bridge), "--path").is_empty());
+    }
+
+    #[test]
+    fn what_the_processes_cannot_carry_of_a_suite_is_refused_by_name() {
+        let mut s = three_gnss();
+        s.plant.sensors.errors.push(plant::sensors::ReceiverError {
+            sensor: "gnss2".into(),
+            kind: plant::sensors::ReceiverErrorKind::Freeze,
+            at_s: 10.0,
+            for_s: None,
+            rate_mps: 0.0,
+            offset_m: 0.0,
+            direction_deg: 0.0,
+        });
+        let c = controller_config_for(&s);
+        let e = plan(&s, &c, &options(Transport::Udp), &suite_ports(), Path::new("/s"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("freeze") && e.contains("hil sim"), "{e}");
+        let s = three_gnss();
+        let e = plan(
+            &s,
+            &c,
+            &external(Transport::Udp, ControllerReady::File),
+            &suite_ports(),
+            Path::new("/s"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("--controller-cmd"), "{e}");
+    }
+
     #[test]
     fn every_childs_planned_command_line_is_one_its_own_parser_takes() {
         let mut adam = controller_config_for(&scenario());
@@ -1588,6 +1787,8 @@ mod tests {
             plan_of(&adam, &options(Transport::Udp)),
             plan_of(&controller_config_for(&scenario()), &lossy),
             plan_of(&controller_config_for(&scenario()), &realtime),
+            suite_plan(Transport::Udp),
+            suite_plan(Transport::Serial),
         ];
         for (i, p) in plans.iter().enumerate() {
             for c in p.children.iter().filter(|c| c.external.is_none()) {
