@@ -129,7 +129,9 @@ fn parse_reference(s: &str) -> Result<(String, LinkAddress), String> {
              wind sensor have --gyro and --wind)"
         ));
     }
-    let addr = addr.parse::<LinkAddress>().map_err(|e| format!("{addr}: {e}"))?;
+    let addr = addr
+        .parse::<LinkAddress>()
+        .map_err(|e| format!("{addr}: {e}"))?;
     Ok((name.to_string(), addr))
 }
 

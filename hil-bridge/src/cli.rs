@@ -137,13 +137,17 @@ struct Cli {
 fn parse_path(s: &str) -> Result<crate::process::SuitePath, String> {
     let form = "expected NAME=IN,OUT, e.g. gnss2=udp://127.0.0.1:10112,udp://127.0.0.1:10113";
     let (name, links) = s.split_once('=').ok_or_else(|| format!("{s:?}: {form}"))?;
-    let (from, to) = links.split_once(',').ok_or_else(|| format!("{s:?}: {form}"))?;
+    let (from, to) = links
+        .split_once(',')
+        .ok_or_else(|| format!("{s:?}: {form}"))?;
     if name.is_empty()
         || !name
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
     {
-        return Err(format!("{name:?} is no sensor name (letters, digits, - and _)"));
+        return Err(format!(
+            "{name:?} is no sensor name (letters, digits, - and _)"
+        ));
     }
     Ok(crate::process::SuitePath {
         name: name.to_string(),

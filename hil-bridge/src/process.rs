@@ -358,7 +358,11 @@ pub async fn run(
         _ => anyhow::bail!("--commands-from and --commands-to go together"),
     };
     let suite_paths = crate::suite::SuitePaths::new(
-        &opts.suite.iter().map(|p| p.name.clone()).collect::<Vec<_>>(),
+        &opts
+            .suite
+            .iter()
+            .map(|p| p.name.clone())
+            .collect::<Vec<_>>(),
         opts.noise.as_deref(),
         opts.seed,
         &opts.faults,

@@ -294,10 +294,8 @@ pub fn suite_sensor_path(seed: u64, faults: &FaultConfig) -> Result<crate::pipel
         wind: crate::sensor_faults::DEFAULT_WIND_SENSOR.into(),
     };
     let timeline = SensorTimeline::for_path(&faults.sensor, &names)?;
-    Ok(crate::pipeline::GpsPath::new(
-        NoiseInjector::none(),
-        &FaultConfig::default(),
-        seed,
+    Ok(
+        crate::pipeline::GpsPath::new(NoiseInjector::none(), &FaultConfig::default(), seed)
+            .with_sensor_faults(timeline),
     )
-    .with_sensor_faults(timeline))
 }

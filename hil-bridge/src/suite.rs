@@ -74,9 +74,8 @@ impl SuitePaths {
         primary_offset_s: f64,
     ) -> Result<Self> {
         let gnss: Vec<String> = names.iter().filter(|n| !untimed(n)).cloned().collect();
-        let mut own =
-            crate::setup::suite_gnss_paths(noise, seed, faults, &gnss, primary_offset_s)?
-                .into_iter();
+        let mut own = crate::setup::suite_gnss_paths(noise, seed, faults, &gnss, primary_offset_s)?
+            .into_iter();
         let paths = names
             .iter()
             .map(|n| if untimed(n) { None } else { own.next() })
@@ -171,10 +170,8 @@ mod tests {
     fn a_receivers_datagram_passes_at_once_and_a_gyros_waits_for_the_fix_that_dates_it() {
         let names = ["gnss2".to_string(), "gyro".to_string()];
         let mut s = SuitePaths::new(&names, None, 1, &faults(&["gyro:loss@10"]), 0.0).unwrap();
-        let gga = protocol::nmea::write_gga(
-            "GP",
-            &protocol::nmea::GgaFields::fix(43200.0, 59.0, 10.0),
-        );
+        let gga =
+            protocol::nmea::write_gga("GP", &protocol::nmea::GgaFields::fix(43200.0, 59.0, 10.0));
         let mut out = Vec::new();
         s.on_input(0, gga.as_bytes(), &mut out);
         assert_eq!(out.len(), 1, "the receiver's GGA goes on");

@@ -93,10 +93,18 @@ pub fn parse_sensor(s: &str) -> Result<(String, LinkAddress), String> {
     let (name, addr) = s
         .split_once('=')
         .ok_or_else(|| format!("{s:?}: expected NAME=ADDR, e.g. gnss2=udp://127.0.0.1:10112"))?;
-    if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
-        return Err(format!("{name:?} is no sensor name (letters, digits, - and _)"));
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(format!(
+            "{name:?} is no sensor name (letters, digits, - and _)"
+        ));
     }
-    let addr = addr.parse::<LinkAddress>().map_err(|e| format!("{addr}: {e}"))?;
+    let addr = addr
+        .parse::<LinkAddress>()
+        .map_err(|e| format!("{addr}: {e}"))?;
     Ok((name.to_string(), addr))
 }
 

@@ -133,7 +133,11 @@ impl Links {
             anyhow::ensure!(
                 known.iter().any(|k| k == name),
                 "--sensor {name}={addr}: the scenario's [sensors] has no sensor {name:?} (it has: {})",
-                if known.is_empty() { "none".to_string() } else { known.join(", ") }
+                if known.is_empty() {
+                    "none".to_string()
+                } else {
+                    known.join(", ")
+                }
             );
             anyhow::ensure!(
                 !sensors[..i].iter().any(|(n, _)| n == name),

@@ -236,7 +236,13 @@ pub fn suite_paths(
     noise: &NoiseOptions,
     primary_offset_s: f64,
 ) -> Result<Vec<(String, hil_bridge::pipeline::GpsPath)>> {
-    let names: Vec<String> = scenario.plant.sensors.gnss.iter().map(|g| g.name.clone()).collect();
+    let names: Vec<String> = scenario
+        .plant
+        .sensors
+        .gnss
+        .iter()
+        .map(|g| g.name.clone())
+        .collect();
     let paths = hil_bridge::setup::suite_gnss_paths(
         noise.noise.as_deref(),
         noise.seed,

@@ -718,7 +718,9 @@ impl Ports {
     /// moment later; see [`run_processes`] for the race).
     pub fn free(suite: usize) -> Result<Self> {
         Ok(Self {
-            suite: (0..suite).map(|_| SuitePorts::free()).collect::<Result<_>>()?,
+            suite: (0..suite)
+                .map(|_| SuitePorts::free())
+                .collect::<Result<_>>()?,
             bridge_in: free_udp_port()?,
             controller_in: free_udp_port()?,
             commands: free_udp_port()?,
@@ -1726,7 +1728,12 @@ mod tests {
         let config = control.arg("--config").unwrap();
         let (_, text) = p.files.iter().find(|(f, _)| f == config).unwrap();
         let cfg = ControllerConfig::from_toml_str(text, "plan").unwrap();
-        let names: Vec<_> = cfg.voting.references.iter().map(|r| r.name.as_str()).collect();
+        let names: Vec<_> = cfg
+            .voting
+            .references
+            .iter()
+            .map(|r| r.name.as_str())
+            .collect();
         assert_eq!(names, ["gnss2", "gnss3"]);
         assert!(cfg.voting.gyro);
         // Without a suite, none of it.
@@ -1748,9 +1755,15 @@ mod tests {
             direction_deg: 0.0,
         });
         let c = controller_config_for(&s);
-        let e = plan(&s, &c, &options(Transport::Udp), &suite_ports(), Path::new("/s"))
-            .unwrap_err()
-            .to_string();
+        let e = plan(
+            &s,
+            &c,
+            &options(Transport::Udp),
+            &suite_ports(),
+            Path::new("/s"),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("freeze") && e.contains("hil sim"), "{e}");
         let s = three_gnss();
         let e = plan(

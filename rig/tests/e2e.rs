@@ -152,6 +152,60 @@ fn sim_udp_and_serial_give_the_same_trajectory_with_recorded_noise() {
     );
 }
 
+#[test]
+fn the_sensor_suite_as_processes_gives_hil_sims_trajectory_with_and_without_a_fault() {
+    // Each further receiver, the gyro and the wind sensor on links of their own through the
+    // one bridge: in lockstep the controller has an epoch's suite by its primary fix, so the
+    // vote (and the trajectory) is the in-process rig's. Without the drain before each fix it
+    // was a different hash from run to run.
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/scenarios/three-gnss.toml"
+    );
+    let fault = ["--sensor-fault", "gnss2:offset@30,m=20,dir=0"];
+    let run = |mode: &[&str], extra: &[&str]| {
+        json(&hil(
+            &[mode, &["--scenario", scenario], &SHORT[..], extra].concat()
+        ))
+    };
+    let sim = run(&["sim"], &[]);
+    let udp = run(&["run", "--quiet"], &[]);
+    let serial = run(&["run", "--quiet", "--transport", "serial"], &[]);
+    let sim_fault = run(&["sim"], &fault);
+    let udp_fault = run(&["run", "--quiet"], &fault);
+    let hash = |v: &serde_json::Value| v["trajectory_sha256"].as_str().unwrap().to_string();
+    assert_eq!(hash(&sim), hash(&udp), "sim and the UDP processes differ");
+    assert_eq!(
+        hash(&sim),
+        hash(&serial),
+        "sim and the serial processes differ"
+    );
+    assert_eq!(
+        hash(&sim_fault),
+        hash(&udp_fault),
+        "with gnss2 offset, sim and the processes differ"
+    );
+    assert_ne!(hash(&sim), hash(&sim_fault), "the offset changes the vote");
+    assert_eq!(udp["mode"], "processes");
+    // Every sensor's sentences went through its own path: a GGA and an RMC a fix for each
+    // receiver, one HDT and one MWV a fix for the gyro and the wind sensor (settled at once).
+    let suite = udp["bridge"]["suite"].as_array().unwrap();
+    let names: Vec<_> = suite.iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["gnss2", "gnss3", "gyro", "wind"]);
+    for p in &suite[..2] {
+        assert_eq!(p["gps"]["lines_out"], 1200, "{p}");
+    }
+    // gnss2's offset from 30 s acted on its own path: its GGA and RMC of the 90 s after.
+    assert_eq!(
+        udp_fault["bridge"]["suite"][0]["sensor_faults"]["lines_shifted"],
+        900
+    );
+    assert_eq!(
+        udp_fault["bridge"]["suite"][1]["sensor_faults"]["lines_shifted"],
+        0
+    );
+}
+
 fn leftovers(pid: u32) -> String {
     // Every child's command line holds the launcher's scratch directory, hil-<pid>-….
     let out = Command::new("pgrep")
