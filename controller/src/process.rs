@@ -361,6 +361,95 @@ pub struct RunEnd {
     pub jets_link: String,
 }
 
+/// Longest a suite datagram waits for a position fix before it is fed alone, s: 0.25, more
+/// than the 5 Hz receivers' 0.2 s period (so while gnss1 sends, its fix always comes first and
+/// lockstep never feeds by the clock), and little enough that a further reference's fixes go
+/// on reaching the changeover, a fix period late, while gnss1 is silent (the safe state waits
+/// 2 s).
+const SUITE_HOLD: Duration = Duration::from_millis(250);
+
+/// Suite datagrams held, at most: 64, more than two epochs of the largest suite (8 further
+/// receivers, a gyro, a wind sensor) at 5 Hz, which is what [`SUITE_HOLD`] lets wait; past it
+/// the oldest go, counted as `input_backlog_dropped_lines`.
+const SUITE_HELD: usize = 64;
+
+/// The sensor suite's inputs, by the epoch rule: a datagram is held until the next position
+/// datagram comes (the bridge writes an epoch's suite before its primary fix), and then fed
+/// before it, every datagram waiting on the suite's sockets with it (read from the sockets
+/// themselves, [`Link::try_recv`]), in the suite's order. An epoch is so taken whole, suite
+/// then fix, even when a further reference's sample answers it (the changeover, gnss1 silent)
+/// before the fix's own datagram is read: the in-process rig's order, and so in lockstep its
+/// trajectory.
+struct SuiteIntake {
+    /// Each sensor's name, in the suite's order.
+    names: Vec<String>,
+    /// The inputs still open, each with its buffer and its sensor's index in `which`.
+    links: Vec<Link>,
+    bufs: Vec<Vec<u8>>,
+    which: Vec<usize>,
+    /// Held: (index into `names`, bytes).
+    held: Vec<(usize, Vec<u8>)>,
+    hold_until: Option<Instant>,
+    dropped: u64,
+}
+
+impl SuiteIntake {
+    fn new(names: Vec<String>, links: Vec<Link>) -> Self {
+        Self {
+            bufs: vec![vec![0u8; 4096]; links.len()],
+            which: (0..links.len()).collect(),
+            names,
+            links,
+            held: Vec::new(),
+            hold_until: None,
+            dropped: 0,
+        }
+    }
+
+    /// Input `k` has ended: it is read no more (what it sent before is still fed).
+    fn close(&mut self, k: usize) {
+        self.links.remove(k);
+        self.bufs.remove(k);
+        self.which.remove(k);
+    }
+
+    // The hold's deadline is wall-clock time.
+    #[allow(clippy::disallowed_methods)]
+    fn hold(&mut self, k: usize, n: usize) {
+        if self.held.len() == SUITE_HELD {
+            self.held.remove(0);
+            self.dropped += 1;
+        }
+        self.held.push((self.which[k], self.bufs[k][..n].to_vec()));
+        self.hold_until
+            .get_or_insert_with(|| Instant::now() + SUITE_HOLD);
+    }
+
+    /// Every datagram waiting on the suite's sockets now, held.
+    fn drain(&mut self) -> Result<()> {
+        for k in 0..self.links.len() {
+            while let Some(n) = {
+                let (link, buf) = (&mut self.links[k], &mut self.bufs[k]);
+                link.try_recv(buf)
+                    .with_context(|| format!("reading {}", link.name()))?
+            } {
+                self.hold(k, n);
+            }
+        }
+        Ok(())
+    }
+
+    /// The held datagrams to the loop at `now_s`, in the suite's order (each input's in the
+    /// order they came).
+    fn feed(&mut self, core: &mut ControlLoop, now_s: f64) {
+        self.hold_until = None;
+        self.held.sort_by_key(|(k, _)| *k);
+        for (k, bytes) in self.held.drain(..) {
+            core.on_sensor_bytes(&self.names[k], &bytes, now_s);
+        }
+    }
+}
+
 /// Opens the suite's inputs (name, address) to receive on, after checking each name against
 /// `cfg`: a further reference of `[[voting.references]]` (not `gnss1`, the position link's),
 /// `gyro` (with `[voting] gyro`) or `wind`; each once.
@@ -419,8 +508,8 @@ pub async fn run_to_end(
         stop_on_jets_stall,
         suite,
     } = opts;
-    let (mut suite_names, mut suite_links) = open_suite(&cfg, &suite).await?;
-    let mut suite_bufs = vec![vec![0u8; 4096]; suite_links.len()];
+    let (suite_names, suite_links) = open_suite(&cfg, &suite).await?;
+    let mut suite = SuiteIntake::new(suite_names, suite_links);
     let mut alerts = match &alerts {
         Some(a) => Some(AlertsOutlet::open(a).await?),
         None => None,
@@ -503,18 +592,10 @@ pub async fn run_to_end(
                 } else {
                     start.elapsed().as_secs_f64()
                 };
-                // The suite's samples sent before this fix are the vote's at it: the bridge
-                // writes an epoch's suite before its primary fix, and loopback delivers a
-                // datagram before its send returns, so they are waiting now (the in-process
-                // rig's order, and so its trajectory, in lockstep).
-                for (k, link) in suite_links.iter_mut().enumerate() {
-                    while let Some(m) = link
-                        .try_recv(&mut suite_bufs[k])
-                        .with_context(|| format!("reading {}", link.name()))?
-                    {
-                        core.on_sensor_bytes(&suite_names[k], &suite_bufs[k][..m], now);
-                    }
-                }
+                // The suite's samples sent before this fix are the vote's at it (see
+                // SuiteIntake): the in-process rig's order, and so its trajectory, in lockstep.
+                suite.drain()?;
+                suite.feed(&mut core, now);
                 core.on_input(Input::Position, links.position_carries, &pbuf[..n], now);
             }
             r = async {
@@ -547,18 +628,25 @@ pub async fn run_to_end(
                 let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
                 core.on_jets_replies(&jbuf[..n], now);
             }
-            (k, r) = links::link::recv_any(&mut suite_links, &mut suite_bufs) => {
-                let n = r.with_context(|| format!("reading {}", suite_links[k].name()))?;
+            (k, r) = links::link::recv_any(&mut suite.links, &mut suite.bufs) => {
+                let n = r.with_context(|| format!("reading {}", suite.links[k].name()))?;
                 if n == 0 {
                     // A stream's end returns 0 at once for ever: read it no more.
-                    tracing::warn!("{} ({}) closed", suite_links[k].name(), suite_names[k]);
-                    suite_links.remove(k);
-                    suite_names.remove(k);
-                    suite_bufs.remove(k);
+                    tracing::warn!("{} ({}) closed", suite.links[k].name(), suite.names[suite.which[k]]);
+                    suite.close(k);
                 } else {
-                    let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
-                    core.on_sensor_bytes(&suite_names[k], &suite_bufs[k][..n], now);
+                    suite.hold(k, n);
                 }
+            }
+            _ = async {
+                match suite.hold_until {
+                    Some(t) => tokio::time::sleep_until(t).await,
+                    None => std::future::pending().await,
+                }
+            } => {
+                // No position fix within the hold (gnss1 silent): the suite goes on alone.
+                let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
+                suite.feed(&mut core, now);
             }
             _ = tick.tick() => core.on_tick(if replay { replay_now } else { start.elapsed().as_secs_f64() }),
             _ = &mut shutdown => {
@@ -623,6 +711,7 @@ pub async fn run_to_end(
         core.counters.second_writers += c.second_writers;
         core.counters.input_backlog_dropped_lines += c.backlog_lines_dropped;
     }
+    core.counters.input_backlog_dropped_lines += suite.dropped;
     core.counters.peak_rss_mb = links::supervision::peak_rss_mb();
     tracing::info!("controller stopped: {}", core.counters.human());
     Ok(RunEnd {

@@ -109,43 +109,40 @@ impl Suite {
         self.bufs.remove(k);
     }
 
-    /// One datagram of input `k` through its sensor's path, and what it gave on to its output.
+    /// One datagram of input `k`, held for the primary's fix (see [`crate::suite`]).
     // The hold's deadline is wall-clock time.
     #[allow(clippy::disallowed_methods)]
-    async fn take(&mut self, k: usize, n: usize) -> Result<()> {
-        self.paths
-            .on_input(self.which[k], &self.bufs[k][..n], &mut self.out);
-        if self.paths.has_held() && self.hold_until.is_none() {
+    fn take(&mut self, k: usize, n: usize) {
+        self.paths.hold(self.which[k], &self.bufs[k][..n]);
+        if self.hold_until.is_none() {
             self.hold_until = Some(Instant::now() + Duration::from_secs_f64(crate::suite::HOLD_S));
         }
-        self.flush().await
     }
 
-    /// Every datagram waiting on the suite's inputs now, in their order: called as the
-    /// primary's datagram comes, so the epoch's suite (which the plant wrote first) goes on
-    /// before it.
-    async fn drain(&mut self) -> Result<()> {
-        for i in 0..self.inputs.len() {
+    /// Every datagram waiting on the suite's inputs now, held: called as the primary's
+    /// datagram comes, so the epoch's suite (which the plant wrote first) goes on before it.
+    fn drain(&mut self) -> Result<()> {
+        for k in 0..self.inputs.len() {
             while let Some(n) = {
-                let (link, buf) = (&mut self.inputs[i], &mut self.bufs[i]);
+                let (link, buf) = (&mut self.inputs[k], &mut self.bufs[k]);
                 link.try_recv(buf)
                     .with_context(|| format!("reading {}", link.name()))?
             } {
-                self.take(i, n).await?;
+                self.take(k, n);
             }
         }
         Ok(())
     }
 
-    /// The held untimed datagrams, dated `t_s`, on to their outputs.
+    /// The held datagrams through their paths (the untimed dated `t_s`), on to their outputs.
     async fn release(&mut self, t_s: f64) -> Result<()> {
         self.hold_until = None;
         self.paths.release(t_s, &mut self.out);
         self.flush().await
     }
 
-    /// No primary fix came in [`crate::suite::HOLD_S`]: the held go out dated by the last
-    /// fix's time and the wall time since (the time since the start before any fix).
+    /// No primary fix came in [`crate::suite::HOLD_S`]: the held go on, the untimed dated by
+    /// the last fix's time and the wall time since (the time since the start before any fix).
     async fn release_undated(&mut self, start: Instant) -> Result<()> {
         let t = match self.last_fix {
             Some((t, at)) => t + at.elapsed().as_secs_f64(),
@@ -408,10 +405,14 @@ pub async fn run(
                     // The epoch's suite before its primary fix (see crate::suite), the untimed
                     // sensors dated by this fix.
                     let t = gps.fix_time_of(&buf[..n]);
-                    suite.drain().await?;
-                    if let Some(t) = t {
-                        suite.last_fix = Some((t, Instant::now()));
-                        suite.release(t).await?;
+                    suite.drain()?;
+                    match t {
+                        Some(t) => {
+                            suite.last_fix = Some((t, Instant::now()));
+                            suite.release(t).await?;
+                        }
+                        // A datagram without a position (a heading alone) still ends an epoch.
+                        None => suite.release_undated(epoch).await?,
                     }
                 }
                 gps.on_input(&buf[..n], &mut chunks);
@@ -451,7 +452,7 @@ pub async fn run(
                     suite.close(i);
                     continue;
                 }
-                suite.take(i, n).await?;
+                suite.take(i, n);
             }
             _ = async {
                 match suite.hold_until {

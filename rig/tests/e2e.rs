@@ -173,6 +173,10 @@ fn the_sensor_suite_as_processes_gives_hil_sims_trajectory_with_and_without_a_fa
     let serial = run(&["run", "--quiet", "--transport", "serial"], &[]);
     let sim_fault = run(&["sim"], &fault);
     let udp_fault = run(&["run", "--quiet"], &fault);
+    // gnss1 silent for 20 s: the controller answers those epochs from gnss2's samples (the
+    // changeover), before their own datagrams are read; each epoch is still taken whole.
+    let lost = ["--sensor-fault", "gnss1:loss@30+20"];
+    let (sim_lost, udp_lost) = (run(&["sim"], &lost), run(&["run", "--quiet"], &lost));
     let hash = |v: &serde_json::Value| v["trajectory_sha256"].as_str().unwrap().to_string();
     assert_eq!(hash(&sim), hash(&udp), "sim and the UDP processes differ");
     assert_eq!(
@@ -186,6 +190,15 @@ fn the_sensor_suite_as_processes_gives_hil_sims_trajectory_with_and_without_a_fa
         "with gnss2 offset, sim and the processes differ"
     );
     assert_ne!(hash(&sim), hash(&sim_fault), "the offset changes the vote");
+    assert_eq!(
+        hash(&sim_lost),
+        hash(&udp_lost),
+        "with gnss1 silent, sim and the processes differ"
+    );
+    assert_eq!(
+        udp_lost["controller"]["substitute_fixes"], 100,
+        "{udp_lost}"
+    );
     assert_eq!(udp["mode"], "processes");
     // Every sensor's sentences went through its own path: a GGA and an RMC a fix for each
     // receiver, one HDT and one MWV a fix for the gyro and the wind sensor (settled at once).

@@ -150,7 +150,10 @@ fn with_deselect_on_alarm_a_stuck_azimuth_is_isolated_and_without_it_only_alarme
         .unwrap();
     let alarm_only = run_trial(&s, stuck, timing(false), &noise).unwrap();
     let deselected = run_trial(&s, stuck, timing(true), &noise).unwrap();
-    assert!(alarm_only.detected && !alarm_only.isolated, "{alarm_only:?}");
+    assert!(
+        alarm_only.detected && !alarm_only.isolated,
+        "{alarm_only:?}"
+    );
     assert!(deselected.detected && deselected.isolated, "{deselected:?}");
     // Isolated at the alarm (the TRD feedback's 15 s and the demand moving off the stuck
     // value), and the station held.
