@@ -322,6 +322,10 @@ pub struct ShellOptions {
     /// has stopped the rig. Without it the controller keeps controlling, the link retried
     /// every second, as on a boat.
     pub stop_on_jets_stall: bool,
+    /// The sensor suite's inputs (`--reference NAME=ADDR`, `--gyro`, `--wind`): each further
+    /// position reference, the gyro and the wind sensor on a link of its own, by name.
+    /// Whatever waits on them is taken before each position input is (see [`run_to_end`]).
+    pub suite: Vec<(String, LinkAddress)>,
 }
 
 /// Runs until `shutdown` resolves or a position stream ends; returns the counters.
@@ -362,6 +366,137 @@ pub struct RunEnd {
     pub jets_link: String,
 }
 
+/// Longest a suite datagram waits for a position fix before it is fed alone, s: 0.25, more
+/// than the 5 Hz receivers' 0.2 s period (so while gnss1 sends, its fix always comes first and
+/// lockstep never feeds by the clock), and little enough that a further reference's fixes go
+/// on reaching the changeover, a fix period late, while gnss1 is silent (the safe state waits
+/// 2 s).
+const SUITE_HOLD: Duration = Duration::from_millis(250);
+
+/// Suite datagrams held, at most: 64, more than two epochs of the largest suite (8 further
+/// receivers, a gyro, a wind sensor) at 5 Hz, which is what [`SUITE_HOLD`] lets wait; past it
+/// the oldest go, counted as `input_backlog_dropped_lines`.
+const SUITE_HELD: usize = 64;
+
+/// The sensor suite's inputs, by the epoch rule: a datagram is held until the next position
+/// datagram comes (the bridge writes an epoch's suite before its primary fix), and then fed
+/// before it, every datagram waiting on the suite's sockets with it (read from the sockets
+/// themselves, [`Link::try_recv`]), in the suite's order. An epoch is so taken whole, suite
+/// then fix, even when a further reference's sample answers it (the changeover, gnss1 silent)
+/// before the fix's own datagram is read: the in-process rig's order, and so in lockstep its
+/// trajectory.
+struct SuiteIntake {
+    /// Each sensor's name, in the suite's order.
+    names: Vec<String>,
+    /// The inputs still open, each with its buffer and its sensor's index in `which`.
+    links: Vec<Link>,
+    bufs: Vec<Vec<u8>>,
+    which: Vec<usize>,
+    /// Held: (index into `names`, bytes).
+    held: Vec<(usize, Vec<u8>)>,
+    hold_until: Option<Instant>,
+    dropped: u64,
+}
+
+impl SuiteIntake {
+    fn new(names: Vec<String>, links: Vec<Link>) -> Self {
+        Self {
+            bufs: vec![vec![0u8; 4096]; links.len()],
+            which: (0..links.len()).collect(),
+            names,
+            links,
+            held: Vec::new(),
+            hold_until: None,
+            dropped: 0,
+        }
+    }
+
+    /// Input `k` has ended: it is read no more (what it sent before is still fed).
+    fn close(&mut self, k: usize) {
+        self.links.remove(k);
+        self.bufs.remove(k);
+        self.which.remove(k);
+    }
+
+    // The hold's deadline is wall-clock time.
+    #[allow(clippy::disallowed_methods)]
+    fn hold(&mut self, k: usize, n: usize) {
+        if self.held.len() == SUITE_HELD {
+            self.held.remove(0);
+            self.dropped += 1;
+        }
+        self.held.push((self.which[k], self.bufs[k][..n].to_vec()));
+        self.hold_until
+            .get_or_insert_with(|| Instant::now() + SUITE_HOLD);
+    }
+
+    /// Every datagram waiting on the suite's sockets now, held.
+    fn drain(&mut self) -> Result<()> {
+        for k in 0..self.links.len() {
+            while let Some(n) = {
+                let (link, buf) = (&mut self.links[k], &mut self.bufs[k]);
+                link.try_recv(buf)
+                    .with_context(|| format!("reading {}", link.name()))?
+            } {
+                self.hold(k, n);
+            }
+        }
+        Ok(())
+    }
+
+    /// The held datagrams to the loop at `now_s`, in the suite's order (each input's in the
+    /// order they came).
+    fn feed(&mut self, core: &mut ControlLoop, now_s: f64) {
+        self.hold_until = None;
+        self.held.sort_by_key(|(k, _)| *k);
+        for (k, bytes) in self.held.drain(..) {
+            core.on_sensor_bytes(&self.names[k], &bytes, now_s);
+        }
+    }
+}
+
+/// Opens the suite's inputs (name, address) to receive on, after checking each name against
+/// `cfg`: a further reference of `[[voting.references]]` (not `gnss1`, the position link's),
+/// `gyro` (with `[voting] gyro`) or `wind`; each once.
+async fn open_suite(
+    cfg: &ControllerConfig,
+    suite: &[(String, LinkAddress)],
+) -> Result<(Vec<String>, Vec<Link>)> {
+    let (mut names, mut links) = (Vec::new(), Vec::new());
+    for (i, (name, addr)) in suite.iter().enumerate() {
+        let known = cfg.voting.references.iter().any(|r| r.name == *name);
+        match name.as_str() {
+            "gyro" => anyhow::ensure!(
+                cfg.voting.gyro,
+                "--gyro {addr}: the configuration does not cross-check a gyro ([voting] gyro = true)"
+            ),
+            "wind" => {}
+            _ => anyhow::ensure!(
+                known,
+                "--reference {name}={addr}: the configuration has no [[voting.references]] named \
+                 {name:?} (it has: {})",
+                cfg.voting
+                    .references
+                    .iter()
+                    .map(|r| r.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        }
+        anyhow::ensure!(
+            !suite[..i].iter().any(|(n, _)| n == name),
+            "the suite's input {name} is given twice"
+        );
+        links.push(
+            Link::open(addr, Role::Receive)
+                .await
+                .with_context(|| format!("opening {name}'s input {addr}"))?,
+        );
+        names.push(name.clone());
+    }
+    Ok((names, links))
+}
+
 /// [`run_logged`], returning also why no fix was steered if none was.
 // The fix watchdog (the safe state when fixes stop) runs on the shell's monotonic clock.
 #[allow(clippy::disallowed_methods)]
@@ -376,7 +511,10 @@ pub async fn run_to_end(
         mcap,
         alerts,
         stop_on_jets_stall,
+        suite,
     } = opts;
+    let (suite_names, suite_links) = open_suite(&cfg, &suite).await?;
+    let mut suite = SuiteIntake::new(suite_names, suite_links);
     let mut alerts = match &alerts {
         Some(a) => Some(AlertsOutlet::open(a).await?),
         None => None,
@@ -459,6 +597,10 @@ pub async fn run_to_end(
                 } else {
                     start.elapsed().as_secs_f64()
                 };
+                // The suite's samples sent before this fix are the vote's at it (see
+                // SuiteIntake): the in-process rig's order, and so its trajectory, in lockstep.
+                suite.drain()?;
+                suite.feed(&mut core, now);
                 core.on_input(Input::Position, links.position_carries, &pbuf[..n], now);
             }
             r = async {
@@ -490,6 +632,26 @@ pub async fn run_to_end(
                 }
                 let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
                 core.on_jets_replies(&jbuf[..n], now);
+            }
+            (k, r) = links::link::recv_any(&mut suite.links, &mut suite.bufs) => {
+                let n = r.with_context(|| format!("reading {}", suite.links[k].name()))?;
+                if n == 0 {
+                    // A stream's end returns 0 at once for ever: read it no more.
+                    tracing::warn!("{} ({}) closed", suite.links[k].name(), suite.names[suite.which[k]]);
+                    suite.close(k);
+                } else {
+                    suite.hold(k, n);
+                }
+            }
+            _ = async {
+                match suite.hold_until {
+                    Some(t) => tokio::time::sleep_until(t).await,
+                    None => std::future::pending().await,
+                }
+            } => {
+                // No position fix within the hold (gnss1 silent): the suite goes on alone.
+                let now = if replay { replay_now } else { start.elapsed().as_secs_f64() };
+                suite.feed(&mut core, now);
             }
             _ = tick.tick() => core.on_tick(if replay { replay_now } else { start.elapsed().as_secs_f64() }),
             _ = &mut shutdown => {
@@ -554,6 +716,7 @@ pub async fn run_to_end(
         core.counters.second_writers += c.second_writers;
         core.counters.input_backlog_dropped_lines += c.backlog_lines_dropped;
     }
+    core.counters.input_backlog_dropped_lines += suite.dropped;
     core.counters.peak_rss_mb = links::supervision::peak_rss_mb();
     tracing::info!("controller stopped: {}", core.counters.human());
     Ok(RunEnd {
