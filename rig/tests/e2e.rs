@@ -199,6 +199,16 @@ fn the_sensor_suite_as_processes_gives_hil_sims_trajectory_with_and_without_a_fa
         udp_lost["controller"]["substitute_fixes"], 100,
         "{udp_lost}"
     );
+    // The compass silent for 20 s: the gyro steers (the heading changeover), judged by the
+    // receivers' epochs, not the wall clock, so the processes decide as the one process does.
+    let compass = ["--sensor-fault", "compass:loss@30+20"];
+    let (sim_c, udp_c) = (run(&["sim"], &compass), run(&["run", "--quiet"], &compass));
+    assert_eq!(
+        hash(&sim_c),
+        hash(&udp_c),
+        "with the compass silent, sim and the processes differ"
+    );
+    assert_eq!(udp_c["controller"]["heading_changeovers"], 1, "{udp_c}");
     assert_eq!(udp["mode"], "processes");
     // Every sensor's sentences went through its own path: a GGA and an RMC a fix for each
     // receiver, one HDT and one MWV a fix for the gyro and the wind sensor (settled at once).
