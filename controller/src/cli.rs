@@ -344,7 +344,7 @@ where
                 .collect(),
         };
         let end = run_to_end(cfg, links, opts, links::supervision::shutdown_signal()).await?;
-        let json = serde_json::to_string(&end.counters)?;
+        let json = serde_json::to_string(&end.summary())?;
         // stdout first: a summary file that cannot be written must not lose the summary.
         if cli.json {
             links::supervision::print_out(&(json.clone() + "\n"))

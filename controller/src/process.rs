@@ -364,6 +364,31 @@ pub struct RunEnd {
     pub no_fix_steered: Option<String>,
     /// The jets link's name, for the errors that name it.
     pub jets_link: String,
+    /// With a sensor suite (`[voting]`): the voting's record, as `hil sim`'s summary gives
+    /// it (key `references`).
+    pub references: Option<crate::voting::ReferencesSummary>,
+}
+
+/// What the controller's `--json` and `--summary-file` write: its counters, and with a sensor
+/// suite the voting's record beside them (`references`).
+#[derive(Debug, serde::Serialize)]
+pub struct SummaryOut<'a> {
+    /// The counters, flat as they always were.
+    #[serde(flatten)]
+    pub counters: &'a Counters,
+    /// The voting's record (absent without a suite).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub references: Option<&'a crate::voting::ReferencesSummary>,
+}
+
+impl RunEnd {
+    /// What the summary writes of this run.
+    pub fn summary(&self) -> SummaryOut<'_> {
+        SummaryOut {
+            counters: &self.counters,
+            references: self.references.as_ref(),
+        }
+    }
 }
 
 /// Longest a suite datagram waits for a position fix before it is fed alone, s: 0.25, more
@@ -721,6 +746,7 @@ pub async fn run_to_end(
     tracing::info!("controller stopped: {}", core.counters.human());
     Ok(RunEnd {
         no_fix_steered: core.no_fix_steered(),
+        references: core.voting().map(|v| v.summary()),
         counters: core.counters,
         jets_link: links.jets.name().to_string(),
     })

@@ -1252,6 +1252,12 @@ async fn start_external(
 }
 
 /// A JSON file a child wrote.
+/// The controller's summary's `references` (the voting's record, with a sensor suite).
+#[derive(serde::Deserialize)]
+struct ControllerReferences {
+    references: Option<controller::voting::ReferencesSummary>,
+}
+
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading {what} {}", path.display()))?;
@@ -1313,7 +1319,12 @@ async fn run_once(
             .external
             .as_ref()
             .map(|e| e.text.clone()),
-        references: None,
+        references: read_json::<ControllerReferences>(
+            &plan.controller_summary,
+            "the controller's summary",
+        )
+        .ok()
+        .and_then(|r| r.references),
     };
     let mut failure = ended.failure;
     if let (Some(out), Some(parts), None) = (&opts.mcap, &plan.mcap_parts, &failure) {

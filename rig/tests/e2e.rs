@@ -209,6 +209,12 @@ fn the_sensor_suite_as_processes_gives_hil_sims_trajectory_with_and_without_a_fa
         "with the compass silent, sim and the processes differ"
     );
     assert_eq!(udp_c["controller"]["heading_changeovers"], 1, "{udp_c}");
+    // The controller process writes its vote's record: the run's `references` is hil sim's.
+    assert_eq!(
+        udp_fault["references"]["references"], sim_fault["references"]["references"],
+        "{udp_fault}"
+    );
+    assert_eq!(udp_fault["references"]["references"][1]["rejected"], true);
     assert_eq!(udp["mode"], "processes");
     // Every sensor's sentences went through its own path: a GGA and an RMC a fix for each
     // receiver, one HDT and one MWV a fix for the gyro and the wind sensor (settled at once).
