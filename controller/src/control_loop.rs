@@ -705,14 +705,14 @@ impl ControlLoop {
         match decision {
             Decision::ToGyro(why) => {
                 tracing::warn!(
-                    "heading changeover: the compass is isolated ({why:?}); steering by the                      gyro"
+                    "heading changeover: the compass is isolated ({why:?}); steering by the gyro"
                 );
                 self.counters.heading_changeovers += 1;
                 self.intake.steer_by_gyro(true);
             }
             Decision::ToCompass => {
                 tracing::info!(
-                    "heading changeover: the compass has agreed with the gyro again; steering                      by the compass"
+                    "heading changeover: the compass has agreed with the gyro again; steering by the compass"
                 );
                 self.intake.steer_by_gyro(false);
             }
@@ -917,7 +917,8 @@ impl ControlLoop {
     /// Replies from the ADAM-4024 modules on the jets link, received at `now_s`. Refusals
     /// are logged (the first of a kind at once, then counted; see [`crate::refusals`]).
     pub fn on_jets_replies(&mut self, bytes: &[u8], now_s: f64) {
-        let refused = self.stages.jets.on_replies(bytes, now_s);
+        let fix_s = self.last_record.map(|r| r.fix_time_s);
+        let refused = self.stages.jets.on_replies(bytes, now_s, fix_s);
         for (cmd, reply) in refused {
             self.intake
                 .refuse(&mut self.counters, Refusal::JetsRefused, now_s, |_| {

@@ -128,13 +128,21 @@ impl JetsWriter {
 
     /// Replies read back from the jets line at `now_s`; returns the commands refused, each
     /// with its reply. A format that is not answered returns none. The caller counts the
-    /// refusals, then [`Self::sync_counters`].
-    pub fn on_replies(&mut self, bytes: &[u8], now_s: f64) -> Vec<(String, String)> {
+    /// refusals, then [`Self::sync_counters`]. TRD responses are dated by `fix_s`, the last
+    /// fix's time on the fixes' clock, when there is one: the feedback alarm's
+    /// `feedback_alarm_s` is a time of the platform's, which in lockstep the wall clock does
+    /// not keep (a run over processes then judges a stuck drive as one process does).
+    pub fn on_replies(
+        &mut self,
+        bytes: &[u8],
+        now_s: f64,
+        fix_s: Option<f64>,
+    ) -> Vec<(String, String)> {
         match &mut self.line {
             JetsLine::Frame { .. } => Vec::new(),
             JetsLine::Adam4024 { host, .. } => host.on_replies(bytes, now_s),
             JetsLine::Trc(line) => {
-                line.on_bytes(bytes, now_s);
+                line.on_bytes(bytes, fix_s.unwrap_or(now_s));
                 Vec::new()
             }
             // An RTU line's next request goes out as the last is answered.

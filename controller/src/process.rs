@@ -622,6 +622,22 @@ pub async fn run_to_end(
                 } else {
                     start.elapsed().as_secs_f64()
                 };
+                // The jets' replies to the last command, sent before this fix (in lockstep the
+                // plant answers, then steps on), are dated by the fix they answer, as in one
+                // process: taken first (a UDP jets link; a pty's are taken as they come).
+                if replies {
+                    loop {
+                        match links.jets.try_recv(&mut jbuf) {
+                            Ok(Some(n)) if n > 0 => core.on_jets_replies(&jbuf[..n], now),
+                            Ok(_) => break,
+                            Err(e) => {
+                                return Err(e).with_context(|| {
+                                    format!("reading replies on {}", links.jets.name())
+                                });
+                            }
+                        }
+                    }
+                }
                 // The suite's samples sent before this fix are the vote's at it (see
                 // SuiteIntake): the in-process rig's order, and so its trajectory, in lockstep.
                 suite.drain()?;

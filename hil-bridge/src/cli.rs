@@ -274,6 +274,28 @@ where
             p.name
         );
     }
+    // A fault naming a sensor no path carries would strike nothing: a typo, refused.
+    for (i, e) in faults.sensor.iter().enumerate() {
+        let known = [
+            &sensor_names.position,
+            &sensor_names.heading,
+            &sensor_names.wind,
+        ]
+        .into_iter()
+        .any(|n| *n == e.sensor)
+            || cli.paths.iter().any(|p| p.name == e.sensor);
+        anyhow::ensure!(
+            known,
+            "faults.sensor[{i}] {}:{}: no path of this bridge carries a sensor {:?} (the --from \
+             path's are {}, {} and {}; --path adds others)",
+            e.sensor,
+            e.kind,
+            e.sensor,
+            sensor_names.position,
+            sensor_names.heading,
+            sensor_names.wind
+        );
+    }
     anyhow::ensure!(
         cli.heading_noise_scale.is_finite() && cli.heading_noise_scale >= 0.0,
         "--heading-noise-scale must be ≥ 0"

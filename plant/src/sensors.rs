@@ -331,6 +331,24 @@ impl SensorSuite {
                     "sensors.errors {s}: at_s ≥ 0, for_s > 0 and the rest finite"
                 ));
             }
+            // Each kind its own key, and only it: a drift without a rate (or a jump given a
+            // rate) would do nothing, and the trial pass for the wrong reason.
+            let (rate, offset) = (e.rate_mps != 0.0, e.offset_m != 0.0);
+            let misfit = match e.kind {
+                ReceiverErrorKind::Drift if !rate || offset => {
+                    Some("a drift takes rate_mps (≠ 0), not offset_m")
+                }
+                ReceiverErrorKind::Jump if !offset || rate => {
+                    Some("a jump takes offset_m (≠ 0), not rate_mps")
+                }
+                ReceiverErrorKind::Freeze if rate || offset => {
+                    Some("a freeze takes neither rate_mps nor offset_m")
+                }
+                _ => None,
+            };
+            if let Some(why) = misfit {
+                return Err(format!("sensors.errors {s} {:?}: {why}", e.kind));
+            }
         }
         Ok(())
     }
@@ -614,6 +632,25 @@ mod tests {
             direction_deg: 0.0,
         });
         assert!(bad.validate(5.0).unwrap_err().contains("gnss9"));
+        // A drift without its rate, or with a jump's offset, would do nothing it says.
+        for (kind, rate, offset, says) in [
+            (ReceiverErrorKind::Drift, 0.0, 0.0, "takes rate_mps"),
+            (ReceiverErrorKind::Drift, 0.05, 10.0, "not offset_m"),
+            (ReceiverErrorKind::Jump, 0.0, 0.0, "takes offset_m"),
+            (ReceiverErrorKind::Freeze, 0.05, 0.0, "neither"),
+        ] {
+            let mut bad = ok.clone();
+            bad.errors.push(ReceiverError {
+                sensor: "gnss2".into(),
+                kind,
+                at_s: 0.0,
+                for_s: None,
+                rate_mps: rate,
+                offset_m: offset,
+                direction_deg: 0.0,
+            });
+            assert!(bad.validate(5.0).unwrap_err().contains(says), "{kind:?}");
+        }
         let mut bad = ok;
         bad.gyro = Some(GyroSettings {
             noise_deg: -1.0,

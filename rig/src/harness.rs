@@ -437,6 +437,30 @@ pub struct InProcessRig {
     wall_s: f64,
 }
 
+/// Refuses a sensor fault naming a sensor the scenario does not have (a typo, a wrong case):
+/// it would strike nothing and the trial would pass for the wrong reason. The sensors are
+/// `gnss1` and `compass` (the paper's receivers) and the suite's (`[sensors]`: its receivers,
+/// `gyro`, `wind`).
+pub fn check_sensor_fault_names(scenario: &Scenario, faults: &FaultConfig) -> Result<()> {
+    let mut known = vec![
+        hil_bridge::sensor_faults::DEFAULT_POSITION_SENSOR.to_string(),
+        hil_bridge::sensor_faults::DEFAULT_HEADING_SENSOR.to_string(),
+    ];
+    known.extend(scenario.plant.sensors.names());
+    for (i, e) in faults.sensor.iter().enumerate() {
+        anyhow::ensure!(
+            known.contains(&e.sensor),
+            "faults.sensor[{i}] {}:{}: scenario {} has no sensor {:?}; its sensors are {}",
+            e.sensor,
+            e.kind,
+            scenario.plant.name,
+            e.sensor,
+            known.join(", ")
+        );
+    }
+    Ok(())
+}
+
 impl InProcessRig {
     /// Sets the rig up at the scenario's start: nothing is published yet.
     pub fn new(
@@ -450,6 +474,7 @@ impl InProcessRig {
             .as_deref()
             .map(|p| plant::truth::csv_file(p).with_context(|| format!("creating {}", p.display())))
             .transpose()?;
+        check_sensor_fault_names(scenario, &noise.faults)?;
         let mut run = PlantRun::new(&scenario.plant, sink)?;
         let (gps, noise_summary) = hil_bridge::setup::gps_path(
             noise.noise.as_deref(),

@@ -783,6 +783,7 @@ pub fn plan(
     ports: &Ports,
     dir: &Path,
 ) -> Result<LaunchPlan> {
+    crate::harness::check_sensor_fault_names(scenario, &opts.noise.faults)?;
     // The suite: each sensor on links of its own through the one bridge (see
     // `hil_bridge::suite` for why one), in the scenario's order.
     let suite_names = scenario.plant.sensors.names();

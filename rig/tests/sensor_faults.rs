@@ -199,3 +199,26 @@ fn each_kind_of_sensor_fault_does_to_the_run_what_the_controller_makes_of_it() {
     );
     assert!(failed.is_empty(), "{failed:#?}");
 }
+
+#[test]
+fn a_sensor_fault_naming_no_sensor_of_the_scenario_is_refused_by_name() {
+    // A typo (or a wrong case) would strike nothing and the trial pass for the wrong reason.
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/scenarios/three-gnss.toml"
+    );
+    for (mode, name) in [("sim", "gnss9"), ("run", "GNSS2")] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_hil"))
+            .args([mode, "--json", "--scenario", scenario, "--duration", "10"])
+            .args(["--sensor-fault", &format!("{name}:loss@5")])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{mode} {name}: {err}");
+        assert!(
+            err.contains(&format!("has no sensor \"{name}\""))
+                && err.contains("gnss1, compass, gnss2, gnss3, gyro, wind"),
+            "{err}"
+        );
+    }
+}

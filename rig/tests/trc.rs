@@ -300,3 +300,52 @@ fn thruster_feedback_alarms_on_a_lost_jet_and_never_on_healthy_ones() {
         let _ = std::fs::remove_dir_all(p.parent().unwrap());
     }
 }
+
+#[test]
+fn a_stuck_azimuth_is_alarmed_and_deselected_over_udp_as_in_process() {
+    // `[trc] feedback` and `deselect_on_alarm`: the drives' TRD are dated by the fix they
+    // answer (the fixes' clock, not the wall clock lockstep outruns), and taken before the next
+    // fix: the alarm, the deselection and the trajectory are the in-process rig's.
+    let dir = std::env::temp_dir().join(format!("trc-deselect-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = dir.join("s.toml");
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/scenarios/paper-fig16.toml"
+    ))
+    .unwrap();
+    std::fs::write(
+        &scenario,
+        base + "\n[trc]\nfeedback = true\ndeselect_on_alarm = true\n",
+    )
+    .unwrap();
+    let args = |mode: &'static [&'static str]| -> Vec<String> {
+        mode.iter()
+            .map(|s| s.to_string())
+            .chain(
+                [
+                    "--json",
+                    "--jets-format",
+                    "trc",
+                    "--duration",
+                    "120",
+                    "--jet-failure",
+                    "A:azimuth_stuck@30",
+                    "--scenario",
+                ]
+                .map(String::from),
+            )
+            .chain([scenario.display().to_string()])
+            .collect()
+    };
+    let run = |mode| {
+        let a = args(mode);
+        hil(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let sim = run(&["sim"]);
+    let udp = run(&["run", "--quiet"]);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(sim["controller"]["jets_feedback_alarms"], 1, "{sim}");
+    assert_eq!(udp["controller"]["jets_feedback_alarms"], 1, "{udp}");
+    assert_eq!(sim["trajectory_sha256"], udp["trajectory_sha256"]);
+}
