@@ -140,15 +140,7 @@ fn parse_path(s: &str) -> Result<crate::process::SuitePath, String> {
     let (from, to) = links
         .split_once(',')
         .ok_or_else(|| format!("{s:?}: {form}"))?;
-    if name.is_empty()
-        || !name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-    {
-        return Err(format!(
-            "{name:?} is no sensor name (letters, digits, - and _)"
-        ));
-    }
+    links::address::check_sensor_name(name)?;
     Ok(crate::process::SuitePath {
         name: name.to_string(),
         from: from.parse().map_err(|e| format!("{from}: {e}"))?,

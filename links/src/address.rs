@@ -406,6 +406,34 @@ impl FromStr for LinkAddress {
     }
 }
 
+/// A suite sensor's name on a command line (`gnss2`, `gyro`, …): letters, digits, `-` and `_`,
+/// so it can stand in a file name and an error message as it is.
+pub fn check_sensor_name(name: &str) -> Result<(), String> {
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(format!(
+            "{name:?} is no sensor name (letters, digits, - and _)"
+        ));
+    }
+    Ok(())
+}
+
+/// `NAME=ADDR`: a suite sensor's name and its link, the form the plant's `--sensor` and the
+/// controller's `--reference` share; `example` is shown when the `=` is missing.
+pub fn parse_named_link(s: &str, example: &str) -> Result<(String, LinkAddress), String> {
+    let (name, addr) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?}: expected NAME=ADDR, e.g. {example}"))?;
+    check_sensor_name(name)?;
+    let addr = addr
+        .parse::<LinkAddress>()
+        .map_err(|e| format!("{addr}: {e}"))?;
+    Ok((name.to_string(), addr))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -90,22 +90,7 @@ struct Cli {
 /// `NAME=ADDR`: a suite sensor's name and its link (shared with the bridge's and the
 /// controller's flags of the same form).
 pub fn parse_sensor(s: &str) -> Result<(String, LinkAddress), String> {
-    let (name, addr) = s
-        .split_once('=')
-        .ok_or_else(|| format!("{s:?}: expected NAME=ADDR, e.g. gnss2=udp://127.0.0.1:10112"))?;
-    if name.is_empty()
-        || !name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-    {
-        return Err(format!(
-            "{name:?} is no sensor name (letters, digits, - and _)"
-        ));
-    }
-    let addr = addr
-        .parse::<LinkAddress>()
-        .map_err(|e| format!("{addr}: {e}"))?;
-    Ok((name.to_string(), addr))
+    links::address::parse_named_link(s, "gnss2=udp://127.0.0.1:10112")
 }
 
 fn seconds(name: &str, v: f64) -> Result<Duration> {
