@@ -18,7 +18,14 @@ use links::LinkAddress;
 /// from the GPS sentences only, so it runs the same against the simulated plant, recorded data,
 /// or real receivers. It exits non-zero when a run steered no fix at all, saying why.
 #[derive(Parser, Debug)]
-#[command(name = "controller", version, about, long_about, after_help = links::address::LINKS_HELP)]
+#[command(
+    name = "controller",
+    version,
+    about,
+    long_about,
+    override_usage = "controller [OPTIONS] --position <POSITION> <--jets <JETS>|--jets-pty>",
+    after_help = links::address::LINKS_HELP
+)]
 struct Cli {
     /// Position input (a link: see below): udp://HOST:PORT (bound and listened on),
     /// serial:///dev/PATH?baud=N, tcp://HOST:10110, tcp-server://HOST:PORT, gpsd://HOST (TPV,

@@ -500,12 +500,16 @@ async fn open_suite(
                 known,
                 "--reference {name}={addr}: the configuration has no [[voting.references]] named \
                  {name:?} (it has: {})",
-                cfg.voting
-                    .references
-                    .iter()
-                    .map(|r| r.name.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
+                if cfg.voting.references.is_empty() {
+                    "none".to_string()
+                } else {
+                    cfg.voting
+                        .references
+                        .iter()
+                        .map(|r| r.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                }
             ),
         }
         anyhow::ensure!(

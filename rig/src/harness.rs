@@ -403,6 +403,8 @@ pub struct InProcessRig {
     primary_frozen: FrozenOutput,
     /// The gyro's and the wind sensor's path (sensor faults only).
     sensor_path: hil_bridge::pipeline::GpsPath,
+    /// The suite's sensors in the scenario's order (the summary's, as the bridge's `--path`).
+    suite_names: Vec<String>,
     /// The voting's events drained so far (kept for the summary, bounded as the voting's).
     voting_events: Vec<controller::voting::VotingEvent>,
     noise_summary: hil_bridge::process::NoiseSummary,
@@ -539,6 +541,7 @@ impl InProcessRig {
             suite_paths,
             primary_frozen: FrozenOutput::of(scenario, plant::sensors::PRIMARY_GNSS),
             sensor_path: suite_sensor_path(noise)?,
+            suite_names: scenario.plant.sensors.names(),
             voting_events: Vec::new(),
             noise_summary,
             core,
@@ -616,6 +619,26 @@ impl InProcessRig {
     pub fn run_to_end(mut self) -> Result<RigResult> {
         while self.step()? {}
         self.finish()
+    }
+
+    /// Each suite sensor's path, as the bridge process reports them (its `--path` order, the
+    /// scenario's): the receivers' own, the gyro's and the wind sensor's one shared path.
+    fn suite_summary(&self) -> Vec<hil_bridge::suite::SuitePathSummary> {
+        self.suite_names
+            .iter()
+            .map(|name| {
+                let path = self
+                    .suite_paths
+                    .iter()
+                    .find(|(n, _, _)| n == name)
+                    .map_or(&self.sensor_path, |(_, p, _)| p);
+                hil_bridge::suite::SuitePathSummary {
+                    name: name.clone(),
+                    gps: path.counters,
+                    sensor_faults: path.sensors.counters,
+                }
+            })
+            .collect()
     }
 
     /// The fix now: sentences through the bridge into the controller, its bytes back.
@@ -736,6 +759,7 @@ impl InProcessRig {
         if let Some(e) = self.alerts_error.take() {
             return Err(anyhow::Error::from(e).context("writing --alerts"));
         }
+        let suite = self.suite_summary();
         let mcap_error = self.logs.and_then(|l| l.finish().err());
         let estimator = self.core.config().estimator.kind.name();
         let mut summary = self.run.finish("lockstep", self.wall_s)?;
@@ -745,6 +769,7 @@ impl InProcessRig {
             gps: self.gps.counters,
             injector: self.gps.injector.counters,
             sensor_faults: self.gps.sensors.counters,
+            suite,
             ..Default::default()
         };
         let references = self.core.voting().map(|v| {

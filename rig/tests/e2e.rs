@@ -233,6 +233,9 @@ fn the_sensor_suite_as_processes_gives_hil_sims_trajectory_with_and_without_a_fa
         udp_fault["bridge"]["suite"][1]["sensor_faults"]["lines_shifted"],
         0
     );
+    // hil sim reports the suite's paths as the bridge process does.
+    assert_eq!(sim["bridge"]["suite"], udp["bridge"]["suite"]);
+    assert_eq!(sim_fault["bridge"]["suite"], udp_fault["bridge"]["suite"]);
 }
 
 fn leftovers(pid: u32) -> String {
@@ -721,10 +724,9 @@ fn a_real_time_report_draws_the_jitter_and_latency_histograms() {
 }
 
 /// The independent Python controller of `examples/python-dp/` keeps station in real time
-/// through `hil run --controller-cmd` (its lockstep runs: `example_controller.rs`). Here, not
-/// there: cargo runs test binaries one after another, and its 100 s of wall time, mostly
-/// waiting, overlap this binary's build of the other binaries and its other tests. Named to
-/// sort first: libtest starts tests in name order, and the next ones wait for that build.
+/// through `hil run --controller-cmd` (its lockstep runs: `example_controller.rs`). Its 100 s
+/// of wall time are mostly waiting: `.config/nextest.toml` starts it first, beside the others.
+/// Named to sort first for `cargo test` too, which starts a binary's tests in name order.
 #[test]
 fn a_0_python_controller_keeps_station_in_real_time() {
     use common::python_dp::{assert_keeps_station, command, python};

@@ -56,4 +56,15 @@ fn on_paper_fig16_the_wave_filter_turns_the_jets_a_quarter_as_much_on_no_more_fu
         );
     }
     assert!(f(&wave_qp, "azimuth_travel_deg_per_h") <= 6000.0);
+    // The whole hour as three processes: the same trajectory (fc0f51d834e4…).
+    let run_qp = hil(&[
+        "run",
+        "--quiet",
+        "--json",
+        "--estimator",
+        "wave-filter",
+        "--allocation",
+        "qp",
+    ]);
+    assert_eq!(run_qp["trajectory_sha256"], wave_qp["trajectory_sha256"]);
 }
