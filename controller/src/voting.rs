@@ -255,12 +255,17 @@ pub struct ReferenceReport {
     pub reacceptances: u64,
     /// When it was first rejected, s of the fixes' clock.
     pub first_rejected_at_s: Option<f64>,
-    /// Why it was last suspect.
+    /// Why it was last suspect: while rejected, by the re-acceptance test (the others'
+    /// consensus), whatever rejected it.
     pub last_suspicion: Suspicion,
-    /// Its σ about the consensus as the weights use it, m.
+    /// What rejected it, at its last rejection (none before one).
+    pub rejected_for: Option<Suspicion>,
+    /// Its σ about the consensus as the weights use it, m (while rejected, about the
+    /// consensus it is judged against for re-acceptance; its weight is then nothing).
     pub sigma_m: f64,
     /// The largest distance from the median it was judged against while accepted, m (what
-    /// `reject_m` must stay above without a fault).
+    /// `reject_m` must stay above without a fault). 0 with two references: an accepted one
+    /// needs two others to be judged against a median, so it is judged by the prediction.
     pub max_residual_m: f64,
     /// The largest distance from the estimator's prediction while accepted, m (what
     /// `prediction_gate_m` must stay above).
@@ -809,6 +814,7 @@ impl Voting {
                 if t_s - since >= cfg.reject_after_s - 1e-9 && left >= 1 {
                     let r = &mut self.refs[i];
                     r.report.rejected = true;
+                    r.report.rejected_for = Some(suspect[i]);
                     r.report.rejections += 1;
                     r.report.first_rejected_at_s.get_or_insert(t_s);
                     r.clear_since = None;
@@ -1038,6 +1044,7 @@ mod tests {
         assert!(v.rejected("gnss3") && !v.rejected("gnss1") && !v.rejected("gnss2"));
         let r = &v.reports()[2];
         assert_eq!(r.last_suspicion, Suspicion::Frozen);
+        assert_eq!(r.rejected_for, Some(Suspicion::Frozen));
         // Frozen from fix 11: suspect 1 s later, rejected 2 s after that, at fix 26.
         assert_eq!(r.first_rejected_at_s, Some(43_200.0 + 26.0 * 0.2));
         let mut events = Vec::new();
@@ -1110,6 +1117,8 @@ mod tests {
         let r = &v.reports()[2];
         assert_eq!(r.first_rejected_at_s, Some(43_200.0 + 15.0 * 0.2));
         assert_eq!(r.last_suspicion, Suspicion::Median);
+        assert_eq!(r.rejected_for, Some(Suspicion::Median));
+        assert_eq!(v.reports()[1].rejected_for, None, "never rejected");
     }
 
     #[test]

@@ -48,6 +48,11 @@ struct Cli {
     /// lockstep: deterministic, as fast as the loop goes; realtime: paced by the wall clock.
     #[arg(long, value_enum, default_value = "lockstep")]
     clock: Clock,
+    /// Real time: start the receivers' clock at the wall clock's UTC, not at the scenario's
+    /// `[gps] start_date` and `start_time_s`, so that a real receiver beside the plant's (a
+    /// controller's `--reference`) is voted with the plant's fixes of the same epoch.
+    #[arg(long)]
+    utc_now: bool,
     /// Write the truth record (one CSV row per integration step) here.
     #[arg(long)]
     log: Option<PathBuf>,
@@ -130,6 +135,24 @@ where
     if let Some(d) = cli.duration {
         crate::scenario::check_duration("--duration", d)?;
         scenario.duration_s = d;
+    }
+    if cli.utc_now {
+        anyhow::ensure!(
+            cli.clock == Clock::Realtime,
+            "--utc-now needs --clock realtime: in lockstep the plant's time runs ahead of the \
+             wall clock"
+        );
+        // The receivers' time of day starts at the wall clock's, read once here, as a real
+        // receiver's comes from its satellites.
+        #[allow(clippy::disallowed_methods)]
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .context("--utc-now: the system clock is before 1970")?;
+        let (date, time_s) = crate::gps::start_of_unix(now.as_secs_f64())
+            .context("--utc-now: the system clock is outside 1980-2079")?;
+        tracing::info!("the receivers' clock starts at {date} {time_s:.2} s UTC (--utc-now)");
+        scenario.gps.start_date = date;
+        scenario.gps.start_time_s = time_s;
     }
     let opts = Options {
         clock: cli.clock,

@@ -47,6 +47,25 @@ fn days_in_month(y: u16, m: u8) -> u8 {
     }
 }
 
+/// `[gps] start_date` and `start_time_s` for the UTC instant `unix_s` seconds after 1970 (`plant
+/// --utc-now`), to the centisecond the sentences carry; None before 1980 or after 2079, the years
+/// RMC's two digits can say.
+pub fn start_of_unix(unix_s: f64) -> Option<(String, f64)> {
+    if !unix_s.is_finite() || unix_s < 0.0 {
+        return None;
+    }
+    let cs = (unix_s * 100.0).round() as u64;
+    let epoch = Date {
+        year: 1970,
+        month: 1,
+        day: 1,
+    };
+    let d = add_days(epoch, cs / 8_640_000);
+    let date = format!("{:04}-{:02}-{:02}", d.year, d.month, d.day);
+    parse_date(&date)?;
+    Some((date, (cs % 8_640_000) as f64 / 100.0))
+}
+
 fn add_days(mut d: Date, mut n: u64) -> Date {
     while n > 0 {
         if d.day < days_in_month(d.year, d.month) {
@@ -351,6 +370,29 @@ impl GpsEmulator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_wall_clock_instant_is_the_start_date_and_time_its_sentences_carry() {
+        // 2026-12-25T00:00:00Z and 2024-02-29T13:45:30.25Z (a leap day), by `date -d … +%s`.
+        assert_eq!(
+            start_of_unix(1_798_156_800.0),
+            Some(("2026-12-25".to_string(), 0.0))
+        );
+        let (date, time_s) = start_of_unix(1_709_214_330.25).unwrap();
+        assert_eq!((date.as_str(), time_s), ("2024-02-29", 49_530.25));
+        // The plant's own UTC of that start is the instant again.
+        let settings = GpsSettings {
+            start_date: date,
+            start_time_s: time_s,
+            ..Default::default()
+        };
+        let gps = GpsEmulator::new(&settings, &Site::default());
+        let off_ns = gps.utc_ns(0.0) as i64 - 1_709_214_330_250_000_000;
+        assert!(off_ns.abs() < 1_000, "{off_ns} ns (f64 seconds since 1970)");
+        // Before 1980 an RMC cannot date it; NaN is no time.
+        assert_eq!(start_of_unix(0.0), None);
+        assert_eq!(start_of_unix(f64::NAN), None);
+    }
 
     #[test]
     fn dates_roll_over_months_years_and_leap_days() {

@@ -329,6 +329,57 @@ fn a_user_error_is_one_line_of_causes_and_no_backtrace() {
     );
 }
 
+#[test]
+fn with_utc_now_the_receivers_say_the_wall_clocks_time_and_lockstep_refuses_it() {
+    // A real receiver voted beside the plant's needs the same epochs: its GGA times are the
+    // wall clock's, not the scenario's 12:00.
+    let gps = UdpSocket::bind("127.0.0.1:0").unwrap();
+    gps.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut plant = Command::new(BIN)
+        .args(["--scenario", &scenario("calm-short"), "--clock", "realtime"])
+        .args(["--utc-now", "--duration", "2"])
+        .args(["--gps", &format!("udp://{}", gps.local_addr().unwrap())])
+        .args(["--commands", "udp://127.0.0.1:0"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut buf = [0u8; 2048];
+    let fix = loop {
+        let n = gps.recv(&mut buf).expect("a fix within 5 s");
+        if let Some((ms, _)) = fix_of(&buf[..n]) {
+            break ms;
+        }
+    };
+    let now_ms = (std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_millis()
+        % 86_400_000) as i64;
+    let _ = plant.wait();
+    // Midnight between the two readings aside, within the second the start takes.
+    let off = (i64::from(fix) - now_ms).rem_euclid(86_400_000);
+    let off = off.min(86_400_000 - off);
+    assert!(
+        off < 1_500,
+        "GGA at {fix} ms of day, the wall clock at {now_ms}"
+    );
+    let out = Command::new(BIN)
+        .args(["--scenario", &scenario("calm-short"), "--utc-now"])
+        .args([
+            "--gps",
+            "udp://127.0.0.1:9",
+            "--commands",
+            "udp://127.0.0.1:0",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--utc-now needs --clock realtime"), "{err}");
+}
+
 /// A deterministic stand-in for a controller: the answer is a fixed function of the fix time.
 fn fixed_responder(_: usize, ms: u32) -> Vec<Vec<u8>> {
     vec![frame(ms, 2000.0 + (ms % 7000) as f64, -1.0).encode()]
