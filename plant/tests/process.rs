@@ -329,6 +329,19 @@ fn a_user_error_is_one_line_of_causes_and_no_backtrace() {
     );
 }
 
+/// The plant's stderr for `args` (with links it never opens), which it must refuse.
+fn refused(args: &[&str]) -> String {
+    let out = Command::new(BIN)
+        .args(args)
+        .args(["--gps", "udp://127.0.0.1:9"])
+        .args(["--commands", "udp://127.0.0.1:0"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "{err}");
+    err
+}
+
 #[test]
 fn with_utc_now_the_receivers_say_the_wall_clocks_time_and_lockstep_refuses_it() {
     // A real receiver voted beside the plant's needs the same epochs: its GGA times are the
@@ -365,18 +378,7 @@ fn with_utc_now_the_receivers_say_the_wall_clocks_time_and_lockstep_refuses_it()
         off < 1_500,
         "GGA at {fix} ms of day, the wall clock at {now_ms}"
     );
-    let out = Command::new(BIN)
-        .args(["--scenario", &scenario("calm-short"), "--utc-now"])
-        .args([
-            "--gps",
-            "udp://127.0.0.1:9",
-            "--commands",
-            "udp://127.0.0.1:0",
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = refused(&["--scenario", &scenario("calm-short"), "--utc-now"]);
     assert!(err.contains("--utc-now needs --clock realtime"), "{err}");
 }
 
@@ -877,20 +879,14 @@ fn a_frame_key_with_adam4024_commands_is_refused_at_start_saying_why() {
     std::fs::create_dir_all(&dir).unwrap();
     let key_file = dir.join("jets.key");
     std::fs::write(&key_file, b"a key of thirty-two bytes, 256 b").unwrap();
-    let out = Command::new(BIN)
-        .args(["--scenario", &scenario("calm-short")])
-        .args(["--auth-key-file", key_file.to_str().unwrap()])
-        .args(["--commands-format", "adam4024"])
-        .args([
-            "--gps",
-            "udp://127.0.0.1:9",
-            "--commands",
-            "udp://127.0.0.1:0",
-        ])
-        .output()
-        .unwrap();
+    let err = refused(&[
+        "--scenario",
+        &scenario("calm-short"),
+        "--auth-key-file",
+        key_file.to_str().unwrap(),
+        "--commands-format",
+        "adam4024",
+    ]);
     let _ = std::fs::remove_dir_all(&dir);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{err}");
     assert!(err.contains("no room for a MAC"), "{err}");
 }

@@ -25,20 +25,26 @@ fn bin_dir() -> PathBuf {
             .expect("target/<profile>")
             .to_path_buf();
         let release = dir.file_name().is_some_and(|n| n == "release");
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let mut cmd = Command::new(cargo);
-        cmd.args(["build", "--bins", "--workspace", "--quiet"])
-            .current_dir(env!("CARGO_MANIFEST_DIR"));
-        if release {
-            cmd.arg("--release");
+        // `cargo test -p rig` builds rig's binary only, so the others are built here; a run of
+        // the whole workspace's tests has just built them all (`./scripts/test` says so), and
+        // a build here then only redoes them under other features (2 min in a fresh clone,
+        // which every process test started meanwhile waits for on cargo's lock).
+        if std::env::var_os("DP_HIL_WORKSPACE_BINS_BUILT").is_none() {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let mut cmd = Command::new(cargo);
+            cmd.args(["build", "--bins", "--workspace", "--quiet"])
+                .current_dir(env!("CARGO_MANIFEST_DIR"));
+            if release {
+                cmd.arg("--release");
+            }
+            let status = cmd
+                .status()
+                .expect("running cargo build for the rig's binaries");
+            assert!(
+                status.success(),
+                "building the binaries (plant, controller, hil-bridge, hil) failed"
+            );
         }
-        let status = cmd
-            .status()
-            .expect("running cargo build for the rig's binaries");
-        assert!(
-            status.success(),
-            "building the binaries (plant, controller, hil-bridge, hil) failed"
-        );
         for b in ["hil", "plant", "controller", "hil-bridge"] {
             assert!(
                 dir.join(b).exists(),
