@@ -500,16 +500,9 @@ async fn open_suite(
                 known,
                 "--reference {name}={addr}: the configuration has no [[voting.references]] named \
                  {name:?} (it has: {})",
-                if cfg.voting.references.is_empty() {
-                    "none".to_string()
-                } else {
-                    cfg.voting
-                        .references
-                        .iter()
-                        .map(|r| r.name.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                }
+                links::address::names_or_none(
+                    cfg.voting.references.iter().map(|r| r.name.as_str())
+                )
             ),
         }
         anyhow::ensure!(

@@ -326,11 +326,7 @@ impl SensorFaultEntry {
         if let Some(k) = given.iter().find(|k| !allowed.contains(k)) {
             return Err(err(format!(
                 "{k} is not a key of a {kind} (it takes {})",
-                if allowed.is_empty() {
-                    "none".to_string()
-                } else {
-                    allowed.join(", ")
-                }
+                links::address::names_or_none(allowed.iter().copied())
             )));
         }
         let ranged = |name: &str, v: f64, max: f64| {

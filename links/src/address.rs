@@ -421,6 +421,16 @@ pub fn check_sensor_name(name: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// The names an error offers instead of a wrong one, `a, b, c`, or `none`.
+pub fn names_or_none<'a>(names: impl IntoIterator<Item = &'a str>) -> String {
+    let list: Vec<&str> = names.into_iter().collect();
+    if list.is_empty() {
+        "none".to_string()
+    } else {
+        list.join(", ")
+    }
+}
+
 /// `NAME=ADDR`: a suite sensor's name and its link, the form the plant's `--sensor` and the
 /// controller's `--reference` share; `example` is shown when the `=` is missing.
 pub fn parse_named_link(s: &str, example: &str) -> Result<(String, LinkAddress), String> {

@@ -133,11 +133,7 @@ impl Links {
             anyhow::ensure!(
                 known.iter().any(|k| k == name),
                 "--sensor {name}={addr}: the scenario's [sensors] has no sensor {name:?} (it has: {})",
-                if known.is_empty() {
-                    "none".to_string()
-                } else {
-                    known.join(", ")
-                }
+                links::address::names_or_none(known.iter().map(String::as_str))
             );
             anyhow::ensure!(
                 !sensors[..i].iter().any(|(n, _)| n == name),

@@ -1252,13 +1252,13 @@ async fn start_external(
     Ok((m, info))
 }
 
-/// A JSON file a child wrote.
 /// The controller's summary's `references` (the voting's record, with a sensor suite).
 #[derive(serde::Deserialize)]
 struct ControllerReferences {
     references: Option<controller::voting::ReferencesSummary>,
 }
 
+/// A JSON file a child wrote.
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading {what} {}", path.display()))?;
